@@ -1,0 +1,3 @@
+"""jaxfx: screen-space rendering effects as pure, jit-compiled, differentiable JAX functions."""
+
+__version__ = "0.1.0"

@@ -1,0 +1,402 @@
+"""Pinhole camera: pixel rays, projection between view space and the screen, and
+reconstruction of view-space positions and normals from linear depth.
+
+Conventions (DESIGN §3-§4), stated once:
+
+* Right-handed, OpenGL-style. ``f = normalize(target - eye)``, ``r = normalize(f x up)``,
+  ``u = r x f``; the view-space axes are ``(r, u, -f)``, so the camera looks down ``-z``.
+* ``depth`` is *linear* view-space depth, the distance along ``-z`` (> 0, world units).
+  A pixel that sees nothing has ``depth = +inf``.
+* Pixel ``(i, j)`` is row ``i`` (row 0 at the top), column ``j``; its centre has
+  ``uv = ((j + 0.5) / W, (i + 0.5) / H)`` and NDC
+  ``x_ndc = 2(j + 0.5)/W - 1``, ``y_ndc = 1 - 2(i + 0.5)/H``.  The ray through it is
+  ``d = normalize(f + x_ndc tan(fov/2) (W/H) r + y_ndc tan(fov/2) u)``.
+* Near/far are clip planes on linear depth.
+
+All functions take the camera first and keep the dtype of their array inputs (the camera's
+float32 fields are cast to it).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxfx import _checks
+from jaxfx.texture import uv_grid
+
+__all__ = [
+    "Camera",
+    "look_at",
+    "camera_from_dict",
+    "camera_to_dict",
+    "ray_directions",
+    "view_ray_directions",
+    "world_to_view",
+    "view_to_world",
+    "world_to_view_direction",
+    "view_to_world_direction",
+    "project",
+    "unproject",
+    "uv_to_pixel",
+    "pixel_to_uv",
+    "view_position",
+    "pixels_per_unit",
+    "normals_from_depth",
+]
+
+
+class Camera(eqx.Module):
+    """A pinhole camera as a pytree.
+
+    Array fields (float, world units): ``eye`` (3,), orthonormal ``right``, ``up``,
+    ``forward`` (3,) each, ``tan_half_fov`` () = tan(fov_y / 2), ``near`` () and ``far`` ().
+    ``width`` and ``height`` (pixels) are static: they fix array shapes.
+
+    Build one with :func:`look_at` or :func:`camera_from_dict`.
+    """
+
+    eye: jax.Array
+    right: jax.Array
+    up: jax.Array
+    forward: jax.Array
+    tan_half_fov: jax.Array
+    near: jax.Array
+    far: jax.Array
+    width: int = eqx.field(static=True)
+    height: int = eqx.field(static=True)
+
+    @property
+    def aspect(self) -> float:
+        """Width over height (a Python float)."""
+        return self.width / self.height
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """Image shape ``(height, width)``."""
+        return (self.height, self.width)
+
+
+def _vec3(fn: str, name: str, v: Any) -> np.ndarray:
+    arr = np.asarray(v, dtype=np.float64)
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"{fn}: {name} must be 3 finite numbers, got {v!r}")
+    return arr
+
+
+def look_at(
+    eye: Any,
+    target: Any,
+    up: Any = (0.0, 0.0, 1.0),
+    *,
+    fov_y_deg: float = 45.0,
+    width: int = 256,
+    height: int = 256,
+    near: float = 0.1,
+    far: float = 100.0,
+    dtype: Any = jnp.float32,
+) -> Camera:
+    """Camera at ``eye`` looking at ``target`` with ``up`` as the up hint (DESIGN §3).
+
+    ``fov_y_deg`` is the full vertical field of view in degrees (0 < fov < 180);
+    ``width``/``height`` in pixels; ``near`` < ``far`` are clip distances on linear depth.
+    The basis is built in float64 and stored in ``dtype``.
+
+    Example: ``cam = look_at((0, -3, 2), (0, 0, 0), fov_y_deg=45, width=64, height=48)``.
+    """
+    fn = "look_at"
+    eye_, target_, up_ = _vec3(fn, "eye", eye), _vec3(fn, "target", target), _vec3(fn, "up", up)
+    width = _checks.check_positive_int(fn, "width", width)
+    height = _checks.check_positive_int(fn, "height", height)
+    if not (0.0 < float(fov_y_deg) < 180.0):
+        raise ValueError(f"{fn}: fov_y_deg must be in (0, 180), got {fov_y_deg!r}")
+    if not (0.0 <= float(near) < float(far)):
+        raise ValueError(f"{fn}: near and far must satisfy 0 <= near < far, got near={near!r}, far={far!r}")
+    f = target_ - eye_
+    if np.linalg.norm(f) == 0.0:
+        raise ValueError(f"{fn}: target must differ from eye, got both {eye!r}")
+    f = f / np.linalg.norm(f)
+    r = np.cross(f, up_)
+    if np.linalg.norm(r) < 1e-12 * max(1.0, np.linalg.norm(up_)):
+        raise ValueError(f"{fn}: up must not be parallel to target - eye, got up={up!r}")
+    r = r / np.linalg.norm(r)
+    u = np.cross(r, f)
+    a = lambda x: jnp.asarray(x, dtype)  # noqa: E731
+    return Camera(
+        eye=a(eye_),
+        right=a(r),
+        up=a(u),
+        forward=a(f),
+        tan_half_fov=a(math.tan(math.radians(float(fov_y_deg)) / 2.0)),
+        near=a(float(near)),
+        far=a(float(far)),
+        width=width,
+        height=height,
+    )
+
+
+_CAMERA_KEYS = ("eye", "target", "up", "fov_y_deg", "width", "height", "near", "far")
+
+
+def camera_from_dict(d: Mapping[str, Any], *, dtype: Any = jnp.float32) -> Camera:
+    """Camera from the scene format's ``"camera"`` object (DESIGN §4).
+
+    Keys: ``eye``, ``target``, ``up`` (3 numbers each), ``fov_y_deg``, ``width``, ``height``,
+    ``near``, ``far``. ``up`` defaults to +z, ``near``/``far`` to 0.1/100. Unknown keys are an error.
+    """
+    fn = "camera_from_dict"
+    if not isinstance(d, Mapping):
+        raise TypeError(f"{fn}: d must be a mapping, got {type(d).__name__}")
+    unknown = sorted(set(d) - set(_CAMERA_KEYS))
+    if unknown:
+        raise ValueError(f"{fn}: unknown camera key(s) {unknown}; expected a subset of {_CAMERA_KEYS}")
+    for key in ("eye", "target", "fov_y_deg", "width", "height"):
+        if key not in d:
+            raise ValueError(f"{fn}: camera is missing required key {key!r}")
+    return look_at(
+        d["eye"], d["target"], d.get("up", (0.0, 0.0, 1.0)),
+        fov_y_deg=d["fov_y_deg"], width=d["width"], height=d["height"],
+        near=d.get("near", 0.1), far=d.get("far", 100.0), dtype=dtype,
+    )
+
+
+def camera_to_dict(camera: Camera) -> dict[str, Any]:
+    """The scene format's ``"camera"`` object for ``camera`` (target = eye + forward)."""
+    eye = np.asarray(camera.eye, np.float64)
+    return {
+        "eye": eye.tolist(),
+        "target": (eye + np.asarray(camera.forward, np.float64)).tolist(),
+        "up": np.asarray(camera.up, np.float64).tolist(),
+        "fov_y_deg": math.degrees(2.0 * math.atan(float(camera.tan_half_fov))),
+        "width": camera.width,
+        "height": camera.height,
+        "near": float(camera.near),
+        "far": float(camera.far),
+    }
+
+
+def _cast(camera: Camera, dtype: Any) -> Camera:
+    """The camera's array fields in ``dtype`` (strict dtype promotion forbids mixing)."""
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), camera)
+
+
+def _ndc(camera: Camera, dtype: Any) -> tuple[jax.Array, jax.Array]:
+    uv = uv_grid(camera.height, camera.width, dtype=dtype)
+    return 2.0 * uv[..., 0] - 1.0, 1.0 - 2.0 * uv[..., 1]
+
+
+def view_ray_directions(camera: Camera, *, dtype: Any = None) -> jax.Array:
+    """Unit view-space directions through every pixel centre, shape (H, W, 3).
+
+    ``dtype`` defaults to the camera's dtype.
+    """
+    dtype = dtype or camera.eye.dtype
+    cam = _cast(camera, dtype)
+    x, y = _ndc(cam, dtype)
+    t = cam.tan_half_fov
+    dx, dy = x * (t * camera.aspect), y * t
+    inv = jax.lax.rsqrt(dx * dx + dy * dy + 1.0)
+    return jnp.stack([dx * inv, dy * inv, -inv], axis=-1)
+
+
+def ray_directions(camera: Camera, *, dtype: Any = None) -> jax.Array:
+    """Unit world-space directions through every pixel centre, shape (H, W, 3) (DESIGN §4).
+
+    All rays start at ``camera.eye``. ``dtype`` defaults to the camera's dtype.
+    """
+    dtype = dtype or camera.eye.dtype
+    return view_to_world_direction(camera, view_ray_directions(camera, dtype=dtype))
+
+
+def _basis(camera: Camera, dtype: Any) -> jax.Array:
+    """Rows r, u, -f: world -> view rotation matrix."""
+    cam = _cast(camera, dtype)
+    return jnp.stack([cam.right, cam.up, -cam.forward])
+
+
+def _check_points(fn: str, name: str, p: Any) -> jax.Array:
+    _checks.check_floating(fn, name, p)
+    _checks.check_trailing(fn, name, p, 3)
+    return jnp.asarray(p)
+
+
+def world_to_view_direction(camera: Camera, v: jax.Array) -> jax.Array:
+    """Rotate world-space vectors (..., 3) into view space (no translation)."""
+    v = _check_points("world_to_view_direction", "v", v)
+    return v @ _basis(camera, v.dtype).T
+
+
+def view_to_world_direction(camera: Camera, v: jax.Array) -> jax.Array:
+    """Rotate view-space vectors (..., 3) into world space (no translation)."""
+    v = _check_points("view_to_world_direction", "v", v)
+    return v @ _basis(camera, v.dtype)
+
+
+def world_to_view(camera: Camera, points: jax.Array) -> jax.Array:
+    """World-space points (..., 3) to view space (..., 3); the camera sits at the origin."""
+    p = _check_points("world_to_view", "points", points)
+    return (p - jnp.asarray(camera.eye, p.dtype)) @ _basis(camera, p.dtype).T
+
+
+def view_to_world(camera: Camera, points: jax.Array) -> jax.Array:
+    """View-space points (..., 3) to world space (..., 3)."""
+    p = _check_points("view_to_world", "points", points)
+    return p @ _basis(camera, p.dtype) + jnp.asarray(camera.eye, p.dtype)
+
+
+def project(camera: Camera, points: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Project view-space points (..., 3) to ``(uv (..., 2), depth (...))``.
+
+    ``uv`` follows the pixel convention (centre of pixel (i, j) at ((j+.5)/W, (i+.5)/H));
+    ``depth = -z``. Points at or behind the camera (depth <= 0) give non-finite-free but
+    meaningless uv (the divide is guarded); check ``depth > camera.near`` yourself.
+    """
+    p = _check_points("project", "points", points)
+    cam = _cast(camera, p.dtype)
+    depth = -p[..., 2]
+    ok = depth > 0
+    inv = 1.0 / jnp.where(ok, depth, 1.0)
+    t = cam.tan_half_fov
+    x_ndc = p[..., 0] * inv / (t * camera.aspect)
+    y_ndc = p[..., 1] * inv / t
+    uv = jnp.stack([0.5 * (x_ndc + 1.0), 0.5 * (1.0 - y_ndc)], axis=-1)
+    return uv, depth
+
+
+def unproject(camera: Camera, uv: jax.Array, depth: jax.Array) -> jax.Array:
+    """View-space points (..., 3) seen at ``uv`` (..., 2) with linear ``depth`` (...).
+
+    The inverse of :func:`project` for finite depth.
+    """
+    fn = "unproject"
+    _checks.check_floating(fn, "uv", uv)
+    _checks.check_trailing(fn, "uv", uv, 2)
+    _checks.check_floating(fn, "depth", depth)
+    uv = jnp.asarray(uv)
+    depth = jnp.asarray(depth, uv.dtype)
+    if np.shape(depth) != np.shape(uv)[:-1]:
+        raise ValueError(f"{fn}: depth must have shape uv.shape[:-1] = {np.shape(uv)[:-1]}, got {np.shape(depth)}")
+    cam = _cast(camera, uv.dtype)
+    t = cam.tan_half_fov
+    x = (2.0 * uv[..., 0] - 1.0) * (t * camera.aspect) * depth
+    y = (1.0 - 2.0 * uv[..., 1]) * t * depth
+    return jnp.stack([x, y, -depth], axis=-1)
+
+
+def uv_to_pixel(camera: Camera, uv: jax.Array) -> jax.Array:
+    """uv (..., 2) to continuous pixel coordinates ``(x, y) = (u W, v H)`` (..., 2).
+
+    The centre of pixel (i, j) is at ``(j + 0.5, i + 0.5)``; ``x`` runs along columns.
+    """
+    _checks.check_trailing("uv_to_pixel", "uv", uv, 2)
+    uv = jnp.asarray(uv)
+    return uv * jnp.asarray([camera.width, camera.height], uv.dtype)
+
+
+def pixel_to_uv(camera: Camera, xy: jax.Array) -> jax.Array:
+    """Continuous pixel coordinates (..., 2) ``(x, y)`` to uv (..., 2); see :func:`uv_to_pixel`."""
+    _checks.check_trailing("pixel_to_uv", "xy", xy, 2)
+    xy = jnp.asarray(xy)
+    return xy / jnp.asarray([camera.width, camera.height], xy.dtype)
+
+
+def pixels_per_unit(camera: Camera, depth: jax.Array) -> jax.Array:
+    """Screen pixels spanned by one world unit at linear ``depth``: ``H / (2 tan(fov/2) z)``.
+
+    A view-space radius ``R`` at depth ``z`` covers ``R * pixels_per_unit(camera, z)`` pixels
+    (REFERENCES §4). Non-positive or non-finite depth gives 0.
+    """
+    _checks.check_floating("pixels_per_unit", "depth", depth)
+    depth = jnp.asarray(depth)
+    ok = jnp.isfinite(depth) & (depth > 0)
+    safe = jnp.where(ok, depth, 1.0)
+    scale = camera.height / (2.0 * jnp.asarray(camera.tan_half_fov, depth.dtype) * safe)
+    return jnp.where(ok, scale, 0.0)
+
+
+def _check_depth(fn: str, camera: Camera, depth: Any) -> jax.Array:
+    _checks.check_floating(fn, "depth", depth)
+    _checks.check_shape(fn, "depth", depth, camera.shape, what=f"(H, W) = {camera.shape}")
+    return jnp.asarray(depth)
+
+
+def view_position(camera: Camera, depth: jax.Array) -> jax.Array:
+    """View-space position (H, W, 3) of every pixel from linear ``depth`` (H, W).
+
+    Sky pixels (non-finite or non-positive depth) are placed on the far plane so the
+    result stays finite; use the G-buffer mask (or ``isfinite(depth)``) to tell them apart.
+    """
+    fn = "view_position"
+    depth = _check_depth(fn, camera, depth)
+    sky = ~(jnp.isfinite(depth) & (depth > 0))
+    z = jnp.where(sky, jnp.asarray(camera.far, depth.dtype), depth)
+    return unproject(camera, uv_grid(camera.height, camera.width, dtype=depth.dtype), z)
+
+
+def _one_sided(p: jax.Array, valid: jax.Array, axis: int) -> jax.Array:
+    """Per-pixel difference along ``axis`` choosing the side with the smaller |dz|.
+
+    ``p`` is (3, H, W) view planes. Out-of-image or sky neighbours are invalid; if neither
+    side is valid the difference is zero.
+    """
+    n = p.shape[axis + 1]
+
+    def shift(x, k):
+        # x[..., i + k] along axis, with invalid (edge-replicated) values beyond the border
+        idx = jnp.clip(jnp.arange(n) + k, 0, n - 1)
+        return jnp.take(x, idx, axis=axis + (x.ndim - 2))
+
+    inside_f = (jnp.arange(n) + 1 < n)
+    inside_b = (jnp.arange(n) - 1 >= 0)
+    shape = [1, 1]
+    shape[axis] = n
+    inside_f, inside_b = inside_f.reshape(shape), inside_b.reshape(shape)
+    fwd = shift(p, 1) - p
+    bwd = p - shift(p, -1)
+    ok_f = valid & shift(valid, 1) & inside_f
+    ok_b = valid & shift(valid, -1) & inside_b
+    big = jnp.asarray(jnp.inf, p.dtype)
+    cost_f = jnp.where(ok_f, jnp.abs(fwd[2]), big)
+    cost_b = jnp.where(ok_b, jnp.abs(bwd[2]), big)
+    use_f = cost_f <= cost_b
+    d = jnp.where(use_f, fwd, bwd)
+    return jnp.where(ok_f | ok_b, d, 0.0)
+
+
+def normals_from_depth(camera: Camera, depth: jax.Array) -> jax.Array:
+    """Unit view-space normals (H, W, 3) reconstructed from linear ``depth`` (H, W).
+
+    Positions come from :func:`view_position`; along each axis the one-sided difference
+    with the smaller depth change is used, so normals stay right at depth discontinuities.
+    The normal is oriented to face the camera. Sky pixels, and pixels with no valid
+    neighbour along an axis, get the normal facing straight back at the camera ``(0, 0, 1)``.
+    Finite, with finite gradients, for every input.
+    """
+    fn = "normals_from_depth"
+    depth = _check_depth(fn, camera, depth)
+    valid = jnp.isfinite(depth) & (depth > 0)
+    p = jnp.moveaxis(view_position(camera, depth), -1, 0)  # (3, H, W) planes
+    dx = _one_sided(p, valid, axis=1)  # along columns
+    dy = _one_sided(p, valid, axis=0)  # along rows (downwards on screen)
+    n = jnp.stack(
+        [
+            dy[1] * dx[2] - dy[2] * dx[1],
+            dy[2] * dx[0] - dy[0] * dx[2],
+            dy[0] * dx[1] - dy[1] * dx[0],
+        ]
+    )
+    n2 = jnp.sum(n * n, axis=0)
+    ok = valid & (n2 > jnp.finfo(depth.dtype).tiny)
+    inv = jax.lax.rsqrt(jnp.where(ok, n2, 1.0))
+    n = n * inv
+    facing = jnp.sum(n * p, axis=0) <= 0  # camera at origin: n . (0 - p) >= 0
+    n = jnp.where(facing, n, -n)
+    back = jnp.asarray([0.0, 0.0, 1.0], depth.dtype)[:, None, None]
+    n = jnp.where(ok, n, back)
+    return jnp.moveaxis(n, 0, -1)

@@ -1,0 +1,1 @@
+"""Screen-space effects, one module per effect: blur, bilateral, ssao, sdf."""

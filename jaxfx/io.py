@@ -1,0 +1,84 @@
+"""Image and buffer files, through imageio and numpy.
+
+Every write goes to a temporary file in the destination folder and is renamed into place,
+so a failed run never leaves a truncated file behind.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["atomic_write", "write_png", "read_image", "write_npz", "read_npz", "to_uint8"]
+
+
+def atomic_write(path: str | os.PathLike, write: Callable[[Any], None], *, suffix: str = "") -> Path:
+    """Call ``write(file_object)`` on a temporary file beside ``path``, then rename it to ``path``.
+
+    The parent folder is created if needed. Returns the final path.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix or path.suffix, dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def to_uint8(image: Any, *, lo: float = 0.0, hi: float = 1.0) -> np.ndarray:
+    """Map values in ``[lo, hi]`` to uint8 (clipped; NaN becomes 0). (H, W) or (H, W, C)."""
+    x = np.asarray(image, dtype=np.float64)
+    if hi <= lo:
+        raise ValueError(f"to_uint8: hi must be > lo, got lo={lo}, hi={hi}")
+    x = np.nan_to_num((x - lo) / (hi - lo), nan=0.0, posinf=1.0, neginf=0.0)
+    return np.round(np.clip(x, 0.0, 1.0) * 255.0).astype(np.uint8)
+
+
+def write_png(path: str | os.PathLike, image: Any, *, lo: float = 0.0, hi: float = 1.0) -> Path:
+    """Write a float image (H, W), (H, W, 3) or (H, W, 4) with values in ``[lo, hi]`` as 8-bit
+    PNG (uint8 input is written as is). Atomic."""
+    import imageio.v3 as iio
+
+    arr = np.asarray(image)
+    if arr.ndim not in (2, 3) or (arr.ndim == 3 and arr.shape[-1] not in (1, 3, 4)):
+        raise ValueError(f"write_png: image must be (H, W) or (H, W, 1|3|4), got shape {arr.shape}")
+    if arr.dtype != np.uint8:
+        arr = to_uint8(arr, lo=lo, hi=hi)
+    if arr.ndim == 3 and arr.shape[-1] == 1:
+        arr = arr[..., 0]
+    return atomic_write(path, lambda f: iio.imwrite(f, arr, extension=".png"), suffix=".png")
+
+
+def read_image(path: str | os.PathLike) -> np.ndarray:
+    """Read an image file as float32 in [0, 1] ((H, W) grey or (H, W, C))."""
+    import imageio.v3 as iio
+
+    arr = np.asarray(iio.imread(Path(path)))
+    if arr.dtype == np.uint8:
+        return arr.astype(np.float32) / 255.0
+    if arr.dtype == np.uint16:
+        return arr.astype(np.float32) / 65535.0
+    return arr.astype(np.float32)
+
+
+def write_npz(path: str | os.PathLike, **arrays: Any) -> Path:
+    """Write named arrays to an uncompressed ``.npz`` file. Atomic."""
+    host = {k: np.asarray(v) for k, v in arrays.items()}
+    return atomic_write(path, lambda f: np.savez(f, **host), suffix=".npz")
+
+
+def read_npz(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """Read every array of an ``.npz`` file into a dict."""
+    with np.load(Path(path)) as data:
+        return {k: data[k] for k in data.files}

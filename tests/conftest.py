@@ -1,0 +1,24 @@
+"""Strict numerics for every test (STYLE §10): rank promotion and implicit dtype promotion
+raise, and warnings are errors (pyproject's filterwarnings)."""
+
+import jax
+import numpy as np
+import pytest
+
+jax.config.update("jax_numpy_rank_promotion", "raise")
+jax.config.update("jax_numpy_dtype_promotion", "strict")
+
+
+@pytest.fixture
+def rng():
+    """A fresh numpy Generator with a fixed seed, so every test is reproducible."""
+    return np.random.default_rng(0)
+
+
+# tolerance per dtype for comparisons against float64 references
+TOL = {np.dtype("float32"): 2e-5, np.dtype("float64"): 1e-12}
+
+
+def tol(dtype):
+    """Absolute tolerance used for a result of ``dtype``."""
+    return TOL[np.dtype(dtype)]
