@@ -19,6 +19,7 @@ float32 fields are cast to it).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -49,6 +50,7 @@ __all__ = [
     "view_position",
     "pixels_per_unit",
     "normals_from_depth",
+    "with_resolution",
 ]
 
 
@@ -179,6 +181,19 @@ def camera_to_dict(camera: Camera) -> dict[str, Any]:
         "near": float(camera.near),
         "far": float(camera.far),
     }
+
+
+def with_resolution(camera: Camera, width: int, height: int) -> Camera:
+    """The same camera (pose, vertical field of view, near/far) rendering ``width`` x ``height``
+    pixels, e.g. ``with_resolution(cam, cam.width // 2, cam.height // 2)`` for a half-resolution
+    pass. The aspect ratio must stay the same (to 1e-9), or the horizontal field would change.
+    """
+    fn = "with_resolution"
+    width = _checks.check_positive_int(fn, "width", width)
+    height = _checks.check_positive_int(fn, "height", height)
+    if abs(width / height - camera.aspect) > 1e-9 * camera.aspect:
+        raise ValueError(f"{fn}: width/height must keep the aspect {camera.aspect:.6g}, got {width}x{height}")
+    return dataclasses.replace(camera, width=width, height=height)
 
 
 def _cast(camera: Camera, dtype: Any) -> Camera:

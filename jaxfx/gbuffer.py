@@ -1,7 +1,17 @@
 """G-buffer pytree; normal+depth packing; downsampling for reduced-resolution effects.
 
-WORK IN PROGRESS - the GBuffer class below is final, the functions are being written.
+A G-buffer holds one frame's geometry as seen by a :class:`jaxfx.camera.Camera`: linear
+view-space depth (``+inf`` where nothing is hit), unit view-space normals facing the camera,
+and optional world-space normals, world positions, surface uv, primitive ids and albedo.
+
+Packing (:func:`pack_normal_depth`) stores the normal in two octahedral-mapped channels
+(Cigolle et al. 2014, "A Survey of Efficient Representations for Independent Unit Vectors")
+and depth in a third, the "one texture for normals and depth" of the classic SSAO article.
+Round-trip error (measured in ``tests/test_gbuffer.py`` over 200k random unit vectors):
+float32 channels: <= 1e-6 rad; ``bits=16`` quantised channels: <= 7e-5 rad (0.004 deg);
+``bits=10``: <= 4.2e-3 rad (0.24 deg); ``bits=8``: <= 1.7e-2 rad (0.97 deg). Depth is kept as is.
 """
+
 
 from __future__ import annotations
 
@@ -13,7 +23,17 @@ import jax.numpy as jnp
 
 from jaxfx import _checks
 
-__all__ = ["GBuffer"]
+__all__ = [
+    "GBuffer",
+    "octahedral_encode",
+    "octahedral_decode",
+    "pack_normal_depth",
+    "unpack_normal_depth",
+    "downsample",
+    "DEPTH_MODES",
+]
+
+DEPTH_MODES = ("min", "max", "nearest")
 
 
 class GBuffer(eqx.Module):
@@ -94,3 +114,125 @@ class GBuffer(eqx.Module):
     def shape(self) -> tuple[int, int]:
         """``(H, W)`` of the frame."""
         return tuple(self.depth.shape[-2:])
+
+
+def _sign(x: jax.Array) -> jax.Array:
+    """+1 for x >= 0 (including -0.0 and 0), -1 otherwise (the octahedral fold needs sign(0) = 1)."""
+    return jnp.where(x >= 0, jnp.asarray(1.0, x.dtype), jnp.asarray(-1.0, x.dtype))
+
+
+def octahedral_encode(n: jax.Array) -> jax.Array:
+    """Octahedral map of unit vectors (..., 3) to (..., 2) in [-1, 1]^2.
+
+    ``p = n.xy / (|x| + |y| + |z|)``, folded over the diagonals for ``z < 0``. A zero vector
+    maps to (0, 0) (decoded as +z). Finite gradients everywhere.
+    """
+    fn = "octahedral_encode"
+    _checks.check_floating(fn, "n", n)
+    _checks.check_trailing(fn, "n", n, 3)
+    n = jnp.asarray(n)
+    l1 = jnp.sum(jnp.abs(n), axis=-1)
+    ok = l1 > 0
+    inv = 1.0 / jnp.where(ok, l1, 1.0)
+    x = jnp.where(ok, n[..., 0] * inv, 0.0)
+    y = jnp.where(ok, n[..., 1] * inv, 0.0)
+    fold = n[..., 2] < 0
+    fx = (1.0 - jnp.abs(y)) * _sign(x)
+    fy = (1.0 - jnp.abs(x)) * _sign(y)
+    return jnp.stack([jnp.where(fold, fx, x), jnp.where(fold, fy, y)], axis=-1)
+
+
+def octahedral_decode(e: jax.Array) -> jax.Array:
+    """Inverse of :func:`octahedral_encode`: (..., 2) in [-1, 1]^2 to unit vectors (..., 3).
+
+    Inputs outside the square are clamped into it.
+    """
+    fn = "octahedral_decode"
+    _checks.check_floating(fn, "e", e)
+    _checks.check_trailing(fn, "e", e, 2)
+    e = jnp.clip(jnp.asarray(e), -1.0, 1.0)
+    x, y = e[..., 0], e[..., 1]
+    z = 1.0 - jnp.abs(x) - jnp.abs(y)
+    fold = z < 0
+    x, y = (
+        jnp.where(fold, (1.0 - jnp.abs(y)) * _sign(x), x),
+        jnp.where(fold, (1.0 - jnp.abs(x)) * _sign(y), y),
+    )
+    v = jnp.stack([x, y, z], axis=-1)
+    return v * jax.lax.rsqrt(jnp.sum(v * v, axis=-1, keepdims=True))  # |v|^2 >= 1/3
+
+
+def pack_normal_depth(normal: jax.Array, depth: jax.Array, *, bits: int | None = None) -> jax.Array:
+    """Pack unit normals (H, W, 3) and linear depth (H, W) into one (H, W, 3) texture.
+
+    Channels: octahedral normal mapped to [0, 1] (two channels) and depth unchanged (sky
+    stays ``+inf``). With ``bits`` (1..16) the two normal channels are quantised to
+    ``2^bits - 1`` levels, as an 8/10/16-bit render target would store them (the error
+    table is in the module docstring). Works on any leading shape (...), not only (H, W).
+    """
+    fn = "pack_normal_depth"
+    _checks.check_floating(fn, "normal", normal)
+    _checks.check_trailing(fn, "normal", normal, 3)
+    _checks.check_floating(fn, "depth", depth)
+    normal, depth = jnp.asarray(normal), jnp.asarray(depth)
+    if depth.shape != normal.shape[:-1] or depth.dtype != normal.dtype:
+        raise ValueError(f"{fn}: depth must have shape {normal.shape[:-1]} and dtype {normal.dtype}, got {depth.dtype}{depth.shape}")
+    e = 0.5 * octahedral_encode(normal) + 0.5
+    if bits is not None:
+        bits = _checks.check_positive_int(fn, "bits", bits)
+        if bits > 16:
+            raise ValueError(f"{fn}: bits must be in 1..16, got {bits}")
+        scale = float(2**bits - 1)
+        e = jnp.round(e * scale) / scale
+    return jnp.concatenate([e, depth[..., None]], axis=-1)
+
+
+def unpack_normal_depth(packed: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Inverse of :func:`pack_normal_depth`: (..., 3) to ``(normal (..., 3), depth (...))``."""
+    fn = "unpack_normal_depth"
+    _checks.check_floating(fn, "packed", packed)
+    _checks.check_trailing(fn, "packed", packed, 3)
+    packed = jnp.asarray(packed)
+    return octahedral_decode(2.0 * packed[..., :2] - 1.0), packed[..., 2]
+
+
+def downsample(gbuffer: GBuffer, *, depth_mode: str = "min") -> GBuffer:
+    """Half-resolution G-buffer (H/2, W/2) for effects run at reduced resolution.
+
+    Low-resolution pixel ``(i, j)`` stands for the 2 x 2 block of pixels ``2i..2i+1`` x
+    ``2j..2j+1``; its uv centre is the block's centre, so the same camera at half the
+    width and height (:func:`jaxfx.camera.with_resolution`) describes it exactly. One
+    pixel of the block is *chosen* and every field (depth, normal, position, uv, ids,
+    albedo, mask) is taken from that pixel: nothing is averaged across an edge.
+
+    ``depth_mode``: ``"min"`` (nearest surface; sky only if the whole block is sky),
+    ``"max"`` (farthest), or ``"nearest"`` (the top-left pixel, point sampling).
+    H and W must be even.
+    """
+    fn = "downsample"
+    if not isinstance(gbuffer, GBuffer):
+        raise TypeError(f"{fn}: gbuffer must be a GBuffer, got {type(gbuffer).__name__}")
+    _checks.check_choice(fn, "depth_mode", depth_mode, DEPTH_MODES)
+    h, w = gbuffer.shape
+    if h % 2 or w % 2 or gbuffer.depth.ndim != 2:
+        raise ValueError(f"{fn}: gbuffer must be a single frame with even (H, W), got depth shape {gbuffer.depth.shape}")
+    d = gbuffer.depth
+    blocks = d.reshape(h // 2, 2, w // 2, 2).transpose(0, 2, 1, 3).reshape(h // 2, w // 2, 4)
+    if depth_mode == "nearest":
+        choice = jnp.zeros((h // 2, w // 2), jnp.int32)
+    else:
+        # sky (inf/NaN) sorts last for "min" and first for "max"
+        key = jnp.where(jnp.isfinite(blocks) & (blocks > 0), blocks, jnp.inf)
+        choice = jnp.argmin(key, axis=-1) if depth_mode == "min" else jnp.argmax(jnp.where(jnp.isfinite(key), key, -jnp.inf), axis=-1)
+        choice = choice.astype(jnp.int32)
+    rows = 2 * jnp.arange(h // 2, dtype=jnp.int32)[:, None] + choice // 2
+    cols = 2 * jnp.arange(w // 2, dtype=jnp.int32)[None, :] + choice % 2
+
+    def pick(x):
+        return None if x is None else x[rows, cols]
+
+    return GBuffer(
+        pick(gbuffer.depth), pick(gbuffer.normal), pick(gbuffer.mask),
+        world_normal=pick(gbuffer.world_normal), position=pick(gbuffer.position),
+        uv=pick(gbuffer.uv), prim_id=pick(gbuffer.prim_id), albedo=pick(gbuffer.albedo),
+    )

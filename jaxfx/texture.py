@@ -1,18 +1,60 @@
 """Texture sampling with GL/Vulkan semantics (REFERENCES §1).
 
-WORK IN PROGRESS - being written now.
+Conventions, stated once:
+
+* A texture is ``(H, W)`` or ``(H, W, C)``, floating point, channels last. Row 0 is the top.
+* ``uv`` is ``(..., 2)``: ``u`` runs along columns (width), ``v`` along rows (height). Texel
+  ``(i, j)`` has its centre at ``uv = ((j + 0.5)/W, (i + 0.5)/H)``; the continuous *index
+  coordinate* of ``u`` is ``x = u W - 0.5`` (the same as GL/Vulkan and ``jax.image.resize``).
+* Integer texel indices ``ij`` (for :func:`fetch`) are ``(row, column)``, the array order.
+* Wrap modes act on each integer tap: ``repeat`` (REPEAT), ``mirror`` (MIRRORED_REPEAT),
+  ``clamp`` (CLAMP_TO_EDGE), ``border`` (CLAMP_TO_BORDER: taps outside the texture take the
+  ``border`` value).
+* Filters: ``nearest`` (texel ``floor(u W)``), ``linear`` (bilinear on the index coordinate),
+  ``bspline`` (cubic B-spline from 4 bilinear taps; smooths, does not interpolate),
+  ``catmull_rom`` (interpolating cubic, 4x4 taps).
+* Non-finite ``uv`` (NaN or +-inf in either component) is defined: the result is the
+  ``border`` value (default 0) in every wrap mode, with zero gradient.
+* Coordinates are clipped to +-2^22 texels before indexing, so any finite uv is safe.
+
+Every function keeps the texture's dtype and is differentiable in texture values and uv.
+Taps are blended as they are gathered (no stacked tap arrays: PERFORMANCE §4, STYLE).
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxfx import _checks
 
+__all__ = [
+    "WRAPS",
+    "FILTERS",
+    "MIP_FILTERS",
+    "uv_grid",
+    "wrap_index",
+    "fetch",
+    "sample",
+    "mip_pyramid",
+    "mip_levels",
+    "sample_mip",
+    "lod_from_derivatives",
+    "uv_derivatives",
+    "uv_derivatives_quad",
+    "resize",
+    "naive_shader_bilinear",
+]
+
 WRAPS = ("repeat", "mirror", "clamp", "border")
+FILTERS = ("nearest", "linear", "bspline", "catmull_rom")
+MIP_FILTERS = ("linear_mipmap_nearest", "trilinear")
+_COORD_LIMIT = float(2**22)
 
 
 def uv_grid(height: int, width: int, *, dtype: Any = jnp.float32) -> jax.Array:
@@ -24,15 +66,20 @@ def uv_grid(height: int, width: int, *, dtype: Any = jnp.float32) -> jax.Array:
     return jnp.stack(jnp.broadcast_arrays(u[None, :], v[:, None]), axis=-1)
 
 
-def wrap_index(i: jax.Array, n: int, *, wrap: str) -> tuple[jax.Array, jax.Array]:
+def wrap_index(i: jax.Array, n: Any, *, wrap: str) -> tuple[jax.Array, jax.Array]:
     """Wrap integer texel indices ``i`` into ``[0, n)``; returns ``(index, inside)``.
 
-    ``inside`` is False only for ``wrap="border"`` taps outside ``[0, n-1]`` (they take the
-    border value). Modes: ``repeat`` (i mod n), ``mirror`` (GL MIRRORED_REPEAT),
-    ``clamp`` (CLAMP_TO_EDGE), ``border`` (CLAMP_TO_BORDER).
+    ``n`` is the axis size (a Python int, or an integer array broadcastable with ``i``).
+    ``inside`` is False only for ``wrap="border"`` taps outside ``[0, n-1]``, which take the
+    border value. Modes (REFERENCES §1): ``repeat`` ``i mod n``; ``mirror`` (MIRRORED_REPEAT)
+    ``(n-1) - mirror((i mod 2n) - n)`` with ``mirror(k) = k if k >= 0 else -(1+k)``;
+    ``clamp`` (CLAMP_TO_EDGE) ``clip(i, 0, n-1)``; ``border`` (CLAMP_TO_BORDER).
     """
     _checks.check_choice("wrap_index", "wrap", wrap, WRAPS)
     i = jnp.asarray(i)
+    if not jnp.issubdtype(i.dtype, jnp.integer):
+        raise TypeError(f"wrap_index: i must be an integer array, got {i.dtype}")
+    n = jnp.asarray(n, i.dtype)
     if wrap == "repeat":
         return jnp.mod(i, n), jnp.ones(i.shape, bool)
     if wrap == "mirror":
@@ -40,4 +87,540 @@ def wrap_index(i: jax.Array, n: int, *, wrap: str) -> tuple[jax.Array, jax.Array
         m = jnp.where(m >= 0, m, -(1 + m))
         return (n - 1) - m, jnp.ones(i.shape, bool)
     inside = (i >= 0) & (i <= n - 1)
-    return jnp.clip(i, 0, n - 1), inside if wrap == "border" else jnp.ones(i.shape, bool)
+    return jnp.clip(i, 0, n - 1), (inside if wrap == "border" else jnp.ones(i.shape, bool))
+
+
+# ---------------------------------------------------------------------------- validation
+
+
+def _check_texture(fn: str, texture: Any) -> jax.Array:
+    _checks.check_floating(fn, "texture", texture)
+    _checks.check_ndim(fn, "texture", texture, (2, 3), what="(H, W) or (H, W, C)")
+    texture = jnp.asarray(texture)
+    if 0 in texture.shape:
+        raise ValueError(f"{fn}: texture must have non-zero sizes, got shape {texture.shape}")
+    return texture
+
+
+def _check_uv(fn: str, uv: Any) -> jax.Array:
+    _checks.check_floating(fn, "uv", uv)
+    _checks.check_trailing(fn, "uv", uv, 2)
+    return jnp.asarray(uv)
+
+
+def _check_wrap(fn: str, wrap: str) -> None:
+    _checks.check_choice(fn, "wrap", wrap, WRAPS)
+
+
+# ---------------------------------------------------------------------------- taps
+
+
+class _Plane:
+    """A texture (or one mip level inside a flat atlas) addressed by (row, col) taps.
+
+    ``flat`` is (N,) or (N, C); the level starts at ``offset`` with size ``h`` x ``w``
+    (Python ints for a single texture, per-sample int arrays for a mip atlas).
+    """
+
+    def __init__(self, flat, h, w, offset, wrap, border):
+        self.flat, self.h, self.w, self.offset = flat, h, w, offset
+        self.wrap, self.border = wrap, border
+        self.channels = flat.ndim == 2
+
+    def tap(self, iy, ix, weight):
+        """weight * texel(iy, ix), wrapped; border taps give weight * border."""
+        iy, in_y = wrap_index(iy, self.h, wrap=self.wrap)
+        ix, in_x = wrap_index(ix, self.w, wrap=self.wrap)
+        v = self.flat.at[self.offset + iy * self.w + ix].get(mode="promise_in_bounds")
+        if self.wrap == "border":
+            inside = in_y & in_x
+            v = jnp.where(inside[..., None] if self.channels else inside, v, self.border)
+        return (weight[..., None] if self.channels else weight) * v
+
+
+def _index_coord(s, n, dtype):
+    """Index coordinate ``s n - 0.5``, clipped; non-finite -> 0 with a flag."""
+    finite = jnp.isfinite(s)
+    x = jnp.where(finite, s, 0.0).astype(dtype) * jnp.asarray(n, dtype) - 0.5
+    return jnp.clip(x, -_COORD_LIMIT, _COORD_LIMIT), finite
+
+
+def _floor_frac(x):
+    i0 = jnp.floor(x)
+    return i0.astype(jnp.int32), x - i0
+
+
+def _bilinear(plane: _Plane, x, y):
+    """Bilinear at index coordinates (x along columns, y along rows)."""
+    ix, ax = _floor_frac(x)
+    iy, ay = _floor_frac(y)
+    one = jnp.asarray(1.0, x.dtype)
+    acc = plane.tap(iy, ix, (one - ax) * (one - ay))
+    acc = acc + plane.tap(iy, ix + 1, ax * (one - ay))
+    acc = acc + plane.tap(iy + 1, ix, (one - ax) * ay)
+    return acc + plane.tap(iy + 1, ix + 1, ax * ay)
+
+
+def _bspline_weights(f):
+    f2, f3 = f * f, f * f * f
+    w0 = (1.0 - f) ** 3 / 6.0
+    w1 = (3.0 * f3 - 6.0 * f2 + 4.0) / 6.0
+    w2 = (-3.0 * f3 + 3.0 * f2 + 3.0 * f + 1.0) / 6.0
+    w3 = f3 / 6.0
+    return w0, w1, w2, w3
+
+
+def _catmull_rom_weights(f):
+    w0 = f * (-0.5 + f * (1.0 - 0.5 * f))
+    w1 = 1.0 + f * f * (-2.5 + 1.5 * f)
+    w2 = f * (0.5 + f * (2.0 - 1.5 * f))
+    w3 = f * f * (-0.5 + 0.5 * f)
+    return w0, w1, w2, w3
+
+
+def _bspline(plane: _Plane, x, y):
+    """Cubic B-spline as 4 bilinear taps (GPU Gems 2, ch. 20): per axis
+    ``g0 = w0 + w1`` at ``i - 1 + w1/g0`` and ``g1 = w2 + w3`` at ``i + 1 + w3/g1``."""
+
+    def axis(c):
+        i = jnp.floor(c)
+        w0, w1, w2, w3 = _bspline_weights(c - i)
+        g0, g1 = w0 + w1, w2 + w3  # both >= 1/6, never zero
+        return (g0, i - 1.0 + w1 / g0), (g1, i + 1.0 + w3 / g1)
+
+    acc = None
+    for gy, cy in axis(y):
+        for gx, cx in axis(x):
+            term = _bilinear(plane, cx, cy) * ((gx * gy)[..., None] if plane.channels else gx * gy)
+            acc = term if acc is None else acc + term
+    return acc
+
+
+def _catmull_rom(plane: _Plane, x, y):
+    """Catmull-Rom with 4 x 4 direct taps (on a CPU a tap costs a gather whether or not
+    it is merged into a bilinear fetch, and the 9-fetch GPU form costs 36 gathers)."""
+    ix, fx = _floor_frac(x)
+    iy, fy = _floor_frac(y)
+    wx, wy = _catmull_rom_weights(fx), _catmull_rom_weights(fy)
+    acc = None
+    for a, wya in enumerate(wy):
+        for b, wxb in enumerate(wx):
+            term = plane.tap(iy + (a - 1), ix + (b - 1), wya * wxb)
+            acc = term if acc is None else acc + term
+    return acc
+
+
+def _filtered(plane: _Plane, u, v, filter: str, dtype):
+    x, fin_x = _index_coord(u, plane.w, dtype)
+    y, fin_y = _index_coord(v, plane.h, dtype)
+    if filter == "nearest":
+        ix = jnp.floor(x + 0.5).astype(jnp.int32)  # floor(u W)
+        iy = jnp.floor(y + 0.5).astype(jnp.int32)
+        out = plane.tap(iy, ix, jnp.ones(x.shape, dtype))
+    elif filter == "linear":
+        out = _bilinear(plane, x, y)
+    elif filter == "bspline":
+        out = _bspline(plane, x, y)
+    else:
+        out = _catmull_rom(plane, x, y)
+    finite = fin_x & fin_y
+    return jnp.where(finite[..., None] if plane.channels else finite, out, plane.border)
+
+
+def _flat(texture):
+    h, w = texture.shape[:2]
+    return texture.reshape((h * w,) + texture.shape[2:])
+
+
+# ---------------------------------------------------------------------------- public sampling
+
+
+def fetch(texture: jax.Array, ij: jax.Array, *, wrap: str = "clamp", border: Any = 0.0) -> jax.Array:
+    """Integer texel fetch (GL ``texelFetch`` with a wrap mode).
+
+    Args:
+      texture: (H, W) or (H, W, C) float.
+      ij: (..., 2) integer ``(row, column)`` indices.
+      wrap: how out-of-range indices are mapped (see module docstring).
+      border: value for ``wrap="border"`` taps outside the texture (scalar or (C,)).
+    Returns:
+      (...) or (..., C) in the texture's dtype.
+    """
+    fn = "fetch"
+    texture = _check_texture(fn, texture)
+    _checks.check_trailing(fn, "ij", ij, 2)
+    ij = jnp.asarray(ij)
+    if not jnp.issubdtype(ij.dtype, jnp.integer):
+        raise TypeError(f"{fn}: ij must be an integer array, got {ij.dtype}")
+    _check_wrap(fn, wrap)
+    h, w = texture.shape[:2]
+    plane = _Plane(_flat(texture), h, w, 0, wrap, jnp.asarray(border, texture.dtype))
+    ij = ij.astype(jnp.int32)
+    return plane.tap(ij[..., 0], ij[..., 1], jnp.ones(ij.shape[:-1], texture.dtype))
+
+
+def sample(
+    texture: jax.Array,
+    uv: jax.Array,
+    *,
+    filter: str = "linear",
+    wrap: str = "clamp",
+    border: Any = 0.0,
+) -> jax.Array:
+    """Sample ``texture`` at normalised coordinates ``uv`` (GL/Vulkan ``texture()``).
+
+    Args:
+      texture: (H, W) or (H, W, C) float texture.
+      uv: (..., 2) float; ``u`` along columns, ``v`` along rows, texel centres at
+        ``(j + 0.5)/W``.
+      filter: ``"nearest"``, ``"linear"`` (default), ``"bspline"`` or ``"catmull_rom"``.
+      wrap: ``"clamp"`` (default), ``"repeat"``, ``"mirror"`` or ``"border"``.
+      border: value of taps outside the texture with ``wrap="border"`` and of non-finite uv
+        (scalar or (C,)).
+    Returns:
+      (...) for a (H, W) texture, (..., C) for (H, W, C); the texture's dtype.
+
+    Example::
+
+        img = sample(tex, jnp.array([[0.5, 0.5]]), filter="linear", wrap="repeat")
+    """
+    fn = "sample"
+    texture = _check_texture(fn, texture)
+    uv = _check_uv(fn, uv)
+    _checks.check_choice(fn, "filter", filter, FILTERS)
+    _check_wrap(fn, wrap)
+    h, w = texture.shape[:2]
+    plane = _Plane(_flat(texture), h, w, 0, wrap, jnp.asarray(border, texture.dtype))
+    return _filtered(plane, uv[..., 0], uv[..., 1], filter, texture.dtype)
+
+
+def naive_shader_bilinear(texture: jax.Array, uv: jax.Array, *, sampler: str = "nearest") -> jax.Array:
+    """ANTI-EXAMPLE: the widely copied ``texture2DBilinear`` shader, reproduced faithfully.
+
+    It fetches ``uv``, ``uv + (1/W, 0)``, ``uv + (0, 1/H)``, ``uv + (1/W, 1/H)`` with the
+    given ``sampler`` (``"nearest"`` or ``"linear"``, CLAMP_TO_EDGE) and blends them with
+    ``fract(uv * size)``. With a nearest sampler it returns the correct bilinear value at
+    ``uv + half a texel`` (the image shifts by half a texel); with a linear sampler it
+    filters twice and jumps at every texel boundary. Kept only to document and test that
+    error (REFERENCES §1); use :func:`sample` with ``filter="linear"``.
+
+    Shapes as :func:`sample`.
+    """
+    fn = "naive_shader_bilinear"
+    texture = _check_texture(fn, texture)
+    uv = _check_uv(fn, uv)
+    _checks.check_choice(fn, "sampler", sampler, ("nearest", "linear"))
+    h, w = texture.shape[:2]
+    size = jnp.asarray([w, h], uv.dtype)
+    texel = 1.0 / size
+    f = uv * size
+    f = (f - jnp.floor(f)).astype(texture.dtype)
+    tl = sample(texture, uv, filter=sampler)
+    tr = sample(texture, uv + texel * jnp.asarray([1.0, 0.0], uv.dtype), filter=sampler)
+    bl = sample(texture, uv + texel * jnp.asarray([0.0, 1.0], uv.dtype), filter=sampler)
+    br = sample(texture, uv + texel, filter=sampler)
+    fx, fy = f[..., 0], f[..., 1]
+    if texture.ndim == 3:
+        fx, fy = fx[..., None], fy[..., None]
+    top = tl + fx * (tr - tl)
+    bottom = bl + fx * (br - bl)
+    return top + fy * (bottom - top)
+
+
+# ---------------------------------------------------------------------------- mipmaps
+
+
+def mip_levels(shape: Sequence[int]) -> int:
+    """Number of levels of a full mip chain for a (H, W, ...) ``shape``:
+    ``floor(log2(max(H, W))) + 1`` (down to 1 x 1)."""
+    h, w = int(shape[0]), int(shape[1])
+    if h < 1 or w < 1:
+        raise ValueError(f"mip_levels: shape must have positive sizes, got {tuple(shape)}")
+    return int(math.floor(math.log2(max(h, w)))) + 1
+
+
+def _box_axis(x: jax.Array, axis: int, n_out: int) -> jax.Array:
+    """Area-weighted box reduction of ``x`` along ``axis`` to ``n_out`` texels.
+
+    Output texel k averages the input over its footprint [k N/n, (k+1) N/n) exactly
+    (N = input size): two taps of weight 1/2 when N = 2 n, up to three fractional taps
+    when N is odd. Weights are static (numpy), the taps are static slices/gathers.
+    """
+    n_in = x.shape[axis]
+    if n_in == n_out:
+        return x
+    if n_in == 2 * n_out:
+        shape = x.shape[:axis] + (n_out, 2) + x.shape[axis + 1 :]
+        return jnp.mean(x.reshape(shape), axis=axis + 1)
+    k = np.arange(n_out)
+    start, end = k * n_in / n_out, (k + 1) * n_in / n_out
+    acc = None
+    for t in range(3):
+        j = np.floor(start).astype(np.int64) + t
+        wgt = np.clip(np.minimum(end, j + 1) - np.maximum(start, j), 0.0, None) / (end - start)
+        taps = jnp.take(x, jnp.asarray(np.minimum(j, n_in - 1)), axis=axis)
+        shape = [1] * x.ndim
+        shape[axis] = n_out
+        term = taps * jnp.asarray(wgt.reshape(shape), x.dtype)
+        acc = term if acc is None else acc + term
+    return acc
+
+
+def mip_pyramid(texture: jax.Array, *, levels: int | None = None) -> tuple[jax.Array, ...]:
+    """Box-filtered mip chain of ``texture`` (H, W) or (H, W, C).
+
+    Level ``l`` has size ``max(1, floor(N / 2^l))`` per axis (REFERENCES §1); each level is
+    the area-weighted box average of the previous one over the texel's footprint in uv
+    (for power-of-two sizes: the mean of 2 x 2 blocks, so level ``l`` is the mean of
+    ``2^l x 2^l`` blocks of level 0). ``levels`` defaults to the full chain
+    (:func:`mip_levels`). Returns a tuple of arrays, level 0 first (the texture itself).
+    """
+    fn = "mip_pyramid"
+    texture = _check_texture(fn, texture)
+    full = mip_levels(texture.shape)
+    if levels is None:
+        levels = full
+    levels = _checks.check_positive_int(fn, "levels", levels)
+    if levels > full:
+        raise ValueError(f"{fn}: levels must be <= {full} for shape {texture.shape}, got {levels}")
+    h, w = texture.shape[:2]
+    out = [texture]
+    for l in range(1, levels):
+        prev = out[-1]
+        prev = _box_axis(prev, 0, max(1, h >> l))
+        out.append(_box_axis(prev, 1, max(1, w >> l)))
+    return tuple(out)
+
+
+def _check_pyramid(fn: str, pyramid: Any) -> tuple[jax.Array, ...]:
+    if not isinstance(pyramid, (tuple, list)) or len(pyramid) == 0:
+        raise TypeError(f"{fn}: pyramid must be a non-empty tuple of levels (from mip_pyramid), got {type(pyramid).__name__}")
+    levels = tuple(_check_texture(fn, t) for t in pyramid)
+    ndim, dtype = levels[0].ndim, levels[0].dtype
+    for l, t in enumerate(levels):
+        if t.ndim != ndim or t.dtype != dtype or t.shape[2:] != levels[0].shape[2:]:
+            raise ValueError(f"{fn}: pyramid[{l}] must match level 0's channels and dtype, got {t.dtype}{t.shape}")
+    return levels
+
+
+def sample_mip(
+    pyramid: Sequence[jax.Array],
+    uv: jax.Array,
+    lod: jax.Array,
+    *,
+    filter: str = "trilinear",
+    wrap: str = "clamp",
+    border: Any = 0.0,
+) -> jax.Array:
+    """Sample a mip pyramid at ``uv`` and level of detail ``lod``.
+
+    Args:
+      pyramid: levels from :func:`mip_pyramid` (level 0 first).
+      uv: (..., 2) float.
+      lod: (...) or scalar float, in levels (0 = full resolution); clamped to
+        ``[0, len(pyramid) - 1]``; NaN is treated as 0.
+      filter: ``"trilinear"`` (GL LINEAR_MIPMAP_LINEAR: bilinear in levels
+        ``floor(lod)`` and ``floor(lod) + 1``, blended by ``frac(lod)``; continuous in lod)
+        or ``"linear_mipmap_nearest"`` (bilinear in level ``round(lod)``; pops between levels).
+      wrap, border: as :func:`sample`.
+    Returns:
+      (...) or (..., C) in the pyramid's dtype.
+
+    Levels live in one flat buffer, so each sample costs 4 (or 8) gathers however many
+    levels there are.
+    """
+    fn = "sample_mip"
+    levels = _check_pyramid(fn, pyramid)
+    uv = _check_uv(fn, uv)
+    _checks.check_floating(fn, "lod", lod)
+    _checks.check_choice(fn, "filter", filter, MIP_FILTERS)
+    _check_wrap(fn, wrap)
+    dtype = levels[0].dtype
+    lod = jnp.broadcast_to(jnp.asarray(lod, dtype), uv.shape[:-1])
+    n = len(levels)
+    flat = jnp.concatenate([_flat(t) for t in levels], axis=0)
+    sizes = np.array([t.shape[:2] for t in levels], dtype=np.int32)
+    offsets = np.concatenate([[0], np.cumsum(sizes[:, 0] * sizes[:, 1])[:-1]]).astype(np.int32)
+    hs, ws, offs = jnp.asarray(sizes[:, 0]), jnp.asarray(sizes[:, 1]), jnp.asarray(offsets)
+    lam = jnp.clip(jnp.where(jnp.isnan(lod), 0.0, lod), 0.0, float(n - 1))
+    bvalue = jnp.asarray(border, dtype)
+
+    def at_level(l):
+        plane = _Plane(flat, hs[l], ws[l], offs[l], wrap, bvalue)
+        return _filtered(plane, uv[..., 0], uv[..., 1], "linear", dtype)
+
+    if filter == "linear_mipmap_nearest":
+        return at_level(jnp.floor(lam + 0.5).astype(jnp.int32))
+    l0 = jnp.floor(lam)
+    t = lam - l0
+    l0i = l0.astype(jnp.int32)
+    l1i = jnp.minimum(l0i + 1, n - 1)
+    a, b = at_level(l0i), at_level(l1i)
+    if a.ndim > t.ndim:
+        t = t[..., None]
+    return a + t * (b - a)
+
+
+def lod_from_derivatives(duv_dx: jax.Array, duv_dy: jax.Array, tex_shape: Sequence[int]) -> jax.Array:
+    """Level of detail ``log2 rho`` from screen-space uv derivatives (REFERENCES §1).
+
+    ``rho = max(|(du/dx W, dv/dx H)|, |(du/dy W, dv/dy H)|)`` for a (H, W, ...) texture;
+    ``duv_dx``/``duv_dy`` are (..., 2) (uv change per screen pixel along x and y).
+    Returns (...) levels; a zero footprint gives a very negative (finite) lod, which
+    :func:`sample_mip` clamps to 0. Gradients are finite everywhere.
+    """
+    fn = "lod_from_derivatives"
+    for name, d in (("duv_dx", duv_dx), ("duv_dy", duv_dy)):
+        _checks.check_floating(fn, name, d)
+        _checks.check_trailing(fn, name, d, 2)
+    duv_dx, duv_dy = jnp.asarray(duv_dx), jnp.asarray(duv_dy)
+    if duv_dx.shape != duv_dy.shape:
+        raise ValueError(f"{fn}: duv_dx and duv_dy must have the same shape, got {duv_dx.shape} and {duv_dy.shape}")
+    size = jnp.asarray([tex_shape[1], tex_shape[0]], duv_dx.dtype)
+    a = jnp.sum((duv_dx * size) ** 2, axis=-1)
+    b = jnp.sum((duv_dy * size) ** 2, axis=-1)
+    rho2 = jnp.maximum(jnp.maximum(a, b), jnp.finfo(duv_dx.dtype).tiny)
+    return 0.5 * jnp.log2(rho2)
+
+
+def uv_derivatives(uv_fn: Callable[[jax.Array], jax.Array], xy: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Exact screen-space derivatives of a uv mapping, by forward-mode AD (``jax.jvp``).
+
+    Args:
+      uv_fn: maps screen pixel coordinates (..., 2) ``(x, y)`` (x along columns, y down
+        the rows, in pixels) to uv (..., 2) elementwise (each output depends on its own
+        input point only).
+      xy: (..., 2) float pixel coordinates (e.g. pixel centres ``(j + 0.5, i + 0.5)``).
+    Returns:
+      ``(duv_dx, duv_dy)``, each (..., 2): uv change per pixel along x and along y.
+    """
+    fn = "uv_derivatives"
+    _checks.check_floating(fn, "xy", xy)
+    _checks.check_trailing(fn, "xy", xy, 2)
+    xy = jnp.asarray(xy)
+    ex = jnp.broadcast_to(jnp.asarray([1.0, 0.0], xy.dtype), xy.shape)
+    ey = jnp.broadcast_to(jnp.asarray([0.0, 1.0], xy.dtype), xy.shape)
+    _, dx = jax.jvp(uv_fn, (xy,), (ex,))
+    _, dy = jax.jvp(uv_fn, (xy,), (ey,))
+    return dx, dy
+
+
+def uv_derivatives_quad(uv: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Screen-space uv derivatives from finite differences over 2 x 2 pixel quads, as a
+    GPU computes ``dFdx``/``dFdy`` (coarse derivatives).
+
+    Args:
+      uv: (H, W, 2) per-pixel uv. Within each aligned quad (rows 2a, 2a+1; columns 2b,
+        2b+1) every pixel gets ``duv_dx = uv[2a, 2b+1] - uv[2a, 2b]`` and
+        ``duv_dy = uv[2a+1, 2b] - uv[2a, 2b]``. With an odd size the last row/column
+        reuses the difference of its neighbour quad.
+    Returns:
+      ``(duv_dx, duv_dy)``, each (H, W, 2).
+    """
+    fn = "uv_derivatives_quad"
+    _checks.check_floating(fn, "uv", uv)
+    _checks.check_ndim(fn, "uv", uv, (3,), what="(H, W, 2)")
+    _checks.check_trailing(fn, "uv", uv, 2)
+    uv = jnp.asarray(uv)
+    h, w = uv.shape[:2]
+    if h < 2 or w < 2:
+        raise ValueError(f"{fn}: uv must be at least 2 x 2 pixels, got shape {uv.shape}")
+    cols = np.arange(w)
+    left = np.minimum(cols - cols % 2, w - 2)
+    rows = np.arange(h)
+    top = np.minimum(rows - rows % 2, h - 2)
+    ddx = uv[:, left + 1] - uv[:, left]
+    ddy = uv[top + 1] - uv[top]
+    return ddx[top], ddy[:, left]
+
+
+# ---------------------------------------------------------------------------- resize
+
+
+_NUMPY_PAD = {"repeat": "wrap", "mirror": "symmetric", "clamp": "edge"}
+
+
+def _axis_taps(n_in: int, n_out: int, filter: str) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Static taps of a 1D resampling at the output pixel centres (index coordinate
+    ``(k + 0.5) N / n - 0.5``): the first tap's input index (n_out,) and one weight
+    array (n_out,) per tap, for ``filter``."""
+    coord = (np.arange(n_out) + 0.5) * n_in / n_out - 0.5
+    if filter == "nearest":
+        return np.floor(coord + 0.5).astype(np.int64), [np.ones(n_out)]
+    i0 = np.floor(coord).astype(np.int64)
+    f = coord - i0
+    if filter == "linear":
+        return i0, [1.0 - f, f]
+    wfn = _bspline_weights if filter == "bspline" else _catmull_rom_weights
+    return i0 - 1, [np.asarray(wk) for wk in wfn(f)]
+
+
+def _resize_axis(x: jax.Array, axis: int, n_out: int, filter: str, wrap: str) -> jax.Array:
+    """Resample ``x`` along ``axis`` to ``n_out`` pixels with static taps and weights.
+
+    When ``n_out / n_in = a / b`` with a small period ``a`` (2x up, 2x down, 3/2, ...),
+    output phase ``p`` (outputs ``p, p + a, ...``) has constant weights and its taps are
+    strided slices of the wrap-padded input; the phases are interleaved by a reshape.
+    This avoids a gather across the axis (4-5x faster than the gather on this CPU).
+    Other ratios gather whole rows/columns with static indices.
+    """
+    n_in = x.shape[axis]
+    dtype = x.dtype
+    first, weights = _axis_taps(n_in, n_out, filter)
+    ntap = len(weights)
+    g = math.gcd(n_in, n_out)
+    a, b = n_out // g, n_in // g
+    if a > 8:
+        acc = None
+        for t, wgt in enumerate(weights):
+            i, _ = wrap_index(jnp.asarray(first + t, jnp.int32), n_in, wrap=wrap)
+            shape = [1] * x.ndim
+            shape[axis] = n_out
+            term = jnp.take(x, i, axis=axis) * jnp.asarray(wgt.reshape(shape), dtype)
+            acc = term if acc is None else acc + term
+        return acc
+    m = -(-n_out // a)  # outputs per phase (after padding n_out up to m * a)
+    lo = max(0, -int(first.min()))
+    need = [int(first[p]) + (m - 1) * b + ntap for p in range(a) if p < n_out]
+    hi = max(0, max(need) - n_in)
+    pad = [(0, 0)] * x.ndim
+    pad[axis] = (lo, hi)
+    xp = jnp.pad(x, pad, mode=_NUMPY_PAD[wrap])
+    phases = []
+    for p in range(a):
+        start = int(first[p]) + lo if p < n_out else lo
+        acc = None
+        for t in range(ntap):
+            wgt = float(weights[t][p]) if p < n_out else 0.0
+            s = jax.lax.slice_in_dim(xp, start + t, start + t + (m - 1) * b + 1, stride=b, axis=axis)
+            term = s * jnp.asarray(wgt, dtype)
+            acc = term if acc is None else acc + term
+        phases.append(acc)
+    out = jnp.stack(phases, axis=axis + 1)
+    out = out.reshape(x.shape[:axis] + (m * a,) + x.shape[axis + 1 :])
+    return jax.lax.slice_in_dim(out, 0, n_out, axis=axis)
+
+
+def resize(image: jax.Array, shape: Sequence[int], *, filter: str = "linear", wrap: str = "clamp") -> jax.Array:
+    """Resample ``image`` (H, W) or (H, W, C) to ``shape = (H2, W2)`` with ``filter``.
+
+    Output pixel ``(i, j)`` is ``sample(image, uv)`` at its own centre
+    ``uv = ((j + 0.5)/W2, (i + 0.5)/H2)`` (the DESIGN §3 convention, as
+    ``jax.image.resize`` with ``antialias=False``), computed separably with static taps,
+    which is much faster than a gather. No antialiasing: for large reductions build a
+    :func:`mip_pyramid` instead. ``wrap`` is ``clamp`` by default (``border`` is not
+    offered here: use :func:`sample` for that).
+    """
+    fn = "resize"
+    image = _check_texture(fn, image)
+    if len(tuple(shape)) != 2:
+        raise ValueError(f"{fn}: shape must be (H, W), got {tuple(shape)!r}")
+    h2 = _checks.check_positive_int(fn, "shape[0]", shape[0])
+    w2 = _checks.check_positive_int(fn, "shape[1]", shape[1])
+    _checks.check_choice(fn, "filter", filter, FILTERS)
+    _checks.check_choice(fn, "wrap", wrap, ("repeat", "mirror", "clamp"))
+    # columns first: the interleave along W is the dearer one, do it on fewer rows when
+    # upsampling (rows last: interleaving whole rows is a cheap copy)
+    if h2 >= image.shape[0]:
+        return _resize_axis(_resize_axis(image, 1, w2, filter, wrap), 0, h2, filter, wrap)
+    return _resize_axis(_resize_axis(image, 0, h2, filter, wrap), 1, w2, filter, wrap)
