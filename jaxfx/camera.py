@@ -311,14 +311,14 @@ def uv_to_pixel(camera: Camera, uv: jax.Array) -> jax.Array:
     """
     _checks.check_trailing("uv_to_pixel", "uv", uv, 2)
     uv = jnp.asarray(uv)
-    return uv * jnp.asarray([camera.width, camera.height], uv.dtype)
+    return uv * jnp.asarray([camera.width, camera.height], uv.dtype).reshape((1,) * (uv.ndim - 1) + (2,))
 
 
 def pixel_to_uv(camera: Camera, xy: jax.Array) -> jax.Array:
     """Continuous pixel coordinates (..., 2) ``(x, y)`` to uv (..., 2); see :func:`uv_to_pixel`."""
     _checks.check_trailing("pixel_to_uv", "xy", xy, 2)
     xy = jnp.asarray(xy)
-    return xy / jnp.asarray([camera.width, camera.height], xy.dtype)
+    return xy / jnp.asarray([camera.width, camera.height], xy.dtype).reshape((1,) * (xy.ndim - 1) + (2,))
 
 
 def pixels_per_unit(camera: Camera, depth: jax.Array) -> jax.Array:

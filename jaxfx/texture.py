@@ -138,10 +138,10 @@ class _Plane:
         return (weight[..., None] if self.channels else weight) * v
 
 
-def _index_coord(s, n, dtype):
-    """Index coordinate ``s n - 0.5``, clipped; non-finite -> 0 with a flag."""
+def _scaled(s, n, dtype):
+    """``s n`` (texel units), clipped to +-2^22; non-finite -> 0 with a flag."""
     finite = jnp.isfinite(s)
-    x = jnp.where(finite, s, 0.0).astype(dtype) * jnp.asarray(n, dtype) - 0.5
+    x = jnp.where(finite, s, 0.0).astype(dtype) * jnp.asarray(n, dtype)
     return jnp.clip(x, -_COORD_LIMIT, _COORD_LIMIT), finite
 
 
@@ -211,17 +211,17 @@ def _catmull_rom(plane: _Plane, x, y):
 
 
 def _filtered(plane: _Plane, u, v, filter: str, dtype):
-    x, fin_x = _index_coord(u, plane.w, dtype)
-    y, fin_y = _index_coord(v, plane.h, dtype)
-    if filter == "nearest":
-        ix = jnp.floor(x + 0.5).astype(jnp.int32)  # floor(u W)
-        iy = jnp.floor(y + 0.5).astype(jnp.int32)
-        out = plane.tap(iy, ix, jnp.ones(x.shape, dtype))
-    elif filter == "linear":
+    x, fin_x = _scaled(u, plane.w, dtype)
+    y, fin_y = _scaled(v, plane.h, dtype)
+    if filter == "nearest":  # texel floor(u W), exactly
+        out = plane.tap(jnp.floor(y).astype(jnp.int32), jnp.floor(x).astype(jnp.int32), jnp.ones(x.shape, dtype))
+    else:
+        x, y = x - 0.5, y - 0.5  # index coordinates
+    if filter == "linear":
         out = _bilinear(plane, x, y)
     elif filter == "bspline":
         out = _bspline(plane, x, y)
-    else:
+    elif filter == "catmull_rom":
         out = _catmull_rom(plane, x, y)
     finite = fin_x & fin_y
     return jnp.where(finite[..., None] if plane.channels else finite, out, plane.border)
@@ -311,13 +311,14 @@ def naive_shader_bilinear(texture: jax.Array, uv: jax.Array, *, sampler: str = "
     uv = _check_uv(fn, uv)
     _checks.check_choice(fn, "sampler", sampler, ("nearest", "linear"))
     h, w = texture.shape[:2]
-    size = jnp.asarray([w, h], uv.dtype)
+    size = jnp.asarray([w, h], uv.dtype).reshape((1,) * (uv.ndim - 1) + (2,))
     texel = 1.0 / size
     f = uv * size
     f = (f - jnp.floor(f)).astype(texture.dtype)
     tl = sample(texture, uv, filter=sampler)
-    tr = sample(texture, uv + texel * jnp.asarray([1.0, 0.0], uv.dtype), filter=sampler)
-    bl = sample(texture, uv + texel * jnp.asarray([0.0, 1.0], uv.dtype), filter=sampler)
+    ex = jnp.asarray([1.0, 0.0], uv.dtype).reshape(texel.shape)
+    tr = sample(texture, uv + texel * ex, filter=sampler)
+    bl = sample(texture, uv + texel * (1.0 - ex), filter=sampler)
     br = sample(texture, uv + texel, filter=sampler)
     fx, fy = f[..., 0], f[..., 1]
     if texture.ndim == 3:
@@ -476,7 +477,7 @@ def lod_from_derivatives(duv_dx: jax.Array, duv_dy: jax.Array, tex_shape: Sequen
     duv_dx, duv_dy = jnp.asarray(duv_dx), jnp.asarray(duv_dy)
     if duv_dx.shape != duv_dy.shape:
         raise ValueError(f"{fn}: duv_dx and duv_dy must have the same shape, got {duv_dx.shape} and {duv_dy.shape}")
-    size = jnp.asarray([tex_shape[1], tex_shape[0]], duv_dx.dtype)
+    size = jnp.asarray([tex_shape[1], tex_shape[0]], duv_dx.dtype).reshape((1,) * (duv_dx.ndim - 1) + (2,))
     a = jnp.sum((duv_dx * size) ** 2, axis=-1)
     b = jnp.sum((duv_dy * size) ** 2, axis=-1)
     rho2 = jnp.maximum(jnp.maximum(a, b), jnp.finfo(duv_dx.dtype).tiny)

@@ -22,3 +22,10 @@ TOL = {np.dtype("float32"): 2e-5, np.dtype("float64"): 1e-12}
 def tol(dtype):
     """Absolute tolerance used for a result of ``dtype``."""
     return TOL[np.dtype(dtype)]
+
+
+@pytest.fixture
+def x64():
+    """Run the test body with 64-bit floats enabled (restored afterwards)."""
+    with jax.enable_x64(True):
+        yield

@@ -1,0 +1,321 @@
+"""jaxfx.texture against independent references: jax.scipy.ndimage.map_coordinates (GL
+LINEAR), numpy re-implementations of the GL wrap and filter formulas (REFERENCES §1),
+box averages, jax.image.resize, and the published half-texel error of texture2DBilinear."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from jax.scipy.ndimage import map_coordinates
+from jax.test_util import check_grads
+
+from jaxfx import texture as T
+
+SCIPY_MODE = {"repeat": "wrap", "mirror": "reflect", "clamp": "nearest", "border": "constant"}
+
+
+def np_wrap(i, n, wrap):
+    """GL wrap formulas of REFERENCES §1, written independently in numpy."""
+    i = np.asarray(i)
+    if wrap == "repeat":
+        return np.mod(i, n), np.ones(i.shape, bool)
+    if wrap == "mirror":
+        m = np.mod(i, 2 * n) - n
+        m = np.where(m >= 0, m, -(1 + m))
+        return (n - 1) - m, np.ones(i.shape, bool)
+    inside = (i >= 0) & (i < n)
+    return np.clip(i, 0, n - 1), inside if wrap == "border" else np.ones(i.shape, bool)
+
+
+def np_tap(tex, iy, ix, wrap, border=0.0):
+    iy, oky = np_wrap(iy, tex.shape[0], wrap)
+    ix, okx = np_wrap(ix, tex.shape[1], wrap)
+    v = tex[iy, ix]
+    ok = oky & okx
+    return np.where(ok[..., None] if tex.ndim == 3 else ok, v, border)
+
+
+@pytest.mark.parametrize("wrap", T.WRAPS)
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+def test_linear_equals_map_coordinates(wrap, dtype, rng):
+    with jax.enable_x64(dtype == "float64"):
+        for shape in [(7, 9), (6, 5, 3)]:
+            tex = jnp.asarray(rng.random(shape), dtype)
+            uv = jnp.asarray(rng.uniform(-1.5, 2.5, (300, 2)), dtype)
+            got = T.sample(tex, uv, filter="linear", wrap=wrap)
+            assert got.dtype == jnp.dtype(dtype)
+            h, w = shape[:2]
+            coords = [uv[:, 1] * h - 0.5, uv[:, 0] * w - 0.5]
+            chans = [tex] if len(shape) == 2 else [tex[..., c] for c in range(shape[2])]
+            ref = jnp.stack([map_coordinates(t, coords, order=1, mode=SCIPY_MODE[wrap]) for t in chans], -1)
+            ref = ref[..., 0] if len(shape) == 2 else ref
+            np.testing.assert_allclose(got, ref, atol=3e-6 if dtype == "float32" else 1e-12)
+
+
+@pytest.mark.parametrize("wrap", T.WRAPS)
+def test_nearest_is_floor_u_times_n_including_ties(wrap, rng):
+    tex = rng.random((5, 8, 2)).astype(np.float32)
+    h, w = 5, 8
+    # exact texel boundaries (ties), random points, and points far outside
+    u = np.concatenate([np.arange(-16, 33) / w, rng.uniform(-3, 3, 100)]).astype(np.float32)
+    v = np.concatenate([np.arange(-10, 39) / h, rng.uniform(-3, 3, 100)]).astype(np.float32)
+    uv = np.stack([u, v], -1)
+    got = T.sample(jnp.asarray(tex), jnp.asarray(uv), filter="nearest", wrap=wrap, border=0.25)
+    # floor(u N) evaluated in the input's precision (float32), as a GPU does
+    ref = np_tap(tex, np.floor(v * np.float32(h)).astype(int), np.floor(u * np.float32(w)).astype(int), wrap, 0.25)
+    np.testing.assert_array_equal(got, ref)
+
+
+def test_bilinear_reproduces_affine_functions(rng):
+    h, w = 9, 13
+    i, j = np.meshgrid(np.arange(h), np.arange(w), indexing="ij")
+    tex = (0.3 + 0.7 * i - 0.2 * j).astype(np.float64)
+    with jax.enable_x64(True):
+        uv = rng.uniform([0.5 / w, 0.5 / h], [1 - 0.5 / w, 1 - 0.5 / h], (500, 2))
+        got = T.sample(jnp.asarray(tex), jnp.asarray(uv))
+        x, y = uv[:, 0] * w - 0.5, uv[:, 1] * h - 0.5
+        np.testing.assert_allclose(got, 0.3 + 0.7 * y - 0.2 * x, atol=1e-12)
+
+
+def np_cubic(tex, uv, weights, wrap):
+    """Direct 16-tap separable cubic, a numpy loop over the 4 x 4 taps."""
+    h, w = tex.shape[:2]
+    x, y = uv[:, 0] * w - 0.5, uv[:, 1] * h - 0.5
+    ix, iy = np.floor(x).astype(int), np.floor(y).astype(int)
+    wx, wy = weights(x - ix), weights(y - iy)
+    out = 0.0
+    for a in range(4):
+        for b in range(4):
+            wgt = wy[a] * wx[b]
+            out = out + (wgt[:, None] if tex.ndim == 3 else wgt) * np_tap(tex, iy + a - 1, ix + b - 1, wrap)
+    return out
+
+
+def bspline_w(f):
+    return [(1 - f) ** 3 / 6, (3 * f**3 - 6 * f**2 + 4) / 6, (-3 * f**3 + 3 * f**2 + 3 * f + 1) / 6, f**3 / 6]
+
+
+def catmull_w(f):
+    # Keys cubic with a = -0.5
+    return [(-f**3 + 2 * f**2 - f) / 2, (3 * f**3 - 5 * f**2 + 2) / 2, (-3 * f**3 + 4 * f**2 + f) / 2, (f**3 - f**2) / 2]
+
+
+@pytest.mark.parametrize("filt,weights", [("bspline", bspline_w), ("catmull_rom", catmull_w)])
+@pytest.mark.parametrize("wrap", T.WRAPS)
+def test_cubic_filters_equal_direct_16_tap_formula(filt, weights, wrap, rng, x64):
+    tex = rng.random((6, 7, 3))
+    uv = rng.uniform(-0.7, 1.7, (200, 2))
+    got = T.sample(jnp.asarray(tex), jnp.asarray(uv), filter=filt, wrap=wrap)
+    np.testing.assert_allclose(got, np_cubic(tex, uv, weights, wrap), atol=1e-12)
+
+
+def test_catmull_rom_interpolates_and_bspline_smooths(rng):
+    tex = jnp.asarray(rng.random((8, 8)), jnp.float32)
+    centres = T.uv_grid(8, 8)
+    np.testing.assert_allclose(T.sample(tex, centres, filter="catmull_rom"), tex, atol=1e-6)
+    assert float(jnp.abs(T.sample(tex, centres, filter="bspline") - tex).max()) > 1e-2
+
+
+@pytest.mark.parametrize("wrap", T.WRAPS)
+def test_fetch_matches_numpy_indexing(wrap, rng):
+    tex = rng.random((4, 6)).astype(np.float32)
+    ij = rng.integers(-13, 19, (100, 2))
+    got = T.fetch(jnp.asarray(tex), jnp.asarray(ij, jnp.int32), wrap=wrap, border=-1.0)
+    np.testing.assert_array_equal(got, np_tap(tex, ij[:, 0], ij[:, 1], wrap, -1.0))
+
+
+def test_non_finite_uv_gives_border_value_and_zero_gradient():
+    tex = jnp.ones((4, 4, 2), jnp.float32)
+    uv = jnp.asarray([[jnp.nan, 0.5], [0.5, jnp.inf], [-jnp.inf, -jnp.inf], [0.5, 0.5]], jnp.float32)
+    for filt in T.FILTERS:
+        for wrap in T.WRAPS:
+            out = T.sample(tex, uv, filter=filt, wrap=wrap, border=0.0)
+            np.testing.assert_array_equal(out[:3], 0.0)
+            np.testing.assert_allclose(out[3], 1.0, atol=1e-6)
+    g = jax.grad(lambda c: T.sample(tex, c).sum())(uv)
+    assert bool(jnp.all(jnp.isfinite(g)))
+    np.testing.assert_array_equal(g[:3], 0.0)
+
+
+def test_huge_finite_uv_is_safe():
+    tex = jnp.arange(12.0, dtype=jnp.float32).reshape(3, 4)
+    uv = jnp.asarray([[1e30, -1e30], [3e9, 0.5]], jnp.float32)
+    out = T.sample(tex, uv, wrap="clamp")
+    np.testing.assert_array_equal(out, [tex[0, 3], tex[1, 3]])
+
+
+def test_mip_levels_are_box_averages(rng):
+    tex = rng.random((16, 8, 3)).astype(np.float32)
+    pyr = T.mip_pyramid(jnp.asarray(tex))
+    assert [p.shape[:2] for p in pyr] == [(16, 8), (8, 4), (4, 2), (2, 1), (1, 1)]
+    for l, level in enumerate(pyr[:4]):
+        b = 2**l
+        ref = tex.reshape(16 // b, b, 8 // b, b, 3).mean(axis=(1, 3))
+        np.testing.assert_allclose(level, ref, atol=1e-6)
+    np.testing.assert_allclose(pyr[4][0, 0], tex.mean(axis=(0, 1)), atol=1e-6)
+
+
+def test_mip_odd_sizes_use_area_weights(rng):
+    """A level of an odd-sized texture averages the previous level over each texel's
+    footprint [k N/n, (k+1) N/n): reference by a numpy loop over the 1D overlaps."""
+    tex = rng.random((5, 7)).astype(np.float64)
+
+    def box(n_in, n_out):
+        m = np.zeros((n_out, n_in))
+        for k in range(n_out):
+            a, b = k * n_in / n_out, (k + 1) * n_in / n_out
+            for j in range(n_in):
+                m[k, j] = max(0.0, min(b, j + 1) - max(a, j)) / (b - a)
+        return m
+
+    with jax.enable_x64(True):
+        pyr = T.mip_pyramid(jnp.asarray(tex))
+        assert [p.shape for p in pyr] == [(5, 7), (2, 3), (1, 1)]
+        np.testing.assert_allclose(pyr[1], box(5, 2) @ tex @ box(7, 3).T, atol=1e-12)
+        np.testing.assert_allclose(pyr[2], box(2, 1) @ pyr[1] @ box(3, 1).T, atol=1e-12)
+
+
+def test_trilinear_is_continuous_in_lod_and_nearest_mip_pops(rng):
+    pyr = T.mip_pyramid(jnp.asarray(rng.random((32, 32)), jnp.float32))
+    uv = jnp.asarray(rng.random((64, 2)), jnp.float32)
+    for k in (1.0, 2.0, 3.0):
+        lo = T.sample_mip(pyr, uv, jnp.full(64, k - 1e-4), filter="trilinear")
+        hi = T.sample_mip(pyr, uv, jnp.full(64, k + 1e-4), filter="trilinear")
+        assert float(jnp.abs(lo - hi).max()) < 1e-3
+        exact = T.sample_mip(pyr, uv, jnp.full(64, k), filter="trilinear")
+        np.testing.assert_allclose(exact, T.sample(pyr[int(k)], uv), atol=1e-6)
+    lo = T.sample_mip(pyr, uv, jnp.full(64, 1.5 - 1e-4), filter="linear_mipmap_nearest")
+    hi = T.sample_mip(pyr, uv, jnp.full(64, 1.5 + 1e-4), filter="linear_mipmap_nearest")
+    np.testing.assert_allclose(lo, T.sample(pyr[1], uv), atol=1e-6)
+    np.testing.assert_allclose(hi, T.sample(pyr[2], uv), atol=1e-6)
+    # lod is clamped to the chain; NaN lod reads level 0
+    np.testing.assert_allclose(T.sample_mip(pyr, uv, jnp.full(64, 99.0)), T.sample(pyr[-1], uv), atol=1e-6)
+    np.testing.assert_allclose(T.sample_mip(pyr, uv, jnp.full(64, jnp.nan)), T.sample(pyr[0], uv), atol=1e-6)
+
+
+def test_lod_of_uniform_2x_minification_is_one():
+    n = 64
+    screen = n // 2
+
+    def uv_fn(xy):  # a screen of 32 pixels covers the whole 64-texel texture
+        return xy / screen
+
+    c = jnp.arange(screen, dtype=jnp.float32) + 0.5
+    xy = jnp.stack(jnp.meshgrid(c, c, indexing="xy"), -1)
+    dx, dy = T.uv_derivatives(uv_fn, xy)
+    np.testing.assert_allclose(T.lod_from_derivatives(dx, dy, (n, n)), 1.0, atol=1e-6)
+    qx, qy = T.uv_derivatives_quad(uv_fn(xy))
+    np.testing.assert_allclose(T.lod_from_derivatives(qx, qy, (n, n)), 1.0, atol=1e-5)
+    # anisotropic: the larger axis footprint wins (GL's rho = max)
+    dx2, dy2 = T.uv_derivatives(lambda p: p * jnp.asarray([[[1 / 16, 1 / 64]]], jnp.float32), xy)
+    np.testing.assert_allclose(T.lod_from_derivatives(dx2, dy2, (n, n)), 2.0, atol=1e-6)
+
+
+def test_quad_derivatives_follow_gpu_quads():
+    rng = np.random.default_rng(3)
+    uv = jnp.asarray(rng.random((4, 6, 2)), jnp.float32)
+    dx, dy = T.uv_derivatives_quad(uv)
+    np.testing.assert_allclose(dx[1, 3], uv[0, 3] - uv[0, 2])
+    np.testing.assert_allclose(dy[1, 3], uv[1, 2] - uv[0, 2])
+
+
+@pytest.mark.parametrize("shape_in,shape_out", [((6, 10), (12, 20)), ((12, 20), (6, 10)), ((7, 9), (10, 25)), ((5, 6), (13, 17))])
+def test_resize_linear_equals_jax_image_resize(shape_in, shape_out, rng, x64):
+    img = jnp.asarray(rng.random(shape_in + (2,)))
+    got = T.resize(img, shape_out, filter="linear")
+    ref = jax.image.resize(img, shape_out + (2,), "linear", antialias=False)
+    np.testing.assert_allclose(got, ref, atol=1e-12)
+
+
+@pytest.mark.parametrize("filt", T.FILTERS)
+@pytest.mark.parametrize("wrap", ["clamp", "repeat", "mirror"])
+def test_resize_equals_sampling_at_output_centres(filt, wrap, rng, x64):
+    img = jnp.asarray(rng.random((7, 10)))
+    for shape in [(14, 20), (3, 5), (9, 31)]:
+        got = T.resize(img, shape, filter=filt, wrap=wrap)
+        ref = np_cubic(np.asarray(img), np.asarray(T.uv_grid(*shape, dtype=jnp.float64)).reshape(-1, 2),
+                       {"bspline": bspline_w, "catmull_rom": catmull_w}[filt], wrap).reshape(shape) if filt in ("bspline", "catmull_rom") \
+            else T.sample(img, T.uv_grid(*shape, dtype=jnp.float64), filter=filt, wrap=wrap)
+        np.testing.assert_allclose(got, ref, atol=1e-12)
+
+
+def test_naive_shader_bilinear_is_shifted_half_a_texel(rng):
+    """REFERENCES §1: texture2DBilinear with a NEAREST sampler equals the correct bilinear
+    at uv + half a texel; with a LINEAR sampler it jumps at texel boundaries."""
+    h, w = 8, 8
+    tex = jnp.asarray(rng.random((h, w)), jnp.float32)
+    uv = jnp.asarray(rng.uniform(0.1, 0.75, (200, 2)), jnp.float32)
+    naive = T.naive_shader_bilinear(tex, uv, sampler="nearest")
+    shifted = T.sample(tex, uv + jnp.asarray([[0.5 / w, 0.5 / h]], jnp.float32))
+    np.testing.assert_allclose(naive, shifted, atol=1e-5)
+    assert float(jnp.abs(naive - T.sample(tex, uv)).max()) > 0.05
+    # unit step, LINEAR sampler: a jump of ~0.47 where the fract() weight wraps
+    step = jnp.asarray(np.repeat((np.arange(w) >= 4)[None].astype(np.float32), h, 0))
+    eps = 1e-4
+    u = jnp.asarray([4.0 / w - eps, 4.0 / w + eps], jnp.float32)
+    pts = jnp.stack([u, jnp.full(2, 0.5, jnp.float32)], -1)
+    jump = T.naive_shader_bilinear(step, pts, sampler="linear")
+    correct = T.sample(step, pts)
+    assert abs(float(jump[1] - jump[0])) > 0.4
+    assert abs(float(correct[1] - correct[0])) < 1e-2
+
+
+def test_jit_vmap_dtype_and_gradients(rng):
+    tex = jnp.asarray(rng.random((2, 6, 7, 3)), jnp.float32)
+    uv = jnp.asarray(rng.random((2, 10, 2)), jnp.float32)
+    for filt in T.FILTERS:
+        f = lambda t, c, filt=filt: T.sample(t, c, filter=filt, wrap="repeat")
+        batched = jax.jit(jax.vmap(f))(tex, uv)
+        assert batched.dtype == jnp.float32 and batched.shape == (2, 10, 3)
+        np.testing.assert_allclose(batched[1], f(tex[1], uv[1]), atol=1e-6)
+        gt, gu = jax.grad(lambda t, c: f(t, c).sum(), argnums=(0, 1))(tex[0], uv[0])
+        assert bool(jnp.all(jnp.isfinite(gt))) and bool(jnp.all(jnp.isfinite(gu)))
+    pyr = jax.jit(T.mip_pyramid)(tex[0])
+    out = jax.jit(jax.vmap(lambda c: T.sample_mip(pyr, c, jnp.asarray(1.3, jnp.float32))))(uv)
+    assert out.shape == (2, 10, 3) and out.dtype == jnp.float32
+    g = jax.grad(lambda p, c: T.sample_mip(p, c, jnp.full(10, 0.7, jnp.float32)).sum())(pyr, uv[0])
+    assert all(bool(jnp.all(jnp.isfinite(x))) for x in g)
+    r = jax.jit(jax.vmap(lambda t: T.resize(t, (12, 5), filter="catmull_rom")))(tex)
+    assert r.shape == (2, 12, 5, 3) and r.dtype == jnp.float32
+
+
+@pytest.mark.parametrize("filt", ["linear", "catmull_rom", "bspline"])
+def test_check_grads_float64(filt, rng, x64):
+    tex = jnp.asarray(rng.random((5, 6)))
+    # keep away from texel boundaries, where bilinear has kinks
+    uv = jnp.asarray((np.array([[1.3, 2.2], [3.6, 0.4], [4.45, 3.3]]) + 0.5) / np.array([6, 5]))
+    check_grads(lambda t, c: T.sample(t, c, filter=filt, wrap="mirror"), (tex, uv), order=2, modes=("fwd", "rev"), eps=1e-4)
+
+
+def test_float64_kept_everywhere(rng, x64):
+    tex = jnp.asarray(rng.random((8, 8, 2)))
+    uv = jnp.asarray(rng.random((5, 2)))
+    assert T.sample(tex, uv).dtype == jnp.float64
+    assert T.fetch(tex, jnp.zeros((5, 2), jnp.int32)).dtype == jnp.float64
+    assert all(p.dtype == jnp.float64 for p in T.mip_pyramid(tex))
+    assert T.sample_mip(T.mip_pyramid(tex), uv, jnp.asarray(0.5)).dtype == jnp.float64
+    assert T.resize(tex, (3, 3)).dtype == jnp.float64
+    assert T.uv_grid(2, 3, dtype=jnp.float64).dtype == jnp.float64
+
+
+@pytest.mark.parametrize(
+    "call,exc,words",
+    [
+        (lambda: T.sample(jnp.ones((4, 4)), jnp.ones((3, 3))), ValueError, ["sample", "uv", "trailing", "(3, 3)"]),
+        (lambda: T.sample(jnp.ones((2, 4, 4, 1)), jnp.ones((3, 2))), ValueError, ["sample", "texture", "(H, W)", "(2, 4, 4, 1)"]),
+        (lambda: T.sample(jnp.ones((4, 4), jnp.int32), jnp.ones((3, 2))), TypeError, ["sample", "texture", "floating", "int32"]),
+        (lambda: T.sample(jnp.ones((4, 4)), jnp.ones((3, 2)), filter="cubic"), ValueError, ["sample", "filter", "'cubic'"]),
+        (lambda: T.sample(jnp.ones((4, 4)), jnp.ones((3, 2)), wrap="wrap"), ValueError, ["sample", "wrap", "'wrap'"]),
+        (lambda: T.sample(jnp.ones((0, 4)), jnp.ones((3, 2))), ValueError, ["sample", "texture", "non-zero"]),
+        (lambda: T.resize(jnp.ones((4, 4)), (0, 3)), ValueError, ["resize", "shape[0]", "0"]),
+        (lambda: T.mip_pyramid(jnp.ones((4, 4)), levels=9), ValueError, ["mip_pyramid", "levels", "9"]),
+        (lambda: T.fetch(jnp.ones((4, 4)), jnp.ones((3, 2))), TypeError, ["fetch", "ij", "integer"]),
+        (lambda: T.uv_grid(0, 3), ValueError, ["uv_grid", "height"]),
+        (lambda: T.sample_mip((jnp.ones((4, 4)),), jnp.ones((2, 2)), jnp.ones(2), filter="bilinear"), ValueError, ["sample_mip", "filter"]),
+    ],
+)
+def test_bad_input_messages(call, exc, words):
+    with pytest.raises(exc) as info:
+        call()
+    for word in words:
+        assert word in str(info.value), (word, str(info.value))
