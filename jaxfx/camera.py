@@ -235,6 +235,11 @@ def _basis(camera: Camera, dtype: Any) -> jax.Array:
     return jnp.stack([cam.right, cam.up, -cam.forward])
 
 
+def _rows(v: jax.Array, like: jax.Array) -> jax.Array:
+    """``v`` (k,) reshaped to broadcast against ``like`` (..., k) (explicit rank, no promotion)."""
+    return jnp.asarray(v, like.dtype).reshape((1,) * (like.ndim - 1) + v.shape)
+
+
 def _check_points(fn: str, name: str, p: Any) -> jax.Array:
     _checks.check_floating(fn, name, p)
     _checks.check_trailing(fn, name, p, 3)
@@ -256,13 +261,13 @@ def view_to_world_direction(camera: Camera, v: jax.Array) -> jax.Array:
 def world_to_view(camera: Camera, points: jax.Array) -> jax.Array:
     """World-space points (..., 3) to view space (..., 3); the camera sits at the origin."""
     p = _check_points("world_to_view", "points", points)
-    return (p - jnp.asarray(camera.eye, p.dtype)) @ _basis(camera, p.dtype).T
+    return (p - _rows(camera.eye, p)) @ _basis(camera, p.dtype).T
 
 
 def view_to_world(camera: Camera, points: jax.Array) -> jax.Array:
     """View-space points (..., 3) to world space (..., 3)."""
     p = _check_points("view_to_world", "points", points)
-    return p @ _basis(camera, p.dtype) + jnp.asarray(camera.eye, p.dtype)
+    return p @ _basis(camera, p.dtype) + _rows(camera.eye, p)
 
 
 def project(camera: Camera, points: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -380,8 +385,8 @@ def _one_sided(p: jax.Array, valid: jax.Array, axis: int) -> jax.Array:
     cost_f = jnp.where(ok_f, jnp.abs(fwd[2]), big)
     cost_b = jnp.where(ok_b, jnp.abs(bwd[2]), big)
     use_f = cost_f <= cost_b
-    d = jnp.where(use_f, fwd, bwd)
-    return jnp.where(ok_f | ok_b, d, 0.0)
+    d = jnp.where(use_f[None], fwd, bwd)
+    return jnp.where((ok_f | ok_b)[None], d, 0.0)
 
 
 def normals_from_depth(camera: Camera, depth: jax.Array) -> jax.Array:
@@ -409,9 +414,9 @@ def normals_from_depth(camera: Camera, depth: jax.Array) -> jax.Array:
     n2 = jnp.sum(n * n, axis=0)
     ok = valid & (n2 > jnp.finfo(depth.dtype).tiny)
     inv = jax.lax.rsqrt(jnp.where(ok, n2, 1.0))
-    n = n * inv
+    n = n * inv[None]
     facing = jnp.sum(n * p, axis=0) <= 0  # camera at origin: n . (0 - p) >= 0
-    n = jnp.where(facing, n, -n)
+    n = jnp.where(facing[None], n, -n)
     back = jnp.asarray([0.0, 0.0, 1.0], depth.dtype)[:, None, None]
-    n = jnp.where(ok, n, back)
+    n = jnp.where(ok[None], n, back)
     return jnp.moveaxis(n, 0, -1)
