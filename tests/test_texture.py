@@ -319,3 +319,21 @@ def test_bad_input_messages(call, exc, words):
         call()
     for word in words:
         assert word in str(info.value), (word, str(info.value))
+
+
+def test_remaining_functions_under_jit_and_vmap(rng):
+    tex = jnp.asarray(rng.random((2, 6, 7)), jnp.float32)
+    uv = jnp.asarray(rng.random((2, 9, 2)), jnp.float32)
+    ij = jnp.asarray(rng.integers(-3, 9, (2, 9, 2)), jnp.int32)
+    f = jax.jit(jax.vmap(lambda t, k: T.fetch(t, k, wrap="mirror")))(tex, ij)
+    np.testing.assert_array_equal(f[1], T.fetch(tex[1], ij[1], wrap="mirror"))
+    n = jax.jit(jax.vmap(lambda t, c: T.naive_shader_bilinear(t, c)))(tex, uv)
+    np.testing.assert_allclose(n[0], T.naive_shader_bilinear(tex[0], uv[0]), atol=1e-6)
+    img = jnp.asarray(rng.random((2, 4, 6, 2)), jnp.float32)
+    dx, dy = jax.jit(jax.vmap(T.uv_derivatives_quad))(img)
+    lod = jax.jit(jax.vmap(lambda a, b: T.lod_from_derivatives(a, b, (6, 7))))(dx, dy)
+    assert lod.shape == (2, 4, 6) and lod.dtype == jnp.float32 and bool(jnp.all(jnp.isfinite(lod)))
+    g = jax.grad(lambda a: T.lod_from_derivatives(a, jnp.zeros_like(a), (6, 7)).sum())(jnp.zeros((3, 2), jnp.float32))
+    assert bool(jnp.all(jnp.isfinite(g)))
+    wi, inside = jax.jit(jax.vmap(lambda k: T.wrap_index(k, 5, wrap="border")))(ij[..., 0])
+    assert wi.dtype == jnp.int32 and bool(jnp.all((wi >= 0) & (wi < 5)))
