@@ -1,0 +1,154 @@
+"""The ``jaxfx`` command.
+
+    jaxfx --version
+    jaxfx render SCENE --out DIR [--samples N] [--max-distance D] [--seed S]
+
+Each subcommand is one ``_add_<name>(subparsers)`` function that declares its arguments and
+one ``_cmd_<name>(args) -> int`` function that runs it; :func:`main` dispatches.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import jaxfx
+
+__all__ = ["main", "build_parser"]
+
+
+def _add_render(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "render",
+        help="ray-trace a scene's G-buffer and ground-truth AO",
+        description=(
+            "Ray-trace SCENE (a JSON scene file or a built-in name) and write DIR/gbuffer.npz "
+            "with arrays depth (linear view depth, +inf = sky), normal (view space, facing the "
+            "camera), world_normal, position (world), uv, prim_id (-1 = sky), mask, ao "
+            "(visibility, 1 = unoccluded) and ao_stderr, plus ao.png, depth.png (near = white, "
+            "sky = black) and normal.png ((n + 1) / 2, sky = black). Prints rays per second. "
+            "Defaults for --samples, --max-distance and --seed come from the scene's \"ao\" block."
+        ),
+    )
+    p.add_argument("scene", metavar="SCENE", help="scene JSON path or built-in name")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder (created)")
+    p.add_argument("--samples", type=int, default=None, metavar="N", help="AO rays per pixel")
+    p.add_argument("--max-distance", type=float, default=None, metavar="D", help="AO ray length (world units)")
+    p.add_argument("--seed", type=int, default=None, metavar="S", help="PRNG seed")
+    p.add_argument("--width", type=int, default=None, help="override the camera's width (pixels)")
+    p.add_argument("--height", type=int, default=None, help="override the camera's height (pixels)")
+    p.add_argument("--sampler", choices=("r2", "random"), default="r2", help="AO sample sequence (default r2)")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.set_defaults(func=_cmd_render)
+
+
+def _resized(scene, width: int | None, height: int | None):
+    """The scene with its camera at another resolution (same fov_y, eye and basis)."""
+    from jaxfx.camera import camera_from_dict, camera_to_dict
+    from jaxfx.scene import scene_from_dict, scene_to_dict
+
+    if width is None and height is None:
+        return scene
+    d = scene_to_dict(scene)
+    d["camera"]["width"] = width or d["camera"]["width"]
+    d["camera"]["height"] = height or d["camera"]["height"]
+    return scene_from_dict({**d, "camera": camera_from_dict(d["camera"], dtype=scene.dtype)})
+
+
+def _cmd_render(args: argparse.Namespace) -> int:
+    import jax
+    import numpy as np
+
+    from jaxfx.io import write_npz, write_png
+    from jaxfx.scene import SceneError, ambient_occlusion, gbuffer, load_scene
+
+    for name in ("samples", "width", "height"):
+        value = getattr(args, name)
+        if value is not None and value < 1:
+            print(f"jaxfx render: --{name} must be >= 1, got {value}", file=sys.stderr)
+            return 2
+    if args.max_distance is not None and not args.max_distance > 0:
+        print(f"jaxfx render: --max-distance must be > 0, got {args.max_distance}", file=sys.stderr)
+        return 2
+    try:
+        scene = _resized(load_scene(args.scene), args.width, args.height)
+    except (SceneError, ValueError, OSError) as e:
+        print(f"jaxfx render: {e}", file=sys.stderr)
+        return 2
+    samples = args.samples or scene.ao.samples
+    max_distance = args.max_distance if args.max_distance is not None else scene.ao.max_distance
+    seed = args.seed if args.seed is not None else scene.ao.seed
+    h, w = scene.shape
+
+    progress = not args.quiet
+    key = jax.random.key(seed)
+    trace = jax.jit(lambda sc: gbuffer(sc, progress=progress))
+    occlusion = jax.jit(
+        lambda k, sc, g: ambient_occlusion(
+            k, sc, g, samples=samples, max_distance=max_distance, sampler=args.sampler, progress=progress
+        )
+    )
+    t0 = time.perf_counter()
+    trace = trace.lower(scene).compile()
+    t_compile = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    gb = jax.block_until_ready(trace(scene))
+    t_primary = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    occlusion = occlusion.lower(key, scene, gb).compile()
+    t_compile += time.perf_counter() - t0
+    t0 = time.perf_counter()
+    ao, err = jax.block_until_ready(occlusion(key, scene, gb))
+    t_ao = time.perf_counter() - t0
+
+    out = Path(args.out)
+    host = {k: np.asarray(getattr(gb, k)) for k in ("depth", "normal", "world_normal", "position", "uv", "prim_id", "mask")}
+    host["ao"], host["ao_stderr"] = np.asarray(ao), np.asarray(err)
+    write_npz(out / "gbuffer.npz", **host)
+    mask = host["mask"]
+    write_png(out / "ao.png", host["ao"])
+    depth = host["depth"]
+    if mask.any():
+        lo, hi = float(depth[mask].min()), float(depth[mask].max())
+        shade = 1.0 - (depth - lo) / (hi - lo) if hi > lo else np.ones_like(depth)
+    else:
+        shade = np.zeros_like(depth)
+    write_png(out / "depth.png", np.where(mask, shade, 0.0))
+    write_png(out / "normal.png", np.where(mask[..., None], 0.5 * (host["normal"] + 1.0), 0.0))
+
+    n_ao = int(mask.sum()) * samples
+    print(
+        f"jaxfx render: {args.scene} {w}x{h}, {samples} AO samples, max_distance={max_distance}, seed={seed}\n"
+        f"primary rays: {h * w} in {t_primary:.3f} s ({h * w / t_primary / 1e6:.2f} Mray/s)\n"
+        f"AO rays: {n_ao} in {t_ao:.3f} s ({n_ao / t_ao / 1e6:.2f} Mray/s; sky pixels not counted)\n"
+        f"compilation: {t_compile:.2f} s\n"
+        f"wrote {out / 'gbuffer.npz'}, ao.png, depth.png, normal.png"
+    )
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``jaxfx`` argument parser with every subcommand registered."""
+    parser = argparse.ArgumentParser(prog="jaxfx", description="Screen-space rendering effects in JAX.")
+    parser.add_argument("--version", action="version", version=f"jaxfx {jaxfx.__version__}")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    _add_render(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the ``jaxfx`` command with ``argv`` (default ``sys.argv[1:]``); returns the exit
+    status (0 success, 2 bad usage or input)."""
+    parser = build_parser()
+    args = parser.parse_args(None if argv is None else list(argv))
+    if getattr(args, "func", None) is None:
+        parser.print_help()
+        return 2
+    return int(args.func(args))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

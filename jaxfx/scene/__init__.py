@@ -1,0 +1,57 @@
+"""Scenes, the JSON interchange format, and the pure-JAX ray tracer that gives G-buffers and
+ray-traced ground-truth ambient occlusion (DESIGN §4, REFERENCES §4).
+
+    scene = load_scene("sphere_on_plane")          # a built-in name or a JSON path
+    gb = gbuffer(scene)                             # GBuffer (H, W) of the camera
+    ao, err = ambient_occlusion(jax.random.key(0), scene, gb, samples=256)
+"""
+
+from jaxfx.scene.library import BUILTIN_SCENES, builtin_scene, builtin_scene_path
+from jaxfx.scene.primitives import (
+    PRIMITIVE_TYPES,
+    TEXTURE_FILTERS,
+    TEXTURE_PATTERNS,
+    TEXTURE_WRAPS,
+    AOSettings,
+    DecalEffect,
+    DecalSpec,
+    Scene,
+    TextureSpec,
+    box,
+    make_scene,
+    mesh,
+    plane,
+    sphere,
+    texture_image,
+)
+from jaxfx.scene.raytrace import ambient_occlusion, ao_ray_offset, gbuffer
+from jaxfx.scene.schema import SceneError, load_scene, save_scene, scene_from_dict, scene_to_dict
+
+__all__ = [
+    "Scene",
+    "AOSettings",
+    "TextureSpec",
+    "DecalSpec",
+    "DecalEffect",
+    "SceneError",
+    "PRIMITIVE_TYPES",
+    "TEXTURE_PATTERNS",
+    "TEXTURE_FILTERS",
+    "TEXTURE_WRAPS",
+    "BUILTIN_SCENES",
+    "sphere",
+    "plane",
+    "box",
+    "mesh",
+    "make_scene",
+    "texture_image",
+    "scene_from_dict",
+    "scene_to_dict",
+    "load_scene",
+    "save_scene",
+    "builtin_scene",
+    "builtin_scene_path",
+    "gbuffer",
+    "ambient_occlusion",
+    "ao_ray_offset",
+]
