@@ -417,6 +417,15 @@ def _chunk_size(fn: str, chunk_size: Any, pixels: int) -> int:
     return min(size, pixels)
 
 
+def _map(body, xs):
+    """``lax.map`` over chunks; a single chunk is traced directly (no loop to compile or
+    differentiate through)."""
+    if jax.tree_util.tree_leaves(xs)[0].shape[0] == 1:
+        out = body(jax.tree_util.tree_map(lambda x: x[0], xs))
+        return jax.tree_util.tree_map(lambda x: x[None], out)
+    return jax.lax.map(body, xs)
+
+
 def _progress(label: str, total: int, i: Any) -> None:
     done = int(i) + 1
     end = "\n" if done == total else ""
@@ -456,7 +465,7 @@ def _gbuffer_impl(geom: _Geom, camera: Camera, albedo: jax.Array, *, chunk: int,
         floats = jnp.concatenate([depth[None], jnp.stack(nrm), pos, jnp.stack(uv)])
         return floats, pid, hit
 
-    floats, pid, hit = jax.lax.map(body, (jnp.arange(n), xs))
+    floats, pid, hit = _map(body, (jnp.arange(n), xs))
     floats = _unchunk(floats, p, (h, w))
     pid = _unchunk(pid[:, None], p, (h, w))[..., 0]
     mask = _unchunk(hit[:, None], p, (h, w))[..., 0]
@@ -581,7 +590,7 @@ def _ao_impl(key, geom: _Geom, position, normal, mask, tmax, *, samples: int, ch
             jax.debug.callback(functools.partial(_progress, "jaxfx ambient_occlusion", n_chunks), i)
         return count
 
-    count = jax.lax.map(body, (jnp.arange(n_chunks), pos, nrm, msk, pix))
+    count = _map(body, (jnp.arange(n_chunks), pos, nrm, msk, pix))
     count = count.reshape(-1)[:p].reshape(h, w)
     vis = 1.0 - count.astype(dtype) / samples
     err = _safe_sqrt(vis * (1.0 - vis) / samples)
