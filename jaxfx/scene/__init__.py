@@ -24,7 +24,7 @@ from jaxfx.scene.primitives import (
     sphere,
     texture_image,
 )
-from jaxfx.scene.raytrace import ambient_occlusion, ao_ray_offset, gbuffer
+from jaxfx.scene.raytrace import SAMPLERS, ambient_occlusion, ao_ray_offset, gbuffer
 from jaxfx.scene.schema import SceneError, load_scene, save_scene, scene_from_dict, scene_to_dict
 
 __all__ = [
@@ -39,6 +39,7 @@ __all__ = [
     "TEXTURE_FILTERS",
     "TEXTURE_WRAPS",
     "BUILTIN_SCENES",
+    "SAMPLERS",
     "sphere",
     "plane",
     "box",

@@ -13,11 +13,13 @@ Conventions (DESIGN §3-§4, REFERENCES §4), stated once:
   ray is occluded when it hits anything at a distance ``0 < t < max_distance`` from its origin.
   Visibility is ``1 - occluded / N`` with binomial standard error ``sqrt(V (1 - V) / N)``.
 
-Implementation: primitives are held as a structure of arrays and intersected a whole kind at
-a time (a ``(primitives, rays)`` block per kind, reduced with ``min``/``any``), pixels are
-processed in chunks (``lax.map``) so memory is bounded, and AO samples are a ``fori_loop``
-inside a chunk. Cost grows linearly with the number of primitives (a mesh costs one unit per
-triangle); there is no acceleration structure.
+Implementation: primitives are held as a structure of arrays; the rays of a chunk of pixels
+are separate x, y, z planes, and each primitive is tested against all of them in one
+elementwise kernel (blocks of 4 primitives unrolled, more in a ``fori_loop`` over blocks), so
+cost grows linearly with the number of primitives (a mesh costs one unit per triangle; there is
+no acceleration structure). Pixels are processed in chunks (``lax.map``), AO samples are a
+``fori_loop`` inside a chunk, so memory is bounded by the chunk and independent of the sample
+count. AO rays use division-free any-hit tests and a polynomial ``cos``/``sin``.
 
 Intersections are robust in float32: sphere roots use the stable quadratic with the
 discriminant ``r² - |f - (f·d) d|²`` and ``c = (|f| - r)(|f| + r)``; slab tests treat rays
@@ -585,7 +587,9 @@ def _ao_impl(key, geom: _Geom, position, normal, mask, tmax, *, samples: int, ch
             d = tuple(x * tv[k] + y * bv[k] + z * nv[k] for k in range(3))
             return count + _any_hit(geom, o, d, tm).astype(jnp.int32)
 
-        count = jax.lax.fori_loop(0, samples, sample, jnp.zeros(mc.shape, jnp.int32))
+        zeros = jnp.zeros(mc.shape, jnp.int32)
+        # a chunk of sky only traces nothing
+        count = jax.lax.cond(jnp.any(mc), lambda: jax.lax.fori_loop(0, samples, sample, zeros), lambda: zeros)
         if progress:
             jax.debug.callback(functools.partial(_progress, "jaxfx ambient_occlusion", n_chunks), i)
         return count
