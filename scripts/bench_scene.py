@@ -70,7 +70,7 @@ def cases(quick: bool) -> list[Case]:
                          note=f"{s.num_primitives} primitives")
     size = 128 if quick else 256
     counts = {"spheres": (1, 8, 32) if quick else (1, 4, 16, 64), "boxes": (1, 8, 32) if quick else (1, 4, 16, 64),
-              "triangles": (2, 32, 512) if quick else (2, 32, 128, 512, 2048)}
+              "triangles": (2, 32, 128) if quick else (2, 32, 128, 512)}
     for kind, ns in counts.items():
         for n in ns:
             out += _ao_cases(f"scene AO scaling {kind} {size}x{size} {samples}spp", f"floor + {n} {kind}",
