@@ -1,0 +1,259 @@
+"""Vector shapes for SDF encoding and the built-in glyph-like test art.
+
+Shapes live in *art space* ``[0, 1]^2``: ``x`` along a texture's columns (u), ``y`` down
+its rows (v). Their signed distances (positive inside) are exact: a :class:`Circle` in
+closed form, a :class:`Polygon` (one or more closed rings, even-odd fill) as the distance
+to its nearest edge with the sign of a crossing-number inside test. A tuple of shapes is
+their union (its signed distance, the maximum over shapes, is exact where the shapes do
+not overlap). Each polygon edge also carries an MSDF colour (Chlumsky 2015): a 3-bit
+channel mask, two channels per edge, adjacent edges sharing exactly one, so that the
+median of the per-channel pseudo-distances keeps corners sharp.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+_CYAN, _MAGENTA, _YELLOW = 0b110, 0b101, 0b011  # bit c set: channel c (R=1, G=2, B=4)
+_TIE = 1e-6  # art-space tolerance for "equally near" edges (msdfgen's tie-break)
+
+
+def _safe_norm(v: jax.Array) -> jax.Array:
+    """``|v|`` over the last axis with a finite gradient at 0 (double where)."""
+    s = jnp.sum(v * v, axis=-1)
+    ok = s > 0
+    return jnp.where(ok, jnp.sqrt(jnp.where(ok, s, jnp.ones_like(s))), jnp.zeros_like(s))
+
+
+class Circle(eqx.Module):
+    """A disc in art space: ``center`` (2,) ``(x, y)`` and ``radius`` (), art units.
+
+    Signed distance ``radius - |p - center|`` (exact).
+    """
+
+    center: Any
+    radius: Any
+
+    def __init__(self, center: Any, radius: Any):
+        self.center = jnp.asarray(center, jnp.float32) if not hasattr(center, "dtype") else jnp.asarray(center)
+        self.radius = jnp.asarray(radius, self.center.dtype)
+        if self.center.shape != (2,) or self.radius.shape != ():
+            raise ValueError(f"Circle: center must be (2,) and radius (), got {self.center.shape} and {self.radius.shape}")
+
+
+def _ring_area(ring: np.ndarray) -> float:
+    x, y = ring[:, 0], ring[:, 1]
+    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+def _inside_ring(p: np.ndarray, ring: np.ndarray) -> bool:
+    a, b = ring, np.roll(ring, -1, axis=0)
+    crosses = (a[:, 1] > p[1]) != (b[:, 1] > p[1])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x = a[:, 0] + (p[1] - a[:, 1]) * (b[:, 0] - a[:, 0]) / (b[:, 1] - a[:, 1])
+    return bool(np.sum(crosses & (p[0] < x)) % 2)
+
+
+def _ring_colors(n: int) -> list[int]:
+    """Cyclic cyan/magenta/yellow so that every pair of adjacent edges differs."""
+    cycle = [_CYAN, _MAGENTA, _YELLOW]
+    colors = [cycle[i % 3] for i in range(n)]
+    if n % 3 == 1:
+        colors[-1] = _MAGENTA
+    return colors
+
+
+class Polygon(eqx.Module):
+    """A polygon in art space: one or more closed rings, filled with the even-odd rule.
+
+    Built from ``rings`` (a sequence of (N_k, 2) vertex lists, ``N_k >= 3``). The rings
+    are re-oriented so that the inside lies where ``cross(edge, p - start) > 0`` (outer
+    rings positive shoelace area in y-down coordinates, holes negative), which gives the
+    per-edge pseudo-distances their sign. Fields: ``edges`` (E, 2, 2) start/end points
+    (art units, ``dtype``, default float32), ``colors`` (static tuple of E 3-bit
+    MSDF channel masks).
+    """
+
+    edges: jax.Array
+    colors: tuple[int, ...] = eqx.field(static=True)
+
+    def __init__(self, rings: Sequence[Any], *, dtype: Any = jnp.float32):
+        np_rings = [np.asarray(r, np.float64) for r in rings]
+        if not np_rings or any(r.ndim != 2 or r.shape[1] != 2 or r.shape[0] < 3 for r in np_rings):
+            raise ValueError("Polygon: rings must be a non-empty sequence of (N, 2) vertex arrays with N >= 3")
+        edges, colors = [], []
+        for k, ring in enumerate(np_rings):
+            depth = sum(_inside_ring(ring[0], other) for m, other in enumerate(np_rings) if m != k)
+            want_positive = depth % 2 == 0
+            if (_ring_area(ring) > 0) != want_positive:
+                ring = ring[::-1]
+            edges.append(np.stack([ring, np.roll(ring, -1, axis=0)], axis=1))
+            colors += _ring_colors(len(ring))
+        self.edges = jnp.asarray(np.concatenate(edges), dtype)
+        self.colors = tuple(colors)
+
+
+def _segment_terms(edges: jax.Array, p: jax.Array):
+    """Per edge: true distance, signed pseudo-distance (+ inside) and the crossing flag
+    of a ray towards +x, for points p (..., 2); outputs (..., E)."""
+    lead = (1,) * (p.ndim - 1)
+    a, b = edges[:, 0].reshape(lead + (-1, 2)), edges[:, 1].reshape(lead + (-1, 2))  # (1.., E, 2)
+    e = b - a
+    q = p[..., None, :] - a  # (..., E, 2)
+    len2 = jnp.sum(e * e, axis=-1)
+    t = jnp.clip(jnp.sum(q * e, axis=-1) / len2, 0.0, 1.0)
+    dist = _safe_norm(q - t[..., None] * e)
+    cross = e[..., 0] * q[..., 1] - e[..., 1] * q[..., 0]
+    pseudo = cross / jnp.sqrt(len2)
+    crossing = _crossings(a, b, p)
+    return dist, pseudo, crossing, t
+
+
+def _crossings(a: jax.Array, b: jax.Array, p: jax.Array) -> jax.Array:
+    """Edges (1.., E, 2) crossed by the ray from each point (..., 2) towards +x."""
+    py, px = p[..., None, 1], p[..., None, 0]
+    straddle = (a[..., 1] > py) != (b[..., 1] > py)
+    ey = b[..., 1] - a[..., 1]
+    dy = jnp.where(straddle, ey, jnp.ones_like(ey))
+    return straddle & (px < a[..., 0] + (py - a[..., 1]) * (b[..., 0] - a[..., 0]) / dy)
+
+
+def inside_one(shape: Any, p: jax.Array) -> jax.Array:
+    """Exact inside test (even-odd crossings; open disc) of points (..., 2)."""
+    if isinstance(shape, Circle):
+        q = p - shape.center.astype(p.dtype).reshape((1,) * (p.ndim - 1) + (2,))
+        r = shape.radius.astype(p.dtype)
+        return jnp.sum(q * q, axis=-1) < r * r
+    lead = (1,) * (p.ndim - 1)
+    edges = shape.edges.astype(p.dtype)
+    a, b = edges[:, 0].reshape(lead + (-1, 2)), edges[:, 1].reshape(lead + (-1, 2))
+    return (jnp.sum(_crossings(a, b, p), axis=-1) % 2) == 1
+
+
+def polygon_distance(poly: Polygon, p: jax.Array) -> jax.Array:
+    """Exact signed distance (+ inside) from points ``p`` (..., 2) to ``poly``; (...)."""
+    dist, _, crossing, _ = _segment_terms(poly.edges.astype(p.dtype), p)
+    d = jnp.min(dist, axis=-1)
+    inside = (jnp.sum(crossing, axis=-1) % 2) == 1
+    return jnp.where(inside, d, -d)
+
+
+def circle_distance(c: Circle, p: jax.Array) -> jax.Array:
+    """Exact signed distance (+ inside) from points ``p`` (..., 2) to the disc ``c``."""
+    return c.radius.astype(p.dtype) - _safe_norm(p - c.center.astype(p.dtype).reshape((1,) * (p.ndim - 1) + (2,)))
+
+
+def shape_distance_one(shape: Any, p: jax.Array) -> jax.Array:
+    if isinstance(shape, Circle):
+        return circle_distance(shape, p)
+    if isinstance(shape, Polygon):
+        return polygon_distance(shape, p)
+    raise TypeError(f"shape_distance: shapes must be Circle or Polygon, got {type(shape).__name__}")
+
+
+def polygon_msdf(poly: Polygon, p: jax.Array) -> jax.Array:
+    """Per-channel signed pseudo-distances (..., 3) of the MSDF encoding of ``poly``.
+
+    Channel c takes the nearest edge among those whose colour has bit c (ties between
+    edges meeting at a vertex go to the one seen more squarely, as in msdfgen) and
+    stores the signed distance to that edge's line. Where the median of the three has
+    the wrong sign the exact distance goes to all channels (msdfgen's sign correction).
+    """
+    dist, pseudo, crossing, t = _segment_terms(poly.edges.astype(p.dtype), p)
+    inside = (jnp.sum(crossing, axis=-1) % 2) == 1
+    true = jnp.where(inside, jnp.min(dist, axis=-1), -jnp.min(dist, axis=-1))
+    # squareness: |pseudo| / dist is 1 when the nearest point is inside the edge
+    obliq = jnp.where(dist > 0, jnp.abs(pseudo) / jnp.where(dist > 0, dist, 1.0), 1.0)
+    colors = np.asarray(poly.colors)
+    chans = []
+    for c in range(3):
+        sel = jnp.asarray((colors >> c) & 1 == 1).reshape((1,) * (p.ndim - 1) + (-1,))
+        big = jnp.asarray(jnp.finfo(p.dtype).max, p.dtype)
+        dc = jnp.where(sel, dist, big)
+        best = jnp.min(dc, axis=-1, keepdims=True)
+        near = dc <= best + _TIE
+        score = jnp.where(near, obliq, -1.0)
+        k = jnp.argmax(score, axis=-1)
+        chans.append(jnp.take_along_axis(pseudo, k[..., None], axis=-1)[..., 0])
+    ch = jnp.stack(chans, axis=-1)
+    med = median3(ch)
+    wrong = (med > 0) != (true > 0)
+    return jnp.where(wrong[..., None], true[..., None], ch)
+
+
+def median3(v: jax.Array) -> jax.Array:
+    """Median of the last axis of size 3: ``max(min(r, g), min(max(r, g), b))``."""
+    r, g, b = v[..., 0], v[..., 1], v[..., 2]
+    return jnp.maximum(jnp.minimum(r, g), jnp.minimum(jnp.maximum(r, g), b))
+
+
+# ---------------------------------------------------------------------------- built-in art
+
+
+def _rot_rect(cx: float, cy: float, length: float, width: float, angle_deg: float) -> np.ndarray:
+    a = np.deg2rad(angle_deg)
+    d, n = np.array([np.cos(a), np.sin(a)]), np.array([-np.sin(a), np.cos(a)])
+    c = np.array([cx, cy])
+    hl, hw = 0.5 * length, 0.5 * width
+    return np.stack([c - hl * d - hw * n, c + hl * d - hw * n, c + hl * d + hw * n, c - hl * d + hw * n])
+
+
+def _art() -> dict[str, Any]:
+    return {
+        "disc": Circle((0.5, 0.5), 0.36),
+        "diamond": Polygon([[(0.5, 0.12), (0.86, 0.5), (0.5, 0.88), (0.14, 0.5)]]),
+        # apex angle 2 atan(0.18 / 0.78) = 26 degrees
+        "triangle": Polygon([[(0.5, 0.1), (0.68, 0.88), (0.32, 0.88)]]),
+        # 0.06 wide: 3.8 texels of a 64^2 texture
+        "bar": Polygon([_rot_rect(0.5, 0.5, 0.74, 0.06, 30.0)]),
+        "A": Polygon(
+            [
+                [(0.42, 0.12), (0.58, 0.12), (0.86, 0.88), (0.70, 0.88), (0.6263, 0.68), (0.3737, 0.68), (0.30, 0.88), (0.14, 0.88)],
+                [(0.5, 0.3372), (0.5747, 0.54), (0.4253, 0.54)],
+            ]
+        ),
+        "E": Polygon(
+            [[(0.2, 0.12), (0.8, 0.12), (0.8, 0.26), (0.36, 0.26), (0.36, 0.43), (0.72, 0.43), (0.72, 0.57), (0.36, 0.57), (0.36, 0.74), (0.8, 0.74), (0.8, 0.88), (0.2, 0.88)]]
+        ),
+        "K": Polygon(
+            [[(0.18, 0.12), (0.34, 0.12), (0.34, 0.44), (0.66, 0.12), (0.86, 0.12), (0.49, 0.48), (0.86, 0.88), (0.66, 0.88), (0.40, 0.58), (0.34, 0.64), (0.34, 0.88), (0.18, 0.88)]]
+        ),
+        "Z": Polygon(
+            [[(0.2, 0.12), (0.8, 0.12), (0.8, 0.25), (0.41, 0.75), (0.8, 0.75), (0.8, 0.88), (0.2, 0.88), (0.2, 0.75), (0.59, 0.25), (0.2, 0.25)]]
+        ),
+    }
+
+
+GLYPHS = ("disc", "diamond", "triangle", "bar", "A", "E", "K", "Z")
+
+
+def glyph(name: str) -> Any:
+    art = _art()
+    if name not in art:
+        raise ValueError(f"glyph: name must be one of {GLYPHS}, got {name!r}")
+    return art[name]
+
+
+def corners(shape: Any) -> np.ndarray:
+    """Vertices (K, 2) of a polygon's corners (none for a circle), art units."""
+    if isinstance(shape, Polygon):
+        return np.asarray(shape.edges[:, 0])
+    return np.zeros((0, 2))
+
+
+def map_rows(fn, points: jax.Array, *, chunk_points: int = 1 << 16) -> jax.Array:
+    """``fn`` over (H, W, 2) points in row chunks (bounds memory at E edges per point)."""
+    h, w = points.shape[:2]
+    rows = max(1, min(h, chunk_points // max(w, 1)))
+    n = -(-h // rows)
+    pad = n * rows - h
+    pts = jnp.concatenate([points, jnp.broadcast_to(points[-1:], (pad,) + points.shape[1:])]) if pad else points
+    out = lax.map(fn, pts.reshape((n, rows) + points.shape[1:]))
+    return out.reshape((n * rows,) + out.shape[2:])[:h]

@@ -1,0 +1,218 @@
+"""Error metrics: masked RMSE / MAE / PSNR, and the edge metrics of alpha-tested shapes
+(REFERENCES §5: IoU, mis-filled area fraction, edge displacement).
+
+Conventions, stated once:
+
+* ``pred`` and ``target`` have the same shape (any rank); the computation runs in
+  ``pred``'s floating dtype (``target`` is cast to it).
+* ``mask`` (optional) selects or weights the pixels: bool or float weights >= 0, of
+  ``pred``'s shape or of a leading part of it (an (H, W) mask for (H, W, C) images
+  weighs every channel of a pixel). An empty mask gives 0 error (and PSNR ``+inf``).
+* Shape metrics take bool masks of equal shape (a rendered, alpha-tested shape against
+  its high-resolution reference). Distances are in pixels of those masks times ``scale``
+  (pass ``1/R`` for texels of a texture magnified R times).
+
+This is a leaf module: it imports nothing else of jaxfx, so anything may use it.
+Everything is jit- and vmap-compatible; RMSE/MAE/PSNR are differentiable with finite
+gradients everywhere (double-``where`` at zero error).
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+
+__all__ = [
+    "rmse",
+    "mae",
+    "psnr",
+    "iou",
+    "misfilled_fraction",
+    "inner_boundary",
+    "EdgeStats",
+    "edge_displacement_map",
+    "edge_displacement",
+]
+
+
+def _prepare(fn: str, pred: Any, target: Any, mask: Any):
+    pred, target = jnp.asarray(pred), jnp.asarray(target)
+    if not jnp.issubdtype(pred.dtype, jnp.floating):
+        raise TypeError(f"{fn}: pred must have a floating dtype, got {pred.dtype}")
+    if pred.shape != target.shape:
+        raise ValueError(f"{fn}: target must have pred's shape {pred.shape}, got {target.shape}")
+    target = target.astype(pred.dtype)
+    if mask is None:
+        return pred, target, None
+    mask = jnp.asarray(mask)
+    if mask.shape != pred.shape[: mask.ndim]:
+        raise ValueError(f"{fn}: mask must have shape {pred.shape} or a leading part of it, got {mask.shape}")
+    if not (mask.dtype == jnp.bool_ or jnp.issubdtype(mask.dtype, jnp.floating)):
+        raise TypeError(f"{fn}: mask must be bool or float weights, got {mask.dtype}")
+    w = mask.astype(pred.dtype).reshape(mask.shape + (1,) * (pred.ndim - mask.ndim))
+    return pred, target, jnp.broadcast_to(w, pred.shape)
+
+
+def _mean(x: jax.Array, w: jax.Array | None) -> jax.Array:
+    if w is None:
+        return jnp.mean(x)
+    total = jnp.sum(w)
+    ok = total > 0
+    return jnp.where(ok, jnp.sum(x * w) / jnp.where(ok, total, jnp.ones_like(total)), jnp.zeros_like(total))
+
+
+def _safe_sqrt(x: jax.Array) -> jax.Array:
+    ok = x > 0
+    return jnp.where(ok, jnp.sqrt(jnp.where(ok, x, jnp.ones_like(x))), jnp.zeros_like(x))
+
+
+def rmse(pred: jax.Array, target: jax.Array, mask: jax.Array | None = None) -> jax.Array:
+    """Root-mean-square error ``sqrt(sum w (pred - target)^2 / sum w)`` over ``mask``.
+
+    Args:
+      pred, target: arrays of one shape (any rank; e.g. (H, W) or (H, W, C)).
+      mask: optional bool or float weights, ``pred``'s shape or a leading part of it.
+    Returns:
+      scalar in ``pred``'s dtype (0 for an empty mask); finite gradient at zero error.
+    """
+    pred, target, w = _prepare("rmse", pred, target, mask)
+    e = pred - target
+    return _safe_sqrt(_mean(e * e, w))
+
+
+def mae(pred: jax.Array, target: jax.Array, mask: jax.Array | None = None) -> jax.Array:
+    """Mean absolute error ``sum w |pred - target| / sum w`` over ``mask``; shapes and
+    mask as :func:`rmse`. Returns a scalar in ``pred``'s dtype."""
+    pred, target, w = _prepare("mae", pred, target, mask)
+    return _mean(jnp.abs(pred - target), w)
+
+
+def psnr(pred: jax.Array, target: jax.Array, mask: jax.Array | None = None, *, data_range: Any = 1.0) -> jax.Array:
+    """Peak signal-to-noise ratio ``10 log10(data_range^2 / MSE)`` in dB over ``mask``
+    (MSE as in :func:`rmse`; ``data_range`` 1 for images in [0, 1], 255 for 8-bit).
+
+    Returns a scalar in ``pred``'s dtype, ``+inf`` where the MSE is 0 (with zero
+    gradient there).
+    """
+    pred, target, w = _prepare("psnr", pred, target, mask)
+    e = pred - target
+    mse = _mean(e * e, w)
+    r = jnp.asarray(data_range, pred.dtype)
+    ok = mse > 0
+    val = 10 * jnp.log10(r * r / jnp.where(ok, mse, jnp.ones_like(mse)))
+    return jnp.where(ok, val, jnp.asarray(jnp.inf, pred.dtype))
+
+
+def _check_masks(fn: str, pred: Any, ref: Any) -> tuple[jax.Array, jax.Array]:
+    pred, ref = jnp.asarray(pred), jnp.asarray(ref)
+    if pred.dtype != jnp.bool_ or ref.dtype != jnp.bool_:
+        raise TypeError(f"{fn}: pred and ref must be bool masks, got {pred.dtype} and {ref.dtype}")
+    if pred.shape != ref.shape or pred.ndim != 2:
+        raise ValueError(f"{fn}: pred and ref must be (H, W) masks of one shape, got {pred.shape} and {ref.shape}")
+    return pred, ref
+
+
+def iou(pred: jax.Array, ref: jax.Array) -> jax.Array:
+    """Intersection over union ``|pred & ref| / |pred | ref|`` of two (H, W) bool masks
+    (1 when both are empty). Returns a float32 scalar."""
+    pred, ref = _check_masks("iou", pred, ref)
+    inter = jnp.sum(pred & ref, dtype=jnp.float32)
+    union = jnp.sum(pred | ref, dtype=jnp.float32)
+    return jnp.where(union > 0, inter / jnp.maximum(union, 1.0), jnp.ones((), jnp.float32))
+
+
+def misfilled_fraction(pred: jax.Array, ref: jax.Array) -> jax.Array:
+    """Fraction of the image area where two (H, W) bool masks differ (the mis-filled
+    area, REFERENCES §5). Returns a float32 scalar."""
+    pred, ref = _check_masks("misfilled_fraction", pred, ref)
+    return jnp.mean((pred != ref).astype(jnp.float32))
+
+
+def inner_boundary(mask: jax.Array) -> jax.Array:
+    """Pixels of an (H, W) bool mask that have a 4-neighbour outside it (the image border
+    does not count as outside). A shape shifted by one pixel moves this set by one."""
+    mask = jnp.asarray(mask)
+    if mask.dtype != jnp.bool_ or mask.ndim != 2:
+        raise TypeError(f"inner_boundary: mask must be an (H, W) bool array, got {mask.dtype} {mask.shape}")
+    p = jnp.pad(mask, 1, mode="edge")
+    h, w = mask.shape
+    out = jnp.zeros_like(mask)
+    for di, dj in ((0, 1), (2, 1), (1, 0), (1, 2)):
+        out = out | ~p[di : di + h, dj : dj + w]
+    return mask & out
+
+
+def _distance_to(points: jax.Array, max_distance: int) -> jax.Array:
+    """Exact Euclidean distance (pixels) from every pixel to the nearest ``True`` of an
+    (H, W) bool array, capped at ``max_distance``: exact column distances, then a row
+    minimum over the window ``|dx| <= max_distance`` (which contains the nearest point
+    whenever it is within the cap)."""
+    h, w = points.shape
+    big = jnp.int32(4 * (h + w + max_distance))
+    i = jnp.arange(h, dtype=jnp.int32)[:, None]
+    last = lax.cummax(jnp.where(points, i, -big), axis=0)
+    nxt = lax.cummin(jnp.where(points, i, big), axis=0, reverse=True)
+    g = jnp.minimum(jnp.minimum(i - last, nxt - i), max_distance + 1).astype(jnp.float32)
+    g2 = g * g
+    cap2 = jnp.float32((max_distance + 1) ** 2)
+    k = max_distance
+    padded = jnp.pad(g2, ((0, 0), (k, k)), constant_values=cap2)
+
+    def body(dx, best):
+        off = jnp.float32(1) * (dx - k)
+        cand = lax.dynamic_slice_in_dim(padded, dx, w, axis=1) + off * off
+        return jnp.minimum(best, cand)
+
+    best = lax.fori_loop(0, 2 * k + 1, body, jnp.full((h, w), cap2, jnp.float32))
+    return jnp.minimum(jnp.sqrt(best), jnp.float32(max_distance))
+
+
+def edge_displacement_map(pred: jax.Array, ref: jax.Array, *, scale: Any = 1.0, max_distance: int = 64) -> tuple[jax.Array, jax.Array]:
+    """Per-pixel edge displacement between two (H, W) bool masks, both ways.
+
+    Returns ``(pred_to_ref, ref_to_pred)``, (H, W) float32 each: on the
+    :func:`inner_boundary` pixels of ``pred``, the exact Euclidean distance to the
+    nearest boundary pixel of ``ref`` (and the converse), in pixels times ``scale``; NaN
+    elsewhere. Distances are capped at ``max_distance`` pixels (a Python int, the search
+    window; the cap is reported as the value). A mask without boundary gives the cap.
+    """
+    fn = "edge_displacement_map"
+    pred, ref = _check_masks(fn, pred, ref)
+    if isinstance(max_distance, bool) or not isinstance(max_distance, int) or max_distance < 1:
+        raise ValueError(f"{fn}: max_distance must be an int >= 1, got {max_distance!r}")
+    bp, br = inner_boundary(pred), inner_boundary(ref)
+    s = jnp.asarray(scale, jnp.float32)
+    nan = jnp.float32(jnp.nan)
+    to_ref = jnp.where(bp, _distance_to(br, max_distance) * s, nan)
+    to_pred = jnp.where(br, _distance_to(bp, max_distance) * s, nan)
+    return to_ref, to_pred
+
+
+class EdgeStats(NamedTuple):
+    """Edge displacement statistics (units of :func:`edge_displacement`'s ``scale``)."""
+
+    mean: jax.Array
+    p99: jax.Array
+    max: jax.Array
+
+
+def edge_displacement(pred: jax.Array, ref: jax.Array, *, scale: Any = 1.0, max_distance: int = 64) -> EdgeStats:
+    """Symmetric edge displacement of a shape ``pred`` against its reference ``ref``
+    ((H, W) bool): mean, 99th percentile and maximum over the boundary pixels of both of
+    the distance to the other's boundary (:func:`edge_displacement_map`), in pixels times
+    ``scale`` (``1/R`` gives texels of a texture magnified ``R`` times). Identical masks
+    give 0; a one-pixel shift gives 1 pixel. Returns :class:`EdgeStats` of float32
+    scalars (all 0 when neither mask has a boundary).
+    """
+    a, b = edge_displacement_map(pred, ref, scale=scale, max_distance=max_distance)
+    v = jnp.concatenate([a.ravel(), b.ravel()])
+    have = jnp.any(~jnp.isnan(v))
+    v0 = jnp.where(have, v, jnp.zeros_like(v))
+    return EdgeStats(
+        mean=jnp.nanmean(v0),
+        p99=jnp.nanpercentile(v0, 99.0),
+        max=jnp.nanmax(v0),
+    )

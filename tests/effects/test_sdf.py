@@ -1,0 +1,445 @@
+"""jaxfx.effects.sdf against independent references: scipy.ndimage.distance_transform_edt
+(exact EDT, anisotropic sampling), closed-form distances of discs and straight edges,
+a numpy point-to-segment distance with a crossing-number inside test, numpy float64
+square roots, jax.scipy.ndimage.map_coordinates (GL bilinear), exact box-filter coverage
+of a straight edge, and supersampled coverage of the vector art."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import scipy.ndimage as ndi
+from jax.scipy.ndimage import map_coordinates
+from jax.test_util import check_grads
+
+from jaxfx import metrics
+from jaxfx import texture as T
+from jaxfx.effects import sdf
+
+
+def scipy_edt(mask, sampling=None):
+    """scipy's EDT with the documented +inf for a mask without background."""
+    if not (~mask).any():
+        return np.full(mask.shape, np.inf)
+    return ndi.distance_transform_edt(mask, sampling=sampling)
+
+
+# ------------------------------------------------------------------ exact distance transform
+
+# powers of two times small integers: exact int32 squared distances
+EXACT_CASES = [(None, "float32"), ((1.0, 2.0), "float32"), ((2.0, 0.25), "float32"), (None, "float64"), ((0.5, 3.0), "float64")]
+
+
+@pytest.mark.parametrize("sampling, dtype", EXACT_CASES)
+def test_edt_equals_scipy_bit_for_bit(sampling, dtype, rng):
+    # reference: scipy.ndimage.distance_transform_edt(mask, sampling) (float64), and for
+    # float32 output its float32 rounding; one jit per (shape, sampling, dtype)
+    with jax.enable_x64(dtype == "float64"):
+        f = jax.jit(lambda m: sdf.distance_transform(m, sampling=sampling))
+        for p in (0.3, 0.9, 0.995):
+            m = rng.random((23, 37)) < p
+            out = np.asarray(f(jnp.asarray(m)))
+            assert out.dtype == np.dtype(dtype)
+            np.testing.assert_array_equal(out, scipy_edt(m, sampling).astype(dtype))
+
+
+@pytest.mark.parametrize("sampling", [(0.3, 1.7), (1.1, 0.9)])
+def test_edt_general_sampling(sampling, rng):
+    # float64: bit for bit with scipy; float32 (computed in float32): within 4 ulp
+    m = rng.random((19, 26)) < 0.97
+    ref = scipy_edt(m, sampling)
+    with jax.enable_x64(True):
+        np.testing.assert_array_equal(np.asarray(sdf.distance_transform(jnp.asarray(m), sampling=sampling)), ref)
+    out32 = np.asarray(sdf.distance_transform(jnp.asarray(m), sampling=sampling))
+    np.testing.assert_allclose(out32, ref, rtol=4 * 2.0**-23, atol=0)
+
+
+@pytest.mark.parametrize("shape", [(1, 1), (1, 9), (9, 1)])
+def test_edt_degenerate_shapes(shape, rng):
+    for _ in range(4):
+        m = rng.random(shape) < 0.6
+        np.testing.assert_array_equal(np.asarray(sdf.distance_transform(jnp.asarray(m))), scipy_edt(m).astype(np.float32))
+
+
+def test_edt_no_background_is_inf_and_no_foreground_is_zero():
+    assert np.all(np.isposinf(np.asarray(sdf.distance_transform(jnp.ones((5, 7), bool)))))
+    np.testing.assert_array_equal(np.asarray(sdf.distance_transform(jnp.zeros((5, 7), bool))), 0.0)
+    s = np.asarray(sdf.signed_distance(jnp.ones((4, 4), bool)))
+    assert np.all(np.isposinf(s))
+    assert np.all(np.isneginf(np.asarray(sdf.signed_distance(jnp.zeros((4, 4), bool)))))
+
+
+def test_edt_long_distances_float32_correctly_rounded():
+    # squared distances above 2^24 are not exact in float32: the int32 path must still give
+    # scipy's float64 value rounded to float32 (a 1 x 5000 strip and a 2-row strip)
+    m = np.ones((2, 5000), bool)
+    m[1, 0] = False
+    out = np.asarray(sdf.distance_transform(jnp.asarray(m)))
+    np.testing.assert_array_equal(out, scipy_edt(m).astype(np.float32))
+    assert out.max() > 4096
+
+
+def test_sqrt_int_f32_is_correctly_rounded(rng):
+    # reference: numpy float64 sqrt rounded to float32 (innocuous double rounding)
+    d = np.concatenate([rng.integers(2**24, 2**30, 20000), np.arange(2**24 - 5, 2**24 + 5),
+                        np.arange(4096, 4200) ** 2, np.arange(4096, 4200) ** 2 + np.arange(4096, 4200)])
+    out = np.asarray(jax.jit(sdf._sqrt_int_f32)(jnp.asarray(d, jnp.int32)))
+    np.testing.assert_array_equal(out, np.sqrt(d.astype(np.float64)).astype(np.float32))
+
+
+def test_edt_vmap_and_row_chunks(rng, monkeypatch):
+    masks = rng.random((3, 20, 30)) < 0.8
+    ref = np.stack([scipy_edt(m).astype(np.float32) for m in masks])
+    monkeypatch.setattr(sdf, "_CHUNK_ELEMS", 7 * 30)  # 3 chunks of 7 lanes (with padding)
+    out = jax.vmap(lambda m: sdf.distance_transform(m, sampling=(1.0, 1.0)))(jnp.asarray(masks))
+    np.testing.assert_array_equal(np.asarray(out), ref)
+
+
+@pytest.mark.slow
+def test_edt_4096_squared():
+    n = 4096
+    yy, xx = np.mgrid[:n, :n]
+    m = (yy - 1500.5) ** 2 + (xx - 2300.2) ** 2 > 900.0**2
+    m[:40, :] |= True
+    np.testing.assert_array_equal(np.asarray(sdf.distance_transform(jnp.asarray(m))), ndi.distance_transform_edt(m).astype(np.float32))
+
+
+def test_signed_distance_of_disc_matches_analytic():
+    # disc of radius 20.3 px sampled at pixel centres; analytic sd = r - |p - c|. With the
+    # half-pixel correction the error is at most about half a pixel diagonal.
+    n, c, r = 64, (31.7, 30.2), 20.3
+    yy, xx = np.mgrid[:n, :n] + 0.0
+    rr = np.hypot(yy + 0.5 - c[0], xx + 0.5 - c[1])
+    m = rr < r
+    sd = np.asarray(sdf.signed_distance(jnp.asarray(m)))
+    err = sd - (r - rr)
+    near = np.abs(r - rr) < 6
+    assert np.abs(err[near]).max() < 0.71
+    assert np.abs(err[near]).mean() < 0.25
+    assert np.all(np.sign(sd) == np.where(m, 1, -1))
+
+
+def test_soft_distance_transform_bounds_and_gradients(rng):
+    m = rng.random((12, 14)) < 0.85
+    exact = scipy_edt(m)
+    t = 0.2
+    soft = np.asarray(sdf.distance_transform(jnp.asarray(m), temperature=t))
+    assert soft.dtype == np.float32
+    # -t^2 log sum exp(-d^2/t^2) lies in [d^2 - t^2 log N, d^2]
+    assert np.all(soft <= exact + 1e-5)
+    assert np.all(soft**2 >= exact**2 - t * t * np.log(m.size) - 1e-4)
+    with jax.enable_x64(True):
+        # background weights 1 - m small everywhere: every soft squared distance is > 0
+        # (no sqrt kink), so finite differences apply
+        m = jnp.asarray(0.95 + 0.03 * rng.random((12, 14)))
+        f = jax.jit(lambda m, t: jnp.sum(sdf.distance_transform(m, temperature=t)))
+        check_grads(f, (m, 1.5), order=1, modes=("fwd", "rev"))
+        # a hard 0/1 mask (zeros, exact background, clipped distances): finite gradients
+        g = jax.grad(f, argnums=(0, 1))(jnp.asarray(m > 0.97, jnp.float64), jnp.asarray(0.7))
+        assert all(np.all(np.isfinite(np.asarray(x))) for x in g)
+    assert np.all(np.isposinf(np.asarray(sdf.distance_transform(jnp.ones((4, 4), bool), temperature=1.0))))
+
+
+# ------------------------------------------------------------------ bad input
+
+
+def test_bad_input_names_the_argument():
+    m = jnp.zeros((16, 16), bool)
+    with pytest.raises(TypeError, match="distance_transform: mask must be a bool"):
+        sdf.distance_transform(jnp.zeros((8, 8), jnp.float32))
+    with pytest.raises(ValueError, match="distance_transform: mask must be \\(H, W\\)"):
+        sdf.distance_transform(jnp.zeros((2, 8, 8), bool))
+    with pytest.raises(ValueError, match="sampling"):
+        sdf.distance_transform(m, sampling=(1.0, -1.0))
+    with pytest.raises(ValueError, match="encode: out_shape must not be larger"):
+        sdf.encode(m, (32, 8), spread=2.0)
+    with pytest.raises(ValueError, match="encode: spread must be > 0"):
+        sdf.encode(m, (8, 8), spread=0.0)
+    for bits in (0, 17):
+        with pytest.raises(ValueError, match="encode: bits must be in 1..16"):
+            sdf.encode(m, (8, 8), spread=2.0, bits=bits)
+    with pytest.raises(TypeError, match="bits must be an int"):
+        sdf.encode(m, (8, 8), spread=2.0, bits=8.0)
+    with pytest.raises(TypeError, match="encode: mask must be a bool"):
+        sdf.encode(jnp.zeros((16, 16)), (8, 8), spread=2.0)
+    with pytest.raises(ValueError, match="encode_coverage: coverage must be \\(H, W\\)"):
+        sdf.encode_coverage(jnp.zeros((16, 16, 1)), (8, 8), spread=2.0)
+    with pytest.raises(ValueError, match="render: combine must be given"):
+        sdf.render(jnp.zeros((4, 4, 2)), jnp.zeros((3, 2)), spread=2.0)
+    with pytest.raises(ValueError, match="encode_shapes: circles need a square"):
+        sdf.encode_shapes(sdf.glyph("disc"), (16, 8), spread=2.0)
+    with pytest.raises(ValueError, match="glyph: name must be one of"):
+        sdf.glyph("Q")
+
+
+# ------------------------------------------------------------------ encoding
+
+
+def np_polygon_sd(rings, p):
+    """Independent numpy reference: min point-to-segment distance, even-odd sign."""
+    d = np.full(p.shape[:-1], np.inf)
+    inside = np.zeros(p.shape[:-1], bool)
+    for ring in rings:
+        ring = np.asarray(ring, float)
+        for a, b in zip(ring, np.roll(ring, -1, axis=0)):
+            e = b - a
+            t = np.clip(((p - a) @ e) / (e @ e), 0, 1)
+            d = np.minimum(d, np.linalg.norm(p - a - t[..., None] * e, axis=-1))
+            if a[1] != b[1]:
+                xc = a[0] + (p[..., 1] - a[1]) * e[0] / e[1]
+                inside ^= ((a[1] > p[..., 1]) != (b[1] > p[..., 1])) & (p[..., 0] < xc)
+    return np.where(inside, d, -d)
+
+
+RINGS_A = [
+    [(0.42, 0.12), (0.58, 0.12), (0.86, 0.88), (0.70, 0.88), (0.6263, 0.68), (0.3737, 0.68), (0.30, 0.88), (0.14, 0.88)],
+    [(0.5, 0.3372), (0.5747, 0.54), (0.4253, 0.54)],
+]
+
+
+def test_encode_shapes_is_exact_signed_distance():
+    n, spread = 24, 3.0
+    tex = np.asarray(sdf.encode_shapes(sdf.Polygon(RINGS_A), (n, n), spread=spread, bits=None))
+    c = (np.arange(n) + 0.5) / n
+    p = np.stack(np.meshgrid(c, c), axis=-1)
+    ref = np.clip(0.5 + np_polygon_sd(RINGS_A, p) * n / (2 * spread), 0, 1)
+    np.testing.assert_allclose(tex, ref, atol=2e-6)
+    # the built-in 'A' is this polygon; shape_distance agrees too
+    np.testing.assert_allclose(np.asarray(sdf.shape_distance(sdf.glyph("A"), jnp.asarray(p, jnp.float32))), np_polygon_sd(RINGS_A, p), atol=1e-6)
+    q = np.asarray(sdf.encode_shapes(sdf.glyph("A"), (n, n), spread=spread))
+    np.testing.assert_allclose(q * 255, np.round(q * 255), atol=1e-4)  # 8-bit levels
+    np.testing.assert_allclose(q, ref, atol=0.5 / 255 + 1e-6)
+
+
+def test_encode_mask_and_coverage_of_disc_match_analytic():
+    # 256^2 disc -> 32^2 texture (R = 8): decoded distance against r - |p - c| in texels.
+    # The mask's edge is known to half a hi-res pixel; sub-pixel seeds from anti-aliased
+    # coverage halve the mean error (Gustavson & Strand 2011).
+    hi, lo, spread = 256, 32, 4.0
+    px = lo / hi  # one hi-res pixel in texels
+    disc = sdf.Circle((0.47, 0.52), 0.31)
+    c = (np.arange(lo) + 0.5) / lo
+    p = np.stack(np.meshgrid(c, c), axis=-1)
+    exact = (0.31 - np.hypot(p[..., 0] - 0.47, p[..., 1] - 0.52)) * lo
+    band = np.abs(exact) < spread - 0.5
+    mask_tex = sdf.encode(sdf.rasterize(disc, (hi, hi)), (lo, lo), spread=spread, bits=None)
+    cov_tex = sdf.encode_coverage(sdf.rasterize(disc, (hi, hi), supersample=4), (lo, lo), spread=spread, bits=None)
+    e_mask = np.abs(np.asarray(sdf.decode(mask_tex, spread=spread)) - exact)[band]
+    e_cov = np.abs(np.asarray(sdf.decode(cov_tex, spread=spread)) - exact)[band]
+    assert e_mask.max() < 0.6 * px and e_mask.mean() < 0.35 * px
+    assert e_cov.max() < 0.6 * px and e_cov.mean() < 0.6 * e_mask.mean()
+    assert np.all(np.asarray(mask_tex)[exact > spread + 0.1] == 1.0)
+    assert np.all(np.asarray(mask_tex)[exact < -spread - 0.1] == 0.0)
+
+
+def test_msdf_keeps_corners_that_one_channel_rounds():
+    # a square of 8 x 8 texels magnified 16x: corner deviation in texels
+    n, hi = 16, 256
+    sq = sdf.Polygon([[(0.25, 0.25), (0.75, 0.25), (0.75, 0.75), (0.25, 0.75)]])
+    ref = np.asarray(sdf.rasterize(sq, (hi, hi)))
+    uv = T.uv_grid(hi, hi)
+    one = np.asarray(T.sample(sdf.encode_shapes(sq, (n, n), spread=3.0, bits=None), uv)) >= 0.5
+    three = np.asarray(sdf.median3(T.sample(sdf.encode_shapes(sq, (n, n), spread=3.0, bits=None, channels=3), uv))) >= 0.5
+    one_err = float(metrics.edge_displacement(jnp.asarray(one), jnp.asarray(ref), scale=n / hi).max)
+    three_err = float(metrics.edge_displacement(jnp.asarray(three), jnp.asarray(ref), scale=n / hi).max)
+    assert one_err > 0.15  # single channel rounds the 90-degree corner (~0.3 texel)
+    assert three_err <= 1.0 / 16 + 1e-6  # MSDF: exact to the hi-res pixel
+    # the median of the MSDF has the exact distance's sign at every texel centre
+    c = (np.arange(n) + 0.5) / n
+    p = jnp.asarray(np.stack(np.meshgrid(c, c), -1), jnp.float32)
+    med = np.asarray(sdf.median3(sdf.encode_shapes(sq, (n, n), spread=3.0, bits=None, channels=3)))
+    assert np.all((med > 0.5) == (np.asarray(sdf.shape_distance(sq, p)) > 0))
+
+
+def test_rasterize_and_glyphs():
+    for name in sdf.GLYPHS:
+        g = sdf.glyph(name)
+        m = np.asarray(sdf.rasterize(g, (48, 48)))
+        c = (np.arange(48) + 0.5) / 48
+        p = np.stack(np.meshgrid(c, c), axis=-1)
+        if isinstance(g, sdf.Circle):
+            ref = np.hypot(p[..., 0] - 0.5, p[..., 1] - 0.5) < 0.36
+        else:
+            ref = np_polygon_sd([np.asarray(g.edges[:, 0])], p) > 0 if name != "A" else np_polygon_sd(RINGS_A, p) > 0
+        np.testing.assert_array_equal(m, ref)
+        assert 0.03 < m.mean() < 0.6
+        assert not m[:4].any() and not m[-4:].any()  # margin for the spread
+    cov = np.asarray(sdf.rasterize(sdf.glyph("disc"), (16, 16), supersample=8))
+    assert cov.dtype == np.float32 and np.isclose(cov.mean(), np.pi * 0.36**2, atol=0.01)
+
+
+# ------------------------------------------------------------------ rendering
+
+
+@pytest.fixture(scope="module")
+def glyph_tex():
+    return sdf.encode_shapes(sdf.glyph("E"), (16, 16), spread=3.0, bits=None)
+
+
+def plane(n, scale, dtype=jnp.float32):
+    """uv of an n x n screen whose pixels are 1/scale texels of a 16^2 texture, and the
+    exact derivatives (jax.jvp of the mapping)."""
+    xy = jnp.stack(jnp.meshgrid(jnp.arange(n, dtype=dtype) + 0.5, jnp.arange(n, dtype=dtype) + 0.5), axis=-1)
+    f = lambda xy: xy / jnp.asarray(16 * scale, dtype)
+    dx, dy = T.uv_derivatives(f, xy)
+    return f(xy), dx, dy
+
+
+def test_render_alpha_test_equals_map_coordinates(glyph_tex):
+    uv, _, _ = plane(64, 4.0)
+    rgba = np.asarray(sdf.render(glyph_tex, uv, spread=3.0))
+    # reference: GL LINEAR = map_coordinates(order=1, mode="nearest") at x = u w - 0.5
+    x, y = uv[..., 0] * 16 - 0.5, uv[..., 1] * 16 - 0.5
+    v = map_coordinates(glyph_tex, [y, x], order=1, mode="nearest")
+    np.testing.assert_array_equal(rgba[..., 3], np.asarray(v >= 0.5, np.float32))
+    np.testing.assert_array_equal(rgba[..., :3], rgba[..., 3:] * np.ones(3, np.float32))  # white, premultiplied
+
+
+def test_aa_is_exact_box_coverage_of_a_straight_edge():
+    # a linear field (vertical edge at u = 0.4) is reproduced exactly by bilinear filtering;
+    # a 1-pixel ramp over the pixel distance is then the exact box-filter coverage
+    n, spread, edge = 16, 4.0, 0.4
+    u = (np.arange(n) + 0.5) / n
+    tex = jnp.asarray(np.tile(np.clip(0.5 + (edge - u) * n / (2 * spread), 0, 1), (n, 1)), jnp.float32)
+    for scale in (4.0, 9.5):
+        px = int(n * scale)
+        uv, dx, dy = plane(px, scale)
+        a = np.asarray(sdf.render(tex, uv, dx, dy, spread=spread)[..., 3])
+        xe = edge * px  # edge position in pixels
+        cover = np.clip(xe - np.arange(px), 0, 1)  # area of pixel [j, j+1] left of the edge
+        inner = slice(int(2 * scale), px - int(2 * scale))  # away from clamped borders
+        np.testing.assert_allclose(a[inner, inner], np.tile(cover, (px, 1))[inner, inner], atol=2e-5)
+        b = np.asarray(sdf.render(tex, uv, spread=spread, pixels_per_texel=scale)[..., 3])
+        np.testing.assert_allclose(a, b, atol=2e-5)
+
+
+def test_effects_colours_and_premultiplication(glyph_tex):
+    st = sdf.SDFStyle(color=(0.2, 0.4, 0.6, 1.0), outline_outer=1.0, outline_color=(1.0, 0.0, 0.0, 1.0),
+                      glow_width=1.5, glow_color=(0.0, 1.0, 0.0, 0.5))
+    n, spread = 16, 3.0
+    c = (np.arange(n) + 0.5) / n
+    p = np.stack(np.meshgrid(c, c), axis=-1)
+    d = np.asarray(sdf.shape_distance(sdf.glyph("E"), jnp.asarray(p, jnp.float32))) * n  # texels, at texel centres
+    out = np.asarray(sdf.render(glyph_tex, jnp.asarray(p, jnp.float32), params=st, spread=spread, pixels_per_texel=8.0))
+    fill, band = d > 0.2, (d < -0.2) & (d > -0.8)
+    np.testing.assert_allclose(out[fill], np.array([[0.2, 0.4, 0.6, 1.0]]).repeat(fill.sum(), 0), atol=1e-5)
+    np.testing.assert_allclose(out[band], np.array([[1.0, 0.0, 0.0, 1.0]]).repeat(band.sum(), 0), atol=1e-5)
+    glow = (d < -1.2) & (d > -2.3)
+    a = out[glow, 3]
+    assert np.all((a > 0) & (a < 0.5)) and np.allclose(out[glow, 1], a)  # green, premultiplied
+    far = d < -2.6
+    np.testing.assert_array_equal(out[far], 0.0)
+    assert np.all(out[..., :3] <= out[..., 3:] + 1e-6)
+
+
+def test_drop_shadow_is_the_glyph_at_an_offset(glyph_tex):
+    off = (2.0 / 16, 1.0 / 16)
+    st = sdf.SDFStyle(color=(1, 1, 1, 0), shadow_offset=off, shadow_color=(0, 0, 0, 0.5), shadow_softness=0.0)
+    uv, _, _ = plane(64, 4.0)
+    out = np.asarray(sdf.render(glyph_tex, uv, params=st, spread=3.0))
+    glyph = np.asarray(sdf.render(glyph_tex, uv - jnp.asarray([[off]], jnp.float32), spread=3.0))[..., 3]
+    np.testing.assert_allclose(out[..., 3], 0.5 * glyph, atol=1e-6)
+
+
+def test_effect_wider_than_spread_is_reported(glyph_tex):
+    uv, dx, dy = plane(16, 1.0)
+    wide = sdf.SDFStyle(glow_width=3.5, glow_color=(1, 1, 1, 1))
+    assert float(sdf.effect_reach(wide)) == 3.5
+    with pytest.raises(ValueError, match="beyond the encoded spread"):
+        sdf.render(glyph_tex, uv, params=wide, spread=3.0)
+    sdf.render(glyph_tex, uv, params=wide, spread=3.0, check_spread=False)
+    # pixel units: 2 px of outline at 0.5 px per texel reach 4 texels
+    px = sdf.SDFStyle(outline_outer=2.0)
+    with pytest.raises(ValueError, match="beyond the encoded spread"):
+        sdf.render(glyph_tex, uv, params=px, spread=3.0, units="pixels", pixels_per_texel=0.5)
+    sdf.render(glyph_tex, uv, params=px, spread=3.0, units="pixels", pixels_per_texel=2.0)
+    # traced widths: a runtime error under jit
+    f = jax.jit(lambda s: sdf.render(glyph_tex, uv, params=sdf.SDFStyle(glow_width=s, glow_color=(1, 1, 1, 1)), spread=3.0))
+    jax.block_until_ready(f(jnp.float32(2.0)))
+    with pytest.raises(Exception, match="beyond the encoded spread"):
+        jax.block_until_ready(f(jnp.float32(3.5)))
+
+
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+def test_render_jit_vmap_dtype(glyph_tex, dtype):
+    with jax.enable_x64(dtype == "float64"):
+        tex = jnp.asarray(glyph_tex, dtype)
+        uv, dx, dy = plane(24, 2.0, dtype)
+        st = sdf.SDFStyle(outline_outer=0.5, glow_width=1.0, glow_color=(1, 1, 0, 1), shadow_color=(0, 0, 0, 0.5))
+        f = jax.jit(lambda t, u, a, b: sdf.render(t, u, a, b, st, spread=3.0))
+        out = f(tex, uv, dx, dy)
+        assert out.dtype == np.dtype(dtype) and out.shape == (24, 24, 4)
+        batch = jax.vmap(f, in_axes=(None, 0, 0, 0))(tex, jnp.stack([uv, uv + 0.01]), jnp.stack([dx, dx]), jnp.stack([dy, dy]))
+        np.testing.assert_allclose(np.asarray(batch[0]), np.asarray(out), atol=1e-6)
+        np.testing.assert_allclose(np.asarray(batch[1]), np.asarray(f(tex, uv + 0.01, dx, dy)), atol=1e-6)
+
+
+def test_render_gradients_finite_and_correct(glyph_tex):
+    with jax.enable_x64(True):
+        tex = jnp.asarray(glyph_tex, jnp.float64)
+        uv, dx, dy = plane(12, 1.5, jnp.float64)
+        uv = uv + 0.013  # off the texel grid (bilinear kinks)
+        st = sdf.SDFStyle(softness=0.7, outline_outer=0.4, glow_width=1.0, glow_color=(1, 1, 0, 1), shadow_color=(0, 0, 0, 0.5))
+
+        def f(t, u):
+            return jnp.sum(sdf.render(t, u, dx, dy, st, spread=3.0) ** 2)
+
+        check_grads(f, (tex, uv), order=1, modes=("rev",), eps=1e-7)
+        g = jax.grad(f, argnums=(0, 1))(tex, uv)
+        assert all(np.all(np.isfinite(np.asarray(x))) for x in g)
+        assert np.abs(np.asarray(g[1])).sum() > 0
+        # hard alpha test and saturated regions: finite (zero) gradients
+        g0 = jax.grad(lambda t: jnp.sum(sdf.render(t, uv, spread=3.0)))(tex)
+        assert np.all(np.isfinite(np.asarray(g0)))
+
+
+# ------------------------------------------------------------------ decals
+
+
+@pytest.mark.parametrize("magnification", [4, 16, 64])
+def test_decal_on_plane_against_vector_art(magnification):
+    # a 16^2 SDF decal placed on a plane (surface uv affine in the pixel), magnified 4-64x:
+    # the alpha test equals the exact inside test of the art (but for pixels within
+    # ~0.35 texel of the edge) and AA alpha matches supersampled coverage
+    art = sdf.glyph("disc")
+    lo, px = 16, 64
+    tex = sdf.encode_shapes(art, (lo, lo), spread=3.0)
+    placement = sdf.decal_transform((0.3, 0.6), (0.2, 0.1), rotation=0.3)
+    span = px / (lo * magnification)  # decal-uv extent of the screen
+    # surface uv chosen so that the screen shows decal uv [0.5 - span/2, 0.5 + span/2]^2 around (0.2, 0.5)
+    lin = placement[:, :2]
+    origin = jnp.asarray([[[0.5 - span / 2 - 0.3 * (magnification > 4), 0.5 - span / 2]]], jnp.float32)
+    c = jnp.arange(px, dtype=jnp.float32) + 0.5
+    xy = jnp.stack(jnp.meshgrid(c, c), -1)
+    decal_uv = origin + xy * (span / px)
+    surface_uv = (decal_uv - placement[None, None, :, 2]) @ jnp.linalg.inv(lin).T
+    rgba = sdf.decal(tex, surface_uv, placement, spread=3.0)
+    hard = sdf.decal(tex, surface_uv, placement, params=sdf.SDFStyle(aa_width=0.0), spread=3.0)
+    d = np.asarray(sdf.shape_distance(art, decal_uv)) * lo  # texels
+    inside = d > 0
+    sure = np.abs(d) > 0.35
+    np.testing.assert_array_equal((np.asarray(hard[..., 3]) > 0.5)[sure], inside[sure])
+    # AA alpha against 8 x 8 supersampled exact coverage of each pixel
+    o = (jnp.arange(8, dtype=jnp.float32) + 0.5) / 8 - 0.5
+    sub = jnp.stack(jnp.meshgrid(o, o), -1).reshape(1, 1, -1, 2) * (span / px)
+    cov = np.mean(np.asarray(sdf.shape_distance(art, decal_uv[:, :, None, :] + sub)) > 0, axis=-1)
+    err = np.abs(np.asarray(rgba[..., 3]) - cov)
+    assert np.sqrt(np.mean(err**2)) < 0.03
+    # exact derivatives (a plane: uv affine in the pixel) give the same as GPU quads
+    ex = jnp.broadcast_to(jnp.linalg.inv(lin)[:, 0] * (span / px), surface_uv.shape)
+    ey = jnp.broadcast_to(jnp.linalg.inv(lin)[:, 1] * (span / px), surface_uv.shape)
+    np.testing.assert_allclose(np.asarray(sdf.decal(tex, surface_uv, placement, None, ex, ey, spread=3.0)), np.asarray(rgba), atol=1e-4)
+
+
+def test_decal_outside_and_mask_are_transparent():
+    tex = sdf.encode_shapes(sdf.glyph("diamond"), (16, 16), spread=3.0)
+    surface_uv = T.uv_grid(32, 32)
+    place = sdf.decal_transform((0.25, 0.25), (0.5, 0.5))
+    mask = jnp.ones((32, 32), bool).at[:, :8].set(False)
+    out = np.asarray(sdf.decal(tex, surface_uv, place, mask, spread=3.0))
+    assert out[:, :8].max() == 0 and out[16:, :].max() == 0 and out[:, 16:].max() == 0
+    assert out[4:12, 8:14, 3].max() == 1.0
+    frame = np.asarray(sdf.over(jnp.asarray(out), jnp.full((32, 32, 3), 0.5)))
+    np.testing.assert_allclose(frame[20:, 20:], 0.5)
+    f = jax.jit(jax.vmap(lambda u: sdf.decal(tex, u, place, spread=3.0)))
+    np.testing.assert_allclose(np.asarray(f(jnp.stack([surface_uv] * 2))[1]), np.asarray(sdf.decal(tex, surface_uv, place, spread=3.0)), atol=1e-6)
