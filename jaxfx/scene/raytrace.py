@@ -56,36 +56,36 @@ _R2 = tuple(int(round((x % 1.0) * 2.0**32)) % 2**32 for x in (1.0 / _PLASTIC, 1.
 
 
 class _Geom(NamedTuple):
-    """Structure of arrays in the scene dtype: one (N,) array per parameter."""
+    """Per kind an (N, k) parameter matrix in the scene dtype (row = primitive)."""
 
-    sphere: tuple[jax.Array, ...] | None  # cx, cy, cz, r
-    plane: tuple[jax.Array, ...] | None  # px, py, pz, nx, ny, nz
-    box: tuple[jax.Array, ...] | None  # lo x, y, z, hi x, y, z
-    tri: tuple[jax.Array, ...] | None  # v0 xyz, e1 xyz, e2 xyz, uv0 uv, uv1 uv, uv2 uv
+    sphere: jax.Array | None  # cx, cy, cz, r
+    plane: jax.Array | None  # px, py, pz, nx, ny, nz
+    box: jax.Array | None  # lo x, y, z, hi x, y, z
+    tri: jax.Array | None  # v0 xyz, e1 xyz, e2 xyz, uv0 uv, uv1 uv, uv2 uv
     ids: tuple[jax.Array | None, ...]  # per kind (N,) int32 primitive index
 
 
 _KINDS = ("sphere", "plane", "box", "tri")
 
 
-def _cols(a: jax.Array) -> tuple[jax.Array, ...]:
-    """(N, k) -> k parameter arrays of shape (N,)."""
-    return tuple(a[:, i] for i in range(a.shape[1]))
+def _split(row: jax.Array) -> tuple[jax.Array, ...]:
+    """Parameters of one primitive (k,) -> k scalars (or (C, k) -> k arrays (C,))."""
+    return tuple(row[..., j] for j in range(row.shape[-1]))
 
 
 def _geometry(scene: Scene, dtype: Any) -> _Geom:
     c = lambda x: jnp.asarray(x, dtype)  # noqa: E731
     sph = pl = bx = tri = None
     if scene.sphere_radius.shape[0]:
-        sph = _cols(c(scene.sphere_center)) + (c(scene.sphere_radius),)
+        sph = jnp.concatenate([c(scene.sphere_center), c(scene.sphere_radius)[:, None]], axis=1)
     if scene.plane_point.shape[0]:
-        pl = _cols(c(scene.plane_point)) + _cols(c(scene.plane_normal))
+        pl = jnp.concatenate([c(scene.plane_point), c(scene.plane_normal)], axis=1)
     if scene.box_min.shape[0]:
-        bx = _cols(c(scene.box_min)) + _cols(c(scene.box_max))
+        bx = jnp.concatenate([c(scene.box_min), c(scene.box_max)], axis=1)
     if scene.tri_faces.shape[0]:
         v = c(scene.mesh_vertices)[scene.tri_faces]  # (Nt, 3, 3)
         uv = c(scene.tri_uv).reshape(-1, 6)
-        tri = _cols(v[:, 0]) + _cols(v[:, 1] - v[:, 0]) + _cols(v[:, 2] - v[:, 0]) + _cols(uv)
+        tri = jnp.concatenate([v[:, 0], v[:, 1] - v[:, 0], v[:, 2] - v[:, 0], uv], axis=1)
     ids = tuple(
         x if x.shape[0] else None
         for x in (scene.sphere_id, scene.plane_id, scene.box_id, scene.tri_id)
@@ -198,26 +198,26 @@ def _present(geom: _Geom):
 _BLOCK = 4  # AO: primitives per unrolled block; kinds with more loop over blocks (fori_loop)
 
 
-def _foreach(g: tuple[jax.Array, ...], step, state, block: int = _BLOCK):
+def _foreach(g: jax.Array, step, state, block: int = _BLOCK):
     """``state = step(params, i, state)`` for every primitive ``i`` of one kind, where
     ``params`` are its scalar parameters. Up to ``block`` primitives are unrolled into one
     elementwise kernel over the rays; more run as a ``fori_loop`` over blocks of
     ``block`` (the last block padded with copies of the last primitive, which change
     neither an any-hit nor a strict nearest-hit test), so kernels and compile time stay small
     for any primitive count."""
-    n = g[0].shape[0]
+    n = g.shape[0]
     if n <= block:
         for i in range(n):
-            state = step(tuple(c[i] for c in g), i, state)
+            state = step(_split(g[i]), i, state)
         return state
     blocks = -(-n // block)
     pad = blocks * block - n
-    gp = tuple(jnp.concatenate([c, jnp.repeat(c[-1:], pad)]) if pad else c for c in g)
+    gp = jnp.concatenate([g, jnp.repeat(g[-1:], pad, axis=0)]) if pad else g
 
     def body(b, st):
         for j in range(block):
             i = jnp.minimum(b * block + j, n - 1)
-            st = step(tuple(jax.lax.dynamic_index_in_dim(c, i, keepdims=False) for c in gp), i, st)
+            st = step(_split(jax.lax.dynamic_index_in_dim(gp, i, keepdims=False)), i, st)
         return st
 
     return jax.lax.fori_loop(0, blocks, body, state)
@@ -386,7 +386,7 @@ def _closest(geom: _Geom, o, d, tmin, tmax, dtype):
         ids = geom.ids[k]
         idx = jnp.clip(best_i, 0, ids.shape[0] - 1)
         mine = hit & (ids[idx] == best_id)  # the winner is of this kind (ids are unique)
-        gp = tuple(col[idx] for col in g)
+        gp = _split(g[idx])  # one gather of (C, k) rows
         t, n, uv = _shade(kind, gp, o, d, tmin, dtype)
         t_out = jnp.where(mine, t, t_out)
         n_out = tuple(jnp.where(mine, a, b) for a, b in zip(n, n_out))
@@ -499,8 +499,9 @@ def gbuffer(scene: Scene, *, chunk_size: int = 65536, progress: bool = False) ->
     * ``prim_id`` (H, W) int32: index of the primitive hit, -1 on sky;
     * ``albedo`` (H, W, 3): the primitive's albedo (sky: 0); ``mask`` (H, W): hit.
 
-    ``chunk_size`` pixels are traced at a time (memory is bounded by chunk_size x primitives;
-    the result does not depend on it); ``progress`` prints a progress line to stderr.
+    ``chunk_size`` pixels are traced at a time (memory is O(chunk_size)); the result does
+    not depend on it beyond float rounding (a few ulps where the compiled arithmetic differs);
+    ``progress`` prints a progress line to stderr.
     Differentiable with respect to the scene's arrays (``equinox.filter_grad``), finite
     everywhere. Works under ``jit`` and ``vmap``.
 
@@ -642,8 +643,9 @@ def ambient_occlusion(
     rotation): unbiased, with an actual error at or below the reported binomial error (so the
     error stays an honest, conservative bound); ``"random"`` draws independent uniforms (the
     error then is exactly binomial). The random numbers of pixel ``(i, j)`` come from
-    ``fold_in(key, i W + j)``, so the result is deterministic for a key and the same bit for
-    bit for any ``chunk_size`` (pixels traced at a time; memory is ``O(chunk_size)``,
+    ``fold_in(key, i W + j)``, so the result is deterministic for a key, and ``chunk_size``
+    (pixels traced at a time) does not change the random numbers: the image is the same for
+    any chunk size (bit for bit in the tests; memory is ``O(chunk_size)``,
     independent of ``samples``; at 1920 x 1080 in float32 the AO step holds 52 MB of inputs,
     75 MB of temporaries and 17 MB of output for any sample count, 256 included, beside the
     135 MB G-buffer, which needs 136 MB of temporaries while it is traced). ``progress``

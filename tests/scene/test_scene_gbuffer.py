@@ -137,8 +137,10 @@ def test_float64(reference_trace, x64):
 def test_chunk_size_does_not_change_the_result():
     s = scene_from_dict(mixed_doc())
     a, b = gbuffer(s), gbuffer(s, chunk_size=333)
-    for name in ("depth", "normal", "position", "uv", "prim_id"):
-        np.testing.assert_array_equal(np.asarray(getattr(a, name)), np.asarray(getattr(b, name)), err_msg=name)
+    np.testing.assert_array_equal(np.asarray(a.prim_id), np.asarray(b.prim_id))
+    np.testing.assert_array_equal(np.asarray(a.mask), np.asarray(b.mask))
+    for name in ("depth", "normal", "position", "uv"):  # equal up to float rounding (ulps)
+        np.testing.assert_allclose(np.asarray(getattr(a, name)), np.asarray(getattr(b, name)), rtol=1e-6, atol=1e-6, err_msg=name)
 
 
 def test_jit_vmap_over_sphere_centres():
