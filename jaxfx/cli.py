@@ -1,6 +1,7 @@
 """The ``jaxfx`` command.
 
     jaxfx --version
+    jaxfx demo [SCENE] [--out DIR] [--estimator NAME] [--gt-samples N]
     jaxfx render SCENE --out DIR [--samples N] [--max-distance D] [--seed S]
 
 Each subcommand is one ``_add_<name>(subparsers)`` function that declares its arguments and
@@ -10,6 +11,7 @@ one ``_cmd_<name>(args) -> int`` function that runs it; :func:`main` dispatches.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from collections.abc import Sequence
@@ -130,11 +132,136 @@ def _cmd_render(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_demo(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "demo",
+        help="the main job: G-buffer -> SSAO -> bilateral blur -> composite, against ray-traced AO",
+        description=(
+            "Ray-trace SCENE's G-buffer (a built-in name or a JSON path; default cornell_box), run "
+            "a screen-space AO estimator and the depth/normal-aware bilateral denoiser (X then Y), "
+            "shade the frame with the result, and ray-trace ground-truth AO to measure the error. "
+            "Prints each pass's compile time and median run time beside the error against ground "
+            "truth, and writes DIR/color.png, ao_raw.png, ao.png, ao_gt.png and panel.png "
+            "(colour | raw SSAO | denoised | ground truth)."
+        ),
+    )
+    p.add_argument("scene", metavar="SCENE", nargs="?", default="cornell_box", help="built-in name or JSON path (default cornell_box)")
+    p.add_argument("--out", default="out/demo", metavar="DIR", help="output folder (default out/demo)")
+    p.add_argument("--estimator", default="gtao", help="SSAO estimator: crytek, hemisphere, sao, hbao or gtao (default gtao)")
+    p.add_argument("--gt-samples", type=int, default=64, metavar="N", help="ground-truth AO rays per pixel (default 64)")
+    p.add_argument("--radius", type=float, default=None, metavar="R",
+                   help="SSAO radius in world units (default: the scene's ao.max_distance, else 0.15 x the median depth); "
+                        "the ground truth counts hits within the estimator's effective radius")
+    p.add_argument("--width", type=int, default=None, help="override the camera's width (pixels)")
+    p.add_argument("--height", type=int, default=None, help="override the camera's height (pixels)")
+    p.add_argument("--seed", type=int, default=0, help="PRNG seed of the ground truth")
+    p.add_argument("--repeats", type=int, default=5, help="timed runs per pass after compilation")
+    p.set_defaults(func=_cmd_demo)
+
+
+def _timed(fn, *args, repeats: int):
+    """``(result, compile_s, median_run_s)`` of a jitted ``fn``."""
+    import statistics
+
+    import jax
+
+    t0 = time.perf_counter()
+    compiled = jax.jit(fn).lower(*args).compile()
+    t_compile = time.perf_counter() - t0
+    out = jax.block_until_ready(compiled(*args))
+    runs = []
+    for _ in range(max(1, repeats)):
+        t0 = time.perf_counter()
+        jax.block_until_ready(compiled(*args))
+        runs.append(time.perf_counter() - t0)
+    return out, t_compile, statistics.median(runs)
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from jaxfx import metrics
+    from jaxfx.effects import bilateral, ssao
+    from jaxfx.io import write_png
+    from jaxfx.scene import SceneError, ambient_occlusion, gbuffer, load_scene
+
+    for name in ("gt_samples", "width", "height", "repeats"):
+        value = getattr(args, name)
+        if value is not None and value < 1:
+            print(f"jaxfx demo: --{name.replace('_', '-')} must be >= 1, got {value}", file=sys.stderr)
+            return 2
+    if args.estimator not in ssao.ESTIMATORS:
+        print(f"jaxfx demo: --estimator must be one of {ssao.ESTIMATORS}, got {args.estimator!r}", file=sys.stderr)
+        return 2
+    try:
+        scene = _resized(load_scene(args.scene), args.width, args.height)
+    except (SceneError, ValueError, OSError) as e:
+        print(f"jaxfx demo: {e}", file=sys.stderr)
+        return 2
+    if args.radius is not None and not args.radius > 0:
+        print(f"jaxfx demo: --radius must be > 0, got {args.radius}", file=sys.stderr)
+        return 2
+    cam = scene.camera
+    h, w = scene.shape
+
+    rows = []
+    gb, c, r = _timed(gbuffer, scene, repeats=1)
+    rows.append(("G-buffer (ray traced)", c, r))
+    depth = np.asarray(gb.depth)
+    finite = depth[np.isfinite(depth)]
+    radius = args.radius or scene.ao.max_distance or (0.15 * float(np.median(finite)) if finite.size else 1.0)
+    params = dataclasses.replace(ssao.default_params(args.estimator), radius=jnp.asarray(radius, jnp.float32))
+    reach = radius * float(getattr(params, "radius_multiplier", 1.0))
+    print(f"jaxfx demo: {args.scene} {w}x{h}, {args.estimator} radius {radius:.4g} (reach {reach:.4g}), "
+          f"ground truth {args.gt_samples} rays/pixel bounded at {reach:.4g}")
+    ao_raw, c, r = _timed(lambda g, p: ssao.ssao(g, cam, p), gb, params, repeats=args.repeats)
+    rows.append((f"SSAO {args.estimator}", c, r))
+    ao, c, r = _timed(lambda a, g: bilateral.cross_bilateral(a, g.depth, g.normal), ao_raw, gb, repeats=args.repeats)
+    rows.append(("bilateral blur X, Y", c, r))
+
+    def shade(a, g):
+        # albedo x (ambient + headlight Lambert), both occluded by AO; sky light blue
+        lambert = jnp.clip(g.normal[..., 2], 0.0, 1.0)
+        lit = g.albedo * (a * (0.35 + 0.65 * lambert))[..., None]
+        return jnp.where(g.mask[..., None], lit, jnp.asarray([[[0.55, 0.7, 0.9]]], lit.dtype))
+
+    color, c, r = _timed(shade, ao, gb, repeats=args.repeats)
+    rows.append(("composite", c, r))
+    key = jax.random.key(args.seed)
+    (gt, se), c, r = _timed(lambda k, g: ambient_occlusion(k, scene, g, samples=args.gt_samples, max_distance=reach), key, gb, repeats=1)
+    rows.append((f"ground truth AO ({args.gt_samples} spp)", c, r))
+
+    mask = gb.mask
+    print(f"{'pass':<28} {'compile s':>9} {'run ms':>9}")
+    for name, c, r in rows:
+        print(f"{name:<28} {c:>9.2f} {r * 1e3:>9.2f}")
+    frame = sum(r for name, _, r in rows[1:4])
+    print(f"{'frame (SSAO+blur+composite)':<28} {'':>9} {frame * 1e3:>9.2f}")
+    e_raw = float(metrics.rmse(ao_raw, gt, mask=mask))
+    e_blur = float(metrics.rmse(ao, gt, mask=mask))
+    noise = float(metrics.rmse(se, jnp.zeros_like(se), mask=mask))
+    print(f"AO RMSE vs ground truth: raw {e_raw:.4f}, denoised {e_blur:.4f} (ground-truth standard error, RMS {noise:.4f})")
+
+    out = Path(args.out)
+    write_png(out / "color.png", color)
+    write_png(out / "ao_raw.png", ao_raw)
+    write_png(out / "ao.png", ao)
+    write_png(out / "ao_gt.png", gt)
+    grey = lambda a: np.repeat(np.asarray(a)[..., None], 3, axis=-1)  # noqa: E731
+    panel = np.concatenate([np.asarray(color), grey(ao_raw), grey(ao), grey(gt)], axis=1)
+    write_png(out / "panel.png", panel)
+    print(f"wrote {out / 'color.png'}, ao_raw.png, ao.png, ao_gt.png, panel.png")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``jaxfx`` argument parser with every subcommand registered."""
     parser = argparse.ArgumentParser(prog="jaxfx", description="Screen-space rendering effects in JAX.")
     parser.add_argument("--version", action="version", version=f"jaxfx {jaxfx.__version__}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    _add_demo(subparsers)
     _add_render(subparsers)
     return parser
 

@@ -73,3 +73,28 @@ def test_render_errors(tmp_path, capsys):
     assert "primitives[0].radius" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
     assert main(["render", "corner", "--out", str(tmp_path), "--samples", "0"]) == 2
+
+
+def test_demo_runs_the_main_job_and_writes_pngs(tmp_path, capsys):
+    from jaxfx import io
+    from jaxfx.cli import main
+
+    out = tmp_path / "demo"
+    rc = main(["demo", "sphere_on_plane", "--width", "32", "--height", "32", "--gt-samples", "8", "--repeats", "1", "--out", str(out)])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "AO RMSE vs ground truth" in text and "SSAO gtao" in text
+    for name in ("color.png", "ao_raw.png", "ao.png", "ao_gt.png", "panel.png"):
+        img = io.read_image(out / name)
+        assert img.shape[:2] == (32, 32 * (4 if name == "panel.png" else 1))
+    gt = io.read_image(out / "ao_gt.png")
+    assert gt.min() < 0.9  # the sphere occludes the floor in the ground truth
+    assert io.read_image(out / "ao_raw.png").min() < 1.0  # and the estimator sees some of it
+
+
+def test_demo_rejects_bad_options(capsys):
+    from jaxfx.cli import main
+
+    assert main(["demo", "--estimator", "nope"]) == 2
+    assert "--estimator must be one of" in capsys.readouterr().err
+    assert main(["demo", "no_such_scene"]) == 2
