@@ -295,7 +295,11 @@ def tiled(
             z=zt, px=xc * zt, py=yc * zt, nx=nxt, ny=nyt, nz=nzt, sky=skyt, row=row, col=col,
             zflat=zflat, f=f, height=h, width=w,
         )
-        return kernel(fr, *rest)
+        # A branch XLA does not fold away (the tile index is a loop value): the tile's result
+        # gets its own loop fusion, which XLA:CPU splits over both threads, instead of being
+        # fused into the map's dynamic-update-slice, which runs on one (measured 1.0 vs 1.9
+        # CPU-s per wall-s). Differentiable and vmappable (the predicate is never batched).
+        return jax.lax.cond(t >= 0, lambda: kernel(fr, *rest), lambda: jnp.zeros_like(zt))
 
     if nt == 1:
         out = one((jnp.asarray(0, jnp.int32),) + tuple(x[0] for x in tiles))[None]

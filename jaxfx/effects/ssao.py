@@ -46,7 +46,8 @@ Conventions, stated once:
 * **softness**: 0 (default, a Python number) compiles the hard estimator. A positive number
   or a scalar array replaces hard depth comparisons by ``sigmoid(x / softness)`` and maxima
   by softplus-smoothed maxima (``x`` in radius units for depth tests, unitless for elevation
-  sines); a traced softness equal to 0 selects exactly the hard values. Use it for fitting.
+  sines); a traced softness equal to 0 selects the hard values (equal to float rounding:
+  it is another compiled program). Use it for fitting.
 * Gradients are finite everywhere. Sample positions are snapped to pixels, so parameters that
   only move samples (``gtao``'s ``sample_distribution_power``) have zero gradient; the radius
   and every falloff, bias and power parameter have real gradients.
@@ -146,18 +147,17 @@ class PolynomialFalloff(AbstractFalloff):
 
 
 def _ramp(t: jax.Array, start: jax.Array, end: jax.Array) -> jax.Array:
-    """``clip((end - t) / (end - start), 0, 1)``; a hard step at ``end`` when end <= start."""
+    """``clip((end - t) / (end - start), 0, 1)``; when ``end - start`` is below ``1e-6 |end|``
+    the ramp is that narrow (a hard cut at ``end`` for every practical purpose)."""
     start, end = jnp.asarray(start, t.dtype), jnp.asarray(end, t.dtype)
-    width = end - start
-    ok = width > 0
-    inv = 1.0 / jnp.where(ok, width, 1.0)  # a scalar: one divide, not one per sample
-    ramp = jnp.clip(end * inv - t * inv, 0.0, 1.0)
-    return jnp.where(ok, ramp, (t < end).astype(t.dtype))
+    width = jnp.maximum(end - start, 1e-6 * jnp.abs(end) + jnp.finfo(t.dtype).tiny)
+    inv = 1.0 / width  # a scalar: one divide per call, not one per sample
+    return jnp.clip(end * inv - t * inv, 0.0, 1.0)
 
 
 class LinearFalloff(AbstractFalloff):
     """Linear range ``w(t) = clip((end - t) / (end - start), 0, 1)``: 1 up to ``start``,
-    0 from ``end`` (a hard cut at ``end`` if ``end <= start``).
+    0 from ``end`` (a hard cut at ``end`` if ``end <= start``: a ramp ``1e-6 end`` wide).
 
     Defaults are XeGTAO's: falloff range 0.615 of the radius, i.e. ``start = 1 - 0.615``,
     ``end = 1``. Fields differentiable.

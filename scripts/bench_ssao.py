@@ -1,0 +1,203 @@
+"""Benchmark section: the SSAO estimators of jaxfx.effects.ssao (PERFORMANCE §3, §5).
+
+Rows (float32, a G-buffer of a floor, a sphere and a wall traced analytically in numpy):
+
+* ``ssao hemisphere 16spp 960x540``: jaxfx against :func:`hemisphere_numpy`, the same
+  estimator (same kernel, noise, bias, normal comparison and range check) written as a
+  vectorised numpy loop over samples on x, y, z planes — the reference (target: jaxfx
+  <= 25 ms and >= 12x faster).
+* ``ssao <estimator> 960x540``: every estimator at its default counts (gtao 3 slices x 3
+  steps per side: target <= 40 ms).
+* ``ssao scaling``: hemisphere at 4/8/16/32 spp (960x540) and at 16 spp on 240x135 /
+  480x270 / 960x540: cost linear in samples and pixels (the driver fits the slopes).
+* ``ssao batch``: every estimator on 480x270 frames at batch 1 and 16 (``jax.vmap``).
+
+Throughput is in Msample/s (pixels x samples per pixel); the note gives samples per pixel,
+so Mpixel/s = Msample/s / spp (the driver below prints both).
+
+Alone: ``LD_PRELOAD=/usr/lib/x86_64-linux-gnu/libtcmalloc_minimal.so.4 python scripts/bench_ssao.py [--quick]``
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from benchlib import Case  # noqa: E402
+from jaxfx.camera import look_at, ray_directions, world_to_view_direction  # noqa: E402
+from jaxfx.effects import ssao as S  # noqa: E402
+from jaxfx.effects import _ssao_core  # noqa: E402
+from jaxfx.gbuffer import GBuffer  # noqa: E402
+
+# samples per pixel of each estimator at its default options
+SPP = {"crytek": 16, "hemisphere": 16, "sao": 11, "hbao": 8 * 6, "gtao": 2 * 3 * 3}
+
+
+def test_gbuffer(width: int, height: int, dtype=np.float32):
+    """(camera, GBuffer) of a floor z=0, a unit sphere on it and a wall x=-2, traced in numpy."""
+    cam = look_at((3.0, -4.0, 2.5), (0.0, 0.5, 0.6), fov_y_deg=55, width=width, height=height)
+    d = np.asarray(ray_directions(cam), np.float64)
+    eye = np.asarray(cam.eye, np.float64)
+    t = np.full(d.shape[:2], np.inf)
+    n = np.zeros(d.shape)
+    for p0, nrm in (((0, 0, 0), (0, 0, 1)), ((-2, 0, 0), (1, 0, 0))):
+        nrm = np.asarray(nrm, float)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tp = ((np.asarray(p0, float) - eye) @ nrm) / (d @ nrm)
+        hit = np.isfinite(tp) & (tp > 0) & (tp < t)
+        t = np.where(hit, tp, t)
+        n = np.where(hit[..., None], nrm, n)
+    c = np.array([0.0, 0.5, 1.0])
+    oc = eye - c
+    b = d @ oc
+    disc = b * b - (oc @ oc - 1.0)
+    ts = -b - np.sqrt(np.maximum(disc, 0.0))
+    hit = (disc > 0) & (ts > 0) & (ts < t)
+    t = np.where(hit, ts, t)
+    n = np.where(hit[..., None], (eye + ts[..., None] * d - c), n)
+    depth = t * (d @ np.asarray(cam.forward, np.float64))
+    nv = np.asarray(world_to_view_direction(cam, jnp.asarray(n, jnp.float32)), np.float64)
+    nv[~np.isfinite(depth)] = (0.0, 0.0, 1.0)
+    return cam, GBuffer(jnp.asarray(depth, dtype), jnp.asarray(nv, dtype))
+
+
+def hemisphere_numpy(depth, normal, tan_half_fov, params=None, *, samples=16):
+    """numpy reference of :func:`jaxfx.effects.ssao.hemisphere` with ``noise="tile4"`` and a
+    :class:`~jaxfx.effects.ssao.SmoothstepFalloff`: the same kernel and noise tables, the
+    estimator's arithmetic written on separate x, y, z planes in the arrays' dtype.
+
+    ``depth`` (H, W), ``normal`` (H, W, 3) numpy arrays (view space); returns (H, W).
+    """
+    p = params or S.HemisphereParams()
+    dt = depth.dtype
+    h, w = depth.shape
+    radius, bias, power = float(p.radius), float(p.bias), float(p.power)
+    start, end = float(p.falloff.start), float(p.falloff.end)
+    f = h / (2.0 * tan_half_fov)
+    sky = ~(np.isfinite(depth) & (depth > 0))
+    z = np.where(sky, 1.0, depth).astype(dt) / dt.type(radius)
+    zsky = 1e3 * (z[~sky].max(initial=0.0) + 1.0)
+    zg = np.where(sky, zsky, z).astype(dt)
+    xc = ((np.arange(w) + 0.5 - 0.5 * w) / f).astype(dt)[None, :]
+    yc = ((0.5 * h - 0.5 - np.arange(h)) / f).astype(dt)[:, None]
+    px, py, pz = xc * z, yc * z, -z
+    nx, ny, nz = (np.where(sky, v, normal[..., i]).astype(dt) for i, v in enumerate((0.0, 0.0, 1.0)))
+    # tangent frame: Duff et al. 2017 basis, turned by the 4x4 tile rotation angle
+    ang = 2.0 * math.pi * np.tile(_ssao_core._TABLES["tile4"][0], (h // 4 + 1, w // 4 + 1))[:h, :w]
+    c, s = np.cos(ang).astype(dt), np.sin(ang).astype(dt)
+    sign = np.where(nz >= 0, 1.0, -1.0).astype(dt)
+    a = -1.0 / (sign + nz)
+    b = nx * ny * a
+    t0 = (1.0 + sign * nx * nx * a, sign * b, -sign * nx)
+    b0 = (b, sign + ny * ny * a, -ny)
+    tx, ty, tz = (c * u + s * v for u, v in zip(t0, b0))
+    bx, by, bz = (c * v - s * u for u, v in zip(t0, b0))
+    acc = np.zeros_like(z)
+    for kx, ky, kz in S._hemisphere_kernel(samples).astype(dt):
+        sx = px + kx * tx + ky * bx + kz * nx
+        sy = py + kx * ty + ky * by + kz * ny
+        ds = -(pz + kx * tz + ky * bz + kz * nz)
+        dsafe = np.maximum(ds, 1e-6)
+        col = np.clip(f * sx / dsafe + 0.5 * w, 0, w - 1).astype(np.int32)
+        row = np.clip(0.5 * h - f * sy / dsafe, 0, h - 1).astype(np.int32)
+        zs = zg[row, col]
+        qx = (col + 0.5 - 0.5 * w) / f * zs
+        qy = (0.5 * h - 0.5 - row) / f * zs
+        above = (qx - px) * nx + (qy - py) * ny + (z - zs) * nz
+        occ = (zs < ds - bias) & (above > bias)
+        ramp = np.clip((end - np.abs(z - zs)) / (end - start), 0.0, 1.0)
+        acc += occ * (ramp * ramp * (3.0 - 2.0 * ramp))
+    v = np.maximum(1.0 - acc / samples, 0.0) ** power
+    return np.where(sky, 1.0, np.clip(v, 0.0, 1.0)).astype(dt)
+
+
+def _jit(estimator: str, camera, batched: bool = False, **options):
+    def one(gb):
+        return S.ssao(gb, camera, estimator=estimator, **options)
+
+    return jax.jit(jax.vmap(one) if batched else one)
+
+
+def _case(group, name, estimator, camera, gb, spp, *, batch=1, reference=False, **options):
+    f = _jit(estimator, camera, batched=batch > 1, **options)
+    if batch > 1:
+        gb = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (batch,) + x.shape), gb)
+    pixels = camera.width * camera.height * batch
+    return Case(group, name, lambda: f(gb), reference=reference, work=pixels * spp / 1e6, unit="Msample",
+                note=f"{spp} spp, {pixels / 1e6:.3f} Mpix/call")
+
+
+def cases(quick: bool) -> list[Case]:
+    w, h = (480, 270) if quick else (960, 540)
+    cam, gb = test_gbuffer(w, h)
+    depth, normal = np.asarray(gb.depth), np.asarray(gb.normal)
+    tan = float(cam.tan_half_fov)
+    g = f"ssao hemisphere 16spp {w}x{h}"
+    out = [
+        _case(g, "jaxfx hemisphere", "hemisphere", cam, gb, 16),
+        Case(g, "numpy hemisphere", lambda: hemisphere_numpy(depth, normal, tan), reference=True,
+             work=w * h * 16 / 1e6, unit="Msample", note="16 spp"),
+    ]
+    for est in S.ESTIMATORS:
+        out.append(_case(f"ssao estimators {w}x{h}", est, est, cam, gb, SPP[est]))
+    if not quick:
+        for n in (4, 8, 16, 32):
+            out.append(_case("ssao scaling: samples (hemisphere 960x540)", f"{n} spp", "hemisphere", cam, gb, n, samples=n))
+        for sw, sh in ((240, 135), (480, 270), (960, 540)):
+            c2, g2 = test_gbuffer(sw, sh)
+            out.append(_case("ssao scaling: pixels (hemisphere 16 spp)", f"{sw}x{sh}", "hemisphere", c2, g2, 16))
+    bw, bh = (240, 135) if quick else (480, 270)
+    cb, gbb = test_gbuffer(bw, bh)
+    for est in S.ESTIMATORS:
+        for batch in (1, 16):
+            out.append(_case(f"ssao batch {bw}x{bh}", f"{est} batch {batch}", est, cb, gbb, SPP[est], batch=batch))
+    return out
+
+
+def _slope(xs, ys):
+    """Least-squares line ys = a + b xs: (a, b, max relative residual)."""
+    xs, ys = np.asarray(xs, float), np.asarray(ys, float)
+    b, a = np.polyfit(xs, ys, 1)
+    return a, b, float(np.max(np.abs(a + b * xs - ys) / ys))
+
+
+def main(argv: list[str] | None = None) -> int:
+    import os
+
+    from benchlib import time_call
+
+    quick = "--quick" in (argv if argv is not None else sys.argv[1:])
+    alloc = "tcmalloc" if "tcmalloc" in os.environ.get("LD_PRELOAD", "") else "glibc malloc"
+    print(f"# jax {jax.__version__}, {os.cpu_count()} cpus, allocator: {alloc}")
+    rows, ref = [], {}
+    for case in cases(quick):
+        first, med = time_call(case.fn)
+        rows.append((case, first, med))
+        if case.reference:
+            ref[case.group] = med
+    print(f"{'group':<44} {'impl':<22} {'ms':>9} {'first s':>8} {'ratio':>7} {'Mpix/s':>8} {'Msample/s':>10}")
+    for case, first, med in rows:
+        spp = float(case.note.split(" spp")[0])
+        ratio = f"{med / ref[case.group]:.3f}" if case.group in ref else ""
+        msps = case.work / med
+        print(f"{case.group:<44} {case.name:<22} {med * 1e3:9.2f} {first:8.2f} {ratio:>7} {msps / spp:8.1f} {msps:10.1f}")
+    if not quick:
+        for group, key in (("ssao scaling: samples", "samples"), ("ssao scaling: pixels", "pixels")):
+            sel = [(c, m) for c, _, m in rows if c.group.startswith(group)]
+            xs = [c.work for c, _ in sel] if key == "samples" else [c.work / 16 for c, _ in sel]
+            a, b, res = _slope(xs, [m * 1e3 for _, m in sel])
+            unit = "ms per Msample" if key == "samples" else "ms per Mpixel"
+            print(f"# {group}: {b:.2f} {unit}, intercept {a:.2f} ms, max relative residual {res:.1%}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

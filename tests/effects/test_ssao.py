@@ -1,0 +1,379 @@
+"""Tests of jaxfx.effects.ssao against independent references.
+
+References: G-buffers of planes computed here in float64 numpy from the camera rays
+(DESIGN §4), the closed-form occlusion of REFERENCES §4 (crease, wall), the classic
+article's grey flats (exactly 1/2 of a camera-facing sphere is behind its surface), and
+the numpy hemisphere estimator of ``scripts/bench_ssao.py``. Every estimator is compiled
+for few shapes (compiles dominate the run time): 40x30 frames in float32 under ``vmap``
+and single frames, float64 single frames.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+from pathlib import Path
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from jax.test_util import check_grads
+
+from jaxfx.camera import look_at, normals_from_depth, ray_directions, world_to_view_direction
+from jaxfx.effects import ssao as S
+from jaxfx.gbuffer import GBuffer, pack_normal_depth
+
+W, H = 40, 30
+FLOOR = ((0.0, 0.0, 0.0), (0.0, 0.0, 1.0))
+WALL = ((0.0, 1.0, 0.0), (0.0, -1.0, 0.0))  # meets the floor in a 90-degree crease
+VIEWS = [(0.0, -3.0, 2.0), (1.0, -1.0, 5.0), (2.5, -2.0, 0.8)]  # steep to grazing
+
+
+def planes_gbuffer(eye, planes, *, dtype=np.float32, target=(0.0, 0.0, 0.0), width=W, height=H, fov=60.0):
+    """(camera, GBuffer) of the nearest of infinite ``planes`` [(point, normal)] traced in
+    float64 numpy (ray-plane intersections), sky where no plane is hit in front."""
+    up = (0.0, 1.0, 0.0) if np.allclose(np.cross(np.subtract(target, eye), (0, 0, 1)), 0) else (0.0, 0.0, 1.0)
+    cam = look_at(eye, target, up, fov_y_deg=fov, width=width, height=height, dtype=dtype)
+    d = np.asarray(ray_directions(cam, dtype=jnp.float32), np.float64)
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    e = np.asarray(eye, np.float64)
+    t = np.full(d.shape[:2], np.inf)
+    n = np.zeros(d.shape)
+    for p0, nrm in planes:
+        nrm = np.asarray(nrm, np.float64) / np.linalg.norm(nrm)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tp = ((np.asarray(p0, np.float64) - e) @ nrm) / (d @ nrm)
+        hit = np.isfinite(tp) & (tp > 0) & (tp < t)
+        t = np.where(hit, tp, t)
+        n = np.where(hit[..., None], nrm, n)
+    n = np.where((np.sum(n * d, -1) > 0)[..., None], -n, n)  # facing the camera
+    fwd = np.asarray(cam.forward, np.float64)
+    depth = t * (d @ fwd)
+    with jax.enable_x64(True):
+        nv = np.array(world_to_view_direction(cam, jnp.asarray(n, jnp.float64)), np.float64)
+    nv[~np.isfinite(depth)] = (0.0, 0.0, 1.0)
+    return cam, GBuffer(jnp.asarray(depth, dtype), jnp.asarray(nv, dtype))
+
+
+def stack(items):
+    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *items)
+
+
+_JIT: dict = {}
+# modest counts everywhere the count does not matter: every compile is cheaper and shared
+OPTS = {"crytek": {"samples": 8}, "hemisphere": {"samples": 8}, "sao": {"samples": 6},
+        "hbao": {"directions": 4, "steps": 3}, "gtao": {"slices": 2, "steps": 2}}
+
+
+def run(estimator, gb, cam, params=None, *, batched=False, key=None, **options):
+    """``ssao`` jitted once per (estimator, options, batched); params, camera, key traced.
+    Counts default to ``OPTS``."""
+    options = {**OPTS[estimator], **options}
+    cache = (estimator, batched, key is None, tuple(sorted(options.items())))
+    if cache not in _JIT:
+        f = lambda g, c, p, k: S.ssao(g, c, p, estimator=estimator, key=k, **options)  # noqa: E731
+        _JIT[cache] = jax.jit(jax.vmap(f, in_axes=(0, 0, None, None)) if batched else f)
+    return _JIT[cache](gb, cam, S.default_params(estimator) if params is None else params, key)
+
+
+# ---------------------------------------------------------------------------------------
+# flat surfaces
+
+
+@pytest.mark.parametrize("estimator", ["hemisphere", "hbao", "gtao", "sao"])
+def test_unoccluded_plane_is_one_at_any_angle(estimator):
+    # jit + vmap over three views (steep to grazing) of the floor alone, float32
+    frames = [planes_gbuffer(v, [FLOOR]) for v in VIEWS]
+    cams, gbs = stack([c for c, _ in frames]), stack([g for _, g in frames])
+    v = np.asarray(run(estimator, gbs, cams, batched=True))
+    assert v.dtype == np.float32 and v.shape == (3, H, W)
+    # float32 rounding of points of the same plane: elevations ~1e-6, not noise
+    np.testing.assert_allclose(v, 1.0, atol=2e-5)
+
+
+def test_crytek_grey_flats():
+    # camera-facing plane: every antipodal kernel pair (8 cube corners) has one sample
+    # behind the surface, A = 1/2 exactly and sat(A + A^2) = 0.75 (the article's grey flats)
+    cam, gb = planes_gbuffer((0.0, 0.0, 4.0), [FLOOR])
+    v = np.asarray(run("crytek", gb, cam))
+    np.testing.assert_allclose(v, 0.75, atol=1e-6)
+    # tilted (view 51 deg from the normal): the range check pulls samples toward 1/2,
+    # documented as "about 0.75"
+    cam, gb = planes_gbuffer(VIEWS[1], [FLOOR])
+    v = np.asarray(run("crytek", gb, cam))
+    assert abs(v.mean() - 0.75) < 0.01 and np.all(np.abs(v - 0.75) < 0.05)
+    # depth alone gives the same (crytek ignores normals)
+    np.testing.assert_array_equal(np.asarray(run("crytek", gb.depth, cam)), v)
+
+
+# ---------------------------------------------------------------------------------------
+# closed forms with the ray tracer
+
+
+@pytest.mark.slow
+def test_gtao_crease_and_wall_closed_forms():
+    """GTAO with final power 1, sample distribution power 1 and a hard falloff at R
+    estimates the cosine-weighted visibility of rays bounded by R. Closed forms
+    (REFERENCES §4) for floor pixels at distance d from the wall:
+
+    * 90-degree crease (floor + infinite wall), R = 1: O = (acos c - c sqrt(1 - c^2))/pi,
+      c = d/R (the bounded infinite wall; -> (1 + cos 90)/2 = 1/2 at the crease);
+    * wall of height h = 0.5, R = 2 (4h, so rays longer than R only miss the far ends of
+      the wall): O = (1 - d/sqrt(d^2 + h^2))/2.
+
+    Tolerance 0.03 on the mean error of each band of d, 0.06 on its 90th percentile: 12
+    slices with the 4x4 noise leave ~0.02 per-pixel noise, pixel-snapped samples off the
+    slice line bias maxima up near the wall (about -0.015), and 12 steps miss the top of
+    the horizon far from it (about +0.015; all measured, see docs/ssao.md)."""
+    from jaxfx.scene import box, gbuffer, make_scene, plane
+
+    cam = look_at((3.0, -1.0, 2.5), (0.0, 0.5, 0.0), fov_y_deg=60, width=96, height=72)
+    crease = gbuffer(make_scene(cam, [plane((0, 0, 0), (0, 0, 1)), plane((0, 0, 0), (1, 0, 0))]))
+    wall = gbuffer(make_scene(cam, [plane((0, 0, 0), (0, 0, 1)), box((-0.3, -40, 0), (0, 40, 0.5))]))
+    hard = S.LinearFalloff(start=1.0, end=1.0)
+    f = jax.jit(lambda g, r: S.gtao(g, cam, S.GTAOParams(
+        radius=r, radius_multiplier=1.0, falloff=hard, sample_distribution_power=1.0, final_power=1.0),
+        slices=12, steps=12))
+
+    def bounded_wall(d):  # R = 1
+        c = np.clip(d, 0.0, 1.0)
+        return (np.arccos(c) - c * np.sqrt(1.0 - c * c)) / np.pi
+
+    def wall_of_height(d, h=0.5):
+        return 0.5 * (1.0 - d / np.sqrt(d * d + h * h))
+
+    for gb, radius, closed, bands in (
+        (crease, 1.0, bounded_wall, [(0.1, 0.3), (0.3, 0.5), (0.5, 0.7), (0.7, 0.9)]),
+        (wall, 2.0, wall_of_height, [(0.1, 0.3), (0.3, 0.6), (0.6, 1.0), (1.0, 1.5)]),
+    ):
+        v = np.asarray(f(gb, radius))
+        d = np.asarray(gb.position)[..., 0]
+        floor = np.asarray(gb.prim_id) == 0
+        for lo, hi in bands:
+            sel = floor & (d > lo) & (d < hi)
+            assert sel.sum() > 100
+            err = v[sel] - (1.0 - closed(d[sel]))
+            assert abs(err.mean()) < 0.03, (radius, lo, err.mean())
+            assert np.percentile(np.abs(err), 90) < 0.06, (radius, lo)
+
+
+# ---------------------------------------------------------------------------------------
+# scale invariance, float64, sky
+
+
+@pytest.mark.parametrize("estimator", S.ESTIMATORS)
+def test_scale_invariance_and_float64(estimator):
+    with jax.enable_x64(True):
+        cam, gb = planes_gbuffer(VIEWS[0], [FLOOR, WALL], dtype=np.float64)
+        base = eqx.tree_at(lambda q: q.radius, S.default_params(estimator), 1.5)
+        outs = []
+        for k in (1e-3, 1.0, 1e3):
+            p = eqx.tree_at(lambda q: q.radius, base, base.radius * k)
+            outs.append(np.asarray(run(estimator, GBuffer(gb.depth * k, gb.normal), cam, p)))
+        assert outs[0].dtype == np.float64
+        assert outs[1].min() < 0.9  # there is occlusion to be invariant about
+        for o in (outs[0], outs[2]):
+            # only a pixel-boundary tie broken differently by one rounding could differ
+            np.testing.assert_allclose(o, outs[1], atol=1e-9)
+
+
+@pytest.mark.parametrize("estimator", S.ESTIMATORS)
+def test_sky_never_spreads_and_vmap_matches_single_frames(estimator):
+    cam, gb = planes_gbuffer(VIEWS[0], [FLOOR, WALL])
+    hole = np.zeros((H, W), bool)
+    hole[10:14, 15:22] = True
+    d_inf = jnp.where(hole, jnp.inf, gb.depth)
+    d_nan = jnp.where(hole, jnp.nan, gb.depth)
+    single = [np.asarray(run(estimator, GBuffer(d, gb.normal), cam)) for d in (d_inf, d_nan)]
+    # NaN is sky exactly as +inf is, bit for bit; sky is 1; everything finite
+    np.testing.assert_array_equal(single[0], single[1])
+    assert np.all(single[0][hole] == 1.0) and np.all(np.isfinite(single[1]))
+    batch = run(estimator, stack([GBuffer(d_inf, gb.normal), GBuffer(d_nan, gb.normal)]), stack([cam, cam]), batched=True)
+    np.testing.assert_allclose(np.asarray(batch), np.stack(single), atol=1e-6)
+
+
+def test_hemisphere_matches_numpy_reference():
+    spec = importlib.util.spec_from_file_location("bench_ssao", Path(__file__).parents[2] / "scripts" / "bench_ssao.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    cam, gb = planes_gbuffer(VIEWS[0], [FLOOR, WALL])
+    ref = bench.hemisphere_numpy(np.asarray(gb.depth), np.asarray(gb.normal), float(cam.tan_half_fov), samples=8)
+    v = np.asarray(run("hemisphere", gb, cam))
+    assert ref.min() < 0.9  # the crease is occluded
+    np.testing.assert_allclose(v, ref, atol=1e-5)
+
+
+# ---------------------------------------------------------------------------------------
+# inputs, noise, resolution
+
+
+def test_input_forms_agree():
+    cam, gb = planes_gbuffer(VIEWS[0], [FLOOR, WALL])
+    from_depth = run("sao", gb.depth, cam)
+    with_normals = run("sao", GBuffer(gb.depth, normals_from_depth(cam, gb.depth)), cam)
+    np.testing.assert_allclose(np.asarray(from_depth), np.asarray(with_normals), atol=1e-6)
+    packed = pack_normal_depth(gb.normal, gb.depth)
+    np.testing.assert_allclose(np.asarray(run("sao", packed, cam)), np.asarray(run("sao", gb, cam)), atol=1e-4)
+
+
+def test_noise_is_deterministic_and_kinds_differ():
+    cam, gb = planes_gbuffer(VIEWS[0], [FLOOR, WALL])
+    key = jax.random.key(3)
+    a = np.asarray(run("crytek", gb, cam, noise="random", key=key))
+    b = np.asarray(run("crytek", gb, cam, noise="random", key=key))
+    np.testing.assert_array_equal(a, b)
+    c = np.asarray(run("crytek", gb, cam, noise="random", key=jax.random.key(4)))
+    tile = np.asarray(run("crytek", gb, cam))
+    hilbert = np.asarray(run("crytek", gb, cam, noise="hilbert"))
+    assert np.any(a != c) and np.any(tile != hilbert)
+    for x in (a, c, hilbert):  # same estimator, different noise: same mean within noise
+        assert abs(x.mean() - tile.mean()) < 0.02
+
+
+def test_half_resolution():
+    cam, gb = planes_gbuffer(VIEWS[0], [FLOOR, WALL])
+    full = np.asarray(run("hemisphere", gb, cam))
+    half = np.asarray(run("hemisphere", gb, cam, half_resolution=True))
+    assert half.shape == (H, W) and half.dtype == np.float32
+    assert np.abs(half - full).mean() < 0.03
+    with pytest.raises(ValueError, match="even"):
+        S.ssao(GBuffer(gb.depth[:29], gb.normal[:29]), look_at(VIEWS[0], (0, 0, 0), width=W, height=29),
+               estimator="hemisphere", half_resolution=True)
+
+
+# ---------------------------------------------------------------------------------------
+# gradients and the smooth form
+
+SMALL = {"crytek": {"samples": 3}, "hemisphere": {"samples": 3}, "sao": {"samples": 3},
+         "hbao": {"directions": 2, "steps": 2}, "gtao": {"slices": 1, "steps": 2}}
+
+
+def _small_frame():
+    """A 12x10 float64 frame of the crease with a patch of sky (call under x64)."""
+    cam, gb = planes_gbuffer(VIEWS[0], [FLOOR, WALL], dtype=np.float64, width=12, height=10)
+    sky = np.zeros((10, 12), bool)
+    sky[2:4, 5:8] = True
+    return cam, GBuffer(jnp.where(sky, jnp.inf, gb.depth), gb.normal)
+
+
+@pytest.mark.parametrize("estimator", S.ESTIMATORS)
+def test_gradients_float64_smooth_and_hard(estimator):
+    """Softness is traced, so one program (and one reverse-mode program) is both the smooth
+    form and, at softness 0, the hard one."""
+    with jax.enable_x64(True):
+        cam, gb = _small_frame()
+        # C1 falloff so finite differences are meaningful everywhere
+        params = eqx.tree_at(lambda q: (q.falloff, q.radius), S.default_params(estimator), (S.SmoothstepFalloff(0.3, 1.2), 1.5))
+
+        @jax.jit
+        def f(start, end, softness):
+            p = eqx.tree_at(lambda q: (q.falloff.start, q.falloff.end), params, (start, end))
+            return S.ssao(gb, cam, p, softness=softness, **SMALL[estimator])
+
+        x0 = (jnp.float64(0.3), jnp.float64(1.2))
+        # smooth form: reverse mode against float64 finite differences
+        check_grads(lambda s, e: f(s, e, 0.05), x0, order=1, modes=("rev",), atol=1e-5, rtol=1e-4)
+        # hard form (softness 0): falloff gradients finite and non-zero (there is occlusion)
+        out, pull = jax.vjp(lambda s, e: f(s, e, 0.0), *x0)
+        grads = pull(jnp.ones_like(out))
+        assert all(np.isfinite(float(g)) for g in grads) and any(float(g) != 0.0 for g in grads), grads
+        # softness 0 as an array selects the hard values (to the rounding of another program)
+        hard = S.ssao(gb, cam, params, **SMALL[estimator])
+        np.testing.assert_allclose(np.asarray(out), np.asarray(hard), atol=1e-9)
+        assert np.abs(np.asarray(f(*x0, 0.05)) - np.asarray(hard)).max() > 1e-4
+
+
+@pytest.mark.parametrize("estimator", ["crytek", "gtao"])
+def test_gradients_finite_for_radius_and_depth_across_sky(estimator):
+    # crytek divides by fetched depths, gtao has the inverse trigonometry: the riskiest.
+    # The radius and depth move pixel-snapped samples, so finite differences would jump:
+    # only finiteness (and a non-zero radius gradient where the radius scales distances).
+    with jax.enable_x64(True):
+        cam, gb = _small_frame()
+        cls = type(S.default_params(estimator))
+        g = jax.grad(lambda r, d: jnp.sum(S.ssao(GBuffer(d, gb.normal), cam, cls(radius=r), **SMALL[estimator])),
+                     argnums=(0, 1))(jnp.float64(1.5), gb.depth)
+        assert np.isfinite(float(g[0])) and np.all(np.isfinite(np.asarray(g[1])))
+        if estimator == "gtao":  # crytek's radius only moves snapped samples: zero a.e.
+            assert float(g[0]) != 0.0
+
+
+# ---------------------------------------------------------------------------------------
+# falloff families against their formulas
+
+
+def test_falloff_families():
+    t = jnp.linspace(0.0, 2.0, 41)
+    tn = np.asarray(t, np.float64)
+    np.testing.assert_allclose(S.PolynomialFalloff(power=2.0, exponent=3.0)(t), np.maximum(0, 1 - tn**2) ** 3, atol=1e-6)
+    np.testing.assert_allclose(S.LinearFalloff()(t), np.clip((1 - tn) / 0.615, 0, 1), atol=1e-6)
+    s = np.clip((3 - tn) / 2, 0, 1)
+    np.testing.assert_allclose(S.SmoothstepFalloff()(t), s * s * (3 - 2 * s), atol=1e-6)
+    # the LearnOpenGL range check smoothstep(0, 1, R/|dz|) at |dz| = R and 2R
+    np.testing.assert_allclose(S.SmoothstepFalloff()(jnp.asarray([1.0, 2.0])), [1.0, 0.5], atol=1e-6)
+    # end <= start: a hard cut at end
+    np.testing.assert_array_equal(S.LinearFalloff(start=1.0, end=1.0)(jnp.asarray([0.99, 1.01])), [1.0, 0.0])
+
+
+# ---------------------------------------------------------------------------------------
+# bad input
+
+
+def test_bad_input_raises_clear_errors():
+    cam, gb = planes_gbuffer(VIEWS[0], [FLOOR])
+    with pytest.raises(ValueError, match=r"gtao: inputs must be .*got shape \(2, 30, 40, 1\)"):
+        S.ssao(jnp.zeros((2, H, W, 1)), cam)
+    with pytest.raises(ValueError, match=r"depth must have shape"):
+        S.ssao(jnp.ones((H, W + 1)), cam)
+    with pytest.raises(ValueError, match=r"normal must have shape"):
+        S.hemisphere(_bad_normal_gbuffer(), cam)
+    with pytest.raises(ValueError, match=r"gbuffer.depth must have shape"):
+        S.gtao(GBuffer(jnp.ones((H, W - 2)), jnp.ones((H, W - 2, 3))), cam)
+    with pytest.raises(ValueError, match="radius must be > 0"):
+        S.GTAOParams(radius=0.0)
+    with pytest.raises(jax.errors.JaxRuntimeError, match="radius must be > 0"):  # traced: eqx.error_if
+        jax.block_until_ready(jax.jit(lambda r: S.crytek(gb, cam, S.CrytekParams(radius=r)))(-1.0))
+    with pytest.raises(ValueError, match="samples must be an integer >= 1"):
+        S.hemisphere(gb, cam, samples=0)
+    with pytest.raises(TypeError, match="slices must be an integer"):
+        S.gtao(gb, cam, slices=2.5)
+    with pytest.raises(ValueError, match="estimator must be one of"):
+        S.ssao(gb, cam, estimator="ssgi")
+    with pytest.raises(TypeError, match="params must be a HBAOParams"):
+        S.hbao(gb, cam, S.GTAOParams())
+    with pytest.raises(ValueError, match="noise must be one of"):
+        S.sao(gb, cam, noise="blue")
+    with pytest.raises(ValueError, match="needs a PRNG key"):
+        S.sao(gb, cam, noise="random")
+    with pytest.raises(ValueError, match="only used with noise='random'"):
+        S.sao(gb, cam, key=jax.random.key(0))
+    with pytest.raises(ValueError, match="softness must be a finite number >= 0"):
+        S.sao(gb, cam, softness=-1.0)
+    with pytest.raises(TypeError, match="unexpected keyword"):
+        S.ssao(gb, cam, estimator="hbao", slices=3)
+
+
+def _bad_normal_gbuffer():
+    """A GBuffer whose normal plane has the wrong trailing size (built around the checks)."""
+    gb = GBuffer(jnp.ones((H, W)), jnp.ones((H, W, 3)))
+    return eqx.tree_at(lambda g: g.normal, gb, jnp.ones((H, W, 2)))
+
+
+def test_params_dispatch_and_defaults():
+    cam, gb = planes_gbuffer(VIEWS[0], [FLOOR])
+    # the estimator follows the params class (its own options are the ones accepted) ...
+    with pytest.raises(TypeError, match="hemisphere.. got an unexpected keyword argument 'slices'"):
+        S.ssao(gb, cam, S.HemisphereParams(), slices=2)
+    # ... and is gtao without either
+    with pytest.raises(TypeError, match="gtao.. got an unexpected keyword argument 'samples'"):
+        S.ssao(gb, cam, samples=2)
+    with pytest.raises(TypeError, match="params must be one of"):
+        S.ssao(gb, cam, params=object())
+    assert isinstance(S.default_params("gtao"), S.GTAOParams)
+    p = S.GTAOParams()
+    assert math.isclose(float(p.radius_multiplier), 1.457, rel_tol=1e-6)
+    assert math.isclose(float(p.falloff.start), 1 - 0.615, rel_tol=1e-6)
+    assert float(p.sample_distribution_power) == 2.0 and float(p.final_power) == pytest.approx(2.2)
+    assert float(p.thin_occluder_compensation) == 0.0
