@@ -17,10 +17,13 @@ The SSAO denoiser of the frame pipeline. Conventions, stated once:
   difference of smaller magnitude (so it never takes the slope across an edge); then a
   tilted plane is not cut into bands. Result: ``sum_q w v_q / sum_q w``.
 * Sky pixels and taps outside the image have weight 0: they never bleed into their
-  neighbours. A sky pixel, and a pixel whose weights all underflow (possible only through
-  the normal term, e.g. zero normals), keeps its own value. Outputs and gradients are
-  finite for every finite input, including ``depth_sigma`` -> 0 and huge depth differences
-  (``rel`` is clipped to ``+-1e3``, sigmas are floored at tiny values that change no weight).
+  neighbours. A sky pixel keeps its own value. The centre always weighs 1 (it is its own
+  neighbour), so a pixel whose neighbours' weights all underflow keeps its value too.
+  Outputs and gradients are finite for every finite input, including ``depth_sigma`` and
+  ``sigma_space`` -> 0 and huge depth differences (``rel`` is clipped to ``+-1e6``, sigmas
+  are floored at tiny values that change no weight, and a weight sum below ``sqrt(tiny)``
+  (1e-18 in float32) counts as underflowed). Depths must stay below 1e24.
+* Normals are expected to be unit length (``n_p . n_q`` is not renormalised).
 * ``separable=True`` filters along X then along Y with the same guides (the classic SSAO
   blur; 2(2r+1) taps); it approximates the ``(2r+1)^2`` 2D filter (exact for constant
   depth and normals; it leaks around corners of depth edges).
@@ -31,7 +34,6 @@ radius (taps each side) is a static keyword option.
 
 from __future__ import annotations
 
-import functools
 from typing import Any
 
 import equinox as eqx
@@ -41,11 +43,13 @@ import numpy as np
 from jax import lax
 
 from jaxfx import _checks
-from jaxfx.effects.blur import _check_image, _own_buffer, _stencil
+from jaxfx.effects.blur import _check_image, _own_buffer
 
 __all__ = ["BilateralParams", "cross_bilateral", "joint_upsample"]
 
-_REL_CLIP = 1e3  # |rel| beyond this weighs exp(-(1e3)^2 / 2 sigma^2): 0 for any sigma < 50
+_FAR = 1e30  # the depth that stands for sky and off-image taps in the tap loops: finite, so
+# no inf * 0 reaches a gradient; any centre depth < 1e24 sees it at rel > 1e6 (weight 0)
+_REL_CLIP = 1e6  # |rel| is clipped here: (1e6 / sigma)^2 / 2 underflows exp for sigma < 2.6e4
 _SPACE_FLOOR = 0.02  # pixels: exp(-1 / (2 * 0.02^2)) = 0 already
 _DEPTH_FLOOR = 1e-6  # keeps (rel / sigma)^2 <= 1e18 and its sigma-derivative finite
 
@@ -96,37 +100,50 @@ class _Weights(eqx.Module):
 # ---------------------------------------------------------------------------- weights
 
 
-def _log_weight(wts: _Weights, dist2: Any, rel: jax.Array) -> jax.Array:
-    """Log of the spatial x depth weight for a squared pixel distance and relative depth."""
-    rel = jnp.clip(rel, -_REL_CLIP, _REL_CLIP)
-    return -(wts.half_inv_space2 * dist2) - wts.half_inv_depth2 * jnp.square(rel)
+def _dot3(a: jax.Array, b: jax.Array) -> jax.Array:
+    """Per-pixel dot product of two planar 3-vectors ``(3, ...)`` -> ``(1, ...)``, as three
+    plane products (a reduction over the plane axis inside the tap loop is ~50x slower)."""
+    return a[0:1] * b[0:1] + a[1:2] * b[1:2] + a[2:3] * b[2:3]
 
 
-def _tap_weight(wts, log_w, valid, n_p, n_q):
-    """``exp(log_w) * max(0, n_p . n_q)^k`` where ``valid`` (and the normals face), else 0."""
+def _centre(z_p: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Whether the centre is a surface pixel, and ``1 / z_p`` (0 on sky)."""
+    valid = z_p < _FAR
+    one = jnp.ones((), z_p.dtype)
+    return valid, jnp.where(valid, one / jnp.where(valid, z_p, one), jnp.zeros((), z_p.dtype))
+
+
+def _weight(wts: _Weights, dist2: Any, z_q, inv_p, offset, n_p, n_q, *, two_sided: bool) -> jax.Array:
+    """Weight of a tap at squared distance ``dist2`` with guide depth ``z_q``:
+    ``rel = z_q / z_p - offset`` (``offset`` = 1, or 1 + slope . d / z_p), one ``exp``.
+
+    Without slope compensation ``rel >= -1``, so only its upper end needs the clip. Sky
+    and off-image taps hold ``_FAR``: their ``rel`` exceeds the clip, their weight is 0."""
+    rel = z_q * inv_p - offset
+    clip = jnp.asarray(_REL_CLIP, rel.dtype)
+    rel = jnp.clip(rel, -clip, clip) if two_sided else jnp.minimum(rel, clip)
+    log_w = -(wts.half_inv_space2 * dist2) - wts.half_inv_depth2 * (rel * rel)
     if n_p is None:
-        return jnp.where(valid, jnp.exp(log_w), jnp.zeros((), log_w.dtype))
-    c = jnp.sum(n_p * n_q, axis=0, keepdims=True)
+        return jnp.exp(log_w)
+    return _normal_factor(wts, n_p, n_q, log_w)
+
+
+def _normal_factor(wts: _Weights, n_p, n_q, log_w) -> jax.Array:
+    """``exp(log_w) max(0, n_p . n_q)^k``; 0 for neighbours that do not face alike."""
+    c = _dot3(n_p, n_q)
     front = c > 0
     log_c = jnp.log(jnp.where(front, c, jnp.ones((), c.dtype)))
-    return jnp.where(valid & front, jnp.exp(log_w + wts.power * log_c), jnp.zeros((), log_w.dtype))
+    return jnp.where(front, jnp.exp(log_w + wts.power * log_c), jnp.zeros((), c.dtype))
 
 
 def _finish(num, den, v_p, valid_p):
-    """``num / den``, or the pixel's own value for sky pixels and underflowed weights."""
-    ok = valid_p & (den > 0)
+    """``num / den`` on surface pixels whose weights sum above ``sqrt(tiny)``; otherwise
+    the fallback ``v_p`` (the pixel's own value, or the nearest low-res sample). Below that
+    sum every weight has underflowed in all but name, and cutting there keeps the quotient's
+    derivative ``num / den^2`` finite."""
+    floor = float(np.sqrt(np.finfo(den.dtype).tiny)) * 10
+    ok = valid_p & (den > floor)
     return jnp.where(ok, num / jnp.where(ok, den, jnp.ones((), den.dtype)), v_p)
-
-
-def _centre(z_p):
-    valid = jnp.isfinite(z_p)
-    z_safe = jnp.where(valid, z_p, jnp.ones((), z_p.dtype))
-    return valid, z_safe, 1.0 / z_safe
-
-
-def _rel(z_q, valid_q, z_safe, inv_z, predicted):
-    """``(z_q - predicted) / z_p`` with sky taps replaced by a harmless finite value."""
-    return (jnp.where(valid_q, z_q, z_safe) - predicted) * inv_z
 
 
 # ---------------------------------------------------------------------------- guides
@@ -141,23 +158,24 @@ def _unplanes(x: jax.Array, ndim: int) -> jax.Array:
     return x[0] if ndim == 2 else jnp.moveaxis(x, 0, -1)
 
 
-def _sky_depth(depth: jax.Array) -> jax.Array:
-    """Depth with every invalid value (non-finite or <= 0) replaced by ``+inf``."""
+def _guide_depth(depth: jax.Array) -> jax.Array:
+    """Depth with every invalid value (non-finite or <= 0: sky) replaced by ``_FAR``."""
     ok = jnp.isfinite(depth) & (depth > 0)
-    return jnp.where(ok, depth, jnp.asarray(jnp.inf, depth.dtype))
+    return jnp.where(ok, depth, jnp.asarray(_FAR, depth.dtype))
 
 
 def _slope(z: jax.Array, axis: int) -> jax.Array:
-    """Per-pixel depth slope along ``axis`` (pixels): of the two one-sided differences to
-    valid neighbours, the one of smaller magnitude; 0 without a valid neighbour."""
+    """Per-pixel depth slope along ``axis`` (depth units per pixel) of a guide depth: of the
+    two one-sided differences to surface neighbours, the one of smaller magnitude (ties:
+    the forward one); 0 without a surface neighbour or on sky."""
     n = z.shape[axis]
-    inf = jnp.full(z.shape[:axis % z.ndim] + (1,) + z.shape[axis % z.ndim + 1 :], jnp.inf, z.dtype)
-    ahead = jnp.concatenate([lax.slice_in_dim(z, 1, n, axis=axis), inf], axis=axis)
-    behind = jnp.concatenate([inf, lax.slice_in_dim(z, 0, n - 1, axis=axis)], axis=axis)
-    ok_c, ok_a, ok_b = jnp.isfinite(z), jnp.isfinite(ahead), jnp.isfinite(behind)
+    far = jnp.full(z.shape[: axis % z.ndim] + (1,) + z.shape[axis % z.ndim + 1 :], _FAR, z.dtype)
+    ahead = jnp.concatenate([lax.slice_in_dim(z, 1, n, axis=axis), far], axis=axis)
+    behind = jnp.concatenate([far, lax.slice_in_dim(z, 0, n - 1, axis=axis)], axis=axis)
+    ok_c, ok_a, ok_b = z < _FAR, ahead < _FAR, behind < _FAR
     zero = jnp.zeros((), z.dtype)
-    d_a = jnp.where(ok_c & ok_a, ahead - jnp.where(ok_c, z, zero), zero)
-    d_b = jnp.where(ok_c & ok_b, jnp.where(ok_c, z, zero) - jnp.where(ok_b, behind, zero), zero)
+    d_a = jnp.where(ok_c & ok_a, ahead - z, zero)
+    d_b = jnp.where(ok_c & ok_b, z - behind, zero)
     use_a = ok_c & ok_a & (~ok_b | (jnp.abs(d_a) <= jnp.abs(d_b)))
     return jnp.where(use_a, d_a, jnp.where(ok_c & ok_b, d_b, zero))
 
@@ -178,55 +196,64 @@ def _check_guides(fn: str, values: Any, depth: Any, normals: Any):
 # ---------------------------------------------------------------------------- cross bilateral
 
 
-def _pass(v, z, n, s, wts, *, axis: int, unit: int, radius: int, pad_rows: int = 0, padded: int = 0):
-    """One separable bilateral pass along ``axis`` of planar arrays ``(P, rows, cols)``;
-    ``n`` (normals) and ``s`` (slopes along ``axis``) may be None."""
-    arrays = [a for a in (v, z, n, s) if a is not None]
-    cvals = [0.0, jnp.inf] + [0.0] * (len(arrays) - 2)
-    has_n, has_s = n is not None, s is not None
-
-    def combine(tap):
-        def parts(k):
-            got = list(tap(k))
-            v_k, z_k = got[0], got[1]
-            n_k = got[2] if has_n else None
-            s_k = got[-1] if has_s else None
-            return v_k, z_k, n_k, s_k
-
-        v_p, z_p, n_p, s_p = parts(0)
-        valid_p, z_safe, inv_z = _centre(z_p)
-        num = den = None
-        for k in range(-radius, radius + 1):
-            v_q, z_q, n_q, _ = parts(k)
-            valid_q = jnp.isfinite(z_q)
-            predicted = z_safe if s_p is None else z_safe + s_p * k
-            log_w = _log_weight(wts, float(k * k), _rel(z_q, valid_q, z_safe, inv_z, predicted))
-            w = _tap_weight(wts, log_w, valid_q, n_p, n_q)
-            num = w * v_q if num is None else num + w * v_q
-            den = w if den is None else den + w
-        return _finish(num, den, v_p, valid_p)
-
-    return _stencil(arrays, [1] * len(arrays), axis, radius, "constant", cvals, combine, pad_rows=pad_rows, padded=padded)
-
-
-def _padded_rows(x: jax.Array, spare: int, fill: float) -> jax.Array:
-    """``x`` (planar) with ``spare`` rows of ``fill`` above and below (room for the flat X pass)."""
-    pad = jnp.full(x.shape[:-2] + (spare, x.shape[-1]), fill, x.dtype)
-    return jnp.concatenate([pad, x, pad], axis=-2)
+def _combine(tap, radius: int, wts: _Weights, two_sided: bool):
+    """One separable bilateral pass over taps ``-radius..radius``: ``tap(k)`` returns
+    ``(values, guide depth, normals or None, slope along the pass or None)`` at offset ``k``."""
+    v_p, z_p, n_p, g_p = tap(0)
+    valid_p, inv_p = _centre(z_p)
+    slope = None if g_p is None else g_p * inv_p
+    num, den = v_p, jnp.ones_like(z_p)  # the centre weighs 1: it is its own neighbour
+    for k in range(-radius, radius + 1):
+        if k == 0:
+            continue
+        v_q, z_q, n_q, _ = tap(k)
+        offset = 1.0 if slope is None else 1.0 + slope * k
+        w = _weight(wts, float(k * k), z_q, inv_p, offset, n_p, n_q, two_sided=two_sided)
+        num = num + w * v_q
+        den = den + w
+    return _finish(num, den, v_p, valid_p)
 
 
 def _separable_bilateral(v, z, n, wts, radius, slope):
+    """X pass then Y pass on planar arrays padded once with off-image values (v 0, depth
+    ``_FAR``): taps are plain slices and the border needs no special case.
+
+    The X pass runs on the flattened padded rows (taps never leave their row: the padding
+    is ``radius`` wide) and also filters the padding rows, which are sky and so stay 0 /
+    ``_FAR``; its output goes into a buffer of its own (:func:`_own_buffer`), and the Y pass
+    reads it with row slices.
+    """
+    r = radius
     h, w = z.shape[-2:]
-    spare = max(1, -(-radius // w))
-    s_x = _slope(z, -1) if slope else None
-    s_y = _slope(z, -2) if slope else None
-    rows = functools.partial(_padded_rows, spare=spare)
-    vx = _pass(
-        rows(v, fill=0.0), rows(z, fill=jnp.inf), None if n is None else rows(n, fill=0.0),
-        None if s_x is None else rows(s_x, fill=0.0), wts, axis=-1, unit=1, radius=radius, padded=spare,
-    )
-    # vx comes out of the flat X pass's in-place update: already a buffer of its own
-    return _pass(vx, z, n, s_y, wts, axis=-2, unit=1, radius=radius)
+    rows, cols = h + 2 * r, w + 2 * r  # the X pass output: image plus padding
+
+    def pad(a, fill):  # one spare row above and below for the flat taps
+        return None if a is None else jnp.pad(a, ((0, 0), (r + 1, r + 1), (r, r)), constant_values=fill)
+
+    g_x = _slope(z, -1) if slope else None
+    g_y = _slope(z, -2) if slope else None
+    vp, zp, np_, gxp = pad(v, 0.0), pad(z, _FAR), pad(n, 0.0), pad(g_x, 0.0)
+
+    def x_pass(vp, zp, np_, gxp):
+        def flat(a, k):
+            if a is None:
+                return None
+            f = a.reshape(a.shape[0], -1)
+            return lax.slice_in_dim(f, cols + k, cols + k + rows * cols, axis=-1).reshape(a.shape[0], rows, cols)
+
+        return _combine(lambda k: (flat(vp, k), flat(zp, k), flat(np_, k), flat(gxp, 0)), r, wts, slope)
+
+    vx = _own_buffer(x_pass, vp, zp, np_, gxp)
+    zc, nc = zp[:, 1 : rows + 1], None if np_ is None else np_[:, 1 : rows + 1]
+    gyc = None if g_y is None else jnp.pad(g_y, ((0, 0), (r, r), (r, r)))
+
+    def y_tap(k):
+        def at(a, dk):
+            return None if a is None else a[:, r + dk : r + dk + h, r : r + w]
+
+        return at(vx, k), at(zc, k), at(nc, k), at(gyc, 0)
+
+    return _combine(y_tap, r, wts, slope)
 
 
 def _full_bilateral(v, z, n, wts, radius, slope):
@@ -235,38 +262,36 @@ def _full_bilateral(v, z, n, wts, radius, slope):
     r = radius
     pad = ((0, 0), (r, r), (r, r))
     vp = jnp.pad(v, pad)
-    zp = jnp.pad(z, pad, constant_values=jnp.inf)
-    np_ = None if n is None else jnp.pad(n, pad)
-    valid_p, z_safe, inv_z = _centre(z)
-    s_x = _slope(z, -1) if slope else None
-    s_y = _slope(z, -2) if slope else None
+    zp = jnp.pad(z, pad, constant_values=_FAR)
+    n_pad = None if n is None else jnp.pad(n, pad)
+    valid_p, inv_p = _centre(z)
+    slope_x = _slope(z, -1) * inv_p if slope else None
+    slope_y = _slope(z, -2) * inv_p if slope else None
     dtype = v.dtype
 
     def row(i, carry):
         num, den = carry
-        dy = i - r
+        dy = (i - r).astype(dtype)
 
         def rows_of(a):
             return lax.dynamic_slice_in_dim(a, i, h, axis=-2)
 
         v_r, z_r = rows_of(vp), rows_of(zp)
-        n_r = None if np_ is None else rows_of(np_)
-        dyf = dy.astype(dtype)
+        n_r = None if n_pad is None else rows_of(n_pad)
         for dx in range(-r, r + 1):
-            v_q = lax.slice_in_dim(v_r, r + dx, r + dx + w, axis=-1)
-            z_q = lax.slice_in_dim(z_r, r + dx, r + dx + w, axis=-1)
-            n_q = None if n_r is None else lax.slice_in_dim(n_r, r + dx, r + dx + w, axis=-1)
-            valid_q = jnp.isfinite(z_q)
-            predicted = z_safe if s_x is None else z_safe + s_x * dx + s_y * dyf
-            rel = _rel(z_q, valid_q, z_safe, inv_z, predicted)
-            log_w = _log_weight(wts, dyf * dyf + dx * dx, rel)
-            wgt = _tap_weight(wts, log_w, valid_q, n, n_q)
-            num = num + wgt * v_q
+            def cols(a):
+                return lax.slice_in_dim(a, r + dx, r + dx + w, axis=-1)
+
+            offset = 1.0 if slope_x is None else 1.0 + slope_x * dx + slope_y * dy
+            n_q = None if n_r is None else cols(n_r)
+            wgt = _weight(wts, dy * dy + dx * dx, cols(z_r), inv_p, offset, n, n_q, two_sided=slope)
+            if dx == 0:  # the centre is counted once, with weight 1, before the loop
+                wgt = jnp.where(i == r, jnp.zeros((), dtype), wgt)
+            num = num + wgt * cols(v_r)
             den = den + wgt
         return num, den
 
-    zeros = jnp.zeros(v.shape, dtype), jnp.zeros(z.shape, dtype)
-    num, den = lax.fori_loop(0, 2 * r + 1, row, zeros)
+    num, den = lax.fori_loop(0, 2 * r + 1, row, (v, jnp.ones(z.shape, dtype)))
     return _finish(num, den, v, valid_p)
 
 
@@ -302,7 +327,7 @@ def cross_bilateral(
         raise TypeError(f"{fn}: params must be a BilateralParams, got {type(params).__name__}")
     wts = _Weights.of(params, values.dtype)
     v = _planes(values)
-    z = _sky_depth(depth)[None]
+    z = _guide_depth(depth)[None]
     n = None if normals is None else _planes(normals)
     run = _separable_bilateral if separable else _full_bilateral
     return _unplanes(run(v, z, n, wts, r, slope_compensation), values.ndim)
@@ -328,7 +353,7 @@ def _box_normals(n: jax.Array, valid: jax.Array) -> jax.Array:
     """Unit mean of the valid normals of each 2x2 block (planar, even sizes); 0 if none."""
     m = jnp.where(valid, n, jnp.zeros((), n.dtype))
     s = m[:, 0::2, 0::2] + m[:, 0::2, 1::2] + m[:, 1::2, 0::2] + m[:, 1::2, 1::2]
-    norm2 = jnp.sum(jnp.square(s), axis=0, keepdims=True)
+    norm2 = _dot3(s, s)
     ok = norm2 > 0
     return jnp.where(ok, s * lax.rsqrt(jnp.where(ok, norm2, jnp.ones((), s.dtype))), jnp.zeros((), s.dtype))
 
@@ -385,12 +410,12 @@ def joint_upsample(
     near = jnp.pad(v, ((0, 0), (0, hc - hl), (0, wc - wl)), mode="edge")  # the fallback sample
     pad = ((0, 0), (big_r, big_r), (big_r, big_r))
     v_l = jnp.pad(_pad_to(v, hc, wc, 0.0), pad)
-    z_l = jnp.pad(_pad_to(_sky_depth(jnp.asarray(low_depth).astype(dtype))[None], hc, wc, jnp.inf), pad, constant_values=jnp.inf)
-    z_h = _pad_to(_sky_depth(jnp.asarray(high_depth).astype(dtype))[None], 2 * hc, 2 * wc, jnp.inf)
+    z_l = jnp.pad(_pad_to(_guide_depth(jnp.asarray(low_depth).astype(dtype))[None], hc, wc, _FAR), pad, constant_values=_FAR)
+    z_h = _pad_to(_guide_depth(jnp.asarray(high_depth).astype(dtype))[None], 2 * hc, 2 * wc, _FAR)
     n_h = n_l = None
     if high_normals is not None:
         n_h = _pad_to(_planes(jnp.asarray(high_normals).astype(dtype)), 2 * hc, 2 * wc, 0.0)
-        n_l = jnp.pad(_box_normals(n_h, jnp.isfinite(z_h)), pad)
+        n_l = jnp.pad(_box_normals(n_h, z_h < _FAR), pad)
 
     def low_tap(a, oy, ox):
         return a[:, big_r + oy : big_r + oy + hc, big_r + ox : big_r + ox + wc]
@@ -401,16 +426,13 @@ def joint_upsample(
         for px in (0, 1):
             z_p = z_h[:, py::2, px::2]
             n_p = None if n_h is None else n_h[:, py::2, px::2]
-            valid_p, z_safe, inv_z = _centre(z_p)
+            valid_p, inv_p = _centre(z_p)
             num = den = None
             for oy in range(-big_r + py, big_r + py):
                 for ox in range(-big_r + px, big_r + px):
                     dist2 = (2 * oy + 0.5 - py) ** 2 + (2 * ox + 0.5 - px) ** 2
-                    z_q = low_tap(z_l, oy, ox)
-                    valid_q = jnp.isfinite(z_q)
-                    log_w = _log_weight(wts, dist2, _rel(z_q, valid_q, z_safe, inv_z, z_safe))
                     n_q = None if n_l is None else low_tap(n_l, oy, ox)
-                    wgt = _tap_weight(wts, log_w, valid_q, n_p, n_q)
+                    wgt = _weight(wts, dist2, low_tap(z_l, oy, ox), inv_p, 1.0, n_p, n_q, two_sided=False)
                     v_q = low_tap(v_l, oy, ox)
                     num = wgt * v_q if num is None else num + wgt * v_q
                     den = wgt if den is None else den + wgt

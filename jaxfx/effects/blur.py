@@ -77,10 +77,11 @@ GAUSSIAN_METHODS = ("sampled", "integrated")
 
 # scipy-name -> jaxfx.texture wrap name, for the modes jaxfx.texture.wrap_index implements
 _TEXTURE_WRAP = {"reflect": "mirror", "wrap": "repeat", "nearest": "clamp", "constant": "border"}
-# Below this sigma every off-centre weight of a sampled/integrated kernel is exactly 0 in
-# float32 and float64 (exp(-1/(2 * 0.02**2)) = exp(-1250)); flooring sigma here keeps
-# 1/sigma**2 and d/dsigma finite for any positive sigma without changing a single weight.
-_SIGMA_FLOOR = 0.02
+# Below this sigma every off-centre weight of a kernel is exactly 0 in float32 and float64
+# (sampled: exp(-1 / (2 * 0.01**2)) = exp(-5000); integrated: erfc(0.5 / (0.01 * sqrt 2)) =
+# erfc(35.4), below the smallest float64), so flooring sigma here keeps 1/sigma**2 and
+# d/dsigma finite for any positive sigma without changing a single weight.
+_SIGMA_FLOOR = 0.01
 
 
 # ---------------------------------------------------------------------------- borders
@@ -655,11 +656,14 @@ def gaussian_downsampled(
     ``border``. Upsampling (:func:`jaxfx.texture.resize` to the padded size, then cropped)
     wraps with ``mirror``/``repeat`` for ``reflect``/``wrap`` and clamps otherwise.
 
-    Error against ``gaussian(image, sigma)`` (float64, 256 x 256, ``factor=2``, default
+    Error against ``gaussian(image, sigma)`` (float64, 128 x 128, ``factor=2``, default
     radii, ``reflect``), as a fraction of the input's range: uniform white noise
-    ``sigma=4``: max 0.0072, RMS 0.0017; ``sigma=8``: max 0.0019, RMS 0.0005.
-    A unit step edge: ``sigma=4``: max 0.0060; ``sigma=8``: max 0.0030. Smooth content
-    (wavelength >= 8 sigma) is reproduced to < 0.002. ``(H, W)`` or ``(H, W, C)``; returns
+    ``sigma=2``: max 0.044, RMS 0.011; ``sigma=4``: max 0.010, RMS 0.0028; ``sigma=8``: max
+    0.0020, RMS 0.0006. A unit step edge: max 0.015 / 0.0037 / 0.0009 for ``sigma`` 2 / 4 / 8.
+    Smooth content (wavelength 8 sigma): max 0.0071 / 0.0009 / 0.0001. So it pays from
+    ``sigma`` about 4 on. Sizes that ``factor`` does not divide are off by up to 0.03 within
+    ``2 sigma`` of the bottom/right border (37 x 51 noise, ``sigma=8``): the extension there
+    reflects about the padded edge, not the image's. ``(H, W)`` or ``(H, W, C)``; returns
     the image's shape and dtype.
     """
     fn = "gaussian_downsampled"

@@ -1,0 +1,334 @@
+"""jaxfx.effects.bilateral against direct numpy loops (written from the formula in the module
+docstring / REFERENCES §3, pixel by pixel, tap by tap), plus the behaviours the SSAO
+denoiser needs: edges kept, sky isolated, underflow fallbacks, finite gradients."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from jax.test_util import check_grads
+
+from jaxfx.effects import bilateral as B
+from jaxfx.effects import blur
+
+# ---------------------------------------------------------------------------- numpy references
+
+
+def _valid(z):
+    return np.isfinite(z) & (z > 0)
+
+
+def _slope_ref(z, axis):
+    """One-sided depth difference of smaller magnitude to surface neighbours along axis."""
+    zz = z if axis == 1 else z.T
+    ok = _valid(zz)
+    g = np.zeros_like(zz)
+    for i in range(zz.shape[0]):
+        for j in range(zz.shape[1]):
+            if not ok[i, j]:
+                continue
+            a = zz[i, j + 1] - zz[i, j] if j + 1 < zz.shape[1] and ok[i, j + 1] else None
+            b = zz[i, j] - zz[i, j - 1] if j >= 1 and ok[i, j - 1] else None
+            if a is not None and (b is None or abs(a) <= abs(b)):
+                g[i, j] = a
+            elif b is not None:
+                g[i, j] = b
+    return g if axis == 1 else g.T
+
+
+def bilateral_ref(v, z, n, ss, sd, k, r, separable, slope=False):
+    """Direct loops: sum_q w v_q / sum_q w over in-image surface taps q (module docstring)."""
+    v = np.asarray(v, np.float64)
+    vv = v[..., None] if v.ndim == 2 else v
+    ok = _valid(z)
+    h, w = z.shape
+    gx = _slope_ref(z, 1) if slope else np.zeros((h, w))
+    gy = _slope_ref(z, 0) if slope else np.zeros((h, w))
+
+    def filt(src, offsets):
+        out = src.copy()
+        for i in range(h):
+            for j in range(w):
+                if not ok[i, j]:
+                    continue
+                num, den = 0.0, 0.0
+                for dy, dx in offsets:
+                    a, b = i + dy, j + dx
+                    if not (0 <= a < h and 0 <= b < w) or not ok[a, b]:
+                        continue
+                    rel = (z[a, b] - (z[i, j] + gx[i, j] * dx + gy[i, j] * dy)) / z[i, j]
+                    wt = np.exp(-(dx * dx + dy * dy) / (2 * ss * ss) - rel * rel / (2 * sd * sd))
+                    if n is not None:
+                        c = float(np.dot(n[i, j], n[a, b]))
+                        wt = wt * c**k if c > 0 else 0.0
+                    num, den = num + wt * src[a, b], den + wt
+                if den > 0:
+                    out[i, j] = num / den
+        return out
+
+    ks = range(-r, r + 1)
+    if separable:
+        out = filt(filt(vv, [(0, q) for q in ks]), [(q, 0) for q in ks])
+    else:
+        out = filt(vv, [(dy, dx) for dy in ks for dx in ks])
+    return out[..., 0] if v.ndim == 2 else out
+
+
+def upsample_ref(vl, zl, zh, nh, ss, sd, k, radius):
+    """Joint bilateral upsampling by loops: low pixel a's centre is at full-res 2a + 0.5."""
+    vl = np.asarray(vl, np.float64)
+    vv = vl[..., None] if vl.ndim == 2 else vl
+    h, w = zh.shape
+    hl, wl = zl.shape
+    okh, okl = _valid(zh), _valid(zl)
+    if nh is not None:
+        nl = np.zeros((hl, wl, 3))
+        for a in range(hl):
+            for b in range(wl):
+                s = sum((nh[i, j] for i in (2 * a, 2 * a + 1) for j in (2 * b, 2 * b + 1)
+                         if i < h and j < w and okh[i, j]), np.zeros(3))
+                norm = np.linalg.norm(s)
+                nl[a, b] = s / norm if norm > 0 else 0.0
+    out = np.zeros((h, w, vv.shape[-1]))
+    for i in range(h):
+        for j in range(w):
+            near = vv[min(i // 2, hl - 1), min(j // 2, wl - 1)]
+            if not okh[i, j]:
+                out[i, j] = near
+                continue
+            ky, kx = int(np.floor((i - 0.5) / 2)), int(np.floor((j - 0.5) / 2))
+            num, den = 0.0, 0.0
+            for a in range(ky - radius + 1, ky + radius + 1):
+                for b in range(kx - radius + 1, kx + radius + 1):
+                    if not (0 <= a < hl and 0 <= b < wl) or not okl[a, b]:
+                        continue
+                    d2 = (i - (2 * a + 0.5)) ** 2 + (j - (2 * b + 0.5)) ** 2
+                    rel = (zl[a, b] - zh[i, j]) / zh[i, j]
+                    wt = np.exp(-d2 / (2 * ss * ss) - rel * rel / (2 * sd * sd))
+                    if nh is not None:
+                        c = float(np.dot(nh[i, j], nl[a, b]))
+                        wt = wt * c**k if c > 0 else 0.0
+                    num, den = num + wt * vv[a, b], den + wt
+            out[i, j] = num / den if den > 0 else near
+    return out[..., 0] if vl.ndim == 2 else out
+
+
+def _scene(rng, h=9, w=11):
+    """Depth with a raised block, a sky pixel and a NaN; unit normals facing the camera."""
+    z = 1 + 0.3 * rng.random((h, w))
+    z[2:5, 3:7] = 3.0
+    z[0, 0] = np.inf
+    z[h - 3, w - 3] = np.nan
+    n = rng.normal(size=(h, w, 3))
+    n[..., 2] = np.abs(n[..., 2]) + 1
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    return z, n
+
+
+def _unit_normals(rng, shape):
+    n = rng.normal(size=shape + (3,))
+    n[..., 2] = np.abs(n[..., 2]) + 1
+    return n / np.linalg.norm(n, axis=-1, keepdims=True)
+
+
+P = B.BilateralParams(sigma_space=1.7, depth_sigma=0.1, normal_power=3.0)
+
+
+# ---------------------------------------------------------------------------- against loops
+
+
+@pytest.mark.parametrize("separable", [True, False])
+@pytest.mark.parametrize("with_normals", [False, True])
+def test_cross_bilateral_equals_numpy_loops(separable, with_normals, rng, x64):
+    z, n = _scene(rng)
+    nn = n if with_normals else None
+    v1, v2 = rng.random(z.shape), rng.random(z.shape + (2,))
+
+    def run(a, b, zz, nrm):
+        out = []
+        for slope in (False, True):
+            f = lambda v: B.cross_bilateral(v, zz, nrm, P, radius=3, separable=separable, slope_compensation=slope)  # noqa: E731
+            out += [f(a), f(b)]
+        return out
+
+    got = jax.jit(run)(v1, v2, z, None if nn is None else jnp.asarray(nn))
+    refs = [bilateral_ref(v, z, nn, 1.7, 0.1, 3.0, 3, separable, slope) for slope in (False, True) for v in (v1, v2)]
+    for g, ref in zip(got, refs):
+        assert g.shape == ref.shape and g.dtype == jnp.float64
+        np.testing.assert_allclose(g, ref, atol=1e-12, rtol=0)
+
+
+@pytest.mark.parametrize("shape, radii", [((11, 14), (1, 2)), ((10, 7), (1,))])
+def test_joint_upsample_equals_numpy_loops(shape, radii, rng, x64):
+    h, w = shape
+    zh = 1 + rng.random(shape)
+    zh[1, 1] = np.inf
+    nh = _unit_normals(rng, shape)
+    params = B.BilateralParams(1.3, 0.2, 2.0)
+    run = jax.jit(lambda a, b, c, d: [B.joint_upsample(a, b, c, nrm, params, radius=rad)
+                                      for rad in radii for nrm in (None, d)])
+    for low in (((h + 1) // 2, (w + 1) // 2), (h // 2, w // 2)):  # ceil and floor grids
+        zl = 1 + rng.random(low)
+        zl[0, 1] = np.inf
+        vl = rng.random(low + (2,))
+        refs = [upsample_ref(vl, zl, zh, nrm, 1.3, 0.2, 2.0, rad) for rad in radii for nrm in (None, nh)]
+        for g, ref in zip(run(vl, zl, zh, nh), refs):
+            assert g.shape == shape + (2,)
+            np.testing.assert_allclose(g, ref, atol=1e-12, rtol=0)
+
+
+# ---------------------------------------------------------------------------- behaviour
+
+
+def test_separable_stays_close_to_2d_on_smooth_depth(rng, x64):
+    # the bounds stated in the module docstring (32 x 32 noise values in [0, 1], radius 4)
+    yy, xx = np.mgrid[:32, :32].astype(float)
+    v = jnp.asarray(rng.random((32, 32)))
+    plane = 2 + 0.05 * xx + 0.03 * yy
+    bowl = 3 + 0.002 * ((xx - 16) ** 2 + (yy - 16) ** 2)
+    flat = np.full((32, 32), 2.0)
+
+    def gap(z, slope):
+        f = lambda sep: B.cross_bilateral(v, z, radius=4, separable=sep, slope_compensation=slope)  # noqa: E731
+        return jnp.max(jnp.abs(f(True) - f(False)))
+
+    gaps = jax.jit(lambda p, b, c: [gap(p, False), gap(p, True), gap(b, True), gap(c, False)])(plane, bowl, flat)
+    assert gaps[0] < 0.05  # tilted plane, no slope compensation
+    assert gaps[1] < 1e-12  # a plane with slope compensation: the weights are purely spatial
+    assert gaps[2] < 0.005  # curved surface with slope compensation
+    assert gaps[3] < 1e-12  # constant depth: exactly the separable Gaussian
+
+
+def test_depth_step_edge_is_kept_unlike_a_gaussian(x64):
+    z = np.where(np.arange(24)[None, :] < 12, 1.0, 2.0) * np.ones((16, 1))
+    v = np.where(np.arange(24)[None, :] < 12, 0.0, 1.0) * np.ones((16, 1))
+    out, g = jax.jit(lambda a, b: (B.cross_bilateral(a, b, radius=4), blur.gaussian(a, 2.5, radius=4)))(v, z)
+    np.testing.assert_allclose(out, v, atol=1e-12)  # rel = 1 at the edge: weight exp(-200)
+    g = np.asarray(g)
+    assert g[:, 11].min() > 0.2 and g[:, 12].max() < 0.8  # the plain blur bleeds across
+
+
+def test_sky_neither_contributes_nor_receives(rng):
+    z, _ = _scene(rng, 12, 12)
+    sky = ~_valid(z)
+    v = rng.random(z.shape).astype(np.float32)
+    loud = np.where(sky, 1e6, v).astype(np.float32)
+    f = jax.jit(lambda a, s: [B.cross_bilateral(a, z, radius=3, separable=s), B.cross_bilateral(a, z, radius=3, separable=s, slope_compensation=True)], static_argnums=1)
+    for sep in (True, False):
+        for quiet, noisy in zip(f(v, sep), f(loud, sep)):
+            assert np.isfinite(np.asarray(noisy)).all()
+            np.testing.assert_array_equal(np.asarray(noisy)[sky], loud[sky])  # sky keeps its value
+            np.testing.assert_allclose(np.asarray(noisy)[~sky], np.asarray(quiet)[~sky], rtol=1e-6)
+
+
+def test_underflow_falls_back_to_the_centre(x64, rng):
+    z = 1 + rng.random((8, 8))
+    v = rng.random((8, 8))
+    # zero normals: every neighbour weighs 0 (the centre weighs 1) -> each pixel keeps its value
+    out = B.cross_bilateral(v, z, jnp.zeros((8, 8, 3)), radius=2)
+    np.testing.assert_array_equal(out, v)
+    # depth_sigma -> 0: only the centre survives
+    tiny = B.BilateralParams(depth_sigma=1e-30)
+    np.testing.assert_allclose(B.cross_bilateral(v, z, params=tiny, radius=2, separable=False), v, atol=1e-12)
+    # joint upsampling whose low-res depth disagrees everywhere: the nearest low-res sample
+    zl = 1e3 * (1 + rng.random((4, 4)))
+    vl = rng.random((4, 4))
+    up = B.joint_upsample(vl, zl, z, params=B.BilateralParams(depth_sigma=1e-3))
+    np.testing.assert_array_equal(up, np.repeat(np.repeat(vl, 2, 0), 2, 1))
+    assert np.isfinite(np.asarray(up)).all()
+
+
+# ---------------------------------------------------------------------------- transforms
+
+
+def test_jit_vmap_and_dtypes(rng):
+    z = jnp.asarray(1 + rng.random((2, 10, 12)), jnp.float32)
+    n = jnp.asarray(_unit_normals(rng, (2, 10, 12)), jnp.float32)
+    v = jnp.asarray(rng.random((2, 10, 12)), jnp.float32)
+    f = lambda a, b, c: (B.cross_bilateral(a, b, c, radius=2), B.cross_bilateral(a, b, radius=2, separable=False),  # noqa: E731
+                         B.joint_upsample(a[::2, ::2], b[::2, ::2], b, c))
+    batched = jax.jit(jax.vmap(f))(v, z, n)
+    single = jax.jit(f)
+    for i in range(2):
+        for got, ref in zip(batched, single(v[i], z[i], n[i])):
+            assert got.dtype == jnp.float32
+            np.testing.assert_allclose(got[i], ref, atol=1e-6)
+
+
+def test_float64_kept_and_guides_cast(x64, rng):
+    v = jnp.asarray(rng.random((6, 6)))
+    z32 = jnp.asarray(1 + rng.random((6, 6)), jnp.float32)
+    assert B.cross_bilateral(v, z32, radius=1).dtype == jnp.float64
+    assert B.joint_upsample(v[::2, ::2], z32[::2, ::2], z32).dtype == jnp.float64
+    assert B.cross_bilateral(v.astype(jnp.float32), z32, radius=1).dtype == jnp.float32
+
+
+def test_gradients(x64, rng):
+    # no exact depth ties: the slope's choice of one-sided difference switches at a tie
+    z = 1 + rng.random((6, 7))
+    z[2:4, 3:6] += 2.0
+    z[0, 0] = np.inf
+    n = _unit_normals(rng, z.shape)
+    v = rng.random(z.shape)
+
+    def f(vals, depth, nrm, ss, sd, k):
+        p = B.BilateralParams(ss, sd, k)
+        return (B.cross_bilateral(vals, depth, nrm, p, radius=2),
+                B.cross_bilateral(vals, depth, nrm, p, radius=1, separable=False, slope_compensation=True))
+
+    # check_grads perturbs every input, so the sky's +inf depth is held fixed in a closure
+    sky = ~np.isfinite(z)
+    zf = np.where(sky, 1.0, z)
+    g = lambda vals, depth, nrm, ss, sd, k: f(vals, jnp.where(sky, jnp.inf, depth), nrm, ss, sd, k)  # noqa: E731
+    check_grads(jax.jit(g), (v, zf, n, 1.5, 0.2, 2.0), order=1, modes=("fwd", "rev"))
+    vl, zl = rng.random((3, 4)), 1 + rng.random((3, 4))
+    up = lambda a, b, c, nrm, sd: B.joint_upsample(a, b, c, nrm, B.BilateralParams(1.0, sd, 4.0))  # noqa: E731
+    check_grads(jax.jit(up), (vl, zl, zf, n, 0.2), order=1, modes=("fwd", "rev"))
+
+
+def test_gradients_finite_at_extremes(x64, rng):
+    z = 1 + rng.random((6, 6))
+    z[0, :3] = np.inf  # sky
+    z[3, 3] = 1e20  # a huge depth jump
+    z[4, 4] = 1e-3
+    v = rng.random((6, 6))
+    n = _unit_normals(rng, (6, 6))
+    n[2, 2] = [1.0, 0.0, 0.0]  # grazing: n . n_q = 0 exactly for some neighbours
+    n[2, 3] = [0.0, 1.0, 0.0]
+
+    def loss(vals, depth, nrm, sd, ss, slope):
+        p = B.BilateralParams(ss, sd, 8.0)
+        a = B.cross_bilateral(vals, depth, nrm, p, radius=2, slope_compensation=slope).sum()
+        b = B.joint_upsample(vals[::2, ::2], depth[::2, ::2], depth, nrm, p).sum()
+        return a + b
+
+    grad = jax.jit(jax.grad(loss, argnums=(0, 1, 2, 3, 4)), static_argnums=5)
+    for sd, ss in ((1e-30, 1.0), (1e-8, 1e-30), (0.05, 2.0), (1e4, 1e4)):
+        for slope in (False, True):
+            for g in grad(v, z, n, sd, ss, slope):
+                assert np.isfinite(np.asarray(g)).all(), (sd, ss, slope)
+
+
+# ---------------------------------------------------------------------------- bad input
+
+
+def test_bad_input_messages():
+    v, z = jnp.ones((8, 8)), jnp.ones((8, 8))
+    cases = [
+        (lambda: B.cross_bilateral(v, jnp.ones((8, 7))), ValueError, "cross_bilateral: depth must have shape \\(H, W\\) = \\(8, 8\\)"),
+        (lambda: B.cross_bilateral(v, z, jnp.ones((8, 8, 2))), ValueError, "cross_bilateral: normals must have shape"),
+        (lambda: B.cross_bilateral(v, z, radius=0), ValueError, "cross_bilateral: radius must be an integer >= 1, got 0"),
+        (lambda: B.cross_bilateral(jnp.ones(8), z), ValueError, "cross_bilateral: values must be \\(H, W\\) or \\(H, W, C\\)"),
+        (lambda: B.cross_bilateral(jnp.ones((8, 8), jnp.int32), z), TypeError, "cross_bilateral: values must have a floating dtype"),
+        (lambda: B.cross_bilateral(v, z, params=(1.0, 2.0)), TypeError, "cross_bilateral: params must be a BilateralParams"),
+        (lambda: B.BilateralParams(sigma_space=-1.0), ValueError, "BilateralParams: sigma_space must be > 0"),
+        (lambda: B.BilateralParams(depth_sigma=0.0), ValueError, "BilateralParams: depth_sigma must be > 0"),
+        (lambda: B.cross_bilateral(v, z, params=B.BilateralParams(sigma_space=jnp.ones(2))), ValueError, "sigma_space must be a scalar"),
+        (lambda: B.joint_upsample(jnp.ones((3, 4)), jnp.ones((3, 4)), z), ValueError, "joint_upsample: low_values.shape\\[0\\] must be ceil\\(n/2\\) = 4"),
+        (lambda: B.joint_upsample(jnp.ones((4, 4)), jnp.ones((4, 3)), z), ValueError, "joint_upsample: low_depth must have shape"),
+        (lambda: B.joint_upsample(jnp.ones((4, 4)), jnp.ones((4, 4)), z, jnp.ones((4, 4, 3))), ValueError, "joint_upsample: high_normals must have shape"),
+        (lambda: B.joint_upsample(jnp.ones((4, 4)), jnp.ones((4, 4)), z, radius=0), ValueError, "joint_upsample: radius must be an integer >= 1"),
+    ]
+    for call, exc, msg in cases:
+        with pytest.raises(exc, match=msg):
+            call()

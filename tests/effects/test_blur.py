@@ -1,0 +1,269 @@
+"""jaxfx.effects.blur against independent references: scipy.ndimage (gaussian_filter,
+correlate1d), the normal CDF (scipy.special.ndtr), the classic 9-tap shader's published
+weights and REFERENCES §2's linear-sampling numbers."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import scipy.ndimage as ndi
+from jax.test_util import check_grads
+from scipy.special import ndtr
+
+from jaxfx.effects import blur
+
+SCIPY_MODES = ("reflect", "mirror", "nearest", "wrap", "constant")
+ALIASES = {"mirrored_repeat": "reflect", "repeat": "wrap", "clamp_to_edge": "nearest",
+           "clamp": "nearest", "clamp_to_border": "constant", "border": "constant"}
+TOL = {np.dtype("float32"): 2e-6, np.dtype("float64"): 1e-12}
+
+
+def _ref_separable(x, kx, ky, mode, cval=0.0):
+    """scipy: correlate1d along columns (axis 1) then rows (axis 0), channels untouched."""
+    t = ndi.correlate1d(np.asarray(x, np.float64), np.asarray(kx, np.float64), axis=1, mode=mode, cval=cval)
+    return ndi.correlate1d(t, np.asarray(ky, np.float64), axis=0, mode=mode, cval=cval)
+
+
+# ---------------------------------------------------------------------------- kernels
+
+
+def test_classic_nine_tap_kernel():
+    # the gamerendering.com shader's weights: 0.16, 0.15, 0.12, 0.09, 0.05 (sigma 2.7, 9 taps)
+    k = np.asarray(blur.gaussian_kernel(2.7, radius=4))
+    assert k.shape == (9,) and k.dtype == np.float32
+    np.testing.assert_allclose(k, k[::-1])
+    np.testing.assert_array_equal(np.round(k[4:].astype(np.float64), 2), [0.16, 0.15, 0.12, 0.09, 0.05])
+    np.testing.assert_allclose(k[4:], [0.1630, 0.1522, 0.1239, 0.0879, 0.0544], atol=5e-5)  # REFERENCES §2
+    assert abs(k.sum() - 1) < 1e-6
+    # truncated at 4 / 2.7 = 1.48 sigma: the kernel's own standard deviation is 2.15 pixels
+    assert 4 / 2.7 == pytest.approx(1.48, abs=0.005)
+    assert np.sqrt(np.sum(np.arange(-4, 5) ** 2 * k)) == pytest.approx(2.15, abs=0.005)
+
+
+def test_default_radius_is_scipy_truncate_4():
+    for s in (0.1, 0.5, 1.0, 2.7, 8.0):
+        assert blur.default_radius(s) == max(1, int(4 * s + 0.5))
+        assert blur.gaussian_kernel(s).shape == (2 * blur.default_radius(s) + 1,)
+
+
+def test_sampled_kernel_formula(x64):
+    s, r = 1.3, 5
+    k = np.arange(-r, r + 1)
+    ref = np.exp(-k**2 / (2 * s * s))
+    np.testing.assert_allclose(blur.gaussian_kernel(s, radius=r), ref / ref.sum(), rtol=1e-13)
+
+
+def test_integrated_kernel_is_normal_cdf_mass(x64):
+    for s, r in ((0.4, 3), (2.0, 6), (5.0, 4)):
+        k = np.arange(-r, r + 1)
+        a = np.abs(k)  # upper-tail differences: no cancellation far out
+        mass = np.where(a == 0, ndtr(0.5 / s) - ndtr(-0.5 / s), ndtr(-(a - 0.5) / s) - ndtr(-(a + 0.5) / s))
+        got = np.asarray(blur.gaussian_kernel(s, radius=r, method="integrated"))
+        np.testing.assert_allclose(got, mass / mass.sum(), rtol=1e-10, atol=1e-300)
+
+
+def test_kernel_tiny_sigma_is_a_delta_with_finite_gradient(x64):
+    for method in blur.GAUSSIAN_METHODS:
+        k = blur.gaussian_kernel(1e-30, radius=3, method=method)
+        np.testing.assert_array_equal(k, [0, 0, 0, 1, 0, 0, 0])
+        g = jax.grad(lambda s: blur.gaussian_kernel(s, radius=3, method=method)[2])(1e-30)
+        assert np.isfinite(g)
+
+
+# ---------------------------------------------------------------------------- against scipy
+
+
+@pytest.mark.parametrize("mode", SCIPY_MODES)
+@pytest.mark.parametrize("shape", [(16, 23), (16, 23, 3), (5, 3, 1)])
+def test_gaussian_equals_scipy_gaussian_filter(mode, shape, rng, x64):
+    # scipy.ndimage.gaussian_filter(x, sigma, mode=mode, truncate=r/sigma) on the two image
+    # axes; the 5x3 image is smaller than the kernel (periodic extension as scipy does)
+    x = rng.random(shape)
+    cases = ((1.0, None), (2.7, 4))  # (sigma, radius): the default radius int(4 sigma + 0.5), the 9-tap shader
+    refs = [ndi.gaussian_filter(x, s, mode=mode, truncate=4.0 if r is None else r / s, cval=0.25, axes=(0, 1))
+            for s, r in cases]
+    run = jax.jit(lambda a: [blur.gaussian(a, s, radius=r, border=mode, cval=0.25) for s, r in cases])
+    for dtype in (np.float32, np.float64):
+        for got, ref in zip(run(jnp.asarray(x, dtype)), refs):
+            assert got.dtype == dtype and got.shape == shape
+            np.testing.assert_allclose(got, ref, atol=TOL[np.dtype(dtype)], rtol=0)
+
+
+def test_gl_aliases_and_the_mirror_name(rng):
+    x = jnp.asarray(rng.random((9, 12)), jnp.float32)
+    names = list(ALIASES.items())
+    outs = jax.jit(lambda a: [(blur.gaussian(a, 1.5, border=al), blur.gaussian(a, 1.5, border=nm)) for al, nm in names])(x)
+    for got, ref in outs:
+        np.testing.assert_array_equal(got, ref)
+    # scipy 'mirror' (OpenCV BORDER_REFLECT_101) does not repeat the edge pixel; 'reflect' does
+    row = jnp.asarray([[1.0, 0.0, 0.0, 0.0]])
+    k = jnp.asarray([1.0, 0.0, 0.0])  # out[i] = x[i - 1]
+    one = jnp.asarray([1.0])
+    np.testing.assert_array_equal(blur.separable(row, k, one, border="mirror")[0], [0, 1, 0, 0])
+    np.testing.assert_array_equal(blur.separable(row, k, one, border="reflect")[0], [1, 1, 0, 0])
+    np.testing.assert_array_equal(blur.separable(row, k, one, border="mirrored_repeat")[0], [1, 1, 0, 0])
+
+
+@pytest.mark.parametrize("mode", SCIPY_MODES)
+def test_separable_random_weights_equals_correlate1d_twice(mode, rng, x64):
+    x = rng.random((17, 30, 2))
+    kx, ky = rng.normal(size=7), rng.normal(size=5)  # asymmetric, not normalised
+    run = jax.jit(lambda a, p, q: [blur.separable(a, p, q, border=mode, cval=c) for c in (0.0, 0.7)] + [blur.separable(a, p, border=mode)])
+    for dtype, tol in ((jnp.float64, 1e-12), (jnp.float32, 1e-5)):
+        # a non-zero cval makes the order of the passes matter; kernel_y defaults to kernel_x
+        refs = [_ref_separable(x, kx, ky, mode, 0.0), _ref_separable(x, kx, ky, mode, 0.7), _ref_separable(x, kx, kx, mode)]
+        for got, ref in zip(run(jnp.asarray(x, dtype), kx, ky), refs):
+            assert got.dtype == dtype
+            np.testing.assert_allclose(got, ref, atol=tol, rtol=0)
+
+
+# ---------------------------------------------------------------------------- linear taps
+
+
+def test_linear_taps_reference_numbers():
+    off, wts = blur.linear_taps(blur.gaussian_kernel(2.7, radius=4))
+    np.testing.assert_allclose(off, [-3.38223, -1.44874, 0.0, 1.44874, 3.38223], atol=2e-5)  # REFERENCES §2
+    np.testing.assert_allclose(wts, [0.14235, 0.27614, 0.16303, 0.27614, 0.14235], atol=2e-5)
+    # one fetch per merged pair: odd radius leaves a lone last tap at an integer offset
+    off3, w3 = blur.linear_taps(jnp.asarray([1.0, 2.0, 3.0, 4.0, 3.0, 2.0, 1.0]) / 16)
+    np.testing.assert_allclose(off3, [-3.0, -1.4, 0.0, 1.4, 3.0], rtol=1e-6)
+    np.testing.assert_allclose(w3, np.asarray([1.0, 5.0, 4.0, 5.0, 1.0]) / 16, rtol=1e-6)
+
+
+@pytest.mark.parametrize("mode", SCIPY_MODES + ("clamp", "repeat"))
+def test_linear_tap_blur_equals_full_taps(mode, rng, x64):
+    x = rng.random((13, 19, 3))
+    g = blur.gaussian_kernel(2.7, radius=4)
+    kx, ky = rng.random(7), rng.random(9)
+    got = jax.jit(lambda a: (blur.separable_linear(a, g, border=mode, cval=0.3),
+                             blur.separable_linear(a, kx, ky, border=mode, cval=0.3)))(jnp.asarray(x))
+    m = ALIASES.get(mode, mode)
+    np.testing.assert_allclose(got[0], _ref_separable(x, g, g, m, 0.3), atol=1e-12, rtol=0)
+    np.testing.assert_allclose(got[1], _ref_separable(x, kx, ky, m, 0.3), atol=1e-12, rtol=0)
+
+
+def test_linear_taps_rejects_mixed_sign_pairs():
+    with pytest.raises(ValueError, match="linear_taps: kernel taps 1 and 2 must have the same sign"):
+        blur.linear_taps(jnp.asarray([0.1, -0.2, 1.0, -0.2, 0.1]))
+    with pytest.raises(ValueError, match="separable_linear: kernel_y"):
+        blur.separable_linear(jnp.ones((4, 4)), jnp.ones(3), jnp.asarray([0.1, -0.2, 1.0, 0.2, 0.1]))
+
+
+# ---------------------------------------------------------------------------- reduced resolution
+
+
+def test_downsampled_error_within_documented_bounds(rng, x64):
+    # the numbers quoted in gaussian_downsampled's docstring (128 x 128, factor 2, reflect)
+    noise = jnp.asarray(rng.random((128, 128)))
+    step = jnp.asarray(np.broadcast_to((np.arange(128) >= 64).astype(float), (128, 128)))
+    bounds = {4.0: (0.013, 0.005), 8.0: (0.004, 0.0015)}  # (noise, step)
+    for sigma, (b_noise, b_step) in bounds.items():
+        err = jax.jit(lambda img, s=sigma: jnp.max(jnp.abs(blur.gaussian_downsampled(img, s) - blur.gaussian(img, s))))
+        assert err(noise) < b_noise and err(step) < b_step, (sigma, err(noise), err(step))
+    # odd sizes and channels work (the far border is extended first)
+    odd = jnp.asarray(rng.random((37, 51, 2)), jnp.float32)
+    out, ref = jax.jit(lambda a: (blur.gaussian_downsampled(a, 8.0), blur.gaussian(a, 8.0)))(odd)
+    assert out.shape == odd.shape and out.dtype == jnp.float32
+    assert np.abs(np.asarray(out) - np.asarray(ref)).max() < 0.035
+
+
+# ---------------------------------------------------------------------------- transforms
+
+
+def test_jit_vmap_and_dtypes(rng):
+    x = jnp.asarray(rng.random((3, 12, 10, 3)), jnp.float32)
+    k = blur.gaussian_kernel(1.5, radius=3)
+    for f in (
+        lambda im: blur.gaussian(im, 1.5, radius=3),
+        lambda im: blur.separable(im, k),
+        lambda im: blur.separable_linear(im, k, border="wrap"),
+        lambda im: blur.gaussian_downsampled(im, 3.0),
+    ):
+        batched = jax.jit(jax.vmap(f))(x)
+        assert batched.dtype == jnp.float32 and batched.shape == x.shape
+        single = jax.jit(f)
+        for i in range(3):
+            np.testing.assert_allclose(batched[i], single(x[i]), atol=1e-6)
+
+
+def test_float64_kept(x64, rng):
+    x = jnp.asarray(rng.random((8, 9)))
+    outs = jax.jit(lambda a: (blur.gaussian(a, 1.0), blur.separable(a, jnp.ones(3, jnp.float32)),
+                              blur.separable_linear(a, blur.gaussian_kernel(1.0)), blur.gaussian_downsampled(a, 2.0)))(x)
+    assert all(o.dtype == jnp.float64 for o in outs)
+    assert blur.gaussian_kernel(jnp.float64(1.0)).dtype == jnp.float64
+
+
+def test_gradients(x64, rng):
+    # check_grads against float64 finite differences; jitted so each derivative compiles once
+    x = jnp.asarray(rng.random((6, 7)))
+    kx, ky = jnp.asarray(rng.normal(size=3)), jnp.asarray(rng.normal(size=5))
+    kp = jnp.asarray(rng.random(5) + 0.1)
+    both = dict(order=1, modes=("fwd", "rev"))
+    check_grads(jax.jit(lambda im, a, b: blur.separable(im, a, b, border="mirror")), (x, kx, ky), **both)
+    check_grads(jax.jit(lambda im, a: (blur.separable_linear(im, a, border="reflect"), blur.linear_taps(a))), (x, kp), **both)
+    sigma_fns = lambda s: (blur.gaussian(x, s, radius=3, border="wrap"),  # noqa: E731
+                           blur.gaussian_kernel(s, radius=4, method="integrated"),
+                           blur.gaussian_downsampled(x, s + 1.2, radius=2))
+    check_grads(jax.jit(sigma_fns), (1.3,), **both)
+    # second order through the kernel (what a Gauss-Newton fit of sigma differentiates)
+    check_grads(jax.jit(lambda s: blur.gaussian_kernel(s, radius=4)), (0.9,), order=2, modes=("fwd", "rev"))
+    # finite at extreme sigmas
+    grad = jax.jit(jax.grad(lambda s: blur.gaussian(x, s, radius=3).sum()))
+    for s in (1e-30, 1e-3, 1e6):
+        assert np.isfinite(grad(s))
+
+
+# ---------------------------------------------------------------------------- bad input
+
+
+def test_bad_input_messages():
+    x = jnp.ones((8, 8))
+    cases = [
+        (lambda: blur.gaussian(x, 0.0), ValueError, "gaussian: sigma must be a finite number > 0, got 0.0"),
+        (lambda: blur.gaussian(x, -1.0), ValueError, "gaussian: sigma must be a finite number > 0"),
+        (lambda: blur.gaussian_kernel(1.0, radius=0), ValueError, "gaussian_kernel: radius must be an integer >= 1, got 0"),
+        (lambda: blur.gaussian_kernel(1.0, radius=2.0), TypeError, "gaussian_kernel: radius must be an integer"),
+        (lambda: blur.gaussian_kernel(1.0, method="box"), ValueError, "gaussian_kernel: method must be one of"),
+        (lambda: blur.separable(x, jnp.ones(4)), ValueError, "separable: kernel_x must have odd length 2r\\+1, got length 4"),
+        (lambda: blur.separable(x, jnp.ones((3, 3))), ValueError, "separable: kernel_x must be a 1D array"),
+        (lambda: blur.separable(x, jnp.ones(3), jnp.ones(2)), ValueError, "separable: kernel_y must have odd length"),
+        (lambda: blur.gaussian(x, 1.0, border="edge"), ValueError, "gaussian: border must be one of"),
+        (lambda: blur.gaussian(jnp.ones((2, 8, 8, 3)), 1.0), ValueError, "gaussian: image must be \\(H, W\\) or \\(H, W, C\\), got shape \\(2, 8, 8, 3\\)"),
+        (lambda: blur.gaussian(jnp.ones((8, 8), jnp.int32), 1.0), TypeError, "gaussian: image must have a floating dtype"),
+        (lambda: blur.gaussian(x, jnp.ones(2)), ValueError, "gaussian: sigma must be a scalar"),
+        (lambda: jax.jit(lambda s: blur.gaussian(x, s))(1.0), ValueError, "gaussian: radius must be given when sigma is traced"),
+        (lambda: blur.gaussian_downsampled(x, 0.9), ValueError, "gaussian_downsampled: sigma must be > 1 for factor 2"),
+        (lambda: blur.gaussian_downsampled(x, 4.0, factor=0), ValueError, "gaussian_downsampled: factor must be an integer >= 1"),
+    ]
+    for call, exc, msg in cases:
+        with pytest.raises(exc, match=msg):
+            call()
+
+
+# ---------------------------------------------------------------------------- compiled program
+
+
+def _hlo(f, *args):
+    return jax.jit(f).lower(*args).compile().as_text()
+
+
+@pytest.mark.parametrize("shape", [(120, 200), (120, 200, 3)])
+def test_compiled_blur_keeps_the_intermediate_in_its_own_buffer(shape):
+    """PERFORMANCE §2: XLA:CPU would fuse the first pass into every tap of the second
+    (K^2 multiplies) unless _own_buffer hides it, and copy the output once more if the
+    border columns were not updated in place. Counted on the optimised HLO, so an XLA
+    upgrade that undoes either shows up here."""
+    x = jnp.zeros(shape, jnp.float32)
+    r = 4
+    full = f"f32[{shape[0]},{shape[1] * (shape[2] if len(shape) == 3 else 1)}]"
+    # symmetric Gaussian: r + 1 multiplies per region; 3 regions per pass, 2 passes
+    txt = _hlo(lambda a: blur.gaussian(a, 2.7, radius=r), x)
+    assert txt.count(" multiply(") <= 6 * (r + 1), txt.count(" multiply(")
+    assert txt.count(" conditional(") >= 2
+    assert not [ln for ln in txt.splitlines() if " copy(" in ln and full in ln]
+    # arbitrary weights (traced): 2r + 1 multiplies per region
+    k = jnp.ones(2 * r + 1, jnp.float32)
+    txt = _hlo(lambda a, w: blur.separable(a, w), x, k)
+    assert txt.count(" multiply(") <= 6 * (2 * r + 1), txt.count(" multiply(")
+    assert not [ln for ln in txt.splitlines() if " copy(" in ln and full in ln]
