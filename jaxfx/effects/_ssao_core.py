@@ -315,8 +315,6 @@ class Fetch(NamedTuple):
     dx: jax.Array  # q - p, view space
     dy: jax.Array
     dz: jax.Array
-    row: jax.Array  # the (clamped) pixel it came from, integer-valued floats
-    col: jax.Array
 
 
 def fetch(fr: Frame, row: jax.Array, col: jax.Array) -> Fetch:
@@ -330,7 +328,7 @@ def fetch(fr: Frame, row: jax.Array, col: jax.Array) -> Fetch:
     inv_f = 1.0 / fr.f
     qx = (col * inv_f + (0.5 - 0.5 * w) * inv_f) * zs
     qy = ((0.5 * h - 0.5) * inv_f - row * inv_f) * zs
-    return Fetch(zs, qx - fr.px, qy - fr.py, fr.z - zs, row, col)
+    return Fetch(zs, qx - fr.px, qy - fr.py, fr.z - zs)
 
 
 def fetch_projected(fr: Frame, sx: jax.Array, sy: jax.Array, ds: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:

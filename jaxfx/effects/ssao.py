@@ -74,6 +74,7 @@ import numpy as np
 from jaxfx import _checks
 from jaxfx.camera import Camera, normals_from_depth, with_resolution
 from jaxfx.effects import _ssao_core as core
+from jaxfx.effects.bilateral import joint_upsample
 from jaxfx.gbuffer import GBuffer, downsample, unpack_normal_depth
 
 __all__ = [
@@ -504,7 +505,7 @@ def hemisphere(
             occ = _occluded(ds_b - zs, above, softness)
             return acc + occ * p.falloff(jnp.abs(fr.z - zs))
 
-        acc = jax.lax.fori_loop(0, n, body, jnp.zeros_like(fr.z), unroll=min(n, 16))
+        acc = jax.lax.fori_loop(0, n, body, jnp.zeros_like(fr.z), unroll=min(n, 8))
         return _safe_pow(jnp.maximum(1.0 - acc / n, 0.0), p.power)
 
     return _run(fn, geometry, p.radius, tan, tile, nz.rotation(1.0))
@@ -564,7 +565,7 @@ def sao(
             w = p.falloff(core.safe_sqrt(vv))
             return acc + w * core.relu((vn - p.bias) / (vv + p.epsilon), softness)
 
-        acc = jax.lax.fori_loop(0, n, body, jnp.zeros_like(fr.z), unroll=min(n, 16))
+        acc = jax.lax.fori_loop(0, n, body, jnp.zeros_like(fr.z), unroll=min(n, 8))
         v = jnp.maximum(1.0 - p.intensity * (5.0 / n) * acc, 0.0)
         return _safe_pow(v, p.power)
 
@@ -811,8 +812,6 @@ def ssao(
     h, w = camera.shape
     if h % 2 or w % 2:
         raise ValueError(f"{fn}: half_resolution needs even (H, W), got {(h, w)}")
-    from jaxfx.effects.bilateral import joint_upsample  # same floor; imported on use
-
     low = downsample(inputs)
     ao_low = run(low, with_resolution(camera, w // 2, h // 2), params, **options)
     out = joint_upsample(ao_low, low.depth, inputs.depth, inputs.normal)

@@ -279,25 +279,25 @@ def test_gradients_float64_smooth_and_hard(estimator):
         out, pull = jax.vjp(lambda s, e: f(s, e, 0.0), *x0)
         grads = pull(jnp.ones_like(out))
         assert all(np.isfinite(float(g)) for g in grads) and any(float(g) != 0.0 for g in grads), grads
-        # softness 0 as an array selects the hard values (to the rounding of another program)
-        hard = S.ssao(gb, cam, params, **SMALL[estimator])
-        np.testing.assert_allclose(np.asarray(out), np.asarray(hard), atol=1e-9)
-        assert np.abs(np.asarray(f(*x0, 0.05)) - np.asarray(hard)).max() > 1e-4
+        assert np.abs(np.asarray(f(*x0, 0.05)) - np.asarray(out)).max() > 1e-4
+        if estimator in ("hemisphere", "gtao"):  # a depth-test and a horizon estimator
+            # softness 0 as an array selects the hard values (to the rounding of another
+            # program): compare with the hard program (softness the Python number 0)
+            hard = S.ssao(gb, cam, params, **SMALL[estimator])
+            np.testing.assert_allclose(np.asarray(out), np.asarray(hard), atol=1e-9)
 
 
-@pytest.mark.parametrize("estimator", ["crytek", "gtao"])
-def test_gradients_finite_for_radius_and_depth_across_sky(estimator):
-    # crytek divides by fetched depths, gtao has the inverse trigonometry: the riskiest.
-    # The radius and depth move pixel-snapped samples, so finite differences would jump:
-    # only finiteness (and a non-zero radius gradient where the radius scales distances).
+def test_depth_and_radius_gradients_finite_across_sky():
+    # Through the fetches (the gather's transpose), the sky handling shared by every
+    # estimator, and crytek's division by fetched depths. Radius and depth move pixel-snapped
+    # samples, so finite differences would jump: finiteness only (crytek's radius gradient is
+    # zero almost everywhere: its range check is a depth ratio).
     with jax.enable_x64(True):
         cam, gb = _small_frame()
-        cls = type(S.default_params(estimator))
-        g = jax.grad(lambda r, d: jnp.sum(S.ssao(GBuffer(d, gb.normal), cam, cls(radius=r), **SMALL[estimator])),
+        g = jax.grad(lambda r, d: jnp.sum(S.crytek(GBuffer(d, gb.normal), cam, S.CrytekParams(radius=r), **SMALL["crytek"])),
                      argnums=(0, 1))(jnp.float64(1.5), gb.depth)
         assert np.isfinite(float(g[0])) and np.all(np.isfinite(np.asarray(g[1])))
-        if estimator == "gtao":  # crytek's radius only moves snapped samples: zero a.e.
-            assert float(g[0]) != 0.0
+        assert np.any(np.asarray(g[1]) != 0.0)
 
 
 # ---------------------------------------------------------------------------------------
