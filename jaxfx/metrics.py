@@ -19,6 +19,7 @@ gradients everywhere (double-``where`` at zero error).
 
 from __future__ import annotations
 
+import functools
 from typing import Any, NamedTuple
 
 import jax
@@ -145,6 +146,7 @@ def inner_boundary(mask: jax.Array) -> jax.Array:
     return mask & out
 
 
+@functools.partial(jax.jit, static_argnums=1)
 def _distance_to(points: jax.Array, max_distance: int) -> jax.Array:
     """Exact Euclidean distance (pixels) from every pixel to the nearest ``True`` of an
     (H, W) bool array, capped at ``max_distance``: exact column distances, then a row
@@ -183,8 +185,12 @@ def edge_displacement_map(pred: jax.Array, ref: jax.Array, *, scale: Any = 1.0, 
     pred, ref = _check_masks(fn, pred, ref)
     if isinstance(max_distance, bool) or not isinstance(max_distance, int) or max_distance < 1:
         raise ValueError(f"{fn}: max_distance must be an int >= 1, got {max_distance!r}")
+    return _displacement_maps(pred, ref, jnp.asarray(scale, jnp.float32), max_distance)
+
+
+@functools.partial(jax.jit, static_argnums=3)
+def _displacement_maps(pred, ref, s, max_distance):
     bp, br = inner_boundary(pred), inner_boundary(ref)
-    s = jnp.asarray(scale, jnp.float32)
     nan = jnp.float32(jnp.nan)
     to_ref = jnp.where(bp, _distance_to(br, max_distance) * s, nan)
     to_pred = jnp.where(br, _distance_to(bp, max_distance) * s, nan)
@@ -208,6 +214,11 @@ def edge_displacement(pred: jax.Array, ref: jax.Array, *, scale: Any = 1.0, max_
     scalars (all 0 when neither mask has a boundary).
     """
     a, b = edge_displacement_map(pred, ref, scale=scale, max_distance=max_distance)
+    return _edge_stats(a, b)
+
+
+@jax.jit
+def _edge_stats(a: jax.Array, b: jax.Array) -> EdgeStats:
     v = jnp.concatenate([a.ravel(), b.ravel()])
     have = jnp.any(~jnp.isnan(v))
     v0 = jnp.where(have, v, jnp.zeros_like(v))

@@ -35,6 +35,7 @@ from jax import lax
 from jaxfx import _checks
 from jaxfx import texture as _texture
 from jaxfx.effects import _sdf_art
+from jaxfx.effects.blur import _own_buffer
 from jaxfx.effects._sdf_art import GLYPHS, Circle, Polygon, median3
 
 __all__ = [
@@ -138,12 +139,24 @@ def _envelope_rows(heights: jax.Array, kx: Any, exact_int: bool):
         return height + _square((x - site).astype(heights.dtype) * kx)
 
     def sep_start(site, height, u, hu):
-        """First integer x at which parabola ``u`` lies strictly below ``site``'s."""
+        """First integer x at which parabola ``u`` lies strictly below ``site``'s, i.e.
+        ``floor(t) + 1`` at their intersection ``t = (u + s)/2 + (h_u - h_s)/(2 kx2 (u - s))``."""
+        if exact_int:
+            # float32 estimate (int32 division is scalar code on XLA:CPU, ~20x slower),
+            # then one exact integer step each way (the estimate is within 1)
+            dh = hu - height
+            den = (2 * kx2 * jnp.maximum(u - site, 1)).astype(jnp.float32)
+            dh_hi = (dh >> 12) << 12  # both parts exact in float32
+            t = 0.5 * (u + site).astype(jnp.float32) + dh_hi.astype(jnp.float32) / den + (dh - dh_hi).astype(jnp.float32) / den
+            w0 = jnp.clip(jnp.floor(t), -2.0, float(w + 1)).astype(jnp.int32) + 1
+
+            def below(x):  # h_u + kx2 (x - u)^2 < h_s + kx2 (x - s)^2, exactly
+                return dh + kx2 * (site - u) * (2 * x - u - site) < 0
+
+            return jnp.where(below(w0 - 1), w0 - 1, jnp.where(below(w0), w0, w0 + 1))
         su, ss = u.astype(heights.dtype), site.astype(heights.dtype)
         num = kx2 * (su * su - ss * ss) + (hu - height)
         den = 2 * kx2 * (su - ss)
-        if exact_int:
-            return 1 + jnp.floor_divide(num, jnp.maximum(den, 1))
         safe = jnp.where(den > 0, den, jnp.ones_like(den))
         return jnp.clip(jnp.floor(num / safe), -1.0, float(w)).astype(jnp.int32) + 1
 
@@ -340,6 +353,7 @@ def _out_dtype(fn: str, dtype: Any) -> Any:
     return dt
 
 
+@functools.partial(jax.jit, static_argnums=(2, 3))
 def _soft_distance(weights: jax.Array, temperature: Any, sampling, dtype) -> jax.Array:
     """``sqrt(-t^2 log sum_q w_q exp(-|p - q|^2 / t^2))``: separable log-sum-exp."""
     h, w = weights.shape
@@ -421,7 +435,7 @@ def distance_transform(
             dt = mask.dtype if dtype is None else _out_dtype(fn, dtype)
             weights = 1 - mask.astype(dt)
         _checks.check_positive(fn, "temperature", temperature)
-        return _soft_distance(weights, temperature, sampling, dt)
+        return _soft_distance(weights, jnp.asarray(temperature, dt), sampling, dt)
     mask = _check_mask(fn, mask)
     dt = _out_dtype(fn, dtype)
     return _edt_batch(~mask[None], sampling, dt)[0]
@@ -598,9 +612,14 @@ def encode(mask: jax.Array, out_shape: Sequence[int], *, spread: Any, bits: int 
     mask = _check_mask(fn, mask)
     out = _check_encode(fn, mask.shape, out_shape, spread, bits)
     dt = _out_dtype(fn, dtype)
+    return _encode_mask(mask, jnp.asarray(spread, dt), out, bits, dt)
+
+
+@functools.partial(jax.jit, static_argnums=(2, 3, 4))
+def _encode_mask(mask, spread, out, bits, dt):
     sampling = (out[0] / mask.shape[0], out[1] / mask.shape[1])
     sd = signed_distance(mask, sampling=sampling, dtype=dt)
-    limit = 2 * jnp.asarray(spread, dt) + 1
+    limit = 2 * spread + 1
     d = _sample_centres(jnp.clip(sd, -limit, limit), out)
     return _to_texture(d, spread, bits)
 
@@ -651,6 +670,11 @@ def encode_coverage(coverage: jax.Array, out_shape: Sequence[int], *, spread: An
     _checks.check_ndim(fn, "coverage", coverage, (2,), what="(H, W)")
     c = jnp.clip(jnp.asarray(coverage), 0.0, 1.0)
     out = _check_encode(fn, c.shape, out_shape, spread, bits)
+    return _encode_coverage(c, jnp.asarray(spread, c.dtype), out, bits)
+
+
+@functools.partial(jax.jit, static_argnums=(2, 3))
+def _encode_coverage(c, spread, out, bits):
     dt = c.dtype
     inside = c >= 0.5
     pad = jnp.pad(inside, 1, mode="edge")
@@ -685,7 +709,7 @@ def encode_coverage(coverage: jax.Array, out_shape: Sequence[int], *, spread: An
     sd = jnp.where(inside, base - df, -base - df)
     sy, sx = out[0] / h, out[1] / w
     sd = sd * jnp.asarray(math.sqrt(sy * sx), dt)
-    limit = 2 * jnp.asarray(spread, dt) + 1
+    limit = 2 * spread + 1
     d = _sample_centres(jnp.clip(sd, -limit, limit), out)
     return _to_texture(d, spread, bits)
 
@@ -728,6 +752,12 @@ def encode_shapes(
     h, w = out
     if h != w and any(isinstance(s, Circle) for s in shapes):
         raise ValueError(f"{fn}: circles need a square out_shape (isotropic texels), got {out}")
+    return _encode_shapes(shapes, jnp.asarray(spread, dt), out, bits, channels, dt)
+
+
+@functools.partial(jax.jit, static_argnums=(2, 3, 4, 5))
+def _encode_shapes(shapes, spread, out, bits, channels, dt):
+    h, w = out
     pts = _pixel_points(out, 1, dt)[:, :, 0]
     scale = jnp.asarray(math.sqrt(h * w), dt)
     if channels == 1:
@@ -826,6 +856,12 @@ class SDFStyle(eqx.Module):
             raise ValueError(f"SDFStyle: shadow_offset must be (2,), got shape {np.shape(self.shadow_offset)}")
 
 
+def _is_zero(x: Any) -> bool:
+    """True when ``x`` is concretely 0 (a layer that can be left out of the program)."""
+    c = _concrete(x)
+    return c is not None and bool(np.all(c == 0))
+
+
 def _concrete(x: Any, dtype: Any = np.float64) -> np.ndarray | None:
     try:
         return np.asarray(x, dtype)
@@ -842,12 +878,15 @@ def effect_reach(params: SDFStyle = SDFStyle()) -> Any:
     beyond, the field saturates and the effect is clipped (:func:`render` checks this).
     Returns a scalar (a Python-convertible array when the fields are concrete).
     """
-    p = params
-    shadow = jnp.where(jnp.asarray(p.shadow_color)[3] > 0, 0.5 * jnp.asarray(p.shadow_softness), 0.0)
-    glow = jnp.where(jnp.asarray(p.glow_color)[3] > 0, jnp.asarray(p.glow_width), 0.0)
-    outer = jnp.asarray(p.dilate) + jnp.asarray(p.outline_outer) + jnp.maximum(glow, shadow)
-    inner = jnp.asarray(p.outline_inner) - jnp.asarray(p.dilate)
-    return jnp.maximum(jnp.maximum(inner, outer), 0.0) + 0.5 * jnp.asarray(p.softness)
+    names = ("shadow_color", "shadow_softness", "glow_color", "glow_width", "dilate", "outline_outer", "outline_inner", "softness")
+    vals = [_concrete(getattr(params, k)) for k in names]
+    xp = np if all(v is not None for v in vals) else jnp  # numpy: decided at trace time
+    f = dict(zip(names, vals)) if xp is np else {k: jnp.asarray(getattr(params, k)) for k in names}
+    shadow = xp.where(f["shadow_color"][3] > 0, 0.5 * f["shadow_softness"], 0.0)
+    glow = xp.where(f["glow_color"][3] > 0, f["glow_width"], 0.0)
+    outer = f["dilate"] + f["outline_outer"] + xp.maximum(glow, shadow)
+    inner = f["outline_inner"] - f["dilate"]
+    return xp.maximum(xp.maximum(inner, outer), 0.0) + 0.5 * f["softness"]
 
 
 def _ramp(d: jax.Array, width: jax.Array) -> jax.Array:
@@ -867,12 +906,6 @@ def _smoothstep(e0: jax.Array, e1: jax.Array, x: jax.Array) -> jax.Array:
 def _lead(v: jax.Array, ndim: int) -> jax.Array:
     """``v`` with leading unit axes up to ``ndim`` (explicit broadcasting)."""
     return v.reshape((1,) * (ndim - v.ndim) + v.shape)
-
-
-def _premul(rgba: jax.Array, alpha: jax.Array) -> jax.Array:
-    """Straight RGBA colour (4,) times a coverage (...) -> premultiplied (..., 4)."""
-    a = (rgba[3] * alpha)[..., None]
-    return jnp.concatenate([_lead(rgba[:3], a.ndim) * a, a], axis=-1)
 
 
 def over(top: jax.Array, bottom: jax.Array) -> jax.Array:
@@ -901,23 +934,6 @@ def _texel_scale(duv_dx: jax.Array, duv_dy: jax.Array, tex_hw: tuple[int, int]) 
     r2 = jnp.maximum(a, b)
     ok = r2 > 0
     return jnp.where(ok, jnp.sqrt(jnp.where(ok, r2, jnp.ones_like(r2))), jnp.zeros_like(r2))
-
-
-def _check_reach(fn: str, params: SDFStyle, spread: Any, reach_texels: Any, out: jax.Array, valid: jax.Array) -> jax.Array:
-    """Report effects that read beyond the encoded spread: ValueError when everything is
-    concrete, ``eqx.error_if`` (a runtime error under jit) otherwise."""
-    msg = (
-        f"{fn}: the effects of params reach {{}} texels from the edge, beyond the encoded spread; "
-        "encode with a larger spread or narrow the outline/glow/shadow/softness"
-    )
-    r, s, v = _concrete(reach_texels), _concrete(spread), _concrete(valid, bool)
-    if r is not None and s is not None and v is not None:
-        bad = (r > s + 1e-6) & v
-        if np.any(bad):
-            raise ValueError(msg.format(f"up to {float(np.max(np.where(v, r, 0))):.4g} (spread {float(s):.4g})"))
-        return out
-    bad = jnp.any((reach_texels > jnp.asarray(spread, reach_texels.dtype) * (1 + 1e-6)) & valid)
-    return eqx.error_if(out, bad, msg.format("(value traced)"))
 
 
 def render(
@@ -1008,56 +1024,112 @@ def render(
         raise ValueError(f"{fn}: units='pixels' needs duv_dx/duv_dy or pixels_per_texel")
     if pixels_per_texel is not None:
         _checks.check_positive(fn, "pixels_per_texel", pixels_per_texel)
-    s2 = 2 * jnp.asarray(spread, dt)
-    col = {k: jnp.asarray(getattr(params, k), dt) for k in ("color", "outline_color", "glow_color", "shadow_color")}
-    p = {k: jnp.asarray(getattr(params, k), dt) for k in (
-        "dilate", "softness", "outline_inner", "outline_outer", "glow_width", "shadow_softness", "aa_width")}
-    shadow_offset = jnp.asarray(params.shadow_offset, dt)
+    glow_on = not _is_zero(params.glow_color[3]) and not _is_zero(params.glow_width)
+    shadow_on = not _is_zero(params.shadow_color[3])
+    # the spread check, decided at trace time where the numbers are known
+    runtime_check = False
+    if check_spread:
+        reach, s = _concrete(effect_reach(params)), _concrete(spread)
+        scale = 1.0 if units == "texels" else (None if have_derivs else _concrete(1 / np.asarray(pixels_per_texel, np.float64)) if _concrete(pixels_per_texel) is not None else None)
+        if reach is not None and float(reach) == 0:
+            pass
+        elif reach is not None and s is not None and scale is not None:
+            r = np.asarray(reach * scale)
+            if np.any(r > s * (1 + 1e-6)):
+                valid = _concrete(jnp.all((uv >= 0) & (uv <= 1), axis=-1), bool)
+                if valid is None:
+                    runtime_check = True
+                elif np.any(valid & (r > s * (1 + 1e-6))):
+                    raise ValueError(
+                        f"{fn}: the effects of params reach up to {float(np.max(r)):.4g} texels from the edge, beyond the "
+                        f"encoded spread {float(s):.4g}; encode with a larger spread or narrow the outline/glow/shadow/softness"
+                    )
+        else:
+            runtime_check = True
+    arrays = {k: jnp.asarray(getattr(params, k), dt) for k in _STYLE_FIELDS}
+    ppt = None if pixels_per_texel is None else jnp.asarray(pixels_per_texel, dt)
+    return _render_core(
+        tex, uv, duv_dx, duv_dy, ppt, arrays, jnp.asarray(spread, dt),
+        combine=combine, units=units, wrap=wrap, glow_on=glow_on, shadow_on=shadow_on, runtime_check=runtime_check,
+    )
+
+
+_STYLE_FIELDS = ("color", "outline_color", "glow_color", "shadow_color", "dilate", "softness", "outline_inner",
+                 "outline_outer", "glow_width", "shadow_softness", "aa_width", "shadow_offset")
+_WIDTHS = ("dilate", "softness", "outline_inner", "outline_outer", "glow_width", "shadow_softness")
+
+
+@functools.partial(jax.jit, static_argnames=("combine", "units", "wrap", "glow_on", "shadow_on", "runtime_check"))
+def _render_core(tex, uv, duv_dx, duv_dy, ppt, p, spread, *, combine, units, wrap, glow_on, shadow_on, runtime_check):
+    """The arithmetic of :func:`render` (jitted: one compile per shape, also for eager
+    callers; inlined into an enclosing jit)."""
+    dt = tex.dtype
+    s2 = 2 * spread
 
     def distance(uv):
         v = _texture.sample(tex, uv, filter="linear", wrap=wrap, border=0.0)
-        return (_combine(fn, v, combine) - 0.5) * s2
+        return (_combine("render", v, combine) - 0.5) * s2
 
-    if have_derivs:
-        d, dd_dx = jax.jvp(distance, (uv,), (duv_dx,))
-        _, dd_dy = jax.jvp(distance, (uv,), (duv_dy,))
-        g2 = dd_dx * dd_dx + dd_dy * dd_dy
-        ok = g2 > 0
-        grad = jnp.where(ok, jnp.sqrt(jnp.where(ok, g2, jnp.ones_like(g2))), jnp.zeros_like(g2))
+    if duv_dx is not None:
+        # one fetch, two exact directional derivatives: jax.linearize shares the primal
+        # (measured faster than two jax.jvp calls and than a vmap over the tangents)
+        d, along = jax.linearize(distance, uv)
+        dd_dx, dd_dy = along(duv_dx), along(duv_dy)
         rho = _texel_scale(duv_dx, duv_dy, tex.shape[:2])  # texels per pixel
-        aa = p["aa_width"] * jnp.where(ok, grad, rho)
+        # |grad d| in texels per pixel; it vanishes on ridges of the field (the middle of
+        # a stroke) and where it saturates: a floor of 1e-3 rho keeps it smooth (no switch
+        # to another width, so alpha stays continuous in the texture) and non-zero
+        g2 = dd_dx * dd_dx + dd_dy * dd_dy + (1e-3 * rho) ** 2
+        ok = g2 > 0
+        aa = p["aa_width"] * jnp.where(ok, jnp.sqrt(jnp.where(ok, g2, jnp.ones_like(g2))), jnp.zeros_like(g2))
     else:
         d = distance(uv)
-        if pixels_per_texel is not None:
-            rho = 1 / jnp.asarray(pixels_per_texel, dt)
+        if ppt is not None:
+            rho = 1 / ppt
             aa = p["aa_width"] * rho
         else:
             rho = None
             aa = jnp.zeros((), dt)
     to_tex = rho if units == "pixels" else jnp.ones((), dt)
-    w = {k: p[k] * to_tex for k in ("dilate", "softness", "outline_inner", "outline_outer", "glow_width", "shadow_softness")}
-    de = d + w["dilate"]
-    width = aa + w["softness"]
-    outer = _ramp(de + w["outline_outer"], width)
-    inner = _ramp(de - w["outline_inner"], width)
-    # fill and outline share the coverage `outer`; the fill's share of it is inner / outer
-    # (1 without an outline band, so the outline colour never shows at a plain edge)
-    has = outer > 0
-    share = jnp.where(has, inner / jnp.where(has, outer, jnp.ones_like(outer)), jnp.zeros_like(outer))
-    oc = _lead(col["outline_color"], share.ndim + 1)
-    straight = oc + share[..., None] * (_lead(col["color"], share.ndim + 1) - oc)
-    a = straight[..., 3] * outer
-    glyph_rgba = jnp.concatenate([straight[..., :3] * a[..., None], a[..., None]], axis=-1)
-    glow = _smoothstep(-(w["outline_outer"] + w["glow_width"]), -w["outline_outer"], de)
-    out = over(glyph_rgba, _premul(col["glow_color"], glow))
-    d_shadow = distance(uv - _lead(shadow_offset, uv.ndim)) + w["dilate"] + w["outline_outer"]
-    shadow = _ramp(d_shadow, width + w["shadow_softness"])
-    out = over(out, _premul(col["shadow_color"], shadow))
-    if check_spread:
-        reach = effect_reach(params)
-        reach_tex = reach * to_tex if units == "pixels" else reach
+    d_shadow = distance(uv - _lead(p["shadow_offset"], uv.ndim)) if shadow_on else None
+
+    def compose(d, aa, to_tex, d_shadow):
+        w = {k: p[k] * to_tex for k in _WIDTHS}
+        de = d + w["dilate"]
+        width = aa + w["softness"]
+        outer = _ramp(de + w["outline_outer"], width)
+        inner = _ramp(de - w["outline_inner"], width)
+        # fill and outline share the coverage `outer`; the fill's share of it is inner /
+        # outer (1 without an outline band: the outline colour never shows at a plain
+        # edge). Layers stay separate (...) planes (PERFORMANCE §3) until the final stack.
+        has = outer > 0
+        share = jnp.where(has, inner / jnp.where(has, outer, jnp.ones_like(outer)), jnp.zeros_like(outer))
+        fc, oc = p["color"], p["outline_color"]
+        alpha = (oc[3] + share * (fc[3] - oc[3])) * outer
+        rgb = [(oc[c] + share * (fc[c] - oc[c])) * alpha for c in range(3)]
+        below = []  # (premultiplied rgb planes, alpha plane), top to bottom
+        if glow_on:
+            glow = p["glow_color"][3] * _smoothstep(-(w["outline_outer"] + w["glow_width"]), -w["outline_outer"], de)
+            below.append(([p["glow_color"][c] * glow for c in range(3)], glow))
+        if shadow_on:
+            ds = d_shadow + w["dilate"] + w["outline_outer"]
+            shadow = p["shadow_color"][3] * _ramp(ds, width + w["shadow_softness"])
+            below.append(([p["shadow_color"][c] * shadow for c in range(3)], shadow))
+        for lrgb, la in below:  # "over": top + (1 - top alpha) bottom
+            rest = 1 - alpha
+            rgb = [rgb[c] + rest * lrgb[c] for c in range(3)]
+            alpha = alpha + rest * la
+        return jnp.stack(rgb + [alpha], axis=-1)
+
+    # the fetched planes get buffers of their own: otherwise XLA:CPU fuses the gathers
+    # into each of the 4 interleaved output channels (measured 10x slower at 1080p)
+    out = _own_buffer(compose, d, aa, to_tex, d_shadow)
+    if runtime_check:
+        style = SDFStyle(**{k: p[k] for k in _STYLE_FIELDS})
+        reach = jnp.asarray(effect_reach(style), dt) * to_tex
         valid = jnp.all((uv >= 0) & (uv <= 1), axis=-1)
-        out = _check_reach(fn, params, spread, jnp.asarray(reach_tex, dt), out, valid)
+        bad = jnp.any((reach > spread * (1 + 1e-6)) & valid)
+        out = eqx.error_if(out, bad, "render: the effects of params reach beyond the encoded spread; encode with a larger spread or narrow the outline/glow/shadow/softness")
     return out
 
 
@@ -1077,6 +1149,19 @@ def decal_transform(center: Any, size: Any, *, rotation: Any = 0.0, dtype: Any =
     rot = jnp.stack([jnp.stack([cos, sin]), jnp.stack([-sin, cos])])  # R(-theta)
     lin = rot / s[:, None]
     return jnp.concatenate([lin, (0.5 - lin @ c)[:, None]], axis=1)
+
+
+@jax.jit
+def _decal_uv(suv, a, duv_dx, duv_dy):
+    """Decal uv and its screen derivatives from surface uv (quad differences if None)."""
+    if duv_dx is None:
+        duv_dx, duv_dy = _texture.uv_derivatives_quad(suv)
+
+    def apply(v, offset):  # (H, W, 2) -> A[:, :2] v (+ A[:, 2]), as planes
+        x, y = v[..., 0], v[..., 1]
+        return jnp.stack([a[0, 0] * x + a[0, 1] * y + offset * a[0, 2], a[1, 0] * x + a[1, 1] * y + offset * a[1, 2]], axis=-1)
+
+    return apply(suv, 1), apply(duv_dx, 0), apply(duv_dy, 0)
 
 
 def decal(
@@ -1128,12 +1213,10 @@ def decal(
     a = jnp.asarray(transform, dt)
     if (duv_dx is None) != (duv_dy is None):
         raise ValueError(f"{fn}: give both duv_dx and duv_dy or neither")
-    if duv_dx is None:
-        duv_dx, duv_dy = _texture.uv_derivatives_quad(suv)
-    lin = a[:, :2]
-    duv_uv = jnp.asarray(duv_dx, dt) @ lin.T, jnp.asarray(duv_dy, dt) @ lin.T
-    uv = suv @ lin.T + _lead(a[:, 2], suv.ndim)
-    out = render(texture, uv, duv_uv[0], duv_uv[1], params, spread=spread, combine=combine, units=units, wrap="border", check_spread=check_spread)
+    if duv_dx is not None:
+        duv_dx, duv_dy = jnp.asarray(duv_dx, dt), jnp.asarray(duv_dy, dt)
+    uv, ddx, ddy = _decal_uv(suv, a, duv_dx, duv_dy)
+    out = render(texture, uv, ddx, ddy, params, spread=spread, combine=combine, units=units, wrap="border", check_spread=check_spread)
     if mask is not None:
         _checks.check_shape(fn, "mask", mask, suv.shape[:2])
         out = jnp.where(jnp.asarray(mask)[..., None], out, jnp.zeros_like(out))

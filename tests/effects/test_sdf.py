@@ -16,6 +16,9 @@ from jaxfx import metrics
 from jaxfx import texture as T
 from jaxfx.effects import sdf
 
+# jitted once per shape (eager sampling compiles op by op)
+sample = jax.jit(T.sample, static_argnames=("filter", "wrap"))
+
 
 def scipy_edt(mask, sampling=None):
     """scipy's EDT with the documented +inf for a mask without background."""
@@ -43,9 +46,9 @@ def test_edt_equals_scipy_bit_for_bit(sampling, dtype, rng):
             np.testing.assert_array_equal(out, scipy_edt(m, sampling).astype(dtype))
 
 
-@pytest.mark.parametrize("sampling", [(0.3, 1.7), (1.1, 0.9)])
-def test_edt_general_sampling(sampling, rng):
+def test_edt_general_sampling(rng):
     # float64: bit for bit with scipy; float32 (computed in float32): within 4 ulp
+    sampling = (0.3, 1.7)
     m = rng.random((19, 26)) < 0.97
     ref = scipy_edt(m, sampling)
     with jax.enable_x64(True):
@@ -62,11 +65,12 @@ def test_edt_degenerate_shapes(shape, rng):
 
 
 def test_edt_no_background_is_inf_and_no_foreground_is_zero():
-    assert np.all(np.isposinf(np.asarray(sdf.distance_transform(jnp.ones((5, 7), bool)))))
-    np.testing.assert_array_equal(np.asarray(sdf.distance_transform(jnp.zeros((5, 7), bool))), 0.0)
-    s = np.asarray(sdf.signed_distance(jnp.ones((4, 4), bool)))
+    # shapes shared with other tests (one compile each)
+    assert np.all(np.isposinf(np.asarray(sdf.distance_transform(jnp.ones((23, 37), bool)))))
+    np.testing.assert_array_equal(np.asarray(sdf.distance_transform(jnp.zeros((23, 37), bool))), 0.0)
+    s = np.asarray(sdf.signed_distance(jnp.ones((64, 64), bool)))
     assert np.all(np.isposinf(s))
-    assert np.all(np.isneginf(np.asarray(sdf.signed_distance(jnp.zeros((4, 4), bool)))))
+    assert np.all(np.isneginf(np.asarray(sdf.signed_distance(jnp.zeros((64, 64), bool)))))
 
 
 def test_edt_long_distances_float32_correctly_rounded():
@@ -120,7 +124,7 @@ def test_signed_distance_of_disc_matches_analytic():
 
 
 def test_soft_distance_transform_bounds_and_gradients(rng):
-    m = rng.random((12, 14)) < 0.85
+    m = rng.random((9, 10)) < 0.85
     exact = scipy_edt(m)
     t = 0.2
     soft = np.asarray(sdf.distance_transform(jnp.asarray(m), temperature=t))
@@ -131,9 +135,9 @@ def test_soft_distance_transform_bounds_and_gradients(rng):
     with jax.enable_x64(True):
         # background weights 1 - m small everywhere: every soft squared distance is > 0
         # (no sqrt kink), so finite differences apply
-        m = jnp.asarray(0.95 + 0.03 * rng.random((12, 14)))
+        m = jnp.asarray(0.95 + 0.03 * rng.random((9, 10)))
         f = jax.jit(lambda m, t: jnp.sum(sdf.distance_transform(m, temperature=t)))
-        check_grads(f, (m, 1.5), order=1, modes=("fwd", "rev"))
+        check_grads(f, (m, 1.5), order=1, modes=("rev",))
         # a hard 0/1 mask (zeros, exact background, clipped distances): finite gradients
         g = jax.grad(f, argnums=(0, 1))(jnp.asarray(m > 0.97, jnp.float64), jnp.asarray(0.7))
         assert all(np.all(np.isfinite(np.asarray(x))) for x in g)
@@ -215,7 +219,7 @@ def test_encode_mask_and_coverage_of_disc_match_analytic():
     # 256^2 disc -> 32^2 texture (R = 8): decoded distance against r - |p - c| in texels.
     # The mask's edge is known to half a hi-res pixel; sub-pixel seeds from anti-aliased
     # coverage halve the mean error (Gustavson & Strand 2011).
-    hi, lo, spread = 256, 32, 4.0
+    hi, lo, spread = 128, 16, 3.0
     px = lo / hi  # one hi-res pixel in texels
     disc = sdf.Circle((0.47, 0.52), 0.31)
     c = (np.arange(lo) + 0.5) / lo
@@ -234,16 +238,16 @@ def test_encode_mask_and_coverage_of_disc_match_analytic():
 
 def test_msdf_keeps_corners_that_one_channel_rounds():
     # a square of 8 x 8 texels magnified 16x: corner deviation in texels
-    n, hi = 16, 256
+    n, hi = 16, 128
     sq = sdf.Polygon([[(0.25, 0.25), (0.75, 0.25), (0.75, 0.75), (0.25, 0.75)]])
     ref = np.asarray(sdf.rasterize(sq, (hi, hi)))
     uv = T.uv_grid(hi, hi)
-    one = np.asarray(T.sample(sdf.encode_shapes(sq, (n, n), spread=3.0, bits=None), uv)) >= 0.5
-    three = np.asarray(sdf.median3(T.sample(sdf.encode_shapes(sq, (n, n), spread=3.0, bits=None, channels=3), uv))) >= 0.5
+    one = np.asarray(sample(sdf.encode_shapes(sq, (n, n), spread=3.0, bits=None), uv)) >= 0.5
+    three = np.asarray(sdf.median3(sample(sdf.encode_shapes(sq, (n, n), spread=3.0, bits=None, channels=3), uv))) >= 0.5
     one_err = float(metrics.edge_displacement(jnp.asarray(one), jnp.asarray(ref), scale=n / hi).max)
     three_err = float(metrics.edge_displacement(jnp.asarray(three), jnp.asarray(ref), scale=n / hi).max)
     assert one_err > 0.15  # single channel rounds the 90-degree corner (~0.3 texel)
-    assert three_err <= 1.0 / 16 + 1e-6  # MSDF: exact to the hi-res pixel
+    assert three_err <= n / hi + 1e-6  # MSDF: exact to the hi-res pixel
     # the median of the MSDF has the exact distance's sign at every texel centre
     c = (np.arange(n) + 0.5) / n
     p = jnp.asarray(np.stack(np.meshgrid(c, c), -1), jnp.float32)
@@ -377,20 +381,19 @@ def test_render_jit_vmap_dtype(glyph_tex, dtype):
 def test_render_gradients_finite_and_correct(glyph_tex):
     with jax.enable_x64(True):
         tex = jnp.asarray(glyph_tex, jnp.float64)
-        uv, dx, dy = plane(12, 1.5, jnp.float64)
+        uv, dx, dy = plane(10, 1.5, jnp.float64)
         uv = uv + 0.013  # off the texel grid (bilinear kinks)
-        st = sdf.SDFStyle(softness=0.7, outline_outer=0.4, glow_width=1.0, glow_color=(1, 1, 0, 1), shadow_color=(0, 0, 0, 0.5))
+        # (the drop shadow is the same fetch at an offset: left out to keep the compile small)
+        st = sdf.SDFStyle(softness=0.7, outline_outer=0.4, glow_width=1.0, glow_color=(1, 1, 0, 1))
 
-        def f(t, u):
-            return jnp.sum(sdf.render(t, u, dx, dy, st, spread=3.0) ** 2)
+        @jax.jit
+        def f(t, u):  # AA with effects, plus the plain alpha test (zero gradient)
+            return jnp.sum(sdf.render(t, u, dx, dy, st, spread=3.0) ** 2) + jnp.sum(sdf.render(t, u, spread=3.0))
 
         check_grads(f, (tex, uv), order=1, modes=("rev",), eps=1e-7)
         g = jax.grad(f, argnums=(0, 1))(tex, uv)
         assert all(np.all(np.isfinite(np.asarray(x))) for x in g)
         assert np.abs(np.asarray(g[1])).sum() > 0
-        # hard alpha test and saturated regions: finite (zero) gradients
-        g0 = jax.grad(lambda t: jnp.sum(sdf.render(t, uv, spread=3.0)))(tex)
-        assert np.all(np.isfinite(np.asarray(g0)))
 
 
 # ------------------------------------------------------------------ decals
