@@ -287,8 +287,9 @@ class GTAOParams(_Params):
 # shared prologue
 
 
-def _geometry(fn: str, inputs: Any, camera: Camera) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """(depth (H, W), normal (H, W, 3), sky (H, W) bool) from any accepted input form."""
+def _geometry(fn: str, inputs: Any, camera: Camera, *, normals: bool = True) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """(depth (H, W), normal (H, W, 3), sky (H, W) bool) from any accepted input form;
+    with ``normals=False`` depth alone is not differentiated into normals (crytek)."""
     if not isinstance(camera, Camera):
         raise TypeError(f"{fn}: camera must be a jaxfx.camera.Camera, got {type(camera).__name__}")
     hw = camera.shape
@@ -301,7 +302,8 @@ def _geometry(fn: str, inputs: Any, camera: Camera) -> tuple[jax.Array, jax.Arra
         x = jnp.asarray(inputs)
         if x.ndim == 2:
             _checks.check_shape(fn, "depth", x, hw, what=f"(H, W) = {hw} (the camera's)")
-            depth, normal = x, normals_from_depth(camera, x)
+            depth = x
+            normal = normals_from_depth(camera, x) if normals else jnp.zeros(hw + (3,), x.dtype)
         elif x.ndim == 3 and x.shape[-1] == 3:
             _checks.check_shape(fn, "packed", x, hw + (3,), what=f"(H, W, 3) = {hw + (3,)}")
             normal, depth = unpack_normal_depth(x)
@@ -334,11 +336,11 @@ def _check_params(fn: str, params: Any, cls: type) -> Any:
     return params
 
 
-def _setup(fn, inputs, camera, params, cls, noise, key, softness):
+def _setup(fn, inputs, camera, params, cls, noise, key, softness, *, normals=True):
     """Checks and conversions shared by the estimators: (geometry, params in the dtype,
     noise planes, tan_half_fov)."""
     params = _check_params(fn, params, cls)
-    depth, normal, sky = _geometry(fn, inputs, camera)
+    depth, normal, sky = _geometry(fn, inputs, camera, normals=normals)
     core.check_softness(fn, softness)
     dtype = depth.dtype
     p = _cast(params, dtype)
@@ -416,7 +418,7 @@ def crytek(
     """
     fn = "crytek"
     n = _checks.check_positive_int(fn, "samples", samples)
-    geometry, p, nz, tan = _setup(fn, inputs, camera, params, CrytekParams, noise, key, softness)
+    geometry, p, nse, tan = _setup(fn, inputs, camera, params, CrytekParams, noise, key, softness, normals=False)
     kernel = _crytek_kernel(n)
 
     def tile(fr, c, s):
@@ -435,7 +437,7 @@ def crytek(
         big_a = jax.lax.fori_loop(0, n, body, jnp.zeros_like(fr.z), unroll=min(n, 8)) / n
         return big_a + p.contrast * big_a * big_a
 
-    return _run(fn, geometry, p.radius, tan, tile, nz.rotation(1.0))
+    return _run(fn, geometry, p.radius, tan, tile, nse.rotation(1.0))
 
 
 # ---------------------------------------------------------------------------------------
@@ -481,7 +483,7 @@ def hemisphere(
     """
     fn = "hemisphere"
     n = _checks.check_positive_int(fn, "samples", samples)
-    geometry, p, nz, tan = _setup(fn, inputs, camera, params, HemisphereParams, noise, key, softness)
+    geometry, p, nse, tan = _setup(fn, inputs, camera, params, HemisphereParams, noise, key, softness)
     kernel = _hemisphere_kernel(n)
 
     def tile(fr, c, s):
@@ -508,7 +510,7 @@ def hemisphere(
         acc = jax.lax.fori_loop(0, n, body, jnp.zeros_like(fr.z), unroll=min(n, 8))
         return _safe_pow(jnp.maximum(1.0 - acc / n, 0.0), p.power)
 
-    return _run(fn, geometry, p.radius, tan, tile, nz.rotation(1.0))
+    return _run(fn, geometry, p.radius, tan, tile, nse.rotation(1.0))
 
 
 # ---------------------------------------------------------------------------------------
@@ -546,7 +548,7 @@ def sao(
     """
     fn = "sao"
     n = _checks.check_positive_int(fn, "samples", samples)
-    geometry, p, nz, tan = _setup(fn, inputs, camera, params, SAOParams, noise, key, softness)
+    geometry, p, nse, tan = _setup(fn, inputs, camera, params, SAOParams, noise, key, softness)
     turns = _spiral_turns(n)
     alpha = (np.arange(n) + 0.5) / n
     theta = 2.0 * math.pi * alpha * turns
@@ -569,7 +571,7 @@ def sao(
         v = jnp.maximum(1.0 - p.intensity * (5.0 / n) * acc, 0.0)
         return _safe_pow(v, p.power)
 
-    return _run(fn, geometry, p.radius, tan, tile, nz.rotation(1.0))
+    return _run(fn, geometry, p.radius, tan, tile, nse.rotation(1.0))
 
 
 # ---------------------------------------------------------------------------------------
@@ -604,7 +606,7 @@ def hbao(
     fn = "hbao"
     nd = _checks.check_positive_int(fn, "directions", directions)
     ns = _checks.check_positive_int(fn, "steps", steps)
-    geometry, p, nz, tan = _setup(fn, inputs, camera, params, HBAOParams, noise, key, softness)
+    geometry, p, nse, tan = _setup(fn, inputs, camera, params, HBAOParams, noise, key, softness)
     sin_bias = jnp.sin(p.angle_bias)
     turn = np.stack([np.cos(2.0 * math.pi * np.arange(nd) / nd), np.sin(2.0 * math.pi * np.arange(nd) / nd)], -1)
 
@@ -634,7 +636,7 @@ def hbao(
         acc = jax.lax.fori_loop(0, nd, direction, jnp.zeros_like(fr.z))
         return 1.0 - p.strength / (1.0 - sin_bias) * (acc / nd)
 
-    return _run(fn, geometry, p.radius, tan, tile, nz.rotation(1.0 / nd) + (nz.b,))
+    return _run(fn, geometry, p.radius, tan, tile, nse.rotation(1.0 / nd) + (nse.b,))
 
 
 # ---------------------------------------------------------------------------------------
@@ -678,7 +680,7 @@ def gtao(
     fn = "gtao"
     nsl = _checks.check_positive_int(fn, "slices", slices)
     nst = _checks.check_positive_int(fn, "steps", steps)
-    geometry, p, nz, tan = _setup(fn, inputs, camera, params, GTAOParams, noise, key, softness)
+    geometry, p, nse, tan = _setup(fn, inputs, camera, params, GTAOParams, noise, key, softness)
     thick2 = jnp.square(1.0 + p.thin_occluder_compensation) - 1.0
     turn = np.stack([np.cos(math.pi * np.arange(nsl) / nsl), np.sin(math.pi * np.arange(nsl) / nsl)], -1)
 
@@ -748,7 +750,7 @@ def gtao(
         vis = jnp.where(ok, num / jnp.where(ok, den, 1.0), 1.0)
         return _safe_pow(jnp.clip(vis, 0.0, 1.0), p.final_power)
 
-    return _run(fn, geometry, p.radius * p.radius_multiplier, tan, tile, nz.rotation(0.5 / nsl) + (nz.b,))
+    return _run(fn, geometry, p.radius * p.radius_multiplier, tan, tile, nse.rotation(0.5 / nsl) + (nse.b,))
 
 
 # ---------------------------------------------------------------------------------------
