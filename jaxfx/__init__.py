@@ -1,3 +1,36 @@
-"""jaxfx: screen-space rendering effects as pure, jit-compiled, differentiable JAX functions."""
+"""jaxfx: screen-space rendering effects as pure, jit-compiled, differentiable JAX functions.
+
+Modules (DESIGN §2; lower floors never import higher ones):
+
+* :mod:`jaxfx.texture` - GL/Vulkan texture sampling, mip pyramids, LOD, resize.
+* :mod:`jaxfx.camera` - pinhole camera, rays, projection, reconstruction from depth.
+* :mod:`jaxfx.gbuffer` - the :class:`GBuffer` pytree, normal+depth packing, downsampling.
+* :mod:`jaxfx.effects` - ``blur``, ``bilateral``, ``ssao``, ``sdf``.
+* :mod:`jaxfx.scene` - scenes, the JSON format, the ray tracer (G-buffers, ground-truth AO).
+* :mod:`jaxfx.metrics`, :mod:`jaxfx.io` - error metrics; atomic image/buffer files.
+"""
 
 __version__ = "0.1.0"
+
+from jaxfx import camera, effects, gbuffer, io, metrics, scene, texture
+from jaxfx.camera import Camera, look_at
+from jaxfx.effects import bilateral, blur, sdf, ssao
+from jaxfx.gbuffer import GBuffer
+
+__all__ = [
+    "__version__",
+    "camera",
+    "effects",
+    "gbuffer",
+    "io",
+    "metrics",
+    "scene",
+    "texture",
+    "bilateral",
+    "blur",
+    "sdf",
+    "ssao",
+    "Camera",
+    "GBuffer",
+    "look_at",
+]
