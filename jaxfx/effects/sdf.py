@@ -281,6 +281,58 @@ def _sqrt_int_f32(d: jax.Array) -> jax.Array:
     return jnp.where(big, fixed, plain)
 
 
+def _hi12(x: jax.Array) -> jax.Array:
+    """``x`` (float32) with the low 12 mantissa bits cleared: ``x = hi + (x - hi)`` with
+    both parts of 12 significant bits, so their products are exact. Bit masking, not
+    Veltkamp's ``(2^12 + 1) x`` trick, which XLA:CPU's fused multiply-adds would break."""
+    bits = lax.bitcast_convert_type(x, jnp.int32) & jnp.int32(~0xFFF)
+    return lax.bitcast_convert_type(bits, jnp.float32)
+
+
+def _two_sum(a: jax.Array, b: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Knuth's error-free sum: ``a + b = s + e`` exactly (adds only: safe from FMA)."""
+    s = a + b
+    bb = s - a
+    return s, (a - (s - bb)) + (b - bb)
+
+
+def _square_df(h: jax.Array, l: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """``(h + l)^2`` as a double-float pair (``h^2`` exactly from 12-bit halves)."""
+    h1 = _hi12(h)
+    h2 = h - h1
+    s, e = _two_sum(h1 * h1, 2 * h1 * h2)
+    return s, e + h2 * h2 + 2 * h * l
+
+
+def _hypot_df(dy: jax.Array, dx: jax.Array, sampling: tuple[float, float]) -> jax.Array:
+    """float32 ``sqrt((dy sy)^2 + (dx sx)^2)`` for int32 offsets and float64 spacings,
+    in double-float arithmetic (about 44 bits), then rounded once: scipy's float64 value
+    rounded to float32 but within ~2^-20 of a float32 rounding midpoint."""
+
+    def scaled(n, s):  # n * s as a double-float pair; s split at trace time (numpy)
+        s_hi = np.float32(s)
+        s1 = np.frombuffer((np.array(s_hi).view(np.int32) & ~0xFFF).tobytes(), np.float32)[0]
+        s2, s3 = np.float32(s_hi - s1), np.float32(s - float(s_hi))
+        nh = (n >> 12).astype(jnp.float32) * jnp.float32(4096)  # n = nh + nl, 12 bits each
+        nl = (n & 0xFFF).astype(jnp.float32)
+        hi, lo = _two_sum(nh * s1, nh * s2)
+        hi, e = _two_sum(hi, nl * s1)
+        lo = lo + e
+        hi, e = _two_sum(hi, nl * s2)
+        return _two_sum(hi, lo + e + n.astype(jnp.float32) * s3)
+
+    ay, by = _square_df(*scaled(dy, sampling[0]))
+    ax, bx = _square_df(*scaled(dx, sampling[1]))
+    s, e = _two_sum(ay, ax)
+    s, e = _two_sum(s, e + by + bx)
+    r = jnp.sqrt(s)
+    r1 = _hi12(r)
+    r2 = r - r1
+    res = (((s - r1 * r1) - 2 * r1 * r2) - r2 * r2) + e  # s + e - r^2, the cancelling terms exact
+    ok = r > 0
+    return r + jnp.where(ok, res / (2 * jnp.where(ok, r, 1.0)), 0.0)
+
+
 @functools.partial(jax.jit, static_argnames=("sampling", "dtype", "feature"))
 def _edt_batch(bg: jax.Array, sampling, dtype, *, feature: bool = False):
     """Exact EDT to the ``bg`` pixels of a (B, H, W) bool batch. Returns (B, H, W)
@@ -311,7 +363,12 @@ def _edt_batch(bg: jax.Array, sampling, dtype, *, feature: bool = False):
         heights = jnp.where(g >= cap, inf_h, _square(gy))
         d2, site = _row_pass(heights, sx, False)
         far = d2 >= inf_h
-        dist = jnp.sqrt(jnp.where(far, jnp.zeros_like(d2), d2))
+        if dtype == jnp.float32:  # scipy's float64 value, rounded once to float32
+            dy = jnp.take_along_axis(g, site, axis=1)
+            dx = jnp.abs(jnp.arange(w, dtype=jnp.int32)[None, :] - site)
+            dist = _hypot_df(jnp.where(far, 0, dy), jnp.where(far, 0, dx), sampling)
+        else:
+            dist = jnp.sqrt(jnp.where(far, jnp.zeros_like(d2), d2))
     dist = jnp.where(far, jnp.asarray(jnp.inf, dtype), dist.astype(dtype)).reshape(b, h, w)
     if not feature:
         return dist
@@ -398,10 +455,13 @@ def distance_transform(
     column) and a row pass taking the lower envelope of parabolas ``g(q)^2 + (x - q)^2``
     (Meijster et al. 2000; Felzenszwalb & Huttenlocher 2012), O(H W) work, lanes in lock
     step, large images in row chunks (4096^2 runs in about 0.5 GB). It equals scipy bit
-    for bit in float64, and float32 output is scipy's value rounded to float32, whenever
-    ``sampling`` is a power of two times small integers (unit sampling included: squared
-    distances are exact int32, the float32 square root is correctly rounded). Other
-    samplings are computed in the output dtype (float64 then still matches scipy).
+    for bit in float64, and float32 output is scipy's value rounded to float32: when
+    ``sampling`` is a power of two times small integers (unit sampling included) the
+    squared distances are exact int32 and the float32 square root correctly rounded;
+    other samplings choose the nearest pixel in the output dtype and evaluate its float32
+    distance in double-float arithmetic (~44 bits), which can differ from scipy's rounding
+    only within ~2^-20 ulp of a rounding midpoint or at float32 near-ties (none seen in
+    the tests' 60k random pixels).
 
     Soft (``temperature=t`` pixels, a float or traced scalar > 0): ``mask`` may be float
     (foreground weight in [0, 1]); returns ``sqrt(max(0, -t^2 log sum_q (1 - m_q)

@@ -47,14 +47,17 @@ def test_edt_equals_scipy_bit_for_bit(sampling, dtype, rng):
 
 
 def test_edt_general_sampling(rng):
-    # float64: bit for bit with scipy; float32 (computed in float32): within 4 ulp
+    # non-dyadic spacings: float64 bit for bit with scipy; float32 (nearest pixel chosen in
+    # float32, its distance in double-float arithmetic) equal to scipy's float32 rounding
     sampling = (0.3, 1.7)
     m = rng.random((19, 26)) < 0.97
     ref = scipy_edt(m, sampling)
     with jax.enable_x64(True):
         np.testing.assert_array_equal(np.asarray(sdf.distance_transform(jnp.asarray(m), sampling=sampling)), ref)
-    out32 = np.asarray(sdf.distance_transform(jnp.asarray(m), sampling=sampling))
-    np.testing.assert_allclose(out32, ref, rtol=4 * 2.0**-23, atol=0)
+    f32 = jax.jit(lambda m: sdf.distance_transform(m, sampling=sampling))
+    for p in (0.5, 0.97, 0.995):
+        m = rng.random((19, 26)) < p
+        np.testing.assert_array_equal(np.asarray(f32(jnp.asarray(m))), scipy_edt(m, sampling).astype(np.float32))
 
 
 @pytest.mark.parametrize("shape", [(1, 1), (1, 9), (9, 1)])
