@@ -1276,7 +1276,13 @@ def decal(
     if duv_dx is not None:
         duv_dx, duv_dy = jnp.asarray(duv_dx, dt), jnp.asarray(duv_dy, dt)
     uv, ddx, ddy = _decal_uv(suv, a, duv_dx, duv_dy)
-    out = render(texture, uv, ddx, ddy, params, spread=spread, combine=combine, units=units, wrap="border", check_spread=check_spread)
+
+    def shade(uv, ddx, ddy):
+        return render(texture, uv, ddx, ddy, params, spread=spread, combine=combine, units=units, wrap="border", check_spread=check_spread)
+
+    # decal uv in buffers of their own: XLA:CPU would otherwise recompute the affine map
+    # (and the quad differences) inside every gather tap and tangent (measured 2x)
+    out = _own_buffer(shade, uv, ddx, ddy)
     if mask is not None:
         _checks.check_shape(fn, "mask", mask, suv.shape[:2])
         out = jnp.where(jnp.asarray(mask)[..., None], out, jnp.zeros_like(out))
