@@ -101,9 +101,10 @@ class _Weights(eqx.Module):
 
 
 def _dot3(a: jax.Array, b: jax.Array) -> jax.Array:
-    """Per-pixel dot product of two planar 3-vectors ``(3, ...)`` -> ``(1, ...)``, as three
-    plane products (a reduction over the plane axis inside the tap loop is ~50x slower)."""
-    return a[0:1] * b[0:1] + a[1:2] * b[1:2] + a[2:3] * b[2:3]
+    """Per-pixel dot product of planar 3-vectors ``(..., 3, rows, cols)`` -> ``(..., 1, rows,
+    cols)`` as three plane products (a reduction over the plane axis in the tap loop is ~50x
+    slower)."""
+    return a[..., 0:1, :, :] * b[..., 0:1, :, :] + a[..., 1:2, :, :] * b[..., 1:2, :, :] + a[..., 2:3, :, :] * b[..., 2:3, :, :]
 
 
 def _centre(z_p: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -417,26 +418,34 @@ def joint_upsample(
         n_h = _pad_to(_planes(jnp.asarray(high_normals).astype(dtype)), 2 * hc, 2 * wc, 0.0)
         n_l = jnp.pad(_box_normals(n_h, z_h < _FAR), pad)
 
-    def low_tap(a, oy, ox):
-        return a[:, big_r + oy : big_r + oy + hc, big_r + ox : big_r + ox + wc]
+    def phases(v_l, z_l, z_h, n_h, n_l):
+        """The four full-res phases (2i + py, 2j + px), stacked on a leading axis."""
 
-    rows = []
-    for py in (0, 1):
-        cols = []
-        for px in (0, 1):
-            z_p = z_h[:, py::2, px::2]
-            n_p = None if n_h is None else n_h[:, py::2, px::2]
-            valid_p, inv_p = _centre(z_p)
-            num = den = None
-            for oy in range(-big_r + py, big_r + py):
-                for ox in range(-big_r + px, big_r + px):
-                    dist2 = (2 * oy + 0.5 - py) ** 2 + (2 * ox + 0.5 - px) ** 2
-                    n_q = None if n_l is None else low_tap(n_l, oy, ox)
-                    wgt = _weight(wts, dist2, low_tap(z_l, oy, ox), inv_p, 1.0, n_p, n_q, two_sided=False)
-                    v_q = low_tap(v_l, oy, ox)
-                    num = wgt * v_q if num is None else num + wgt * v_q
-                    den = wgt if den is None else den + wgt
-            cols.append(_finish(num, den, near, valid_p))
-        rows.append(jnp.stack(cols, axis=-1).reshape(v.shape[0], hc, 2 * wc))
-    out = jnp.stack(rows, axis=-2).reshape(v.shape[0], 2 * hc, 2 * wc)[:, :h, :w]
+        def low_tap(a, oy, ox):
+            return a[:, big_r + oy : big_r + oy + hc, big_r + ox : big_r + ox + wc]
+
+        out = []
+        for py in (0, 1):
+            for px in (0, 1):
+                z_p = z_h[:, py::2, px::2]
+                n_p = None if n_h is None else n_h[:, py::2, px::2]
+                valid_p, inv_p = _centre(z_p)
+                num = den = None
+                for oy in range(-big_r + py, big_r + py):
+                    for ox in range(-big_r + px, big_r + px):
+                        dist2 = (2 * oy + 0.5 - py) ** 2 + (2 * ox + 0.5 - px) ** 2
+                        n_q = None if n_l is None else low_tap(n_l, oy, ox)
+                        wgt = _weight(wts, dist2, low_tap(z_l, oy, ox), inv_p, 1.0, n_p, n_q, two_sided=False)
+                        v_q = low_tap(v_l, oy, ox)
+                        num = wgt * v_q if num is None else num + wgt * v_q
+                        den = wgt if den is None else den + wgt
+                out.append(_finish(num, den, near, valid_p))
+        return jnp.stack(out)
+
+    # computed into a buffer of their own (fused into the interleave, each output element
+    # would branch over the phases: 5x slower), then interleaved by one transpose. (Running
+    # the phases side by side on a leading axis compiles 2x faster but runs 1.3x slower.)
+    c = v.shape[0]
+    ph = _own_buffer(phases, v_l, z_l, z_h, n_h, n_l)
+    out = ph.reshape(2, 2, c, hc, wc).transpose(2, 3, 0, 4, 1).reshape(c, 2 * hc, 2 * wc)[:, :h, :w]
     return _unplanes(out, low_values.ndim)

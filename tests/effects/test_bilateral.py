@@ -158,20 +158,24 @@ def test_cross_bilateral_equals_numpy_loops(separable, with_normals, rng, x64):
         np.testing.assert_allclose(g, ref, atol=1e-12, rtol=0)
 
 
-@pytest.mark.parametrize("shape, radii", [((11, 14), (1, 2)), ((10, 7), (1,))])
-def test_joint_upsample_equals_numpy_loops(shape, radii, rng, x64):
+@pytest.mark.parametrize("shape, variants", [
+    ((11, 14), ((1, False), (1, True))),
+    ((10, 7), ((1, True),)),
+    pytest.param((11, 14), ((2, False), (2, True)), marks=pytest.mark.slow),
+])
+def test_joint_upsample_equals_numpy_loops(shape, variants, rng, x64):
     h, w = shape
     zh = 1 + rng.random(shape)
     zh[1, 1] = np.inf
     nh = _unit_normals(rng, shape)
     params = B.BilateralParams(1.3, 0.2, 2.0)
-    run = jax.jit(lambda a, b, c, d: [B.joint_upsample(a, b, c, nrm, params, radius=rad)
-                                      for rad in radii for nrm in (None, d)])
+    run = jax.jit(lambda a, b, c, d: [B.joint_upsample(a, b, c, d if normals else None, params, radius=rad)
+                                      for rad, normals in variants])
     for low in (((h + 1) // 2, (w + 1) // 2), (h // 2, w // 2)):  # ceil and floor grids
         zl = 1 + rng.random(low)
         zl[0, 1] = np.inf
         vl = rng.random(low + (2,))
-        refs = [upsample_ref(vl, zl, zh, nrm, 1.3, 0.2, 2.0, rad) for rad in radii for nrm in (None, nh)]
+        refs = [upsample_ref(vl, zl, zh, nh if normals else None, 1.3, 0.2, 2.0, rad) for rad, normals in variants]
         for g, ref in zip(run(vl, zl, zh, nh), refs):
             assert g.shape == shape + (2,)
             np.testing.assert_allclose(g, ref, atol=1e-12, rtol=0)
@@ -224,18 +228,19 @@ def test_sky_neither_contributes_nor_receives(rng):
 def test_underflow_falls_back_to_the_centre(x64, rng):
     z = 1 + rng.random((8, 8))
     v = rng.random((8, 8))
-    # zero normals: every neighbour weighs 0 (the centre weighs 1) -> each pixel keeps its value
-    out = B.cross_bilateral(v, z, jnp.zeros((8, 8, 3)), radius=2)
-    np.testing.assert_array_equal(out, v)
-    # depth_sigma -> 0: only the centre survives
-    tiny = B.BilateralParams(depth_sigma=1e-30)
-    np.testing.assert_allclose(B.cross_bilateral(v, z, params=tiny, radius=2, separable=False), v, atol=1e-12)
-    # joint upsampling whose low-res depth disagrees everywhere: the nearest low-res sample
-    zl = 1e3 * (1 + rng.random((4, 4)))
+    zl = 1e3 * (1 + rng.random((4, 4)))  # low-res depth that disagrees everywhere
     vl = rng.random((4, 4))
-    up = B.joint_upsample(vl, zl, z, params=B.BilateralParams(depth_sigma=1e-3))
+    tiny = B.BilateralParams(depth_sigma=1e-30)
+    zero_normals, only_centre, up = jax.jit(lambda v, z, vl, zl: (
+        B.cross_bilateral(v, z, jnp.zeros((8, 8, 3)), radius=2),
+        B.cross_bilateral(v, z, params=tiny, radius=2, separable=False),
+        B.joint_upsample(vl, zl, z, params=B.BilateralParams(depth_sigma=1e-3))))(v, z, vl, zl)
+    # zero normals: every neighbour weighs 0 (the centre weighs 1) -> each pixel keeps its value
+    np.testing.assert_array_equal(zero_normals, v)
+    # depth_sigma -> 0: only the centre survives
+    np.testing.assert_allclose(only_centre, v, atol=1e-12)
+    # joint upsampling whose every weight underflows: the nearest low-res sample
     np.testing.assert_array_equal(up, np.repeat(np.repeat(vl, 2, 0), 2, 1))
-    assert np.isfinite(np.asarray(up)).all()
 
 
 # ---------------------------------------------------------------------------- transforms
@@ -258,55 +263,88 @@ def test_jit_vmap_and_dtypes(rng):
 def test_float64_kept_and_guides_cast(x64, rng):
     v = jnp.asarray(rng.random((6, 6)))
     z32 = jnp.asarray(1 + rng.random((6, 6)), jnp.float32)
-    assert B.cross_bilateral(v, z32, radius=1).dtype == jnp.float64
-    assert B.joint_upsample(v[::2, ::2], z32[::2, ::2], z32).dtype == jnp.float64
-    assert B.cross_bilateral(v.astype(jnp.float32), z32, radius=1).dtype == jnp.float32
+    outs = jax.jit(lambda v, z: (B.cross_bilateral(v, z, radius=1), B.joint_upsample(v[::2, ::2], z[::2, ::2], z),
+                                 B.cross_bilateral(v.astype(jnp.float32), z, radius=1)))(v, z32)
+    assert [o.dtype for o in outs] == [jnp.float64, jnp.float64, jnp.float32]
 
 
-def test_gradients(x64, rng):
+def _grad_scene(rng):
     # no exact depth ties: the slope's choice of one-sided difference switches at a tie
     z = 1 + rng.random((6, 7))
     z[2:4, 3:6] += 2.0
     z[0, 0] = np.inf
-    n = _unit_normals(rng, z.shape)
-    v = rng.random(z.shape)
-
-    def f(vals, depth, nrm, ss, sd, k):
-        p = B.BilateralParams(ss, sd, k)
-        return (B.cross_bilateral(vals, depth, nrm, p, radius=2),
-                B.cross_bilateral(vals, depth, nrm, p, radius=1, separable=False, slope_compensation=True))
-
-    # check_grads perturbs every input, so the sky's +inf depth is held fixed in a closure
     sky = ~np.isfinite(z)
-    zf = np.where(sky, 1.0, z)
-    g = lambda vals, depth, nrm, ss, sd, k: f(vals, jnp.where(sky, jnp.inf, depth), nrm, ss, sd, k)  # noqa: E731
-    check_grads(jax.jit(g), (v, zf, n, 1.5, 0.2, 2.0), order=1, modes=("fwd", "rev"))
-    vl, zl = rng.random((3, 4)), 1 + rng.random((3, 4))
-    up = lambda a, b, c, nrm, sd: B.joint_upsample(a, b, c, nrm, B.BilateralParams(1.0, sd, 4.0))  # noqa: E731
-    check_grads(jax.jit(up), (vl, zl, zf, n, 0.2), order=1, modes=("fwd", "rev"))
+    # check_grads perturbs every input, so the sky's +inf depth is put back inside f
+    return np.where(sky, 1.0, z), sky, _unit_normals(rng, z.shape), rng.random(z.shape), rng.random((3, 4)), 1 + rng.random((3, 4))
 
 
-def test_gradients_finite_at_extremes(x64, rng):
+def test_gradients(x64, rng):
+    zf, sky, _, v, _, _ = _grad_scene(rng)
+
+    def f(vals, depth, ss, sd):
+        p = B.BilateralParams(ss, sd, 2.0)
+        return B.cross_bilateral(vals, jnp.where(sky, jnp.inf, depth), None, p, radius=1)
+
+    check_grads(jax.jit(f), (v, zf, 1.5, 0.2), order=1, modes=("fwd", "rev"))
+
+
+@pytest.mark.slow
+def test_gradients_2d_slope_normals_and_upsampling(x64, rng):
+    # reverse mode through the normal term and the upsampler compiles slowly: kept apart
+    zf, sky, n, v, vl, zl = _grad_scene(rng)
+
+    def f(vals, depth, nrm, ss, sd, k, lv, lz):
+        depth = jnp.where(sky, jnp.inf, depth)
+        p = B.BilateralParams(ss, sd, k)
+        return (B.cross_bilateral(vals, depth, nrm, p, radius=2, slope_compensation=True),
+                B.cross_bilateral(vals, depth, None, p, radius=1, separable=False, slope_compensation=True),
+                B.joint_upsample(lv, lz, depth, nrm, p))
+
+    check_grads(jax.jit(f), (v, zf, n, 1.5, 0.2, 2.0, vl, zl), order=1, modes=("fwd", "rev"))
+
+
+def _extreme_scene(rng):
     z = 1 + rng.random((6, 6))
     z[0, :3] = np.inf  # sky
     z[3, 3] = 1e20  # a huge depth jump
     z[4, 4] = 1e-3
-    v = rng.random((6, 6))
     n = _unit_normals(rng, (6, 6))
     n[2, 2] = [1.0, 0.0, 0.0]  # grazing: n . n_q = 0 exactly for some neighbours
     n[2, 3] = [0.0, 1.0, 0.0]
+    return rng.random((6, 6)), z, n
 
-    def loss(vals, depth, nrm, sd, ss, slope):
+
+EXTREMES = ((1e-30, 1.0), (1e-8, 1e-30), (0.05, 2.0), (1e4, 1e4))  # (depth_sigma, sigma_space)
+
+
+def test_gradients_finite_at_extremes(x64, rng):
+    v, z, n = _extreme_scene(rng)
+
+    def loss(vals, depth, nrm, sd, ss):
         p = B.BilateralParams(ss, sd, 8.0)
-        a = B.cross_bilateral(vals, depth, nrm, p, radius=2, slope_compensation=slope).sum()
-        b = B.joint_upsample(vals[::2, ::2], depth[::2, ::2], depth, nrm, p).sum()
+        a = B.cross_bilateral(vals, depth, nrm, p, radius=1).sum()
+        b = B.cross_bilateral(vals, depth, None, p, radius=1, slope_compensation=True).sum()
         return a + b
 
-    grad = jax.jit(jax.grad(loss, argnums=(0, 1, 2, 3, 4)), static_argnums=5)
-    for sd, ss in ((1e-30, 1.0), (1e-8, 1e-30), (0.05, 2.0), (1e4, 1e4)):
-        for slope in (False, True):
-            for g in grad(v, z, n, sd, ss, slope):
-                assert np.isfinite(np.asarray(g)).all(), (sd, ss, slope)
+    grad = jax.jit(jax.grad(loss, argnums=(0, 1, 2, 3, 4)))
+    for sd, ss in EXTREMES:
+        for g in grad(v, z, n, sd, ss):
+            assert np.isfinite(np.asarray(g)).all(), (sd, ss)
+
+
+@pytest.mark.slow
+def test_upsample_gradients_finite_at_extremes(x64, rng):
+    v, z, n = _extreme_scene(rng)
+
+    def loss(vals, depth, nrm, sd, ss):
+        p = B.BilateralParams(ss, sd, 8.0)
+        lv, lz = vals[::2, ::2], depth[::2, ::2]
+        return B.joint_upsample(lv, lz, depth, nrm, p).sum() + B.joint_upsample(lv, lz, depth, None, p).sum()
+
+    grad = jax.jit(jax.grad(loss, argnums=(0, 1, 2, 3, 4)))
+    for sd, ss in EXTREMES:
+        for g in grad(v, z, n, sd, ss):
+            assert np.isfinite(np.asarray(g)).all(), (sd, ss)
 
 
 # ---------------------------------------------------------------------------- bad input

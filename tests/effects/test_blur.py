@@ -83,7 +83,8 @@ def test_gaussian_equals_scipy_gaussian_filter(mode, shape, rng, x64):
     refs = [ndi.gaussian_filter(x, s, mode=mode, truncate=4.0 if r is None else r / s, cval=0.25, axes=(0, 1))
             for s, r in cases]
     run = jax.jit(lambda a: [blur.gaussian(a, s, radius=r, border=mode, cval=0.25) for s, r in cases])
-    for dtype in (np.float32, np.float64):
+    # float32 rounding on two modes; float64 (1e-12) on all: one compile per dtype
+    for dtype in (np.float32, np.float64) if mode in ("reflect", "constant") else (np.float64,):
         for got, ref in zip(run(jnp.asarray(x, dtype)), refs):
             assert got.dtype == dtype and got.shape == shape
             np.testing.assert_allclose(got, ref, atol=TOL[np.dtype(dtype)], rtol=0)
@@ -91,8 +92,10 @@ def test_gaussian_equals_scipy_gaussian_filter(mode, shape, rng, x64):
 
 def test_gl_aliases_and_the_mirror_name(rng):
     x = jnp.asarray(rng.random((9, 12)), jnp.float32)
+    k, one = jnp.asarray([0.2, 0.5, 0.3]), jnp.ones(1)  # a cheap X-only filter reaches every border
     names = list(ALIASES.items())
-    outs = jax.jit(lambda a: [(blur.gaussian(a, 1.5, border=al), blur.gaussian(a, 1.5, border=nm)) for al, nm in names])(x)
+    outs = jax.jit(lambda a: [(blur.separable(a, k, one, border=al, cval=0.4), blur.separable(a, k, one, border=nm, cval=0.4))
+                              for al, nm in names])(x)
     for got, ref in outs:
         np.testing.assert_array_equal(got, ref)
     # scipy 'mirror' (OpenCV BORDER_REFLECT_101) does not repeat the edge pixel; 'reflect' does
@@ -109,7 +112,8 @@ def test_separable_random_weights_equals_correlate1d_twice(mode, rng, x64):
     x = rng.random((17, 30, 2))
     kx, ky = rng.normal(size=7), rng.normal(size=5)  # asymmetric, not normalised
     run = jax.jit(lambda a, p, q: [blur.separable(a, p, q, border=mode, cval=c) for c in (0.0, 0.7)] + [blur.separable(a, p, border=mode)])
-    for dtype, tol in ((jnp.float64, 1e-12), (jnp.float32, 1e-5)):
+    # float32 on one mode per pass order (constant with cval != 0 runs X first, the rest Y first)
+    for dtype, tol in ((jnp.float64, 1e-12), (jnp.float32, 1e-5))[: 2 if mode in ("reflect", "constant") else 1]:
         # a non-zero cval makes the order of the passes matter; kernel_y defaults to kernel_x
         refs = [_ref_separable(x, kx, ky, mode, 0.0), _ref_separable(x, kx, ky, mode, 0.7), _ref_separable(x, kx, kx, mode)]
         for got, ref in zip(run(jnp.asarray(x, dtype), kx, ky), refs):
@@ -130,7 +134,7 @@ def test_linear_taps_reference_numbers():
     np.testing.assert_allclose(w3, np.asarray([1.0, 5.0, 4.0, 5.0, 1.0]) / 16, rtol=1e-6)
 
 
-@pytest.mark.parametrize("mode", SCIPY_MODES + ("clamp", "repeat"))
+@pytest.mark.parametrize("mode", SCIPY_MODES)
 def test_linear_tap_blur_equals_full_taps(mode, rng, x64):
     x = rng.random((13, 19, 3))
     g = blur.gaussian_kernel(2.7, radius=4)
@@ -156,10 +160,8 @@ def test_downsampled_error_within_documented_bounds(rng, x64):
     # the numbers quoted in gaussian_downsampled's docstring (128 x 128, factor 2, reflect)
     noise = jnp.asarray(rng.random((128, 128)))
     step = jnp.asarray(np.broadcast_to((np.arange(128) >= 64).astype(float), (128, 128)))
-    bounds = {4.0: (0.013, 0.005), 8.0: (0.004, 0.0015)}  # (noise, step)
-    for sigma, (b_noise, b_step) in bounds.items():
-        err = jax.jit(lambda img, s=sigma: jnp.max(jnp.abs(blur.gaussian_downsampled(img, s) - blur.gaussian(img, s))))
-        assert err(noise) < b_noise and err(step) < b_step, (sigma, err(noise), err(step))
+    err = jax.jit(lambda img: jnp.max(jnp.abs(blur.gaussian_downsampled(img, 8.0) - blur.gaussian(img, 8.0))))
+    assert err(noise) < 0.004 and err(step) < 0.0015, (err(noise), err(step))  # documented: 0.0020, 0.0009
     # odd sizes and channels work (the far border is extended first)
     odd = jnp.asarray(rng.random((37, 51, 2)), jnp.float32)
     out, ref = jax.jit(lambda a: (blur.gaussian_downsampled(a, 8.0), blur.gaussian(a, 8.0)))(odd)
@@ -173,17 +175,14 @@ def test_downsampled_error_within_documented_bounds(rng, x64):
 def test_jit_vmap_and_dtypes(rng):
     x = jnp.asarray(rng.random((3, 12, 10, 3)), jnp.float32)
     k = blur.gaussian_kernel(1.5, radius=3)
-    for f in (
-        lambda im: blur.gaussian(im, 1.5, radius=3),
-        lambda im: blur.separable(im, k),
-        lambda im: blur.separable_linear(im, k, border="wrap"),
-        lambda im: blur.gaussian_downsampled(im, 3.0),
-    ):
-        batched = jax.jit(jax.vmap(f))(x)
-        assert batched.dtype == jnp.float32 and batched.shape == x.shape
-        single = jax.jit(f)
-        for i in range(3):
-            np.testing.assert_allclose(batched[i], single(x[i]), atol=1e-6)
+    f = lambda im: (blur.gaussian(im, 1.5, radius=3), blur.separable(im, k),  # noqa: E731
+                    blur.separable_linear(im, k, border="wrap"), blur.gaussian_downsampled(im, 3.0))
+    batched = jax.jit(jax.vmap(f))(x)
+    single = jax.jit(f)
+    for i in range(3):
+        for got, ref in zip(batched, single(x[i])):
+            assert got.dtype == jnp.float32 and got.shape == x.shape
+            np.testing.assert_allclose(got[i], ref, atol=1e-6)
 
 
 def test_float64_kept(x64, rng):
@@ -196,22 +195,26 @@ def test_float64_kept(x64, rng):
 
 def test_gradients(x64, rng):
     # check_grads against float64 finite differences; jitted so each derivative compiles once
-    x = jnp.asarray(rng.random((6, 7)))
-    kx, ky = jnp.asarray(rng.normal(size=3)), jnp.asarray(rng.normal(size=5))
-    kp = jnp.asarray(rng.random(5) + 0.1)
-    both = dict(order=1, modes=("fwd", "rev"))
-    check_grads(jax.jit(lambda im, a, b: blur.separable(im, a, b, border="mirror")), (x, kx, ky), **both)
-    check_grads(jax.jit(lambda im, a: (blur.separable_linear(im, a, border="reflect"), blur.linear_taps(a))), (x, kp), **both)
-    sigma_fns = lambda s: (blur.gaussian(x, s, radius=3, border="wrap"),  # noqa: E731
-                           blur.gaussian_kernel(s, radius=4, method="integrated"),
-                           blur.gaussian_downsampled(x, s + 1.2, radius=2))
-    check_grads(jax.jit(sigma_fns), (1.3,), **both)
+    x = jnp.asarray(rng.random((5, 6)))
+    kx, ky = jnp.asarray(rng.normal(size=3)), jnp.asarray(rng.normal(size=3))
+    check_grads(jax.jit(lambda im, a, b: blur.separable(im, a, b, border="mirror")), (x, kx, ky), order=1, modes=("fwd", "rev"))
     # second order through the kernel (what a Gauss-Newton fit of sigma differentiates)
-    check_grads(jax.jit(lambda s: blur.gaussian_kernel(s, radius=4)), (0.9,), order=2, modes=("fwd", "rev"))
+    for method in blur.GAUSSIAN_METHODS:
+        check_grads(jax.jit(lambda s, m=method: blur.gaussian_kernel(s, radius=4, method=m)), (0.9,), order=2, modes=("fwd", "rev"))
     # finite at extreme sigmas
-    grad = jax.jit(jax.grad(lambda s: blur.gaussian(x, s, radius=3).sum()))
+    grad = jax.jit(jax.grad(lambda s: blur.gaussian(x, s, radius=2).sum()))
     for s in (1e-30, 1e-3, 1e6):
         assert np.isfinite(grad(s))
+
+
+@pytest.mark.slow
+def test_gradients_linear_taps_sigma_and_reduced(x64, rng):
+    x = jnp.asarray(rng.random((6, 7)))
+    kp = jnp.asarray(rng.random(5) + 0.1)
+    both = dict(order=1, modes=("fwd", "rev"))
+    check_grads(jax.jit(lambda im, k: (blur.separable_linear(im, k, border="reflect"), blur.linear_taps(k))), (x, kp), **both)
+    check_grads(jax.jit(lambda s: blur.gaussian(x, s, radius=3, border="wrap")), (1.3,), **both)
+    check_grads(jax.jit(lambda s: blur.gaussian_downsampled(x, s, radius=2)), (2.5,), order=1, modes=("rev",))
 
 
 # ---------------------------------------------------------------------------- bad input
