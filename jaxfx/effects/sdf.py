@@ -339,6 +339,8 @@ def _edt_batch(bg: jax.Array, sampling, dtype, *, feature: bool = False):
     distances of ``dtype`` (``+inf`` where a slice has no ``bg`` pixel) and, with
     ``feature``, the (row, column) of the nearest ``bg`` pixel."""
     b, h, w = bg.shape
+    if w >= 2 ** (_PACK - 1):
+        raise ValueError(f"distance_transform: masks must be narrower than {2 ** (_PACK - 1)} pixels (packed envelope records), got width {w}")
     sampling = (1.0, 1.0) if sampling is None else sampling
     ints = _integer_sampling(sampling, (h, w))
     cap = h + w
