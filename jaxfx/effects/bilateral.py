@@ -25,8 +25,12 @@ The SSAO denoiser of the frame pipeline. Conventions, stated once:
   (1e-18 in float32) counts as underflowed). Depths must stay below 1e24.
 * Normals are expected to be unit length (``n_p . n_q`` is not renormalised).
 * ``separable=True`` filters along X then along Y with the same guides (the classic SSAO
-  blur; 2(2r+1) taps); it approximates the ``(2r+1)^2`` 2D filter (exact for constant
-  depth and normals; it leaks around corners of depth edges).
+  blur; 2(2r+1) taps); it approximates the ``(2r+1)^2`` 2D filter and leaks around corners
+  of depth edges. Measured on smooth depth (32 x 32 noise values in [0, 1], radius 4,
+  default parameters; tests/effects/test_bilateral.py holds the bounds): constant depth,
+  and a plane with ``slope_compensation``, are exact (the weights become purely spatial);
+  a curved bowl with slope compensation differs by < 0.005; a plane tilted by 5% / 3% of
+  the depth per pixel without slope compensation by up to 0.034 (< 0.05).
 
 Parameters live in :class:`BilateralParams` (an ``eqx.Module`` a fit can optimise); the
 radius (taps each side) is a static keyword option.
@@ -418,6 +422,9 @@ def joint_upsample(
         n_h = _pad_to(_planes(jnp.asarray(high_normals).astype(dtype)), 2 * hc, 2 * wc, 0.0)
         n_l = jnp.pad(_box_normals(n_h, z_h < _FAR), pad)
 
+    def by_phase(a):  # (P, 2hc, 2wc) -> (4, P, hc, wc): one transpose, then contiguous reads
+        return a.reshape(a.shape[0], hc, 2, wc, 2).transpose(2, 4, 0, 1, 3).reshape(4, a.shape[0], hc, wc)
+
     def phases(v_l, z_l, z_h, n_h, n_l):
         """The four full-res phases (2i + py, 2j + px), stacked on a leading axis."""
 
@@ -427,8 +434,8 @@ def joint_upsample(
         out = []
         for py in (0, 1):
             for px in (0, 1):
-                z_p = z_h[:, py::2, px::2]
-                n_p = None if n_h is None else n_h[:, py::2, px::2]
+                z_p = z_h[2 * py + px]
+                n_p = None if n_h is None else n_h[2 * py + px]
                 valid_p, inv_p = _centre(z_p)
                 num = den = None
                 for oy in range(-big_r + py, big_r + py):
@@ -446,6 +453,6 @@ def joint_upsample(
     # would branch over the phases: 5x slower), then interleaved by one transpose. (Running
     # the phases side by side on a leading axis compiles 2x faster but runs 1.3x slower.)
     c = v.shape[0]
-    ph = _own_buffer(phases, v_l, z_l, z_h, n_h, n_l)
+    ph = _own_buffer(phases, v_l, z_l, by_phase(z_h), None if n_h is None else by_phase(n_h), n_l)
     out = ph.reshape(2, 2, c, hc, wc).transpose(2, 3, 0, 4, 1).reshape(c, 2 * hc, 2 * wc)[:, :h, :w]
     return _unplanes(out, low_values.ndim)

@@ -7,8 +7,10 @@ Conventions, stated once:
   pixels), cast to the image dtype.
 * Filtering is *correlation*, as :func:`scipy.ndimage.correlate1d`:
   ``out[i] = sum_k w[k + r] x[i + k]`` for ``k = -r..r`` (the same as convolution for the
-  symmetric Gaussian). :func:`separable` runs the X pass (along columns) first, then the
-  Y pass (along rows), as the two-pass shader does.
+  symmetric Gaussian). :func:`separable` is the X pass (along columns) followed by the
+  Y pass (along rows), as the two-pass shader does. (Inside, the Y pass runs first wherever
+  the two orders are the same operation, i.e. every border except ``constant`` with a
+  non-zero ``cval``: results differ from X-then-Y by float rounding only.)
 * Border modes (``border=``), scipy's names first, default ``"reflect"`` (scipy's default):
 
   ========================  =======================================  =====================
@@ -29,10 +31,13 @@ Conventions, stated once:
   extending periodically, as scipy does.
 
 Performance (PERFORMANCE §2-§4): taps are shifted slices (no ``conv_general_dilated``), an
-``(H, W, C)`` image is viewed as ``H x (W C)`` so horizontal taps are shifts by ``k C``, only
-the ``r`` border pixels at each end take a small gathered block, and the intermediate between
-the X and Y passes is forced into its own buffer (:func:`_own_buffer`) so XLA cannot fuse the
-X pass into every tap of the Y pass.
+``(H, W, C)`` image is viewed as ``H x (W C)`` so horizontal taps are shifts by ``k C``, and
+only the ``r`` border pixels at each end take a small gathered block. The first pass writes
+two spare rows, so the horizontal pass runs on the flattened rows (XLA:CPU will not fuse a
+concatenation along the minor axis) and rewrites its ``r`` end columns in place. The
+intermediate between the passes is forced into its own buffer (:func:`_own_buffer`), so XLA
+cannot fuse the first pass into every tap of the second. At 1080p float32 the 9-tap blur is
+two loop fusions over the image and nothing else (scripts/bench_blur.py has the timings).
 """
 
 from __future__ import annotations
@@ -253,10 +258,10 @@ def _own_buffer(fn: Callable[..., Any], x: jax.Array, *args: Any, in_place: bool
     1080p) and is not reverse-differentiable, while ``cond`` writes the branch result in
     place and differentiates (the pass's transpose also runs inside a ``cond``). With
     ``in_place`` (``fn`` returns an updated ``x``), the untaken branch returns ``x`` so XLA
-    can update ``x``'s buffer instead of copying it. The
-    predicate is unbatched, so ``vmap`` keeps the ``cond``. Every two-pass filter in
-    jaxfx goes through this one helper; tests/effects/test_blur.py checks the compiled HLO
-    so a JAX/XLA upgrade cannot silently undo it.
+    can update ``x``'s buffer instead of copying it. The predicate is unbatched, so
+    ``vmap`` keeps the ``cond``. Every multi-pass filter in jaxfx.effects.blur and
+    .bilateral goes through this one helper; tests/effects/test_blur.py checks the compiled
+    HLO so a JAX/XLA upgrade cannot silently undo it.
     """
     taken = lax.optimization_barrier(jnp.ones((), bool))
     if in_place:  # fn updates x: the untaken branch passes x on, so the result may alias x
@@ -455,6 +460,9 @@ def separable(
     ``image`` and both kernels. ``border`` is one of :data:`BORDERS` (module docstring;
     default ``"reflect"``, scipy's default, = GL MIRRORED_REPEAT); ``cval`` is the value
     outside the image for ``"constant"``. Returns the image's shape and dtype.
+
+    Example: ``separable(ao, w, w)`` with ``w = gaussian_kernel(sigma, radius=4)`` and a
+    traced ``sigma`` is what a fit of the blur differentiates.
     """
     fn = "separable"
     image = _check_image(fn, image)
@@ -485,6 +493,9 @@ def gaussian(
     ``"reflect"`` (scipy's; OpenCV's default is ``"mirror"``, dm_pix pads with zeros:
     ``"constant"``). ``sigma`` may be traced (differentiable) when ``radius`` is given.
     Returns the image's shape and dtype.
+
+    Example: ``blurred = gaussian(frame, 2.7, radius=4, border="mirror")`` (OpenCV's
+    ``GaussianBlur(frame, (9, 9), 2.7)``).
     """
     fn = "gaussian"
     image = _check_image(fn, image)
