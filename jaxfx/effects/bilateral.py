@@ -16,8 +16,9 @@ The SSAO denoiser of the frame pipeline. Conventions, stated once:
   slope, ``rel = (z_q - z_p - g . d) / z_p``, where ``g`` per axis is the one-sided depth
   difference of smaller magnitude (so it never takes the slope across an edge); then a
   tilted plane is not cut into bands. Result: ``sum_q w v_q / sum_q w``.
-* Sky pixels and taps outside the image have weight 0: they never bleed into their
-  neighbours. A sky pixel keeps its own value. The centre always weighs 1 (it is its own
+* Sky pixels and taps outside the image have weight 0 and their values are never read
+  (even a NaN there stays put): they never bleed into their neighbours. A sky pixel keeps
+  its own value. The centre always weighs 1 (it is its own
   neighbour), so a pixel whose neighbours' weights all underflow keeps its value too.
   Outputs and gradients are finite for every finite input, including ``depth_sigma`` and
   ``sigma_space`` -> 0 and huge depth differences (``rel`` is clipped to ``+-1e6``, sigmas
@@ -334,8 +335,11 @@ def cross_bilateral(
     v = _planes(values)
     z = _guide_depth(depth)[None]
     n = None if normals is None else _planes(normals)
-    run = _separable_bilateral if separable else _full_bilateral
-    return _unplanes(run(v, z, n, wts, r, slope_compensation), values.ndim)
+    sky = z >= _FAR
+    zero = jnp.zeros((), v.dtype)
+    # sky values never reach a neighbour, not even as 0 * NaN; the sky keeps its own
+    out = (_separable_bilateral if separable else _full_bilateral)(jnp.where(sky, zero, v), z, n, wts, r, slope_compensation)
+    return _unplanes(jnp.where(sky, v, out), values.ndim)
 
 
 # ---------------------------------------------------------------------------- upsampling
@@ -414,8 +418,9 @@ def joint_upsample(
     v = _planes(low_values)
     near = jnp.pad(v, ((0, 0), (0, hc - hl), (0, wc - wl)), mode="edge")  # the fallback sample
     pad = ((0, 0), (big_r, big_r), (big_r, big_r))
-    v_l = jnp.pad(_pad_to(v, hc, wc, 0.0), pad)
     z_l = jnp.pad(_pad_to(_guide_depth(jnp.asarray(low_depth).astype(dtype))[None], hc, wc, _FAR), pad, constant_values=_FAR)
+    v_sky_zero = jnp.where(_guide_depth(jnp.asarray(low_depth).astype(dtype))[None] < _FAR, v, jnp.zeros((), dtype))
+    v_l = jnp.pad(_pad_to(v_sky_zero, hc, wc, 0.0), pad)  # low-res sky values reach no one
     z_h = _pad_to(_guide_depth(jnp.asarray(high_depth).astype(dtype))[None], 2 * hc, 2 * wc, _FAR)
     n_h = n_l = None
     if high_normals is not None:

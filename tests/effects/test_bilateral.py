@@ -216,13 +216,26 @@ def test_sky_neither_contributes_nor_receives(rng):
     z, _ = _scene(rng, 12, 12)
     sky = ~_valid(z)
     v = rng.random(z.shape).astype(np.float32)
-    loud = np.where(sky, 1e6, v).astype(np.float32)
+    loud = np.where(sky, np.nan, v).astype(np.float32)  # not even NaN leaks
     f = jax.jit(lambda a, s: [B.cross_bilateral(a, z, radius=3, separable=s), B.cross_bilateral(a, z, radius=3, separable=s, slope_compensation=True)], static_argnums=1)
     for sep in (True, False):
         for quiet, noisy in zip(f(v, sep), f(loud, sep)):
-            assert np.isfinite(np.asarray(noisy)).all()
+            assert np.isfinite(np.asarray(noisy)[~sky]).all()
             np.testing.assert_array_equal(np.asarray(noisy)[sky], loud[sky])  # sky keeps its value
             np.testing.assert_allclose(np.asarray(noisy)[~sky], np.asarray(quiet)[~sky], rtol=1e-6)
+
+
+def test_upsampling_ignores_low_res_sky(rng):
+    zh = (1 + 0.1 * rng.random((12, 12))).astype(np.float32)
+    zl = zh[::2, ::2].copy()
+    vl = rng.random((6, 6)).astype(np.float32)
+    zl[2, 3] = np.inf  # an isolated low-res sky sample holding NaN
+    vl_nan = vl.copy()
+    vl_nan[2, 3] = np.nan
+    up = jax.jit(B.joint_upsample)
+    a, b = np.asarray(up(vl, zl, zh)), np.asarray(up(vl_nan, zl, zh))
+    assert np.isfinite(b).all()
+    np.testing.assert_allclose(a, b, rtol=1e-6)
 
 
 def test_underflow_falls_back_to_the_centre(x64, rng):
