@@ -360,6 +360,13 @@ def test_upsample_gradients_finite_at_extremes(x64, rng):
             assert np.isfinite(np.asarray(g)).all(), (sd, ss)
 
 
+def test_compiled_separable_bilateral_evaluates_each_tap_once():
+    # 2r exps per pass (the centre weighs 1): the X pass is not recomputed inside the Y taps
+    v, z = jnp.zeros((64, 96), jnp.float32), jnp.ones((64, 96), jnp.float32)
+    txt = jax.jit(lambda a, b: B.cross_bilateral(a, b, radius=4)).lower(v, z).compile().as_text()
+    assert txt.count(" exponential(") == 16
+
+
 # ---------------------------------------------------------------------------- bad input
 
 
