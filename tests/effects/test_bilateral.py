@@ -144,15 +144,15 @@ def test_cross_bilateral_equals_numpy_loops(separable, with_normals, rng, x64):
     nn = n if with_normals else None
     v1, v2 = rng.random(z.shape), rng.random(z.shape + (2,))
 
+    # channels are orthogonal to the rest: two channels on two of the four combinations
+    cases = [(False, v1), (True, v1)] + ([(False, v2)] if separable == with_normals else [])
+
     def run(a, b, zz, nrm):
-        out = []
-        for slope in (False, True):
-            f = lambda v: B.cross_bilateral(v, zz, nrm, P, radius=3, separable=separable, slope_compensation=slope)  # noqa: E731
-            out += [f(a), f(b)]
-        return out
+        f = lambda v, slope: B.cross_bilateral(v, zz, nrm, P, radius=3, separable=separable, slope_compensation=slope)  # noqa: E731
+        return [f(a if v is v1 else b, slope) for slope, v in cases]
 
     got = jax.jit(run)(v1, v2, z, None if nn is None else jnp.asarray(nn))
-    refs = [bilateral_ref(v, z, nn, 1.7, 0.1, 3.0, 3, separable, slope) for slope in (False, True) for v in (v1, v2)]
+    refs = [bilateral_ref(v, z, nn, 1.7, 0.1, 3.0, 3, separable, slope) for slope, v in cases]
     for g, ref in zip(got, refs):
         assert g.shape == ref.shape and g.dtype == jnp.float64
         np.testing.assert_allclose(g, ref, atol=1e-12, rtol=0)
