@@ -60,25 +60,38 @@ def _resized(scene, width: int | None, height: int | None):
     return scene_from_dict({**d, "camera": camera_from_dict(d["camera"], dtype=scene.dtype)})
 
 
+def _checked_scene(cmd: str, args: argparse.Namespace, *, counts: Sequence[str], lengths: Sequence[str]):
+    """Check the integer options ``counts`` (>= 1) and the length options ``lengths`` (> 0),
+    then load ``args.scene`` at ``--width``/``--height``. On bad input print one line naming
+    ``jaxfx CMD`` and the option to stderr and return None."""
+    from jaxfx.scene import SceneError, load_scene
+
+    for name in counts:
+        value = getattr(args, name)
+        if value is not None and value < 1:
+            print(f"jaxfx {cmd}: --{name.replace('_', '-')} must be >= 1, got {value}", file=sys.stderr)
+            return None
+    for name in lengths:
+        value = getattr(args, name)
+        if value is not None and not value > 0:
+            print(f"jaxfx {cmd}: --{name.replace('_', '-')} must be > 0, got {value}", file=sys.stderr)
+            return None
+    try:
+        return _resized(load_scene(args.scene), args.width, args.height)
+    except (SceneError, ValueError, OSError) as e:
+        print(f"jaxfx {cmd}: {e}", file=sys.stderr)
+        return None
+
+
 def _cmd_render(args: argparse.Namespace) -> int:
     import jax
     import numpy as np
 
     from jaxfx.io import write_npz, write_png
-    from jaxfx.scene import SceneError, ambient_occlusion, gbuffer, load_scene
+    from jaxfx.scene import ambient_occlusion, gbuffer
 
-    for name in ("samples", "width", "height"):
-        value = getattr(args, name)
-        if value is not None and value < 1:
-            print(f"jaxfx render: --{name} must be >= 1, got {value}", file=sys.stderr)
-            return 2
-    if args.max_distance is not None and not args.max_distance > 0:
-        print(f"jaxfx render: --max-distance must be > 0, got {args.max_distance}", file=sys.stderr)
-        return 2
-    try:
-        scene = _resized(load_scene(args.scene), args.width, args.height)
-    except (SceneError, ValueError, OSError) as e:
-        print(f"jaxfx render: {e}", file=sys.stderr)
+    scene = _checked_scene("render", args, counts=("samples", "width", "height"), lengths=("max_distance",))
+    if scene is None:
         return 2
     samples = args.samples or scene.ao.samples
     max_distance = args.max_distance if args.max_distance is not None else scene.ao.max_distance
@@ -185,23 +198,13 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     from jaxfx import metrics
     from jaxfx.effects import bilateral, ssao
     from jaxfx.io import write_png
-    from jaxfx.scene import SceneError, ambient_occlusion, gbuffer, load_scene
+    from jaxfx.scene import ambient_occlusion, gbuffer
 
-    for name in ("gt_samples", "width", "height", "repeats"):
-        value = getattr(args, name)
-        if value is not None and value < 1:
-            print(f"jaxfx demo: --{name.replace('_', '-')} must be >= 1, got {value}", file=sys.stderr)
-            return 2
     if args.estimator not in ssao.ESTIMATORS:
         print(f"jaxfx demo: --estimator must be one of {ssao.ESTIMATORS}, got {args.estimator!r}", file=sys.stderr)
         return 2
-    try:
-        scene = _resized(load_scene(args.scene), args.width, args.height)
-    except (SceneError, ValueError, OSError) as e:
-        print(f"jaxfx demo: {e}", file=sys.stderr)
-        return 2
-    if args.radius is not None and not args.radius > 0:
-        print(f"jaxfx demo: --radius must be > 0, got {args.radius}", file=sys.stderr)
+    scene = _checked_scene("demo", args, counts=("gt_samples", "width", "height", "repeats"), lengths=("radius",))
+    if scene is None:
         return 2
     cam = scene.camera
     h, w = scene.shape
