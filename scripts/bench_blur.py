@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import functools
 import sys
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -135,22 +136,8 @@ def cases(quick: bool) -> list[Case]:
 
 
 if __name__ == "__main__":
-    import os
-    from pathlib import Path
-
+    # this section alone, timed and printed by the shared driver
     sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from benchlib import time_call
+    from bench import main
 
-    quick = "--quick" in sys.argv
-    alloc = "tcmalloc" if "tcmalloc" in os.environ.get("LD_PRELOAD", "") else "glibc malloc"
-    print(f"# jax {jax.__version__}, {os.cpu_count()} cpus, allocator: {alloc}")
-    ref: dict[str, float] = {}
-    rows = []
-    for case in cases(quick):
-        first, med = time_call(case.fn)
-        rows.append((case, first, med))
-        if case.reference:
-            ref[case.group] = med
-    for case, first, med in rows:
-        ratio = med / ref[case.group] if case.group in ref else float("nan")
-        print(f"{case.group:<44} {case.name:<32} {med * 1e3:9.2f} ms  first {first * 1e3:8.1f} ms  {ratio:5.2f}x  {case.note}")
+    raise SystemExit(main(["--only", "blur", *sys.argv[1:]]))

@@ -31,7 +31,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from benchlib import Case, block  # noqa: E402
+from benchlib import Case  # noqa: E402
 from jaxfx import texture as T  # noqa: E402
 from jaxfx.effects import sdf  # noqa: E402
 
@@ -147,18 +147,7 @@ def cases(quick: bool) -> list[Case]:
 
 
 if __name__ == "__main__":
-    from benchlib import time_call
+    # this section alone, timed and printed by the shared driver
+    from bench import main
 
-    quick = "--quick" in sys.argv
-    ref: dict[str, float] = {}
-    out = []
-    for c in cases(quick):
-        first, med = time_call(c.fn, repeats=5, min_time=0.3)
-        out.append((c, first, med))
-        if c.reference:
-            ref[c.group] = med
-    for c, first, med in out:
-        ratio = med / ref[c.group] if c.group in ref else float("nan")
-        thr = f"{c.work / med:.1f} {c.unit}/s" if c.work else ""
-        print(f"{c.group:<36} {c.name:<30} {med * 1e3:9.2f} ms  first {first * 1e3:8.0f} ms  {ratio:6.2f}x  {thr}", flush=True)
-    block(None)
+    raise SystemExit(main(["--only", "sdf", *sys.argv[1:]]))
