@@ -8,11 +8,12 @@ Modules (DESIGN §2; lower floors never import higher ones):
 * :mod:`jaxfx.effects` - ``blur``, ``bilateral``, ``ssao``, ``sdf``.
 * :mod:`jaxfx.scene` - scenes, the JSON format, the ray tracer (G-buffers, ground-truth AO).
 * :mod:`jaxfx.metrics`, :mod:`jaxfx.io` - error metrics; atomic image/buffer files.
+* :mod:`jaxfx.xla` - compile options measured for compute-bound programs on CPU.
 """
 
 __version__ = "0.1.0"
 
-from jaxfx import camera, effects, gbuffer, io, metrics, scene, texture
+from jaxfx import camera, effects, gbuffer, io, metrics, scene, texture, xla
 from jaxfx.camera import Camera, look_at
 from jaxfx.effects import bilateral, blur, sdf, ssao
 from jaxfx.gbuffer import GBuffer
@@ -26,6 +27,7 @@ __all__ = [
     "metrics",
     "scene",
     "texture",
+    "xla",
     "bilateral",
     "blur",
     "sdf",

@@ -89,6 +89,7 @@ def _cmd_render(args: argparse.Namespace) -> int:
 
     from jaxfx.io import write_npz, write_png
     from jaxfx.scene import ambient_occlusion, gbuffer
+    from jaxfx.xla import COMPUTE_OPTIONS
 
     scene = _checked_scene("render", args, counts=("samples", "width", "height"), lengths=("max_distance",))
     if scene is None:
@@ -100,11 +101,12 @@ def _cmd_render(args: argparse.Namespace) -> int:
 
     progress = not args.quiet
     key = jax.random.key(seed)
-    trace = jax.jit(lambda sc: gbuffer(sc, progress=progress))
+    trace = jax.jit(lambda sc: gbuffer(sc, progress=progress), compiler_options=COMPUTE_OPTIONS)
     occlusion = jax.jit(
         lambda k, sc, g: ambient_occlusion(
             k, sc, g, samples=samples, max_distance=max_distance, sampler=args.sampler, progress=progress
-        )
+        ),
+        compiler_options=COMPUTE_OPTIONS,
     )
     t0 = time.perf_counter()
     trace = trace.lower(scene).compile()
@@ -172,14 +174,17 @@ def _add_demo(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_cmd_demo)
 
 
-def _timed(fn, *args, repeats: int):
-    """``(result, compile_s, median_run_s)`` of a jitted ``fn``."""
+def _timed(fn, *args, repeats: int, compute: bool = False):
+    """``(result, compile_s, median_run_s)`` of a jitted ``fn`` (with :mod:`jaxfx.xla`'s
+    options for compute-bound passes when ``compute``)."""
     import statistics
 
     import jax
 
+    from jaxfx.xla import COMPUTE_OPTIONS
+
     t0 = time.perf_counter()
-    compiled = jax.jit(fn).lower(*args).compile()
+    compiled = jax.jit(fn, compiler_options=COMPUTE_OPTIONS if compute else None).lower(*args).compile()
     t_compile = time.perf_counter() - t0
     out = jax.block_until_ready(compiled(*args))
     runs = []
@@ -210,7 +215,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     h, w = scene.shape
 
     rows = []
-    gb, c, r = _timed(gbuffer, scene, repeats=1)
+    gb, c, r = _timed(gbuffer, scene, repeats=1, compute=True)
     rows.append(("G-buffer (ray traced)", c, r))
     depth = np.asarray(gb.depth)
     finite = depth[np.isfinite(depth)]
@@ -219,9 +224,9 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     reach = radius * float(getattr(params, "radius_multiplier", 1.0))
     print(f"jaxfx demo: {args.scene} {w}x{h}, {args.estimator} radius {radius:.4g} (reach {reach:.4g}), "
           f"ground truth {args.gt_samples} rays/pixel bounded at {reach:.4g}")
-    ao_raw, c, r = _timed(lambda g, p: ssao.ssao(g, cam, p), gb, params, repeats=args.repeats)
+    ao_raw, c, r = _timed(lambda g, p: ssao.ssao(g, cam, p), gb, params, repeats=args.repeats, compute=True)
     rows.append((f"SSAO {args.estimator}", c, r))
-    ao, c, r = _timed(lambda a, g: bilateral.cross_bilateral(a, g.depth, g.normal), ao_raw, gb, repeats=args.repeats)
+    ao, c, r = _timed(lambda a, g: bilateral.cross_bilateral(a, g.depth, g.normal), ao_raw, gb, repeats=args.repeats, compute=True)
     rows.append(("bilateral blur X, Y", c, r))
 
     def shade(a, g):
@@ -233,7 +238,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     color, c, r = _timed(shade, ao, gb, repeats=args.repeats)
     rows.append(("composite", c, r))
     key = jax.random.key(args.seed)
-    (gt, se), c, r = _timed(lambda k, g: ambient_occlusion(k, scene, g, samples=args.gt_samples, max_distance=reach), key, gb, repeats=1)
+    (gt, se), c, r = _timed(lambda k, g: ambient_occlusion(k, scene, g, samples=args.gt_samples, max_distance=reach), key, gb,
+                            repeats=1, compute=True)
     rows.append((f"ground truth AO ({args.gt_samples} spp)", c, r))
 
     mask = gb.mask

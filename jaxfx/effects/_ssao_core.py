@@ -117,9 +117,10 @@ def noise(fn: str, kind: str, key: Any, shape: tuple[int, int], dtype: Any) -> N
 # vectorisable inverse trigonometry (XLA:CPU's atan2/asin are scalar calls)
 
 
-def _atan_coefficients(degree: int = 9) -> np.ndarray:
-    """Odd polynomial ``atan(t) ~ sum c_i t^(2i+1)`` on [0, 1], fitted once by least
-    squares (relative error) on Chebyshev nodes; max abs error 2.1e-9."""
+def _atan_coefficients(degree: int) -> np.ndarray:
+    """Odd polynomial ``atan(t) ~ t sum c_i t^(2i)`` on [0, 1], fitted once by least squares
+    (relative error) on Chebyshev nodes. Max abs error: degree 9 2.1e-9, degree 7 8.8e-8
+    (below float32's rounding of angles up to pi/2, 1.2e-7)."""
     k = np.arange(2000)
     t = 0.5 - 0.5 * np.cos(np.pi * (k + 0.5) / 2000)
     basis = np.stack([t ** (2 * i) for i in range(degree + 1)], axis=-1)
@@ -127,24 +128,45 @@ def _atan_coefficients(degree: int = 9) -> np.ndarray:
     return c
 
 
-_ATAN = _atan_coefficients()
+_ATAN = _atan_coefficients(9)
+_ATAN32 = _atan_coefficients(7)
 
 
-def atan2(y: jax.Array, x: jax.Array) -> jax.Array:
-    """``arctan2(y, x)`` from a polynomial (abs error < 3e-9, smooth, vectorised); 0 at
-    the origin with finite gradients."""
-    ay, ax = jnp.abs(y), jnp.abs(x)
-    hi, lo = jnp.maximum(ay, ax), jnp.minimum(ay, ax)
-    ok = hi > 0
-    t = lo / jnp.where(ok, hi, 1.0)
+def _atan_poly(t: jax.Array) -> jax.Array:
+    """``atan(t)`` for ``t`` in [0, 1] (coefficients by dtype: float32 needs fewer)."""
+    coef = _ATAN32 if t.dtype == jnp.float32 else _ATAN
     t2 = t * t
-    poly = jnp.zeros_like(t) + _ATAN[-1]
-    for c in _ATAN[-2::-1]:
+    poly = jnp.zeros_like(t) + coef[-1]
+    for c in coef[-2::-1]:
         poly = poly * t2 + c
-    r = t * poly
-    r = jnp.where(ay > ax, 0.5 * math.pi - r, r)
-    r = jnp.where(x < 0, math.pi - r, r)
-    return jnp.where(ok, jnp.where(y < 0, -r, r), 0.0)
+    return t * poly
+
+
+# Floor under the arguments of rsqrt / reciprocals / sqrt taken with ``max`` instead of a
+# double ``where``: one op instead of three, and the derivative at the floor (floor^-1.5,
+# floor^-2) still fits in float32, so clamped pixels get a zero, finite gradient.
+FLOOR = 1e-18
+
+
+_PAIR_FLOOR = 1e-12  # 1/floor^3 (the reciprocal's derivative at both floors) fits in float32
+
+
+def atan2_right_pair(y1: jax.Array, x1: jax.Array, y2: jax.Array, x2: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """``(arctan2(y1, x1), arctan2(y2, x2))`` for ``x1, x2 >= 0`` (right half-plane, so
+    ``|angle| <= pi/2``), with one shared reciprocal instead of two divides. Abs error
+    < 3e-9 in float64, 1.2e-7 in float32 (the polynomial's; smooth and vectorised, unlike
+    XLA:CPU's atan2). A pair with ``max(|y|, x)`` under 1e-12 (a degenerate pixel) gets an
+    inexact but finite angle, with finite gradients, and does not disturb the other pair."""
+    a1, a2 = jnp.abs(y1), jnp.abs(y2)
+    h1 = jnp.maximum(jnp.maximum(a1, x1), _PAIR_FLOOR)
+    h2 = jnp.maximum(jnp.maximum(a2, x2), _PAIR_FLOOR)
+    r = 1.0 / (h1 * h2)
+    out = []
+    for y, a, x, t in ((y1, a1, x1, jnp.minimum(a1, x1) * h2 * r), (y2, a2, x2, jnp.minimum(a2, x2) * h1 * r)):
+        v = _atan_poly(t)
+        v = jnp.where(a > x, 0.5 * math.pi - v, v)
+        out.append(jnp.where(y < 0, -v, v))
+    return out[0], out[1]
 
 
 # ---------------------------------------------------------------------------------------

@@ -33,6 +33,7 @@ import numpy as np
 from jax import lax
 
 from jaxfx import _checks
+from jaxfx.xla import compute_jit
 from jaxfx import texture as _texture
 from jaxfx.effects import _sdf_art
 from jaxfx.effects.blur import _own_buffer
@@ -333,7 +334,7 @@ def _hypot_df(dy: jax.Array, dx: jax.Array, sampling: tuple[float, float]) -> ja
     return r + jnp.where(ok, res / (2 * jnp.where(ok, r, 1.0)), 0.0)
 
 
-@functools.partial(jax.jit, static_argnames=("sampling", "dtype", "feature"))
+@compute_jit(static_argnames=("sampling", "dtype", "feature"))
 def _edt_batch(bg: jax.Array, sampling, dtype, *, feature: bool = False):
     """Exact EDT to the ``bg`` pixels of a (B, H, W) bool batch. Returns (B, H, W)
     distances of ``dtype`` (``+inf`` where a slice has no ``bg`` pixel) and, with

@@ -682,75 +682,101 @@ def gtao(
     nst = _checks.check_positive_int(fn, "steps", steps)
     geometry, p, nse, tan = _setup(fn, inputs, camera, params, GTAOParams, noise, key, softness)
     thick2 = jnp.square(1.0 + p.thin_occluder_compensation) - 1.0
-    turn = np.stack([np.cos(math.pi * np.arange(nsl) / nsl), np.sin(math.pi * np.arange(nsl) / nsl)], -1)
+    angle = math.pi * np.arange(nsl) / nsl
+    turn = np.stack([np.cos(angle), np.sin(angle)], -1)
+    step_of = _gtao_step_distances(nse, p.sample_distribution_power, nsl, nst, tan.dtype)
 
     def tile(fr, c0, s0, b):
-        dtype = fr.z.dtype
         r_px = fr.f / fr.z
         min_s = 1.3 * fr.z / fr.f  # XeGTAO's 1.3-pixel minimum offset, in units of r_px
         near2 = fr.near2()
+        distance = step_of(fr, b)
         # view vector V = -p / |p|
         inv_len, _ = core.safe_rsqrt(fr.px * fr.px + fr.py * fr.py + fr.z * fr.z)
         vx, vy, vz = -fr.px * inv_len, -fr.py * inv_len, fr.z * inv_len
-        n_dot_v = jnp.maximum(fr.nx * vx + fr.ny * vy + fr.nz * vz, 0.0)
-
-        def slice_(k, acc):
-            kf = k.astype(dtype)
-            # slice angle pi (k + a) / slices: the noise angle turned by pi k / slices
-            ck, sk = _scalars(turn, k, dtype)
+        n_dot_v_raw = fr.nx * vx + fr.ny * vy + fr.nz * vz
+        n_dot_v = jnp.maximum(n_dot_v_raw, 0.0)
+        # Slice k: screen direction d = (c, s, 0) at angle pi (k + a) / slices (the noise
+        # angle turned by pi k / slices); the slice plane is span(V, o) with o the unit part
+        # of d orthogonal to V: |d - (d.V) V|^2 = 1 - (d.V)^2, and n.o follows without o.
+        n_dot_o, screen_step = [], []
+        for ck, sk in turn:
             c, s = c0 * ck - s0 * sk, s0 * ck + c0 * sk
-            # in-slice unit direction o orthogonal to V (the slice plane is span(V, o))
             dv = c * vx + s * vy
-            ox, oy, oz = c - dv * vx, s - dv * vy, -dv * vz
-            inv_o, _ = core.safe_rsqrt(ox * ox + oy * oy + oz * oz)
-            n_dot_o = (fr.nx * ox + fr.ny * oy + fr.nz * oz) * inv_o
-            pn2 = n_dot_o * n_dot_o + n_dot_v * n_dot_v
-            inv_pn, _ = core.safe_rsqrt(pn2)
-            step_x, step_y = r_px * c, -r_px * s  # screen offset (pixels) per unit of radius
+            inv_o = jax.lax.rsqrt(jnp.maximum(1.0 - dv * dv, core.FLOOR))
+            n_dot_o.append((fr.nx * c + fr.ny * s - dv * n_dot_v_raw) * inv_o)
+            screen_step.append((r_px * c, -r_px * s))  # pixels per unit of radius (y down)
 
-            def march(j, carry):
-                m0, m1 = carry
-                jf = j.astype(dtype)
-                jitter = b + (kf + jf * nst) * _GOLDEN
-                jitter = jitter - jnp.floor(jitter)  # frac (jnp.mod is a scalar call on CPU)
-                t = _safe_pow((jf + jitter) / nst, p.sample_distribution_power) + min_s
-                out = []
-                for sign, m in ((1.0, m1), (-1.0, m0)):
-                    q = core.offset_fetch(fr, sign * t * step_x, sign * t * step_y)
+        # Every slice's two sides march together: one loop over steps, 2 x slices maxima.
+        def march(j, maxima):
+            out = []
+            for k, (step_x, step_y) in enumerate(screen_step):
+                t = distance(k, j) + min_s
+                ox, oy = t * step_x, t * step_y
+                for side, sign in enumerate((-1.0, 1.0)):
+                    q = core.offset_fetch(fr, sign * ox, sign * oy)
                     e, d2, _ = core.elevation(fr, q, near2)
-                    w = p.falloff(core.safe_sqrt(d2 + thick2 * q.dz * q.dz))
-                    out.append(core.smax(w * e, m, softness))
-                return out[1], out[0]
-
-            zero = jnp.zeros_like(fr.z)
-            m0, m1 = jax.lax.fori_loop(0, nst, march, (zero, zero))
-            # gamma: projected-normal angle; delta_i: side i's horizon above its tangent,
-            # sin(delta_i) = u_i. h0 = gamma - pi/2 + d0 and h1 = gamma + pi/2 - d1 go into
-            # a(h) = (cos g + 2 h sin g - cos(2h - g)) / 4 with
-            # -cos(2 h0 - g) = cos(g + 2 d0) and -cos(2 h1 - g) = cos(g - 2 d1); the angle
-            # beta = g + d0 - d1 comes from one atan2 of the product of unit complex numbers
-            # e^{ig} e^{i d0} e^{-i d1} (two polynomial atan2 per slice instead of three).
-            sin_g, cos_g = n_dot_o * inv_pn, n_dot_v * inv_pn
-            u0, u1 = jnp.clip(m0 * inv_pn, 0.0, 1.0), jnp.clip(m1 * inv_pn, 0.0, 1.0)
-            c0_, c1_ = core.safe_sqrt(1.0 - u0 * u0), core.safe_sqrt(1.0 - u1 * u1)
-            re0, im0 = cos_g * c0_ - sin_g * u0, sin_g * c0_ + cos_g * u0
-            beta = core.atan2(im0 * c1_ - re0 * u1, re0 * c1_ + im0 * u1)
-            gamma = core.atan2(sin_g, cos_g)
-            arcs = 0.25 * (
-                2.0 * cos_g + 2.0 * (gamma + beta) * sin_g
-                + cos_g * (2.0 - 2.0 * (u0 * u0 + u1 * u1)) + 2.0 * sin_g * (u1 * c1_ - u0 * c0_)
-            )
-            pn = pn2 * inv_pn  # |n_p|
-            # the same slice with nothing above the tangent plane: |n_p| (cos g + g sin g)
-            return acc[0] + pn * arcs, acc[1] + pn * (cos_g + gamma * sin_g)
+                    w = p.falloff(jnp.sqrt(jnp.maximum(d2 + thick2 * q.dz * q.dz, core.FLOOR)))
+                    out.append(core.smax(w * e, maxima[2 * k + side], softness))
+            return tuple(out)
 
         zero = jnp.zeros_like(fr.z)
-        num, den = jax.lax.fori_loop(0, nsl, slice_, (zero, zero), unroll=min(nsl, 4))
+        maxima = jax.lax.fori_loop(0, nst, march, (zero,) * (2 * nsl))
+        # Per slice, with n_o = n.o and n_v = n.V (so |n_p| sin g = n_o, |n_p| cos g = n_v),
+        # u_i = sin(delta_i) = clip(max_i / |n_p|) and c_i = cos(delta_i):
+        # |n_p| (a(h0) + a(h1)) = (n_v (2 - u0^2 - u1^2) + n_o (2 g + d0 - d1 + u1 c1 - u0 c0)) / 2
+        # with g = atan2(n_o, n_v) and d0 - d1 = atan2(u0 c1 - c0 u1, c0 c1 + u0 u1), both in the
+        # right half-plane; unoccluded, the slice gives n_v + g n_o.
+        num = den = zero
+        for k in range(nsl):
+            a = n_dot_o[k]
+            inv_pn = jax.lax.rsqrt(jnp.maximum(a * a + n_dot_v * n_dot_v, core.FLOOR))
+            u0 = jnp.clip(maxima[2 * k] * inv_pn, 0.0, 1.0)
+            u1 = jnp.clip(maxima[2 * k + 1] * inv_pn, 0.0, 1.0)
+            cos0 = jnp.sqrt(jnp.maximum(1.0 - u0 * u0, core.FLOOR))
+            cos1 = jnp.sqrt(jnp.maximum(1.0 - u1 * u1, core.FLOOR))
+            gamma, d01 = core.atan2_right_pair(a, n_dot_v, u0 * cos1 - cos0 * u1, cos0 * cos1 + u0 * u1)
+            num = num + 0.5 * (n_dot_v * (2.0 - u0 * u0 - u1 * u1) + a * (2.0 * gamma + d01 + u1 * cos1 - u0 * cos0))
+            den = den + (n_dot_v + gamma * a)
         ok = den > 0
         vis = jnp.where(ok, num / jnp.where(ok, den, 1.0), 1.0)
         return _safe_pow(jnp.clip(vis, 0.0, 1.0), p.final_power)
 
     return _run(fn, geometry, p.radius * p.radius_multiplier, tan, tile, nse.rotation(0.5 / nsl) + (nse.b,))
+
+
+def _gtao_step_distances(nse: core.Noise, power: jax.Array, nsl: int, nst: int, dtype: Any) -> Any:
+    """``step_of(frame_tile, b) -> distance(k, j)``: the distance (units of the screen
+    radius, before the minimum offset) of step ``j`` of slice ``k``,
+    ``((j + frac(b + (k + j steps) golden)) / steps)^power`` with XeGTAO's step noise.
+
+    Tiled noise repeats every ``P`` pixels, so the ``slices x steps x P^2`` distances are
+    computed once per call (the power is a traced parameter) and each step gathers its value
+    from that small table; only key noise evaluates the power per pixel and step."""
+    base = np.mod((np.arange(nsl)[:, None] + np.arange(nst)[None, :] * nst) * _GOLDEN, 1.0)  # (k, j)
+    if nse.table is None:
+        def per_pixel(fr, b):
+            def distance(k, j):
+                jitter = b + jnp.asarray(base, dtype)[k, j]
+                jitter = jitter - jnp.floor(jitter)  # frac (jnp.mod is a scalar call on CPU)
+                return _safe_pow((j.astype(dtype) + jitter) / nst, power)
+            return distance
+        return per_pixel
+    cells = jnp.asarray(core._TABLES[nse.table][1], dtype)  # (P, P) step jitter of each cell
+    period = cells.shape[0]
+    jitter = cells.reshape(1, 1, -1) + jnp.asarray(base[:, :, None], dtype)
+    jitter = jitter - jnp.floor(jitter)
+    steps = jnp.asarray(np.arange(nst)[None, :, None], dtype)
+    table = _safe_pow((steps + jitter) / nst, power).reshape(-1)  # (k, j, cell) flat
+
+    def tabled(fr, b):
+        del b  # the table holds it
+        cell = (fr.row.astype(jnp.int32) % period) * period + fr.col.astype(jnp.int32) % period
+
+        def distance(k, j):
+            return table.at[(k * nst + j) * period * period + cell].get(mode="promise_in_bounds")
+        return distance
+    return tabled
 
 
 # ---------------------------------------------------------------------------------------

@@ -41,6 +41,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxfx import _checks
+from jaxfx.xla import compute_jit
 from jaxfx.camera import Camera, ray_directions, world_to_view_direction
 from jaxfx.gbuffer import GBuffer
 from jaxfx.scene.primitives import Scene
@@ -443,7 +444,7 @@ def _check_scene(fn: str, scene: Any) -> Scene:
 # --- G-buffer ---------------------------------------------------------------------------------
 
 
-@functools.partial(jax.jit, static_argnames=("chunk", "progress"))
+@compute_jit(static_argnames=("chunk", "progress"))
 def _gbuffer_impl(geom: _Geom, camera: Camera, albedo: jax.Array, *, chunk: int, progress: bool):
     dtype = camera.eye.dtype
     h, w = camera.shape
@@ -550,7 +551,7 @@ def _onb(n):
     return t, bt
 
 
-@functools.partial(jax.jit, static_argnames=("samples", "chunk", "sampler", "progress"))
+@compute_jit(static_argnames=("samples", "chunk", "sampler", "progress"))
 def _ao_impl(key, geom: _Geom, position, normal, mask, tmax, *, samples: int, chunk: int, sampler: str, progress: bool):
     dtype = position.dtype
     h, w = mask.shape

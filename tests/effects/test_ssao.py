@@ -191,7 +191,8 @@ def test_sky_never_spreads_and_vmap_matches_single_frames(estimator):
     np.testing.assert_array_equal(single[0], single[1])
     assert np.all(single[0][hole] == 1.0) and np.all(np.isfinite(single[1]))
     batch = run(estimator, stack([GBuffer(d_inf, gb.normal), GBuffer(d_nan, gb.normal)]), stack([cam, cam]), batched=True)
-    np.testing.assert_allclose(np.asarray(batch), np.stack(single), atol=1e-6)
+    # batched code is vectorised (and FMA-contracted) differently: float32 rounding only
+    np.testing.assert_allclose(np.asarray(batch), np.stack(single), atol=1e-5)
 
 
 def test_hemisphere_matches_numpy_reference():
@@ -377,3 +378,30 @@ def test_params_dispatch_and_defaults():
     assert math.isclose(float(p.falloff.start), 1 - 0.615, rel_tol=1e-6)
     assert float(p.sample_distribution_power) == 2.0 and float(p.final_power) == pytest.approx(2.2)
     assert float(p.thin_occluder_compensation) == 0.0
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_atan2_right_pair_matches_numpy_and_has_finite_gradients(dtype):
+    from jaxfx.effects import _ssao_core as core
+
+    with jax.enable_x64(dtype == np.float64):
+        rng = np.random.default_rng(3)
+        y = np.concatenate([rng.uniform(-2, 2, 4000), [0.0, 0.0, 1.0, -1.0, 1e-30, 3.0]]).astype(dtype)
+        x = np.concatenate([rng.uniform(0, 2, 4000), [0.0, 1.0, 0.0, 0.0, 0.0, 3.0]]).astype(dtype)
+        y2, x2 = y[::-1].copy(), x[::-1].copy()
+        f = jax.jit(core.atan2_right_pair)
+        a1, a2 = f(y, x, y2, x2)
+        assert a1.dtype == dtype
+        tol = 2e-7 if dtype == np.float32 else 5e-9  # the polynomials' error plus rounding
+        ok1, ok2 = (np.maximum(np.abs(v), u) >= 1e-12 for v, u in ((y, x), (y2, x2)))  # not degenerate
+        assert (~ok1).sum() == 2 and (~ok2).sum() == 2  # each pair beside a degenerate one too
+        np.testing.assert_allclose(np.asarray(a1)[ok1], np.arctan2(y, x)[ok1], atol=tol)
+        np.testing.assert_allclose(np.asarray(a2)[ok2], np.arctan2(y2, x2)[ok2], atol=tol)
+        assert np.all(np.isfinite(np.asarray(a1))) and np.all(np.abs(np.asarray(a1)) <= np.pi / 2 + tol)
+        g = jax.grad(lambda *a: sum(jnp.sum(v) for v in core.atan2_right_pair(*a)), argnums=(0, 1, 2, 3))(y, x, y2, x2)
+        assert all(np.all(np.isfinite(np.asarray(v))) for v in g)
+        # away from the kinks, the gradient is arctan2's: (x, -y) / (x^2 + y^2)
+        r2 = x.astype(np.float64) ** 2 + y.astype(np.float64) ** 2
+        smooth = (r2 > 1e-2) & (np.abs(np.abs(y) - x) > 1e-3) & (np.abs(y) > 1e-3)
+        np.testing.assert_allclose(np.asarray(g[0])[smooth], x[smooth] / r2[smooth], rtol=1e-3, atol=1e-5)
+        np.testing.assert_allclose(np.asarray(g[1])[smooth], -y[smooth] / r2[smooth], rtol=1e-3, atol=1e-5)

@@ -1,0 +1,46 @@
+"""jaxfx.xla: compute_jit forwards jaxfx's options (and the caller's) to XLA."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxfx import xla
+
+
+def _f(x, n):
+    return jnp.sqrt(x * x + n)
+
+
+def test_compute_jit_matches_jit_as_call_and_decorator():
+    x = jnp.linspace(0.0, 3.0, 1000, dtype=jnp.float32)
+    expected = np.sqrt(np.asarray(x, np.float64) ** 2 + 2.0)
+    called = xla.compute_jit(_f, static_argnames="n")(x, n=2)
+    decorated = xla.compute_jit(static_argnames="n")(_f)(x, n=2)
+    for out in (called, decorated):
+        assert out.dtype == jnp.float32
+        np.testing.assert_allclose(np.asarray(out), expected, rtol=1e-6)
+    # inside another jit, under grad and under vmap it is an ordinary traced function
+    g = xla.compute_jit(_f, static_argnames="n")
+    inner = jax.jit(jax.vmap(lambda v: g(v, n=2)))(x[None])
+    np.testing.assert_allclose(np.asarray(inner[0]), expected, rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(jax.vmap(lambda v: g(v, n=2))(x[None])[0]), expected, rtol=1e-6)
+    grad = jax.grad(lambda v: jnp.sum(g(v, n=2)))(x)
+    np.testing.assert_allclose(np.asarray(grad), np.asarray(x) / expected, rtol=1e-5)
+
+
+def test_compute_jit_forwards_options_and_lets_the_caller_override():
+    x = jnp.ones(8)
+    assert xla.COMPUTE_OPTIONS == {"xla_cpu_prefer_vector_width": 512}
+    out = xla.compute_jit(lambda v: v + 1, compiler_options={"xla_cpu_prefer_vector_width": 256})(x)
+    np.testing.assert_array_equal(np.asarray(out), 2.0)
+    # an option XLA does not know reaches XLA (and is refused there): options are forwarded
+    with pytest.raises(Exception, match="no_such_option"):
+        xla.compute_jit(lambda v: v + 1, compiler_options={"xla_no_such_option": 1})(x)
+
+
+def test_compute_jit_rejects_a_non_callable():
+    with pytest.raises(TypeError, match="compute_jit: fun must be callable, got int"):
+        xla.compute_jit(3)
