@@ -86,6 +86,16 @@ def check_positive(fn: str, name: str, value: Any, *, allow_zero: bool = False) 
         raise ValueError(f"{fn}: {name} must be {bound}, got {shown}")
 
 
+def check_image(fn: str, image: Any, name: str = "image") -> Any:
+    """``image`` as a floating array of shape (H, W) or (H, W, C) with non-zero sizes."""
+    check_floating(fn, name, image)
+    check_ndim(fn, name, image, (2, 3), what="(H, W) or (H, W, C)")
+    image = jnp.asarray(image)
+    if 0 in image.shape:
+        raise ValueError(f"{fn}: {name} must have non-zero sizes, got shape {image.shape}")
+    return image
+
+
 def float_dtype(*xs: Any) -> Any:
     """The floating result dtype of the inputs (float32 unless a float64 input is present)."""
     dt = jnp.result_type(*[x for x in xs if x is not None]) if xs else jnp.float32

@@ -48,7 +48,7 @@ import numpy as np
 from jax import lax
 
 from jaxfx import _checks
-from jaxfx.effects.blur import _check_image, _own_buffer
+from jaxfx.effects._fusion import own_buffer
 
 __all__ = ["BilateralParams", "cross_bilateral", "joint_upsample"]
 
@@ -187,7 +187,7 @@ def _slope(z: jax.Array, axis: int) -> jax.Array:
 
 
 def _check_guides(fn: str, values: Any, depth: Any, normals: Any):
-    values = _check_image(fn, values, "values")
+    values = _checks.check_image(fn, values, "values")
     hw = values.shape[:2]
     _checks.check_floating(fn, "depth", depth)
     _checks.check_shape(fn, "depth", depth, hw, what=f"(H, W) = {hw} like values")
@@ -226,8 +226,8 @@ def _separable_bilateral(v, z, n, wts, radius, slope):
 
     The X pass runs on the flattened padded rows (taps never leave their row: the padding
     is ``radius`` wide) and also filters the padding rows, which are sky and so stay 0 /
-    ``_FAR``; its output goes into a buffer of its own (:func:`_own_buffer`), and the Y pass
-    reads it with row slices.
+    ``_FAR``; its output goes into a buffer of its own
+    (:func:`jaxfx.effects._fusion.own_buffer`), and the Y pass reads it with row slices.
     """
     r = radius
     h, w = z.shape[-2:]
@@ -249,7 +249,7 @@ def _separable_bilateral(v, z, n, wts, radius, slope):
 
         return _combine(lambda k: (flat(vp, k), flat(zp, k), flat(np_, k), flat(gxp, 0)), r, wts, slope)
 
-    vx = _own_buffer(x_pass, vp, zp, np_, gxp)
+    vx = own_buffer(x_pass, vp, zp, np_, gxp)
     zc, nc = zp[:, 1 : rows + 1], None if np_ is None else np_[:, 1 : rows + 1]
     gyc = None if g_y is None else jnp.pad(g_y, ((0, 0), (r, r), (r, r)))
 
@@ -396,7 +396,7 @@ def joint_upsample(
     input and ``params``.
     """
     fn = "joint_upsample"
-    low_values = _check_image(fn, low_values, "low_values")
+    low_values = _checks.check_image(fn, low_values, "low_values")
     hl, wl = low_values.shape[:2]
     _checks.check_floating(fn, "low_depth", low_depth)
     _checks.check_shape(fn, "low_depth", low_depth, (hl, wl), what=f"(h, w) = {(hl, wl)} like low_values")
@@ -458,6 +458,6 @@ def joint_upsample(
     # would branch over the phases: 5x slower), then interleaved by one transpose. (Running
     # the phases side by side on a leading axis compiles 2x faster but runs 1.3x slower.)
     c = v.shape[0]
-    ph = _own_buffer(phases, v_l, z_l, by_phase(z_h), None if n_h is None else by_phase(n_h), n_l)
+    ph = own_buffer(phases, v_l, z_l, by_phase(z_h), None if n_h is None else by_phase(n_h), n_l)
     out = ph.reshape(2, 2, c, hc, wc).transpose(2, 3, 0, 4, 1).reshape(c, 2 * hc, 2 * wc)[:, :h, :w]
     return _unplanes(out, low_values.ndim)

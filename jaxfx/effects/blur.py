@@ -35,8 +35,9 @@ Performance (PERFORMANCE §2-§4): taps are shifted slices (no ``conv_general_di
 only the ``r`` border pixels at each end take a small gathered block. The first pass writes
 two spare rows, so the horizontal pass runs on the flattened rows (XLA:CPU will not fuse a
 concatenation along the minor axis) and rewrites its ``r`` end columns in place. The
-intermediate between the passes is forced into its own buffer (:func:`_own_buffer`), so XLA
-cannot fuse the first pass into every tap of the second. At 1080p float32 the 9-tap blur is
+intermediate between the passes is forced into its own buffer
+(:func:`jaxfx.effects._fusion.own_buffer`), so XLA cannot fuse the first pass into every tap of
+the second. At 1080p float32 the 9-tap blur is
 two loop fusions over the image and nothing else (scripts/bench_blur.py has the timings).
 """
 
@@ -55,6 +56,7 @@ from jax import lax
 from jax.scipy.special import erf, erfc
 
 from jaxfx import _checks, texture
+from jaxfx.effects._fusion import own_buffer
 
 __all__ = [
     "BORDERS",
@@ -219,8 +221,8 @@ def _stencil(
         # the arrays in a buffer (each tap reads them), then ``whole`` in one: written in
         # place only while it is a buffer; fused into the update, XLA would evaluate it
         # element by element under the update's test
-        whole, left, right = _own_buffer(columns, *arrays)
-        return _own_buffer(_write_ends, whole, left, right, in_place=True)
+        whole, left, right = own_buffer(columns, *arrays)
+        return own_buffer(_write_ends, whole, left, right, in_place=True)
     if r == 0:
         parts = [combine(_shifted(arrays, units, axis, 0, n))]
     elif n <= 2 * r:
@@ -244,33 +246,6 @@ def _write_ends(whole: jax.Array, left: jax.Array, right: jax.Array) -> jax.Arra
 # ---------------------------------------------------------------------------- own buffer
 
 
-def _own_buffer(fn: Callable[..., Any], x: jax.Array, *args: Any, in_place: bool = False) -> Any:
-    """``fn(x, *args)`` with ``x`` forced into a buffer of its own first (PERFORMANCE §2).
-
-    XLA:CPU fuses a cheap producer (the first pass) into every consumer that reads it, so
-    a second pass of K taps recomputes the first pass K times (K^2 work), and
-    ``lax.optimization_barrier`` does not stop that on CPU. Fusion never crosses into a
-    control-flow body, so ``fn`` runs as the taken branch of a ``lax.cond`` whose
-    predicate XLA cannot prove (a constant ``True`` behind an optimization barrier): ``x``
-    is written once and every tap reads it. This is the one-trip ``while_loop`` trick of
-    PERFORMANCE §2 in the form that costs nothing else: a ``while_loop`` must copy its
-    result back into the loop state (one more pass over the image, measured +0.6 ms at
-    1080p) and is not reverse-differentiable, while ``cond`` writes the branch result in
-    place and differentiates (the pass's transpose also runs inside a ``cond``). With
-    ``in_place`` (``fn`` returns an updated ``x``), the untaken branch returns ``x`` so XLA
-    can update ``x``'s buffer instead of copying it. The predicate is unbatched, so
-    ``vmap`` keeps the ``cond``. Every multi-pass filter in jaxfx.effects.blur and
-    .bilateral goes through this one helper; tests/effects/test_blur.py checks the compiled
-    HLO so a JAX/XLA upgrade cannot silently undo it.
-    """
-    taken = lax.optimization_barrier(jnp.ones((), bool))
-    if in_place:  # fn updates x: the untaken branch passes x on, so the result may alias x
-        return lax.cond(taken, fn, lambda y, *_: y, x, *args)
-    out = jax.eval_shape(fn, x, *args)
-    untaken = lambda *_: jax.tree.map(lambda o: jnp.zeros(o.shape, o.dtype), out)  # noqa: E731
-    return lax.cond(taken, fn, untaken, x, *args)
-
-
 # ---------------------------------------------------------------------------- checks
 
 
@@ -280,15 +255,6 @@ def _concrete(x: Any) -> np.ndarray | None:
         return np.asarray(x)
     except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
         return None
-
-
-def _check_image(fn: str, image: Any, name: str = "image") -> jax.Array:
-    _checks.check_floating(fn, name, image)
-    _checks.check_ndim(fn, name, image, (2, 3), what="(H, W) or (H, W, C)")
-    image = jnp.asarray(image)
-    if 0 in image.shape:
-        raise ValueError(f"{fn}: {name} must have non-zero sizes, got shape {image.shape}")
-    return image
 
 
 def _check_kernel(fn: str, name: str, kernel: Any, dtype: Any) -> jax.Array:
@@ -406,7 +372,7 @@ def _taps_pass(x, w, cval, *, axis: int, unit: int, mode: str, symmetric: bool, 
 
 def _two_pass(image, pass_x, pass_y, args_x, args_y, radius_x: int, *, y_first: bool) -> jax.Array:
     """X pass then Y pass on the ``H x (W C)`` view of ``image``, the intermediate in its
-    own buffer (:func:`_own_buffer`).
+    own buffer (:func:`jaxfx.effects._fusion.own_buffer`).
 
     With ``y_first`` (allowed when the two orders are the same operation: every linear
     filter except ``constant`` borders with a non-zero ``cval``) the Y pass runs first and
@@ -422,7 +388,7 @@ def _two_pass(image, pass_x, pass_y, args_x, args_y, radius_x: int, *, y_first: 
         out = pass_x(t, *args_x, axis=-1, unit=c, padded=spare)
     else:
         t = pass_x(view, *args_x, axis=-1, unit=c)
-        out = _own_buffer(functools.partial(pass_y, axis=-2, unit=1), t, *args_y)
+        out = own_buffer(functools.partial(pass_y, axis=-2, unit=1), t, *args_y)
     return out.reshape(image.shape)
 
 
@@ -465,7 +431,7 @@ def separable(
     traced ``sigma`` is what a fit of the blur differentiates.
     """
     fn = "separable"
-    image = _check_image(fn, image)
+    image = _checks.check_image(fn, image)
     mode = _border_mode(fn, border)
     kx = _check_kernel(fn, "kernel_x", kernel_x, image.dtype)
     ky = kx if kernel_y is None else _check_kernel(fn, "kernel_y", kernel_y, image.dtype)
@@ -498,7 +464,7 @@ def gaussian(
     ``GaussianBlur(frame, (9, 9), 2.7)``).
     """
     fn = "gaussian"
-    image = _check_image(fn, image)
+    image = _checks.check_image(fn, image)
     mode = _border_mode(fn, border)
     _checks.check_choice(fn, "method", method, GAUSSIAN_METHODS)
     s_val = _check_sigma(fn, sigma)
@@ -611,7 +577,7 @@ def separable_linear(
     shader's arithmetic.
     """
     fn = "separable_linear"
-    image = _check_image(fn, image)
+    image = _checks.check_image(fn, image)
     mode = _border_mode(fn, border)
     kx = _check_kernel(fn, "kernel_x", kernel_x, image.dtype)
     ky = kx if kernel_y is None else _check_kernel(fn, "kernel_y", kernel_y, image.dtype)
@@ -678,7 +644,7 @@ def gaussian_downsampled(
     the image's shape and dtype.
     """
     fn = "gaussian_downsampled"
-    image = _check_image(fn, image)
+    image = _checks.check_image(fn, image)
     mode = _border_mode(fn, border)
     _checks.check_choice(fn, "method", method, GAUSSIAN_METHODS)
     f = _checks.check_positive_int(fn, "factor", factor)

@@ -36,7 +36,7 @@ from jaxfx import _checks
 from jaxfx.xla import compute_jit
 from jaxfx import texture as _texture
 from jaxfx.effects import _sdf_art
-from jaxfx.effects.blur import _own_buffer
+from jaxfx.effects._fusion import own_buffer
 from jaxfx.effects._sdf_art import GLYPHS, Circle, Polygon, median3
 
 __all__ = [
@@ -1186,7 +1186,7 @@ def _render_core(tex, uv, duv_dx, duv_dy, ppt, p, spread, *, combine, units, wra
 
     # the fetched planes get buffers of their own: otherwise XLA:CPU fuses the gathers
     # into each of the 4 interleaved output channels (measured 10x slower at 1080p)
-    out = _own_buffer(compose, d, aa, to_tex, d_shadow)
+    out = own_buffer(compose, d, aa, to_tex, d_shadow)
     if runtime_check:
         style = SDFStyle(**{k: p[k] for k in _STYLE_FIELDS})
         reach = jnp.asarray(effect_reach(style), dt) * to_tex
@@ -1285,7 +1285,7 @@ def decal(
 
     # decal uv in buffers of their own: XLA:CPU would otherwise recompute the affine map
     # (and the quad differences) inside every gather tap and tangent (measured 2x)
-    out = _own_buffer(shade, uv, ddx, ddy)
+    out = own_buffer(shade, uv, ddx, ddy)
     if mask is not None:
         _checks.check_shape(fn, "mask", mask, suv.shape[:2])
         out = jnp.where(jnp.asarray(mask)[..., None], out, jnp.zeros_like(out))
