@@ -8,6 +8,10 @@ Rows (float32, a G-buffer of a floor, a sphere and a wall traced analytically in
   <= 25 ms and >= 12x faster).
 * ``ssao <estimator> 960x540``: every estimator at its default counts (gtao 3 slices x 3
   steps per side: target <= 40 ms).
+
+Every jaxfx row is compiled with :data:`jaxfx.xla.COMPUTE_OPTIONS` (512-bit vectors), as
+jaxfx's compute-bound entry points are; the ``XLA default`` rows show the same programs with
+XLA's default 256-bit vectorisation.
 * ``ssao scaling``: hemisphere at 4/8/16/32 spp (960x540) and at 16 spp on 240x135 /
   480x270 / 960x540: cost linear in samples and pixels (the driver fits the slopes).
 * ``ssao batch``: every estimator on 480x270 frames at batch 1 and 16 (``jax.vmap``).
@@ -36,6 +40,7 @@ from jaxfx.camera import look_at, ray_directions, world_to_view_direction  # noq
 from jaxfx.effects import ssao as S  # noqa: E402
 from jaxfx.effects import _ssao_core  # noqa: E402
 from jaxfx.gbuffer import GBuffer  # noqa: E402
+from jaxfx.xla import COMPUTE_OPTIONS  # noqa: E402
 
 # samples per pixel of each estimator at its default options
 SPP = {"crytek": 16, "hemisphere": 16, "sao": 11, "hbao": 8 * 6, "gtao": 2 * 3 * 3}
@@ -119,15 +124,16 @@ def hemisphere_numpy(depth, normal, tan_half_fov, params=None, *, samples=16):
     return np.where(sky, 1.0, np.clip(v, 0.0, 1.0)).astype(dt)
 
 
-def _jit(estimator: str, camera, batched: bool = False, **options):
+def _jit(estimator: str, camera, batched: bool = False, compute: bool = True, **options):
     def one(gb):
         return S.ssao(gb, camera, estimator=estimator, **options)
 
-    return jax.jit(jax.vmap(one) if batched else one)
+    # compute=True: jaxfx.xla's options (512-bit vectors), as jaxfx's own entry points use
+    return jax.jit(jax.vmap(one) if batched else one, compiler_options=COMPUTE_OPTIONS if compute else None)
 
 
-def _case(group, name, estimator, camera, gb, spp, *, batch=1, reference=False, **options):
-    f = _jit(estimator, camera, batched=batch > 1, **options)
+def _case(group, name, estimator, camera, gb, spp, *, batch=1, reference=False, compute=True, **options):
+    f = _jit(estimator, camera, batched=batch > 1, compute=compute, **options)
     if batch > 1:
         gb = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (batch,) + x.shape), gb)
     pixels = camera.width * camera.height * batch
@@ -143,11 +149,13 @@ def cases(quick: bool) -> list[Case]:
     g = f"ssao hemisphere 16spp {w}x{h}"
     out = [
         _case(g, "jaxfx hemisphere", "hemisphere", cam, gb, 16),
+        _case(g, "jaxfx, XLA default", "hemisphere", cam, gb, 16, compute=False),
         Case(g, "numpy hemisphere", lambda: hemisphere_numpy(depth, normal, tan), reference=True,
              work=w * h * 16 / 1e6, unit="Msample", note="16 spp"),
     ]
     for est in S.ESTIMATORS:
         out.append(_case(f"ssao estimators {w}x{h}", est, est, cam, gb, SPP[est]))
+        out.append(_case(f"ssao estimators {w}x{h}", f"{est}, XLA default", est, cam, gb, SPP[est], compute=False))
     if not quick:
         for n in (4, 8, 16, 32):
             out.append(_case("ssao scaling: samples (hemisphere 960x540)", f"{n} spp", "hemisphere", cam, gb, n, samples=n))

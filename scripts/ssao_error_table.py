@@ -38,6 +38,7 @@ sys.path.insert(0, str(ROOT))
 
 from jaxfx.camera import with_resolution  # noqa: E402
 from jaxfx.effects import ssao as S  # noqa: E402
+from jaxfx.xla import COMPUTE_OPTIONS  # noqa: E402
 from jaxfx.io import atomic_write  # noqa: E402
 from jaxfx.scene import BUILTIN_SCENES, ambient_occlusion, builtin_scene, gbuffer  # noqa: E402
 
@@ -75,13 +76,16 @@ def evaluate(size: int | None = None):
                                                           max_distance=r)[0])
         est = {}
         for e in S.ESTIMATORS:
-            f = jax.jit(lambda g, c, e=e: S.ssao(g, c, estimator=e))
+            f = jax.jit(lambda g, c, e=e: S.ssao(g, c, estimator=e), compiler_options=COMPUTE_OPTIONS)
             jax.block_until_ready(f(gb, cam))
-            t0 = time.perf_counter()
-            v = np.asarray(jax.block_until_ready(f(gb, cam)))
+            times = []
+            for _ in range(5):  # the median of 5 runs: one run moves by up to 2x on a shared machine
+                t0 = time.perf_counter()
+                v = np.asarray(jax.block_until_ready(f(gb, cam)))
+                times.append(time.perf_counter() - t0)
             p = S.default_params(e)
             r = float(p.radius * getattr(p, "radius_multiplier", 1.0))
-            est[e] = (v, time.perf_counter() - t0, r, bounded[r])
+            est[e] = (v, float(np.median(times)), r, bounded[r])
         out.append((name, np.asarray(truth), np.asarray(err), mask, est, cam.shape, ao))
     return out
 
