@@ -101,18 +101,43 @@ __all__ = [
 NOISES = core.NOISES
 
 
-def _array(x: Any) -> jax.Array:
-    return jnp.asarray(x)
+def _array(x: Any) -> Any:
+    """Field converter: JAX arrays (and tracers) as they are; numbers become numpy arrays, so
+    a params Module built inside a ``jit`` (the defaults) keeps values known while tracing."""
+    if isinstance(x, (jax.Array, jax.core.Tracer)):
+        return x
+    return np.asarray(x)
 
 
 def _field(default: float) -> Any:
     return eqx.field(default=default, converter=_array)
 
 
+def _static_small_int(p: Any) -> int | None:
+    """``p`` as an int when it is a concrete (not traced) scalar equal to 1, 2, ..., 8."""
+    if isinstance(p, jax.core.Tracer):
+        return None
+    v = np.asarray(p)
+    if v.ndim != 0 or not np.issubdtype(v.dtype, np.number):
+        return None
+    k = float(v)
+    return int(k) if k == round(k) and 1 <= k <= 8 else None
+
+
 def _safe_pow(x: jax.Array, p: jax.Array) -> jax.Array:
-    """``x ** p`` for ``x >= 0`` with finite gradients at ``x = 0`` (0 there)."""
+    """``x ** p`` for ``x >= 0`` with finite gradients at ``x = 0`` (0 there).
+
+    An exponent known when tracing (a constant, not a traced parameter) that is a small
+    integer compiles to multiplications instead of ``exp(p log x)``: two of those per sample
+    were most of sao's and hbao's time. Traced exponents (a fit) take the general form."""
+    k = _static_small_int(p)
+    if k is not None:
+        out = x
+        for _ in range(k - 1):
+            out = out * x
+        return out
     ok = x > 0
-    return jnp.where(ok, jnp.exp(p * jnp.log(jnp.where(ok, x, 1.0))), 0.0)
+    return jnp.where(ok, jnp.exp(jnp.asarray(p, x.dtype) * jnp.log(jnp.where(ok, x, 1.0))), 0.0)
 
 
 # ---------------------------------------------------------------------------------------
@@ -143,8 +168,8 @@ class PolynomialFalloff(AbstractFalloff):
         _checks.check_positive("PolynomialFalloff", "exponent", self.exponent)
 
     def __call__(self, t: jax.Array) -> jax.Array:
-        base = 1.0 - _safe_pow(t, jnp.asarray(self.power, t.dtype))
-        return _safe_pow(jnp.maximum(base, 0.0), jnp.asarray(self.exponent, t.dtype))
+        base = 1.0 - _safe_pow(t, self.power)
+        return _safe_pow(jnp.maximum(base, 0.0), self.exponent)
 
 
 def _ramp(t: jax.Array, start: jax.Array, end: jax.Array) -> jax.Array:
@@ -325,7 +350,14 @@ def _geometry(fn: str, inputs: Any, camera: Camera, *, normals: bool = True) -> 
 
 
 def _cast(params: eqx.Module, dtype: Any) -> Any:
-    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), params)
+    """Every field in ``dtype``; fields that are not traced stay concrete (numpy), so
+    constants known while tracing (e.g. integer falloff exponents) can specialise the
+    program (:func:`_safe_pow`)."""
+
+    def one(x: Any) -> Any:
+        return jnp.asarray(x, dtype) if isinstance(x, jax.core.Tracer) else np.asarray(x, dtype)
+
+    return jax.tree_util.tree_map(one, params)
 
 
 def _check_params(fn: str, params: Any, cls: type) -> Any:

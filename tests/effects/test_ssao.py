@@ -318,6 +318,22 @@ def test_falloff_families():
     np.testing.assert_array_equal(S.LinearFalloff(start=1.0, end=1.0)(jnp.asarray([0.99, 1.01])), [1.0, 0.0])
 
 
+@pytest.mark.parametrize("power, exponent", [(2.0, 3.0), (2.0, 1.0), (1.5, 2.0), (3.0, 0.5)])
+def test_polynomial_falloff_constant_and_traced_exponents_agree(power, exponent):
+    # constant small-integer exponents compile to multiplications, traced ones to exp/log
+    t = jnp.linspace(0.0, 1.5, 301)
+    ref = np.maximum(0, 1 - np.asarray(t, np.float64) ** power) ** exponent
+    f = S.PolynomialFalloff(power=power, exponent=exponent)
+    constant = jax.jit(lambda tt: f(tt))(t)
+    traced = jax.jit(lambda ff, tt: ff(tt))(f, t)
+    for out in (constant, traced):
+        assert out.dtype == jnp.float32
+        np.testing.assert_allclose(np.asarray(out), ref, atol=2e-6)
+    # the traced form keeps its gradients in both fields
+    g = jax.grad(lambda ff: jnp.sum(ff(t)))(f)
+    assert np.isfinite(float(g.power)) and float(g.power) != 0.0 and np.isfinite(float(g.exponent))
+
+
 # ---------------------------------------------------------------------------------------
 # bad input
 
