@@ -51,6 +51,11 @@ Conventions, stated once:
 * Gradients are finite everywhere. Sample positions are snapped to pixels, so parameters that
   only move samples (``gtao``'s ``sample_distribution_power``) have zero gradient; the radius
   and every falloff, bias and power parameter have real gradients.
+* **Speed** (docs/ssao.md, scripts/bench_ssao.py): ``jit`` SSAO programs with
+  :data:`jaxfx.xla.COMPUTE_OPTIONS` (512-bit vectors: 1.1-1.4x here). Params that are not
+  traced (closed over, or the defaults) are constants while tracing, and integer falloff or
+  power exponents among them compile to multiplications instead of ``exp``/``log`` (sao and
+  hbao 2x); params passed as traced arguments (a fit) keep the general form.
 
 Lower resolution: ``ssao(..., half_resolution=True)`` runs the estimator on
 :func:`jaxfx.gbuffer.downsample` and upsamples with
