@@ -2,11 +2,13 @@
 
 XLA:CPU vectorises for 256-bit registers by default. On this project's AVX-512 machine, compiling
 for 512-bit vectors (``xla_cpu_prefer_vector_width=512``) made the compute-bound programs faster
-and the memory- or gather-bound ones slower, in one ``scripts/bench.py --quick`` run each way:
+and the memory- or gather-bound ones slower (``scripts/bench.py --quick`` each way, and
+interleaved A/B runs of the SSAO estimators and the ray tracer):
 
-* faster: the SSAO estimators 1.2-1.7x (gtao 79 -> 51 ms, hbao 148 -> 89 ms at 960x540), the
-  ray tracer 1.2-4x (ground-truth AO more the more primitives), the exact distance
-  transform 1.2-1.7x, the bilateral blur with normals 1.3x;
+* faster: the SSAO estimators 1.1-1.7x (gtao 45 -> 32 ms, hbao 49-59 -> 35-40 ms at 960x540),
+  ground-truth AO 1.5x (256x256, 64 spp, interleaved; 1.5-4x at 128x128 in the quick run),
+  the exact distance transform 1.2-1.7x at 256-512 px (unchanged at 1024x1024), the bilateral blur
+  with normals 1.3x;
 * slower: texture sampling at random uv 1.4-1.7x, 9-tap blurs 1.2-1.5x, SDF decals 1.2x.
 
 So jaxfx compiles its own jitted compute-bound entry points (the ray tracer, the distance

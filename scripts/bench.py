@@ -2,10 +2,11 @@
 
 Usage: ``python scripts/bench.py [--quick] [--only SECTION ...] [--csv FILE]``
 
-Every ``scripts/bench_<section>.py`` contributes ``cases(quick)``; all rows are timed here,
-one after another, and printed as one table: median time per call after a warm-up (compile)
-call, the first call's time apart, throughput, and the ratio to the group's reference peer
-(ratio < 1: faster than the peer). The machine is shared and noisy: compare ratios inside
+Every ``scripts/bench_<section>.py`` contributes ``cases(quick)``; all rows are timed here and
+printed as one table: median time per call after a warm-up (compile) call, the first call's
+time apart, throughput, and the ratio to the group's reference peer (ratio < 1: faster than
+the peer). The rows of one group are timed interleaved (``benchlib.time_interleaved``), so a
+slow phase of the machine slows them all and their ratios hold. The machine is shared and noisy: compare ratios inside
 one run, not absolute times across runs. Run with tcmalloc for realistic numbers
 (PERFORMANCE §1): ``LD_PRELOAD=$(ls /usr/lib/*/libtcmalloc_minimal.so.4) python scripts/bench.py``.
 """
@@ -23,7 +24,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent))
 
-from benchlib import time_call  # noqa: E402
+from benchlib import time_interleaved  # noqa: E402
 
 
 def sections() -> list[str]:
@@ -34,7 +35,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="smaller sizes and fewer cases")
     ap.add_argument("--only", nargs="*", default=None, help=f"sections to run, from {sections()}")
-    ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--repeats", type=int, default=7, help="rounds of interleaved timing per group (3 calls per row each)")
     ap.add_argument("--csv", type=Path, default=None, help="also write the rows as CSV")
     args = ap.parse_args(argv)
     import jax
@@ -47,15 +48,18 @@ def main(argv: list[str] | None = None) -> int:
         cases = mod.cases(args.quick)
         ref_time: dict[str, float] = {}
         timed = []
+        groups: dict[str, list] = {}
         for case in cases:
-            try:
-                first, med = time_call(case.fn, repeats=args.repeats)
-            except Exception as exc:  # a peer failing must not hide the other rows
-                print(f"  ! {case.group} / {case.name}: {type(exc).__name__}: {exc}", file=sys.stderr)
-                continue
-            timed.append((case, first, med))
-            if case.reference:
-                ref_time[case.group] = med
+            groups.setdefault(case.group, []).append(case)
+        for group in groups.values():  # a group's rows interleaved: their ratios share phases
+            for case, res in zip(group, time_interleaved([c.fn for c in group], rounds=args.repeats)):
+                if isinstance(res, BaseException):
+                    print(f"  ! {case.group} / {case.name}: {type(res).__name__}: {res}", file=sys.stderr)
+                    continue
+                first, med = res
+                timed.append((case, first, med))
+                if case.reference:
+                    ref_time[case.group] = med
         for case, first, med in timed:
             ratio = med / ref_time[case.group] if case.group in ref_time else float("nan")
             thr = f"{case.work / med:.1f} {case.unit}/s" if case.work else ""

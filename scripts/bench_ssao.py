@@ -180,17 +180,22 @@ def _slope(xs, ys):
 def main(argv: list[str] | None = None) -> int:
     import os
 
-    from benchlib import time_call
+    from benchlib import time_interleaved
 
     quick = "--quick" in (argv if argv is not None else sys.argv[1:])
     alloc = "tcmalloc" if "tcmalloc" in os.environ.get("LD_PRELOAD", "") else "glibc malloc"
     print(f"# jax {jax.__version__}, {os.cpu_count()} cpus, allocator: {alloc}")
-    rows, ref = [], {}
+    rows, ref, groups = [], {}, {}
     for case in cases(quick):
-        first, med = time_call(case.fn)
-        rows.append((case, first, med))
-        if case.reference:
-            ref[case.group] = med
+        groups.setdefault(case.group, []).append(case)
+    for group in groups.values():  # interleaved, as scripts/bench.py times a group
+        for case, res in zip(group, time_interleaved([c.fn for c in group])):
+            if isinstance(res, BaseException):
+                raise res
+            first, med = res
+            rows.append((case, first, med))
+            if case.reference:
+                ref[case.group] = med
     print(f"{'group':<44} {'impl':<22} {'ms':>9} {'first s':>8} {'ratio':>7} {'Mpix/s':>8} {'Msample/s':>10}")
     for case, first, med in rows:
         spp = float(case.note.split(" spp")[0])

@@ -53,3 +53,36 @@ def time_call(fn: Callable[[], Any], *, repeats: int = 7, min_time: float = 0.2)
         block(fn())
         times.append(time.perf_counter() - t0)
     return first, statistics.median(times)
+
+
+def time_interleaved(fns: list[Callable[[], Any]], *, rounds: int = 7, per_round: int = 3,
+                     min_time: float = 0.3) -> list[tuple[float, float] | BaseException]:
+    """For every ``fn``: ``(first_call_s, median_s)``, or the exception its warm-up raised.
+
+    One warm-up (compile) call each, then ``rounds`` rounds (more while all rounds together
+    took under ``min_time``, up to 50) in which every fn runs ``per_round`` timed
+    calls in turn. Interleaving puts a group's rows through the same slow and fast phases of
+    a shared machine, so their ratios hold even when one phase is 1.5x slower than the next
+    (a median of consecutive calls of one row can land entirely inside such a phase).
+    """
+    firsts: list[float | BaseException] = []
+    for fn in fns:
+        t0 = time.perf_counter()
+        try:
+            block(fn())
+        except Exception as exc:  # a peer failing must not hide the other rows
+            firsts.append(exc)
+            continue
+        firsts.append(time.perf_counter() - t0)
+    live = [i for i, f in enumerate(firsts) if not isinstance(f, BaseException)]
+    times: dict[int, list[float]] = {i: [] for i in live}
+    done = 0
+    start = time.perf_counter()
+    while live and (done < rounds or (time.perf_counter() - start < min_time and done < 50)):
+        for i in live:
+            for _ in range(per_round):
+                t0 = time.perf_counter()
+                block(fns[i]())
+                times[i].append(time.perf_counter() - t0)
+        done += 1
+    return [f if isinstance(f, BaseException) else (f, statistics.median(times[i])) for i, f in enumerate(firsts)]
