@@ -107,11 +107,12 @@ NOISES = core.NOISES
 
 
 def _array(x: Any) -> Any:
-    """Field converter: JAX arrays (and tracers) as they are; numbers become numpy arrays, so
-    a params Module built inside a ``jit`` (the defaults) keeps values known while tracing."""
+    """Field converter: JAX arrays (and tracers) as they are; numbers become numpy arrays of
+    JAX's default float dtype (what ``jnp.asarray`` would give), so a params Module built
+    inside a ``jit`` (the defaults) keeps values known while tracing."""
     if isinstance(x, (jax.Array, jax.core.Tracer)):
         return x
-    return np.asarray(x)
+    return np.asarray(x, dtype=jnp.result_type(float))
 
 
 def _field(default: float) -> Any:
