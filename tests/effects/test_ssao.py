@@ -421,3 +421,16 @@ def test_atan2_right_pair_matches_numpy_and_has_finite_gradients(dtype):
         smooth = (r2 > 1e-2) & (np.abs(np.abs(y) - x) > 1e-3) & (np.abs(y) > 1e-3)
         np.testing.assert_allclose(np.asarray(g[0])[smooth], x[smooth] / r2[smooth], rtol=1e-3, atol=1e-5)
         np.testing.assert_allclose(np.asarray(g[1])[smooth], -y[smooth] / r2[smooth], rtol=1e-3, atol=1e-5)
+
+
+@pytest.mark.parametrize("estimator", ["sao", "hbao"])
+def test_constant_params_specialise_without_changing_the_result(estimator):
+    # closed-over params are constants while tracing: integer falloff exponents become
+    # multiplications; passed as arguments they are traced (exp/log). Same visibility.
+    cam, gb = planes_gbuffer(VIEWS[0], [FLOOR, WALL])
+    p = S.default_params(estimator)
+    assert isinstance(p.falloff.power, np.ndarray) and p.falloff.power.dtype == np.float32
+    traced = run(estimator, gb, cam, p)
+    constant = jax.jit(lambda g: S.ssao(g, cam, p, estimator=estimator, **OPTS[estimator]))(gb)
+    assert np.asarray(traced).min() < 0.9  # there is occlusion
+    np.testing.assert_allclose(np.asarray(constant), np.asarray(traced), atol=2e-6)
