@@ -119,15 +119,20 @@ def _field(default: float) -> Any:
     return eqx.field(default=default, converter=_array)
 
 
-def _static_small_int(p: Any) -> int | None:
-    """``p`` as an int when it is a concrete (not traced) scalar equal to 1, 2, ..., 8."""
+def _static_scalar(p: Any) -> float | None:
+    """``p`` as a float when it is a concrete (not traced) numeric scalar, else None."""
     if isinstance(p, jax.core.Tracer):
         return None
     v = np.asarray(p)
     if v.ndim != 0 or not np.issubdtype(v.dtype, np.number):
         return None
-    k = float(v)
-    return int(k) if k == round(k) and 1 <= k <= 8 else None
+    return float(v)
+
+
+def _static_small_int(p: Any) -> int | None:
+    """``p`` as an int when it is a concrete (not traced) scalar equal to 1, 2, ..., 8."""
+    k = _static_scalar(p)
+    return int(k) if k is not None and k == round(k) and 1 <= k <= 8 else None
 
 
 def _safe_pow(x: jax.Array, p: jax.Array) -> jax.Array:
@@ -720,6 +725,8 @@ def gtao(
     nst = _checks.check_positive_int(fn, "steps", steps)
     geometry, p, nse, tan = _setup(fn, inputs, camera, params, GTAOParams, noise, key, softness)
     thick2 = jnp.square(1.0 + p.thin_occluder_compensation) - 1.0
+    # a constant 0 (the default, not traced): the falloff distance is |d| itself, no root
+    thin_zero = _static_scalar(p.thin_occluder_compensation) == 0.0
     angle = math.pi * np.arange(nsl) / nsl
     turn = np.stack([np.cos(angle), np.sin(angle)], -1)
     step_of = _gtao_step_distances(nse, p.sample_distribution_power, nsl, nst, tan.dtype)
@@ -753,8 +760,11 @@ def gtao(
                 ox, oy = t * step_x, t * step_y
                 for side, sign in enumerate((-1.0, 1.0)):
                     q = core.offset_fetch(fr, sign * ox, sign * oy)
-                    e, d2, _ = core.elevation(fr, q, near2)
-                    w = p.falloff(jnp.sqrt(jnp.maximum(d2 + thick2 * q.dz * q.dz, core.FLOOR)))
+                    e, d2, inv = core.elevation(fr, q, near2)
+                    if thin_zero:  # |d| = d2 / |d| from the elevation's inverse root
+                        w = p.falloff(d2 * inv)
+                    else:
+                        w = p.falloff(jnp.sqrt(jnp.maximum(d2 + thick2 * q.dz * q.dz, core.FLOOR)))
                     out.append(core.smax(w * e, maxima[2 * k + side], softness))
             return tuple(out)
 
