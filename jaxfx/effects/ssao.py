@@ -53,9 +53,10 @@ Conventions, stated once:
   and every falloff, bias and power parameter have real gradients.
 * **Speed** (docs/ssao.md, scripts/bench_ssao.py): ``jit`` SSAO programs with
   :data:`jaxfx.xla.COMPUTE_OPTIONS` (512-bit vectors: 1.1-1.4x here). Params that are not
-  traced (closed over, or the defaults) are constants while tracing, and integer falloff or
+  traced (closed over, or the defaults) are constants while tracing: integer falloff or
   power exponents among them compile to multiplications instead of ``exp``/``log`` (sao and
-  hbao 2x); params passed as traced arguments (a fit) keep the general form.
+  hbao 2x), and gtao's zero thin-occluder compensation drops a root per sample. Params passed
+  as traced arguments (a fit) keep the general form; both give the same values.
 
 Lower resolution: ``ssao(..., half_resolution=True)`` runs the estimator on
 :func:`jaxfx.gbuffer.downsample` and upsamples with
