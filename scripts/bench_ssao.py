@@ -96,7 +96,7 @@ def hemisphere_numpy(depth, normal, tan_half_fov, params=None, *, samples=16):
     px, py, pz = xc * z, yc * z, -z
     nx, ny, nz = (np.where(sky, v, normal[..., i]).astype(dt) for i, v in enumerate((0.0, 0.0, 1.0)))
     # tangent frame: Duff et al. 2017 basis, turned by the 4x4 tile rotation angle
-    ang = 2.0 * math.pi * np.tile(_ssao_core._TABLES["tile4"][0], (h // 4 + 1, w // 4 + 1))[:h, :w]
+    ang = 2.0 * math.pi * np.tile(_ssao_core.TABLES["tile4"][0], (h // 4 + 1, w // 4 + 1))[:h, :w]
     c, s = np.cos(ang).astype(dt), np.sin(ang).astype(dt)
     sign = np.where(nz >= 0, 1.0, -1.0).astype(dt)
     a = -1.0 / (sign + nz)

@@ -69,7 +69,8 @@ def _noise_tables() -> dict[str, tuple[np.ndarray, np.ndarray]]:
     return {"tile4": (a4, b4), "hilbert": (ah, bh)}
 
 
-_TABLES = _noise_tables()
+# kind -> (a, b) noise planes of one period: (4, 4) for tile4, (64, 64) for hilbert
+TABLES = _noise_tables()
 
 
 def _tile(table: np.ndarray, height: int, width: int, dtype: Any) -> jax.Array:
@@ -94,7 +95,7 @@ class Noise(NamedTuple):
             angle = (2.0 * math.pi * scale) * self.a
             return jnp.cos(angle), jnp.sin(angle)
         h, w = self.a.shape
-        ta = _TABLES[self.table][0] * (2.0 * math.pi * scale)
+        ta = TABLES[self.table][0] * (2.0 * math.pi * scale)
         return _tile(np.cos(ta), h, w, self.a.dtype), _tile(np.sin(ta), h, w, self.a.dtype)
 
 
@@ -109,7 +110,7 @@ def noise(fn: str, kind: str, key: Any, shape: tuple[int, int], dtype: Any) -> N
         return Noise(ab[0], ab[1], None)
     if key is not None:
         raise ValueError(f"{fn}: a key is only used with noise='random', got noise={kind!r} and a key")
-    ta, tb = _TABLES[kind]
+    ta, tb = TABLES[kind]
     return Noise(_tile(ta, *shape, dtype), _tile(tb, *shape, dtype), kind)
 
 

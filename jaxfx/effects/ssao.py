@@ -811,7 +811,7 @@ def _gtao_step_distances(nse: core.Noise, power: jax.Array, nsl: int, nst: int, 
                 return _safe_pow((j.astype(dtype) + jitter) / nst, power)
             return distance
         return per_pixel
-    cells = jnp.asarray(core._TABLES[nse.table][1], dtype)  # (P, P) step jitter of each cell
+    cells = jnp.asarray(core.TABLES[nse.table][1], dtype)  # (P, P) step jitter of each cell
     period = cells.shape[0]
     jitter = cells.reshape(1, 1, -1) + jnp.asarray(base[:, :, None], dtype)
     jitter = jitter - jnp.floor(jitter)
