@@ -96,6 +96,13 @@ def check_image(fn: str, image: Any, name: str = "image") -> Any:
     return image
 
 
+def check_uv(fn: str, uv: Any) -> Any:
+    """``uv`` as a floating array whose last axis has size 2 (texture coordinates)."""
+    check_floating(fn, "uv", uv)
+    check_trailing(fn, "uv", uv, 2)
+    return jnp.asarray(uv)
+
+
 def float_dtype(*xs: Any) -> Any:
     """The floating result dtype of the inputs (float32 unless a float64 input is present)."""
     dt = jnp.result_type(*[x for x in xs if x is not None]) if xs else jnp.float32

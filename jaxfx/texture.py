@@ -93,21 +93,6 @@ def wrap_index(i: jax.Array, n: Any, *, wrap: str) -> tuple[jax.Array, jax.Array
 # ---------------------------------------------------------------------------- validation
 
 
-def _check_texture(fn: str, texture: Any) -> jax.Array:
-    _checks.check_floating(fn, "texture", texture)
-    _checks.check_ndim(fn, "texture", texture, (2, 3), what="(H, W) or (H, W, C)")
-    texture = jnp.asarray(texture)
-    if 0 in texture.shape:
-        raise ValueError(f"{fn}: texture must have non-zero sizes, got shape {texture.shape}")
-    return texture
-
-
-def _check_uv(fn: str, uv: Any) -> jax.Array:
-    _checks.check_floating(fn, "uv", uv)
-    _checks.check_trailing(fn, "uv", uv, 2)
-    return jnp.asarray(uv)
-
-
 def _check_wrap(fn: str, wrap: str) -> None:
     _checks.check_choice(fn, "wrap", wrap, WRAPS)
 
@@ -247,7 +232,7 @@ def fetch(texture: jax.Array, ij: jax.Array, *, wrap: str = "clamp", border: Any
       (...) or (..., C) in the texture's dtype.
     """
     fn = "fetch"
-    texture = _check_texture(fn, texture)
+    texture = _checks.check_image(fn, texture, "texture")
     _checks.check_trailing(fn, "ij", ij, 2)
     ij = jnp.asarray(ij)
     if not jnp.issubdtype(ij.dtype, jnp.integer):
@@ -285,8 +270,8 @@ def sample(
         img = sample(tex, jnp.array([[0.5, 0.5]]), filter="linear", wrap="repeat")
     """
     fn = "sample"
-    texture = _check_texture(fn, texture)
-    uv = _check_uv(fn, uv)
+    texture = _checks.check_image(fn, texture, "texture")
+    uv = _checks.check_uv(fn, uv)
     _checks.check_choice(fn, "filter", filter, FILTERS)
     _check_wrap(fn, wrap)
     h, w = texture.shape[:2]
@@ -307,8 +292,8 @@ def naive_shader_bilinear(texture: jax.Array, uv: jax.Array, *, sampler: str = "
     Shapes as :func:`sample`.
     """
     fn = "naive_shader_bilinear"
-    texture = _check_texture(fn, texture)
-    uv = _check_uv(fn, uv)
+    texture = _checks.check_image(fn, texture, "texture")
+    uv = _checks.check_uv(fn, uv)
     _checks.check_choice(fn, "sampler", sampler, ("nearest", "linear"))
     h, w = texture.shape[:2]
     size = jnp.asarray([w, h], uv.dtype).reshape((1,) * (uv.ndim - 1) + (2,))
@@ -377,7 +362,7 @@ def mip_pyramid(texture: jax.Array, *, levels: int | None = None) -> tuple[jax.A
     (:func:`mip_levels`). Returns a tuple of arrays, level 0 first (the texture itself).
     """
     fn = "mip_pyramid"
-    texture = _check_texture(fn, texture)
+    texture = _checks.check_image(fn, texture, "texture")
     full = mip_levels(texture.shape)
     if levels is None:
         levels = full
@@ -396,7 +381,7 @@ def mip_pyramid(texture: jax.Array, *, levels: int | None = None) -> tuple[jax.A
 def _check_pyramid(fn: str, pyramid: Any) -> tuple[jax.Array, ...]:
     if not isinstance(pyramid, (tuple, list)) or len(pyramid) == 0:
         raise TypeError(f"{fn}: pyramid must be a non-empty tuple of levels (from mip_pyramid), got {type(pyramid).__name__}")
-    levels = tuple(_check_texture(fn, t) for t in pyramid)
+    levels = tuple(_checks.check_image(fn, t, f"pyramid[{i}]") for i, t in enumerate(pyramid))
     ndim, dtype = levels[0].ndim, levels[0].dtype
     for l, t in enumerate(levels):
         if t.ndim != ndim or t.dtype != dtype or t.shape[2:] != levels[0].shape[2:]:
@@ -432,7 +417,7 @@ def sample_mip(
     """
     fn = "sample_mip"
     levels = _check_pyramid(fn, pyramid)
-    uv = _check_uv(fn, uv)
+    uv = _checks.check_uv(fn, uv)
     _checks.check_floating(fn, "lod", lod)
     _checks.check_choice(fn, "filter", filter, MIP_FILTERS)
     _check_wrap(fn, wrap)
@@ -613,7 +598,7 @@ def resize(image: jax.Array, shape: Sequence[int], *, filter: str = "linear", wr
     offered here: use :func:`sample` for that).
     """
     fn = "resize"
-    image = _check_texture(fn, image)
+    image = _checks.check_image(fn, image)
     if len(tuple(shape)) != 2:
         raise ValueError(f"{fn}: shape must be (H, W), got {tuple(shape)!r}")
     h2 = _checks.check_positive_int(fn, "shape[0]", shape[0])

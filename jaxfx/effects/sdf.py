@@ -1059,8 +1059,8 @@ def render(
       uv, the derivatives and the style.
     """
     fn = "render"
-    texture = _texture._check_texture(fn, texture)
-    uv = _texture._check_uv(fn, uv)
+    texture = _checks.check_image(fn, texture, "texture")
+    uv = _checks.check_uv(fn, uv)
     dt = texture.dtype
     if uv.dtype != dt:
         raise TypeError(f"{fn}: uv must have the texture's dtype {dt}, got {uv.dtype}")
@@ -1270,7 +1270,7 @@ def decal(
     _checks.check_trailing(fn, "surface_uv", surface_uv, 2)
     _checks.check_floating(fn, "transform", transform)
     _checks.check_shape(fn, "transform", transform, (2, 3))
-    texture = _texture._check_texture(fn, texture)
+    texture = _checks.check_image(fn, texture, "texture")
     dt = texture.dtype
     suv = jnp.asarray(surface_uv, dt)
     a = jnp.asarray(transform, dt)
