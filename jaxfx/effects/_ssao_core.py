@@ -322,13 +322,27 @@ def tiled(
         # gets its own loop fusion, which XLA:CPU splits over both threads, instead of being
         # fused into the map's dynamic-update-slice, which runs on one (measured 1.0 vs 1.9
         # CPU-s per wall-s). Differentiable and vmappable (the predicate is never batched).
-        return jax.lax.cond(t >= 0, lambda: kernel(fr, *rest), lambda: jnp.zeros_like(zt))
+        # Reverse mode recomputes each tile's samples instead of storing them for the whole
+        # frame (jax.checkpoint): value_and_grad 1.1-1.4x faster at 256x256, forward unchanged.
+        return jax.lax.cond(t >= 0, lambda: _remat_kernel(kernel, fr, *rest), lambda: jnp.zeros_like(zt))
 
     if nt == 1:
         out = one((jnp.asarray(0, jnp.int32),) + tuple(x[0] for x in tiles))[None]
     else:
         out = jax.lax.map(one, (jnp.arange(nt, dtype=jnp.int32),) + tiles)
     return out.reshape(nt * th, w)[:h]
+
+
+def _remat_kernel(kernel: Any, fr: Frame, *planes: jax.Array) -> jax.Array:
+    """``kernel(fr, *planes)`` under :func:`jax.checkpoint` (the frame's static sizes stay
+    Python ints: only the arrays are checkpoint arguments)."""
+    static = {"height": fr.height, "width": fr.width}
+    arrays = fr._replace(height=None, width=None)
+
+    def run(arr: Frame, *ps: jax.Array) -> jax.Array:
+        return kernel(arr._replace(**static), *ps)
+
+    return jax.checkpoint(run)(arrays, *planes)
 
 
 class Fetch(NamedTuple):
