@@ -478,7 +478,7 @@ def crytek(
             w = p.falloff(jnp.maximum(fr.z - zs, 0.0) / zs)
             return acc + (0.5 + w * (vis - 0.5))
 
-        big_a = jax.lax.fori_loop(0, n, body, jnp.zeros_like(fr.z), unroll=min(n, 8)) / n
+        big_a = jax.lax.fori_loop(0, n, jax.checkpoint(body), jnp.zeros_like(fr.z), unroll=min(n, 8)) / n
         return big_a + p.contrast * big_a * big_a
 
     return _run(fn, geometry, p.radius, tan, tile, nse.rotation(1.0))
@@ -551,7 +551,7 @@ def hemisphere(
             occ = _occluded(ds_b - zs, above, softness)
             return acc + occ * p.falloff(jnp.abs(fr.z - zs))
 
-        acc = jax.lax.fori_loop(0, n, body, jnp.zeros_like(fr.z), unroll=min(n, 8))
+        acc = jax.lax.fori_loop(0, n, jax.checkpoint(body), jnp.zeros_like(fr.z), unroll=min(n, 8))
         return _safe_pow(jnp.maximum(1.0 - acc / n, 0.0), p.power)
 
     return _run(fn, geometry, p.radius, tan, tile, nse.rotation(1.0))
@@ -611,7 +611,7 @@ def sao(
             w = p.falloff(core.safe_sqrt(vv))
             return acc + w * core.relu((vn - p.bias) / (vv + p.epsilon), softness)
 
-        acc = jax.lax.fori_loop(0, n, body, jnp.zeros_like(fr.z), unroll=min(n, 8))
+        acc = jax.lax.fori_loop(0, n, jax.checkpoint(body), jnp.zeros_like(fr.z), unroll=min(n, 8))
         v = jnp.maximum(1.0 - p.intensity * (5.0 / n) * acc, 0.0)
         return _safe_pow(v, p.power)
 
@@ -677,7 +677,9 @@ def hbao(
             init = (jnp.broadcast_to(sin_bias, fr.z.shape), jnp.zeros_like(fr.z))
             return acc + jax.lax.fori_loop(0, ns, march, init, unroll=min(ns, 8))[1]
 
-        acc = jax.lax.fori_loop(0, nd, direction, jnp.zeros_like(fr.z))
+        # checkpointed loop bodies: reverse mode recomputes a body from its carry instead of
+        # stacking every sample's residual planes (hbao value_and_grad 1.17 s -> 0.2 s)
+        acc = jax.lax.fori_loop(0, nd, jax.checkpoint(direction), jnp.zeros_like(fr.z))
         return 1.0 - p.strength / (1.0 - sin_bias) * (acc / nd)
 
     return _run(fn, geometry, p.radius, tan, tile, nse.rotation(1.0 / nd) + (nse.b,))
