@@ -254,8 +254,8 @@ def _hlo(f, *args):
 @pytest.mark.parametrize("shape", [(120, 200), (120, 200, 3)])
 def test_compiled_blur_keeps_the_intermediate_in_its_own_buffer(shape):
     """PERFORMANCE §2: XLA:CPU would fuse the first pass into every tap of the second
-    (K^2 multiplies) unless effects._fusion.own_buffer hides it, and copy the output once more if the
-    border columns were not updated in place. Counted on the optimised HLO, so an XLA
+    (K^2 multiplies) unless effects._fusion.own_buffer hides it, and copy the output once
+    more if the border columns were not updated in place. Counted on the optimised HLO, so an XLA
     upgrade that undoes either shows up here."""
     x = jnp.zeros(shape, jnp.float32)
     r = 4
