@@ -49,7 +49,7 @@ def _add_render(subparsers: argparse._SubParsersAction) -> None:
 
 def _resized(scene, width: int | None, height: int | None):
     """The scene with its camera at another resolution (same fov_y, eye and basis)."""
-    from jaxfx.camera import camera_from_dict, camera_to_dict
+    from jaxfx.camera import camera_from_dict
     from jaxfx.scene import scene_from_dict, scene_to_dict
 
     if width is None and height is None:

@@ -32,7 +32,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from benchlib import Case  # noqa: E402
-from jaxfx import texture as T  # noqa: E402
 from jaxfx.effects import sdf  # noqa: E402
 
 try:

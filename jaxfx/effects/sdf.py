@@ -33,11 +33,11 @@ import numpy as np
 from jax import lax
 
 from jaxfx import _checks
-from jaxfx.xla import compute_jit
 from jaxfx import texture as _texture
 from jaxfx.effects import _sdf_art
 from jaxfx.effects._fusion import own_buffer
 from jaxfx.effects._sdf_art import GLYPHS, Circle, Polygon, median3
+from jaxfx.xla import compute_jit
 
 __all__ = [
     "distance_transform",

@@ -727,9 +727,9 @@ def gtao(
     nsl = _checks.check_positive_int(fn, "slices", slices)
     nst = _checks.check_positive_int(fn, "steps", steps)
     geometry, p, nse, tan = _setup(fn, inputs, camera, params, GTAOParams, noise, key, softness)
-    thick2 = jnp.square(1.0 + p.thin_occluder_compensation) - 1.0
     # a constant 0 (the default, not traced): the falloff distance is |d| itself, no root
     thin_zero = _static_scalar(p.thin_occluder_compensation) == 0.0
+    thick2 = jnp.square(1.0 + p.thin_occluder_compensation) - 1.0  # dz^2 weight otherwise
     angle = math.pi * np.arange(nsl) / nsl
     turn = np.stack([np.cos(angle), np.sin(angle)], -1)
     step_of = _gtao_step_distances(nse, p.sample_distribution_power, nsl, nst, tan.dtype)

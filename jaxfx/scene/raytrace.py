@@ -41,10 +41,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxfx import _checks
-from jaxfx.xla import compute_jit
 from jaxfx.camera import Camera, ray_directions, world_to_view_direction
 from jaxfx.gbuffer import GBuffer
 from jaxfx.scene.primitives import Scene
+from jaxfx.xla import compute_jit
 
 __all__ = ["gbuffer", "ambient_occlusion", "ao_ray_offset", "SAMPLERS"]
 

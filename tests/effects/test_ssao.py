@@ -431,6 +431,12 @@ def test_constant_params_specialise_without_changing_the_result(estimator):
     p = S.default_params(estimator)
     assert isinstance(p.falloff.power, np.ndarray) and p.falloff.power.dtype == np.float32
     traced = run(estimator, gb, cam, p)
-    constant = jax.jit(lambda g: S.ssao(g, cam, p, estimator=estimator, **OPTS[estimator]))(gb)
+    constant_fn = lambda g: S.ssao(g, cam, p, estimator=estimator, **OPTS[estimator])  # noqa: E731
+    constant = jax.jit(constant_fn)(gb)
+    # the specialisation happened: no exp/log left in the constant program, some in the traced
+    traced_jaxpr = str(jax.make_jaxpr(lambda g, q: S.ssao(g, cam, q, estimator=estimator, **OPTS[estimator]))(gb, p))
+    constant_jaxpr = str(jax.make_jaxpr(constant_fn)(gb))
+    assert " exp " in traced_jaxpr and " log " in traced_jaxpr
+    assert " exp " not in constant_jaxpr and " log " not in constant_jaxpr
     assert np.asarray(traced).min() < 0.9  # there is occlusion
     np.testing.assert_allclose(np.asarray(constant), np.asarray(traced), atol=2e-6)
