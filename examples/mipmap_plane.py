@@ -29,14 +29,17 @@ def checker(n: int = 256, squares: int = 16) -> jax.Array:
 
 def plane_uv(cam: C.Camera, tiles: float):
     """The map from screen pixel coordinates (x, y) to uv on the floor z = 0 (world units /
-    tiles), built from the camera convention of DESIGN §4 for continuous pixel positions."""
+    tiles), built from the camera convention of docs/design.md#scene-format for continuous pixel positions."""
 
     def uv_fn(xy):
         x_ndc = 2.0 * xy[..., 0] / cam.width - 1.0
         y_ndc = 1.0 - 2.0 * xy[..., 1] / cam.height
         t = cam.tan_half_fov
-        d = (cam.forward[None, None] + (x_ndc * t * cam.aspect)[..., None] * cam.right[None, None]
-             + (y_ndc * t)[..., None] * cam.up[None, None])
+        d = (
+            cam.forward[None, None]
+            + (x_ndc * t * cam.aspect)[..., None] * cam.right[None, None]
+            + (y_ndc * t)[..., None] * cam.up[None, None]
+        )
         dz = jnp.where(d[..., 2] < -1e-3, d[..., 2], -1e-3)  # rays at/above the horizon: clipped
         s = -cam.eye[2] / dz
         hit = cam.eye[None, None] + s[..., None] * d

@@ -1,6 +1,6 @@
 """jaxfx: screen-space rendering effects as pure, jit-compiled, differentiable JAX functions.
 
-Modules (DESIGN §2; lower floors never import higher ones):
+Modules (docs/design.md#layout; lower floors never import higher ones):
 
 * :mod:`jaxfx.texture` - GL/Vulkan texture sampling, mip pyramids, LOD, resize.
 * :mod:`jaxfx.camera` - pinhole camera, rays, projection, reconstruction from depth.

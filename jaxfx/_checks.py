@@ -40,9 +40,7 @@ def check_trailing(fn: str, name: str, x: Any, size: int) -> None:
     """Raise ValueError unless ``x`` has at least one axis and its last axis has ``size``."""
     shape = _shape(x)
     if len(shape) == 0 or shape[-1] != size:
-        raise ValueError(
-            f"{fn}: {name} must have a trailing axis of size {size}, got shape {shape}"
-        )
+        raise ValueError(f"{fn}: {name} must have a trailing axis of size {size}, got shape {shape}")
 
 
 def check_shape(fn: str, name: str, x: Any, shape: tuple[int, ...], *, what: str | None = None) -> None:

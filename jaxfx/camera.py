@@ -1,7 +1,7 @@
 """Pinhole camera: pixel rays, projection between view space and the screen, and
 reconstruction of view-space positions and normals from linear depth.
 
-Conventions (DESIGN §3-§4), stated once:
+Conventions (docs/design.md#conventions-§4), stated once:
 
 * Right-handed, OpenGL-style. ``f = normalize(target - eye)``, ``r = normalize(f x up)``,
   ``u = r x f``; the view-space axes are ``(r, u, -f)``, so the camera looks down ``-z``.
@@ -104,7 +104,7 @@ def look_at(
     far: float = 100.0,
     dtype: Any = jnp.float32,
 ) -> Camera:
-    """Camera at ``eye`` looking at ``target`` with ``up`` as the up hint (DESIGN §3).
+    """Camera at ``eye`` looking at ``target`` with ``up`` as the up hint (docs/design.md#conventions).
 
     ``fov_y_deg`` is the full vertical field of view in degrees (0 < fov < 180);
     ``width``/``height`` in pixels; ``near`` < ``far`` are clip distances on linear depth.
@@ -147,7 +147,7 @@ _CAMERA_KEYS = ("eye", "target", "up", "fov_y_deg", "width", "height", "near", "
 
 
 def camera_from_dict(d: Mapping[str, Any], *, dtype: Any = jnp.float32) -> Camera:
-    """Camera from the scene format's ``"camera"`` object (DESIGN §4).
+    """Camera from the scene format's ``"camera"`` object (docs/design.md#scene-format).
 
     Keys: ``eye``, ``target``, ``up`` (3 numbers each), ``fov_y_deg``, ``width``, ``height``,
     ``near``, ``far``. ``up`` defaults to +z, ``near``/``far`` to 0.1/100. Unknown keys are an error.
@@ -162,9 +162,15 @@ def camera_from_dict(d: Mapping[str, Any], *, dtype: Any = jnp.float32) -> Camer
         if key not in d:
             raise ValueError(f"{fn}: camera is missing required key {key!r}")
     return look_at(
-        d["eye"], d["target"], d.get("up", (0.0, 0.0, 1.0)),
-        fov_y_deg=d["fov_y_deg"], width=d["width"], height=d["height"],
-        near=d.get("near", 0.1), far=d.get("far", 100.0), dtype=dtype,
+        d["eye"],
+        d["target"],
+        d.get("up", (0.0, 0.0, 1.0)),
+        fov_y_deg=d["fov_y_deg"],
+        width=d["width"],
+        height=d["height"],
+        near=d.get("near", 0.1),
+        far=d.get("far", 100.0),
+        dtype=dtype,
     )
 
 
@@ -221,7 +227,7 @@ def view_ray_directions(camera: Camera, *, dtype: Any = None) -> jax.Array:
 
 
 def ray_directions(camera: Camera, *, dtype: Any = None) -> jax.Array:
-    """Unit world-space directions through every pixel centre, shape (H, W, 3) (DESIGN §4).
+    """Unit world-space directions through every pixel centre, shape (H, W, 3) (docs/design.md#scene-format).
 
     All rays start at ``camera.eye``. ``dtype`` defaults to the camera's dtype.
     """
@@ -330,7 +336,7 @@ def pixels_per_unit(camera: Camera, depth: jax.Array) -> jax.Array:
     """Screen pixels spanned by one world unit at linear ``depth``: ``H / (2 tan(fov/2) z)``.
 
     A view-space radius ``R`` at depth ``z`` covers ``R * pixels_per_unit(camera, z)`` pixels
-    (REFERENCES §4). Non-positive or non-finite depth gives 0.
+    (docs/references.md#ambient-occlusion). Non-positive or non-finite depth gives 0.
     """
     _checks.check_floating("pixels_per_unit", "depth", depth)
     depth = jnp.asarray(depth)
@@ -372,8 +378,8 @@ def _one_sided(p: jax.Array, valid: jax.Array, axis: int) -> jax.Array:
         idx = jnp.clip(jnp.arange(n) + k, 0, n - 1)
         return jnp.take(x, idx, axis=axis + (x.ndim - 2))
 
-    inside_f = (jnp.arange(n) + 1 < n)
-    inside_b = (jnp.arange(n) - 1 >= 0)
+    inside_f = jnp.arange(n) + 1 < n
+    inside_b = jnp.arange(n) - 1 >= 0
     shape = [1, 1]
     shape[axis] = n
     inside_f, inside_b = inside_f.reshape(shape), inside_b.reshape(shape)

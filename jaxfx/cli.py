@@ -32,7 +32,7 @@ def _add_render(subparsers: argparse._SubParsersAction) -> None:
             "camera), world_normal, position (world), uv, prim_id (-1 = sky), mask, ao "
             "(visibility, 1 = unoccluded) and ao_stderr, plus ao.png, depth.png (near = white, "
             "sky = black) and normal.png ((n + 1) / 2, sky = black). Prints rays per second. "
-            "Defaults for --samples, --max-distance and --seed come from the scene's \"ao\" block."
+            'Defaults for --samples, --max-distance and --seed come from the scene\'s "ao" block.'
         ),
     )
     p.add_argument("scene", metavar="SCENE", help="scene JSON path or built-in name")
@@ -122,7 +122,9 @@ def _cmd_render(args: argparse.Namespace) -> int:
     t_ao = time.perf_counter() - t0
 
     out = Path(args.out)
-    host = {k: np.asarray(getattr(gb, k)) for k in ("depth", "normal", "world_normal", "position", "uv", "prim_id", "mask")}
+    host = {
+        k: np.asarray(getattr(gb, k)) for k in ("depth", "normal", "world_normal", "position", "uv", "prim_id", "mask")
+    }
     host["ao"], host["ao_stderr"] = np.asarray(ao), np.asarray(err)
     write_npz(out / "gbuffer.npz", **host)
     mask = host["mask"]
@@ -160,13 +162,28 @@ def _add_demo(subparsers: argparse._SubParsersAction) -> None:
             "(colour | raw SSAO | denoised | ground truth)."
         ),
     )
-    p.add_argument("scene", metavar="SCENE", nargs="?", default="cornell_box", help="built-in name or JSON path (default cornell_box)")
+    p.add_argument(
+        "scene",
+        metavar="SCENE",
+        nargs="?",
+        default="cornell_box",
+        help="built-in name or JSON path (default cornell_box)",
+    )
     p.add_argument("--out", default="out/demo", metavar="DIR", help="output folder (default out/demo)")
-    p.add_argument("--estimator", default="gtao", help="SSAO estimator: crytek, hemisphere, sao, hbao or gtao (default gtao)")
-    p.add_argument("--gt-samples", type=int, default=64, metavar="N", help="ground-truth AO rays per pixel (default 64)")
-    p.add_argument("--radius", type=float, default=None, metavar="R",
-                   help="SSAO radius in world units (default: the scene's ao.max_distance, else 0.15 x the median depth); "
-                        "the ground truth counts hits within the estimator's effective radius")
+    p.add_argument(
+        "--estimator", default="gtao", help="SSAO estimator: crytek, hemisphere, sao, hbao or gtao (default gtao)"
+    )
+    p.add_argument(
+        "--gt-samples", type=int, default=64, metavar="N", help="ground-truth AO rays per pixel (default 64)"
+    )
+    p.add_argument(
+        "--radius",
+        type=float,
+        default=None,
+        metavar="R",
+        help="SSAO radius in world units (default: the scene's ao.max_distance, else 0.15 x the median depth); "
+        "the ground truth counts hits within the estimator's effective radius",
+    )
     p.add_argument("--width", type=int, default=None, help="override the camera's width (pixels)")
     p.add_argument("--height", type=int, default=None, help="override the camera's height (pixels)")
     p.add_argument("--seed", type=int, default=0, help="PRNG seed of the ground truth")
@@ -222,11 +239,15 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     radius = args.radius or scene.ao.max_distance or (0.15 * float(np.median(finite)) if finite.size else 1.0)
     params = dataclasses.replace(ssao.default_params(args.estimator), radius=jnp.asarray(radius, jnp.float32))
     reach = radius * float(getattr(params, "radius_multiplier", 1.0))
-    print(f"jaxfx demo: {args.scene} {w}x{h}, {args.estimator} radius {radius:.4g} (reach {reach:.4g}), "
-          f"ground truth {args.gt_samples} rays/pixel bounded at {reach:.4g}")
+    print(
+        f"jaxfx demo: {args.scene} {w}x{h}, {args.estimator} radius {radius:.4g} (reach {reach:.4g}), "
+        f"ground truth {args.gt_samples} rays/pixel bounded at {reach:.4g}"
+    )
     ao_raw, c, r = _timed(lambda g, p: ssao.ssao(g, cam, p), gb, params, repeats=args.repeats, compute=True)
     rows.append((f"SSAO {args.estimator}", c, r))
-    ao, c, r = _timed(lambda a, g: bilateral.cross_bilateral(a, g.depth, g.normal), ao_raw, gb, repeats=args.repeats, compute=True)
+    ao, c, r = _timed(
+        lambda a, g: bilateral.cross_bilateral(a, g.depth, g.normal), ao_raw, gb, repeats=args.repeats, compute=True
+    )
     rows.append(("bilateral blur X, Y", c, r))
 
     def shade(a, g):
@@ -238,8 +259,13 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     color, c, r = _timed(shade, ao, gb, repeats=args.repeats)
     rows.append(("composite", c, r))
     key = jax.random.key(args.seed)
-    (gt, se), c, r = _timed(lambda k, g: ambient_occlusion(k, scene, g, samples=args.gt_samples, max_distance=reach), key, gb,
-                            repeats=1, compute=True)
+    (gt, se), c, r = _timed(
+        lambda k, g: ambient_occlusion(k, scene, g, samples=args.gt_samples, max_distance=reach),
+        key,
+        gb,
+        repeats=1,
+        compute=True,
+    )
     rows.append((f"ground truth AO ({args.gt_samples} spp)", c, r))
 
     mask = gb.mask
@@ -251,7 +277,10 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     e_raw = float(metrics.rmse(ao_raw, gt, mask=mask))
     e_blur = float(metrics.rmse(ao, gt, mask=mask))
     noise = float(metrics.rmse(se, jnp.zeros_like(se), mask=mask))
-    print(f"AO RMSE vs ground truth: raw {e_raw:.4f}, denoised {e_blur:.4f} (ground-truth standard error, RMS {noise:.4f})")
+    print(
+        f"AO RMSE vs ground truth: raw {e_raw:.4f}, denoised {e_blur:.4f} "
+        f"(ground-truth standard error, RMS {noise:.4f})"
+    )
 
     out = Path(args.out)
     write_png(out / "color.png", color)

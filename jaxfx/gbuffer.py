@@ -12,7 +12,6 @@ float32 channels: <= 1e-6 rad; ``bits=16`` quantised channels: <= 7e-5 rad (0.00
 ``bits=10``: <= 4.2e-3 rad (0.24 deg); ``bits=8``: <= 1.7e-2 rad (0.97 deg). Depth is kept as is.
 """
 
-
 from __future__ import annotations
 
 from typing import Any
@@ -176,7 +175,9 @@ def pack_normal_depth(normal: jax.Array, depth: jax.Array, *, bits: int | None =
     _checks.check_floating(fn, "depth", depth)
     normal, depth = jnp.asarray(normal), jnp.asarray(depth)
     if depth.shape != normal.shape[:-1] or depth.dtype != normal.dtype:
-        raise ValueError(f"{fn}: depth must have shape {normal.shape[:-1]} and dtype {normal.dtype}, got {depth.dtype}{depth.shape}")
+        raise ValueError(
+            f"{fn}: depth must have shape {normal.shape[:-1]} and dtype {normal.dtype}, got {depth.dtype}{depth.shape}"
+        )
     e = 0.5 * octahedral_encode(normal) + 0.5
     if bits is not None:
         bits = _checks.check_positive_int(fn, "bits", bits)
@@ -215,7 +216,9 @@ def downsample(gbuffer: GBuffer, *, depth_mode: str = "min") -> GBuffer:
     _checks.check_choice(fn, "depth_mode", depth_mode, DEPTH_MODES)
     h, w = gbuffer.shape
     if h % 2 or w % 2 or gbuffer.depth.ndim != 2:
-        raise ValueError(f"{fn}: gbuffer must be a single frame with even (H, W), got depth shape {gbuffer.depth.shape}")
+        raise ValueError(
+            f"{fn}: gbuffer must be a single frame with even (H, W), got depth shape {gbuffer.depth.shape}"
+        )
     d = gbuffer.depth
     blocks = d.reshape(h // 2, 2, w // 2, 2).transpose(0, 2, 1, 3).reshape(h // 2, w // 2, 4)
     if depth_mode == "nearest":
@@ -223,7 +226,11 @@ def downsample(gbuffer: GBuffer, *, depth_mode: str = "min") -> GBuffer:
     else:
         # sky (inf/NaN) sorts last for "min" and first for "max"
         key = jnp.where(jnp.isfinite(blocks) & (blocks > 0), blocks, jnp.inf)
-        choice = jnp.argmin(key, axis=-1) if depth_mode == "min" else jnp.argmax(jnp.where(jnp.isfinite(key), key, -jnp.inf), axis=-1)
+        choice = (
+            jnp.argmin(key, axis=-1)
+            if depth_mode == "min"
+            else jnp.argmax(jnp.where(jnp.isfinite(key), key, -jnp.inf), axis=-1)
+        )
         choice = choice.astype(jnp.int32)
     rows = 2 * jnp.arange(h // 2, dtype=jnp.int32)[:, None] + choice // 2
     cols = 2 * jnp.arange(w // 2, dtype=jnp.int32)[None, :] + choice % 2
@@ -232,7 +239,12 @@ def downsample(gbuffer: GBuffer, *, depth_mode: str = "min") -> GBuffer:
         return None if x is None else x[rows, cols]
 
     return GBuffer(
-        pick(gbuffer.depth), pick(gbuffer.normal), pick(gbuffer.mask),
-        world_normal=pick(gbuffer.world_normal), position=pick(gbuffer.position),
-        uv=pick(gbuffer.uv), prim_id=pick(gbuffer.prim_id), albedo=pick(gbuffer.albedo),
+        pick(gbuffer.depth),
+        pick(gbuffer.normal),
+        pick(gbuffer.mask),
+        world_normal=pick(gbuffer.world_normal),
+        position=pick(gbuffer.position),
+        uv=pick(gbuffer.uv),
+        prim_id=pick(gbuffer.prim_id),
+        albedo=pick(gbuffer.albedo),
     )

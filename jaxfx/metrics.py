@@ -1,5 +1,5 @@
 """Error metrics: masked RMSE / MAE / PSNR, and the edge metrics of alpha-tested shapes
-(REFERENCES §5: IoU, mis-filled area fraction, edge displacement).
+(docs/references.md#signed-distance-fields: IoU, mis-filled area fraction, edge displacement).
 
 Conventions, stated once:
 
@@ -127,7 +127,7 @@ def iou(pred: jax.Array, ref: jax.Array) -> jax.Array:
 
 def misfilled_fraction(pred: jax.Array, ref: jax.Array) -> jax.Array:
     """Fraction of the image area where two (H, W) bool masks differ (the mis-filled
-    area, REFERENCES §5). Returns a float32 scalar."""
+    area, docs/references.md#signed-distance-fields). Returns a float32 scalar."""
     pred, ref = _check_masks("misfilled_fraction", pred, ref)
     return jnp.mean((pred != ref).astype(jnp.float32))
 
@@ -172,7 +172,9 @@ def _distance_to(points: jax.Array, max_distance: int) -> jax.Array:
     return jnp.minimum(jnp.sqrt(best), jnp.float32(max_distance))
 
 
-def edge_displacement_map(pred: jax.Array, ref: jax.Array, *, scale: Any = 1.0, max_distance: int = 64) -> tuple[jax.Array, jax.Array]:
+def edge_displacement_map(
+    pred: jax.Array, ref: jax.Array, *, scale: Any = 1.0, max_distance: int = 64
+) -> tuple[jax.Array, jax.Array]:
     """Per-pixel edge displacement between two (H, W) bool masks, both ways.
 
     Returns ``(pred_to_ref, ref_to_pred)``, (H, W) float32 each: on the

@@ -1,4 +1,4 @@
-"""Texture sampling with GL/Vulkan semantics (REFERENCES §1).
+"""Texture sampling with GL/Vulkan semantics (docs/references.md#texture-sampling).
 
 Conventions, stated once:
 
@@ -18,7 +18,7 @@ Conventions, stated once:
 * Coordinates are clipped to +-2^22 texels before indexing, so any finite uv is safe.
 
 Every function keeps the texture's dtype and is differentiable in texture values and uv.
-Taps are blended as they are gathered (no stacked tap arrays: PERFORMANCE §4, STYLE).
+Taps are blended as they are gathered (no stacked tap arrays: docs/performance.md#gathers-convolutions-and-resize).
 """
 
 from __future__ import annotations
@@ -71,7 +71,7 @@ def wrap_index(i: jax.Array, n: Any, *, wrap: str) -> tuple[jax.Array, jax.Array
 
     ``n`` is the axis size (a Python int, or an integer array broadcastable with ``i``).
     ``inside`` is False only for ``wrap="border"`` taps outside ``[0, n-1]``, which take the
-    border value. Modes (REFERENCES §1): ``repeat`` ``i mod n``; ``mirror`` (MIRRORED_REPEAT)
+    border value. Modes (docs/references.md#texture-sampling): ``repeat`` ``i mod n``; ``mirror`` (MIRRORED_REPEAT)
     ``(n-1) - mirror((i mod 2n) - n)`` with ``mirror(k) = k if k >= 0 else -(1+k)``;
     ``clamp`` (CLAMP_TO_EDGE) ``clip(i, 0, n-1)``; ``border`` (CLAMP_TO_BORDER).
     """
@@ -287,7 +287,7 @@ def naive_shader_bilinear(texture: jax.Array, uv: jax.Array, *, sampler: str = "
     ``fract(uv * size)``. With a nearest sampler it returns the correct bilinear value at
     ``uv + half a texel`` (the image shifts by half a texel); with a linear sampler it
     filters twice and jumps at every texel boundary. Kept only to document and test that
-    error (REFERENCES §1); use :func:`sample` with ``filter="linear"``.
+    error (docs/references.md#texture-sampling); use :func:`sample` with ``filter="linear"``.
 
     Shapes as :func:`sample`.
     """
@@ -355,7 +355,7 @@ def _box_axis(x: jax.Array, axis: int, n_out: int) -> jax.Array:
 def mip_pyramid(texture: jax.Array, *, levels: int | None = None) -> tuple[jax.Array, ...]:
     """Box-filtered mip chain of ``texture`` (H, W) or (H, W, C).
 
-    Level ``l`` has size ``max(1, floor(N / 2^l))`` per axis (REFERENCES §1); each level is
+    Level ``l`` has size ``max(1, floor(N / 2^l))`` per axis (docs/references.md#texture-sampling); each level is
     the area-weighted box average of the previous one over the texel's footprint in uv
     (for power-of-two sizes: the mean of 2 x 2 blocks, so level ``l`` is the mean of
     ``2^l x 2^l`` blocks of level 0). ``levels`` defaults to the full chain
@@ -380,7 +380,9 @@ def mip_pyramid(texture: jax.Array, *, levels: int | None = None) -> tuple[jax.A
 
 def _check_pyramid(fn: str, pyramid: Any) -> tuple[jax.Array, ...]:
     if not isinstance(pyramid, (tuple, list)) or len(pyramid) == 0:
-        raise TypeError(f"{fn}: pyramid must be a non-empty tuple of levels (from mip_pyramid), got {type(pyramid).__name__}")
+        raise TypeError(
+            f"{fn}: pyramid must be a non-empty tuple of levels (from mip_pyramid), got {type(pyramid).__name__}"
+        )
     levels = tuple(_checks.check_image(fn, t, f"pyramid[{i}]") for i, t in enumerate(pyramid))
     ndim, dtype = levels[0].ndim, levels[0].dtype
     for l, t in enumerate(levels):
@@ -448,7 +450,7 @@ def sample_mip(
 
 
 def lod_from_derivatives(duv_dx: jax.Array, duv_dy: jax.Array, tex_shape: Sequence[int]) -> jax.Array:
-    """Level of detail ``log2 rho`` from screen-space uv derivatives (REFERENCES §1).
+    """Level of detail ``log2 rho`` from screen-space uv derivatives (docs/references.md#texture-sampling).
 
     ``rho = max(|(du/dx W, dv/dx H)|, |(du/dy W, dv/dy H)|)`` for a (H, W, ...) texture;
     ``duv_dx``/``duv_dy`` are (..., 2) (uv change per screen pixel along x and y).
@@ -591,7 +593,7 @@ def resize(image: jax.Array, shape: Sequence[int], *, filter: str = "linear", wr
     """Resample ``image`` (H, W) or (H, W, C) to ``shape = (H2, W2)`` with ``filter``.
 
     Output pixel ``(i, j)`` is ``sample(image, uv)`` at its own centre
-    ``uv = ((j + 0.5)/W2, (i + 0.5)/H2)`` (the DESIGN §3 convention, as
+    ``uv = ((j + 0.5)/W2, (i + 0.5)/H2)`` (the docs/design.md#conventions convention, as
     ``jax.image.resize`` with ``antialias=False``), computed separably with static taps,
     which is much faster than a gather. No antialiasing: for large reductions build a
     :func:`mip_pyramid` instead. ``wrap`` is ``clamp`` by default (``border`` is not

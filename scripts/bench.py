@@ -8,7 +8,7 @@ time apart, throughput, and the ratio to the group's reference peer (ratio < 1: 
 the peer). The rows of one group are timed interleaved (``benchlib.time_interleaved``), so a
 slow phase of the machine slows them all and their ratios hold. The machine is shared and noisy: compare ratios inside
 one run, not absolute times across runs. Run with tcmalloc for realistic numbers
-(PERFORMANCE §1): ``LD_PRELOAD=$(ls /usr/lib/*/libtcmalloc_minimal.so.4) python scripts/bench.py``.
+(docs/performance.md#allocator): ``LD_PRELOAD=$(ls /usr/lib/*/libtcmalloc_minimal.so.4) python scripts/bench.py``.
 """
 
 from __future__ import annotations
@@ -28,14 +28,16 @@ from benchlib import time_interleaved  # noqa: E402
 
 
 def sections() -> list[str]:
-    return sorted(p.stem[len("bench_"):] for p in HERE.glob("bench_*.py"))
+    return sorted(p.stem[len("bench_") :] for p in HERE.glob("bench_*.py"))
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="smaller sizes and fewer cases")
     ap.add_argument("--only", nargs="*", default=None, help=f"sections to run, from {sections()}")
-    ap.add_argument("--repeats", type=int, default=7, help="rounds of interleaved timing per group (3 calls per row each)")
+    ap.add_argument(
+        "--repeats", type=int, default=7, help="rounds of interleaved timing per group (3 calls per row each)"
+    )
     ap.add_argument("--csv", type=Path, default=None, help="also write the rows as CSV")
     args = ap.parse_args(argv)
     import jax
@@ -52,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
         for case in cases:
             groups.setdefault(case.group, []).append(case)
         for group in groups.values():  # a group's rows interleaved: their ratios share phases
-            for case, res in zip(group, time_interleaved([c.fn for c in group], rounds=args.repeats)):
+            for case, res in zip(group, time_interleaved([c.fn for c in group], rounds=args.repeats), strict=False):
                 if isinstance(res, BaseException):
                     print(f"  ! {case.group} / {case.name}: {type(res).__name__}: {res}", file=sys.stderr)
                     continue
@@ -63,8 +65,18 @@ def main(argv: list[str] | None = None) -> int:
         for case, first, med in timed:
             ratio = med / ref_time[case.group] if case.group in ref_time else float("nan")
             thr = f"{case.work / med:.1f} {case.unit}/s" if case.work else ""
-            rows.append(dict(section=name, group=case.group, name=case.name, median_ms=med * 1e3,
-                             first_ms=first * 1e3, throughput=thr, ratio=ratio, note=case.note))
+            rows.append(
+                dict(
+                    section=name,
+                    group=case.group,
+                    name=case.name,
+                    median_ms=med * 1e3,
+                    first_ms=first * 1e3,
+                    throughput=thr,
+                    ratio=ratio,
+                    note=case.note,
+                )
+            )
     width = max((len(r["group"]) for r in rows), default=10)
     print(f"{'group':<{width}}  {'impl':<28} {'median ms':>10} {'first ms':>10} {'ratio':>7}  throughput")
     last = None
@@ -72,7 +84,10 @@ def main(argv: list[str] | None = None) -> int:
         g = r["group"] if r["group"] != last else ""
         last = r["group"]
         ratio = "" if r["ratio"] != r["ratio"] else f"{r['ratio']:.2f}x"
-        print(f"{g:<{width}}  {r['name']:<28} {r['median_ms']:>10.2f} {r['first_ms']:>10.1f} {ratio:>7}  {r['throughput']} {r['note']}")
+        print(
+            f"{g:<{width}}  {r['name']:<28} {r['median_ms']:>10.2f} {r['first_ms']:>10.1f} {ratio:>7}  "
+            f"{r['throughput']} {r['note']}"
+        )
     if args.csv:
         with open(args.csv, "w", newline="") as f:
             wr = csv.DictWriter(f, fieldnames=list(rows[0]) if rows else ["section"])

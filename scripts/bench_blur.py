@@ -18,8 +18,8 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
-
 from benchlib import Case
+
 from jaxfx.effects import bilateral, blur
 
 
@@ -53,20 +53,53 @@ def _blur_cases(h: int, w: int, quick: bool, rng) -> list[Case]:
                 out.append(Case(group, "jaxfx.separable_linear", lambda f=lin, x=x: f(x), work=mpix, unit="Mpix"))
             else:
                 red = jax.jit(functools.partial(blur.gaussian_downsampled, sigma=sigma, border="mirror"))
-                out.append(Case(group, "jaxfx.gaussian_downsampled", lambda f=red, x=x: f(x), work=mpix, unit="Mpix",
-                                note="approximate (factor 2)"))
+                out.append(
+                    Case(
+                        group,
+                        "jaxfx.gaussian_downsampled",
+                        lambda f=red, x=x: f(x),
+                        work=mpix,
+                        unit="Mpix",
+                        note="approximate (factor 2)",
+                    )
+                )
             if cv2 is not None:
-                out.append(Case(group, "cv2.GaussianBlur", lambda x=x_np, r=r, s=sigma: cv2.GaussianBlur(x, (2 * r + 1, 2 * r + 1), s),
-                                reference=True, work=mpix, unit="Mpix"))
+                out.append(
+                    Case(
+                        group,
+                        "cv2.GaussianBlur",
+                        lambda x=x_np, r=r, s=sigma: cv2.GaussianBlur(x, (2 * r + 1, 2 * r + 1), s),
+                        reference=True,
+                        work=mpix,
+                        unit="Mpix",
+                    )
+                )
             if ndi is not None and not (quick and sigma > 3):
                 axes = (0, 1)
-                out.append(Case(group, "scipy gaussian_filter", lambda x=x_np, r=r, s=sigma: ndi.gaussian_filter(
-                    x, s, truncate=r / s, mode="mirror", axes=axes), work=mpix, unit="Mpix"))
+                out.append(
+                    Case(
+                        group,
+                        "scipy gaussian_filter",
+                        lambda x=x_np, r=r, s=sigma, a=axes: ndi.gaussian_filter(
+                            x, s, truncate=r / s, mode="mirror", axes=a
+                        ),
+                        work=mpix,
+                        unit="Mpix",
+                    )
+                )
             if pix is not None and sigma < 3:
                 img = x if chans == 3 else x[..., None]
                 dp = jax.jit(lambda a, s=sigma, r=r: pix.gaussian_blur(a, s, 2 * r + 1))
-                out.append(Case(group, "dm_pix.gaussian_blur", lambda f=dp, a=img: f(a), work=mpix, unit="Mpix",
-                                note="zero padding"))
+                out.append(
+                    Case(
+                        group,
+                        "dm_pix.gaussian_blur",
+                        lambda f=dp, a=img: f(a),
+                        work=mpix,
+                        unit="Mpix",
+                        note="zero padding",
+                    )
+                )
         # a batch of frames, per call = 16 frames
         n = 4 if quick else 16
         xb_np = rng.random((n,) + shape, dtype=np.float32)
@@ -75,8 +108,16 @@ def _blur_cases(h: int, w: int, quick: bool, rng) -> list[Case]:
         gb = jax.jit(jax.vmap(functools.partial(blur.gaussian, sigma=2.7, radius=4, border="mirror")))
         out.append(Case(group, f"jaxfx.gaussian vmap {n}", lambda f=gb, a=xb: f(a), work=n * mpix, unit="Mpix"))
         if cv2 is not None:
-            out.append(Case(group, f"cv2.GaussianBlur x{n}", lambda a=xb_np: [cv2.GaussianBlur(f, (9, 9), 2.7) for f in a],
-                            reference=True, work=n * mpix, unit="Mpix"))
+            out.append(
+                Case(
+                    group,
+                    f"cv2.GaussianBlur x{n}",
+                    lambda a=xb_np: [cv2.GaussianBlur(f, (9, 9), 2.7) for f in a],
+                    reference=True,
+                    work=n * mpix,
+                    unit="Mpix",
+                )
+            )
     return out
 
 
@@ -101,20 +142,41 @@ def _bilateral_cases(h: int, w: int, quick: bool, rng) -> list[Case]:
     out.append(Case(group, "jaxfx.cross_bilateral +slope", lambda: fs(ao, depth), work=mpix, unit="Mpix"))
     if not quick:
         f2 = jax.jit(functools.partial(bilateral.cross_bilateral, radius=4, separable=False))
-        out.append(Case(group, "jaxfx.cross_bilateral 2D", lambda: f2(ao, depth), work=mpix, unit="Mpix", note="81 taps"))
+        out.append(
+            Case(group, "jaxfx.cross_bilateral 2D", lambda: f2(ao, depth), work=mpix, unit="Mpix", note="81 taps")
+        )
     if cv2 is not None:
-        out.append(Case(group, "cv2.bilateralFilter d=9", lambda: cv2.bilateralFilter(ao_np, 9, 0.1, 2.5),
-                        reference=True, work=mpix, unit="Mpix"))
+        out.append(
+            Case(
+                group,
+                "cv2.bilateralFilter d=9",
+                lambda: cv2.bilateralFilter(ao_np, 9, 0.1, 2.5),
+                reference=True,
+                work=mpix,
+                unit="Mpix",
+            )
+        )
     # joint upsampling of a half-resolution AO, against cv2's plain bilinear resize
     group = f"upsample 2x to {h}p grey"
     lo, lo_d = ao[::2, ::2], depth[::2, ::2]
     up = jax.jit(bilateral.joint_upsample)
     out.append(Case(group, "jaxfx.joint_upsample", lambda: up(lo, lo_d, depth), work=mpix, unit="Mpix"))
-    out.append(Case(group, "jaxfx.joint_upsample +normals", lambda: up(lo, lo_d, depth, normals), work=mpix, unit="Mpix"))
+    out.append(
+        Case(group, "jaxfx.joint_upsample +normals", lambda: up(lo, lo_d, depth, normals), work=mpix, unit="Mpix")
+    )
     if cv2 is not None:
         lo_np = np.asarray(lo)
-        out.append(Case(group, "cv2.resize linear", lambda: cv2.resize(lo_np, (w, h), interpolation=cv2.INTER_LINEAR),
-                        reference=True, work=mpix, unit="Mpix", note="not depth-aware"))
+        out.append(
+            Case(
+                group,
+                "cv2.resize linear",
+                lambda: cv2.resize(lo_np, (w, h), interpolation=cv2.INTER_LINEAR),
+                reference=True,
+                work=mpix,
+                unit="Mpix",
+                note="not depth-aware",
+            )
+        )
     # a batch of AO frames
     n = 4 if quick else 16
     aob = jnp.asarray(rng.random((n, h, w), dtype=np.float32))
@@ -124,8 +186,16 @@ def _bilateral_cases(h: int, w: int, quick: bool, rng) -> list[Case]:
     out.append(Case(group, f"jaxfx.cross_bilateral vmap {n}", lambda: fb(aob, db), work=n * mpix, unit="Mpix"))
     if cv2 is not None:
         aob_np = np.asarray(aob)
-        out.append(Case(group, f"cv2.bilateralFilter x{n}", lambda: [cv2.bilateralFilter(a, 9, 0.1, 2.5) for a in aob_np],
-                        reference=True, work=n * mpix, unit="Mpix"))
+        out.append(
+            Case(
+                group,
+                f"cv2.bilateralFilter x{n}",
+                lambda: [cv2.bilateralFilter(a, 9, 0.1, 2.5) for a in aob_np],
+                reference=True,
+                work=n * mpix,
+                unit="Mpix",
+            )
+        )
     return out
 
 

@@ -21,6 +21,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from benchlib import Case  # noqa: E402
+
 from jaxfx.scene import BUILTIN_SCENES, ambient_occlusion, box, gbuffer, load_scene, make_scene, mesh, plane, sphere  # noqa: E402
 
 KEY = jax.random.key(0)
@@ -64,17 +65,37 @@ def cases(quick: bool) -> list[Case]:
         s = load_scene(name)
         h, w = s.shape
         g = jax.jit(gbuffer)
-        out.append(Case(f"scene primary {name} {w}x{h}", "jaxfx.scene.gbuffer", lambda g=g, s=s: g(s),
-                        work=h * w / 1e6, unit="Mray", note=f"{s.num_primitives} primitives"))
-        out += _ao_cases(f"scene AO {name} {w}x{h} {samples}spp", "jaxfx.scene.ambient_occlusion", s, samples,
-                         note=f"{s.num_primitives} primitives")
+        out.append(
+            Case(
+                f"scene primary {name} {w}x{h}",
+                "jaxfx.scene.gbuffer",
+                lambda g=g, s=s: g(s),
+                work=h * w / 1e6,
+                unit="Mray",
+                note=f"{s.num_primitives} primitives",
+            )
+        )
+        out += _ao_cases(
+            f"scene AO {name} {w}x{h} {samples}spp",
+            "jaxfx.scene.ambient_occlusion",
+            s,
+            samples,
+            note=f"{s.num_primitives} primitives",
+        )
     size = 128 if quick else 256
-    counts = {"spheres": (1, 8, 32) if quick else (1, 4, 16, 64), "boxes": (1, 8, 32) if quick else (1, 4, 16, 64),
-              "triangles": (2, 32, 128) if quick else (2, 32, 128, 512)}
+    counts = {
+        "spheres": (1, 8, 32) if quick else (1, 4, 16, 64),
+        "boxes": (1, 8, 32) if quick else (1, 4, 16, 64),
+        "triangles": (2, 32, 128) if quick else (2, 32, 128, 512),
+    }
     for kind, ns in counts.items():
         for n in ns:
-            out += _ao_cases(f"scene AO scaling {kind} {size}x{size} {samples}spp", f"floor + {n} {kind}",
-                             _many(kind, n, size), samples)
+            out += _ao_cases(
+                f"scene AO scaling {kind} {size}x{size} {samples}spp",
+                f"floor + {n} {kind}",
+                _many(kind, n, size),
+                samples,
+            )
     return out
 
 
@@ -93,5 +114,10 @@ if __name__ == "__main__":
             block(case.fn())
             cpu.append(time.process_time() - t0)
         cpu_s = statistics.median(cpu)
-        rate = f"{case.work / med:7.1f} {case.unit}/s wall {case.work / cpu_s:7.1f} {case.unit}/cpu-s" if case.work else ""
-        print(f"{case.group:45s} {case.name:28s} first {first:5.2f}s median {med * 1e3:7.1f} ms {rate}  {case.note}", flush=True)
+        rate = (
+            f"{case.work / med:7.1f} {case.unit}/s wall {case.work / cpu_s:7.1f} {case.unit}/cpu-s" if case.work else ""
+        )
+        print(
+            f"{case.group:45s} {case.name:28s} first {first:5.2f}s median {med * 1e3:7.1f} ms {rate}  {case.note}",
+            flush=True,
+        )

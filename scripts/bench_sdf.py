@@ -32,6 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from benchlib import Case  # noqa: E402
+
 from jaxfx.effects import sdf  # noqa: E402
 
 try:
@@ -44,7 +45,7 @@ except ImportError:
     ndi = None
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def glyph_mask(n: int) -> np.ndarray:
     return np.asarray(sdf.rasterize(sdf.glyph("A"), (n, n)))
 
@@ -64,10 +65,21 @@ def edt_cases(group: str, m: np.ndarray) -> list[Case]:
     x = jnp.asarray(m)
     rows = [Case(group, "jaxfx distance_transform", lambda: edt(x), work=n, unit="Mpix")]
     if ndi is not None:
-        rows.append(Case(group, "scipy distance_transform_edt", lambda: ndi.distance_transform_edt(m), work=n, unit="Mpix"))
+        rows.append(
+            Case(group, "scipy distance_transform_edt", lambda: ndi.distance_transform_edt(m), work=n, unit="Mpix")
+        )
     if cv2 is not None:
         u8 = m.astype(np.uint8)
-        rows.append(Case(group, "cv2 DIST_MASK_PRECISE", lambda: cv2.distanceTransform(u8, cv2.DIST_L2, cv2.DIST_MASK_PRECISE), reference=True, work=n, unit="Mpix"))
+        rows.append(
+            Case(
+                group,
+                "cv2 DIST_MASK_PRECISE",
+                lambda: cv2.distanceTransform(u8, cv2.DIST_L2, cv2.DIST_MASK_PRECISE),
+                reference=True,
+                work=n,
+                unit="Mpix",
+            )
+        )
     return rows
 
 

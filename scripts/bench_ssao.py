@@ -1,4 +1,6 @@
-"""Benchmark section: the SSAO estimators of jaxfx.effects.ssao (PERFORMANCE §3, §5).
+"""Benchmark section: the SSAO estimators of jaxfx.effects.ssao.
+
+See docs/performance.md#planes-not-channels and docs/performance.md#sample-loops.
 
 Rows (float32, a G-buffer of a floor, a sphere and a wall traced analytically in numpy):
 
@@ -36,9 +38,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from benchlib import Case  # noqa: E402
+
 from jaxfx.camera import look_at, ray_directions, world_to_view_direction  # noqa: E402
-from jaxfx.effects import ssao as S  # noqa: E402
 from jaxfx.effects import _ssao_core  # noqa: E402
+from jaxfx.effects import ssao as S  # noqa: E402
 from jaxfx.gbuffer import GBuffer  # noqa: E402
 from jaxfx.xla import COMPUTE_OPTIONS  # noqa: E402
 
@@ -103,8 +106,8 @@ def hemisphere_numpy(depth, normal, tan_half_fov, params=None, *, samples=16):
     b = nx * ny * a
     t0 = (1.0 + sign * nx * nx * a, sign * b, -sign * nx)
     b0 = (b, sign + ny * ny * a, -ny)
-    tx, ty, tz = (c * u + s * v for u, v in zip(t0, b0))
-    bx, by, bz = (c * v - s * u for u, v in zip(t0, b0))
+    tx, ty, tz = (c * u + s * v for u, v in zip(t0, b0, strict=False))
+    bx, by, bz = (c * v - s * u for u, v in zip(t0, b0, strict=False))
     acc = np.zeros_like(z)
     for kx, ky, kz in S._hemisphere_kernel(samples).astype(dt):
         sx = px + kx * tx + ky * bx + kz * nx
@@ -137,8 +140,15 @@ def _case(group, name, estimator, camera, gb, spp, *, batch=1, reference=False, 
     if batch > 1:
         gb = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (batch,) + x.shape), gb)
     pixels = camera.width * camera.height * batch
-    return Case(group, name, lambda: f(gb), reference=reference, work=pixels * spp / 1e6, unit="Msample",
-                note=f"{spp} spp, {pixels / 1e6:.3f} Mpix/call")
+    return Case(
+        group,
+        name,
+        lambda: f(gb),
+        reference=reference,
+        work=pixels * spp / 1e6,
+        unit="Msample",
+        note=f"{spp} spp, {pixels / 1e6:.3f} Mpix/call",
+    )
 
 
 def cases(quick: bool) -> list[Case]:
@@ -150,15 +160,24 @@ def cases(quick: bool) -> list[Case]:
     out = [
         _case(g, "jaxfx hemisphere", "hemisphere", cam, gb, 16),
         _case(g, "jaxfx, XLA default", "hemisphere", cam, gb, 16, compute=False),
-        Case(g, "numpy hemisphere", lambda: hemisphere_numpy(depth, normal, tan), reference=True,
-             work=w * h * 16 / 1e6, unit="Msample", note="16 spp"),
+        Case(
+            g,
+            "numpy hemisphere",
+            lambda: hemisphere_numpy(depth, normal, tan),
+            reference=True,
+            work=w * h * 16 / 1e6,
+            unit="Msample",
+            note="16 spp",
+        ),
     ]
     for est in S.ESTIMATORS:
         out.append(_case(f"ssao estimators {w}x{h}", est, est, cam, gb, SPP[est]))
         out.append(_case(f"ssao estimators {w}x{h}", f"{est}, XLA default", est, cam, gb, SPP[est], compute=False))
     if not quick:
         for n in (4, 8, 16, 32):
-            out.append(_case("ssao scaling: samples (hemisphere 960x540)", f"{n} spp", "hemisphere", cam, gb, n, samples=n))
+            out.append(
+                _case("ssao scaling: samples (hemisphere 960x540)", f"{n} spp", "hemisphere", cam, gb, n, samples=n)
+            )
         for sw, sh in ((240, 135), (480, 270), (960, 540)):
             c2, g2 = test_gbuffer(sw, sh)
             out.append(_case("ssao scaling: pixels (hemisphere 16 spp)", f"{sw}x{sh}", "hemisphere", c2, g2, 16))
@@ -189,7 +208,7 @@ def main(argv: list[str] | None = None) -> int:
     for case in cases(quick):
         groups.setdefault(case.group, []).append(case)
     for group in groups.values():  # interleaved, as scripts/bench.py times a group
-        for case, res in zip(group, time_interleaved([c.fn for c in group])):
+        for case, res in zip(group, time_interleaved([c.fn for c in group]), strict=False):
             if isinstance(res, BaseException):
                 raise res
             first, med = res
@@ -201,7 +220,9 @@ def main(argv: list[str] | None = None) -> int:
         spp = float(case.note.split(" spp")[0])
         ratio = f"{med / ref[case.group]:.3f}" if case.group in ref else ""
         msps = case.work / med
-        print(f"{case.group:<44} {case.name:<22} {med * 1e3:9.2f} {first:8.2f} {ratio:>7} {msps / spp:8.1f} {msps:10.1f}")
+        print(
+            f"{case.group:<44} {case.name:<22} {med * 1e3:9.2f} {first:8.2f} {ratio:>7} {msps / spp:8.1f} {msps:10.1f}"
+        )
     if not quick:
         for group, key in (("ssao scaling: samples", "samples"), ("ssao scaling: pixels", "pixels")):
             sel = [(c, m) for c, _, m in rows if c.group.startswith(group)]

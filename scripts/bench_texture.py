@@ -5,9 +5,9 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
+from benchlib import Case
 from jax.scipy.ndimage import map_coordinates
 
-from benchlib import Case
 from jaxfx import texture
 
 
@@ -31,10 +31,21 @@ def cases(quick: bool) -> list[Case]:
         f = jax.jit(lambda t, c: texture.sample(t, c, filter="linear", wrap="clamp"))
         out.append(Case(group, "jaxfx.sample", lambda f=f, t=tex: f(t, uv), work=h * w / 1e6, unit="Mpix"))
         if cv2 is not None:
-            out.append(Case(group, "cv2.remap", lambda t=tex_np: cv2.remap(t, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE), reference=True, work=h * w / 1e6, unit="Mpix"))
+            out.append(
+                Case(
+                    group,
+                    "cv2.remap",
+                    lambda t=tex_np: cv2.remap(t, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE),
+                    reference=True,
+                    work=h * w / 1e6,
+                    unit="Mpix",
+                )
+            )
         if chans == 1:
-            mc = jax.jit(lambda t, c: map_coordinates(t, [c[..., 1] * h - 0.5, c[..., 0] * w - 0.5], order=1, mode="nearest"))
-            out.append(Case(group, "jax map_coordinates", lambda t=tex: mc(t, uv), work=h * w / 1e6, unit="Mpix"))
+            mc = jax.jit(
+                lambda t, c: map_coordinates(t, [c[..., 1] * h - 0.5, c[..., 0] * w - 0.5], order=1, mode="nearest")
+            )
+            out.append(Case(group, "jax map_coordinates", lambda t=tex, m=mc: m(t, uv), work=h * w / 1e6, unit="Mpix"))
         # regular 2x upsampling grid
         small_np = rng.random((h // 2, w // 2) + shape[2:], dtype=np.float32)
         small = jnp.asarray(small_np)
@@ -42,7 +53,16 @@ def cases(quick: bool) -> list[Case]:
         r = jax.jit(lambda t: texture.resize(t, (h, w), filter="linear"))
         out.append(Case(group2, "jaxfx.resize", lambda t=small, r=r: r(t), work=h * w / 1e6, unit="Mpix"))
         if cv2 is not None:
-            out.append(Case(group2, "cv2.resize", lambda t=small_np: cv2.resize(t, (w, h), interpolation=cv2.INTER_LINEAR), reference=True, work=h * w / 1e6, unit="Mpix"))
+            out.append(
+                Case(
+                    group2,
+                    "cv2.resize",
+                    lambda t=small_np: cv2.resize(t, (w, h), interpolation=cv2.INTER_LINEAR),
+                    reference=True,
+                    work=h * w / 1e6,
+                    unit="Mpix",
+                )
+            )
         ir = jax.jit(lambda t, s=shape: jax.image.resize(t, (h, w) + s[2:], "linear", antialias=False))
         out.append(Case(group2, "jax.image.resize", lambda t=small, ir=ir: ir(t), work=h * w / 1e6, unit="Mpix"))
     return out

@@ -55,8 +55,9 @@ def time_call(fn: Callable[[], Any], *, repeats: int = 7, min_time: float = 0.2)
     return first, statistics.median(times)
 
 
-def time_interleaved(fns: list[Callable[[], Any]], *, rounds: int = 7, per_round: int = 3,
-                     min_time: float = 0.3) -> list[tuple[float, float] | BaseException]:
+def time_interleaved(
+    fns: list[Callable[[], Any]], *, rounds: int = 7, per_round: int = 3, min_time: float = 0.3
+) -> list[tuple[float, float] | BaseException]:
     """For every ``fn``: ``(first_call_s, median_s)``, or the exception its warm-up raised.
 
     One warm-up (compile) call each, then ``rounds`` rounds (more while all rounds together

@@ -1,4 +1,4 @@
-"""Magnification quality of SDF alpha testing against alpha-tested coverage (REFERENCES §5).
+"""Magnification quality of SDF alpha testing against alpha-tested coverage (docs/references.md#signed-distance-fields).
 
 For every built-in glyph (jaxfx.effects.sdf.GLYPHS) the exact high-resolution mask
 (default 1024^2, inside test at pixel centres) is reduced to a small texture (default
@@ -41,8 +41,7 @@ import numpy as np
 
 from jaxfx import metrics
 from jaxfx import texture as tx
-from jaxfx.effects import _sdf_art
-from jaxfx.effects import sdf
+from jaxfx.effects import _sdf_art, sdf
 
 METHODS = ("nearest coverage", "coverage", "SDF mask", "SDF mask float", "SDF coverage", "SDF vector", "MSDF vector")
 SDF_ROWS = ("SDF mask", "SDF mask float", "SDF coverage", "SDF vector", "MSDF vector")
@@ -68,7 +67,9 @@ def _magnify(t: jax.Array, *, hi: int, filt: str, median: bool) -> jax.Array:
 def _aa_alpha(t: jax.Array, *, hi: int, median: bool, spread: float) -> jax.Array:
     """Alpha of a 1-pixel anti-aliasing ramp at magnification hi / lo."""
     lo = t.shape[0]
-    return sdf.render(t, tx.uv_grid(hi, hi), spread=spread, pixels_per_texel=hi / lo, combine="median" if median else None)[..., 3]
+    return sdf.render(
+        t, tx.uv_grid(hi, hi), spread=spread, pixels_per_texel=hi / lo, combine="median" if median else None
+    )[..., 3]
 
 
 @functools.partial(jax.jit, static_argnames=("scale",))
@@ -127,14 +128,35 @@ def evaluate(hi: int, lo: int, spread: float, log=print) -> list[dict]:
             else:
                 alpha = _magnify(tex, hi=hi, filt=filt, median=False)
             aa = float(metrics.rmse(alpha, cov_hi))
-            rows.append(dict(shape=name, method=method, iou=iou, misfilled=mis, edge_mean=mean, edge_p99=p99, edge_max=mx, corner=corner, aa_rms=aa))
+            rows.append(
+                dict(
+                    shape=name,
+                    method=method,
+                    iou=iou,
+                    misfilled=mis,
+                    edge_mean=mean,
+                    edge_p99=p99,
+                    edge_max=mx,
+                    corner=corner,
+                    aa_rms=aa,
+                )
+            )
         log(f"{name}: {time.perf_counter() - t0:.1f} s")
     return rows
 
 
 def _fmt(r: dict) -> list[str]:
-    return [r["shape"], r["method"], f"{r['iou']:.4f}", f"{r['misfilled']:.2e}", f"{r['edge_mean']:.3f}", f"{r['edge_p99']:.3f}",
-            f"{r['edge_max']:.3f}", f"{r['corner']:.3f}", f"{r['aa_rms']:.4f}"]
+    return [
+        r["shape"],
+        r["method"],
+        f"{r['iou']:.4f}",
+        f"{r['misfilled']:.2e}",
+        f"{r['edge_mean']:.3f}",
+        f"{r['edge_p99']:.3f}",
+        f"{r['edge_max']:.3f}",
+        f"{r['corner']:.3f}",
+        f"{r['aa_rms']:.4f}",
+    ]
 
 
 HEADER = ["shape", "method", "IoU", "mis-filled", "edge mean", "edge p99", "edge max", "corner max", "AA RMS"]
@@ -155,18 +177,49 @@ def verdict(rows: list[dict]) -> list[str]:
 def write_tables(rows: list[dict], out: str, hi: int, lo: int, spread: float) -> None:
     with open(os.path.join(out, "quality.csv.tmp"), "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["shape", "method", "iou", "misfilled", "edge_mean_texels", "edge_p99_texels", "edge_max_texels", "corner_max_texels", "aa_rms"])
+        w.writerow(
+            [
+                "shape",
+                "method",
+                "iou",
+                "misfilled",
+                "edge_mean_texels",
+                "edge_p99_texels",
+                "edge_max_texels",
+                "corner_max_texels",
+                "aa_rms",
+            ]
+        )
         for r in rows:
-            w.writerow([r["shape"], r["method"], r["iou"], r["misfilled"], r["edge_mean"], r["edge_p99"], r["edge_max"], r["corner"], r["aa_rms"]])
+            w.writerow(
+                [
+                    r["shape"],
+                    r["method"],
+                    r["iou"],
+                    r["misfilled"],
+                    r["edge_mean"],
+                    r["edge_p99"],
+                    r["edge_max"],
+                    r["corner"],
+                    r["aa_rms"],
+                ]
+            )
     os.replace(os.path.join(out, "quality.csv.tmp"), os.path.join(out, "quality.csv"))
-    lines = [f"# SDF magnification quality: {hi}^2 art -> {lo}^2 texture -> {hi}^2 (x{hi // lo}), spread {spread:g} texels, 8-bit unless 'float'", ""]
+    lines = [
+        f"# SDF magnification quality: {hi}^2 art -> {lo}^2 texture -> {hi}^2 (x{hi // lo}), "
+        f"spread {spread:g} texels, 8-bit unless 'float'",
+        "",
+    ]
     lines.append("Mean over the shapes " + ", ".join(sdf.GLYPHS) + ":")
     lines.append("")
     lines.append("| method | IoU | mis-filled | edge mean | edge p99 | edge max | corner max | AA RMS |")
     lines.append("|---|---|---|---|---|---|---|---|")
     for m in METHODS:
         sel = [r for r in rows if r["method"] == m]
-        avg = {k: float(np.mean([r[k] for r in sel])) for k in ("iou", "misfilled", "edge_mean", "edge_p99", "edge_max", "corner", "aa_rms")}
+        avg = {
+            k: float(np.mean([r[k] for r in sel]))
+            for k in ("iou", "misfilled", "edge_mean", "edge_p99", "edge_max", "corner", "aa_rms")
+        }
         lines.append("| " + " | ".join(_fmt(dict(avg, shape="", method=m))[1:]) + " |")
     lines += ["", "Per shape (edge and corner columns in texels of the small texture):", ""]
     lines.append("| " + " | ".join(HEADER) + " |")
@@ -174,8 +227,11 @@ def write_tables(rows: list[dict], out: str, hi: int, lo: int, spread: float) ->
     for r in rows:
         lines.append("| " + " | ".join(_fmt(r)) + " |")
     fails = verdict(rows)
-    lines += ["", "SDF (8-bit mask, coverage, vector, MSDF) beats alpha-tested coverage (higher IoU and lower mis-filled area) on every shape: "
-              + ("yes" if not fails else "NO: " + "; ".join(fails))]
+    lines += [
+        "",
+        "SDF (8-bit mask, coverage, vector, MSDF) beats alpha-tested coverage "
+        "(higher IoU and lower mis-filled area) on every shape: " + ("yes" if not fails else "NO: " + "; ".join(fails)),
+    ]
     with open(os.path.join(out, "quality.md.tmp"), "w") as f:
         f.write("\n".join(lines) + "\n")
     os.replace(os.path.join(out, "quality.md.tmp"), os.path.join(out, "quality.md"))
@@ -214,13 +270,29 @@ def comparison_png(out: str, lo: int, spread: float, name: str = "A", zoom: int 
         ("alpha-tested coverage", alpha_img(tx.sample(cov, uv, filter="linear") >= 0.5)),
         ("SDF, alpha test", show(sdf.render(tex, uv, spread=spread))),
         ("SDF, 1-pixel AA", show(sdf.render(tex, uv, **kw))),
-        ("SDF outline", show(sdf.render(tex, uv, params=sdf.SDFStyle(outline_outer=1.0, outline_color=(0.9, 0.1, 0.1, 1.0)), **kw))),
-        ("SDF glow", show(sdf.render(tex, uv, params=sdf.SDFStyle(glow_width=2.5, glow_color=(1.0, 0.85, 0.1, 1.0)), **kw))),
-        ("SDF drop shadow", show(sdf.render(tex, uv, params=sdf.SDFStyle(shadow_color=(0, 0, 0, 0.7), shadow_offset=(0.02, 0.02), shadow_softness=2.0), **kw))),
+        (
+            "SDF outline",
+            show(sdf.render(tex, uv, params=sdf.SDFStyle(outline_outer=1.0, outline_color=(0.9, 0.1, 0.1, 1.0)), **kw)),
+        ),
+        (
+            "SDF glow",
+            show(sdf.render(tex, uv, params=sdf.SDFStyle(glow_width=2.5, glow_color=(1.0, 0.85, 0.1, 1.0)), **kw)),
+        ),
+        (
+            "SDF drop shadow",
+            show(
+                sdf.render(
+                    tex,
+                    uv,
+                    params=sdf.SDFStyle(shadow_color=(0, 0, 0, 0.7), shadow_offset=(0.02, 0.02), shadow_softness=2.0),
+                    **kw,
+                )
+            ),
+        ),
         ("MSDF, 1-pixel AA", show(sdf.render(msdf, uv, **kw))),
     ]
     fig, axes = plt.subplots(3, 3, figsize=(12, 12.6))
-    for ax, (title, img) in zip(axes.ravel(), panels):
+    for ax, (title, img) in zip(axes.ravel(), panels, strict=False):
         ax.imshow(img, interpolation="nearest")
         ax.set_title(title, fontsize=11)
         ax.set_axis_off()

@@ -37,9 +37,9 @@ sys.path.insert(0, str(ROOT))
 
 from jaxfx.camera import with_resolution  # noqa: E402
 from jaxfx.effects import ssao as S  # noqa: E402
-from jaxfx.xla import COMPUTE_OPTIONS  # noqa: E402
 from jaxfx.io import atomic_write  # noqa: E402
 from jaxfx.scene import BUILTIN_SCENES, ambient_occlusion, builtin_scene, gbuffer  # noqa: E402
+from jaxfx.xla import COMPUTE_OPTIONS  # noqa: E402
 
 DOC = ROOT / "docs" / "ssao.md"
 GRID = ROOT / "docs" / "images" / "ssao_error_grid.png"
@@ -61,8 +61,9 @@ def evaluate(size: int | None = None):
         cam = scene.camera
         gb = gbuffer(scene)
         ao = scene.ao
-        truth, err = ambient_occlusion(jax.random.key(ao.seed), scene, gb, samples=ao.samples,
-                                       max_distance=ao.max_distance)
+        truth, err = ambient_occlusion(
+            jax.random.key(ao.seed), scene, gb, samples=ao.samples, max_distance=ao.max_distance
+        )
         mask = np.asarray(gb.mask)
         # ground truth bounded at each estimator's own (effective) radius: the quantity a
         # screen-space estimator of that radius can see at best
@@ -71,8 +72,9 @@ def evaluate(size: int | None = None):
             p = S.default_params(e)
             r = float(p.radius * getattr(p, "radius_multiplier", 1.0))
             if r not in bounded:
-                bounded[r] = np.asarray(ambient_occlusion(jax.random.key(ao.seed), scene, gb, samples=ao.samples,
-                                                          max_distance=r)[0])
+                bounded[r] = np.asarray(
+                    ambient_occlusion(jax.random.key(ao.seed), scene, gb, samples=ao.samples, max_distance=r)[0]
+                )
         est = {}
         for e in S.ESTIMATORS:
             f = jax.jit(lambda g, c, e=e: S.ssao(g, c, estimator=e), compiler_options=COMPUTE_OPTIONS)

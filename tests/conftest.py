@@ -1,4 +1,4 @@
-"""Strict numerics for every test (STYLE §10): rank promotion and implicit dtype promotion
+"""Strict numerics for every test (docs/design.md#tests): rank promotion and implicit dtype promotion
 raise, and warnings are errors (pyproject's filterwarnings)."""
 
 import jax

@@ -34,8 +34,10 @@ def test_module_has_docstring_and_all(modname):
     for name in module.__all__:
         assert hasattr(module, name), f"{modname}.__all__ names {name!r}, which does not exist"
     defined_here = [
-        n for n, obj in vars(module).items()
-        if not n.startswith("_") and (inspect.isfunction(obj) or inspect.isclass(obj))
+        n
+        for n, obj in vars(module).items()
+        if not n.startswith("_")
+        and (inspect.isfunction(obj) or inspect.isclass(obj))
         and getattr(obj, "__module__", None) == modname
     ]
     missing = sorted(set(defined_here) - set(module.__all__))
@@ -58,9 +60,7 @@ def test_public_function_conventions(fn):
         if p.kind is not p.POSITIONAL_OR_KEYWORD or p.default is p.empty:
             continue
         ok = p.default is None or p.name in POSITIONAL_DEFAULT_NAMES or isinstance(p.default, eqx.Module)
-        assert ok, (
-            f"{fn.__module__}.{fn.__qualname__}: option {p.name!r}={p.default!r} must be keyword-only"
-        )
+        assert ok, f"{fn.__module__}.{fn.__qualname__}: option {p.name!r}={p.default!r} must be keyword-only"
 
 
 @pytest.mark.parametrize("modname", MODULES)

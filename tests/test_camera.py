@@ -1,4 +1,4 @@
-"""jaxfx.camera against the DESIGN §3-§4 formulas written out in numpy, and closed-form
+"""jaxfx.camera against the docs/design.md#conventions-§4 formulas written out in numpy, and closed-form
 geometry (planes seen through the camera)."""
 
 import jax
@@ -17,7 +17,7 @@ def make(w=12, h=8, dtype=jnp.float32):
 
 
 def np_rays(w, h, fov=50.0):
-    """DESIGN §4 written out: x_ndc = 2(j+.5)/W - 1, y_ndc = 1 - 2(i+.5)/H,
+    """docs/design.md#scene-format written out: x_ndc = 2(j+.5)/W - 1, y_ndc = 1 - 2(i+.5)/H,
     d = normalize(f + x t (W/H) r + y t u)."""
     e, t_, up = map(np.asarray, (EYE, TARGET, UP))
     f = (t_ - e) / np.linalg.norm(t_ - e)
@@ -38,7 +38,9 @@ def test_basis_and_rays_follow_design(x64):
     np.testing.assert_allclose(cam.right, r, atol=1e-14)
     np.testing.assert_allclose(cam.up, u, atol=1e-14)
     np.testing.assert_allclose(cam.forward, f, atol=1e-14)
-    np.testing.assert_allclose(np.cross(cam.right, cam.up), -np.asarray(cam.forward), atol=1e-14)  # right-handed, looks down -z
+    np.testing.assert_allclose(
+        np.cross(cam.right, cam.up), -np.asarray(cam.forward), atol=1e-14
+    )  # right-handed, looks down -z
     np.testing.assert_allclose(C.ray_directions(cam), ref, atol=1e-14)
     # row 0 is the top: its rays point more "up" than the last row's
     d = np.asarray(C.ray_directions(cam))
@@ -143,10 +145,19 @@ def test_pixels_per_unit_matches_projection(x64):
 
 
 def test_dict_round_trip_and_resolution():
-    d = {"eye": list(EYE), "target": list(TARGET), "up": list(UP), "fov_y_deg": 50.0, "width": 12, "height": 8, "near": 0.1, "far": 50.0}
+    d = {
+        "eye": list(EYE),
+        "target": list(TARGET),
+        "up": list(UP),
+        "fov_y_deg": 50.0,
+        "width": 12,
+        "height": 8,
+        "near": 0.1,
+        "far": 50.0,
+    }
     cam = C.camera_from_dict(d)
     back = C.camera_from_dict(C.camera_to_dict(cam))
-    for a, b in zip(jax.tree_util.tree_leaves(cam), jax.tree_util.tree_leaves(back)):
+    for a, b in zip(jax.tree_util.tree_leaves(cam), jax.tree_util.tree_leaves(back), strict=False):
         np.testing.assert_allclose(a, b, atol=1e-6)
     half = C.with_resolution(cam, 6, 4)
     assert half.shape == (4, 6) and float(half.tan_half_fov) == float(cam.tan_half_fov)
@@ -175,9 +186,19 @@ def test_jit_vmap_and_dtype():
         (lambda: C.look_at((0, 1, 0), (0, 0, 0), fov_y_deg=190), ValueError, ["look_at", "fov_y_deg", "190"]),
         (lambda: C.look_at((0, 1, 0), (0, 0, 0), width=0), ValueError, ["look_at", "width", "0"]),
         (lambda: C.look_at((0, 1, 0), (0, 0, 0), near=2.0, far=1.0), ValueError, ["look_at", "near"]),
-        (lambda: C.camera_from_dict({"eye": [0, 1, 0], "target": [0, 0, 0], "fov_y_deg": 40, "width": 4, "height": 4, "zoom": 2}), ValueError, ["camera_from_dict", "zoom"]),
+        (
+            lambda: C.camera_from_dict(
+                {"eye": [0, 1, 0], "target": [0, 0, 0], "fov_y_deg": 40, "width": 4, "height": 4, "zoom": 2}
+            ),
+            ValueError,
+            ["camera_from_dict", "zoom"],
+        ),
         (lambda: C.view_position(make(), jnp.ones((8, 11))), ValueError, ["view_position", "depth", "(8, 11)"]),
-        (lambda: C.normals_from_depth(make(), jnp.ones((8, 12), jnp.int32)), TypeError, ["normals_from_depth", "depth", "floating"]),
+        (
+            lambda: C.normals_from_depth(make(), jnp.ones((8, 12), jnp.int32)),
+            TypeError,
+            ["normals_from_depth", "depth", "floating"],
+        ),
         (lambda: C.world_to_view(make(), jnp.ones((4, 2))), ValueError, ["world_to_view", "points", "3"]),
     ],
 )

@@ -12,8 +12,10 @@ from jaxfx.io import read_image, read_npz
 
 SCENE = {
     "camera": {"eye": [0, -3, 2], "target": [0, 0, 0.4], "fov_y_deg": 50, "width": 20, "height": 14, "far": 6.0},
-    "primitives": [{"type": "plane", "point": [0, 0, 0], "normal": [0, 0, 1]},
-                   {"type": "sphere", "center": [0, 0, 0.6], "radius": 0.6}],
+    "primitives": [
+        {"type": "plane", "point": [0, 0, 0], "normal": [0, 0, 1]},
+        {"type": "sphere", "center": [0, 0, 0.6], "radius": 0.6},
+    ],
     "ao": {"samples": 8, "max_distance": None, "seed": 2},
 }
 
@@ -37,8 +39,17 @@ def test_render_writes_documented_outputs(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "Mray/s" in text and "AO rays" in text and "primary rays" in text
     npz = read_npz(out / "gbuffer.npz")
-    expected = {"depth": (14, 20), "normal": (14, 20, 3), "world_normal": (14, 20, 3), "position": (14, 20, 3),
-                "uv": (14, 20, 2), "prim_id": (14, 20), "mask": (14, 20), "ao": (14, 20), "ao_stderr": (14, 20)}
+    expected = {
+        "depth": (14, 20),
+        "normal": (14, 20, 3),
+        "world_normal": (14, 20, 3),
+        "position": (14, 20, 3),
+        "uv": (14, 20, 2),
+        "prim_id": (14, 20),
+        "mask": (14, 20),
+        "ao": (14, 20),
+        "ao_stderr": (14, 20),
+    }
     assert {k: v.shape for k, v in npz.items()} == expected
     assert npz["prim_id"].dtype == np.int32 and npz["mask"].dtype == np.bool_
     sky = ~npz["mask"]
@@ -57,8 +68,26 @@ def test_render_writes_documented_outputs(tmp_path, capsys):
 
 
 def test_render_builtin_by_name_with_size_override(tmp_path, capsys):
-    assert main(["render", "sphere_on_plane", "--out", str(tmp_path), "--samples", "4",
-                 "--width", "12", "--height", "10", "--max-distance", "1.5", "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "render",
+                "sphere_on_plane",
+                "--out",
+                str(tmp_path),
+                "--samples",
+                "4",
+                "--width",
+                "12",
+                "--height",
+                "10",
+                "--max-distance",
+                "1.5",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     npz = read_npz(tmp_path / "gbuffer.npz")
     assert npz["depth"].shape == (10, 12)
     assert "max_distance=1.5" in capsys.readouterr().out
@@ -80,7 +109,22 @@ def test_demo_runs_the_main_job_and_writes_pngs(tmp_path, capsys):
     from jaxfx.cli import main
 
     out = tmp_path / "demo"
-    rc = main(["demo", "sphere_on_plane", "--width", "32", "--height", "32", "--gt-samples", "8", "--repeats", "1", "--out", str(out)])
+    rc = main(
+        [
+            "demo",
+            "sphere_on_plane",
+            "--width",
+            "32",
+            "--height",
+            "32",
+            "--gt-samples",
+            "8",
+            "--repeats",
+            "1",
+            "--out",
+            str(out),
+        ]
+    )
     assert rc == 0
     text = capsys.readouterr().out
     assert "AO RMSE vs ground truth" in text and "SSAO gtao" in text

@@ -12,15 +12,30 @@ from jaxfx import gbuffer as G
 
 def angle(a, b):
     """Angle between unit vectors via the chord (accurate near 0, unlike arccos)."""
-    return 2.0 * np.arcsin(np.clip(np.linalg.norm(np.asarray(a, np.float64) - np.asarray(b, np.float64), axis=-1) / 2, 0, 1))
+    return 2.0 * np.arcsin(
+        np.clip(np.linalg.norm(np.asarray(a, np.float64) - np.asarray(b, np.float64), axis=-1) / 2, 0, 1)
+    )
 
 
 def unit_vectors(rng, n):
     v = rng.normal(size=(n, 3))
     v = v / np.linalg.norm(v, axis=-1, keepdims=True)
     # the octahedron's vertices, edges and the folded hemisphere's seams
-    special = np.array([[0, 0, 1], [0, 0, -1], [1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0],
-                        [1, 1, 0], [-1, 1, 0], [1, -1, 1e-9], [0.5, -0.5, -0.7]], float)
+    special = np.array(
+        [
+            [0, 0, 1],
+            [0, 0, -1],
+            [1, 0, 0],
+            [-1, 0, 0],
+            [0, 1, 0],
+            [0, -1, 0],
+            [1, 1, 0],
+            [-1, 1, 0],
+            [1, -1, 1e-9],
+            [0.5, -0.5, -0.7],
+        ],
+        float,
+    )
     special /= np.linalg.norm(special, axis=-1, keepdims=True)
     return np.concatenate([v, special])
 
@@ -65,7 +80,9 @@ def gbuffer(rng, h=6, w=8):
     d = jnp.asarray(depth)
     ids = jnp.arange(h * w, dtype=jnp.int32).reshape(h, w)
     albedo = jnp.asarray(rng.random((h, w, 3)), jnp.float32)
-    return G.GBuffer(d, C.normals_from_depth(cam, d), prim_id=ids, albedo=albedo, uv=jnp.asarray(rng.random((h, w, 2)), jnp.float32))
+    return G.GBuffer(
+        d, C.normals_from_depth(cam, d), prim_id=ids, albedo=albedo, uv=jnp.asarray(rng.random((h, w, 2)), jnp.float32)
+    )
 
 
 @pytest.mark.parametrize("mode", G.DEPTH_MODES)
@@ -83,7 +100,9 @@ def test_downsample_picks_one_pixel_per_block(mode, rng):
     for name in ("depth", "normal", "albedo", "uv", "mask"):
         np.testing.assert_array_equal(getattr(lo, name), np.asarray(getattr(gb, name))[rows, cols])
     if mode == "min":
-        ref = np.where(np.isfinite(blocks).any(-1), np.nanmin(np.where(np.isfinite(blocks), blocks, np.inf), -1), np.inf)
+        ref = np.where(
+            np.isfinite(blocks).any(-1), np.nanmin(np.where(np.isfinite(blocks), blocks, np.inf), -1), np.inf
+        )
         np.testing.assert_array_equal(lo.depth, ref)
         assert np.isfinite(lo.depth[0, 0])  # one finite pixel wins over sky
     elif mode == "max":
@@ -100,7 +119,15 @@ def test_downsample_under_jit_and_vmap(rng):
     lo = jax.jit(jax.vmap(G.downsample))(batch)
     assert lo.depth.shape == (2, 3, 4) and lo.depth.dtype == jnp.float32
     np.testing.assert_array_equal(lo.depth[1], G.downsample(gb).depth)
-    g = jax.grad(lambda d: jnp.sum(jnp.where(jnp.isfinite(G.downsample(G.GBuffer(d, gb.normal)).depth), G.downsample(G.GBuffer(d, gb.normal)).depth, 0.0)))(gb.depth)
+    g = jax.grad(
+        lambda d: jnp.sum(
+            jnp.where(
+                jnp.isfinite(G.downsample(G.GBuffer(d, gb.normal)).depth),
+                G.downsample(G.GBuffer(d, gb.normal)).depth,
+                0.0,
+            )
+        )
+    )(gb.depth)
     assert bool(jnp.all(jnp.isfinite(g)))
 
 
@@ -117,12 +144,32 @@ def test_pack_under_jit_vmap(rng):
     "call,exc,words",
     [
         (lambda: G.GBuffer(jnp.ones((4, 4)), jnp.ones((4, 4, 2))), ValueError, ["GBuffer", "normal", "(4, 4, 3)"]),
-        (lambda: G.GBuffer(jnp.ones((4, 4), jnp.int32), jnp.ones((4, 4, 3))), TypeError, ["GBuffer", "depth", "floating"]),
-        (lambda: G.GBuffer(jnp.ones((4, 4)), jnp.ones((4, 4, 3)), uv=jnp.ones((4, 4, 3))), ValueError, ["GBuffer", "uv", "(4, 4, 2)"]),
+        (
+            lambda: G.GBuffer(jnp.ones((4, 4), jnp.int32), jnp.ones((4, 4, 3))),
+            TypeError,
+            ["GBuffer", "depth", "floating"],
+        ),
+        (
+            lambda: G.GBuffer(jnp.ones((4, 4)), jnp.ones((4, 4, 3)), uv=jnp.ones((4, 4, 3))),
+            ValueError,
+            ["GBuffer", "uv", "(4, 4, 2)"],
+        ),
         (lambda: G.downsample(G.GBuffer(jnp.ones((5, 4)), jnp.ones((5, 4, 3)))), ValueError, ["downsample", "even"]),
-        (lambda: G.downsample(G.GBuffer(jnp.ones((4, 4)), jnp.ones((4, 4, 3))), depth_mode="mean"), ValueError, ["downsample", "depth_mode", "'mean'"]),
-        (lambda: G.pack_normal_depth(jnp.ones((4, 3)), jnp.ones(4), bits=17), ValueError, ["pack_normal_depth", "bits", "17"]),
-        (lambda: G.pack_normal_depth(jnp.ones((4, 3)), jnp.ones(5)), ValueError, ["pack_normal_depth", "depth", "(4,)"]),
+        (
+            lambda: G.downsample(G.GBuffer(jnp.ones((4, 4)), jnp.ones((4, 4, 3))), depth_mode="mean"),
+            ValueError,
+            ["downsample", "depth_mode", "'mean'"],
+        ),
+        (
+            lambda: G.pack_normal_depth(jnp.ones((4, 3)), jnp.ones(4), bits=17),
+            ValueError,
+            ["pack_normal_depth", "bits", "17"],
+        ),
+        (
+            lambda: G.pack_normal_depth(jnp.ones((4, 3)), jnp.ones(5)),
+            ValueError,
+            ["pack_normal_depth", "depth", "(4,)"],
+        ),
         (lambda: G.unpack_normal_depth(jnp.ones((4, 2))), ValueError, ["unpack_normal_depth", "packed", "3"]),
     ],
 )

@@ -27,7 +27,10 @@ def test_masked_errors_match_numpy(dtype, rng):
             (lambda: metrics.mae(a, b, m), np.mean(np.abs(e[mm]))),
             (lambda: metrics.mae(a, b), np.mean(np.abs(e))),
             (lambda: metrics.psnr(a, b, m), 10 * np.log10(1 / np.mean(e[mm] ** 2))),
-            (lambda: metrics.psnr(255 * a, 255 * b, data_range=255.0), 10 * np.log10(255.0**2 / np.mean((255 * e) ** 2))),
+            (
+                lambda: metrics.psnr(255 * a, 255 * b, data_range=255.0),
+                10 * np.log10(255.0**2 / np.mean((255 * e) ** 2)),
+            ),
         ):
             out = fn()
             assert out.dtype == np.dtype(dtype)
@@ -40,7 +43,7 @@ def test_empty_mask_identical_inputs_and_gradients():
     assert float(metrics.rmse(a, a + 1, none)) == 0.0 and float(metrics.mae(a, a + 1, none)) == 0.0
     assert np.isposinf(float(metrics.psnr(a, a)))
     for f in (metrics.rmse, metrics.mae, metrics.psnr):
-        g = jax.grad(lambda x: f(x, a))(a)  # zero error: finite (zero) gradient
+        g = jax.grad(lambda x: f(x, a))(a)  # noqa: B023  # zero error: finite (zero) gradient
         assert np.all(np.isfinite(np.asarray(g)))
     with jax.enable_x64(True):
         x = jnp.asarray(np.random.default_rng(1).random((4, 5)))
@@ -65,8 +68,12 @@ def test_jit_vmap_and_bad_input(rng):
 
 def test_iou_and_misfilled(rng):
     p, r = rng.random((20, 30)) < 0.5, rng.random((20, 30)) < 0.5
-    np.testing.assert_allclose(float(metrics.iou(jnp.asarray(p), jnp.asarray(r))), (p & r).sum() / (p | r).sum(), rtol=1e-6)
-    np.testing.assert_allclose(float(metrics.misfilled_fraction(jnp.asarray(p), jnp.asarray(r))), (p != r).mean(), rtol=1e-6)
+    np.testing.assert_allclose(
+        float(metrics.iou(jnp.asarray(p), jnp.asarray(r))), (p & r).sum() / (p | r).sum(), rtol=1e-6
+    )
+    np.testing.assert_allclose(
+        float(metrics.misfilled_fraction(jnp.asarray(p), jnp.asarray(r))), (p != r).mean(), rtol=1e-6
+    )
     z = jnp.zeros((4, 4), bool)
     assert float(metrics.iou(z, z)) == 1.0
 

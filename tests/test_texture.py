@@ -1,5 +1,5 @@
 """jaxfx.texture against independent references: jax.scipy.ndimage.map_coordinates (GL
-LINEAR), numpy re-implementations of the GL wrap and filter formulas (REFERENCES §1),
+LINEAR), numpy re-implementations of the GL wrap and filter formulas (docs/references.md#texture-sampling),
 box averages, jax.image.resize, and the published half-texel error of texture2DBilinear."""
 
 import jax
@@ -15,7 +15,7 @@ SCIPY_MODE = {"repeat": "wrap", "mirror": "reflect", "clamp": "nearest", "border
 
 
 def np_wrap(i, n, wrap):
-    """GL wrap formulas of REFERENCES §1, written independently in numpy."""
+    """GL wrap formulas of docs/references.md#texture-sampling, written independently in numpy."""
     i = np.asarray(i)
     if wrap == "repeat":
         return np.mod(i, n), np.ones(i.shape, bool)
@@ -97,7 +97,12 @@ def bspline_w(f):
 
 def catmull_w(f):
     # Keys cubic with a = -0.5
-    return [(-f**3 + 2 * f**2 - f) / 2, (3 * f**3 - 5 * f**2 + 2) / 2, (-3 * f**3 + 4 * f**2 + f) / 2, (f**3 - f**2) / 2]
+    return [
+        (-(f**3) + 2 * f**2 - f) / 2,
+        (3 * f**3 - 5 * f**2 + 2) / 2,
+        (-3 * f**3 + 4 * f**2 + f) / 2,
+        (f**3 - f**2) / 2,
+    ]
 
 
 @pytest.mark.parametrize("filt,weights", [("bspline", bspline_w), ("catmull_rom", catmull_w)])
@@ -219,7 +224,9 @@ def test_quad_derivatives_follow_gpu_quads():
     np.testing.assert_allclose(dy[1, 3], uv[1, 2] - uv[0, 2])
 
 
-@pytest.mark.parametrize("shape_in,shape_out", [((6, 10), (12, 20)), ((12, 20), (6, 10)), ((7, 9), (10, 25)), ((5, 6), (13, 17))])
+@pytest.mark.parametrize(
+    "shape_in,shape_out", [((6, 10), (12, 20)), ((12, 20), (6, 10)), ((7, 9), (10, 25)), ((5, 6), (13, 17))]
+)
 def test_resize_linear_equals_jax_image_resize(shape_in, shape_out, rng, x64):
     img = jnp.asarray(rng.random(shape_in + (2,)))
     got = T.resize(img, shape_out, filter="linear")
@@ -233,14 +240,21 @@ def test_resize_equals_sampling_at_output_centres(filt, wrap, rng, x64):
     img = jnp.asarray(rng.random((7, 10)))
     for shape in [(14, 20), (3, 5), (9, 31)]:
         got = T.resize(img, shape, filter=filt, wrap=wrap)
-        ref = np_cubic(np.asarray(img), np.asarray(T.uv_grid(*shape, dtype=jnp.float64)).reshape(-1, 2),
-                       {"bspline": bspline_w, "catmull_rom": catmull_w}[filt], wrap).reshape(shape) if filt in ("bspline", "catmull_rom") \
+        ref = (
+            np_cubic(
+                np.asarray(img),
+                np.asarray(T.uv_grid(*shape, dtype=jnp.float64)).reshape(-1, 2),
+                {"bspline": bspline_w, "catmull_rom": catmull_w}[filt],
+                wrap,
+            ).reshape(shape)
+            if filt in ("bspline", "catmull_rom")
             else T.sample(img, T.uv_grid(*shape, dtype=jnp.float64), filter=filt, wrap=wrap)
+        )
         np.testing.assert_allclose(got, ref, atol=1e-12)
 
 
 def test_naive_shader_bilinear_is_shifted_half_a_texel(rng):
-    """REFERENCES §1: texture2DBilinear with a NEAREST sampler equals the correct bilinear
+    """docs/references.md#texture-sampling: texture2DBilinear with a NEAREST sampler equals the correct bilinear
     at uv + half a texel; with a LINEAR sampler it jumps at texel boundaries."""
     h, w = 8, 8
     tex = jnp.asarray(rng.random((h, w)), jnp.float32)
@@ -264,11 +278,14 @@ def test_jit_vmap_dtype_and_gradients(rng):
     tex = jnp.asarray(rng.random((2, 6, 7, 3)), jnp.float32)
     uv = jnp.asarray(rng.random((2, 10, 2)), jnp.float32)
     for filt in T.FILTERS:
-        f = lambda t, c, filt=filt: T.sample(t, c, filter=filt, wrap="repeat")
+
+        def f(t, c, filt=filt):
+            return T.sample(t, c, filter=filt, wrap="repeat")
+
         batched = jax.jit(jax.vmap(f))(tex, uv)
         assert batched.dtype == jnp.float32 and batched.shape == (2, 10, 3)
         np.testing.assert_allclose(batched[1], f(tex[1], uv[1]), atol=1e-6)
-        gt, gu = jax.grad(lambda t, c: f(t, c).sum(), argnums=(0, 1))(tex[0], uv[0])
+        gt, gu = jax.grad(lambda t, c: f(t, c).sum(), argnums=(0, 1))(tex[0], uv[0])  # noqa: B023
         assert bool(jnp.all(jnp.isfinite(gt))) and bool(jnp.all(jnp.isfinite(gu)))
     pyr = jax.jit(T.mip_pyramid)(tex[0])
     out = jax.jit(jax.vmap(lambda c: T.sample_mip(pyr, c, jnp.asarray(1.3, jnp.float32))))(uv)
@@ -284,7 +301,9 @@ def test_check_grads_float64(filt, rng, x64):
     tex = jnp.asarray(rng.random((5, 6)))
     # keep away from texel boundaries, where bilinear has kinks
     uv = jnp.asarray((np.array([[1.3, 2.2], [3.6, 0.4], [4.45, 3.3]]) + 0.5) / np.array([6, 5]))
-    check_grads(lambda t, c: T.sample(t, c, filter=filt, wrap="mirror"), (tex, uv), order=2, modes=("fwd", "rev"), eps=1e-4)
+    check_grads(
+        lambda t, c: T.sample(t, c, filter=filt, wrap="mirror"), (tex, uv), order=2, modes=("fwd", "rev"), eps=1e-4
+    )
 
 
 def test_float64_kept_everywhere(rng, x64):
@@ -302,16 +321,32 @@ def test_float64_kept_everywhere(rng, x64):
     "call,exc,words",
     [
         (lambda: T.sample(jnp.ones((4, 4)), jnp.ones((3, 3))), ValueError, ["sample", "uv", "trailing", "(3, 3)"]),
-        (lambda: T.sample(jnp.ones((2, 4, 4, 1)), jnp.ones((3, 2))), ValueError, ["sample", "texture", "(H, W)", "(2, 4, 4, 1)"]),
-        (lambda: T.sample(jnp.ones((4, 4), jnp.int32), jnp.ones((3, 2))), TypeError, ["sample", "texture", "floating", "int32"]),
-        (lambda: T.sample(jnp.ones((4, 4)), jnp.ones((3, 2)), filter="cubic"), ValueError, ["sample", "filter", "'cubic'"]),
+        (
+            lambda: T.sample(jnp.ones((2, 4, 4, 1)), jnp.ones((3, 2))),
+            ValueError,
+            ["sample", "texture", "(H, W)", "(2, 4, 4, 1)"],
+        ),
+        (
+            lambda: T.sample(jnp.ones((4, 4), jnp.int32), jnp.ones((3, 2))),
+            TypeError,
+            ["sample", "texture", "floating", "int32"],
+        ),
+        (
+            lambda: T.sample(jnp.ones((4, 4)), jnp.ones((3, 2)), filter="cubic"),
+            ValueError,
+            ["sample", "filter", "'cubic'"],
+        ),
         (lambda: T.sample(jnp.ones((4, 4)), jnp.ones((3, 2)), wrap="wrap"), ValueError, ["sample", "wrap", "'wrap'"]),
         (lambda: T.sample(jnp.ones((0, 4)), jnp.ones((3, 2))), ValueError, ["sample", "texture", "non-zero"]),
         (lambda: T.resize(jnp.ones((4, 4)), (0, 3)), ValueError, ["resize", "shape[0]", "0"]),
         (lambda: T.mip_pyramid(jnp.ones((4, 4)), levels=9), ValueError, ["mip_pyramid", "levels", "9"]),
         (lambda: T.fetch(jnp.ones((4, 4)), jnp.ones((3, 2))), TypeError, ["fetch", "ij", "integer"]),
         (lambda: T.uv_grid(0, 3), ValueError, ["uv_grid", "height"]),
-        (lambda: T.sample_mip((jnp.ones((4, 4)),), jnp.ones((2, 2)), jnp.ones(2), filter="bilinear"), ValueError, ["sample_mip", "filter"]),
+        (
+            lambda: T.sample_mip((jnp.ones((4, 4)),), jnp.ones((2, 2)), jnp.ones(2), filter="bilinear"),
+            ValueError,
+            ["sample_mip", "filter"],
+        ),
     ],
 )
 def test_bad_input_messages(call, exc, words):

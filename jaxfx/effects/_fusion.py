@@ -1,4 +1,4 @@
-"""Fusion control shared by the multi-pass effects (private; PERFORMANCE §2).
+"""Fusion control shared by the multi-pass effects (private; docs/performance.md#separable-filters-and-fusion).
 
 :func:`own_buffer` is the one place jaxfx forces an intermediate into a buffer of its own,
 so a JAX/XLA upgrade that changes the trick is fixed here (tests/effects/test_blur.py checks
@@ -16,7 +16,9 @@ from jax import lax
 
 
 def own_buffer(fn: Callable[..., Any], x: jax.Array, *args: Any, in_place: bool = False) -> Any:
-    """``fn(x, *args)`` with ``x`` forced into a buffer of its own first (PERFORMANCE §2).
+    """``fn(x, *args)`` with ``x`` forced into a buffer of its own first.
+
+    See docs/performance.md#separable-filters-and-fusion.
 
     XLA:CPU fuses a cheap producer (the first pass) into every consumer that reads it, so
     a second pass of K taps recomputes the first pass K times (K^2 work), and
@@ -24,7 +26,7 @@ def own_buffer(fn: Callable[..., Any], x: jax.Array, *args: Any, in_place: bool 
     control-flow body, so ``fn`` runs as the taken branch of a ``lax.cond`` whose
     predicate XLA cannot prove (a constant ``True`` behind an optimization barrier): ``x``
     is written once and every tap reads it. This is the one-trip ``while_loop`` trick of
-    PERFORMANCE §2 in the form that costs nothing else: a ``while_loop`` must copy its
+    docs/performance.md#separable-filters-and-fusion in the form that costs nothing else: a ``while_loop`` must copy its
     result back into the loop state (one more pass over the image, measured +0.6 ms at
     1080p) and is not reverse-differentiable, while ``cond`` writes the branch result in
     place and differentiates (the pass's transpose also runs inside a ``cond``). With

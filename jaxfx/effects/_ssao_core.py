@@ -1,7 +1,7 @@
 """Machinery shared by the SSAO estimators of :mod:`jaxfx.effects.ssao` (private).
 
 Everything here works on separate ``(H, W)`` planes (x, y, z of positions and normals),
-never on xyz-last arrays (PERFORMANCE §3), and in *radius units*: depths and positions are
+never on xyz-last arrays (docs/performance.md#planes-not-channels), and in *radius units*: depths and positions are
 divided by the estimator's view-space radius before any sample is taken, so every length
 parameter (bias, epsilon, falloff distances) is relative to the radius and scaling the scene
 and the radius together changes nothing.
@@ -315,8 +315,19 @@ def tiled(
         row = local_rows + (t * th).astype(dtype)
         yc = ((0.5 * h - 0.5) - row) / f
         fr = Frame(
-            z=zt, px=xc * zt, py=yc * zt, nx=nxt, ny=nyt, nz=nzt, sky=skyt, row=row, col=col,
-            zflat=zflat, f=f, height=h, width=w,
+            z=zt,
+            px=xc * zt,
+            py=yc * zt,
+            nx=nxt,
+            ny=nyt,
+            nz=nzt,
+            sky=skyt,
+            row=row,
+            col=col,
+            zflat=zflat,
+            f=f,
+            height=h,
+            width=w,
         )
         # A branch XLA does not fold away (the tile index is a loop value): the tile's result
         # gets its own loop fusion, which XLA:CPU splits over both threads, instead of being
@@ -411,8 +422,8 @@ def tangent_frame(fr: Frame, c: jax.Array, s: jax.Array) -> tuple[tuple[jax.Arra
     b = nx * ny * a
     t0 = (1.0 + sign * nx * nx * a, sign * b, -sign * nx)
     b0 = (b, sign + ny * ny * a, -ny)
-    t = tuple(c * u + s * v for u, v in zip(t0, b0))
-    bt = tuple(c * v - s * u for u, v in zip(t0, b0))
+    t = tuple(c * u + s * v for u, v in zip(t0, b0, strict=False))
+    bt = tuple(c * v - s * u for u, v in zip(t0, b0, strict=False))
     return t, bt
 
 

@@ -1,10 +1,10 @@
-"""Depth/normal-aware cross-bilateral blur and joint bilateral upsampling (REFERENCES §3).
+"""Depth/normal-aware cross-bilateral blur and joint bilateral upsampling (docs/references.md#bilateral-filtering).
 
 The SSAO denoiser of the frame pipeline. Conventions, stated once:
 
 * ``values`` (what is filtered, e.g. AO) are ``(H, W)`` or ``(H, W, C)``; ``depth`` is linear
   view-space depth ``(H, W)`` (> 0; ``+inf``, NaN or ``<= 0`` mean sky); ``normals`` are unit
-  view-space normals ``(H, W, 3)`` (DESIGN §3). Guides are cast to the values' dtype, and
+  view-space normals ``(H, W, 3)`` (docs/design.md#conventions). Guides are cast to the values' dtype, and
   the output has the values' shape and dtype.
 * Weight of neighbour ``q`` for pixel ``p`` (offset ``d = q - p`` in pixels):
 
@@ -89,7 +89,7 @@ class _Weights(eqx.Module):
     power: jax.Array
 
     @staticmethod
-    def of(params: BilateralParams, dtype: Any) -> "_Weights":
+    def of(params: BilateralParams, dtype: Any) -> _Weights:
         def scalar(name: str, floor: float | None) -> jax.Array:
             v = getattr(params, name)
             if np.ndim(v) != 0:
@@ -109,7 +109,11 @@ def _dot3(a: jax.Array, b: jax.Array) -> jax.Array:
     """Per-pixel dot product of planar 3-vectors ``(..., 3, rows, cols)`` -> ``(..., 1, rows,
     cols)`` as three plane products (a reduction over the plane axis in the tap loop is ~50x
     slower)."""
-    return a[..., 0:1, :, :] * b[..., 0:1, :, :] + a[..., 1:2, :, :] * b[..., 1:2, :, :] + a[..., 2:3, :, :] * b[..., 2:3, :, :]
+    return (
+        a[..., 0:1, :, :] * b[..., 0:1, :, :]
+        + a[..., 1:2, :, :] * b[..., 1:2, :, :]
+        + a[..., 2:3, :, :] * b[..., 2:3, :, :]
+    )
 
 
 def _centre(z_p: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -156,7 +160,10 @@ def _finish(num, den, v_p, valid_p):
 
 
 def _planes(x: jax.Array) -> jax.Array:
-    """``(H, W)`` -> ``(1, H, W)``, ``(H, W, C)`` -> ``(C, H, W)`` (planar inside, PERFORMANCE §3)."""
+    """``(H, W)`` -> ``(1, H, W)``, ``(H, W, C)`` -> ``(C, H, W)``.
+
+    Planar inside: docs/performance.md#planes-not-channels.
+    """
     return x[None] if x.ndim == 2 else jnp.moveaxis(x, -1, 0)
 
 
@@ -285,7 +292,8 @@ def _full_bilateral(v, z, n, wts, radius, slope):
         v_r, z_r = rows_of(vp), rows_of(zp)
         n_r = None if n_pad is None else rows_of(n_pad)
         for dx in range(-r, r + 1):
-            def cols(a):
+
+            def cols(a, dx=dx):
                 return lax.slice_in_dim(a, r + dx, r + dx + w, axis=-1)
 
             offset = 1.0 if slope_x is None else 1.0 + slope_x * dx + slope_y * dy
@@ -312,7 +320,7 @@ def cross_bilateral(
     slope_compensation: bool = False,
 ) -> jax.Array:
     """Depth/normal-aware (joint) bilateral blur of ``values`` guided by ``depth`` and
-    optionally ``normals`` (module docstring for the weights; REFERENCES §3).
+    optionally ``normals`` (module docstring for the weights; docs/references.md#bilateral-filtering).
 
     ``values`` ``(H, W)`` or ``(H, W, C)`` (e.g. raw SSAO), ``depth`` ``(H, W)`` linear
     view-space depth (``+inf`` = sky), ``normals`` ``(H, W, 3)`` unit view-space normals or
@@ -328,7 +336,9 @@ def cross_bilateral(
     values, depth, normals = _check_guides(fn, values, depth, normals)
     r = _checks.check_positive_int(fn, "radius", radius)
     if not isinstance(separable, bool) or not isinstance(slope_compensation, bool):
-        raise TypeError(f"{fn}: separable and slope_compensation must be bools, got {separable!r}, {slope_compensation!r}")
+        raise TypeError(
+            f"{fn}: separable and slope_compensation must be bools, got {separable!r}, {slope_compensation!r}"
+        )
     if not isinstance(params, BilateralParams):
         raise TypeError(f"{fn}: params must be a BilateralParams, got {type(params).__name__}")
     wts = _Weights.of(params, values.dtype)
@@ -338,7 +348,9 @@ def cross_bilateral(
     sky = z >= _FAR
     zero = jnp.zeros((), v.dtype)
     # sky values never reach a neighbour, not even as 0 * NaN; the sky keeps its own
-    out = (_separable_bilateral if separable else _full_bilateral)(jnp.where(sky, zero, v), z, n, wts, r, slope_compensation)
+    out = (_separable_bilateral if separable else _full_bilateral)(
+        jnp.where(sky, zero, v), z, n, wts, r, slope_compensation
+    )
     return _unplanes(jnp.where(sky, v, out), values.ndim)
 
 
@@ -377,12 +389,12 @@ def joint_upsample(
     radius: int = 1,
 ) -> jax.Array:
     """Joint bilateral upsampling (Kopf et al. 2007) of a half-resolution result guided by
-    full-resolution depth (and normals), REFERENCES §3.
+    full-resolution depth (and normals), docs/references.md#bilateral-filtering.
 
     ``low_values`` ``(h, w)`` or ``(h, w, C)`` and ``low_depth`` ``(h, w)`` are at half
     resolution, ``high_depth`` ``(H, W)`` and ``high_normals`` ``(H, W, 3)`` (optional) at
     full resolution, with ``h`` = ``ceil(H/2)`` or ``floor(H/2)`` (likewise ``w``; both
-    name the same grid). Grid convention (DESIGN §3 pixel centres): low-res pixel ``k``
+    name the same grid). Grid convention (docs/design.md#conventions pixel centres): low-res pixel ``k``
     covers full-res pixels ``2k, 2k+1`` and its centre lies at full-res index coordinate
     ``2k + 0.5``. Each full-res pixel ``p`` takes the ``2 radius x 2 radius`` low-res
     samples around it (the bilinear footprint for ``radius=1``) with the weights of the
@@ -418,7 +430,9 @@ def joint_upsample(
     v = _planes(low_values)
     near = jnp.pad(v, ((0, 0), (0, hc - hl), (0, wc - wl)), mode="edge")  # the fallback sample
     pad = ((0, 0), (big_r, big_r), (big_r, big_r))
-    z_l = jnp.pad(_pad_to(_guide_depth(jnp.asarray(low_depth).astype(dtype))[None], hc, wc, _FAR), pad, constant_values=_FAR)
+    z_l = jnp.pad(
+        _pad_to(_guide_depth(jnp.asarray(low_depth).astype(dtype))[None], hc, wc, _FAR), pad, constant_values=_FAR
+    )
     v_sky_zero = jnp.where(_guide_depth(jnp.asarray(low_depth).astype(dtype))[None] < _FAR, v, jnp.zeros((), dtype))
     v_l = jnp.pad(_pad_to(v_sky_zero, hc, wc, 0.0), pad)  # low-res sky values reach no one
     z_h = _pad_to(_guide_depth(jnp.asarray(high_depth).astype(dtype))[None], 2 * hc, 2 * wc, _FAR)

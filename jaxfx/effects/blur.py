@@ -1,4 +1,4 @@
-"""Gaussian kernels, separable filtering and linear-sampling tap plans (REFERENCES §2).
+"""Gaussian kernels, separable filtering and linear-sampling tap plans (docs/references.md#gaussian-blur).
 
 Conventions, stated once:
 
@@ -30,7 +30,7 @@ Conventions, stated once:
   scipy's meaning (the edge pixel is *not* repeated). Kernels longer than the image keep
   extending periodically, as scipy does.
 
-Performance (PERFORMANCE §2-§4): taps are shifted slices (no ``conv_general_dilated``), an
+Performance (docs/performance.md): taps are shifted slices (no ``conv_general_dilated``), an
 ``(H, W, C)`` image is viewed as ``H x (W C)`` so horizontal taps are shifts by ``k C``, and
 only the ``r`` border pixels at each end take a small gathered block. The first pass writes
 two spare rows, so the horizontal pass runs on the flattened rows (XLA:CPU will not fuse a
@@ -142,7 +142,7 @@ def _shifted(blocks: Sequence[jax.Array], units: Sequence[int], axis: int, start
     def tap(k: int) -> tuple[jax.Array, ...]:
         return tuple(
             lax.slice_in_dim(b, (start + k) * u, (start + k + length) * u, axis=axis)
-            for b, u in zip(blocks, units)
+            for b, u in zip(blocks, units, strict=False)
         )
 
     return tap
@@ -153,7 +153,7 @@ def _edge(arrays, units, axis, r, mode, cvals, combine, lo: int, hi: int) -> jax
     n = arrays[0].shape[axis] // units[0]
     idx, inside = _border_index(np.arange(lo - r, hi + r), n, mode)
     blocks = []
-    for a, u, cv in zip(arrays, units, cvals):
+    for a, u, cv in zip(arrays, units, cvals, strict=False):
         b = _take_pixels(a, idx, u, axis)
         if not inside.all():
             keep = jnp.asarray(_pixel_mask(inside, u, axis, a.ndim))
@@ -206,7 +206,7 @@ def _stencil(
 
             def flat_tap(k: int) -> tuple[jax.Array, ...]:
                 out = []
-                for f, a, u in zip(flats, padded_arrays, units):
+                for f, a, u in zip(flats, padded_arrays, units, strict=False):
                     m = a.shape[-1]
                     start = padded * m + k * u
                     piece = lax.slice_in_dim(f, start, start + rows * m, axis=-1)
@@ -310,7 +310,7 @@ def gaussian_kernel(sigma: Any, *, radius: int | None = None, method: str = "sam
     """Normalised 1D Gaussian weights of standard deviation ``sigma`` (pixels), length 2r+1.
 
     ``method="sampled"``: ``w_k = exp(-k^2 / 2 sigma^2) / sum_{|j| <= r} exp(-j^2 / 2 sigma^2)``
-    (REFERENCES §2). ``method="integrated"``: ``w_k`` is the Gaussian's mass over pixel
+    (docs/references.md#gaussian-blur). ``method="integrated"``: ``w_k`` is the Gaussian's mass over pixel
     ``[k - 1/2, k + 1/2]`` (differences of the normal CDF, via ``erfc`` in the tails),
     renormalised over the taps; it is closer to a continuous Gaussian for small sigma.
 
@@ -483,7 +483,7 @@ def _linear_plan(w: jax.Array) -> list[tuple[int, int, jax.Array, jax.Array]]:
 
     The centre tap is fetched alone; taps ``k, k+1`` (and ``-k, -k-1``) for ``k = 1, 3, 5,
     ...`` merge into one fetch of weight ``W = w_k + w_{k+1}`` at ``frac = w_{k+1} / W``
-    (REFERENCES §2); for odd ``r`` the last tap is fetched alone (its partner weighs 0).
+    (docs/references.md#gaussian-blur); for odd ``r`` the last tap is fetched alone (its partner weighs 0).
     """
     r = (w.shape[0] - 1) // 2
     zero = jnp.zeros((), w.dtype)
@@ -520,7 +520,7 @@ def linear_taps(kernel: jax.Array) -> tuple[jax.Array, jax.Array]:
 
     A GPU bilinear fetch at ``k + a`` returns ``(1 - a) x[k] + a x[k+1]``, so taps ``k`` and
     ``k+1`` merge into one fetch of weight ``W = w_k + w_{k+1}`` at offset
-    ``(k w_k + (k+1) w_{k+1}) / W`` (REFERENCES §2, "linear sampling"). ``kernel`` is
+    ``(k w_k + (k+1) w_{k+1}) / W`` (docs/references.md#gaussian-blur, "linear sampling"). ``kernel`` is
     ``(2r + 1,)`` (centre at index ``r``); the result has ``1 + 2 ceil(r / 2)`` fetches,
     sorted by offset (pixels; the centre fetch at 0), e.g. for
     ``gaussian_kernel(2.7, radius=4)`` offsets ``[-3.38223, -1.44874, 0, 1.44874, 3.38223]``
@@ -629,7 +629,7 @@ def gaussian_downsampled(
     ``radius`` counts *low-res* taps (default :func:`default_radius` of ``sigma_low``). Work
     drops by about ``factor^3`` (``factor^2`` fewer pixels, ``factor`` x fewer taps).
     Block ``k`` covers full-res pixels ``[k f, k f + f)`` (its centre maps to full-res index
-    ``k f + (f - 1)/2``, DESIGN §3); a size that ``f`` does not divide is first extended with
+    ``k f + (f - 1)/2``, docs/design.md#conventions); a size that ``f`` does not divide is first extended with
     ``border``. Upsampling (:func:`jaxfx.texture.resize` to the padded size, then cropped)
     wraps with ``mirror``/``repeat`` for ``reflect``/``wrap`` and clamps otherwise.
 

@@ -1,11 +1,11 @@
 """Signed distance fields: exact distance transforms, SDF encoding and alpha-tested
-magnification of decals and text (REFERENCES §5; Green, "Improved Alpha-Tested
+magnification of decals and text (docs/references.md#signed-distance-fields; Green, "Improved Alpha-Tested
 Magnification for Vector Textures and Special Effects", SIGGRAPH 2007).
 
 Conventions, stated once:
 
 * Masks are ``(H, W)`` bool; ``True`` is *inside* (foreground). Pixel ``(i, j)`` is row
-  ``i``, column ``j`` (DESIGN §3); ``sampling = (sy, sx)`` is the pixel spacing along rows
+  ``i``, column ``j`` (docs/design.md#conventions); ``sampling = (sy, sx)`` is the pixel spacing along rows
   and columns, as in ``scipy.ndimage``.
 * :func:`distance_transform` follows ``scipy.ndimage.distance_transform_edt``: the distance
   of each ``True`` pixel to the nearest ``False`` pixel, 0 on ``False`` pixels, ``+inf``
@@ -148,7 +148,11 @@ def _envelope_rows(heights: jax.Array, kx: Any, exact_int: bool):
             dh = hu - height
             den = (2 * kx2 * jnp.maximum(u - site, 1)).astype(jnp.float32)
             dh_hi = (dh >> 12) << 12  # both parts exact in float32
-            t = 0.5 * (u + site).astype(jnp.float32) + dh_hi.astype(jnp.float32) / den + (dh - dh_hi).astype(jnp.float32) / den
+            t = (
+                0.5 * (u + site).astype(jnp.float32)
+                + dh_hi.astype(jnp.float32) / den
+                + (dh - dh_hi).astype(jnp.float32) / den
+            )
             w0 = jnp.clip(jnp.floor(t), -2.0, float(w + 1)).astype(jnp.int32) + 1
 
             def below(x):  # h_u + kx2 (x - u)^2 < h_s + kx2 (x - s)^2, exactly
@@ -341,7 +345,10 @@ def _edt_batch(bg: jax.Array, sampling, dtype, *, feature: bool = False):
     ``feature``, the (row, column) of the nearest ``bg`` pixel."""
     b, h, w = bg.shape
     if w >= 2 ** (_PACK - 1):
-        raise ValueError(f"distance_transform: masks must be narrower than {2 ** (_PACK - 1)} pixels (packed envelope records), got width {w}")
+        raise ValueError(
+            f"distance_transform: masks must be narrower than {2 ** (_PACK - 1)} pixels "
+            f"(packed envelope records), got width {w}"
+        )
     sampling = (1.0, 1.0) if sampling is None else sampling
     ints = _integer_sampling(sampling, (h, w))
     cap = h + w
@@ -506,7 +513,7 @@ def distance_transform(
 
 def signed_distance(mask: jax.Array, *, sampling: Any = None, dtype: Any = None) -> jax.Array:
     """Signed distance to the edge of ``mask``, positive inside, with the half-pixel
-    correction of REFERENCES §5:
+    correction of docs/references.md#signed-distance-fields:
     ``where(mask, edt(mask) - h, -(edt(~mask) - h))``, ``h = 0.5 sqrt(sy sx)``.
 
     The edge lies halfway between a ``True`` and a ``False`` pixel, so each side's
@@ -602,6 +609,7 @@ def rasterize(shapes: Any, shape: Sequence[int], *, supersample: int = 1, dtype:
 @functools.partial(jax.jit, static_argnums=(1, 2, 3))
 def _rasterize(shapes: tuple[Any, ...], hw: tuple[int, int], sub: int, dt: Any) -> jax.Array:
     pts = _pixel_points(hw, sub, dt)
+
     def inside(p):
         acc = None
         for s in shapes:
@@ -649,13 +657,15 @@ def _to_texture(d: jax.Array, spread: Any, bits: int | None) -> jax.Array:
 
 def _sample_centres(field: jax.Array, out_shape: tuple[int, int]) -> jax.Array:
     """Bilinear samples of a hi-res (H, W[, C]) field at the output texel centres: hi
-    index ``(j + 0.5) R - 0.5``, ``R = H / h`` (REFERENCES §5)."""
+    index ``(j + 0.5) R - 0.5``, ``R = H / h`` (docs/references.md#signed-distance-fields)."""
     uv = _texture.uv_grid(out_shape[0], out_shape[1], dtype=field.dtype)
     return _texture.sample(field, uv, filter="linear", wrap="clamp")
 
 
-def encode(mask: jax.Array, out_shape: Sequence[int], *, spread: Any, bits: int | None = 8, dtype: Any = None) -> jax.Array:
-    """SDF texture of a high-resolution binary mask (Green 2007; REFERENCES §5).
+def encode(
+    mask: jax.Array, out_shape: Sequence[int], *, spread: Any, bits: int | None = 8, dtype: Any = None
+) -> jax.Array:
+    """SDF texture of a high-resolution binary mask (Green 2007; docs/references.md#signed-distance-fields).
 
     The exact signed distance of ``mask`` (:func:`signed_distance`, half-pixel corrected,
     measured in *output texels*: ``sampling = (h/H, w/W)``) is sampled bilinearly at the
@@ -792,7 +802,7 @@ def encode_shapes(
     multi-channel (MSDF, Chlumsky 2015) encoding: each polygon edge has two of three
     channels (adjacent edges share one), each channel stores the signed distance to the
     *line* of its nearest edge, and :func:`render` takes the median, which keeps corners
-    sharp where one channel rounds them (REFERENCES §5). Circles give the same value in
+    sharp where one channel rounds them (docs/references.md#signed-distance-fields). Circles give the same value in
     all channels. Distances are in output texels (a square texture keeps art space
     isotropic; circles need one). Then clamped to ``+-spread`` and quantised as
     :func:`encode`.
@@ -941,10 +951,19 @@ def effect_reach(params: SDFStyle = SDFStyle()) -> Any:
     beyond, the field saturates and the effect is clipped (:func:`render` checks this).
     Returns a scalar (a Python-convertible array when the fields are concrete).
     """
-    names = ("shadow_color", "shadow_softness", "glow_color", "glow_width", "dilate", "outline_outer", "outline_inner", "softness")
+    names = (
+        "shadow_color",
+        "shadow_softness",
+        "glow_color",
+        "glow_width",
+        "dilate",
+        "outline_outer",
+        "outline_inner",
+        "softness",
+    )
     vals = [_concrete(getattr(params, k)) for k in names]
     xp = np if all(v is not None for v in vals) else jnp  # numpy: decided at trace time
-    f = dict(zip(names, vals)) if xp is np else {k: jnp.asarray(getattr(params, k)) for k in names}
+    f = dict(zip(names, vals, strict=False)) if xp is np else {k: jnp.asarray(getattr(params, k)) for k in names}
     shadow = xp.where(f["shadow_color"][3] > 0, 0.5 * f["shadow_softness"], 0.0)
     glow = xp.where(f["glow_color"][3] > 0, f["glow_width"], 0.0)
     outer = f["dilate"] + f["outline_outer"] + xp.maximum(glow, shadow)
@@ -1014,7 +1033,7 @@ def render(
     check_spread: bool = True,
 ) -> jax.Array:
     """Alpha-tested magnification of an SDF texture with anti-aliasing and effects
-    (Green 2007; REFERENCES §5). Returns premultiplied RGBA (..., 4).
+    (Green 2007; docs/references.md#signed-distance-fields). Returns premultiplied RGBA (..., 4).
 
     The texture is fetched bilinearly (linear data) with :func:`jaxfx.texture.sample`;
     channels are combined (``combine``: median for MSDF, min/max) and decoded to the
@@ -1071,7 +1090,9 @@ def render(
         if channels == 3:
             combine = "median"
         elif channels != 1:
-            raise ValueError(f"{fn}: combine must be given for a texture with {channels} channels ('median', 'min' or 'max')")
+            raise ValueError(
+                f"{fn}: combine must be given for a texture with {channels} channels ('median', 'min' or 'max')"
+            )
     tex = texture[..., 0] if (texture.ndim == 3 and channels == 1) else texture
     if (duv_dx is None) != (duv_dy is None):
         raise ValueError(f"{fn}: give both duv_dx and duv_dy or neither")
@@ -1093,7 +1114,17 @@ def render(
     runtime_check = False
     if check_spread:
         reach, s = _concrete(effect_reach(params)), _concrete(spread)
-        scale = 1.0 if units == "texels" else (None if have_derivs else _concrete(1 / np.asarray(pixels_per_texel, np.float64)) if _concrete(pixels_per_texel) is not None else None)
+        scale = (
+            1.0
+            if units == "texels"
+            else (
+                None
+                if have_derivs
+                else _concrete(1 / np.asarray(pixels_per_texel, np.float64))
+                if _concrete(pixels_per_texel) is not None
+                else None
+            )
+        )
         if reach is not None and float(reach) == 0:
             pass
         elif reach is not None and s is not None and scale is not None:
@@ -1104,21 +1135,45 @@ def render(
                     runtime_check = True
                 elif np.any(valid & (r > s * (1 + 1e-6))):
                     raise ValueError(
-                        f"{fn}: the effects of params reach up to {float(np.max(r)):.4g} texels from the edge, beyond the "
-                        f"encoded spread {float(s):.4g}; encode with a larger spread or narrow the outline/glow/shadow/softness"
+                        f"{fn}: the effects of params reach up to {float(np.max(r)):.4g} texels from the edge, "
+                        f"beyond the encoded spread {float(s):.4g}; encode with a larger spread or narrow "
+                        "the outline/glow/shadow/softness"
                     )
         else:
             runtime_check = True
     arrays = {k: jnp.asarray(getattr(params, k), dt) for k in _STYLE_FIELDS}
     ppt = None if pixels_per_texel is None else jnp.asarray(pixels_per_texel, dt)
     return _render_core(
-        tex, uv, duv_dx, duv_dy, ppt, arrays, jnp.asarray(spread, dt),
-        combine=combine, units=units, wrap=wrap, glow_on=glow_on, shadow_on=shadow_on, runtime_check=runtime_check,
+        tex,
+        uv,
+        duv_dx,
+        duv_dy,
+        ppt,
+        arrays,
+        jnp.asarray(spread, dt),
+        combine=combine,
+        units=units,
+        wrap=wrap,
+        glow_on=glow_on,
+        shadow_on=shadow_on,
+        runtime_check=runtime_check,
     )
 
 
-_STYLE_FIELDS = ("color", "outline_color", "glow_color", "shadow_color", "dilate", "softness", "outline_inner",
-                 "outline_outer", "glow_width", "shadow_softness", "aa_width", "shadow_offset")
+_STYLE_FIELDS = (
+    "color",
+    "outline_color",
+    "glow_color",
+    "shadow_color",
+    "dilate",
+    "softness",
+    "outline_inner",
+    "outline_outer",
+    "glow_width",
+    "shadow_softness",
+    "aa_width",
+    "shadow_offset",
+)
 _WIDTHS = ("dilate", "softness", "outline_inner", "outline_outer", "glow_width", "shadow_softness")
 
 
@@ -1164,7 +1219,7 @@ def _render_core(tex, uv, duv_dx, duv_dy, ppt, p, spread, *, combine, units, wra
         inner = _ramp(de - w["outline_inner"], width)
         # fill and outline share the coverage `outer`; the fill's share of it is inner /
         # outer (1 without an outline band: the outline colour never shows at a plain
-        # edge). Layers stay separate (...) planes (PERFORMANCE §3) until the final stack.
+        # edge). Layers stay separate (...) planes (docs/performance.md#planes-not-channels) until the final stack.
         has = outer > 0
         share = jnp.where(has, inner / jnp.where(has, outer, jnp.ones_like(outer)), jnp.zeros_like(outer))
         fc, oc = p["color"], p["outline_color"]
@@ -1192,7 +1247,12 @@ def _render_core(tex, uv, duv_dx, duv_dy, ppt, p, spread, *, combine, units, wra
         reach = jnp.asarray(effect_reach(style), dt) * to_tex
         valid = jnp.all((uv >= 0) & (uv <= 1), axis=-1)
         bad = jnp.any((reach > spread * (1 + 1e-6)) & valid)
-        out = eqx.error_if(out, bad, "render: the effects of params reach beyond the encoded spread; encode with a larger spread or narrow the outline/glow/shadow/softness")
+        out = eqx.error_if(
+            out,
+            bad,
+            "render: the effects of params reach beyond the encoded spread; encode with a larger spread "
+            "or narrow the outline/glow/shadow/softness",
+        )
     return out
 
 
@@ -1222,7 +1282,9 @@ def _decal_uv(suv, a, duv_dx, duv_dy):
 
     def apply(v, offset):  # (H, W, 2) -> A[:, :2] v (+ A[:, 2]), as planes
         x, y = v[..., 0], v[..., 1]
-        return jnp.stack([a[0, 0] * x + a[0, 1] * y + offset * a[0, 2], a[1, 0] * x + a[1, 1] * y + offset * a[1, 2]], axis=-1)
+        return jnp.stack(
+            [a[0, 0] * x + a[0, 1] * y + offset * a[0, 2], a[1, 0] * x + a[1, 1] * y + offset * a[1, 2]], axis=-1
+        )
 
     return apply(suv, 1), apply(duv_dx, 0), apply(duv_dy, 0)
 
@@ -1281,7 +1343,18 @@ def decal(
     uv, ddx, ddy = _decal_uv(suv, a, duv_dx, duv_dy)
 
     def shade(uv, ddx, ddy):
-        return render(texture, uv, ddx, ddy, params, spread=spread, combine=combine, units=units, wrap="border", check_spread=check_spread)
+        return render(
+            texture,
+            uv,
+            ddx,
+            ddy,
+            params,
+            spread=spread,
+            combine=combine,
+            units=units,
+            wrap="border",
+            check_spread=check_spread,
+        )
 
     # decal uv in buffers of their own: XLA:CPU would otherwise recompute the affine map
     # (and the quad differences) inside every gather tap and tangent (measured 2x)

@@ -31,7 +31,7 @@ Conventions, stated once:
 * **Units**: ``radius`` is in view-space (world) units. Every other length parameter (bias,
   epsilon, falloff distances) is *relative to the radius*, so scaling the scene and the
   radius together leaves the result unchanged. Screen radii are ``R H / (2 tan(fov/2) z)``
-  pixels (REFERENCES §4).
+  pixels (docs/references.md#ambient-occlusion).
 * **Falloff**: each params Module has a ``falloff`` field, a weight ``w(t)`` of the
   normalised distance ``t`` (see each estimator for which distance): :class:`PolynomialFalloff`
   ``max(0, 1 - t^p)^q``, :class:`LinearFalloff` and :class:`SmoothstepFalloff` (1 below
@@ -63,7 +63,7 @@ Lower resolution: ``ssao(..., half_resolution=True)`` runs the estimator on
 :func:`jaxfx.effects.bilateral.joint_upsample` guided by the full-resolution depth/normals.
 The denoiser (bilateral X then Y) is :mod:`jaxfx.effects.bilateral`'s.
 
-Reference: REFERENCES §4; the classic SSAO article (``sources/gamerendering-articles.md``).
+Reference: docs/references.md#ambient-occlusion; the classic SSAO article (``sources/gamerendering-articles.md``).
 """
 
 from __future__ import annotations
@@ -388,7 +388,12 @@ def _setup(fn, inputs, camera, params, cls, noise, key, softness, *, normals=Tru
     core.check_softness(fn, softness)
     dtype = depth.dtype
     p = _cast(params, dtype)
-    return (depth, normal, sky), p, core.noise(fn, noise, key, camera.shape, dtype), jnp.asarray(camera.tan_half_fov, dtype)
+    return (
+        (depth, normal, sky),
+        p,
+        core.noise(fn, noise, key, camera.shape, dtype),
+        jnp.asarray(camera.tan_half_fov, dtype),
+    )
 
 
 def _run(fn, geometry, radius, tan_half_fov, kernel, planes):
@@ -454,7 +459,7 @@ def crytek(
     behind it. The range check pulls each sample toward 1/2 by
     ``1 - falloff((z_p - z_s)_+ / z_s)``; ``A = mean``, ``AO = sat(A + contrast A^2)``.
     Normals are not used (a GBuffer's are ignored). Flat surfaces come out grey: exactly
-    0.75 facing the camera, about 0.75 tilted (REFERENCES §4, "grey flats").
+    0.75 facing the camera, about 0.75 tilted (docs/references.md#ambient-occlusion, "grey flats").
 
     ``inputs``: GBuffer, depth (H, W) or packed (H, W, 3); ``camera``: its camera.
     Options: ``samples`` (>= 1), ``noise``, ``key``, ``softness`` (module docstring).
@@ -806,12 +811,15 @@ def _gtao_step_distances(nse: core.Noise, power: jax.Array, nsl: int, nst: int, 
     from that small table; only key noise evaluates the power per pixel and step."""
     base = np.mod((np.arange(nsl)[:, None] + np.arange(nst)[None, :] * nst) * _GOLDEN, 1.0)  # (k, j)
     if nse.table is None:
+
         def per_pixel(fr, b):
             def distance(k, j):
                 jitter = b + jnp.asarray(base, dtype)[k, j]
                 jitter = jitter - jnp.floor(jitter)  # frac (jnp.mod is a scalar call on CPU)
                 return _safe_pow((j.astype(dtype) + jitter) / nst, power)
+
             return distance
+
         return per_pixel
     cells = jnp.asarray(core.TABLES[nse.table][1], dtype)  # (P, P) step jitter of each cell
     period = cells.shape[0]
@@ -826,7 +834,9 @@ def _gtao_step_distances(nse: core.Noise, power: jax.Array, nsl: int, nst: int, 
 
         def distance(k, j):
             return table.at[(k * nst + j) * period * period + cell].get(mode="promise_in_bounds")
+
         return distance
+
     return tabled
 
 
@@ -858,7 +868,7 @@ def ssao(
     half_resolution: bool = False,
     **options: Any,
 ) -> jax.Array:
-    """Screen-space ambient occlusion: visibility (H, W) in [0, 1], sky 1 (REFERENCES §4).
+    """Screen-space ambient occlusion: visibility (H, W) in [0, 1], sky 1 (docs/references.md#ambient-occlusion).
 
     Dispatches to the estimator named by ``estimator`` (``"crytek"``, ``"hemisphere"``,
     ``"sao"``, ``"hbao"``, ``"gtao"``); when it is None the estimator is the one whose params

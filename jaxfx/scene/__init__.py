@@ -1,5 +1,5 @@
 """Scenes, the JSON interchange format, and the pure-JAX ray tracer that gives G-buffers and
-ray-traced ground-truth ambient occlusion (DESIGN §4, REFERENCES §4).
+ray-traced ground-truth ambient occlusion (docs/design.md#scene-format, docs/references.md#ambient-occlusion).
 
     scene = load_scene("sphere_on_plane")          # a built-in name or a JSON path
     gb = gbuffer(scene)                             # GBuffer (H, W) of the camera

@@ -1,7 +1,7 @@
 """The ``Scene`` pytree: a camera, analytic primitives, per-primitive albedo and optional
 texture / decal settings.
 
-Primitive kinds (DESIGN §4), all two-sided, in world units:
+Primitive kinds (docs/design.md#scene-format), all two-sided, in world units:
 
 * ``sphere``: ``center`` (3,), ``radius`` > 0.
 * ``plane``: infinite, ``point`` (3,) on it and unit ``normal`` (3,).
@@ -106,7 +106,7 @@ class DecalEffect:
 
 @dataclasses.dataclass(frozen=True)
 class DecalSpec:
-    """A decal drawn from a signed distance field on a primitive (DESIGN §4).
+    """A decal drawn from a signed distance field on a primitive (docs/design.md#scene-format).
 
     The SDF source is ``glyphs`` (a text string of built-in glyphs) or a ``mask`` image path
     (exactly one of them). It is placed in the primitive's uv: centred at ``center``, spanning
@@ -134,7 +134,8 @@ class Scene(eqx.Module):
     * ``plane_point`` (Np, 3), ``plane_normal`` (Np, 3) unit, ``plane_id`` (Np,) int32;
     * ``box_min`` (Nb, 3), ``box_max`` (Nb, 3), ``box_id`` (Nb,) int32;
     * ``mesh_vertices`` (Nv, 3) of all meshes, ``vertex_id`` (Nv,) int32 the mesh each
-      belongs to; ``tri_faces`` (Nt, 3) int32 rows of ``mesh_vertices``; ``tri_uv`` (Nt, 3, 2) uv at each triangle corner; ``tri_id`` (Nt,) int32;
+      belongs to; ``tri_faces`` (Nt, 3) int32 rows of ``mesh_vertices``; ``tri_uv`` (Nt, 3, 2)
+      uv at each triangle corner; ``tri_id`` (Nt,) int32;
     * ``albedo`` (P, 3) RGB in [0, 1] per primitive.
 
     ``*_id`` is the primitive's index in the scene's primitive list. Static fields:
@@ -214,7 +215,9 @@ def box(min: Any, max: Any, *, albedo: Any = None, texture: Any = None, decal: A
     return {"type": "box", "min": _vec(min), "max": _vec(max), **_extras(albedo, texture, decal)}
 
 
-def mesh(vertices: Any, faces: Any, *, uv: Any = None, albedo: Any = None, texture: Any = None, decal: Any = None) -> dict[str, Any]:
+def mesh(
+    vertices: Any, faces: Any, *, uv: Any = None, albedo: Any = None, texture: Any = None, decal: Any = None
+) -> dict[str, Any]:
     """The scene-format dict of a triangle mesh: ``vertices`` (V, 3), ``faces`` (F, 3) int,
     optional per-vertex ``uv`` (V, 2)."""
     d: dict[str, Any] = {

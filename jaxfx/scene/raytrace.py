@@ -1,6 +1,6 @@
 """Pure-JAX ray tracing of analytic scenes: G-buffers and ray-traced ground-truth AO.
 
-Conventions (DESIGN §3-§4, REFERENCES §4), stated once:
+Conventions (docs/design.md#conventions-§4, docs/references.md#ambient-occlusion), stated once:
 
 * Primary rays start at the camera eye and go through pixel centres
   (:func:`jaxfx.camera.ray_directions`); near/far clip linear depth ``t (d·f)``: a surface
@@ -87,10 +87,7 @@ def _geometry(scene: Scene, dtype: Any) -> _Geom:
         v = c(scene.mesh_vertices)[scene.tri_faces]  # (Nt, 3, 3)
         uv = c(scene.tri_uv).reshape(-1, 6)
         tri = jnp.concatenate([v[:, 0], v[:, 1] - v[:, 0], v[:, 2] - v[:, 0], uv], axis=1)
-    ids = tuple(
-        x if x.shape[0] else None
-        for x in (scene.sphere_id, scene.plane_id, scene.box_id, scene.tri_id)
-    )
+    ids = tuple(x if x.shape[0] else None for x in (scene.sphere_id, scene.plane_id, scene.box_id, scene.tri_id))
     return _Geom(sph, pl, bx, tri, ids)
 
 
@@ -390,8 +387,8 @@ def _closest(geom: _Geom, o, d, tmin, tmax, dtype):
         gp = _split(g[idx])  # one gather of (C, k) rows
         t, n, uv = _shade(kind, gp, o, d, tmin, dtype)
         t_out = jnp.where(mine, t, t_out)
-        n_out = tuple(jnp.where(mine, a, b) for a, b in zip(n, n_out))
-        uv_out = tuple(jnp.where(mine, a, b) for a, b in zip(uv, uv_out))
+        n_out = tuple(jnp.where(mine, a, b) for a, b in zip(n, n_out, strict=False))
+        uv_out = tuple(jnp.where(mine, a, b) for a, b in zip(uv, uv_out, strict=False))
     flip = _dot(n_out, d) > 0
     n_out = tuple(jnp.where(flip, -x, x) for x in n_out)
     return t_out, n_out, uv_out, best_id, hit
@@ -484,7 +481,7 @@ def _gbuffer_impl(geom: _Geom, camera: Camera, albedo: jax.Array, *, chunk: int,
 
 
 def gbuffer(scene: Scene, *, chunk_size: int = 65536, progress: bool = False) -> GBuffer:
-    """Ray-trace the G-buffer of ``scene`` seen by its camera (DESIGN §4).
+    """Ray-trace the G-buffer of ``scene`` seen by its camera (docs/design.md#scene-format).
 
     One primary ray per pixel centre. Returns a :class:`~jaxfx.gbuffer.GBuffer` of shape
     (H, W) = ``scene.camera.shape`` in the scene's dtype with
@@ -525,7 +522,7 @@ def _trace_gbuffer(fn: str, scene: Any, chunk_size: Any, progress: Any) -> GBuff
 
 def ao_ray_offset(position: jax.Array) -> jax.Array:
     """Distance by which an AO ray origin is moved off the surface along its normal:
-    ``max(1e-4, 2e-6 max_i |p_i|)`` for world positions ``position`` (..., 3) (REFERENCES §4).
+    ``max(1e-4, 2e-6 max_i |p_i|)`` for world positions ``position`` (..., 3) (docs/references.md#ambient-occlusion).
     Returns (...) in the dtype of ``position``."""
     fn = "ao_ray_offset"
     _checks.check_floating(fn, "position", position)
@@ -625,7 +622,9 @@ def ambient_occlusion(
     sampler: str = "r2",
     progress: bool = False,
 ) -> tuple[jax.Array, jax.Array]:
-    """Ray-traced ground-truth ambient occlusion of ``scene`` (REFERENCES §4, DESIGN §3).
+    """Ray-traced ground-truth ambient occlusion of ``scene``.
+
+    See docs/references.md#ambient-occlusion and docs/design.md#conventions.
 
     ``V(x) = (1/π) ∫ v(x, ω) max(0, n·ω) dω`` estimated with ``samples`` cosine-distributed
     rays per pixel from the G-buffer hit points (``gbuffer``, traced from ``scene`` when
@@ -675,7 +674,9 @@ def ambient_occlusion(
         raise TypeError(f"{fn}: gbuffer must be a GBuffer or None, got {type(gbuffer).__name__}")
     if gbuffer.position is None or gbuffer.world_normal is None:
         raise ValueError(f"{fn}: gbuffer must have position and world_normal (e.g. from jaxfx.scene.gbuffer), got None")
-    _checks.check_shape(fn, "gbuffer.depth", gbuffer.depth, scene.camera.shape, what=f"the camera's (H, W) = {scene.camera.shape}")
+    _checks.check_shape(
+        fn, "gbuffer.depth", gbuffer.depth, scene.camera.shape, what=f"the camera's (H, W) = {scene.camera.shape}"
+    )
     if max_distance is None:
         tmax = jnp.asarray(jnp.inf, dtype)
     else:
@@ -689,6 +690,14 @@ def ambient_occlusion(
     position = jnp.where(mask[..., None], position, 0.0)
     normal = jnp.where(mask[..., None], normal, jnp.asarray([0.0, 0.0, 1.0], dtype))
     return _ao_impl(
-        key, _geometry(scene, dtype), position, normal, mask, tmax,
-        samples=samples, chunk=chunk, sampler=sampler, progress=bool(progress),
+        key,
+        _geometry(scene, dtype),
+        position,
+        normal,
+        mask,
+        tmax,
+        samples=samples,
+        chunk=chunk,
+        sampler=sampler,
+        progress=bool(progress),
     )

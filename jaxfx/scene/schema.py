@@ -1,4 +1,4 @@
-"""The JSON scene interchange format (DESIGN §4): validation, load and save.
+"""The JSON scene interchange format (docs/design.md#scene-format): validation, load and save.
 
 A scene file is one object with keys ``camera`` (required), ``primitives`` (required, a list)
 and ``ao`` (optional)::
@@ -422,8 +422,13 @@ def scene_from_dict(d: Mapping[str, Any], *, dtype: Any = None, base_dir: str | 
     ctx = _Ctx(fn, None, None, False)
     top = _mapping(ctx, d, "", ("camera", "primitives"), ("ao",))
     return _build_scene(
-        top["camera"], top["primitives"], top.get("ao"), dtype=dtype, fn=fn,
-        base_dir=None if base_dir is None else Path(base_dir), check_files=base_dir is not None,
+        top["camera"],
+        top["primitives"],
+        top.get("ao"),
+        dtype=dtype,
+        fn=fn,
+        base_dir=None if base_dir is None else Path(base_dir),
+        check_files=base_dir is not None,
     )
 
 
@@ -433,7 +438,11 @@ def _specdict(spec: Any) -> dict[str, Any]:
         if value is None:
             continue
         if isinstance(value, DecalEffect):
-            value = {"width": value.width, "color": list(value.color), **({"offset": list(value.offset)} if field == "shadow" else {})}
+            value = {
+                "width": value.width,
+                "color": list(value.color),
+                **({"offset": list(value.offset)} if field == "shadow" else {}),
+            }
         elif isinstance(value, tuple):
             value = [list(x) if isinstance(x, tuple) else x for x in value]
         out[field] = value
@@ -455,9 +464,17 @@ def scene_to_dict(scene: Scene) -> dict[str, Any]:
     prims = []
     for i, kind in enumerate(scene.kinds):
         if kind == "sphere":
-            q = {"type": kind, "center": h(scene.sphere_center)[sph[i]].tolist(), "radius": float(h(scene.sphere_radius)[sph[i]])}
+            q = {
+                "type": kind,
+                "center": h(scene.sphere_center)[sph[i]].tolist(),
+                "radius": float(h(scene.sphere_radius)[sph[i]]),
+            }
         elif kind == "plane":
-            q = {"type": kind, "point": h(scene.plane_point)[pln[i]].tolist(), "normal": h(scene.plane_normal)[pln[i]].tolist()}
+            q = {
+                "type": kind,
+                "point": h(scene.plane_point)[pln[i]].tolist(),
+                "normal": h(scene.plane_normal)[pln[i]].tolist(),
+            }
         elif kind == "box":
             q = {"type": kind, "min": h(scene.box_min)[bx[i]].tolist(), "max": h(scene.box_max)[bx[i]].tolist()}
         else:
@@ -491,7 +508,9 @@ def load_scene(path_or_name: str | os.PathLike, *, dtype: Any = None) -> Scene:
 
     fn = "load_scene"
     if not isinstance(path_or_name, (str, os.PathLike)):
-        raise TypeError(f"{fn}: path_or_name must be a path or a built-in scene name, got {type(path_or_name).__name__}")
+        raise TypeError(
+            f"{fn}: path_or_name must be a path or a built-in scene name, got {type(path_or_name).__name__}"
+        )
     path = Path(path_or_name)
     if not path.is_file():
         if isinstance(path_or_name, str) and path_or_name in BUILTIN_SCENES:
@@ -513,8 +532,14 @@ def _load_file(path: Path, *, dtype: Any, fn: str, source: str | None = None) ->
     ctx = _Ctx(fn, source, path.parent, True)
     top = _mapping(ctx, d, "", ("camera", "primitives"), ("ao",))
     return _build_scene(
-        top["camera"], top["primitives"], top.get("ao"), dtype=dtype, fn=fn, source=source,
-        base_dir=path.parent, check_files=True,
+        top["camera"],
+        top["primitives"],
+        top.get("ao"),
+        dtype=dtype,
+        fn=fn,
+        source=source,
+        base_dir=path.parent,
+        check_files=True,
     )
 
 

@@ -1,5 +1,5 @@
 """jaxfx.effects.bilateral against direct numpy loops (written from the formula in the module
-docstring / REFERENCES §3, pixel by pixel, tap by tap), plus the behaviours the SSAO
+docstring / docs/references.md#bilateral-filtering, pixel by pixel, tap by tap), plus the behaviours the SSAO
 denoiser needs: edges kept, sky isolated, underflow fallbacks, finite gradients."""
 
 import jax
@@ -85,8 +85,10 @@ def upsample_ref(vl, zl, zh, nh, ss, sd, k, radius):
         nl = np.zeros((hl, wl, 3))
         for a in range(hl):
             for b in range(wl):
-                s = sum((nh[i, j] for i in (2 * a, 2 * a + 1) for j in (2 * b, 2 * b + 1)
-                         if i < h and j < w and okh[i, j]), np.zeros(3))
+                s = sum(
+                    (nh[i, j] for i in (2 * a, 2 * a + 1) for j in (2 * b, 2 * b + 1) if i < h and j < w and okh[i, j]),
+                    np.zeros(3),
+                )
                 norm = np.linalg.norm(s)
                 nl[a, b] = s / norm if norm > 0 else 0.0
     out = np.zeros((h, w, vv.shape[-1]))
@@ -153,30 +155,36 @@ def test_cross_bilateral_equals_numpy_loops(separable, with_normals, rng, x64):
 
     got = jax.jit(run)(v1, v2, z, None if nn is None else jnp.asarray(nn))
     refs = [bilateral_ref(v, z, nn, 1.7, 0.1, 3.0, 3, separable, slope) for slope, v in cases]
-    for g, ref in zip(got, refs):
+    for g, ref in zip(got, refs, strict=False):
         assert g.shape == ref.shape and g.dtype == jnp.float64
         np.testing.assert_allclose(g, ref, atol=1e-12, rtol=0)
 
 
-@pytest.mark.parametrize("shape, variants", [
-    ((11, 14), ((1, False), (1, True))),
-    ((10, 7), ((1, True),)),
-    pytest.param((11, 14), ((2, False), (2, True)), marks=pytest.mark.slow),
-])
+@pytest.mark.parametrize(
+    "shape, variants",
+    [
+        ((11, 14), ((1, False), (1, True))),
+        ((10, 7), ((1, True),)),
+        pytest.param((11, 14), ((2, False), (2, True)), marks=pytest.mark.slow),
+    ],
+)
 def test_joint_upsample_equals_numpy_loops(shape, variants, rng, x64):
     h, w = shape
     zh = 1 + rng.random(shape)
     zh[1, 1] = np.inf
     nh = _unit_normals(rng, shape)
     params = B.BilateralParams(1.3, 0.2, 2.0)
-    run = jax.jit(lambda a, b, c, d: [B.joint_upsample(a, b, c, d if normals else None, params, radius=rad)
-                                      for rad, normals in variants])
+    run = jax.jit(
+        lambda a, b, c, d: [
+            B.joint_upsample(a, b, c, d if normals else None, params, radius=rad) for rad, normals in variants
+        ]
+    )
     for low in (((h + 1) // 2, (w + 1) // 2), (h // 2, w // 2)):  # ceil and floor grids
         zl = 1 + rng.random(low)
         zl[0, 1] = np.inf
         vl = rng.random(low + (2,))
         refs = [upsample_ref(vl, zl, zh, nh if normals else None, 1.3, 0.2, 2.0, rad) for rad, normals in variants]
-        for g, ref in zip(run(vl, zl, zh, nh), refs):
+        for g, ref in zip(run(vl, zl, zh, nh), refs, strict=False):
             assert g.shape == shape + (2,)
             np.testing.assert_allclose(g, ref, atol=1e-12, rtol=0)
 
@@ -217,9 +225,15 @@ def test_sky_neither_contributes_nor_receives(rng):
     sky = ~_valid(z)
     v = rng.random(z.shape).astype(np.float32)
     loud = np.where(sky, np.nan, v).astype(np.float32)  # not even NaN leaks
-    f = jax.jit(lambda a, s: [B.cross_bilateral(a, z, radius=3, separable=s), B.cross_bilateral(a, z, radius=3, separable=s, slope_compensation=True)], static_argnums=1)
+    f = jax.jit(
+        lambda a, s: [
+            B.cross_bilateral(a, z, radius=3, separable=s),
+            B.cross_bilateral(a, z, radius=3, separable=s, slope_compensation=True),
+        ],
+        static_argnums=1,
+    )
     for sep in (True, False):
-        for quiet, noisy in zip(f(v, sep), f(loud, sep)):
+        for quiet, noisy in zip(f(v, sep), f(loud, sep), strict=False):
             assert np.isfinite(np.asarray(noisy)[~sky]).all()
             np.testing.assert_array_equal(np.asarray(noisy)[sky], loud[sky])  # sky keeps its value
             np.testing.assert_allclose(np.asarray(noisy)[~sky], np.asarray(quiet)[~sky], rtol=1e-6)
@@ -244,10 +258,13 @@ def test_underflow_falls_back_to_the_centre(x64, rng):
     zl = 1e3 * (1 + rng.random((4, 4)))  # low-res depth that disagrees everywhere
     vl = rng.random((4, 4))
     tiny = B.BilateralParams(depth_sigma=1e-30)
-    zero_normals, only_centre, up = jax.jit(lambda v, z, vl, zl: (
-        B.cross_bilateral(v, z, jnp.zeros((8, 8, 3)), radius=2),
-        B.cross_bilateral(v, z, params=tiny, radius=2, separable=False),
-        B.joint_upsample(vl, zl, z, params=B.BilateralParams(depth_sigma=1e-3))))(v, z, vl, zl)
+    zero_normals, only_centre, up = jax.jit(
+        lambda v, z, vl, zl: (
+            B.cross_bilateral(v, z, jnp.zeros((8, 8, 3)), radius=2),
+            B.cross_bilateral(v, z, params=tiny, radius=2, separable=False),
+            B.joint_upsample(vl, zl, z, params=B.BilateralParams(depth_sigma=1e-3)),
+        )
+    )(v, z, vl, zl)
     # zero normals: every neighbour weighs 0 (the centre weighs 1) -> each pixel keeps its value
     np.testing.assert_array_equal(zero_normals, v)
     # depth_sigma -> 0: only the centre survives
@@ -263,12 +280,18 @@ def test_jit_vmap_and_dtypes(rng):
     z = jnp.asarray(1 + rng.random((2, 10, 12)), jnp.float32)
     n = jnp.asarray(_unit_normals(rng, (2, 10, 12)), jnp.float32)
     v = jnp.asarray(rng.random((2, 10, 12)), jnp.float32)
-    f = lambda a, b, c: (B.cross_bilateral(a, b, c, radius=2), B.cross_bilateral(a, b, radius=2, separable=False),  # noqa: E731
-                         B.joint_upsample(a[::2, ::2], b[::2, ::2], b, c))
+
+    def f(a, b, c):
+        return (
+            B.cross_bilateral(a, b, c, radius=2),
+            B.cross_bilateral(a, b, radius=2, separable=False),  # noqa: E731
+            B.joint_upsample(a[::2, ::2], b[::2, ::2], b, c),
+        )
+
     batched = jax.jit(jax.vmap(f))(v, z, n)
     single = jax.jit(f)
     for i in range(2):
-        for got, ref in zip(batched, single(v[i], z[i], n[i])):
+        for got, ref in zip(batched, single(v[i], z[i], n[i]), strict=False):
             assert got.dtype == jnp.float32
             np.testing.assert_allclose(got[i], ref, atol=1e-6)
 
@@ -276,8 +299,13 @@ def test_jit_vmap_and_dtypes(rng):
 def test_float64_kept_and_guides_cast(x64, rng):
     v = jnp.asarray(rng.random((6, 6)))
     z32 = jnp.asarray(1 + rng.random((6, 6)), jnp.float32)
-    outs = jax.jit(lambda v, z: (B.cross_bilateral(v, z, radius=1), B.joint_upsample(v[::2, ::2], z[::2, ::2], z),
-                                 B.cross_bilateral(v.astype(jnp.float32), z, radius=1)))(v, z32)
+    outs = jax.jit(
+        lambda v, z: (
+            B.cross_bilateral(v, z, radius=1),
+            B.joint_upsample(v[::2, ::2], z[::2, ::2], z),
+            B.cross_bilateral(v.astype(jnp.float32), z, radius=1),
+        )
+    )(v, z32)
     assert [o.dtype for o in outs] == [jnp.float64, jnp.float64, jnp.float32]
 
 
@@ -288,7 +316,14 @@ def _grad_scene(rng):
     z[0, 0] = np.inf
     sky = ~np.isfinite(z)
     # check_grads perturbs every input, so the sky's +inf depth is put back inside f
-    return np.where(sky, 1.0, z), sky, _unit_normals(rng, z.shape), rng.random(z.shape), rng.random((3, 4)), 1 + rng.random((3, 4))
+    return (
+        np.where(sky, 1.0, z),
+        sky,
+        _unit_normals(rng, z.shape),
+        rng.random(z.shape),
+        rng.random((3, 4)),
+        1 + rng.random((3, 4)),
+    )
 
 
 def test_gradients(x64, rng):
@@ -309,9 +344,11 @@ def test_gradients_2d_slope_normals_and_upsampling(x64, rng):
     def f(vals, depth, nrm, ss, sd, k, lv, lz):
         depth = jnp.where(sky, jnp.inf, depth)
         p = B.BilateralParams(ss, sd, k)
-        return (B.cross_bilateral(vals, depth, nrm, p, radius=2, slope_compensation=True),
-                B.cross_bilateral(vals, depth, None, p, radius=1, separable=False, slope_compensation=True),
-                B.joint_upsample(lv, lz, depth, nrm, p))
+        return (
+            B.cross_bilateral(vals, depth, nrm, p, radius=2, slope_compensation=True),
+            B.cross_bilateral(vals, depth, None, p, radius=1, separable=False, slope_compensation=True),
+            B.joint_upsample(lv, lz, depth, nrm, p),
+        )
 
     check_grads(jax.jit(f), (v, zf, n, 1.5, 0.2, 2.0, vl, zl), order=1, modes=("fwd", "rev"))
 
@@ -373,19 +410,59 @@ def test_compiled_separable_bilateral_evaluates_each_tap_once():
 def test_bad_input_messages():
     v, z = jnp.ones((8, 8)), jnp.ones((8, 8))
     cases = [
-        (lambda: B.cross_bilateral(v, jnp.ones((8, 7))), ValueError, "cross_bilateral: depth must have shape \\(H, W\\) = \\(8, 8\\)"),
+        (
+            lambda: B.cross_bilateral(v, jnp.ones((8, 7))),
+            ValueError,
+            "cross_bilateral: depth must have shape \\(H, W\\) = \\(8, 8\\)",
+        ),
         (lambda: B.cross_bilateral(v, z, jnp.ones((8, 8, 2))), ValueError, "cross_bilateral: normals must have shape"),
-        (lambda: B.cross_bilateral(v, z, radius=0), ValueError, "cross_bilateral: radius must be an integer >= 1, got 0"),
-        (lambda: B.cross_bilateral(jnp.ones(8), z), ValueError, "cross_bilateral: values must be \\(H, W\\) or \\(H, W, C\\)"),
-        (lambda: B.cross_bilateral(jnp.ones((8, 8), jnp.int32), z), TypeError, "cross_bilateral: values must have a floating dtype"),
-        (lambda: B.cross_bilateral(v, z, params=(1.0, 2.0)), TypeError, "cross_bilateral: params must be a BilateralParams"),
+        (
+            lambda: B.cross_bilateral(v, z, radius=0),
+            ValueError,
+            "cross_bilateral: radius must be an integer >= 1, got 0",
+        ),
+        (
+            lambda: B.cross_bilateral(jnp.ones(8), z),
+            ValueError,
+            "cross_bilateral: values must be \\(H, W\\) or \\(H, W, C\\)",
+        ),
+        (
+            lambda: B.cross_bilateral(jnp.ones((8, 8), jnp.int32), z),
+            TypeError,
+            "cross_bilateral: values must have a floating dtype",
+        ),
+        (
+            lambda: B.cross_bilateral(v, z, params=(1.0, 2.0)),
+            TypeError,
+            "cross_bilateral: params must be a BilateralParams",
+        ),
         (lambda: B.BilateralParams(sigma_space=-1.0), ValueError, "BilateralParams: sigma_space must be > 0"),
         (lambda: B.BilateralParams(depth_sigma=0.0), ValueError, "BilateralParams: depth_sigma must be > 0"),
-        (lambda: B.cross_bilateral(v, z, params=B.BilateralParams(sigma_space=jnp.ones(2))), ValueError, "sigma_space must be a scalar"),
-        (lambda: B.joint_upsample(jnp.ones((3, 4)), jnp.ones((3, 4)), z), ValueError, "joint_upsample: low_values.shape\\[0\\] must be ceil\\(n/2\\) = 4"),
-        (lambda: B.joint_upsample(jnp.ones((4, 4)), jnp.ones((4, 3)), z), ValueError, "joint_upsample: low_depth must have shape"),
-        (lambda: B.joint_upsample(jnp.ones((4, 4)), jnp.ones((4, 4)), z, jnp.ones((4, 4, 3))), ValueError, "joint_upsample: high_normals must have shape"),
-        (lambda: B.joint_upsample(jnp.ones((4, 4)), jnp.ones((4, 4)), z, radius=0), ValueError, "joint_upsample: radius must be an integer >= 1"),
+        (
+            lambda: B.cross_bilateral(v, z, params=B.BilateralParams(sigma_space=jnp.ones(2))),
+            ValueError,
+            "sigma_space must be a scalar",
+        ),
+        (
+            lambda: B.joint_upsample(jnp.ones((3, 4)), jnp.ones((3, 4)), z),
+            ValueError,
+            "joint_upsample: low_values.shape\\[0\\] must be ceil\\(n/2\\) = 4",
+        ),
+        (
+            lambda: B.joint_upsample(jnp.ones((4, 4)), jnp.ones((4, 3)), z),
+            ValueError,
+            "joint_upsample: low_depth must have shape",
+        ),
+        (
+            lambda: B.joint_upsample(jnp.ones((4, 4)), jnp.ones((4, 4)), z, jnp.ones((4, 4, 3))),
+            ValueError,
+            "joint_upsample: high_normals must have shape",
+        ),
+        (
+            lambda: B.joint_upsample(jnp.ones((4, 4)), jnp.ones((4, 4)), z, radius=0),
+            ValueError,
+            "joint_upsample: radius must be an integer >= 1",
+        ),
     ]
     for call, exc, msg in cases:
         with pytest.raises(exc, match=msg):

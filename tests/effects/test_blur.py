@@ -1,6 +1,6 @@
 """jaxfx.effects.blur against independent references: scipy.ndimage (gaussian_filter,
 correlate1d), the normal CDF (scipy.special.ndtr), the classic 9-tap shader's published
-weights and REFERENCES §2's linear-sampling numbers."""
+weights and docs/references.md#gaussian-blur's linear-sampling numbers."""
 
 import jax
 import jax.numpy as jnp
@@ -13,8 +13,14 @@ from scipy.special import ndtr
 from jaxfx.effects import blur
 
 SCIPY_MODES = ("reflect", "mirror", "nearest", "wrap", "constant")
-ALIASES = {"mirrored_repeat": "reflect", "repeat": "wrap", "clamp_to_edge": "nearest",
-           "clamp": "nearest", "clamp_to_border": "constant", "border": "constant"}
+ALIASES = {
+    "mirrored_repeat": "reflect",
+    "repeat": "wrap",
+    "clamp_to_edge": "nearest",
+    "clamp": "nearest",
+    "clamp_to_border": "constant",
+    "border": "constant",
+}
 TOL = {np.dtype("float32"): 2e-6, np.dtype("float64"): 1e-12}
 
 
@@ -33,7 +39,9 @@ def test_classic_nine_tap_kernel():
     assert k.shape == (9,) and k.dtype == np.float32
     np.testing.assert_allclose(k, k[::-1])
     np.testing.assert_array_equal(np.round(k[4:].astype(np.float64), 2), [0.16, 0.15, 0.12, 0.09, 0.05])
-    np.testing.assert_allclose(k[4:], [0.1630, 0.1522, 0.1239, 0.0879, 0.0544], atol=5e-5)  # REFERENCES §2
+    np.testing.assert_allclose(
+        k[4:], [0.1630, 0.1522, 0.1239, 0.0879, 0.0544], atol=5e-5
+    )  # docs/references.md#gaussian-blur
     assert abs(k.sum() - 1) < 1e-6
     # truncated at 4 / 2.7 = 1.48 sigma: the kernel's own standard deviation is 2.15 pixels
     assert 4 / 2.7 == pytest.approx(1.48, abs=0.005)
@@ -49,7 +57,7 @@ def test_default_radius_is_scipy_truncate_4():
 def test_sampled_kernel_formula(x64):
     s, r = 1.3, 5
     k = np.arange(-r, r + 1)
-    ref = np.exp(-k**2 / (2 * s * s))
+    ref = np.exp(-(k**2) / (2 * s * s))
     np.testing.assert_allclose(blur.gaussian_kernel(s, radius=r), ref / ref.sum(), rtol=1e-13)
 
 
@@ -66,7 +74,7 @@ def test_kernel_tiny_sigma_is_a_delta_with_finite_gradient(x64):
     for method in blur.GAUSSIAN_METHODS:
         k = blur.gaussian_kernel(1e-30, radius=3, method=method)
         np.testing.assert_array_equal(k, [0, 0, 0, 1, 0, 0, 0])
-        g = jax.grad(lambda s: blur.gaussian_kernel(s, radius=3, method=method)[2])(1e-30)
+        g = jax.grad(lambda s: blur.gaussian_kernel(s, radius=3, method=method)[2])(1e-30)  # noqa: B023
         assert np.isfinite(g)
 
 
@@ -80,12 +88,14 @@ def test_gaussian_equals_scipy_gaussian_filter(mode, shape, rng, x64):
     # axes; the 5x3 image is smaller than the kernel (periodic extension as scipy does)
     x = rng.random(shape)
     cases = ((1.0, None), (2.7, 4))  # (sigma, radius): the default radius int(4 sigma + 0.5), the 9-tap shader
-    refs = [ndi.gaussian_filter(x, s, mode=mode, truncate=4.0 if r is None else r / s, cval=0.25, axes=(0, 1))
-            for s, r in cases]
+    refs = [
+        ndi.gaussian_filter(x, s, mode=mode, truncate=4.0 if r is None else r / s, cval=0.25, axes=(0, 1))
+        for s, r in cases
+    ]
     run = jax.jit(lambda a: [blur.gaussian(a, s, radius=r, border=mode, cval=0.25) for s, r in cases])
     # float32 rounding on two modes; float64 (1e-12) on all: one compile per dtype
     for dtype in (np.float32, np.float64) if mode in ("reflect", "constant") else (np.float64,):
-        for got, ref in zip(run(jnp.asarray(x, dtype)), refs):
+        for got, ref in zip(run(jnp.asarray(x, dtype)), refs, strict=False):
             assert got.dtype == dtype and got.shape == shape
             np.testing.assert_allclose(got, ref, atol=TOL[np.dtype(dtype)], rtol=0)
 
@@ -94,8 +104,12 @@ def test_gl_aliases_and_the_mirror_name(rng):
     x = jnp.asarray(rng.random((9, 12)), jnp.float32)
     k, one = jnp.asarray([0.2, 0.5, 0.3]), jnp.ones(1)  # a cheap X-only filter reaches every border
     names = list(ALIASES.items())
-    outs = jax.jit(lambda a: [(blur.separable(a, k, one, border=al, cval=0.4), blur.separable(a, k, one, border=nm, cval=0.4))
-                              for al, nm in names])(x)
+    outs = jax.jit(
+        lambda a: [
+            (blur.separable(a, k, one, border=al, cval=0.4), blur.separable(a, k, one, border=nm, cval=0.4))
+            for al, nm in names
+        ]
+    )(x)
     for got, ref in outs:
         np.testing.assert_array_equal(got, ref)
     # scipy 'mirror' (OpenCV BORDER_REFLECT_101) does not repeat the edge pixel; 'reflect' does
@@ -111,12 +125,20 @@ def test_gl_aliases_and_the_mirror_name(rng):
 def test_separable_random_weights_equals_correlate1d_twice(mode, rng, x64):
     x = rng.random((17, 30, 2))
     kx, ky = rng.normal(size=7), rng.normal(size=5)  # asymmetric, not normalised
-    run = jax.jit(lambda a, p, q: [blur.separable(a, p, q, border=mode, cval=c) for c in (0.0, 0.7)] + [blur.separable(a, p, border=mode)])
+    run = jax.jit(
+        lambda a, p, q: (
+            [blur.separable(a, p, q, border=mode, cval=c) for c in (0.0, 0.7)] + [blur.separable(a, p, border=mode)]
+        )
+    )
     # float32 on one mode per pass order (constant with cval != 0 runs X first, the rest Y first)
     for dtype, tol in ((jnp.float64, 1e-12), (jnp.float32, 1e-5))[: 2 if mode in ("reflect", "constant") else 1]:
         # a non-zero cval makes the order of the passes matter; kernel_y defaults to kernel_x
-        refs = [_ref_separable(x, kx, ky, mode, 0.0), _ref_separable(x, kx, ky, mode, 0.7), _ref_separable(x, kx, kx, mode)]
-        for got, ref in zip(run(jnp.asarray(x, dtype), kx, ky), refs):
+        refs = [
+            _ref_separable(x, kx, ky, mode, 0.0),
+            _ref_separable(x, kx, ky, mode, 0.7),
+            _ref_separable(x, kx, kx, mode),
+        ]
+        for got, ref in zip(run(jnp.asarray(x, dtype), kx, ky), refs, strict=False):
             assert got.dtype == dtype
             np.testing.assert_allclose(got, ref, atol=tol, rtol=0)
 
@@ -126,7 +148,9 @@ def test_separable_random_weights_equals_correlate1d_twice(mode, rng, x64):
 
 def test_linear_taps_reference_numbers():
     off, wts = blur.linear_taps(blur.gaussian_kernel(2.7, radius=4))
-    np.testing.assert_allclose(off, [-3.38223, -1.44874, 0.0, 1.44874, 3.38223], atol=2e-5)  # REFERENCES §2
+    np.testing.assert_allclose(
+        off, [-3.38223, -1.44874, 0.0, 1.44874, 3.38223], atol=2e-5
+    )  # docs/references.md#gaussian-blur
     np.testing.assert_allclose(wts, [0.14235, 0.27614, 0.16303, 0.27614, 0.14235], atol=2e-5)
     # one fetch per merged pair: odd radius leaves a lone last tap at an integer offset
     off3, w3 = blur.linear_taps(jnp.asarray([1.0, 2.0, 3.0, 4.0, 3.0, 2.0, 1.0]) / 16)
@@ -139,8 +163,12 @@ def test_linear_tap_blur_equals_full_taps(mode, rng, x64):
     x = rng.random((13, 19, 3))
     g = blur.gaussian_kernel(2.7, radius=4)
     kx, ky = rng.random(7), rng.random(9)
-    got = jax.jit(lambda a: (blur.separable_linear(a, g, border=mode, cval=0.3),
-                             blur.separable_linear(a, kx, ky, border=mode, cval=0.3)))(jnp.asarray(x))
+    got = jax.jit(
+        lambda a: (
+            blur.separable_linear(a, g, border=mode, cval=0.3),
+            blur.separable_linear(a, kx, ky, border=mode, cval=0.3),
+        )
+    )(jnp.asarray(x))
     m = ALIASES.get(mode, mode)
     np.testing.assert_allclose(got[0], _ref_separable(x, g, g, m, 0.3), atol=1e-12, rtol=0)
     np.testing.assert_allclose(got[1], _ref_separable(x, kx, ky, m, 0.3), atol=1e-12, rtol=0)
@@ -175,20 +203,33 @@ def test_downsampled_error_within_documented_bounds(rng, x64):
 def test_jit_vmap_and_dtypes(rng):
     x = jnp.asarray(rng.random((3, 12, 10, 3)), jnp.float32)
     k = blur.gaussian_kernel(1.5, radius=3)
-    f = lambda im: (blur.gaussian(im, 1.5, radius=3), blur.separable(im, k),  # noqa: E731
-                    blur.separable_linear(im, k, border="wrap"), blur.gaussian_downsampled(im, 3.0))
+
+    def f(im):
+        return (
+            blur.gaussian(im, 1.5, radius=3),
+            blur.separable(im, k),  # noqa: E731
+            blur.separable_linear(im, k, border="wrap"),
+            blur.gaussian_downsampled(im, 3.0),
+        )
+
     batched = jax.jit(jax.vmap(f))(x)
     single = jax.jit(f)
     for i in range(3):
-        for got, ref in zip(batched, single(x[i])):
+        for got, ref in zip(batched, single(x[i]), strict=False):
             assert got.dtype == jnp.float32 and got.shape == x.shape
             np.testing.assert_allclose(got[i], ref, atol=1e-6)
 
 
 def test_float64_kept(x64, rng):
     x = jnp.asarray(rng.random((8, 9)))
-    outs = jax.jit(lambda a: (blur.gaussian(a, 1.0), blur.separable(a, jnp.ones(3, jnp.float32)),
-                              blur.separable_linear(a, blur.gaussian_kernel(1.0)), blur.gaussian_downsampled(a, 2.0)))(x)
+    outs = jax.jit(
+        lambda a: (
+            blur.gaussian(a, 1.0),
+            blur.separable(a, jnp.ones(3, jnp.float32)),
+            blur.separable_linear(a, blur.gaussian_kernel(1.0)),
+            blur.gaussian_downsampled(a, 2.0),
+        )
+    )(x)
     assert all(o.dtype == jnp.float64 for o in outs)
     assert blur.gaussian_kernel(jnp.float64(1.0)).dtype == jnp.float64
 
@@ -197,10 +238,17 @@ def test_gradients(x64, rng):
     # check_grads against float64 finite differences; jitted so each derivative compiles once
     x = jnp.asarray(rng.random((5, 6)))
     kx, ky = jnp.asarray(rng.normal(size=3)), jnp.asarray(rng.normal(size=3))
-    check_grads(jax.jit(lambda im, a, b: blur.separable(im, a, b, border="mirror")), (x, kx, ky), order=1, modes=("fwd", "rev"))
+    check_grads(
+        jax.jit(lambda im, a, b: blur.separable(im, a, b, border="mirror")), (x, kx, ky), order=1, modes=("fwd", "rev")
+    )
     # second order through the kernel (what a Gauss-Newton fit of sigma differentiates)
     for method in blur.GAUSSIAN_METHODS:
-        check_grads(jax.jit(lambda s, m=method: blur.gaussian_kernel(s, radius=4, method=m)), (0.9,), order=2, modes=("fwd", "rev"))
+        check_grads(
+            jax.jit(lambda s, m=method: blur.gaussian_kernel(s, radius=4, method=m)),
+            (0.9,),
+            order=2,
+            modes=("fwd", "rev"),
+        )
     # finite at extreme sigmas
     grad = jax.jit(jax.grad(lambda s: blur.gaussian(x, s, radius=2).sum()))
     for s in (1e-30, 1e-3, 1e6):
@@ -212,7 +260,9 @@ def test_gradients_linear_taps_sigma_and_reduced(x64, rng):
     x = jnp.asarray(rng.random((6, 7)))
     kp = jnp.asarray(rng.random(5) + 0.1)
     both = dict(order=1, modes=("fwd", "rev"))
-    check_grads(jax.jit(lambda im, k: (blur.separable_linear(im, k, border="reflect"), blur.linear_taps(k))), (x, kp), **both)
+    check_grads(
+        jax.jit(lambda im, k: (blur.separable_linear(im, k, border="reflect"), blur.linear_taps(k))), (x, kp), **both
+    )
     check_grads(jax.jit(lambda s: blur.gaussian(x, s, radius=3, border="wrap")), (1.3,), **both)
     check_grads(jax.jit(lambda s: blur.gaussian_downsampled(x, s, radius=2)), (2.5,), order=1, modes=("rev",))
 
@@ -225,19 +275,43 @@ def test_bad_input_messages():
     cases = [
         (lambda: blur.gaussian(x, 0.0), ValueError, "gaussian: sigma must be a finite number > 0, got 0.0"),
         (lambda: blur.gaussian(x, -1.0), ValueError, "gaussian: sigma must be a finite number > 0"),
-        (lambda: blur.gaussian_kernel(1.0, radius=0), ValueError, "gaussian_kernel: radius must be an integer >= 1, got 0"),
+        (
+            lambda: blur.gaussian_kernel(1.0, radius=0),
+            ValueError,
+            "gaussian_kernel: radius must be an integer >= 1, got 0",
+        ),
         (lambda: blur.gaussian_kernel(1.0, radius=2.0), TypeError, "gaussian_kernel: radius must be an integer"),
         (lambda: blur.gaussian_kernel(1.0, method="box"), ValueError, "gaussian_kernel: method must be one of"),
-        (lambda: blur.separable(x, jnp.ones(4)), ValueError, "separable: kernel_x must have odd length 2r\\+1, got length 4"),
+        (
+            lambda: blur.separable(x, jnp.ones(4)),
+            ValueError,
+            "separable: kernel_x must have odd length 2r\\+1, got length 4",
+        ),
         (lambda: blur.separable(x, jnp.ones((3, 3))), ValueError, "separable: kernel_x must be a 1D array"),
         (lambda: blur.separable(x, jnp.ones(3), jnp.ones(2)), ValueError, "separable: kernel_y must have odd length"),
         (lambda: blur.gaussian(x, 1.0, border="edge"), ValueError, "gaussian: border must be one of"),
-        (lambda: blur.gaussian(jnp.ones((2, 8, 8, 3)), 1.0), ValueError, "gaussian: image must be \\(H, W\\) or \\(H, W, C\\), got shape \\(2, 8, 8, 3\\)"),
-        (lambda: blur.gaussian(jnp.ones((8, 8), jnp.int32), 1.0), TypeError, "gaussian: image must have a floating dtype"),
+        (
+            lambda: blur.gaussian(jnp.ones((2, 8, 8, 3)), 1.0),
+            ValueError,
+            "gaussian: image must be \\(H, W\\) or \\(H, W, C\\), got shape \\(2, 8, 8, 3\\)",
+        ),
+        (
+            lambda: blur.gaussian(jnp.ones((8, 8), jnp.int32), 1.0),
+            TypeError,
+            "gaussian: image must have a floating dtype",
+        ),
         (lambda: blur.gaussian(x, jnp.ones(2)), ValueError, "gaussian: sigma must be a scalar"),
-        (lambda: jax.jit(lambda s: blur.gaussian(x, s))(1.0), ValueError, "gaussian: radius must be given when sigma is traced"),
+        (
+            lambda: jax.jit(lambda s: blur.gaussian(x, s))(1.0),
+            ValueError,
+            "gaussian: radius must be given when sigma is traced",
+        ),
         (lambda: blur.gaussian_downsampled(x, 0.9), ValueError, "gaussian_downsampled: sigma must be > 1 for factor 2"),
-        (lambda: blur.gaussian_downsampled(x, 4.0, factor=0), ValueError, "gaussian_downsampled: factor must be an integer >= 1"),
+        (
+            lambda: blur.gaussian_downsampled(x, 4.0, factor=0),
+            ValueError,
+            "gaussian_downsampled: factor must be an integer >= 1",
+        ),
     ]
     for call, exc, msg in cases:
         with pytest.raises(exc, match=msg):
@@ -253,7 +327,7 @@ def _hlo(f, *args):
 
 @pytest.mark.parametrize("shape", [(120, 200), (120, 200, 3)])
 def test_compiled_blur_keeps_the_intermediate_in_its_own_buffer(shape):
-    """PERFORMANCE §2: XLA:CPU would fuse the first pass into every tap of the second
+    """docs/performance.md#separable-filters-and-fusion: XLA:CPU would fuse the first pass into every tap of the second
     (K^2 multiplies) unless effects._fusion.own_buffer hides it, and copy the output once
     more if the border columns were not updated in place. Counted on the optimised HLO, so an XLA
     upgrade that undoes either shows up here."""

@@ -30,7 +30,13 @@ def scipy_edt(mask, sampling=None):
 # ------------------------------------------------------------------ exact distance transform
 
 # powers of two times small integers: exact int32 squared distances
-EXACT_CASES = [(None, "float32"), ((1.0, 2.0), "float32"), ((2.0, 0.25), "float32"), (None, "float64"), ((0.5, 3.0), "float64")]
+EXACT_CASES = [
+    (None, "float32"),
+    ((1.0, 2.0), "float32"),
+    ((2.0, 0.25), "float32"),
+    (None, "float64"),
+    ((0.5, 3.0), "float64"),
+]
 
 
 @pytest.mark.parametrize("sampling, dtype", EXACT_CASES)
@@ -64,7 +70,9 @@ def test_edt_general_sampling(rng):
 def test_edt_degenerate_shapes(shape, rng):
     for _ in range(4):
         m = rng.random(shape) < 0.6
-        np.testing.assert_array_equal(np.asarray(sdf.distance_transform(jnp.asarray(m))), scipy_edt(m).astype(np.float32))
+        np.testing.assert_array_equal(
+            np.asarray(sdf.distance_transform(jnp.asarray(m))), scipy_edt(m).astype(np.float32)
+        )
 
 
 def test_edt_no_background_is_inf_and_no_foreground_is_zero():
@@ -88,8 +96,14 @@ def test_edt_long_distances_float32_correctly_rounded():
 
 def test_sqrt_int_f32_is_correctly_rounded(rng):
     # reference: numpy float64 sqrt rounded to float32 (innocuous double rounding)
-    d = np.concatenate([rng.integers(2**24, 2**30, 20000), np.arange(2**24 - 5, 2**24 + 5),
-                        np.arange(4096, 4200) ** 2, np.arange(4096, 4200) ** 2 + np.arange(4096, 4200)])
+    d = np.concatenate(
+        [
+            rng.integers(2**24, 2**30, 20000),
+            np.arange(2**24 - 5, 2**24 + 5),
+            np.arange(4096, 4200) ** 2,
+            np.arange(4096, 4200) ** 2 + np.arange(4096, 4200),
+        ]
+    )
     out = np.asarray(jax.jit(sdf._sqrt_int_f32)(jnp.asarray(d, jnp.int32)))
     np.testing.assert_array_equal(out, np.sqrt(d.astype(np.float64)).astype(np.float32))
 
@@ -108,7 +122,9 @@ def test_edt_4096_squared():
     yy, xx = np.mgrid[:n, :n]
     m = (yy - 1500.5) ** 2 + (xx - 2300.2) ** 2 > 900.0**2
     m[:40, :] |= True
-    np.testing.assert_array_equal(np.asarray(sdf.distance_transform(jnp.asarray(m))), ndi.distance_transform_edt(m).astype(np.float32))
+    np.testing.assert_array_equal(
+        np.asarray(sdf.distance_transform(jnp.asarray(m))), ndi.distance_transform_edt(m).astype(np.float32)
+    )
 
 
 def test_signed_distance_of_disc_matches_analytic():
@@ -188,7 +204,7 @@ def np_polygon_sd(rings, p):
     inside = np.zeros(p.shape[:-1], bool)
     for ring in rings:
         ring = np.asarray(ring, float)
-        for a, b in zip(ring, np.roll(ring, -1, axis=0)):
+        for a, b in zip(ring, np.roll(ring, -1, axis=0), strict=False):
             e = b - a
             t = np.clip(((p - a) @ e) / (e @ e), 0, 1)
             d = np.minimum(d, np.linalg.norm(p - a - t[..., None] * e, axis=-1))
@@ -199,7 +215,16 @@ def np_polygon_sd(rings, p):
 
 
 RINGS_A = [
-    [(0.42, 0.12), (0.58, 0.12), (0.86, 0.88), (0.70, 0.88), (0.6263, 0.68), (0.3737, 0.68), (0.30, 0.88), (0.14, 0.88)],
+    [
+        (0.42, 0.12),
+        (0.58, 0.12),
+        (0.86, 0.88),
+        (0.70, 0.88),
+        (0.6263, 0.68),
+        (0.3737, 0.68),
+        (0.30, 0.88),
+        (0.14, 0.88),
+    ],
     [(0.5, 0.3372), (0.5747, 0.54), (0.4253, 0.54)],
 ]
 
@@ -212,7 +237,11 @@ def test_encode_shapes_is_exact_signed_distance():
     ref = np.clip(0.5 + np_polygon_sd(RINGS_A, p) * n / (2 * spread), 0, 1)
     np.testing.assert_allclose(tex, ref, atol=2e-6)
     # the built-in 'A' is this polygon; shape_distance agrees too
-    np.testing.assert_allclose(np.asarray(sdf.shape_distance(sdf.glyph("A"), jnp.asarray(p, jnp.float32))), np_polygon_sd(RINGS_A, p), atol=1e-6)
+    np.testing.assert_allclose(
+        np.asarray(sdf.shape_distance(sdf.glyph("A"), jnp.asarray(p, jnp.float32))),
+        np_polygon_sd(RINGS_A, p),
+        atol=1e-6,
+    )
     q = np.asarray(sdf.encode_shapes(sdf.glyph("A"), (n, n), spread=spread))
     np.testing.assert_allclose(q * 255, np.round(q * 255), atol=1e-4)  # 8-bit levels
     np.testing.assert_allclose(q, ref, atol=0.5 / 255 + 1e-6)
@@ -287,7 +316,10 @@ def plane(n, scale, dtype=jnp.float32):
     """uv of an n x n screen whose pixels are 1/scale texels of a 16^2 texture, and the
     exact derivatives (jax.jvp of the mapping)."""
     xy = jnp.stack(jnp.meshgrid(jnp.arange(n, dtype=dtype) + 0.5, jnp.arange(n, dtype=dtype) + 0.5), axis=-1)
-    f = lambda xy: xy / jnp.asarray(16 * scale, dtype)
+
+    def f(xy):
+        return xy / jnp.asarray(16 * scale, dtype)
+
     dx, dy = T.uv_derivatives(f, xy)
     return f(xy), dx, dy
 
@@ -321,8 +353,13 @@ def test_aa_is_exact_box_coverage_of_a_straight_edge():
 
 
 def test_effects_colours_and_premultiplication(glyph_tex):
-    st = sdf.SDFStyle(color=(0.2, 0.4, 0.6, 1.0), outline_outer=1.0, outline_color=(1.0, 0.0, 0.0, 1.0),
-                      glow_width=1.5, glow_color=(0.0, 1.0, 0.0, 0.5))
+    st = sdf.SDFStyle(
+        color=(0.2, 0.4, 0.6, 1.0),
+        outline_outer=1.0,
+        outline_color=(1.0, 0.0, 0.0, 1.0),
+        glow_width=1.5,
+        glow_color=(0.0, 1.0, 0.0, 0.5),
+    )
     n, spread = 16, 3.0
     c = (np.arange(n) + 0.5) / n
     p = np.stack(np.meshgrid(c, c), axis=-1)
@@ -361,7 +398,9 @@ def test_effect_wider_than_spread_is_reported(glyph_tex):
         sdf.render(glyph_tex, uv, params=px, spread=3.0, units="pixels", pixels_per_texel=0.5)
     sdf.render(glyph_tex, uv, params=px, spread=3.0, units="pixels", pixels_per_texel=2.0)
     # traced widths: a runtime error under jit
-    f = jax.jit(lambda s: sdf.render(glyph_tex, uv, params=sdf.SDFStyle(glow_width=s, glow_color=(1, 1, 1, 1)), spread=3.0))
+    f = jax.jit(
+        lambda s: sdf.render(glyph_tex, uv, params=sdf.SDFStyle(glow_width=s, glow_color=(1, 1, 1, 1)), spread=3.0)
+    )
     jax.block_until_ready(f(jnp.float32(2.0)))
     with pytest.raises(Exception, match="beyond the encoded spread"):
         jax.block_until_ready(f(jnp.float32(3.5)))
@@ -376,7 +415,9 @@ def test_render_jit_vmap_dtype(glyph_tex, dtype):
         f = jax.jit(lambda t, u, a, b: sdf.render(t, u, a, b, st, spread=3.0))
         out = f(tex, uv, dx, dy)
         assert out.dtype == np.dtype(dtype) and out.shape == (24, 24, 4)
-        batch = jax.vmap(f, in_axes=(None, 0, 0, 0))(tex, jnp.stack([uv, uv + 0.01]), jnp.stack([dx, dx]), jnp.stack([dy, dy]))
+        batch = jax.vmap(f, in_axes=(None, 0, 0, 0))(
+            tex, jnp.stack([uv, uv + 0.01]), jnp.stack([dx, dx]), jnp.stack([dy, dy])
+        )
         np.testing.assert_allclose(np.asarray(batch[0]), np.asarray(out), atol=1e-6)
         np.testing.assert_allclose(np.asarray(batch[1]), np.asarray(f(tex, uv + 0.01, dx, dy)), atol=1e-6)
 
@@ -434,7 +475,9 @@ def test_decal_on_plane_against_vector_art(magnification):
     # exact derivatives (a plane: uv affine in the pixel) give the same as GPU quads
     ex = jnp.broadcast_to(jnp.linalg.inv(lin)[:, 0] * (span / px), surface_uv.shape)
     ey = jnp.broadcast_to(jnp.linalg.inv(lin)[:, 1] * (span / px), surface_uv.shape)
-    np.testing.assert_allclose(np.asarray(sdf.decal(tex, surface_uv, placement, None, ex, ey, spread=3.0)), np.asarray(rgba), atol=1e-4)
+    np.testing.assert_allclose(
+        np.asarray(sdf.decal(tex, surface_uv, placement, None, ex, ey, spread=3.0)), np.asarray(rgba), atol=1e-4
+    )
 
 
 def test_decal_outside_and_mask_are_transparent():
@@ -448,4 +491,8 @@ def test_decal_outside_and_mask_are_transparent():
     frame = np.asarray(sdf.over(jnp.asarray(out), jnp.full((32, 32, 3), 0.5)))
     np.testing.assert_allclose(frame[20:, 20:], 0.5)
     f = jax.jit(jax.vmap(lambda u: sdf.decal(tex, u, place, spread=3.0)))
-    np.testing.assert_allclose(np.asarray(f(jnp.stack([surface_uv] * 2))[1]), np.asarray(sdf.decal(tex, surface_uv, place, spread=3.0)), atol=1e-6)
+    np.testing.assert_allclose(
+        np.asarray(f(jnp.stack([surface_uv] * 2))[1]),
+        np.asarray(sdf.decal(tex, surface_uv, place, spread=3.0)),
+        atol=1e-6,
+    )

@@ -1,7 +1,8 @@
 """Tests of jaxfx.effects.ssao against independent references.
 
 References: G-buffers of planes computed here in float64 numpy from the camera rays
-(DESIGN §4), the closed-form occlusion of REFERENCES §4 (crease, wall), the classic
+(docs/design.md#scene-format), the closed-form occlusion of docs/references.md#ambient-occlusion
+(crease, wall), the classic
 article's grey flats (exactly 1/2 of a camera-facing sphere is behind its surface), and
 the numpy hemisphere estimator of ``scripts/bench_ssao.py``. Every estimator is compiled
 for few shapes (compiles dominate the run time): 40x30 frames in float32 under ``vmap``
@@ -63,8 +64,13 @@ def stack(items):
 
 _JIT: dict = {}
 # modest counts everywhere the count does not matter: every compile is cheaper and shared
-OPTS = {"crytek": {"samples": 8}, "hemisphere": {"samples": 8}, "sao": {"samples": 6},
-        "hbao": {"directions": 4, "steps": 3}, "gtao": {"slices": 2, "steps": 2}}
+OPTS = {
+    "crytek": {"samples": 8},
+    "hemisphere": {"samples": 8},
+    "sao": {"samples": 6},
+    "hbao": {"directions": 4, "steps": 3},
+    "gtao": {"slices": 2, "steps": 2},
+}
 
 
 def run(estimator, gb, cam, params=None, *, batched=False, key=None, **options):
@@ -116,7 +122,7 @@ def test_crytek_grey_flats():
 def test_gtao_crease_and_wall_closed_forms():
     """GTAO with final power 1, sample distribution power 1 and a hard falloff at R
     estimates the cosine-weighted visibility of rays bounded by R. Closed forms
-    (REFERENCES §4) for floor pixels at distance d from the wall:
+    (docs/references.md#ambient-occlusion) for floor pixels at distance d from the wall:
 
     * 90-degree crease (floor + infinite wall), R = 1: O = (acos c - c sqrt(1 - c^2))/pi,
       c = d/R (the bounded infinite wall; -> (1 + cos 90)/2 = 1/2 at the crease);
@@ -133,9 +139,15 @@ def test_gtao_crease_and_wall_closed_forms():
     crease = gbuffer(make_scene(cam, [plane((0, 0, 0), (0, 0, 1)), plane((0, 0, 0), (1, 0, 0))]))
     wall = gbuffer(make_scene(cam, [plane((0, 0, 0), (0, 0, 1)), box((-0.3, -40, 0), (0, 40, 0.5))]))
     hard = S.LinearFalloff(start=1.0, end=1.0)
-    f = jax.jit(lambda g, r: S.gtao(g, cam, S.GTAOParams(
-        radius=r, radius_multiplier=1.0, falloff=hard, sample_distribution_power=1.0, final_power=1.0),
-        slices=12, steps=12))
+    f = jax.jit(
+        lambda g, r: S.gtao(
+            g,
+            cam,
+            S.GTAOParams(radius=r, radius_multiplier=1.0, falloff=hard, sample_distribution_power=1.0, final_power=1.0),
+            slices=12,
+            steps=12,
+        )
+    )
 
     def bounded_wall(d):  # R = 1
         c = np.clip(d, 0.0, 1.0)
@@ -190,7 +202,9 @@ def test_sky_never_spreads_and_vmap_matches_single_frames(estimator):
     # NaN is sky exactly as +inf is, bit for bit; sky is 1; everything finite
     np.testing.assert_array_equal(single[0], single[1])
     assert np.all(single[0][hole] == 1.0) and np.all(np.isfinite(single[1]))
-    batch = run(estimator, stack([GBuffer(d_inf, gb.normal), GBuffer(d_nan, gb.normal)]), stack([cam, cam]), batched=True)
+    batch = run(
+        estimator, stack([GBuffer(d_inf, gb.normal), GBuffer(d_nan, gb.normal)]), stack([cam, cam]), batched=True
+    )
     # batched code is vectorised (and FMA-contracted) differently: float32 rounding only
     np.testing.assert_allclose(np.asarray(batch), np.stack(single), atol=1e-5)
 
@@ -240,15 +254,24 @@ def test_half_resolution():
     assert half.shape == (H, W) and half.dtype == np.float32
     assert np.abs(half - full).mean() < 0.03
     with pytest.raises(ValueError, match="even"):
-        S.ssao(GBuffer(gb.depth[:29], gb.normal[:29]), look_at(VIEWS[0], (0, 0, 0), width=W, height=29),
-               estimator="hemisphere", half_resolution=True)
+        S.ssao(
+            GBuffer(gb.depth[:29], gb.normal[:29]),
+            look_at(VIEWS[0], (0, 0, 0), width=W, height=29),
+            estimator="hemisphere",
+            half_resolution=True,
+        )
 
 
 # ---------------------------------------------------------------------------------------
 # gradients and the smooth form
 
-SMALL = {"crytek": {"samples": 3}, "hemisphere": {"samples": 3}, "sao": {"samples": 3},
-         "hbao": {"directions": 2, "steps": 2}, "gtao": {"slices": 1, "steps": 2}}
+SMALL = {
+    "crytek": {"samples": 3},
+    "hemisphere": {"samples": 3},
+    "sao": {"samples": 3},
+    "hbao": {"directions": 2, "steps": 2},
+    "gtao": {"slices": 1, "steps": 2},
+}
 
 
 def _small_frame():
@@ -266,7 +289,9 @@ def test_gradients_float64_smooth_and_hard(estimator):
     with jax.enable_x64(True):
         cam, gb = _small_frame()
         # C1 falloff so finite differences are meaningful everywhere
-        params = eqx.tree_at(lambda q: (q.falloff, q.radius), S.default_params(estimator), (S.SmoothstepFalloff(0.3, 1.2), 1.5))
+        params = eqx.tree_at(
+            lambda q: (q.falloff, q.radius), S.default_params(estimator), (S.SmoothstepFalloff(0.3, 1.2), 1.5)
+        )
 
         @jax.jit
         def f(start, end, softness):
@@ -295,8 +320,10 @@ def test_depth_and_radius_gradients_finite_across_sky():
     # zero almost everywhere: its range check is a depth ratio).
     with jax.enable_x64(True):
         cam, gb = _small_frame()
-        g = jax.grad(lambda r, d: jnp.sum(S.crytek(GBuffer(d, gb.normal), cam, S.CrytekParams(radius=r), **SMALL["crytek"])),
-                     argnums=(0, 1))(jnp.float64(1.5), gb.depth)
+        g = jax.grad(
+            lambda r, d: jnp.sum(S.crytek(GBuffer(d, gb.normal), cam, S.CrytekParams(radius=r), **SMALL["crytek"])),
+            argnums=(0, 1),
+        )(jnp.float64(1.5), gb.depth)
         assert np.isfinite(float(g[0])) and np.all(np.isfinite(np.asarray(g[1])))
         assert np.any(np.asarray(g[1]) != 0.0)
 
@@ -308,7 +335,9 @@ def test_depth_and_radius_gradients_finite_across_sky():
 def test_falloff_families():
     t = jnp.linspace(0.0, 2.0, 41)
     tn = np.asarray(t, np.float64)
-    np.testing.assert_allclose(S.PolynomialFalloff(power=2.0, exponent=3.0)(t), np.maximum(0, 1 - tn**2) ** 3, atol=1e-6)
+    np.testing.assert_allclose(
+        S.PolynomialFalloff(power=2.0, exponent=3.0)(t), np.maximum(0, 1 - tn**2) ** 3, atol=1e-6
+    )
     np.testing.assert_allclose(S.LinearFalloff()(t), np.clip((1 - tn) / 0.615, 0, 1), atol=1e-6)
     s = np.clip((3 - tn) / 2, 0, 1)
     np.testing.assert_allclose(S.SmoothstepFalloff()(t), s * s * (3 - 2 * s), atol=1e-6)

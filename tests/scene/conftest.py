@@ -1,6 +1,6 @@
 """An independent float64 numpy ray caster for the scene tests.
 
-Written from DESIGN §4 and the uv rules in jaxfx.scene.primitives' docstring only: pixel rays
+Written from docs/design.md#scene-format and the uv rules in jaxfx.scene.primitives' docstring only: pixel rays
 from the formula, spheres by the textbook quadratic, triangles by solving the 3x3 system
 ``o + t d = v0 + b1 e1 + b2 e2`` with numpy.linalg, boxes by brute-force slabs, and
 near/far clipping on linear depth. It shares no code with jaxfx.scene.raytrace.
@@ -131,5 +131,5 @@ def reference_trace():
 
 @pytest.fixture
 def reference_rays():
-    """``np_camera(camera_dict) -> (eye, rays (H, W, 3), (r, u, f))`` from DESIGN §4."""
+    """``np_camera(camera_dict) -> (eye, rays (H, W, 3), (r, u, f))`` from docs/design.md#scene-format."""
     return np_camera

@@ -1,4 +1,4 @@
-"""Ray-traced AO against the closed forms of REFERENCES §4, judged against the binomial
+"""Ray-traced AO against the closed forms of docs/references.md#ambient-occlusion, judged against the binomial
 standard error sqrt(V(1-V)/N); the reported error against that formula and against the
 empirical spread; determinism (same key, any chunk size); no self-occlusion at 1e3;
 jit / vmap / float64 / gradients."""
@@ -16,8 +16,16 @@ SIZE = 48
 
 
 def cam(eye, target, up=(0, 0, 1), fov=60.0, size=SIZE):
-    return {"eye": list(eye), "target": list(target), "up": list(up), "fov_y_deg": fov,
-            "width": size, "height": size, "near": 0.05, "far": 100.0}
+    return {
+        "eye": list(eye),
+        "target": list(target),
+        "up": list(up),
+        "fov_y_deg": fov,
+        "width": size,
+        "height": size,
+        "near": 0.05,
+        "far": 100.0,
+    }
 
 
 def judge(v, truth, n=N, sigmas=5.0):
@@ -45,8 +53,9 @@ KEY = jax.random.key(7)
 
 def sphere_scene(dtype=None, r=0.5, h=1.5):
     """A sphere of radius r hovering with its centre h above the floor, seen from above."""
-    return make_scene(cam((0, -0.01, 6), (0, 0, 0), up=(0, 1, 0)),
-                      [plane([0, 0, 0], [0, 0, 1]), sphere([0, 0, h], r)], dtype=dtype)
+    return make_scene(
+        cam((0, -0.01, 6), (0, 0, 0), up=(0, 1, 0)), [plane([0, 0, 0], [0, 0, 1]), sphere([0, 0, h], r)], dtype=dtype
+    )
 
 
 def sphere_truth(gb, r=0.5, h=1.5):
@@ -73,14 +82,19 @@ def test_no_self_occlusion_at_large_coordinates():
     a surface point but the surface itself, so any loss of visibility is acne."""
     c = np.array([1000.0, -1000.0, 1000.0])
     tet = c + [[2.0, 0, 0], [3.0, 0.2, 0], [2.4, 1.0, 0], [2.5, 0.4, 0.9]]
-    prims = [sphere(c + [-2.0, 0, 0.5], 0.8), box(c + [-0.5, -0.5, 0], c + [0.5, 0.5, 1.0]),
-             mesh(tet, [[0, 2, 1], [0, 1, 3], [1, 2, 3], [2, 0, 3]])]
+    prims = [
+        sphere(c + [-2.0, 0, 0.5], 0.8),
+        box(c + [-0.5, -0.5, 0], c + [0.5, 0.5, 1.0]),
+        mesh(tet, [[0, 2, 1], [0, 1, 3], [1, 2, 3], [2, 0, 3]]),
+    ]
     s = make_scene(cam(c + [0.5, -6.0, 3.0], c + [0.0, 0.0, 0.4], fov=50), prims)
     gb = gbuffer(s)
     assert set(np.unique(np.asarray(gb.prim_id))) == {-1, 0, 1, 2}
     v, err = ambient_occlusion(KEY, s, gb, samples=N, max_distance=0.3)
     np.testing.assert_array_equal(np.asarray(v), 1.0)
-    np.testing.assert_allclose(np.asarray(ao_ray_offset(gb.position))[np.asarray(gb.mask)], 2e-6 * 1000.0 * 1.001, rtol=2e-3)
+    np.testing.assert_allclose(
+        np.asarray(ao_ray_offset(gb.position))[np.asarray(gb.mask)], 2e-6 * 1000.0 * 1.001, rtol=2e-3
+    )
 
 
 def test_sphere_above_floor():
@@ -110,8 +124,9 @@ def test_finite_wall():
     """Long wall of height H (a box) at distance d in front of a floor point:
     O = (1 - d / sqrt(d^2 + H^2)) / 2."""
     H = 1.0
-    s = make_scene(cam((-4.0, 0.3, 2.5), (-0.9, 0.0, 0.0)),
-                   [plane([0, 0, 0], [0, 0, 1]), box([0.0, -500.0, 0.0], [0.2, 500.0, H])])
+    s = make_scene(
+        cam((-4.0, 0.3, 2.5), (-0.9, 0.0, 0.0)), [plane([0, 0, 0], [0, 0, 1]), box([0.0, -500.0, 0.0], [0.2, 500.0, H])]
+    )
     gb = gbuffer(s)
     v, _ = ambient_occlusion(KEY, s, gb, samples=N)
     p = np.asarray(gb.position, np.float64)
@@ -186,7 +201,9 @@ def test_jit_vmap_over_keys():
     keys = jax.random.split(KEY, 2)
     batched = jax.jit(jax.vmap(lambda k: ambient_occlusion(k, s, gb, samples=N)[0]))(keys)
     for i in range(2):
-        np.testing.assert_array_equal(np.asarray(batched[i]), np.asarray(ambient_occlusion(keys[i], s, gb, samples=N)[0]))
+        np.testing.assert_array_equal(
+            np.asarray(batched[i]), np.asarray(ambient_occlusion(keys[i], s, gb, samples=N)[0])
+        )
 
 
 def test_float64_dtype_and_closed_form(x64):
@@ -199,8 +216,9 @@ def test_float64_dtype_and_closed_form(x64):
 
 
 def test_gradients_finite():
-    s = make_scene(cam((0, -0.01, 6), (0, 0, 0), up=(0, 1, 0), size=12),
-                   [plane([0, 0, 0], [0, 0, 1]), sphere([0, 0, 1.0], 0.5)])
+    s = make_scene(
+        cam((0, -0.01, 6), (0, 0, 0), up=(0, 1, 0), size=12), [plane([0, 0, 0], [0, 0, 1]), sphere([0, 0, 1.0], 0.5)]
+    )
     grads = eqx.filter_grad(lambda sc: jnp.sum(ambient_occlusion(KEY, sc, samples=8)[0]))(s)
     for leaf in jax.tree_util.tree_leaves(eqx.filter(grads, eqx.is_inexact_array)):
         assert np.all(np.isfinite(np.asarray(leaf)))

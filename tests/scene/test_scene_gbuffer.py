@@ -26,8 +26,15 @@ def mixed_doc(offset=(0.0, 0.0, 0.0)):
     near_c = EYE + 1.5 * f + 0.55 * r + 0.35 * u  # right of and above the centre of view
     quad = [[-1.5, 1.0, 0.0], [-1.5, -0.5, 0.0], [-1.5, -0.5, 1.5], [-1.5, 1.0, 1.5]]
     return {
-        "camera": {"eye": (EYE + o).tolist(), "target": (TARGET + o).tolist(), "fov_y_deg": 50,
-                   "width": 40, "height": 28, "near": 1.2, "far": 9.0},
+        "camera": {
+            "eye": (EYE + o).tolist(),
+            "target": (TARGET + o).tolist(),
+            "fov_y_deg": 50,
+            "width": 40,
+            "height": 28,
+            "near": 1.2,
+            "far": 9.0,
+        },
         "primitives": [
             plane(o, [0, 0, 1], albedo=[0.9, 0.8, 0.7]),
             sphere(o + [0, 0, 1], 1.0, albedo=[0.1, 0.2, 0.3]),
@@ -47,7 +54,9 @@ def agree(gb, ref, *, rtol, atol):
     np.testing.assert_allclose(np.asarray(gb.depth)[hit], ref["depth"][hit], rtol=rtol, atol=atol)
     assert np.all(np.isinf(np.asarray(gb.depth)[pid < 0]))
     for name in ("normal", "world_normal", "position", "uv"):
-        np.testing.assert_allclose(np.asarray(getattr(gb, name))[hit], ref[name][hit], rtol=rtol, atol=atol, err_msg=name)
+        np.testing.assert_allclose(
+            np.asarray(getattr(gb, name))[hit], ref[name][hit], rtol=rtol, atol=atol, err_msg=name
+        )
     return hit
 
 
@@ -88,7 +97,7 @@ def test_near_far_clipping_and_row_zero_at_top(reference_trace):
     n = np.asarray(gb.world_normal)[near_px]
     inner = np.sum(n * (p - c), axis=-1) < 0
     assert inner.sum() > 50 and (~inner).sum() > 10
-    front_depth = (np.linalg.norm(c - EYE) - 0.6)  # closest point of the sphere, < near
+    front_depth = np.linalg.norm(c - EYE) - 0.6  # closest point of the sphere, < near
     assert front_depth < 1.2
     # placed right of and above the view centre: columns > W/2, rows < H/2 (row 0 = top)
     rows, cols = np.nonzero(near_px)
@@ -99,10 +108,12 @@ def test_near_far_clipping_and_row_zero_at_top(reference_trace):
 
 def test_pixel_centres_looking_straight_down():
     """Camera 2 above a floor, looking down -z with up = +y: pixel (i, j) sees the floor at
-    x = x_ndc tan(fov/2) W/H * 2, y = y_ndc tan(fov/2) * 2 (DESIGN §4, pixel centres)."""
+    x = x_ndc tan(fov/2) W/H * 2, y = y_ndc tan(fov/2) * 2 (docs/design.md#scene-format, pixel centres)."""
     w, h, fov = 8, 6, 60.0
-    s = make_scene({"eye": [0, 0, 2], "target": [0, 0, 0], "up": [0, 1, 0], "fov_y_deg": fov,
-                    "width": w, "height": h}, [plane([0, 0, 0], [0, 0, 1])])
+    s = make_scene(
+        {"eye": [0, 0, 2], "target": [0, 0, 0], "up": [0, 1, 0], "fov_y_deg": fov, "width": w, "height": h},
+        [plane([0, 0, 0], [0, 0, 1])],
+    )
     gb = gbuffer(s)
     t = np.tan(np.radians(fov) / 2)
     j, i = np.meshgrid(np.arange(w), np.arange(h))
@@ -140,7 +151,9 @@ def test_chunk_size_does_not_change_the_result():
     np.testing.assert_array_equal(np.asarray(a.prim_id), np.asarray(b.prim_id))
     np.testing.assert_array_equal(np.asarray(a.mask), np.asarray(b.mask))
     for name in ("depth", "normal", "position", "uv"):  # equal up to float rounding (ulps)
-        np.testing.assert_allclose(np.asarray(getattr(a, name)), np.asarray(getattr(b, name)), rtol=1e-6, atol=1e-6, err_msg=name)
+        np.testing.assert_allclose(
+            np.asarray(getattr(a, name)), np.asarray(getattr(b, name)), rtol=1e-6, atol=1e-6, err_msg=name
+        )
 
 
 def test_jit_vmap_over_sphere_centres():
@@ -173,8 +186,13 @@ def test_depth_gradient_wrt_sphere_centre_float64(x64):
     s = make_scene(cam, [sphere([0, 0, 1], 0.9)], dtype=jnp.float64)
     pid = np.asarray(gbuffer(s).prim_id)
     interior = np.zeros_like(pid, bool)
-    interior[1:-1, 1:-1] = (pid[1:-1, 1:-1] == 0) & (pid[:-2, 1:-1] == 0) & (pid[2:, 1:-1] == 0) \
-        & (pid[1:-1, :-2] == 0) & (pid[1:-1, 2:] == 0)
+    interior[1:-1, 1:-1] = (
+        (pid[1:-1, 1:-1] == 0)
+        & (pid[:-2, 1:-1] == 0)
+        & (pid[2:, 1:-1] == 0)
+        & (pid[1:-1, :-2] == 0)
+        & (pid[1:-1, 2:] == 0)
+    )
     assert interior.sum() >= 4
     sel = jnp.asarray(interior)
 

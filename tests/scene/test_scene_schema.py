@@ -26,22 +26,46 @@ from jaxfx.scene import (
     texture_image,
 )
 
-CAMERA = {"eye": [0, -4, 2], "target": [0, 0, 0.5], "up": [0, 0, 1], "fov_y_deg": 45,
-          "width": 16, "height": 12, "near": 0.1, "far": 50}
+CAMERA = {
+    "eye": [0, -4, 2],
+    "target": [0, 0, 0.5],
+    "up": [0, 0, 1],
+    "fov_y_deg": 45,
+    "width": 16,
+    "height": 12,
+    "near": 0.1,
+    "far": 50,
+}
 
 
 def doc():
     return {
         "camera": dict(CAMERA),
         "primitives": [
-            plane([0, 0, 0], [0, 0, 2], albedo=[0.5, 0.5, 0.5],
-                  texture={"pattern": "checker", "scale": [0.5, 0.25], "filter": "nearest", "wrap": "mirror"}),
-            sphere([0, 0, 1], 1.0, decal={"glyphs": "AO", "center": [0.5, 0.4], "size": 0.3, "color": [1, 0, 0],
-                                          "outline": {"width": 0.01, "color": [0, 0, 0]},
-                                          "shadow": {"width": 0.0, "color": [0, 0, 0], "offset": [0.01, -0.01]}}),
+            plane(
+                [0, 0, 0],
+                [0, 0, 2],
+                albedo=[0.5, 0.5, 0.5],
+                texture={"pattern": "checker", "scale": [0.5, 0.25], "filter": "nearest", "wrap": "mirror"},
+            ),
+            sphere(
+                [0, 0, 1],
+                1.0,
+                decal={
+                    "glyphs": "AO",
+                    "center": [0.5, 0.4],
+                    "size": 0.3,
+                    "color": [1, 0, 0],
+                    "outline": {"width": 0.01, "color": [0, 0, 0]},
+                    "shadow": {"width": 0.0, "color": [0, 0, 0], "offset": [0.01, -0.01]},
+                },
+            ),
             box([1, 1, 0], [2, 1.5, 0.7]),
-            mesh([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 1], [5, 5, 5]], [[0, 1, 2], [0, 2, 3]],
-                 uv=[[0, 0], [1, 0], [1, 1], [0, 1], [0, 0]]),
+            mesh(
+                [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 1], [5, 5, 5]],
+                [[0, 1, 2], [0, 2, 3]],
+                uv=[[0, 0], [1, 0], [1, 1], [0, 1], [0, 0]],
+            ),
             mesh([[0, 0, 2], [1, 0, 2], [0, 1, 2]], [[0, 1, 2]]),
         ],
         "ao": {"samples": 64, "max_distance": 2.5, "seed": 3},
@@ -55,7 +79,9 @@ def test_round_trip_dict_and_file(tmp_path):
     np.testing.assert_array_equal(s.tri_id, [3, 3, 4])
     np.testing.assert_array_equal(s.sphere_id, [1])
     assert s.textures[0] == TextureSpec(pattern="checker", scale=(0.5, 0.25), filter="nearest", wrap="mirror")
-    assert s.decals[1].glyphs == "AO" and s.decals[1].outline.width == 0.01 and s.decals[1].shadow.offset == (0.01, -0.01)
+    assert (
+        s.decals[1].glyphs == "AO" and s.decals[1].outline.width == 0.01 and s.decals[1].shadow.offset == (0.01, -0.01)
+    )
     assert s.ao.samples == 64 and s.ao.max_distance == 2.5 and s.ao.seed == 3
     d2 = scene_to_dict(s)
     json.dumps(d2)  # JSON-ready
@@ -64,9 +90,21 @@ def test_round_trip_dict_and_file(tmp_path):
     s3 = load_scene(path)
     for other in (s2, s3):
         assert other.kinds == s.kinds and other.textures == s.textures and other.decals == s.decals and other.ao == s.ao
-        for name in ("sphere_center", "sphere_radius", "plane_point", "plane_normal", "box_min", "box_max",
-                     "mesh_vertices", "tri_faces", "tri_uv", "albedo"):
-            np.testing.assert_allclose(np.asarray(getattr(other, name)), np.asarray(getattr(s, name)), rtol=1e-6, err_msg=name)
+        for name in (
+            "sphere_center",
+            "sphere_radius",
+            "plane_point",
+            "plane_normal",
+            "box_min",
+            "box_max",
+            "mesh_vertices",
+            "tri_faces",
+            "tri_uv",
+            "albedo",
+        ):
+            np.testing.assert_allclose(
+                np.asarray(getattr(other, name)), np.asarray(getattr(s, name)), rtol=1e-6, err_msg=name
+            )
         np.testing.assert_allclose(other.camera.forward, s.camera.forward, atol=1e-6)
         np.testing.assert_allclose(other.camera.tan_half_fov, s.camera.tan_half_fov, rtol=1e-6)
     # mesh uv: given per vertex, or the barycentric corners (0,0), (1,0), (0,1)
@@ -132,7 +170,11 @@ BAD = [
     (lambda d: d["primitives"][2].update(max=[2, 0.5, 0.7]), "primitives[2].max[1]", "empty box"),
     (lambda d: d["primitives"][3]["faces"].append([0, 1, 9]), "primitives[3].faces[2][2]", "index"),
     (lambda d: d["primitives"][3]["faces"].append([0, 1, 1]), "primitives[3].faces[2]", "degenerate"),
-    (lambda d: d["primitives"][4].update(vertices=[[0, 0, 0], [1, 1, 1], [2, 2, 2]]), "primitives[4].faces[0]", "degenerate"),
+    (
+        lambda d: d["primitives"][4].update(vertices=[[0, 0, 0], [1, 1, 1], [2, 2, 2]]),
+        "primitives[4].faces[0]",
+        "degenerate",
+    ),
     (lambda d: d["primitives"][2].update(colour=[1, 0, 0]), "primitives[2].colour", "unknown key"),
     (lambda d: d["primitives"][1].pop("center"), "primitives[1].center", "missing"),
     (lambda d: d["primitives"][1].update(center=[0, 0]), "primitives[1].center", "3 entries"),
