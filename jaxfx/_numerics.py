@@ -1,0 +1,108 @@
+"""Guarded elementwise numerics shared by every layer (private).
+
+Each helper is finite, with a finite gradient, for every finite input, including exact zeros:
+the argument of the risky operation is replaced by a harmless value where it is out of range
+(the double-``where`` pattern), so neither the value nor its derivative can become NaN.
+See docs/design.md#conventions (numerics).
+
+One name, one meaning: ``floor`` is always the threshold at or below which the guarded branch
+is taken (``0`` by default; SSAO uses ``tiny`` so that a subnormal never reaches a root).
+Vectors are arrays with the components on the last axis (:func:`safe_norm`) or tuples of
+planes ``(x, y, z)`` (the ``*3`` names), which the hot loops use because a small component
+axis innermost is slow on CPU (docs/performance.md#planes-not-channels).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+Vec3 = tuple[jax.Array, jax.Array, jax.Array]
+
+
+def tiny(dtype: Any) -> float:
+    """The smallest positive normal number of ``dtype``."""
+    return float(jnp.finfo(dtype).tiny)
+
+
+def safe_sqrt(x: jax.Array, *, floor: float = 0.0) -> jax.Array:
+    """``sqrt(x)`` where ``x > floor``, else 0; the gradient is 0 (not inf/NaN) there."""
+    ok = x > floor
+    return jnp.where(ok, jnp.sqrt(jnp.where(ok, x, jnp.ones_like(x))), jnp.zeros_like(x))
+
+
+def safe_rsqrt(x: jax.Array, *, floor: float = 0.0) -> tuple[jax.Array, jax.Array]:
+    """``(1/sqrt(x), ok)`` with ``ok = x > floor``; the root is 0 where not ``ok``."""
+    ok = x > floor
+    return jnp.where(ok, jax.lax.rsqrt(jnp.where(ok, x, jnp.ones_like(x))), jnp.zeros_like(x)), ok
+
+
+def safe_divide(num: jax.Array, den: jax.Array, *, fallback: Any = 0.0) -> jax.Array:
+    """``num / den`` where ``den != 0``, else ``fallback``; no NaN in value or gradient."""
+    ok = den != 0
+    out = num / jnp.where(ok, den, jnp.ones_like(den))
+    return jnp.where(ok, out, jnp.asarray(fallback, out.dtype))
+
+
+def safe_norm(v: jax.Array, *, axis: int = -1, keepdims: bool = False) -> jax.Array:
+    """Euclidean length over ``axis``; 0 (with gradient 0) for the zero vector."""
+    return safe_sqrt(jnp.sum(v * v, axis=axis, keepdims=keepdims))
+
+
+def safe_atan2(y: jax.Array, x: jax.Array) -> jax.Array:
+    """``atan2(y, x)``, 0 at ``x = y = 0`` with a zero gradient there."""
+    ok = (x != 0) | (y != 0)
+    return jnp.where(ok, jnp.arctan2(jnp.where(ok, y, 0.0), jnp.where(ok, x, 1.0)), jnp.zeros_like(x))
+
+
+def dot3(a: Vec3, b: Vec3) -> jax.Array:
+    """Dot product of two vectors given as tuples of planes."""
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def cross3(a: Vec3, b: Vec3) -> Vec3:
+    """Cross product of two vectors given as tuples of planes."""
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def normalize3(v: Vec3, *, floor: float = 0.0) -> tuple[Vec3, jax.Array]:
+    """``(v / |v|, ok)`` for a tuple of planes, with ``ok = |v|^2 > floor``; 0 where not ``ok``."""
+    inv, ok = safe_rsqrt(dot3(v, v), floor=floor)
+    return (v[0] * inv, v[1] * inv, v[2] * inv), ok
+
+
+def orthonormal_basis(n: Vec3) -> tuple[Vec3, Vec3]:
+    """Tangent ``t`` and bitangent ``b`` with ``(t, b, n)`` right-handed and orthonormal.
+
+    ``n`` is a unit vector as a tuple of planes. The branchless construction of Duff et al.,
+    "Building an Orthonormal Basis, Revisited" (JCGT 2017): continuous except across
+    ``n_z = 0``'s sign flip, exact to rounding, no normalisation needed.
+    """
+    nx, ny, nz = n
+    sign = jnp.where(nz >= 0, 1.0, -1.0).astype(nz.dtype)
+    a = -1.0 / (sign + nz)
+    b = nx * ny * a
+    return (1.0 + sign * nx * nx * a, sign * b, -sign * nx), (b, sign + ny * ny * a, -ny)
+
+
+def concrete(x: Any, dtype: Any = None) -> np.ndarray | None:
+    """``x`` as a numpy array when its value is known at trace time, else ``None`` (a tracer)."""
+    try:
+        return np.asarray(x) if dtype is None else np.asarray(x, dtype)
+    except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
+        return None
+
+
+def ao_ray_offset(position: jax.Array, *, axis: int = -1) -> jax.Array:
+    """How far an AO ray's origin is pushed along the normal to avoid self-hits.
+
+    ``max(1e-4, 2e-6 max_i |p_i|)`` for world positions with the components on ``axis``: an
+    absolute floor for scenes near the origin and a relative term for far ones (float32 keeps
+    about 7 digits, so 2e-6 of the largest coordinate clears its rounding).
+    See docs/references.md#ambient-occlusion.
+    """
+    p = jnp.asarray(position)
+    return jnp.maximum(jnp.asarray(1e-4, p.dtype), 2e-6 * jnp.max(jnp.abs(p), axis=axis))
