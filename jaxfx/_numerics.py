@@ -106,3 +106,18 @@ def ao_ray_offset(position: jax.Array, *, axis: int = -1) -> jax.Array:
     """
     p = jnp.asarray(position)
     return jnp.maximum(jnp.asarray(1e-4, p.dtype), 2e-6 * jnp.max(jnp.abs(p), axis=axis))
+
+
+HALF_DTYPES = (jnp.float16, jnp.bfloat16)
+
+
+def compute_dtype(dtype: Any) -> Any:
+    """The dtype an effect computes in for inputs of ``dtype``: float32 for half precision.
+
+    jaxfx's policy for float16 and bfloat16 (docs/design.md#conventions): every effect accepts
+    them, computes in float32 (half precision has 3-4 significant digits and overflows at 65504,
+    too little for depths, squared distances and weight sums), and returns the input dtype.
+    float32 and float64 compute in themselves.
+    """
+    dtype = jnp.dtype(dtype)
+    return jnp.dtype(jnp.float32) if any(dtype == jnp.dtype(h) for h in HALF_DTYPES) else dtype
