@@ -121,3 +121,38 @@ def compute_dtype(dtype: Any) -> Any:
     """
     dtype = jnp.dtype(dtype)
     return jnp.dtype(jnp.float32) if any(dtype == jnp.dtype(h) for h in HALF_DTYPES) else dtype
+
+
+def output_dtype(fn: str, dtype: Any) -> Any:
+    """The float dtype a ``dtype=`` option names, checked: ``None`` gives JAX's default float
+    (float32; float64 under x64); float16, bfloat16, float32 and float64 are accepted (half
+    precision is computed in :func:`compute_dtype` and returned in ``dtype``).
+
+    Raises ``TypeError`` naming ``fn`` for anything else, and for float64 without x64.
+    """
+    try:
+        dt = jnp.dtype(jnp.result_type(float) if dtype is None else dtype)
+    except TypeError:
+        raise TypeError(f"{fn}: dtype must be a float dtype, got {dtype!r}") from None
+    if dt not in (jnp.dtype(jnp.float32), jnp.dtype(jnp.float64)) + tuple(jnp.dtype(h) for h in HALF_DTYPES):
+        raise TypeError(f"{fn}: dtype must be float16, bfloat16, float32 or float64, got {dt}")
+    if dt == jnp.float64 and not jax.config.jax_enable_x64:
+        raise TypeError(f"{fn}: dtype float64 needs jax_enable_x64, got dtype={dtype!r}")
+    return dt
+
+
+def check_mask(fn: str, mask: Any, name: str = "mask") -> jax.Array:
+    """``mask`` (an array or array-like) as an (H, W) bool array with non-zero sizes.
+
+    Raises ``ValueError`` for another rank or an empty axis, ``TypeError`` for a non-bool
+    dtype; the message names ``fn`` and ``name``.
+    """
+    shape = np.shape(mask)
+    if len(shape) != 2:
+        raise ValueError(f"{fn}: {name} must be (H, W), got shape {shape}")
+    mask = jnp.asarray(mask)
+    if mask.dtype != jnp.bool_:
+        raise TypeError(f"{fn}: {name} must be a bool array, got {mask.dtype}")
+    if 0 in mask.shape:
+        raise ValueError(f"{fn}: {name} must have non-zero sizes, got shape {mask.shape}")
+    return mask
