@@ -12,7 +12,8 @@ Conventions, stated once:
   its high-resolution reference). Distances are in pixels of those masks times ``scale``
   (pass ``1/R`` for texels of a texture magnified R times).
 
-This is a leaf module: it imports nothing else of jaxfx, so anything may use it.
+A low leaf: it imports only :mod:`jaxfx.distance` (the exact distance transform of the edge
+metrics), so anything may use it.
 Everything is jit- and vmap-compatible; RMSE/MAE/PSNR are differentiable with finite
 gradients everywhere (double-``where`` at zero error).
 """
@@ -24,7 +25,8 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
-from jax import lax
+
+from jaxfx import distance
 
 __all__ = [
     "rmse",
@@ -146,32 +148,6 @@ def inner_boundary(mask: jax.Array) -> jax.Array:
     return mask & out
 
 
-@functools.partial(jax.jit, static_argnums=1)
-def _distance_to(points: jax.Array, max_distance: int) -> jax.Array:
-    """Exact Euclidean distance (pixels) from every pixel to the nearest ``True`` of an
-    (H, W) bool array, capped at ``max_distance``: exact column distances, then a row
-    minimum over the window ``|dx| <= max_distance`` (which contains the nearest point
-    whenever it is within the cap)."""
-    h, w = points.shape
-    big = jnp.int32(4 * (h + w + max_distance))
-    i = jnp.arange(h, dtype=jnp.int32)[:, None]
-    last = lax.cummax(jnp.where(points, i, -big), axis=0)
-    nxt = lax.cummin(jnp.where(points, i, big), axis=0, reverse=True)
-    g = jnp.minimum(jnp.minimum(i - last, nxt - i), max_distance + 1).astype(jnp.float32)
-    g2 = g * g
-    cap2 = jnp.float32((max_distance + 1) ** 2)
-    k = max_distance
-    padded = jnp.pad(g2, ((0, 0), (k, k)), constant_values=cap2)
-
-    def body(dx, best):
-        off = jnp.float32(1) * (dx - k)
-        cand = lax.dynamic_slice_in_dim(padded, dx, w, axis=1) + off * off
-        return jnp.minimum(best, cand)
-
-    best = lax.fori_loop(0, 2 * k + 1, body, jnp.full((h, w), cap2, jnp.float32))
-    return jnp.minimum(jnp.sqrt(best), jnp.float32(max_distance))
-
-
 def edge_displacement_map(
     pred: jax.Array, ref: jax.Array, *, scale: Any = 1.0, max_distance: int = 64
 ) -> tuple[jax.Array, jax.Array]:
@@ -180,8 +156,8 @@ def edge_displacement_map(
     Returns ``(pred_to_ref, ref_to_pred)``, (H, W) float32 each: on the
     :func:`inner_boundary` pixels of ``pred``, the exact Euclidean distance to the
     nearest boundary pixel of ``ref`` (and the converse), in pixels times ``scale``; NaN
-    elsewhere. Distances are capped at ``max_distance`` pixels (a Python int, the search
-    window; the cap is reported as the value). A mask without boundary gives the cap.
+    elsewhere. Distances are capped at ``max_distance`` pixels (a Python int; the cap
+    is reported as the value). A mask without boundary gives the cap.
     """
     fn = "edge_displacement_map"
     pred, ref = _check_masks(fn, pred, ref)
@@ -194,8 +170,9 @@ def edge_displacement_map(
 def _displacement_maps(pred, ref, s, max_distance):
     bp, br = inner_boundary(pred), inner_boundary(ref)
     nan = jnp.float32(jnp.nan)
-    to_ref = jnp.where(bp, _distance_to(br, max_distance) * s, nan)
-    to_pred = jnp.where(br, _distance_to(bp, max_distance) * s, nan)
+    cap = jnp.float32(max_distance)
+    to_ref = jnp.where(bp, jnp.minimum(distance.distance_transform(~br, dtype=jnp.float32), cap) * s, nan)
+    to_pred = jnp.where(br, jnp.minimum(distance.distance_transform(~bp, dtype=jnp.float32), cap) * s, nan)
     return to_ref, to_pred
 
 

@@ -41,7 +41,7 @@ import numpy as np
 
 from jaxfx import metrics
 from jaxfx import texture as tx
-from jaxfx.effects import _sdf_art, sdf
+from jaxfx.effects import sdf
 
 METHODS = ("nearest coverage", "coverage", "SDF mask", "SDF mask float", "SDF coverage", "SDF vector", "MSDF vector")
 SDF_ROWS = ("SDF mask", "SDF mask float", "SDF coverage", "SDF vector", "MSDF vector")
@@ -84,7 +84,7 @@ def _edge_metrics(pred: jax.Array, ref: jax.Array, corner_zone: jax.Array, *, sc
 
 def _corner_zone(shape, hi: int, lo: int) -> jax.Array:
     """Hi-res pixels within 1.5 texels of a polygon vertex."""
-    v = _sdf_art.corners(shape)
+    v = sdf.corners(shape)
     zone = np.zeros((hi, hi), bool)
     if len(v) == 0:
         return jnp.asarray(zone)

@@ -1,4 +1,5 @@
-"""Vector shapes for SDF encoding and the built-in glyph-like test art.
+"""The exact geometry of the vector shapes (private to :mod:`jaxfx.effects.sdf`; the public
+names are re-exported by :mod:`jaxfx.effects.sdf.art`). See docs/references.md#signed-distance-fields.
 
 Shapes live in *art space* ``[0, 1]^2``: ``x`` along a texture's columns (u), ``y`` down
 its rows (v). Their signed distances (positive inside) are exact: a :class:`Circle` in
@@ -21,15 +22,10 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from jaxfx import _numerics
+
 _CYAN, _MAGENTA, _YELLOW = 0b110, 0b101, 0b011  # bit c set: channel c (R=1, G=2, B=4)
 _TIE = 1e-6  # art-space tolerance for "equally near" edges (msdfgen's tie-break)
-
-
-def _safe_norm(v: jax.Array) -> jax.Array:
-    """``|v|`` over the last axis with a finite gradient at 0 (double where)."""
-    s = jnp.sum(v * v, axis=-1)
-    ok = s > 0
-    return jnp.where(ok, jnp.sqrt(jnp.where(ok, s, jnp.ones_like(s))), jnp.zeros_like(s))
 
 
 class Circle(eqx.Module):
@@ -111,7 +107,7 @@ def _segment_terms(edges: jax.Array, p: jax.Array):
     q = p[..., None, :] - a  # (..., E, 2)
     len2 = jnp.sum(e * e, axis=-1)
     t = jnp.clip(jnp.sum(q * e, axis=-1) / len2, 0.0, 1.0)
-    dist = _safe_norm(q - t[..., None] * e)
+    dist = _numerics.safe_norm(q - t[..., None] * e)
     cross = e[..., 0] * q[..., 1] - e[..., 1] * q[..., 0]
     pseudo = cross / jnp.sqrt(len2)
     crossing = _crossings(a, b, p)
@@ -149,7 +145,8 @@ def polygon_distance(poly: Polygon, p: jax.Array) -> jax.Array:
 
 def circle_distance(c: Circle, p: jax.Array) -> jax.Array:
     """Exact signed distance (+ inside) from points ``p`` (..., 2) to the disc ``c``."""
-    return c.radius.astype(p.dtype) - _safe_norm(p - c.center.astype(p.dtype).reshape((1,) * (p.ndim - 1) + (2,)))
+    centre = c.center.astype(p.dtype).reshape((1,) * (p.ndim - 1) + (2,))
+    return c.radius.astype(p.dtype) - _numerics.safe_norm(p - centre)
 
 
 def shape_distance_one(shape: Any, p: jax.Array) -> jax.Array:
@@ -196,112 +193,6 @@ def median3(v: jax.Array) -> jax.Array:
     return jnp.maximum(jnp.minimum(r, g), jnp.minimum(jnp.maximum(r, g), b))
 
 
-# ---------------------------------------------------------------------------- built-in art
-
-
-def _rot_rect(cx: float, cy: float, length: float, width: float, angle_deg: float) -> np.ndarray:
-    a = np.deg2rad(angle_deg)
-    d, n = np.array([np.cos(a), np.sin(a)]), np.array([-np.sin(a), np.cos(a)])
-    c = np.array([cx, cy])
-    hl, hw = 0.5 * length, 0.5 * width
-    return np.stack([c - hl * d - hw * n, c + hl * d - hw * n, c + hl * d + hw * n, c - hl * d + hw * n])
-
-
-def _art() -> dict[str, Any]:
-    return {
-        "disc": Circle((0.5, 0.5), 0.36),
-        "diamond": Polygon([[(0.5, 0.12), (0.86, 0.5), (0.5, 0.88), (0.14, 0.5)]]),
-        # apex angle 2 atan(0.18 / 0.78) = 26 degrees
-        "triangle": Polygon([[(0.5, 0.1), (0.68, 0.88), (0.32, 0.88)]]),
-        # 0.06 wide: 3.8 texels of a 64^2 texture
-        "bar": Polygon([_rot_rect(0.5, 0.5, 0.74, 0.06, 30.0)]),
-        "A": Polygon(
-            [
-                [
-                    (0.42, 0.12),
-                    (0.58, 0.12),
-                    (0.86, 0.88),
-                    (0.70, 0.88),
-                    (0.6263, 0.68),
-                    (0.3737, 0.68),
-                    (0.30, 0.88),
-                    (0.14, 0.88),
-                ],
-                [(0.5, 0.3372), (0.5747, 0.54), (0.4253, 0.54)],
-            ]
-        ),
-        "E": Polygon(
-            [
-                [
-                    (0.2, 0.12),
-                    (0.8, 0.12),
-                    (0.8, 0.26),
-                    (0.36, 0.26),
-                    (0.36, 0.43),
-                    (0.72, 0.43),
-                    (0.72, 0.57),
-                    (0.36, 0.57),
-                    (0.36, 0.74),
-                    (0.8, 0.74),
-                    (0.8, 0.88),
-                    (0.2, 0.88),
-                ]
-            ]
-        ),
-        "K": Polygon(
-            [
-                [
-                    (0.18, 0.12),
-                    (0.34, 0.12),
-                    (0.34, 0.44),
-                    (0.66, 0.12),
-                    (0.86, 0.12),
-                    (0.49, 0.48),
-                    (0.86, 0.88),
-                    (0.66, 0.88),
-                    (0.40, 0.58),
-                    (0.34, 0.64),
-                    (0.34, 0.88),
-                    (0.18, 0.88),
-                ]
-            ]
-        ),
-        "Z": Polygon(
-            [
-                [
-                    (0.2, 0.12),
-                    (0.8, 0.12),
-                    (0.8, 0.25),
-                    (0.41, 0.75),
-                    (0.8, 0.75),
-                    (0.8, 0.88),
-                    (0.2, 0.88),
-                    (0.2, 0.75),
-                    (0.59, 0.25),
-                    (0.2, 0.25),
-                ]
-            ]
-        ),
-    }
-
-
-GLYPHS = ("disc", "diamond", "triangle", "bar", "A", "E", "K", "Z")
-
-
-def glyph(name: str) -> Any:
-    art = _art()
-    if name not in art:
-        raise ValueError(f"glyph: name must be one of {GLYPHS}, got {name!r}")
-    return art[name]
-
-
-def corners(shape: Any) -> np.ndarray:
-    """Vertices (K, 2) of a polygon's corners (none for a circle), art units."""
-    if isinstance(shape, Polygon):
-        return np.asarray(shape.edges[:, 0])
-    return np.zeros((0, 2))
-
-
 def map_rows(fn, points: jax.Array, *, chunk_points: int = 1 << 16) -> jax.Array:
     """``fn`` over (H, W, 2) points in row chunks (bounds memory at E edges per point)."""
     h, w = points.shape[:2]
@@ -311,3 +202,28 @@ def map_rows(fn, points: jax.Array, *, chunk_points: int = 1 << 16) -> jax.Array
     pts = jnp.concatenate([points, jnp.broadcast_to(points[-1:], (pad,) + points.shape[1:])]) if pad else points
     out = lax.map(fn, pts.reshape((n, rows) + points.shape[1:]))
     return out.reshape((n * rows,) + out.shape[2:])[:h]
+
+
+def check_shapes(fn: str, shapes: Any) -> tuple[Any, ...]:
+    """``shapes`` (one shape or a sequence) as a non-empty tuple of :class:`Circle` /
+    :class:`Polygon`; ``TypeError`` naming ``fn`` otherwise."""
+    if isinstance(shapes, (Circle, Polygon)):
+        return (shapes,)
+    try:
+        shapes = tuple(shapes)
+    except TypeError:
+        shapes = None
+    if not shapes or not all(isinstance(s, (Circle, Polygon)) for s in shapes):
+        raise TypeError(f"{fn}: shapes must be a Circle, a Polygon or a non-empty sequence of them, got {shapes!r}")
+    return shapes
+
+
+def pixel_points(shape: tuple[int, int], sub: int, dtype: Any) -> jax.Array:
+    """Art-space sample points (H, W, sub*sub, 2): a ``sub x sub`` grid inside each pixel."""
+    h, w = shape
+    o = (jnp.arange(sub, dtype=dtype) + 0.5) / sub
+    x = (jnp.arange(w, dtype=dtype)[:, None] + o[None, :]) / w  # (W, sub)
+    y = (jnp.arange(h, dtype=dtype)[:, None] + o[None, :]) / h  # (H, sub)
+    xx = jnp.broadcast_to(x[None, :, None, :], (h, w, sub, sub))
+    yy = jnp.broadcast_to(y[:, None, :, None], (h, w, sub, sub))
+    return jnp.stack([xx, yy], axis=-1).reshape(h, w, sub * sub, 2)

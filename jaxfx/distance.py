@@ -1,0 +1,563 @@
+"""Exact Euclidean distance transforms (scipy.ndimage semantics, bit for bit), their feature
+transform and a differentiable soft-min form: a low leaf that the SDF encoders and the edge
+metrics share (docs/references.md#signed-distance-fields).
+
+Conventions: masks are ``(H, W)`` bool, ``True`` inside (foreground); pixel ``(i, j)`` is
+row ``i``, column ``j`` (docs/design.md#conventions); ``sampling = (sy, sx)`` is the pixel
+spacing along rows and columns, as in ``scipy.ndimage``. :func:`distance_transform` gives each
+``True`` pixel's distance to the nearest ``False`` pixel (0 on ``False`` pixels, ``+inf``
+where there is none). float16 and bfloat16 outputs are computed in float32 and rounded once.
+"""
+
+from __future__ import annotations
+
+import fractions
+import functools
+import math
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+from jaxfx import _numerics
+from jaxfx.xla import compute_jit
+
+__all__ = ["distance_transform", "signed_distance", "feature_transform"]
+
+_CHUNK_ELEMS = 1 << 21
+_PACK = 16  # envelope record: (prev + 1) << _PACK | start, so widths up to 2^15
+
+
+# ---------------------------------------------------------------------------- exact EDT
+
+
+def _integer_sampling(sampling: tuple[float, float], shape: tuple[int, int]):
+    """``(c, ky, kx)`` with ``sampling = c (ky, kx)``, ``c`` a power of two and ``ky, kx``
+    integers small enough for exact int32 squared distances; ``None`` otherwise."""
+    fy, fx = (fractions.Fraction(s) for s in sampling)
+    den = max(fy.denominator, fx.denominator)
+    ky, kx = int(fy * den), int(fx * den)  # exact: binary floats are dyadic
+    c = fractions.Fraction(1, den)
+    while ky % 2 == 0 and kx % 2 == 0:
+        ky, kx, c = ky // 2, kx // 2, c * 2
+    h, w = shape
+    if 2 * (ky * ky * h * h + kx * kx * w * w) >= 2**31 or max(h, w) >= 2 ** (_PACK - 1):
+        return None
+    return float(c), ky, kx
+
+
+def _square(x: jax.Array) -> jax.Array:
+    """``x * x`` rounded on its own. XLA:CPU contracts ``a + x * x`` into one fused
+    multiply-add (one rounding, not numpy's two); ``max(., 0)`` (a no-op on a square)
+    keeps the product separate, so sums match numpy/scipy bit for bit."""
+    return jnp.maximum(x * x, jnp.zeros((), x.dtype))
+
+
+def _column_pass(bg: jax.Array, cap: int) -> tuple[jax.Array, jax.Array]:
+    """Distance (in rows) from each pixel to the nearest ``bg`` pixel of its column, and
+    that pixel's row; ``cap`` where the column has none. ``bg`` is (B, H, W)."""
+    h = bg.shape[1]
+    rows = jnp.arange(h, dtype=jnp.int32)
+    far = jnp.int32(-4 * cap)
+    bgt = jnp.moveaxis(bg, 1, 0)  # (H, B, W): scan over rows, lanes = columns
+
+    def down(last, x):
+        i, b = x
+        last = jnp.where(b, i, last)
+        return last, last
+
+    def up(nxt, x):
+        i, b, last = x
+        nxt = jnp.where(b, i, nxt)
+        use_last = (i - last) <= (nxt - i)
+        near = jnp.where(use_last, last, nxt)
+        return nxt, (jnp.minimum(jnp.abs(i - near), cap), near)
+
+    init = jnp.full(bgt.shape[1:], far, jnp.int32)
+    _, last = lax.scan(down, init, (rows, bgt))
+    _, (g, near) = lax.scan(up, -init, (rows, bgt, last), reverse=True)
+    return jnp.moveaxis(g, 0, 1), jnp.moveaxis(near, 0, 1)
+
+
+def _envelope_rows(heights: jax.Array, kx: Any, exact_int: bool):
+    """Lower envelope of the parabolas ``heights[l, q] + (kx (x - q))^2`` along each lane
+    ``l`` (Meijster et al. 2000, the linear-time form of Felzenszwalb & Huttenlocher),
+    evaluated at every integer ``x``. ``heights`` is (L, W) int32 (``exact_int``) or
+    float. Returns ``(value, site)``, both (L, W).
+
+    Lanes run in lock step: the forward scan pushes column ``u`` onto every lane's
+    envelope (popping while it hides the top), the backward scan walks the envelopes.
+    Each pushed column leaves one record, ``(prev + 1) << 16 | start`` and ``prev``'s
+    height, so a pop is one gather (int32 heights share the record's gather).
+    """
+    lanes, w = heights.shape
+    lane = jnp.arange(lanes, dtype=jnp.int32)
+    hcols = heights.T  # (W, L): column u for every lane
+    kx = jnp.asarray(kx, heights.dtype)
+    kx2 = kx * kx
+    low = (1 << _PACK) - 1
+
+    def f(x, site, height):  # the order of scipy's float64 sum: (dy sy)^2 + (dx sx)^2
+        return height + _square((x - site).astype(heights.dtype) * kx)
+
+    def sep_start(site, height, u, hu):
+        """First integer x at which parabola ``u`` lies strictly below ``site``'s, i.e.
+        ``floor(t) + 1`` at their intersection ``t = (u + s)/2 + (h_u - h_s)/(2 kx2 (u - s))``."""
+        if exact_int:
+            # float32 estimate (int32 division is scalar code on XLA:CPU, ~20x slower),
+            # then one exact integer step each way (the estimate is within 1)
+            dh = hu - height
+            den = (2 * kx2 * jnp.maximum(u - site, 1)).astype(jnp.float32)
+            dh_hi = (dh >> 12) << 12  # both parts exact in float32
+            t = (
+                0.5 * (u + site).astype(jnp.float32)
+                + dh_hi.astype(jnp.float32) / den
+                + (dh - dh_hi).astype(jnp.float32) / den
+            )
+            w0 = jnp.clip(jnp.floor(t), -2.0, float(w + 1)).astype(jnp.int32) + 1
+
+            def below(x):  # h_u + kx2 (x - u)^2 < h_s + kx2 (x - s)^2, exactly
+                return dh + kx2 * (site - u) * (2 * x - u - site) < 0
+
+            return jnp.where(below(w0 - 1), w0 - 1, jnp.where(below(w0), w0, w0 + 1))
+        su, ss = u.astype(heights.dtype), site.astype(heights.dtype)
+        num = kx2 * (su * su - ss * ss) + (hu - height)
+        den = 2 * kx2 * (su - ss)
+        safe = jnp.where(den > 0, den, jnp.ones_like(den))
+        return jnp.clip(jnp.floor(num / safe), -1.0, float(w)).astype(jnp.int32) + 1
+
+    def load(rec, top):
+        """(prev, start of prev, height of prev) from the records of ``top``."""
+        i = jnp.maximum(top, 0) * lanes + lane
+        if exact_int:
+            r = rec.at[i].get(mode="promise_in_bounds")
+            packed, height = r[:, 0], r[:, 1]
+        else:
+            packed = rec[0].at[i].get(mode="promise_in_bounds")
+            height = rec[1].at[i].get(mode="promise_in_bounds")
+        return (packed >> _PACK) - 1, packed & low, height
+
+    def store(rec, u, top, start, height):
+        packed = ((top + 1) << _PACK) | start
+        if exact_int:
+            return lax.dynamic_update_slice(rec, jnp.stack([packed, height], axis=1), (u * lanes, jnp.int32(0)))
+        return (
+            lax.dynamic_update_slice(rec[0], packed, (u * lanes,)),
+            lax.dynamic_update_slice(rec[1], height, (u * lanes,)),
+        )
+
+    def push(carry, x):
+        u, hu = x
+        top, start, height, rec = carry
+
+        def hidden(top, start, height):
+            return (top >= 0) & (f(start, top, height) > f(start, u, hu))
+
+        def pop(s):
+            top, start, height, act = s
+            ptop, pstart, pheight = load(rec, top)
+            top = jnp.where(act, ptop, top)
+            start = jnp.where(act, pstart, start)
+            height = jnp.where(act, pheight, height)
+            return top, start, height, hidden(top, start, height)
+
+        state = (top, start, height, hidden(top, start, height))
+        top, start, height, _ = lax.while_loop(lambda s: jnp.any(s[3]), pop, state)
+        empty = top < 0
+        wu = sep_start(jnp.maximum(top, 0), height, u, hu)
+        wu = jnp.where(empty, 0, jnp.maximum(wu, start + 1))  # starts strictly increase
+        rec = store(rec, u, top, start, height)
+        keep = wu < w
+        top = jnp.where(keep, u, top)
+        start = jnp.where(keep, wu, start)
+        height = jnp.where(keep, hu, height)
+        return (top, start, height, rec), None
+
+    zero = jnp.zeros((lanes,), jnp.int32)
+    if exact_int:
+        rec0 = jnp.zeros((w * lanes, 2), jnp.int32)
+    else:
+        rec0 = (jnp.zeros((w * lanes,), jnp.int32), jnp.zeros((w * lanes,), heights.dtype))
+    init = (zero - 1, zero, jnp.zeros((lanes,), heights.dtype), rec0)
+    (top, start, height, rec), _ = lax.scan(push, init, (jnp.arange(w, dtype=jnp.int32), hcols))
+
+    def walk(carry, x):
+        top, start, height, nxt, nheight = carry
+        ptop, pstart, pheight = load(rec, top)
+        value, site = f(x, top, height), top
+        if not exact_int:  # rounding in the breakpoints: also try both neighbours
+            for cand, ch, ok in ((nxt, nheight, True), (jnp.maximum(ptop, 0), pheight, ptop >= 0)):
+                cv = f(x, cand, ch)
+                better = (cv < value) & ok
+                value, site = jnp.where(better, cv, value), jnp.where(better, cand, site)
+        popped = (x == start) & (ptop >= 0)
+        carry = (
+            jnp.where(popped, ptop, top),
+            jnp.where(popped, pstart, start),
+            jnp.where(popped, pheight, height),
+            jnp.where(popped, top, nxt),
+            jnp.where(popped, height, nheight),
+        )
+        return carry, (value, site)
+
+    top = jnp.maximum(top, 0)
+    _, (value, site) = lax.scan(walk, (top, start, height, top, height), jnp.arange(w - 1, -1, -1, dtype=jnp.int32))
+    return value[::-1].T, site[::-1].T
+
+
+def _row_pass(heights: jax.Array, kx: Any, exact_int: bool):
+    """:func:`_envelope_rows` over (L, W) lanes, in chunks of lanes for large images."""
+    lanes, w = heights.shape
+    chunk = max(64, _CHUNK_ELEMS // max(w, 1))
+    if lanes <= chunk:
+        return _envelope_rows(heights, kx, exact_int)
+    n = -(-lanes // chunk)
+    pad = n * chunk - lanes
+    padded = jnp.concatenate([heights, jnp.broadcast_to(heights[:1], (pad, w))], 0) if pad else heights
+    value, site = lax.map(lambda h: _envelope_rows(h, kx, exact_int), padded.reshape(n, chunk, w))
+    return value.reshape(n * chunk, w)[:lanes], site.reshape(n * chunk, w)[:lanes]
+
+
+def _sqrt_int_f32(d: jax.Array) -> jax.Array:
+    """Correctly rounded float32 ``sqrt`` of a non-negative int32 ``d`` (below 2^24 the
+    plain float32 sqrt already is; above, the float32 conversion of ``d`` rounds, so the
+    result is fixed with an exact integer test at the rounding midpoints)."""
+    plain = jnp.sqrt(d.astype(jnp.float32))
+    n = jnp.floor(plain).astype(jnp.int32)
+    n = jnp.where(n * n > d, n - 1, n)
+    n = jnp.where((n + 1) * (n + 1) <= d, n + 1, n)
+    big = d >= (1 << 24)
+    n = jnp.where(big, n, 4096)  # keep the integer arithmetic below in range
+    rem = jnp.where(big, d - n * n, 0)  # 0 <= rem <= 2 n
+    e = 31 - lax.clz(n)  # floor(log2 n), 12..15
+    f = 23 - e  # fractional bits of float32 in [n, n + 1]
+    scale = jnp.left_shift(jnp.int32(1), f + 1)  # 2^(f+1)
+    nf = n.astype(jnp.float32)
+    delta = rem.astype(jnp.float32) / (nf + jnp.sqrt(d.astype(jnp.float32)))
+    j = jnp.round(delta * (scale // 2).astype(jnp.float32)).astype(jnp.int32)
+
+    def at_least_mid(m):
+        # sqrt(d) >= n + m / 2^(f+1)  <=>  (rem 2^(f+1) - 2 n m) 2^(f+1) >= m^2
+        lhs = jnp.clip(rem * scale - 2 * n * m, -1, 2 * scale)
+        return lhs * scale >= m * m
+
+    j = jnp.where(at_least_mid(2 * j + 1), j + 1, j)
+    j = jnp.where(at_least_mid(2 * j - 1), j, j - 1)
+    fixed = nf + j.astype(jnp.float32) / (scale // 2).astype(jnp.float32)
+    return jnp.where(big, fixed, plain)
+
+
+def _hi12(x: jax.Array) -> jax.Array:
+    """``x`` (float32) with the low 12 mantissa bits cleared: ``x = hi + (x - hi)`` with
+    both parts of 12 significant bits, so their products are exact. Bit masking, not
+    Veltkamp's ``(2^12 + 1) x`` trick, which XLA:CPU's fused multiply-adds would break."""
+    bits = lax.bitcast_convert_type(x, jnp.int32) & jnp.int32(~0xFFF)
+    return lax.bitcast_convert_type(bits, jnp.float32)
+
+
+def _two_sum(a: jax.Array, b: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Knuth's error-free sum: ``a + b = s + e`` exactly (adds only: safe from FMA)."""
+    s = a + b
+    bb = s - a
+    return s, (a - (s - bb)) + (b - bb)
+
+
+def _square_df(h: jax.Array, l: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """``(h + l)^2`` as a double-float pair (``h^2`` exactly from 12-bit halves)."""
+    h1 = _hi12(h)
+    h2 = h - h1
+    s, e = _two_sum(h1 * h1, 2 * h1 * h2)
+    return s, e + h2 * h2 + 2 * h * l
+
+
+def _hypot_df(dy: jax.Array, dx: jax.Array, sampling: tuple[float, float]) -> jax.Array:
+    """float32 ``sqrt((dy sy)^2 + (dx sx)^2)`` for int32 offsets and float64 spacings,
+    in double-float arithmetic (about 44 bits), then rounded once: scipy's float64 value
+    rounded to float32 but within ~2^-20 of a float32 rounding midpoint."""
+
+    def scaled(n, s):  # n * s as a double-float pair; s split at trace time (numpy)
+        s_hi = np.float32(s)
+        s1 = np.frombuffer((np.array(s_hi).view(np.int32) & ~0xFFF).tobytes(), np.float32)[0]
+        s2, s3 = np.float32(s_hi - s1), np.float32(s - float(s_hi))
+        nh = (n >> 12).astype(jnp.float32) * jnp.float32(4096)  # n = nh + nl, 12 bits each
+        nl = (n & 0xFFF).astype(jnp.float32)
+        hi, lo = _two_sum(nh * s1, nh * s2)
+        hi, e = _two_sum(hi, nl * s1)
+        lo = lo + e
+        hi, e = _two_sum(hi, nl * s2)
+        return _two_sum(hi, lo + e + n.astype(jnp.float32) * s3)
+
+    ay, by = _square_df(*scaled(dy, sampling[0]))
+    ax, bx = _square_df(*scaled(dx, sampling[1]))
+    s, e = _two_sum(ay, ax)
+    s, e = _two_sum(s, e + by + bx)
+    r = jnp.sqrt(s)
+    r1 = _hi12(r)
+    r2 = r - r1
+    res = (((s - r1 * r1) - 2 * r1 * r2) - r2 * r2) + e  # s + e - r^2, the cancelling terms exact
+    ok = r > 0
+    return r + jnp.where(ok, res / (2 * jnp.where(ok, r, 1.0)), 0.0)
+
+
+@compute_jit(static_argnames=("sampling", "dtype", "feature"))
+def _edt_batch(bg: jax.Array, sampling, dtype, *, feature: bool = False):
+    """Exact EDT to the ``bg`` pixels of a (B, H, W) bool batch. Returns (B, H, W)
+    distances of ``dtype`` (``+inf`` where a slice has no ``bg`` pixel) and, with
+    ``feature``, the (row, column) of the nearest ``bg`` pixel."""
+    b, h, w = bg.shape
+    if w >= 2 ** (_PACK - 1):
+        raise ValueError(
+            f"distance_transform: masks must be narrower than {2 ** (_PACK - 1)} pixels "
+            f"(packed envelope records), got width {w}"
+        )
+    sampling = (1.0, 1.0) if sampling is None else sampling
+    ints = _integer_sampling(sampling, (h, w))
+    cap = h + w
+    g, near = _column_pass(bg, cap)
+    g = g.reshape(b * h, w)
+    if ints is not None:
+        c, ky, kx = ints
+        inf_h = ky * ky * h * h + kx * kx * w * w
+        heights = jnp.where(g >= cap, inf_h, ky * ky * g * g)
+        d2, site = _row_pass(heights, kx, True)
+        far = d2 >= inf_h
+        if dtype == jnp.float32:
+            dist = _sqrt_int_f32(jnp.where(far, 0, d2))
+        else:
+            dist = jnp.sqrt(d2.astype(dtype))
+    else:
+        # spacings scaled by a power of two to about 1 (exact), so that squared distances
+        # neither overflow nor underflow; the distances are scaled back at the end
+        c = 2.0 ** round(math.log2(max(sampling)))
+        unit = (sampling[0] / c, sampling[1] / c)
+        sy, sx = (jnp.asarray(s, dtype) for s in unit)
+        inf_h = (sy * h) * (sy * h) + (sx * w) * (sx * w)
+        gy = g.astype(dtype) * sy
+        heights = jnp.where(g >= cap, inf_h, _square(gy))
+        d2, site = _row_pass(heights, sx, False)
+        far = d2 >= inf_h
+        if dtype == jnp.float32:  # scipy's float64 value, rounded once to float32
+            dy = jnp.take_along_axis(g, site, axis=1)
+            dx = jnp.abs(jnp.arange(w, dtype=jnp.int32)[None, :] - site)
+            dist = _hypot_df(jnp.where(far, 0, dy), jnp.where(far, 0, dx), unit)
+        else:
+            dist = jnp.sqrt(jnp.where(far, jnp.zeros_like(d2), d2))
+    if c != 1.0:  # exact (a power of two); 0 stays 0 even where c overflows the dtype
+        dist = jnp.where(dist > 0, dist * jnp.asarray(c, dtype), jnp.zeros_like(dist))
+    dist = jnp.where(far, jnp.asarray(jnp.inf, dtype), dist.astype(dtype)).reshape(b, h, w)
+    if not feature:
+        return dist
+    site = site.reshape(b, h, w)
+    rows = jnp.take_along_axis(near, site, axis=2)
+    return dist, (rows, site)
+
+
+def _check_sampling(fn: str, sampling: Any) -> tuple[float, float] | None:
+    """``sampling`` as a pair of Python floats (or ``None``), checked."""
+    if sampling is None:
+        return None
+    if isinstance(sampling, (str, bytes)) or np.ndim(sampling) not in (0, 1):
+        raise TypeError(f"{fn}: sampling must be a number or a pair (sy, sx) of numbers, got {sampling!r}")
+    if np.ndim(sampling) == 0:
+        sampling = (sampling, sampling)
+    try:
+        if any(isinstance(v, (bool, np.bool_, str, bytes)) for v in sampling):
+            raise TypeError
+        s = tuple(float(v) for v in sampling)
+    except (TypeError, ValueError, jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError):
+        raise TypeError(f"{fn}: sampling must be a number or a pair (sy, sx) of numbers, got {sampling!r}") from None
+    if len(s) != 2 or not all(math.isfinite(v) and v > 0 for v in s):
+        raise ValueError(f"{fn}: sampling must be a pair of finite numbers > 0, got {sampling!r}")
+    if max(s) / min(s) > _MAX_RATIO:
+        raise ValueError(f"{fn}: sampling's two spacings may differ by a factor up to 2^40, got {sampling!r}")
+    return s
+
+
+_MAX_RATIO = 2.0**40  # spacings' ratio: both squares stay normal in float32
+
+
+def _softmin(x: jax.Array, t: jax.Array, axis: int) -> jax.Array:
+    """``-t^2 log sum exp(-x / t^2)`` over ``axis``, shifted by the minimum so that it is
+    finite (and equal to the minimum) however small ``t^2 / (x - min x)`` is."""
+    m = jnp.min(x, axis=axis, keepdims=True)
+    z = ((x - m) / t) / t
+    s = jnp.sum(jnp.exp(-z), axis=axis, keepdims=True)  # >= 1: the minimum's own term
+    return jnp.squeeze(m - (t * jnp.log(s)) * t, axis)
+
+
+@functools.partial(jax.jit, static_argnums=(2, 3))
+def _soft_distance(weights: jax.Array, temperature: Any, sampling, dtype) -> jax.Array:
+    """``sqrt(-t^2 log sum_q w_q exp(-|p - q|^2 / t^2))``: separable soft minima of squared
+    distances, in units of the larger spacing (a power of two, exact)."""
+    h, w = weights.shape
+    sampling = (1.0, 1.0) if sampling is None else sampling
+    c = 2.0 ** round(math.log2(max(sampling)))
+    sy, sx = sampling[0] / c, sampling[1] / c
+    t = jnp.asarray(temperature, dtype)
+    t = eqx.error_if(t, ~(t > 0), "distance_transform: temperature must be > 0")
+    # below T_MIN the soft minimum is the exact one to the dtype's precision, above T_MAX it
+    # is 0 (or exact, with a single background weight): both limits are reached there
+    lo, hi = (1e-5, 1e10) if dtype == jnp.float32 else (1e-10, 1e10)
+    tn = jnp.clip(t / jnp.asarray(c, dtype), lo, hi)
+    big = jnp.asarray(1e30 if dtype == jnp.float32 else 1e300, dtype)  # no weight: far away
+    pos = weights > 0
+    a0 = jnp.where(pos, -(tn * jnp.log(jnp.where(pos, weights, jnp.ones_like(weights)))) * tn, big)
+
+    def axis_pass(a, n, s):
+        # a (n, m): out[p, m] = softmin_q a[q, m] + ((p - q) s)^2
+        k = jnp.arange(n, dtype=dtype) * jnp.asarray(s, dtype)
+        cost = (k[:, None] - k[None, :]) ** 2  # (p, q)
+        if n * a.size <= _CHUNK_ELEMS:
+            return _softmin(a[None, :, :] + cost[:, :, None], tn, axis=1)
+        return lax.map(lambda cp: _softmin(a + cp[:, None], tn, axis=0), cost)
+
+    d2 = axis_pass(axis_pass(a0, h, sy).T, w, sx).T  # (H, W) squared, in units of c
+    far = d2 >= big / 2
+    dist = _numerics.safe_sqrt(jnp.where(far, jnp.zeros_like(d2), d2))
+    dist = jnp.where(dist > 0, dist * jnp.asarray(c, dtype), jnp.zeros_like(dist))
+    return jnp.where(far, jnp.asarray(jnp.inf, dtype), dist)
+
+
+def distance_transform(
+    mask: jax.Array,
+    *,
+    sampling: Any = None,
+    temperature: Any = None,
+    dtype: Any = None,
+) -> jax.Array:
+    """Exact Euclidean distance transform with ``scipy.ndimage.distance_transform_edt``
+    semantics, or its differentiable soft-min form.
+
+    Exact (``temperature=None``): for every ``True`` pixel the distance to the nearest
+    ``False`` pixel, ``sqrt((dy sy)^2 + (dx sx)^2)`` in units of ``sampling``; 0 on ``False``
+    pixels; ``+inf`` everywhere when the mask has no ``False`` pixel (scipy returns
+    garbage there). Separable: a column pass (nearest background pixel up and down each
+    column) and a row pass taking the lower envelope of parabolas ``g(q)^2 + (x - q)^2``
+    (Meijster et al. 2000; Felzenszwalb & Huttenlocher 2012), O(H W) work, lanes in lock
+    step, large images in row chunks (4096^2 runs in about 0.5 GB). It equals scipy bit
+    for bit in float64, and float32 output is scipy's value rounded to float32: when
+    ``sampling`` is a power of two times small integers (unit sampling included) the
+    squared distances are exact int32 and the float32 square root correctly rounded;
+    other samplings choose the nearest pixel in the output dtype and evaluate its float32
+    distance in double-float arithmetic (~44 bits), which can differ from scipy's rounding
+    only within ~2^-20 ulp of a rounding midpoint or at float32 near-ties. Spacings are
+    scaled by a power of two to about 1 first, so any finite spacing works (distances
+    beyond the dtype's range are ``inf``, as scipy's float64 value rounded would be).
+    Half-precision output is computed in float32 and converted.
+
+    Soft (``temperature=t``, in units of ``sampling``, a float or traced scalar > 0):
+    ``mask`` may be float (foreground weight in [0, 1]); returns ``sqrt(max(0, -t^2 log
+    sum_q (1 - m_q) exp(-|p - q|^2 / t^2)))``, a smooth lower bound of the exact distance
+    that tends to it as ``t -> 0`` (it is at most ``t sqrt(log(H W))`` below), differentiable
+    in ``mask`` and ``t``. Every soft minimum is shifted by its smallest term, so tiny
+    temperatures give the exact distance (finite, finite gradients) rather than overflow;
+    temperatures below 1e-5 (1e-10 in float64) or above 1e10 times the larger spacing act
+    as those bounds. Dense separable passes: O(H W (H + W)) work, for small images.
+
+    Args:
+      mask: (H, W) bool array or array-like (float in [0, 1] allowed with ``temperature``).
+      sampling: pixel spacing ``(sy, sx)`` (or one number), finite Python numbers > 0 whose
+        ratio is at most 2^40.
+      temperature: ``None`` for the exact transform, else the soft-min temperature.
+      dtype: output float dtype, float16 / bfloat16 / float32 / float64 (default: float32,
+        float64 under x64; the dtype of a float mask in the soft form).
+    Returns:
+      (H, W) distances, ``dtype``.
+    Raises:
+      ValueError: a mask not (H, W) or with an empty axis, wider than 2^15 - 1 pixels
+        (exact form), a bad ``sampling`` or a concrete ``temperature`` <= 0.
+      TypeError: a non-bool mask (exact form), a non-float, non-bool mask (soft form), a
+        ``sampling`` that is not numbers, or a ``dtype`` that is not a float dtype.
+
+    Example::
+
+        d = distance_transform(jnp.asarray(img > 0.5), sampling=(1.0, 2.0))
+    """
+    fn = "distance_transform"
+    sampling = _check_sampling(fn, sampling)
+    if temperature is not None:
+        if np.ndim(mask) != 2:
+            raise ValueError(f"{fn}: mask must be (H, W), got shape {np.shape(mask)}")
+        mask = jnp.asarray(mask)
+        if 0 in mask.shape:
+            raise ValueError(f"{fn}: mask must have non-zero sizes, got shape {mask.shape}")
+        if mask.dtype == jnp.bool_:
+            dt = _numerics.output_dtype(fn, dtype)
+        elif jnp.issubdtype(mask.dtype, jnp.floating):
+            dt = mask.dtype if dtype is None else _numerics.output_dtype(fn, dtype)
+        else:
+            raise TypeError(f"{fn}: mask must be bool or float weights with temperature, got {mask.dtype}")
+        if isinstance(temperature, (str, bytes, bool)) or not (
+            jnp.issubdtype(jnp.result_type(temperature), jnp.floating)
+            or jnp.issubdtype(jnp.result_type(temperature), jnp.integer)
+        ):
+            raise TypeError(f"{fn}: temperature must be a real number, got {temperature!r}")
+        t = _numerics.concrete(temperature, np.float64)
+        if t is not None and not (np.ndim(t) == 0 and t > 0 and np.isfinite(t)):
+            raise ValueError(f"{fn}: temperature must be a finite scalar > 0, got {temperature!r}")
+        ct = _numerics.compute_dtype(dt)
+        weights = (~mask).astype(ct) if mask.dtype == jnp.bool_ else 1 - mask.astype(ct)
+        return _soft_distance(weights, jnp.asarray(temperature, ct), sampling, ct).astype(dt)
+    mask = _numerics.check_mask(fn, mask)
+    dt = _numerics.output_dtype(fn, dtype)
+    return _edt_batch(~mask[None], sampling, _numerics.compute_dtype(dt))[0].astype(dt)
+
+
+def feature_transform(mask: jax.Array, *, sampling: Any = None, dtype: Any = None) -> tuple[jax.Array, jax.Array]:
+    """The exact distance transform and, per pixel, the nearest ``False`` pixel
+    (``scipy.ndimage.distance_transform_edt(..., return_indices=True)``).
+
+    Args:
+      mask: (H, W) bool array or array-like, ``True`` inside.
+      sampling, dtype: as :func:`distance_transform`.
+    Returns:
+      ``(distances, indices)``: (H, W) distances as :func:`distance_transform` and (2, H, W)
+      int32 ``(row, column)`` of a nearest ``False`` pixel (the pixel itself on ``False``
+      pixels; ties may be broken otherwise than scipy's; -1 where the mask has no ``False``
+      pixel).
+    Raises:
+      ValueError, TypeError: as :func:`distance_transform`.
+    """
+    fn = "feature_transform"
+    sampling = _check_sampling(fn, sampling)
+    mask = _numerics.check_mask(fn, mask)
+    dt = _numerics.output_dtype(fn, dtype)
+    dist, (rows, cols) = _edt_batch(~mask[None], sampling, _numerics.compute_dtype(dt), feature=True)
+    none = jnp.all(mask)
+    idx = jnp.stack([rows[0], cols[0]])
+    return dist[0].astype(dt), jnp.where(none, jnp.full_like(idx, -1), idx)
+
+
+def signed_distance(mask: jax.Array, *, sampling: Any = None, dtype: Any = None) -> jax.Array:
+    """Signed distance to the edge of ``mask``, positive inside, with the half-pixel
+    correction of docs/references.md#signed-distance-fields:
+    ``where(mask, edt(mask) - h, -(edt(~mask) - h))``, ``h = 0.5 sqrt(sy sx)``.
+
+    The edge lies halfway between a ``True`` and a ``False`` pixel, so each side's
+    distance to the nearest pixel of the other side overestimates by about half a pixel.
+    Both transforms run in one lock-step pass. No ``False`` pixel gives ``+inf`` inside;
+    no ``True`` pixel gives ``-inf``.
+
+    Args:
+      mask: (H, W) bool array or array-like, ``True`` inside.
+      sampling: pixel spacing ``(sy, sx)`` (distances in its units), as
+        :func:`distance_transform`.
+      dtype: output float dtype (default float32; float64 under x64; half precision is
+        computed in float32).
+    Returns:
+      (H, W) signed distances, ``dtype``.
+    Raises:
+      ValueError, TypeError: as :func:`distance_transform`.
+    """
+    fn = "signed_distance"
+    mask = _numerics.check_mask(fn, mask)
+    sampling = _check_sampling(fn, sampling)
+    dt = _numerics.output_dtype(fn, dtype)
+    ct = _numerics.compute_dtype(dt)
+    d = _edt_batch(jnp.stack([~mask, mask]), sampling, ct)
+    sy, sx = sampling or (1.0, 1.0)
+    half = jnp.asarray(0.5 * math.sqrt(sy) * math.sqrt(sx), ct)
+    return jnp.where(mask, d[0] - half, half - d[1]).astype(dt)

@@ -1,0 +1,126 @@
+"""SDF decals: a texture placed on a surface by an affine map of its uv, shaded per screen
+pixel with :func:`~jaxfx.effects.sdf.render.render` (docs/references.md#signed-distance-fields).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+from jaxfx import _checks, _numerics
+from jaxfx import texture as _texture
+from jaxfx.effects._fusion import own_buffer
+from jaxfx.effects.sdf.render import SDFStyle, render
+
+__all__ = ["decal_transform", "decal"]
+
+
+def decal_transform(center: Any, size: Any, *, rotation: Any = 0.0, dtype: Any = None) -> jax.Array:
+    """Affine map (2, 3) from a surface's uv to decal uv for a decal centred at ``center``
+    (2,) in surface uv, ``size`` (2,) its extent ``(du, dv)`` in surface uv, turned by
+    ``rotation`` radians (counter-clockwise in uv): ``decal_uv = A @ (uv, 1)`` with
+    ``A = [R(-rotation) / size | 0.5 - R(-rotation) center / size]``. Differentiable.
+    """
+    dt = _numerics.output_dtype("decal_transform", dtype)
+    c, s = jnp.asarray(center, dt), jnp.asarray(size, dt)
+    if c.shape != (2,) or s.shape != (2,):
+        raise ValueError(f"decal_transform: center and size must be (2,), got {c.shape} and {s.shape}")
+    _checks.check_positive("decal_transform", "size", size)
+    th = jnp.asarray(rotation, dt)
+    cos, sin = jnp.cos(th), jnp.sin(th)
+    rot = jnp.stack([jnp.stack([cos, sin]), jnp.stack([-sin, cos])])  # R(-theta)
+    lin = rot / s[:, None]
+    return jnp.concatenate([lin, (0.5 - lin @ c)[:, None]], axis=1)
+
+
+@jax.jit
+def _decal_uv(suv, a, duv_dx, duv_dy):
+    """Decal uv and its screen derivatives from surface uv (quad differences if None)."""
+    if duv_dx is None:
+        duv_dx, duv_dy = _texture.uv_derivatives_quad(suv)
+
+    def apply(v, offset):  # (H, W, 2) -> A[:, :2] v (+ A[:, 2]), as planes
+        x, y = v[..., 0], v[..., 1]
+        return jnp.stack(
+            [a[0, 0] * x + a[0, 1] * y + offset * a[0, 2], a[1, 0] * x + a[1, 1] * y + offset * a[1, 2]], axis=-1
+        )
+
+    return apply(suv, 1), apply(duv_dx, 0), apply(duv_dy, 0)
+
+
+def decal(
+    texture: jax.Array,
+    surface_uv: jax.Array,
+    transform: jax.Array,
+    mask: jax.Array | None = None,
+    duv_dx: jax.Array | None = None,
+    duv_dy: jax.Array | None = None,
+    params: SDFStyle = SDFStyle(),
+    *,
+    spread: Any,
+    combine: str | None = None,
+    units: str = "texels",
+    check_spread: bool = True,
+) -> jax.Array:
+    """An SDF decal on a surface, per screen pixel, ready to composite (:func:`over`).
+
+    ``surface_uv`` is the per-pixel uv of the surface (a G-buffer's ``uv``, (H, W, 2));
+    ``transform`` (2, 3) (:func:`decal_transform`) maps it to decal uv, where the decal
+    is ``[0, 1]^2``; outside it the texture reads 0 (far outside: transparent,
+    ``wrap="border"``). Anti-aliasing uses the screen-space derivatives of the decal uv:
+    ``transform[:, :2]`` times the surface's ``duv_dx``/``duv_dy`` when given (exact, e.g.
+    from :func:`jaxfx.texture.uv_derivatives`), else finite differences over 2 x 2 pixel
+    quads as a GPU computes them (:func:`jaxfx.texture.uv_derivatives_quad`). ``mask``
+    (H, W) bool (the G-buffer's mask, or ``prim_id == k`` for one primitive) zeroes
+    the decal elsewhere. Magnifications from below 1 to 64x and more stay sharp (the
+    alpha test on the interpolated distance, Green 2007).
+
+    Args:
+      texture: (h, w) or (h, w, C) SDF texture.
+      surface_uv: (H, W, 2) surface uv.
+      transform: (2, 3) surface uv -> decal uv.
+      mask: optional (H, W) bool.
+      duv_dx, duv_dy: optional (H, W, 2) surface uv derivatives per pixel.
+      params, spread, combine, units, check_spread: as :func:`render`.
+    Returns:
+      (H, W, 4) premultiplied RGBA, the texture's dtype.
+    """
+    fn = "decal"
+    _checks.check_floating(fn, "surface_uv", surface_uv)
+    _checks.check_ndim(fn, "surface_uv", surface_uv, (3,), what="(H, W, 2)")
+    _checks.check_trailing(fn, "surface_uv", surface_uv, 2)
+    _checks.check_floating(fn, "transform", transform)
+    _checks.check_shape(fn, "transform", transform, (2, 3))
+    texture = _checks.check_image(fn, texture, "texture")
+    dt = texture.dtype
+    suv = jnp.asarray(surface_uv, dt)
+    a = jnp.asarray(transform, dt)
+    if (duv_dx is None) != (duv_dy is None):
+        raise ValueError(f"{fn}: give both duv_dx and duv_dy or neither")
+    if duv_dx is not None:
+        duv_dx, duv_dy = jnp.asarray(duv_dx, dt), jnp.asarray(duv_dy, dt)
+    uv, ddx, ddy = _decal_uv(suv, a, duv_dx, duv_dy)
+
+    def shade(uv, ddx, ddy):
+        return render(
+            texture,
+            uv,
+            ddx,
+            ddy,
+            params,
+            spread=spread,
+            combine=combine,
+            units=units,
+            wrap="border",
+            check_spread=check_spread,
+        )
+
+    # decal uv in buffers of their own: XLA:CPU would otherwise recompute the affine map
+    # (and the quad differences) inside every gather tap and tangent (measured 2x)
+    out = own_buffer(shade, uv, ddx, ddy)
+    if mask is not None:
+        _checks.check_shape(fn, "mask", mask, suv.shape[:2])
+        out = jnp.where(jnp.asarray(mask)[..., None], out, jnp.zeros_like(out))
+    return out

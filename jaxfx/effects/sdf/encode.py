@@ -1,0 +1,270 @@
+"""SDF textures from masks, coverage images and vector art, and their decoding
+(Green 2007; docs/references.md#signed-distance-fields).
+
+A texture stores ``a = clamp(0.5 + d / (2 spread), 0, 1)`` per channel, ``d`` the signed
+distance in *output texels* (positive inside); the edge is ``a = 0.5``. Textures are linear
+data (never sRGB) and are filtered bilinearly. Half-precision textures are computed in
+float32 and converted once.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxfx import _checks, _numerics, distance
+from jaxfx import texture as _texture
+from jaxfx.effects.sdf import _shapes, art
+
+__all__ = ["encode", "encode_coverage", "encode_shapes", "decode"]
+
+
+def _check_encode(fn: str, src_shape: tuple[int, int], out_shape: Any, spread: Any, bits: Any):
+    try:
+        out = tuple(int(s) for s in out_shape)
+    except TypeError:
+        raise TypeError(f"{fn}: out_shape must be a pair of ints (h, w), got {out_shape!r}") from None
+    if len(out) != 2 or min(out) < 1:
+        raise ValueError(f"{fn}: out_shape must be a pair of positive ints (h, w), got {out_shape!r}")
+    if src_shape is not None and (out[0] > src_shape[0] or out[1] > src_shape[1]):
+        raise ValueError(f"{fn}: out_shape must not be larger than the source {src_shape}, got {out}")
+    _checks.check_positive(fn, "spread", spread)
+    if bits is not None:
+        if isinstance(bits, bool) or not isinstance(bits, (int, np.integer)):
+            raise TypeError(f"{fn}: bits must be an int in 1..16 or None, got {bits!r}")
+        if not 1 <= bits <= 16:
+            raise ValueError(f"{fn}: bits must be in 1..16 or None, got {bits}")
+    return out
+
+
+def _to_texture(d: jax.Array, spread: Any, bits: int | None) -> jax.Array:
+    """Signed distance in output texels -> stored value ``clamp(0.5 + d/(2 spread))``,
+    quantised to ``bits`` (round to nearest of 2^bits - 1 steps)."""
+    s = jnp.asarray(spread, d.dtype)
+    a = jnp.clip(0.5 + d / (2 * s), 0.0, 1.0)
+    if bits is None:
+        return a
+    levels = jnp.asarray(2**bits - 1, d.dtype)
+    return jnp.round(a * levels) / levels
+
+
+def _sample_centres(field: jax.Array, out_shape: tuple[int, int]) -> jax.Array:
+    """Bilinear samples of a hi-res (H, W[, C]) field at the output texel centres: hi
+    index ``(j + 0.5) R - 0.5``, ``R = H / h`` (docs/references.md#signed-distance-fields)."""
+    uv = _texture.uv_grid(out_shape[0], out_shape[1], dtype=field.dtype)
+    return _texture.sample(field, uv, filter="linear", wrap="clamp")
+
+
+def encode(
+    mask: jax.Array, out_shape: Sequence[int], *, spread: Any, bits: int | None = 8, dtype: Any = None
+) -> jax.Array:
+    """SDF texture of a high-resolution binary mask (Green 2007; docs/references.md#signed-distance-fields).
+
+    The exact signed distance of ``mask`` (:func:`signed_distance`, half-pixel corrected,
+    measured in *output texels*: ``sampling = (h/H, w/W)``) is sampled bilinearly at the
+    output texel centres, clamped to ``+-spread`` texels and stored as ``0.5 + d / (2
+    spread)`` in [0, 1] (the edge is 0.5), quantised to ``bits`` (``None``: unquantised).
+
+    Args:
+      mask: (H, W) bool, ``True`` inside.
+      out_shape: ``(h, w)``, at most ``(H, W)``.
+      spread: distance range in output texels (> 0): effects reach at most this far.
+      bits: quantisation, 1..16 or ``None`` (default 8, an 8-bit texture channel).
+      dtype: float dtype of the texture (default float32; float64 under x64).
+    Returns:
+      (h, w) texture in [0, 1].
+    """
+    fn = "encode"
+    mask = _numerics.check_mask(fn, mask)
+    out = _check_encode(fn, mask.shape, out_shape, spread, bits)
+    dt = _numerics.output_dtype(fn, dtype)
+    ct = _numerics.compute_dtype(dt)
+    return _encode_mask(mask, jnp.asarray(spread, ct), out, bits, ct).astype(dt)
+
+
+@functools.partial(jax.jit, static_argnums=(2, 3, 4))
+def _encode_mask(mask, spread, out, bits, dt):
+    sampling = (out[0] / mask.shape[0], out[1] / mask.shape[1])
+    sd = distance.signed_distance(mask, sampling=sampling, dtype=dt)
+    limit = 2 * spread + 1
+    d = _sample_centres(jnp.clip(sd, -limit, limit), out)
+    return _to_texture(d, spread, bits)
+
+
+def _edge_offset(gx: jax.Array, gy: jax.Array, a: jax.Array) -> jax.Array:
+    """Distance from a pixel centre to an edge crossing it with coverage ``a`` and edge
+    normal ``(gx, gy)`` (pixels; + when the centre is outside). Gustavson & Strand 2011
+    ("Anti-aliased Euclidean distance transform", ``edgedf``)."""
+    gx, gy = jnp.abs(gx), jnp.abs(gy)
+    n2 = gx * gx + gy * gy
+    ok = n2 > 0
+    n = jnp.sqrt(jnp.where(ok, n2, jnp.ones_like(n2)))
+    gx, gy = jnp.where(ok, gx / n, jnp.ones_like(gx)), jnp.where(ok, gy / n, jnp.zeros_like(gy))
+    hi, lo = jnp.maximum(gx, gy), jnp.minimum(gx, gy)
+    diag = lo > 0
+    hi_s = jnp.where(diag, hi, jnp.ones_like(hi))
+    a1 = 0.5 * lo / hi_s
+
+    def sq(x):
+        pos = x > 0
+        return jnp.where(pos, jnp.sqrt(jnp.where(pos, x, jnp.ones_like(x))), jnp.zeros_like(x))
+
+    low_part = 0.5 * (hi + lo) - sq(2 * hi * lo * a)
+    mid_part = (0.5 - a) * hi
+    high_part = -0.5 * (hi + lo) + sq(2 * hi * lo * (1 - a))
+    df = jnp.where(a < a1, low_part, jnp.where(a < 1 - a1, mid_part, high_part))
+    return jnp.where(diag, df, 0.5 - a)
+
+
+def encode_coverage(coverage: jax.Array, out_shape: Sequence[int], *, spread: Any, bits: int | None = 8) -> jax.Array:
+    """SDF texture of a high-resolution anti-aliased (coverage) image, with sub-pixel
+    edge seeds (Gustavson & Strand 2011).
+
+    Edge pixels (partial coverage, or a side of a hard 0/1 step) are the seeds. Each
+    pixel takes its nearest seed ``s`` (exact Euclidean feature transform) and the
+    distance ``|p - s| + edgedf(p - s, c_s)``: the seed's coverage places the edge inside
+    the seed pixel along the direction from the seed (the local 3x3 gradient at the seed
+    itself). The sign is ``coverage >= 0.5``. Then as :func:`encode`.
+
+    Args:
+      coverage: (H, W) float in [0, 1] (values outside are clipped).
+      out_shape, spread, bits: as :func:`encode`.
+    Returns:
+      (h, w) texture in [0, 1], ``coverage``'s dtype.
+    """
+    fn = "encode_coverage"
+    _checks.check_floating(fn, "coverage", coverage)
+    _checks.check_ndim(fn, "coverage", coverage, (2,), what="(H, W)")
+    coverage = jnp.asarray(coverage)
+    ct = _numerics.compute_dtype(coverage.dtype)
+    c = jnp.clip(coverage.astype(ct), 0.0, 1.0)
+    out = _check_encode(fn, c.shape, out_shape, spread, bits)
+    return _encode_coverage(c, jnp.asarray(spread, ct), out, bits).astype(coverage.dtype)
+
+
+@functools.partial(jax.jit, static_argnums=(2, 3))
+def _encode_coverage(c, spread, out, bits):
+    dt = c.dtype
+    inside = c >= 0.5
+    pad = jnp.pad(inside, 1, mode="edge")
+    h, w = c.shape
+    differs = jnp.zeros_like(inside)
+    for di, dj in ((0, 1), (2, 1), (1, 0), (1, 2)):
+        differs = differs | (pad[di : di + h, dj : dj + w] != inside)
+    seeds = ((c > 0) & (c < 1)) | differs
+    cp = jnp.pad(c, 1, mode="edge")
+    r2 = jnp.asarray(math.sqrt(2.0), dt)
+
+    def at(di, dj):
+        return cp[1 + di : 1 + di + h, 1 + dj : 1 + dj + w]
+
+    gx = (at(-1, 1) + r2 * at(0, 1) + at(1, 1)) - (at(-1, -1) + r2 * at(0, -1) + at(1, -1))
+    gy = (at(1, -1) + r2 * at(1, 0) + at(1, 1)) - (at(-1, -1) + r2 * at(-1, 0) + at(-1, 1))
+    dist, (rows, cols) = distance.feature_transform(~seeds, dtype=dt)
+    any_seed = jnp.any(seeds)
+    ii = jnp.arange(h, dtype=jnp.int32)[:, None]
+    jj = jnp.arange(w, dtype=jnp.int32)[None, :]
+    rows = jnp.where(any_seed, jnp.clip(rows, 0, h - 1), ii)
+    cols = jnp.where(any_seed, jnp.clip(cols, 0, w - 1), jj)
+    vy, vx = (ii - rows).astype(dt), (jj - cols).astype(dt)
+    at_seed = (vy == 0) & (vx == 0)
+    cs = c[rows, cols]
+    ex = jnp.where(at_seed, gx[rows, cols], vx)
+    ey = jnp.where(at_seed, gy[rows, cols], vy)
+    df = _edge_offset(ex, ey, cs)
+    far = jnp.asarray(4 * max(h, w), dt)
+    base = jnp.where(any_seed, jnp.minimum(dist, far), far)
+    sd = jnp.where(inside, base - df, -base - df)
+    sy, sx = out[0] / h, out[1] / w
+    sd = sd * jnp.asarray(math.sqrt(sy * sx), dt)
+    limit = 2 * spread + 1
+    d = _sample_centres(jnp.clip(sd, -limit, limit), out)
+    return _to_texture(d, spread, bits)
+
+
+def encode_shapes(
+    shapes: Any,
+    out_shape: Sequence[int],
+    *,
+    spread: Any,
+    bits: int | None = 8,
+    channels: int = 1,
+    dtype: Any = None,
+) -> jax.Array:
+    """SDF texture of vector ``shapes`` (art space ``[0, 1]^2`` onto the texture), exact.
+
+    ``channels=1``: the exact signed distance at each texel centre. ``channels=3``: the
+    multi-channel (MSDF, Chlumsky 2015) encoding: each polygon edge has two of three
+    channels (adjacent edges share one), each channel stores the signed distance to the
+    *line* of its nearest edge, and :func:`render` takes the median, which keeps corners
+    sharp where one channel rounds them (docs/references.md#signed-distance-fields). Circles give the same value in
+    all channels. Distances are in output texels (a square texture keeps art space
+    isotropic; circles need one). Then clamped to ``+-spread`` and quantised as
+    :func:`encode`.
+
+    Args:
+      shapes: a :class:`~jaxfx.effects.sdf.art.Circle` / :class:`~jaxfx.effects.sdf.art.Polygon` or a
+        sequence (their union).
+      out_shape: ``(h, w)`` of the texture.
+      spread, bits: as :func:`encode`.
+      channels: 1 (SDF) or 3 (MSDF, median of three).
+      dtype: float dtype (default float32).
+    Returns:
+      (h, w) or (h, w, 3) texture in [0, 1]; differentiable in the shapes' coordinates
+      (before quantisation: pass ``bits=None`` for gradients).
+    """
+    fn = "encode_shapes"
+    shapes = _shapes.check_shapes(fn, shapes)
+    out = _check_encode(fn, None, out_shape, spread, bits)
+    _checks.check_choice(fn, "channels", channels, (1, 3))
+    dt = _numerics.output_dtype(fn, dtype)
+    ct = _numerics.compute_dtype(dt)
+    h, w = out
+    if h != w and any(isinstance(s, art.Circle) for s in shapes):
+        raise ValueError(f"{fn}: circles need a square out_shape (isotropic texels), got {out}")
+    return _encode_shapes(shapes, jnp.asarray(spread, ct), out, bits, channels, ct).astype(dt)
+
+
+@functools.partial(jax.jit, static_argnums=(2, 3, 4, 5))
+def _encode_shapes(shapes, spread, out, bits, channels, dt):
+    h, w = out
+    pts = _shapes.pixel_points(out, 1, dt)[:, :, 0]
+    scale = jnp.asarray(math.sqrt(h * w), dt)
+    d = art.shape_distance(shapes, pts) if channels == 1 else art.msdf_distance(shapes, pts)
+    return _to_texture(d * scale, spread, bits)
+
+
+def decode(values: jax.Array, *, spread: Any, combine: str | None = None) -> jax.Array:
+    """Signed distance in texels (positive inside) from SDF texture values:
+    ``(a - 0.5) 2 spread`` after combining channels.
+
+    Args:
+      values: (...) single-channel values, or (..., C) with ``combine``.
+      spread: the spread the texture was encoded with (texels).
+      combine: ``None`` (values are single-channel), ``"median"``
+        (MSDF, C = 3), ``"min"`` (intersection, AND) or ``"max"`` (union, OR).
+    Returns:
+      (...) distances, ``values``' dtype.
+    """
+    fn = "decode"
+    values = jnp.asarray(values)
+    _checks.check_floating(fn, "values", values)
+    ct = _numerics.compute_dtype(values.dtype)
+    a = _combine(fn, values.astype(ct), combine)
+    return ((a - 0.5) * (2 * jnp.asarray(spread, ct))).astype(values.dtype)
+
+
+def _combine(fn: str, v: jax.Array, combine: str | None) -> jax.Array:
+    if combine is None:
+        return v
+    _checks.check_choice(fn, "combine", combine, ("median", "min", "max"))
+    if combine == "median":
+        _checks.check_trailing(fn, "values", v, 3)
+        return art.median3(v)
+    return jnp.min(v, axis=-1) if combine == "min" else jnp.max(v, axis=-1)

@@ -1,0 +1,392 @@
+"""Alpha-tested magnification of SDF textures with anti-aliasing and effects (outline, glow,
+drop shadow), and the Porter-Duff "over" that composites the result (Green 2007;
+docs/references.md#signed-distance-fields).
+
+:func:`render` returns *premultiplied* RGBA ``(..., 4)``; style colours are straight RGBA.
+Half-precision inputs are computed in float32 and the result converted back.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxfx import _checks, _numerics
+from jaxfx import texture as _texture
+from jaxfx.effects._fusion import own_buffer
+from jaxfx.effects.sdf import encode as _encode
+
+__all__ = ["SDFStyle", "effect_reach", "render", "over"]
+
+
+class SDFStyle(eqx.Module):
+    """Look of an SDF glyph (Green 2007 §3-4). Differentiable fields (Python numbers or
+    arrays; colours are *straight* (not premultiplied) RGBA in [0, 1]):
+
+      color:           fill colour, default opaque white ``(1, 1, 1, 1)``.
+      dilate:          moves the edge outwards by this distance (bold; negative thins),
+                       default 0.
+      softness:        extra edge blur, the width of the alpha ramp added to the
+                       anti-aliasing width, default 0 (soft edges).
+      outline_inner:   width of the outline band inside the edge, default 0.
+      outline_outer:   width of the outline band outside the edge, default 0.
+      outline_color:   default opaque black.
+      glow_width:      outer glow, fading with a smoothstep over this distance outside
+                       the glyph (and its outline), default 0.
+      glow_color:      default ``(1, 0.8, 0.2, 0)``: alpha 0, no glow.
+      shadow_offset:   drop shadow displacement ``(du, dv)`` in texture uv, default
+                       ``(0.02, 0.03)``.
+      shadow_softness: width of the shadow's alpha ramp, default 1.
+      shadow_color:    default ``(0, 0, 0, 0)``: alpha 0, no shadow.
+      aa_width:        anti-aliasing ramp in *screen pixels* (1 = a box filter over a
+                       pixel, exact coverage of a straight edge), default 1.
+
+    Distances and widths are in texels of the SDF texture, or in screen pixels with
+    ``render(..., units="pixels")``. Concrete widths are checked (>= 0).
+    """
+
+    color: Any = (1.0, 1.0, 1.0, 1.0)
+    dilate: Any = 0.0
+    softness: Any = 0.0
+    outline_inner: Any = 0.0
+    outline_outer: Any = 0.0
+    outline_color: Any = (0.0, 0.0, 0.0, 1.0)
+    glow_width: Any = 0.0
+    glow_color: Any = (1.0, 0.8, 0.2, 0.0)
+    shadow_offset: Any = (0.02, 0.03)
+    shadow_softness: Any = 1.0
+    shadow_color: Any = (0.0, 0.0, 0.0, 0.0)
+    aa_width: Any = 1.0
+
+    def __check_init__(self):
+        for name in ("softness", "outline_inner", "outline_outer", "glow_width", "shadow_softness", "aa_width"):
+            _checks.check_positive("SDFStyle", name, getattr(self, name), allow_zero=True)
+        for name in ("color", "outline_color", "glow_color", "shadow_color"):
+            if np.shape(getattr(self, name)) != (4,):
+                raise ValueError(f"SDFStyle: {name} must be RGBA (4,), got shape {np.shape(getattr(self, name))}")
+        if np.shape(self.shadow_offset) != (2,):
+            raise ValueError(f"SDFStyle: shadow_offset must be (2,), got shape {np.shape(self.shadow_offset)}")
+
+
+def _is_zero(x: Any) -> bool:
+    """True when ``x`` is concretely 0 (a layer that can be left out of the program)."""
+    c = _numerics.concrete(x)
+    return c is not None and bool(np.all(c == 0))
+
+
+def effect_reach(params: SDFStyle = SDFStyle()) -> Any:
+    """How far from the edge, in the style's distance units, the effects of ``params``
+    read the distance field: ``max(outline_inner - dilate, dilate + outline_outer +
+    max(glow_width, shadow_softness / 2 if a shadow is drawn)) + softness / 2``.
+
+    A texture encoded with ``spread`` represents distances up to ``spread`` texels only;
+    beyond, the field saturates and the effect is clipped (:func:`render` checks this).
+    Returns a scalar (a Python-convertible array when the fields are concrete).
+    """
+    names = (
+        "shadow_color",
+        "shadow_softness",
+        "glow_color",
+        "glow_width",
+        "dilate",
+        "outline_outer",
+        "outline_inner",
+        "softness",
+    )
+    vals = [_numerics.concrete(getattr(params, k)) for k in names]
+    xp = np if all(v is not None for v in vals) else jnp  # numpy: decided at trace time
+    f = dict(zip(names, vals, strict=False)) if xp is np else {k: jnp.asarray(getattr(params, k)) for k in names}
+    shadow = xp.where(f["shadow_color"][3] > 0, 0.5 * f["shadow_softness"], 0.0)
+    glow = xp.where(f["glow_color"][3] > 0, f["glow_width"], 0.0)
+    outer = f["dilate"] + f["outline_outer"] + xp.maximum(glow, shadow)
+    inner = f["outline_inner"] - f["dilate"]
+    return xp.maximum(xp.maximum(inner, outer), 0.0) + 0.5 * f["softness"]
+
+
+def _ramp(d: jax.Array, width: jax.Array) -> jax.Array:
+    """Coverage of an edge at signed distance ``d`` by a ramp of ``width`` (0: a step)."""
+    ok = width > 0
+    safe = jnp.where(ok, width, jnp.ones_like(width))
+    return jnp.where(ok, jnp.clip(d / safe + 0.5, 0.0, 1.0), (d >= 0).astype(d.dtype))
+
+
+def _smoothstep(e0: jax.Array, e1: jax.Array, x: jax.Array) -> jax.Array:
+    span = e1 - e0
+    ok = span > 0
+    t = jnp.clip((x - e0) / jnp.where(ok, span, jnp.ones_like(span)), 0.0, 1.0)
+    return jnp.where(ok, t * t * (3 - 2 * t), (x >= e1).astype(x.dtype))
+
+
+def _lead(v: jax.Array, ndim: int) -> jax.Array:
+    """``v`` with leading unit axes up to ``ndim`` (explicit broadcasting)."""
+    return v.reshape((1,) * (ndim - v.ndim) + v.shape)
+
+
+def over(top: jax.Array, bottom: jax.Array) -> jax.Array:
+    """Porter-Duff "over" of premultiplied colours: ``top + (1 - top_alpha) bottom``.
+
+    ``top`` is (..., 4) premultiplied RGBA; ``bottom`` is (..., 4) premultiplied RGBA or
+    (..., 3) opaque RGB (then the result is (..., 3)). Used to composite :func:`render`
+    and :func:`decal` output onto a frame.
+    """
+    fn = "over"
+    _checks.check_floating(fn, "top", top)
+    _checks.check_floating(fn, "bottom", bottom)
+    _checks.check_trailing(fn, "top", top, 4)
+    top, bottom = jnp.asarray(top), jnp.asarray(bottom)
+    if bottom.shape[-1] not in (3, 4):
+        raise ValueError(f"{fn}: bottom must be (..., 3) RGB or (..., 4) RGBA, got shape {bottom.shape}")
+    rest = 1 - top[..., 3:4]
+    return top[..., : bottom.shape[-1]] + rest * bottom
+
+
+def _texel_scale(duv_dx: jax.Array, duv_dy: jax.Array, tex_hw: tuple[int, int]) -> jax.Array:
+    """Texels per screen pixel ``max(|J e_x|, |J e_y|)`` (the mip-LOD footprint)."""
+    size = _lead(jnp.asarray([tex_hw[1], tex_hw[0]], duv_dx.dtype), duv_dx.ndim)
+    a = jnp.sum((duv_dx * size) ** 2, axis=-1)
+    b = jnp.sum((duv_dy * size) ** 2, axis=-1)
+    r2 = jnp.maximum(a, b)
+    ok = r2 > 0
+    return jnp.where(ok, jnp.sqrt(jnp.where(ok, r2, jnp.ones_like(r2))), jnp.zeros_like(r2))
+
+
+def render(
+    texture: jax.Array,
+    uv: jax.Array,
+    duv_dx: jax.Array | None = None,
+    duv_dy: jax.Array | None = None,
+    params: SDFStyle = SDFStyle(),
+    *,
+    spread: Any,
+    combine: str | None = None,
+    units: str = "texels",
+    pixels_per_texel: Any = None,
+    wrap: str = "clamp",
+    check_spread: bool = True,
+) -> jax.Array:
+    """Alpha-tested magnification of an SDF texture with anti-aliasing and effects
+    (Green 2007; docs/references.md#signed-distance-fields). Returns premultiplied RGBA (..., 4).
+
+    The texture is fetched bilinearly (linear data) with :func:`jaxfx.texture.sample`;
+    channels are combined (``combine``: median for MSDF, min/max) and decoded to the
+    signed distance ``d`` in texels. Without screen-space information the result is the
+    plain alpha test ``d >= 0`` (a > 0.5). Anti-aliasing needs one of:
+
+    * ``duv_dx``, ``duv_dy`` (..., 2): uv change per screen pixel (exact ones from
+      :func:`jaxfx.texture.uv_derivatives`, i.e. ``jax.jvp`` of the uv mapping). The
+      screen-space gradient of ``d`` is then exact, ``jax.jvp`` of the fetch along them,
+      and alpha is a ramp of ``aa_width`` pixels over ``d / |grad d|`` (the pixel
+      distance to the edge; GPU shaders approximate ``|grad d|`` with ``fwidth``).
+    * ``pixels_per_texel`` (scalar or (...)): a given magnification; ``d`` in pixels is
+      ``d * pixels_per_texel``.
+
+    Effects (:class:`SDFStyle`): soft edges, an outline band, an outer glow and a drop
+    shadow (a second lookup at ``uv - shadow_offset``), composited shadow < glow <
+    outline < fill with "over". Widths are in texels, or in screen pixels with
+    ``units="pixels"`` (converted per pixel with the texel footprint, which needs
+    ``duv_dx``/``duv_dy`` or ``pixels_per_texel``).
+
+    Spread: an effect reaching further than ``spread`` texels from the edge would read a
+    saturated field. With ``check_spread`` (default) that is reported, not silently
+    clipped: a ``ValueError`` at trace time when the widths (and, for pixel units, the
+    screen scale) are concrete, else an ``equinox.error_if`` runtime error under ``jit``;
+    only pixels whose uv lies inside the texture count. :func:`effect_reach` gives the
+    reach of a style.
+
+    Args:
+      texture: (h, w) or (h, w, C) SDF texture in [0, 1] (:func:`encode`, ...).
+      uv: (..., 2) texture coordinates of each output pixel.
+      duv_dx, duv_dy: optional (..., 2) screen-space uv derivatives.
+      params: :class:`SDFStyle`.
+      spread: the spread the texture was encoded with (texels, > 0).
+      combine: channel combination (see :func:`decode`); default: none for one channel,
+        ``"median"`` for three.
+      units: ``"texels"`` or ``"pixels"`` for the style's widths.
+      pixels_per_texel: screen magnification when no derivatives are given.
+      wrap: texture wrap mode (``"border"`` for decals: outside is far outside).
+      check_spread: report effects wider than the spread (see above).
+    Returns:
+      (..., 4) premultiplied RGBA, the texture's dtype; differentiable in the texture,
+      uv, the derivatives and the style.
+    """
+    fn = "render"
+    texture = _checks.check_image(fn, texture, "texture")
+    uv = _checks.check_uv(fn, uv)
+    dt = texture.dtype
+    if uv.dtype != dt:
+        raise TypeError(f"{fn}: uv must have the texture's dtype {dt}, got {uv.dtype}")
+    _checks.check_choice(fn, "units", units, ("texels", "pixels"))
+    _checks.check_positive(fn, "spread", spread)
+    channels = 1 if texture.ndim == 2 else texture.shape[2]
+    if combine is None:
+        if channels == 3:
+            combine = "median"
+        elif channels != 1:
+            raise ValueError(
+                f"{fn}: combine must be given for a texture with {channels} channels ('median', 'min' or 'max')"
+            )
+    tex = texture[..., 0] if (texture.ndim == 3 and channels == 1) else texture
+    if (duv_dx is None) != (duv_dy is None):
+        raise ValueError(f"{fn}: give both duv_dx and duv_dy or neither")
+    have_derivs = duv_dx is not None
+    if have_derivs:
+        for name, dv in (("duv_dx", duv_dx), ("duv_dy", duv_dy)):
+            _checks.check_floating(fn, name, dv)
+            _checks.check_shape(fn, name, dv, uv.shape)
+        duv_dx, duv_dy = jnp.asarray(duv_dx, dt), jnp.asarray(duv_dy, dt)
+    if have_derivs and pixels_per_texel is not None:
+        raise ValueError(f"{fn}: give duv_dx/duv_dy or pixels_per_texel, not both")
+    if units == "pixels" and not have_derivs and pixels_per_texel is None:
+        raise ValueError(f"{fn}: units='pixels' needs duv_dx/duv_dy or pixels_per_texel")
+    if pixels_per_texel is not None:
+        _checks.check_positive(fn, "pixels_per_texel", pixels_per_texel)
+    glow_on = not _is_zero(params.glow_color[3]) and not _is_zero(params.glow_width)
+    shadow_on = not _is_zero(params.shadow_color[3])
+    # the spread check, decided at trace time where the numbers are known
+    runtime_check = False
+    if check_spread:
+        reach, s = _numerics.concrete(effect_reach(params)), _numerics.concrete(spread)
+        scale = (
+            1.0
+            if units == "texels"
+            else (
+                None
+                if have_derivs
+                else _numerics.concrete(1 / np.asarray(pixels_per_texel, np.float64))
+                if _numerics.concrete(pixels_per_texel) is not None
+                else None
+            )
+        )
+        if reach is not None and float(reach) == 0:
+            pass
+        elif reach is not None and s is not None and scale is not None:
+            r = np.asarray(reach * scale)
+            if np.any(r > s * (1 + 1e-6)):
+                valid = _numerics.concrete(jnp.all((uv >= 0) & (uv <= 1), axis=-1), bool)
+                if valid is None:
+                    runtime_check = True
+                elif np.any(valid & (r > s * (1 + 1e-6))):
+                    raise ValueError(
+                        f"{fn}: the effects of params reach up to {float(np.max(r)):.4g} texels from the edge, "
+                        f"beyond the encoded spread {float(s):.4g}; encode with a larger spread or narrow "
+                        "the outline/glow/shadow/softness"
+                    )
+        else:
+            runtime_check = True
+    arrays = {k: jnp.asarray(getattr(params, k), dt) for k in _STYLE_FIELDS}
+    ppt = None if pixels_per_texel is None else jnp.asarray(pixels_per_texel, dt)
+    return _render_core(
+        tex,
+        uv,
+        duv_dx,
+        duv_dy,
+        ppt,
+        arrays,
+        jnp.asarray(spread, dt),
+        combine=combine,
+        units=units,
+        wrap=wrap,
+        glow_on=glow_on,
+        shadow_on=shadow_on,
+        runtime_check=runtime_check,
+    )
+
+
+_STYLE_FIELDS = (
+    "color",
+    "outline_color",
+    "glow_color",
+    "shadow_color",
+    "dilate",
+    "softness",
+    "outline_inner",
+    "outline_outer",
+    "glow_width",
+    "shadow_softness",
+    "aa_width",
+    "shadow_offset",
+)
+_WIDTHS = ("dilate", "softness", "outline_inner", "outline_outer", "glow_width", "shadow_softness")
+
+
+@functools.partial(jax.jit, static_argnames=("combine", "units", "wrap", "glow_on", "shadow_on", "runtime_check"))
+def _render_core(tex, uv, duv_dx, duv_dy, ppt, p, spread, *, combine, units, wrap, glow_on, shadow_on, runtime_check):
+    """The arithmetic of :func:`render` (jitted: one compile per shape, also for eager
+    callers; inlined into an enclosing jit)."""
+    dt = tex.dtype
+
+    def distance(uv):
+        v = _texture.sample(tex, uv, filter="linear", wrap=wrap, border=0.0)
+        return _encode.decode(v, spread=spread, combine=combine)
+
+    if duv_dx is not None:
+        # one fetch, two exact directional derivatives: jax.linearize shares the primal
+        # (measured faster than two jax.jvp calls and than a vmap over the tangents)
+        d, along = jax.linearize(distance, uv)
+        dd_dx, dd_dy = along(duv_dx), along(duv_dy)
+        rho = _texel_scale(duv_dx, duv_dy, tex.shape[:2])  # texels per pixel
+        # |grad d| in texels per pixel; it vanishes on ridges of the field (the middle of
+        # a stroke) and where it saturates: a floor of 1e-3 rho keeps it smooth (no switch
+        # to another width, so alpha stays continuous in the texture) and non-zero
+        g2 = dd_dx * dd_dx + dd_dy * dd_dy + (1e-3 * rho) ** 2
+        ok = g2 > 0
+        aa = p["aa_width"] * jnp.where(ok, jnp.sqrt(jnp.where(ok, g2, jnp.ones_like(g2))), jnp.zeros_like(g2))
+    else:
+        d = distance(uv)
+        if ppt is not None:
+            rho = 1 / ppt
+            aa = p["aa_width"] * rho
+        else:
+            rho = None
+            aa = jnp.zeros((), dt)
+    to_tex = rho if units == "pixels" else jnp.ones((), dt)
+    d_shadow = distance(uv - _lead(p["shadow_offset"], uv.ndim)) if shadow_on else None
+
+    def compose(d, aa, to_tex, d_shadow):
+        w = {k: p[k] * to_tex for k in _WIDTHS}
+        de = d + w["dilate"]
+        width = aa + w["softness"]
+        outer = _ramp(de + w["outline_outer"], width)
+        inner = _ramp(de - w["outline_inner"], width)
+        # fill and outline share the coverage `outer`; the fill's share of it is inner /
+        # outer (1 without an outline band: the outline colour never shows at a plain
+        # edge). Layers stay separate (...) planes (docs/performance.md#planes-not-channels) until the final stack.
+        has = outer > 0
+        share = jnp.where(has, inner / jnp.where(has, outer, jnp.ones_like(outer)), jnp.zeros_like(outer))
+        fc, oc = p["color"], p["outline_color"]
+        alpha = (oc[3] + share * (fc[3] - oc[3])) * outer
+        rgb = [(oc[c] + share * (fc[c] - oc[c])) * alpha for c in range(3)]
+        below = []  # (premultiplied rgb planes, alpha plane), top to bottom
+        if glow_on:
+            glow = p["glow_color"][3] * _smoothstep(-(w["outline_outer"] + w["glow_width"]), -w["outline_outer"], de)
+            below.append(([p["glow_color"][c] * glow for c in range(3)], glow))
+        if shadow_on:
+            ds = d_shadow + w["dilate"] + w["outline_outer"]
+            shadow = p["shadow_color"][3] * _ramp(ds, width + w["shadow_softness"])
+            below.append(([p["shadow_color"][c] * shadow for c in range(3)], shadow))
+        for lrgb, la in below:  # "over": top + (1 - top alpha) bottom
+            rest = 1 - alpha
+            rgb = [rgb[c] + rest * lrgb[c] for c in range(3)]
+            alpha = alpha + rest * la
+        return jnp.stack(rgb + [alpha], axis=-1)
+
+    # the fetched planes get buffers of their own: otherwise XLA:CPU fuses the gathers
+    # into each of the 4 interleaved output channels (measured 10x slower at 1080p)
+    out = own_buffer(compose, d, aa, to_tex, d_shadow)
+    if runtime_check:
+        style = SDFStyle(**{k: p[k] for k in _STYLE_FIELDS})
+        reach = jnp.asarray(effect_reach(style), dt) * to_tex
+        valid = jnp.all((uv >= 0) & (uv <= 1), axis=-1)
+        bad = jnp.any((reach > spread * (1 + 1e-6)) & valid)
+        out = eqx.error_if(
+            out,
+            bad,
+            "render: the effects of params reach beyond the encoded spread; encode with a larger spread "
+            "or narrow the outline/glow/shadow/softness",
+        )
+    return out

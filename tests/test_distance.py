@@ -1,0 +1,163 @@
+"""jaxfx.distance against scipy.ndimage.distance_transform_edt (exact EDT bit for bit,
+anisotropic sampling, feature indices), closed-form distances of a disc, and the documented
+bounds of the soft form."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import scipy.ndimage as ndi
+from jax.test_util import check_grads
+
+from jaxfx import distance
+
+
+def edt(mask):
+    return np.asarray(distance.distance_transform(jnp.asarray(mask)))
+
+
+def scipy_edt(mask, sampling=None):
+    """scipy's EDT with the documented +inf for a mask without background."""
+    if not (~mask).any():
+        return np.full(mask.shape, np.inf)
+    return ndi.distance_transform_edt(mask, sampling=sampling)
+
+
+# ------------------------------------------------------------------ exact distance transform
+
+# powers of two times small integers: exact int32 squared distances
+EXACT_CASES = [
+    (None, "float32"),
+    ((1.0, 2.0), "float32"),
+    ((2.0, 0.25), "float32"),
+    (None, "float64"),
+    ((0.5, 3.0), "float64"),
+]
+
+
+@pytest.mark.parametrize("sampling, dtype", EXACT_CASES)
+def test_edt_equals_scipy_bit_for_bit(sampling, dtype, rng):
+    # reference: scipy.ndimage.distance_transform_edt(mask, sampling) (float64), and for
+    # float32 output its float32 rounding; one jit per (shape, sampling, dtype)
+    with jax.enable_x64(dtype == "float64"):
+        f = jax.jit(lambda m: distance.distance_transform(m, sampling=sampling))
+        for p in (0.3, 0.9, 0.995):
+            m = rng.random((23, 37)) < p
+            out = np.asarray(f(jnp.asarray(m)))
+            assert out.dtype == np.dtype(dtype)
+            np.testing.assert_array_equal(out, scipy_edt(m, sampling).astype(dtype))
+
+
+def test_edt_general_sampling(rng):
+    # non-dyadic spacings: float64 bit for bit with scipy; float32 (nearest pixel chosen in
+    # float32, its distance in double-float arithmetic) equal to scipy's float32 rounding
+    sampling = (0.3, 1.7)
+    m = rng.random((19, 26)) < 0.97
+    ref = scipy_edt(m, sampling)
+    with jax.enable_x64(True):
+        np.testing.assert_array_equal(np.asarray(distance.distance_transform(jnp.asarray(m), sampling=sampling)), ref)
+    f32 = jax.jit(lambda m: distance.distance_transform(m, sampling=sampling))
+    for p in (0.5, 0.97, 0.995):
+        m = rng.random((19, 26)) < p
+        np.testing.assert_array_equal(np.asarray(f32(jnp.asarray(m))), scipy_edt(m, sampling).astype(np.float32))
+
+
+@pytest.mark.parametrize("shape", [(1, 1), (1, 9), (9, 1)])
+def test_edt_degenerate_shapes(shape, rng):
+    for _ in range(4):
+        m = rng.random(shape) < 0.6
+        np.testing.assert_array_equal(
+            np.asarray(distance.distance_transform(jnp.asarray(m))), scipy_edt(m).astype(np.float32)
+        )
+
+
+def test_edt_no_background_is_inf_and_no_foreground_is_zero():
+    # shapes shared with other tests (one compile each)
+    assert np.all(np.isposinf(np.asarray(distance.distance_transform(jnp.ones((23, 37), bool)))))
+    np.testing.assert_array_equal(np.asarray(distance.distance_transform(jnp.zeros((23, 37), bool))), 0.0)
+    s = np.asarray(distance.signed_distance(jnp.ones((64, 64), bool)))
+    assert np.all(np.isposinf(s))
+    assert np.all(np.isneginf(np.asarray(distance.signed_distance(jnp.zeros((64, 64), bool)))))
+
+
+def test_edt_long_distances_float32_correctly_rounded():
+    # squared distances above 2^24 are not exact in float32: the int32 path must still give
+    # scipy's float64 value rounded to float32 (a 1 x 5000 strip and a 2-row strip)
+    m = np.ones((2, 5000), bool)
+    m[1, 0] = False
+    out = np.asarray(distance.distance_transform(jnp.asarray(m)))
+    np.testing.assert_array_equal(out, scipy_edt(m).astype(np.float32))
+    assert out.max() > 4096
+
+
+def test_edt_long_distances_through_the_correctly_rounded_root(rng):
+    # squared distances of 2^24 .. 2^27 (one background pixel in a corner, a few random ones):
+    # scipy's float64 value rounded to float32 (innocuous double rounding)
+    m = np.ones((48, 8192), bool)
+    m[0, 0] = False
+    out = np.asarray(distance.distance_transform(jnp.asarray(m)))
+    np.testing.assert_array_equal(out, scipy_edt(m).astype(np.float32))
+    assert out.max() > 8000
+    m[rng.integers(0, 48, 6), rng.integers(0, 8192, 6)] = False
+    np.testing.assert_array_equal(
+        np.asarray(distance.distance_transform(jnp.asarray(m))), scipy_edt(m).astype(np.float32)
+    )
+
+
+def test_edt_vmap_and_row_chunks(rng):
+    masks = rng.random((3, 20, 30)) < 0.8
+    ref = np.stack([scipy_edt(m).astype(np.float32) for m in masks])
+    out = jax.vmap(lambda m: distance.distance_transform(m, sampling=(1.0, 1.0)))(jnp.asarray(masks))
+    np.testing.assert_array_equal(np.asarray(out), ref)
+    # rows go in chunks of max(64, 2^21 / W) lanes: 100 rows of 32000 are 2 chunks (the last padded)
+    m = rng.random((100, 32000)) < 0.999
+    np.testing.assert_array_equal(
+        np.asarray(distance.distance_transform(jnp.asarray(m))), scipy_edt(m).astype(np.float32)
+    )
+
+
+@pytest.mark.slow
+def test_edt_4096_squared():
+    n = 4096
+    yy, xx = np.mgrid[:n, :n]
+    m = (yy - 1500.5) ** 2 + (xx - 2300.2) ** 2 > 900.0**2
+    m[:40, :] |= True
+    np.testing.assert_array_equal(
+        np.asarray(distance.distance_transform(jnp.asarray(m))), ndi.distance_transform_edt(m).astype(np.float32)
+    )
+
+
+def test_signed_distance_of_disc_matches_analytic():
+    # disc of radius 20.3 px sampled at pixel centres; analytic sd = r - |p - c|. With the
+    # half-pixel correction the error is at most about half a pixel diagonal.
+    n, c, r = 64, (31.7, 30.2), 20.3
+    yy, xx = np.mgrid[:n, :n] + 0.0
+    rr = np.hypot(yy + 0.5 - c[0], xx + 0.5 - c[1])
+    m = rr < r
+    sd = np.asarray(distance.signed_distance(jnp.asarray(m)))
+    err = sd - (r - rr)
+    near = np.abs(r - rr) < 6
+    assert np.abs(err[near]).max() < 0.71
+    assert np.abs(err[near]).mean() < 0.25
+    assert np.all(np.sign(sd) == np.where(m, 1, -1))
+
+
+def test_soft_distance_transform_bounds_and_gradients(rng):
+    m = rng.random((9, 10)) < 0.85
+    exact = scipy_edt(m)
+    t = 0.2
+    soft = np.asarray(distance.distance_transform(jnp.asarray(m), temperature=t))
+    assert soft.dtype == np.float32
+    # -t^2 log sum exp(-d^2/t^2) lies in [d^2 - t^2 log N, d^2]
+    assert np.all(soft <= exact + 1e-5)
+    assert np.all(soft**2 >= exact**2 - t * t * np.log(m.size) - 1e-4)
+    with jax.enable_x64(True):
+        # background weights 1 - m small everywhere: every soft squared distance is > 0
+        # (no sqrt kink), so finite differences apply
+        m = jnp.asarray(0.95 + 0.03 * rng.random((9, 10)))
+        f = jax.jit(lambda m, t: jnp.sum(distance.distance_transform(m, temperature=t)))
+        check_grads(f, (m, 1.5), order=1, modes=("rev",))
+        # a hard 0/1 mask (zeros, exact background, clipped distances): finite gradients
+        g = jax.grad(f, argnums=(0, 1))(jnp.asarray(m > 0.97, jnp.float64), jnp.asarray(0.7))
+        assert all(np.all(np.isfinite(np.asarray(x))) for x in g)
+    assert np.all(np.isposinf(np.asarray(distance.distance_transform(jnp.ones((4, 4), bool), temperature=1.0))))
