@@ -40,8 +40,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from benchlib import Case  # noqa: E402
 
 from jaxfx.camera import look_at, ray_directions, world_to_view_direction  # noqa: E402
-from jaxfx.effects import _ssao_core  # noqa: E402
 from jaxfx.effects import ssao as S  # noqa: E402
+from jaxfx.effects.ssao._noise import TABLES  # noqa: E402
+from jaxfx.effects.ssao.hemisphere import _hemisphere_kernel  # noqa: E402
 from jaxfx.gbuffer import GBuffer  # noqa: E402
 from jaxfx.xla import COMPUTE_OPTIONS  # noqa: E402
 
@@ -99,7 +100,7 @@ def hemisphere_numpy(depth, normal, tan_half_fov, params=None, *, samples=16):
     px, py, pz = xc * z, yc * z, -z
     nx, ny, nz = (np.where(sky, v, normal[..., i]).astype(dt) for i, v in enumerate((0.0, 0.0, 1.0)))
     # tangent frame: Duff et al. 2017 basis, turned by the 4x4 tile rotation angle
-    ang = 2.0 * math.pi * np.tile(_ssao_core.TABLES["tile4"][0], (h // 4 + 1, w // 4 + 1))[:h, :w]
+    ang = 2.0 * math.pi * np.tile(TABLES["tile4"][0], (h // 4 + 1, w // 4 + 1))[:h, :w]
     c, s = np.cos(ang).astype(dt), np.sin(ang).astype(dt)
     sign = np.where(nz >= 0, 1.0, -1.0).astype(dt)
     a = -1.0 / (sign + nz)
@@ -109,7 +110,7 @@ def hemisphere_numpy(depth, normal, tan_half_fov, params=None, *, samples=16):
     tx, ty, tz = (c * u + s * v for u, v in zip(t0, b0, strict=False))
     bx, by, bz = (c * v - s * u for u, v in zip(t0, b0, strict=False))
     acc = np.zeros_like(z)
-    for kx, ky, kz in S._hemisphere_kernel(samples).astype(dt):
+    for kx, ky, kz in _hemisphere_kernel(samples).astype(dt):
         sx = px + kx * tx + ky * bx + kz * nx
         sy = py + kx * ty + ky * by + kz * ny
         ds = -(pz + kx * tz + ky * bz + kz * nz)

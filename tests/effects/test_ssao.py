@@ -427,7 +427,7 @@ def test_params_dispatch_and_defaults():
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
 def test_atan2_right_pair_matches_numpy_and_has_finite_gradients(dtype):
-    from jaxfx.effects import _ssao_core as core
+    from jaxfx.effects.ssao import _math as core
 
     with jax.enable_x64(dtype == np.float64):
         rng = np.random.default_rng(3)

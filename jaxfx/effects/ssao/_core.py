@@ -1,0 +1,351 @@
+"""The frame machinery shared by the SSAO estimators (private): input forms, radius units,
+row tiles, fetches and the tangent frame.
+
+Everything here works on separate ``(H, W)`` planes (x, y, z of positions and normals),
+never on xyz-last arrays (docs/performance.md#planes-not-channels), and in *radius units*:
+depths and positions are divided by the estimator's view-space radius before any sample is
+taken, so every length parameter (bias, epsilon, falloff distances) is relative to the
+radius and scaling the scene and the radius together changes nothing.
+
+Projection conventions follow :mod:`jaxfx.camera`: the focal length in pixels is
+``f = H / (2 tan(fov_y / 2))`` for both axes; view point ``(X, Y, Z)`` at depth ``d = -Z``
+lands at continuous pixel coordinates ``(col, row) = (W/2 + f X/d, H/2 - f Y/d)`` (pixel
+``(i, j)`` covers ``[j, j+1) x [i, i+1)``, its centre at ``(j + 0.5, i + 0.5)``).
+
+Off-screen policy: sample pixel indices are *clamped* to the image (the border pixel is
+fetched, a real point of the scene, so it can only under-occlude); nothing ever wraps.
+Sky pixels are fetched as a point very far along their ray (``SKY_FACTOR`` times the
+farthest surface), so they never occlude: depth tests see them behind every sample and
+every falloff gives them weight 0.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxfx import _checks, _numerics
+from jaxfx.camera import Camera, normals_from_depth
+from jaxfx.effects.ssao import _math, _noise
+from jaxfx.gbuffer import GBuffer, unpack_normal_depth
+
+SKY_FACTOR = 1e3
+
+# Pixels per tile: the per-pixel planes of a tile stay in cache while its samples run.
+# Measured at 960x540 (scripts/bench_ssao.py): whole frames were 1.3-2x slower, 4k-pixel
+# tiles paid for the many more loop launches.
+TILE_PIXELS = 16384
+
+
+# ---------------------------------------------------------------------------------------
+# params fields
+
+
+def _param_array(x: Any) -> Any:
+    """Field converter: JAX arrays (and tracers) as they are; numbers become numpy arrays of
+    JAX's default float dtype (what ``jnp.asarray`` would give), so a params Module built
+    inside a ``jit`` (the defaults) keeps values known while tracing."""
+    if isinstance(x, (jax.Array, jax.core.Tracer)):
+        return x
+    return np.asarray(x, dtype=jnp.result_type(float))
+
+
+def param_field(default: float) -> Any:
+    """An ``eqx.field`` of a params Module: a differentiable scalar with ``default``."""
+    return eqx.field(default=default, converter=_param_array)
+
+
+# ---------------------------------------------------------------------------------------
+# the frame: planes in radius units, processed in row tiles
+
+
+class Frame(NamedTuple):
+    """One row tile of a frame in radius units (every plane (th, W) unless noted)."""
+
+    z: jax.Array  # depth / radius; sky pixels hold 1 (their output is replaced)
+    px: jax.Array  # view-space position (px, py, -z)
+    py: jax.Array
+    nx: jax.Array  # unit view-space normal
+    ny: jax.Array
+    nz: jax.Array
+    sky: jax.Array  # bool
+    row: jax.Array  # (th, 1) float row index in the full frame
+    col: jax.Array  # (1, W) float column index
+    zflat: jax.Array  # (H*W,) the whole frame's depth for fetches, sky = far away
+    f: jax.Array  # () focal length in pixels
+    height: int  # of the full frame
+    width: int
+
+    def pixel_dot(self) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
+        """Planes ``(A, B, C, p.n)`` with ``q.n = z_q (col_q A - row_q B + C)`` for the point
+        ``q`` seen at the centre of pixel (row_q, col_q) with depth z_q (a 3-op dot product)."""
+        inv_f = 1.0 / self.f
+        a = self.nx * inv_f
+        b = self.ny * inv_f
+        c = (0.5 - 0.5 * self.width) * a + (0.5 * self.height - 0.5) * b - self.nz
+        return a, b, c, self.px * self.nx + self.py * self.ny - self.z * self.nz
+
+    def near2(self) -> jax.Array:
+        """Squared distance (radius units) below which ``q - p`` is rounding: 1e-3 pixel."""
+        return jnp.square(1e-3 / self.f * self.z)
+
+
+def _pad_rows(x: jax.Array, rows: int) -> jax.Array:
+    extra = rows - x.shape[0]
+    if extra == 0:
+        return x
+    return jnp.concatenate([x, jnp.broadcast_to(x[-1:], (extra,) + x.shape[1:])], axis=0)
+
+
+def tiled(
+    kernel: Any,
+    depth: jax.Array,
+    normal: jax.Array,
+    sky: jax.Array,
+    radius: jax.Array,
+    tan_half_fov: jax.Array,
+    planes: tuple[jax.Array, ...],
+) -> jax.Array:
+    """Run ``kernel(frame_tile, *plane_tiles) -> (th, W)`` over row tiles of the frame and
+    return the (H, W) result. ``depth`` (H, W) may hold non-finite sky; ``normal`` (H, W, 3);
+    ``planes``: extra per-pixel (H, W) inputs (noise), tiled alongside.
+
+    Tiles of ``TILE_PIXELS`` pixels are processed one after the other (``lax.map``) so the
+    sample loop inside a tile reads and writes cache-resident planes instead of streaming
+    every per-pixel plane from memory once per sample.
+    """
+    dtype = depth.dtype
+    h, w = depth.shape
+    z = jnp.where(sky, 1.0, depth) / radius
+    zfar = jnp.max(jnp.where(sky, 0.0, z))
+    zsky = jax.lax.stop_gradient(SKY_FACTOR * (zfar + 1.0))
+    zflat = jnp.where(sky, zsky, z).reshape(-1)
+    f = h / (2.0 * tan_half_fov)
+    th = max(1, min(h, TILE_PIXELS // w))
+    nt = -(-h // th)
+    n = jnp.moveaxis(normal, -1, 0)
+    inputs = (z, n[0], n[1], n[2], sky) + tuple(planes)
+    tiles = tuple(_pad_rows(x, nt * th).reshape(nt, th, w) for x in inputs)
+    col = jnp.arange(w, dtype=dtype)[None, :]
+    xc = (col + (0.5 - 0.5 * w)) / f
+    local_rows = jnp.arange(th, dtype=dtype)[:, None]
+
+    def one(args):
+        t, zt, nxt, nyt, nzt, skyt, *rest = args
+        row = local_rows + (t * th).astype(dtype)
+        yc = ((0.5 * h - 0.5) - row) / f
+        fr = Frame(
+            z=zt,
+            px=xc * zt,
+            py=yc * zt,
+            nx=nxt,
+            ny=nyt,
+            nz=nzt,
+            sky=skyt,
+            row=row,
+            col=col,
+            zflat=zflat,
+            f=f,
+            height=h,
+            width=w,
+        )
+        # A branch XLA does not fold away (the tile index is a loop value): the tile's result
+        # gets its own loop fusion, which XLA:CPU splits over both threads, instead of being
+        # fused into the map's dynamic-update-slice, which runs on one (measured 1.0 vs 1.9
+        # CPU-s per wall-s). Differentiable and vmappable (the predicate is never batched).
+        # Reverse mode recomputes each tile's samples instead of storing them for the whole
+        # frame (jax.checkpoint): value_and_grad 1.1-1.4x faster at 256x256, forward unchanged.
+        return jax.lax.cond(t >= 0, lambda: _remat_kernel(kernel, fr, *rest), lambda: jnp.zeros_like(zt))
+
+    if nt == 1:
+        out = one((jnp.asarray(0, jnp.int32),) + tuple(x[0] for x in tiles))[None]
+    else:
+        out = jax.lax.map(one, (jnp.arange(nt, dtype=jnp.int32),) + tiles)
+    return out.reshape(nt * th, w)[:h]
+
+
+def _remat_kernel(kernel: Any, fr: Frame, *planes: jax.Array) -> jax.Array:
+    """``kernel(fr, *planes)`` under :func:`jax.checkpoint` (the frame's static sizes stay
+    Python ints: only the arrays are checkpoint arguments)."""
+    static = {"height": fr.height, "width": fr.width}
+    arrays = fr._replace(height=None, width=None)
+
+    def run(arr: Frame, *ps: jax.Array) -> jax.Array:
+        return kernel(arr._replace(**static), *ps)
+
+    return jax.checkpoint(run)(arrays, *planes)
+
+
+# ---------------------------------------------------------------------------------------
+# fetches
+
+
+class Fetch(NamedTuple):
+    """A scene point fetched at a pixel centre, relative to the receiving pixel ``p``."""
+
+    zs: jax.Array  # its depth (radius units)
+    dx: jax.Array  # q - p, view space
+    dy: jax.Array
+    dz: jax.Array
+
+
+def fetch(fr: Frame, row: jax.Array, col: jax.Array) -> Fetch:
+    """Nearest fetch at integer-valued float pixel indices, clamped to the image (the
+    off-screen policy), the point reconstructed at that pixel's centre."""
+    h, w = fr.height, fr.width
+    row = jnp.clip(row, 0.0, h - 1.0)
+    col = jnp.clip(col, 0.0, w - 1.0)
+    idx = row.astype(jnp.int32) * w + col.astype(jnp.int32)
+    zs = fr.zflat.at[idx].get(mode="promise_in_bounds")
+    inv_f = 1.0 / fr.f
+    qx = (col * inv_f + (0.5 - 0.5 * w) * inv_f) * zs
+    qy = ((0.5 * h - 0.5) * inv_f - row * inv_f) * zs
+    return Fetch(zs, qx - fr.px, qy - fr.py, fr.z - zs)
+
+
+def fetch_projected(fr: Frame, sx: jax.Array, sy: jax.Array, ds: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """Depth fetched where the point with screen numerators ``(sx, sy)`` (= ``f x``,
+    ``f y``) at depth ``ds`` projects: returns ``(zs, row, col)`` (row/col integer-valued,
+    clamped). Points at or behind the camera are pushed to depth 1e-6 (radius units): they
+    project off-screen and lie in front of every fetched surface, so they never occlude."""
+    h, w = fr.height, fr.width
+    inv = 1.0 / jnp.maximum(ds, 1e-6)
+    col = jnp.clip(sx * inv + 0.5 * w, 0.0, w - 1.0)
+    row = jnp.clip(0.5 * h - sy * inv, 0.0, h - 1.0)
+    ci, ri = col.astype(jnp.int32), row.astype(jnp.int32)
+    zs = fr.zflat.at[ri * w + ci].get(mode="promise_in_bounds")
+    return zs, ri.astype(ds.dtype), ci.astype(ds.dtype)
+
+
+def offset_fetch(fr: Frame, ox: jax.Array, oy: jax.Array) -> Fetch:
+    """Fetch at the receiving pixel plus the screen offset ``(ox, oy)`` pixels (x right,
+    y down), snapped to the nearest pixel (as XeGTAO, HBAO and SAO do)."""
+    # floor(x + 0.5), not jnp.round: XLA:CPU lowers round-nearest-even to a scalar call
+    return fetch(fr, jnp.floor(fr.row + 0.5 + oy), jnp.floor(fr.col + 0.5 + ox))
+
+
+def elevation(fr: Frame, q: Fetch, near2: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """``(sin e, |q - p|^2, 1/|q - p|)``: the sine of the elevation of ``q - p`` above the
+    receiver's tangent plane, the squared distance (radius units) and its inverse root.
+    ``sin e`` is 0 for points of the same plane and for the receiving pixel itself (offsets
+    under ``near2`` are rounding, not direction)."""
+    d2 = q.dx * q.dx + q.dy * q.dy + q.dz * q.dz
+    ok = d2 > near2
+    inv = jnp.where(ok, jax.lax.rsqrt(jnp.where(ok, d2, 1.0)), 0.0)
+    dn = q.dx * fr.nx + q.dy * fr.ny + q.dz * fr.nz
+    return dn * inv, d2, inv
+
+
+def tangent_frame(fr: Frame, c: jax.Array, s: jax.Array) -> tuple[_numerics.Vec3, _numerics.Vec3]:
+    """Tangent ``t`` and bitangent ``b`` planes around the normal, rotated by the angle with
+    cosine ``c`` and sine ``s`` (per pixel), from :func:`jaxfx._numerics.orthonormal_basis`."""
+    t0, b0 = _numerics.orthonormal_basis((fr.nx, fr.ny, fr.nz))
+    t = tuple(c * u + s * v for u, v in zip(t0, b0, strict=True))
+    bt = tuple(c * v - s * u for u, v in zip(t0, b0, strict=True))
+    return t, bt
+
+
+def scalars(table: np.ndarray, k: jax.Array, dtype: Any) -> list[jax.Array]:
+    """Row ``k`` of a static (N, C) table as C scalars (inside a fori_loop body)."""
+    row = jnp.asarray(table, dtype)[k]
+    return [row[c] for c in range(table.shape[1])]
+
+
+# ---------------------------------------------------------------------------------------
+# the prologue and epilogue every estimator shares
+
+
+def geometry(fn: str, inputs: Any, camera: Camera, *, normals: bool = True) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """(depth (H, W), normal (H, W, 3), sky (H, W) bool) from any accepted input form;
+    with ``normals=False`` depth alone is not differentiated into normals (crytek)."""
+    if not isinstance(camera, Camera):
+        raise TypeError(f"{fn}: camera must be a jaxfx.camera.Camera, got {type(camera).__name__}")
+    hw = camera.shape
+    mask = None
+    if isinstance(inputs, GBuffer):
+        depth, normal, mask = inputs.depth, inputs.normal, inputs.mask
+        _checks.check_shape(fn, "gbuffer.depth", depth, hw, what=f"(H, W) = {hw} (the camera's)")
+    else:
+        _checks.check_floating(fn, "inputs", inputs)
+        x = jnp.asarray(inputs)
+        if x.ndim == 2:
+            _checks.check_shape(fn, "depth", x, hw, what=f"(H, W) = {hw} (the camera's)")
+            depth = x
+            normal = normals_from_depth(camera, x) if normals else jnp.zeros(hw + (3,), x.dtype)
+        elif x.ndim == 3 and x.shape[-1] == 3:
+            _checks.check_shape(fn, "packed", x, hw + (3,), what=f"(H, W, 3) = {hw + (3,)}")
+            normal, depth = unpack_normal_depth(x)
+        else:
+            raise ValueError(
+                f"{fn}: inputs must be a GBuffer, depth (H, W) or packed normal+depth (H, W, 3) "
+                f"with (H, W) = {hw}, got shape {x.shape}"
+            )
+    _checks.check_floating(fn, "depth", depth)
+    _checks.check_floating(fn, "normal", normal)
+    _checks.check_shape(fn, "normal", normal, hw + (3,), what=f"(H, W, 3) = {hw + (3,)}")
+    if normal.dtype != depth.dtype:
+        raise TypeError(f"{fn}: normal dtype must equal depth dtype {depth.dtype}, got {normal.dtype}")
+    sky = ~(jnp.isfinite(depth) & (depth > 0))
+    if mask is not None:
+        sky = sky | ~mask
+    normal = jnp.where(sky[..., None], jnp.asarray([0.0, 0.0, 1.0], depth.dtype), normal)
+    return depth, normal, sky
+
+
+def _cast(params: eqx.Module, dtype: Any) -> Any:
+    """Every field in ``dtype``; fields that are not traced stay concrete (numpy), so
+    constants known while tracing (e.g. integer falloff exponents) can specialise the
+    program (:func:`jaxfx.effects.ssao._math.safe_pow`)."""
+
+    def one(x: Any) -> Any:
+        return jnp.asarray(x, dtype) if isinstance(x, jax.core.Tracer) else np.asarray(x, dtype)
+
+    return jax.tree_util.tree_map(one, params)
+
+
+def _check_params(fn: str, params: Any, cls: type) -> Any:
+    if params is None:
+        return cls()
+    if not isinstance(params, cls):
+        raise TypeError(f"{fn}: params must be a {cls.__name__}, got {type(params).__name__}")
+    return params
+
+
+class Setup(NamedTuple):
+    """What :func:`setup` gives an estimator."""
+
+    geometry: tuple[jax.Array, jax.Array, jax.Array]  # depth, normal, sky
+    params: Any  # the params Module, every field in the compute dtype
+    noise: _noise.Noise
+    tan_half_fov: jax.Array
+
+
+def setup(fn, inputs, camera, params, cls, noise, key, softness, *, normals=True) -> Setup:
+    """Checks and conversions shared by the estimators."""
+    params = _check_params(fn, params, cls)
+    depth, normal, sky = geometry(fn, inputs, camera, normals=normals)
+    _math.check_softness(fn, softness)
+    dtype = depth.dtype
+    p = _cast(params, dtype)
+    return Setup(
+        (depth, normal, sky),
+        p,
+        _noise.noise(fn, noise, key, camera.shape, dtype),
+        jnp.asarray(camera.tan_half_fov, dtype),
+    )
+
+
+def run(fn, geometry, radius, tan_half_fov, kernel, planes):
+    """Run ``kernel(frame_tile, *planes) -> visibility tile`` in radius units over tiles;
+    sky pixels get 1, everything is clipped to [0, 1]."""
+    depth, normal, sky = geometry
+    radius = eqx.error_if(radius, ~(radius > 0), f"{fn}: radius must be > 0")
+
+    def finished(fr, *rest):
+        return jnp.where(fr.sky, 1.0, jnp.clip(kernel(fr, *rest), 0.0, 1.0))
+
+    return tiled(finished, depth, normal, sky, radius, tan_half_fov, planes).astype(depth.dtype)

@@ -1,0 +1,84 @@
+"""Crytek SSAO (Mittring 2007, CryEngine 2): sphere samples tested against depth alone.
+
+See docs/ssao.md#estimators-and-defaults and docs/references.md#ambient-occlusion.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxfx import _checks
+from jaxfx.camera import Camera
+from jaxfx.effects.ssao import _core, _math
+from jaxfx.effects.ssao.params import CrytekParams
+
+__all__ = ["crytek"]
+
+
+def _crytek_kernel(n: int) -> np.ndarray:
+    """Mittring's kernel: cube-corner directions with lengths growing by ``1 + 2.4/n`` per
+    sample (normalised so the last is 1); each ring of 8 turned by a further 90/rings deg."""
+    corners = np.array([(x, y, z) for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], np.float64)
+    corners /= math.sqrt(3.0)
+    growth = 1.0 + 2.4 / n
+    rings = -(-n // 8)
+    out = np.zeros((n, 3))
+    for k in range(n):
+        c = corners[k % 8]
+        a = (k // 8) * (0.5 * math.pi / rings)
+        d = np.array([c[0] * math.cos(a) - c[1] * math.sin(a), c[0] * math.sin(a) + c[1] * math.cos(a), c[2]])
+        out[k] = d * growth ** (k + 1 - n)
+    return out
+
+
+def crytek(
+    inputs: Any,
+    camera: Camera,
+    params: CrytekParams | None = None,
+    *,
+    samples: int = 16,
+    noise: str = "tile4",
+    key: Any = None,
+    softness: Any = 0.0,
+) -> jax.Array:
+    """Crytek SSAO (Mittring 2007): visibility (H, W) in [0, 1] from depth only.
+
+    ``samples`` points on a view-space sphere of ``params.radius`` around each pixel
+    (Mittring's cube-corner kernel with growing lengths, rotated about the view axis per
+    pixel by the noise) are projected; a sample is accessible when the scene depth there is
+    behind it. The range check pulls each sample toward 1/2 by
+    ``1 - falloff((z_p - z_s)_+ / z_s)``; ``A = mean``, ``AO = sat(A + contrast A^2)``.
+    Normals are not used (a GBuffer's are ignored). Flat surfaces come out grey: exactly
+    0.75 facing the camera, about 0.75 tilted (docs/references.md#ambient-occlusion, "grey flats").
+
+    ``inputs``: GBuffer, depth (H, W) or packed (H, W, 3); ``camera``: its camera.
+    Options: ``samples`` (>= 1), ``noise``, ``key``, ``softness`` (module docstring).
+    Example: ``v = crytek(depth, cam)``.
+    """
+    fn = "crytek"
+    n = _checks.check_positive_int(fn, "samples", samples)
+    geometry, p, nse, tan = _core.setup(fn, inputs, camera, params, CrytekParams, noise, key, softness, normals=False)
+    kernel = _crytek_kernel(n)
+
+    def tile(fr, c, s):
+        dtype = fr.z.dtype
+        fc, fs = fr.f * c, fr.f * s
+        sx0, sy0 = fr.f * fr.px, fr.f * fr.py
+
+        def body(k, acc):
+            kx, ky, kz = _core.scalars(kernel, k, dtype)
+            ds = fr.z - kz
+            zs, _, _ = _core.fetch_projected(fr, sx0 + (kx * fc - ky * fs), sy0 + (kx * fs + ky * fc), ds)
+            vis = _math.step(zs - ds, softness)
+            w = p.falloff(jnp.maximum(fr.z - zs, 0.0) / zs)
+            return acc + (0.5 + w * (vis - 0.5))
+
+        big_a = jax.lax.fori_loop(0, n, jax.checkpoint(body), jnp.zeros_like(fr.z), unroll=min(n, 8)) / n
+        return big_a + p.contrast * big_a * big_a
+
+    return _core.run(fn, geometry, p.radius, tan, tile, nse.rotation(1.0))

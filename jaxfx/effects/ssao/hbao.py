@@ -1,0 +1,83 @@
+"""Horizon-based AO (Bavoil & Sainz 2008, NVIDIA SDK 10): horizon marches along screen directions.
+
+See docs/ssao.md#estimators-and-defaults and docs/references.md#ambient-occlusion.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxfx import _checks
+from jaxfx.camera import Camera
+from jaxfx.effects.ssao import _core, _math
+from jaxfx.effects.ssao.params import HBAOParams
+
+__all__ = ["hbao"]
+
+
+def hbao(
+    inputs: Any,
+    camera: Camera,
+    params: HBAOParams | None = None,
+    *,
+    directions: int = 8,
+    steps: int = 6,
+    noise: str = "tile4",
+    key: Any = None,
+    softness: Any = 0.0,
+) -> jax.Array:
+    """Horizon-based AO (Bavoil & Sainz 2008, NVIDIA SDK 10): visibility (H, W).
+
+    Along ``directions`` screen directions (angle ``2 pi (k + noise)/D``) it marches
+    ``steps`` pixel-snapped samples at ``(s + jitter) r_px/(steps + 1) + 1`` pixels. With
+    elevations measured as ``sin e = (q - p).n / |q - p|`` (above the tangent plane, so flats
+    are exactly unoccluded under nearest fetches) and the horizon starting at the tangent
+    bias ``sin(angle_bias)``, every sample that rises above the horizon adds
+    ``W(r) (sin e - sin h)`` and raises it (only samples with ``W > 0``, i.e. inside the
+    radius). ``V = 1 - strength / (1 - sin(angle_bias)) mean_over_directions``.
+
+    ``inputs``: GBuffer, depth (H, W) or packed (H, W, 3); ``camera``: its camera.
+    Options: ``directions``, ``steps`` (>= 1), ``noise``, ``key``, ``softness``.
+    Example: ``v = hbao(gbuffer, cam, directions=8, steps=6)``.
+    """
+    fn = "hbao"
+    nd = _checks.check_positive_int(fn, "directions", directions)
+    ns = _checks.check_positive_int(fn, "steps", steps)
+    geometry, p, nse, tan = _core.setup(fn, inputs, camera, params, HBAOParams, noise, key, softness)
+    sin_bias = jnp.sin(p.angle_bias)
+    turn = np.stack([np.cos(2.0 * math.pi * np.arange(nd) / nd), np.sin(2.0 * math.pi * np.arange(nd) / nd)], -1)
+
+    def tile(fr, c0, s0, b):
+        dtype = fr.z.dtype
+        step_px = (fr.f / fr.z) / (ns + 1)
+        near2 = fr.near2()
+
+        def direction(k, acc):
+            # angle 2 pi (k + a) / D: the noise angle turned by the constant 2 pi k / D
+            ck, sk = _core.scalars(turn, k, dtype)
+            c, s = step_px * (c0 * ck - s0 * sk), -step_px * (s0 * ck + c0 * sk)  # screen y is down
+            first = b + 1.0 / step_px  # (jitter + 1 px) in steps
+
+            def march(j, carry):
+                horizon, ao = carry
+                dist = j.astype(dtype) + first
+                e, d2, inv = _core.elevation(fr, _core.offset_fetch(fr, dist * c, dist * s), near2)
+                w = p.falloff(d2 * inv)
+                ao = ao + w * _math.relu(e - horizon, softness)
+                horizon = jnp.where(w > 0, _math.smax(e, horizon, softness), horizon)
+                return horizon, ao
+
+            init = (jnp.broadcast_to(sin_bias, fr.z.shape), jnp.zeros_like(fr.z))
+            return acc + jax.lax.fori_loop(0, ns, march, init, unroll=min(ns, 8))[1]
+
+        # checkpointed loop bodies: reverse mode recomputes a body from its carry instead of
+        # stacking every sample's residual planes (hbao value_and_grad 1.17 s -> 0.2 s)
+        acc = jax.lax.fori_loop(0, nd, jax.checkpoint(direction), jnp.zeros_like(fr.z))
+        return 1.0 - p.strength / (1.0 - sin_bias) * (acc / nd)
+
+    return _core.run(fn, geometry, p.radius, tan, tile, nse.rotation(1.0 / nd) + (nse.b,))

@@ -1,0 +1,101 @@
+"""Normal-oriented hemisphere SSAO (Chapman 2013 / LearnOpenGL), with the normal comparison.
+
+See docs/ssao.md#estimators-and-defaults and docs/references.md#ambient-occlusion.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxfx import _checks
+from jaxfx.camera import Camera
+from jaxfx.effects.ssao import _core, _math
+from jaxfx.effects.ssao.params import HemisphereParams
+
+__all__ = ["hemisphere"]
+
+
+def _radical_inverse(i: np.ndarray, base: int) -> np.ndarray:
+    """Van der Corput radical inverse of non-negative integers ``i`` in ``base``."""
+    i = np.asarray(i, np.int64).copy()
+    out = np.zeros(i.shape, np.float64)
+    scale = 1.0 / base
+    while np.any(i > 0):
+        out += (i % base) * scale
+        i //= base
+        scale /= base
+    return out
+
+
+def _hemisphere_kernel(n: int) -> np.ndarray:
+    """Tangent-space kernel (n, 3): cosine-distributed directions on a Fibonacci spiral,
+    lengths ``lerp(0.1, 1, v^2)`` (Chapman's clustering toward the centre) with ``v`` the
+    base-2 radical inverse of ``k + 1`` (decorrelated from the direction)."""
+    k = np.arange(n)
+    u = (k + 0.5) / n
+    phi = k * math.pi * (3.0 - math.sqrt(5.0))
+    r = np.sqrt(u)
+    d = np.stack([r * np.cos(phi), r * np.sin(phi), np.sqrt(1.0 - u)], axis=-1)
+    v = _radical_inverse(k + 1, 2)
+    return d * (0.1 + 0.9 * v * v)[:, None]
+
+
+def hemisphere(
+    inputs: Any,
+    camera: Camera,
+    params: HemisphereParams | None = None,
+    *,
+    samples: int = 16,
+    noise: str = "tile4",
+    key: Any = None,
+    softness: Any = 0.0,
+) -> jax.Array:
+    """Normal-oriented hemisphere SSAO (Chapman 2013 / LearnOpenGL): visibility (H, W).
+
+    ``samples`` kernel points in the hemisphere of ``params.radius`` around the normal
+    (rotated per pixel about the normal by the noise) are projected and the depth there is
+    fetched. A sample is occluded when the fetched surface is in front of it by more than
+    ``bias R`` *and* the fetched point is above the receiver's tangent plane by more than
+    ``bias R`` (the normal comparison: planes never occlude themselves); it counts with the
+    range-check weight ``falloff(|z_p - z_s| / R)``. ``V = (1 - mean)^power``.
+    An unoccluded plane gives exactly 1 at any angle.
+
+    ``inputs``: GBuffer, depth (H, W) or packed (H, W, 3); ``camera``: its camera.
+    Options: ``samples`` (>= 1), ``noise``, ``key``, ``softness`` (module docstring).
+    Example: ``v = hemisphere(gbuffer, cam, HemisphereParams(radius=0.3))``.
+    """
+    fn = "hemisphere"
+    n = _checks.check_positive_int(fn, "samples", samples)
+    geometry, p, nse, tan = _core.setup(fn, inputs, camera, params, HemisphereParams, noise, key, softness)
+    kernel = _hemisphere_kernel(n)
+
+    def tile(fr, c, s):
+        dtype = fr.z.dtype
+        (tx, ty, tz), (bx, by, bz) = _core.tangent_frame(fr, c, s)
+        f = fr.f
+        # screen numerators (f x, f y) and depth of p and of the three kernel axes
+        sx0, sy0, d0 = f * fr.px, f * fr.py, fr.z - p.bias
+        axes = ((f * tx, f * ty, -tz), (f * bx, f * by, -bz), (f * fr.nx, f * fr.ny, -fr.nz))
+        dot_a, dot_b, dot_c, pn = fr.pixel_dot()
+        pn = pn + p.bias
+
+        def body(k, acc):
+            kx, ky, kz = _core.scalars(kernel, k, dtype)
+            (ax, ay, ad), (bx_, by_, bd), (nx_, ny_, nd) = axes
+            sx = sx0 + kx * ax + ky * bx_ + kz * nx_
+            sy = sy0 + kx * ay + ky * by_ + kz * ny_
+            ds_b = d0 + kx * ad + ky * bd + kz * nd  # sample depth minus the bias
+            zs, row, col = _core.fetch_projected(fr, sx, sy, ds_b + p.bias)
+            above = zs * (col * dot_a - row * dot_b + dot_c) - pn  # (q - p).n - bias
+            occ = _math.both_positive(ds_b - zs, above, softness)
+            return acc + occ * p.falloff(jnp.abs(fr.z - zs))
+
+        acc = jax.lax.fori_loop(0, n, jax.checkpoint(body), jnp.zeros_like(fr.z), unroll=min(n, 8))
+        return _math.safe_pow(jnp.maximum(1.0 - acc / n, 0.0), p.power)
+
+    return _core.run(fn, geometry, p.radius, tan, tile, nse.rotation(1.0))

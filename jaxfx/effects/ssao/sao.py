@@ -1,0 +1,78 @@
+"""Scalable Ambient Obscurance (McGuire, Mara, Luebke 2012; the Alchemy AO family): spiral taps.
+
+See docs/ssao.md#estimators-and-defaults and docs/references.md#ambient-occlusion.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxfx import _checks, _numerics
+from jaxfx.camera import Camera
+from jaxfx.effects.ssao import _core, _math
+from jaxfx.effects.ssao.params import SAOParams
+
+__all__ = ["sao"]
+
+
+def _spiral_turns(n: int) -> int:
+    """Turns of SAO's spiral: the integer nearest ``0.618 n`` coprime with ``n`` (7 for 11)."""
+    target = n * (math.sqrt(5.0) - 1.0) / 2.0
+    cands = sorted(range(1, max(2, 2 * n)), key=lambda t: (abs(t - target), t))
+    return next(t for t in cands if math.gcd(t, n) == 1)
+
+
+def sao(
+    inputs: Any,
+    camera: Camera,
+    params: SAOParams | None = None,
+    *,
+    samples: int = 11,
+    noise: str = "tile4",
+    key: Any = None,
+    softness: Any = 0.0,
+) -> jax.Array:
+    """Scalable Ambient Obscurance (McGuire, Mara, Luebke 2012; Alchemy AO family).
+
+    Tap ``i`` of ``samples`` lies on a spiral at screen distance ``alpha_i r_px``
+    (``alpha_i = (i + 0.5)/N``, ``r_px`` the screen radius of ``params.radius``) and angle
+    ``2 pi alpha_i turns + 2 pi noise``; with ``v`` the view-space offset to the fetched
+    point (radius units) it adds ``falloff(|v|) max(0, (v.n - bias) / (v.v + epsilon))``.
+    ``V = max(0, 1 - intensity (5/N) sum)^power``. An unoccluded plane gives exactly 1.
+
+    ``inputs``: GBuffer, depth (H, W) or packed (H, W, 3); ``camera``: its camera.
+    Options: ``samples`` (>= 1), ``noise``, ``key``, ``softness`` (module docstring).
+    Example: ``v = sao(gbuffer, cam, samples=16)``.
+    """
+    fn = "sao"
+    n = _checks.check_positive_int(fn, "samples", samples)
+    geometry, p, nse, tan = _core.setup(fn, inputs, camera, params, SAOParams, noise, key, softness)
+    turns = _spiral_turns(n)
+    alpha = (np.arange(n) + 0.5) / n
+    theta = 2.0 * math.pi * alpha * turns
+    taps = np.stack([alpha * np.cos(theta), alpha * np.sin(theta)], axis=-1)
+
+    def tile(fr, c, s):
+        dtype = fr.z.dtype
+        r_px = fr.f / fr.z
+        c, s = r_px * c, r_px * s
+        floor = _numerics.tiny(dtype)
+
+        def body(k, acc):
+            ux, uy = _core.scalars(taps, k, dtype)
+            q = _core.offset_fetch(fr, c * ux - s * uy, s * ux + c * uy)
+            vv = q.dx * q.dx + q.dy * q.dy + q.dz * q.dz
+            vn = q.dx * fr.nx + q.dy * fr.ny + q.dz * fr.nz
+            w = p.falloff(_numerics.safe_sqrt(vv, floor=floor))
+            return acc + w * _math.relu((vn - p.bias) / (vv + p.epsilon), softness)
+
+        acc = jax.lax.fori_loop(0, n, jax.checkpoint(body), jnp.zeros_like(fr.z), unroll=min(n, 8))
+        v = jnp.maximum(1.0 - p.intensity * (5.0 / n) * acc, 0.0)
+        return _math.safe_pow(v, p.power)
+
+    return _core.run(fn, geometry, p.radius, tan, tile, nse.rotation(1.0))
