@@ -4,10 +4,10 @@ See docs/performance.md#planes-not-channels and docs/performance.md#sample-loops
 
 Rows (float32, a G-buffer of a floor, a sphere and a wall traced analytically in numpy):
 
-* ``ssao hemisphere 16spp 960x540``: jaxfx against :func:`hemisphere_numpy`, the same
-  estimator (same kernel, noise, bias, normal comparison and range check) written as a
-  vectorised numpy loop over samples on x, y, z planes — the reference (target: jaxfx
-  <= 25 ms and >= 12x faster).
+* ``ssao hemisphere 16spp 960x540``: jaxfx against the numpy reference of the same estimator
+  (``tests/references/ssao.py``: the kernel, noise, bias, normal comparison and range check
+  written from their documented formulas as a vectorised numpy loop over samples, run in
+  float32 here) - the reference row.
 * ``ssao <estimator> 960x540``: every estimator at its default counts (gtao 3 slices x 3
   steps per side: target <= 40 ms).
 
@@ -26,7 +26,6 @@ Alone: ``LD_PRELOAD=/usr/lib/x86_64-linux-gnu/libtcmalloc_minimal.so.4 python sc
 
 from __future__ import annotations
 
-import math
 import sys
 from pathlib import Path
 
@@ -36,13 +35,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 
 from benchlib import Case  # noqa: E402
+from references.ssao import hemisphere as hemisphere_numpy  # noqa: E402
 
 from jaxfx.camera import look_at, ray_directions, world_to_view_direction  # noqa: E402
 from jaxfx.effects import ssao as S  # noqa: E402
-from jaxfx.effects.ssao._noise import TABLES  # noqa: E402
-from jaxfx.effects.ssao.hemisphere import _hemisphere_kernel  # noqa: E402
 from jaxfx.gbuffer import GBuffer  # noqa: E402
 from jaxfx.xla import COMPUTE_OPTIONS  # noqa: E402
 
@@ -76,56 +75,6 @@ def test_gbuffer(width: int, height: int, dtype=np.float32):
     nv = np.asarray(world_to_view_direction(cam, jnp.asarray(n, jnp.float32)), np.float64)
     nv[~np.isfinite(depth)] = (0.0, 0.0, 1.0)
     return cam, GBuffer(jnp.asarray(depth, dtype), jnp.asarray(nv, dtype))
-
-
-def hemisphere_numpy(depth, normal, tan_half_fov, params=None, *, samples=16):
-    """numpy reference of :func:`jaxfx.effects.ssao.hemisphere` with ``noise="tile4"`` and a
-    :class:`~jaxfx.effects.ssao.SmoothstepFalloff`: the same kernel and noise tables, the
-    estimator's arithmetic written on separate x, y, z planes in the arrays' dtype.
-
-    ``depth`` (H, W), ``normal`` (H, W, 3) numpy arrays (view space); returns (H, W).
-    """
-    p = params or S.HemisphereParams()
-    dt = depth.dtype
-    h, w = depth.shape
-    radius, bias, power = float(p.radius), float(p.bias), float(p.power)
-    start, end = float(p.falloff.start), float(p.falloff.end)
-    f = h / (2.0 * tan_half_fov)
-    sky = ~(np.isfinite(depth) & (depth > 0))
-    z = np.where(sky, 1.0, depth).astype(dt) / dt.type(radius)
-    zsky = 1e3 * (z[~sky].max(initial=0.0) + 1.0)
-    zg = np.where(sky, zsky, z).astype(dt)
-    xc = ((np.arange(w) + 0.5 - 0.5 * w) / f).astype(dt)[None, :]
-    yc = ((0.5 * h - 0.5 - np.arange(h)) / f).astype(dt)[:, None]
-    px, py, pz = xc * z, yc * z, -z
-    nx, ny, nz = (np.where(sky, v, normal[..., i]).astype(dt) for i, v in enumerate((0.0, 0.0, 1.0)))
-    # tangent frame: Duff et al. 2017 basis, turned by the 4x4 tile rotation angle
-    ang = 2.0 * math.pi * np.tile(TABLES["tile4"][0], (h // 4 + 1, w // 4 + 1))[:h, :w]
-    c, s = np.cos(ang).astype(dt), np.sin(ang).astype(dt)
-    sign = np.where(nz >= 0, 1.0, -1.0).astype(dt)
-    a = -1.0 / (sign + nz)
-    b = nx * ny * a
-    t0 = (1.0 + sign * nx * nx * a, sign * b, -sign * nx)
-    b0 = (b, sign + ny * ny * a, -ny)
-    tx, ty, tz = (c * u + s * v for u, v in zip(t0, b0, strict=False))
-    bx, by, bz = (c * v - s * u for u, v in zip(t0, b0, strict=False))
-    acc = np.zeros_like(z)
-    for kx, ky, kz in _hemisphere_kernel(samples).astype(dt):
-        sx = px + kx * tx + ky * bx + kz * nx
-        sy = py + kx * ty + ky * by + kz * ny
-        ds = -(pz + kx * tz + ky * bz + kz * nz)
-        dsafe = np.maximum(ds, 1e-6)
-        col = np.clip(f * sx / dsafe + 0.5 * w, 0, w - 1).astype(np.int32)
-        row = np.clip(0.5 * h - f * sy / dsafe, 0, h - 1).astype(np.int32)
-        zs = zg[row, col]
-        qx = (col + 0.5 - 0.5 * w) / f * zs
-        qy = (0.5 * h - 0.5 - row) / f * zs
-        above = (qx - px) * nx + (qy - py) * ny + (z - zs) * nz
-        occ = (zs < ds - bias) & (above > bias)
-        ramp = np.clip((end - np.abs(z - zs)) / (end - start), 0.0, 1.0)
-        acc += occ * (ramp * ramp * (3.0 - 2.0 * ramp))
-    v = np.maximum(1.0 - acc / samples, 0.0) ** power
-    return np.where(sky, 1.0, np.clip(v, 0.0, 1.0)).astype(dt)
 
 
 def _jit(estimator: str, camera, batched: bool = False, compute: bool = True, **options):
@@ -164,7 +113,7 @@ def cases(quick: bool) -> list[Case]:
         Case(
             g,
             "numpy hemisphere",
-            lambda: hemisphere_numpy(depth, normal, tan),
+            lambda: hemisphere_numpy(depth, normal, tan, dtype=np.float32),
             reference=True,
             work=w * h * 16 / 1e6,
             unit="Msample",

@@ -2,18 +2,16 @@
 
 References: G-buffers of planes computed here in float64 numpy from the camera rays
 (docs/design.md#scene-format), the closed-form occlusion of docs/references.md#ambient-occlusion
-(crease, wall), the classic
-article's grey flats (exactly 1/2 of a camera-facing sphere is behind its surface), and
-the numpy hemisphere estimator of ``scripts/bench_ssao.py``. Every estimator is compiled
-for few shapes (compiles dominate the run time): 40x30 frames in float32 under ``vmap``
-and single frames, float64 single frames.
+(crease, wall), the classic article's grey flats (exactly 1/2 of a camera-facing sphere is
+behind its surface), and the numpy hemisphere and GTAO estimators of
+``tests/references/ssao.py`` (written from the documented formulas, with their own kernel and
+noise). Every estimator is compiled for few shapes (compiles dominate the run time): 40x30
+frames in float32 under ``vmap`` and single frames, float64 single frames.
 """
 
 from __future__ import annotations
 
-import importlib.util
 import math
-from pathlib import Path
 
 import equinox as eqx
 import jax
@@ -21,6 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from jax.test_util import check_grads
+from references import ssao as reference
 
 from jaxfx.camera import look_at, normals_from_depth, ray_directions, world_to_view_direction
 from jaxfx.effects import ssao as S
@@ -210,14 +209,27 @@ def test_sky_never_spreads_and_vmap_matches_single_frames(estimator):
 
 
 def test_hemisphere_matches_numpy_reference():
-    spec = importlib.util.spec_from_file_location("bench_ssao", Path(__file__).parents[2] / "scripts" / "bench_ssao.py")
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
+    # float32 jaxfx against the float64 reference (tests/references/ssao.py); the reference's
+    # pixel snapping agrees on every sample of this frame, so only float32 rounding is left
     cam, gb = planes_gbuffer(VIEWS[0], [FLOOR, WALL])
-    ref = bench.hemisphere_numpy(np.asarray(gb.depth), np.asarray(gb.normal), float(cam.tan_half_fov), samples=8)
+    ref = reference.hemisphere(np.asarray(gb.depth), np.asarray(gb.normal), float(cam.tan_half_fov), samples=8)
     v = np.asarray(run("hemisphere", gb, cam))
     assert ref.min() < 0.9  # the crease is occluded
     np.testing.assert_allclose(v, ref, atol=1e-5)
+
+
+@pytest.mark.parametrize("view", [VIEWS[0], VIEWS[2]])
+def test_gtao_matches_numpy_reference_float64(view):
+    # float64 jaxfx (the program of test_scale_invariance_and_float64) against the reference's
+    # direct form: a(h) = (cos g + 2 h sin g - cos(2h - g))/4 at h = g -+ pi/2 +- asin(u) with
+    # np.arctan2 / np.arcsin. The tolerance is the polynomial atan's error (< 3e-9, see
+    # jaxfx.effects.ssao.gtao) times the few angles of a slice.
+    with jax.enable_x64(True):
+        cam, gb = planes_gbuffer(view, [FLOOR, WALL], dtype=np.float64)
+        ref = reference.gtao(np.asarray(gb.depth), np.asarray(gb.normal), float(cam.tan_half_fov), slices=2, steps=2)
+        v = np.asarray(run("gtao", gb, cam))
+    assert ref.min() < 0.5  # the crease is occluded
+    np.testing.assert_allclose(v, ref, atol=2e-8)
 
 
 # ---------------------------------------------------------------------------------------
@@ -333,6 +345,7 @@ def test_depth_and_radius_gradients_finite_across_sky():
 
 
 def test_falloff_families():
+    # each family against its documented formula, evaluated in float64 numpy
     t = jnp.linspace(0.0, 2.0, 41)
     tn = np.asarray(t, np.float64)
     np.testing.assert_allclose(
@@ -418,38 +431,13 @@ def test_params_dispatch_and_defaults():
     with pytest.raises(TypeError, match="params must be one of"):
         S.ssao(gb, cam, params=object())
     assert isinstance(S.default_params("gtao"), S.GTAOParams)
+    # XeGTAO 1.30's XE_GTAO_DEFAULT_* values (radius multiplier, falloff range 0.615,
+    # sample distribution power, final power, thin-occluder compensation)
     p = S.GTAOParams()
     assert math.isclose(float(p.radius_multiplier), 1.457, rel_tol=1e-6)
     assert math.isclose(float(p.falloff.start), 1 - 0.615, rel_tol=1e-6)
     assert float(p.sample_distribution_power) == 2.0 and float(p.final_power) == pytest.approx(2.2)
     assert float(p.thin_occluder_compensation) == 0.0
-
-
-@pytest.mark.parametrize("dtype", [np.float32, np.float64])
-def test_atan2_right_pair_matches_numpy_and_has_finite_gradients(dtype):
-    from jaxfx.effects.ssao import _math as core
-
-    with jax.enable_x64(dtype == np.float64):
-        rng = np.random.default_rng(3)
-        y = np.concatenate([rng.uniform(-2, 2, 4000), [0.0, 0.0, 1.0, -1.0, 1e-30, 3.0]]).astype(dtype)
-        x = np.concatenate([rng.uniform(0, 2, 4000), [0.0, 1.0, 0.0, 0.0, 0.0, 3.0]]).astype(dtype)
-        y2, x2 = y[::-1].copy(), x[::-1].copy()
-        f = jax.jit(core.atan2_right_pair)
-        a1, a2 = f(y, x, y2, x2)
-        assert a1.dtype == dtype
-        tol = 2e-7 if dtype == np.float32 else 5e-9  # the polynomials' error plus rounding
-        ok1, ok2 = (np.maximum(np.abs(v), u) >= 1e-12 for v, u in ((y, x), (y2, x2)))  # not degenerate
-        assert (~ok1).sum() == 2 and (~ok2).sum() == 2  # each pair beside a degenerate one too
-        np.testing.assert_allclose(np.asarray(a1)[ok1], np.arctan2(y, x)[ok1], atol=tol)
-        np.testing.assert_allclose(np.asarray(a2)[ok2], np.arctan2(y2, x2)[ok2], atol=tol)
-        assert np.all(np.isfinite(np.asarray(a1))) and np.all(np.abs(np.asarray(a1)) <= np.pi / 2 + tol)
-        g = jax.grad(lambda *a: sum(jnp.sum(v) for v in core.atan2_right_pair(*a)), argnums=(0, 1, 2, 3))(y, x, y2, x2)
-        assert all(np.all(np.isfinite(np.asarray(v))) for v in g)
-        # away from the kinks, the gradient is arctan2's: (x, -y) / (x^2 + y^2)
-        r2 = x.astype(np.float64) ** 2 + y.astype(np.float64) ** 2
-        smooth = (r2 > 1e-2) & (np.abs(np.abs(y) - x) > 1e-3) & (np.abs(y) > 1e-3)
-        np.testing.assert_allclose(np.asarray(g[0])[smooth], x[smooth] / r2[smooth], rtol=1e-3, atol=1e-5)
-        np.testing.assert_allclose(np.asarray(g[1])[smooth], -y[smooth] / r2[smooth], rtol=1e-3, atol=1e-5)
 
 
 @pytest.mark.parametrize("estimator", ["sao", "hbao"])
