@@ -1,8 +1,9 @@
 """Scenes, the JSON interchange format, and the pure-JAX ray tracer that gives G-buffers and
-ray-traced ground-truth ambient occlusion (docs/design.md#scene-format, docs/references.md#ambient-occlusion).
+ray-traced ground-truth ambient occlusion (docs/design.md#scene-format, docs/references.md#ambient-occlusion,
+docs/references.md#ray-tracing).
 
     scene = load_scene("sphere_on_plane")          # a built-in name or a JSON path
-    gb = gbuffer(scene)                             # GBuffer (H, W) of the camera
+    gb = trace_gbuffer(scene)                       # GBuffer (H, W) of the camera
     ao, err = ambient_occlusion(jax.random.key(0), scene, gb, samples=256)
 """
 
@@ -18,14 +19,13 @@ from jaxfx.scene.primitives import (
     Scene,
     TextureSpec,
     box,
-    make_scene,
     mesh,
     plane,
     sphere,
     texture_image,
 )
-from jaxfx.scene.raytrace import SAMPLERS, ambient_occlusion, ao_ray_offset, gbuffer
-from jaxfx.scene.schema import SceneError, load_scene, save_scene, scene_from_dict, scene_to_dict
+from jaxfx.scene.raytrace import SAMPLERS, ambient_occlusion, ao_ray_offset, gbuffer, trace_gbuffer
+from jaxfx.scene.schema import SceneError, load_scene, make_scene, save_scene, scene_from_dict, scene_to_dict
 
 __all__ = [
     "Scene",
@@ -52,6 +52,7 @@ __all__ = [
     "save_scene",
     "builtin_scene",
     "builtin_scene_path",
+    "trace_gbuffer",
     "gbuffer",
     "ambient_occlusion",
     "ao_ray_offset",

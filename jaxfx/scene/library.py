@@ -21,28 +21,26 @@ independent renderer reads exactly the same geometry):
 
 from __future__ import annotations
 
-from importlib import resources
-from pathlib import Path
 from typing import Any
 
 from jaxfx.scene.primitives import Scene
+from jaxfx.scene.schema import BUILTIN_SCENES, builtin_scene_path, load_scene
 
 __all__ = ["BUILTIN_SCENES", "builtin_scene", "builtin_scene_path"]
 
-BUILTIN_SCENES = ("sphere_on_plane", "corner", "cornell_box", "stress", "textured")
-
-
-def builtin_scene_path(name: str) -> Path:
-    """Path of the JSON file of the built-in scene ``name`` (one of ``BUILTIN_SCENES``)."""
-    if name not in BUILTIN_SCENES:
-        raise ValueError(f"builtin_scene: name must be one of {BUILTIN_SCENES}, got {name!r}")
-    return Path(str(resources.files("jaxfx.scene") / "data" / f"{name}.json"))
-
 
 def builtin_scene(name: str, *, dtype: Any = None) -> Scene:
-    """The built-in scene ``name`` (one of ``BUILTIN_SCENES``) as a :class:`Scene`;
-    ``dtype`` defaults to float32."""
-    from jaxfx.scene.schema import _load_file
+    """The built-in scene ``name`` (one of ``BUILTIN_SCENES``) as a :class:`Scene`.
 
-    path = builtin_scene_path(name)
-    return _load_file(path, dtype=dtype, fn="builtin_scene", source=f"{name} (built-in)")
+    Args:
+        name: one of ``BUILTIN_SCENES``.
+        dtype: floating dtype of the scene's arrays (default float32).
+
+    Returns:
+        The scene, as :func:`jaxfx.scene.load_scene` gives it.
+
+    Raises:
+        ValueError: ``name`` is not a built-in scene.
+    """
+    builtin_scene_path(name)  # validates the name with this function's message
+    return load_scene(name, dtype=dtype)

@@ -25,14 +25,14 @@ Surface uv (what a texture or decal is placed in), one rule per kind:
   coordinates ``(b1, b2)`` of ``p = (1 - b1 - b2) v0 + b1 v1 + b2 v2`` in each triangle.
 
 Build scenes from JSON with :func:`jaxfx.scene.scene_from_dict` / ``load_scene``, or in code
-with :func:`make_scene` and the primitive helpers :func:`sphere`, :func:`plane`, :func:`box`,
-:func:`mesh`, which return the same dicts the JSON format holds.
+with :func:`jaxfx.scene.make_scene` and the primitive helpers :func:`sphere`, :func:`plane`,
+:func:`box`, :func:`mesh`, which return the same dicts the JSON format holds. This module is
+the leaf of the package: it imports nothing from ``schema``, ``library`` or ``raytrace``.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
 from typing import Any
 
 import equinox as eqx
@@ -40,6 +40,8 @@ import jax
 import numpy as np
 
 from jaxfx.camera import Camera
+from jaxfx.texture import FILTERS as TEXTURE_FILTERS
+from jaxfx.texture import WRAPS as TEXTURE_WRAPS
 
 __all__ = [
     "Scene",
@@ -55,14 +57,11 @@ __all__ = [
     "plane",
     "box",
     "mesh",
-    "make_scene",
     "texture_image",
 ]
 
 PRIMITIVE_TYPES = ("sphere", "plane", "box", "mesh")
 TEXTURE_PATTERNS = ("checker", "grid", "stripes")
-TEXTURE_FILTERS = ("nearest", "linear", "bspline", "catmull_rom")
-TEXTURE_WRAPS = ("repeat", "mirror", "clamp", "border")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -228,32 +227,6 @@ def mesh(
     if uv is not None:
         d["uv"] = np.asarray(uv, np.float64).tolist()
     return {**d, **_extras(albedo, texture, decal)}
-
-
-def make_scene(
-    camera: Camera | dict[str, Any],
-    primitives: Sequence[dict[str, Any]],
-    *,
-    ao: dict[str, Any] | None = None,
-    dtype: Any = None,
-) -> Scene:
-    """Build a :class:`Scene` in code: ``camera`` is a :class:`~jaxfx.camera.Camera` or a
-    scene-format camera dict, ``primitives`` scene-format dicts (see :func:`sphere`,
-    :func:`plane`, :func:`box`, :func:`mesh`), ``ao`` an optional ``"ao"`` block.
-
-    Validated exactly as a JSON file (errors name the path, e.g. ``primitives[1].radius``).
-    ``dtype`` defaults to the camera's dtype (float32 for a dict).
-
-    Example (a crease of two planes)::
-
-        scene = make_scene(
-            {"eye": [3, -3, 2], "target": [0, 0, 0], "fov_y_deg": 45, "width": 32, "height": 32},
-            [plane([0, 0, 0], [0, 0, 1]), plane([0, 0, 0], [1, 0, 0])],
-        )
-    """
-    from jaxfx.scene.schema import _build_scene
-
-    return _build_scene(camera, primitives, ao, dtype=dtype, fn="make_scene")
 
 
 def texture_image(spec: TextureSpec, *, size: int = 256) -> np.ndarray:

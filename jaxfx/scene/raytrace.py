@@ -41,12 +41,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxfx import _checks
+from jaxfx._numerics import ao_ray_offset as _offset
+from jaxfx._numerics import cross3, dot3, normalize3, orthonormal_basis, safe_atan2, safe_sqrt
 from jaxfx.camera import Camera, ray_directions, world_to_view_direction
 from jaxfx.gbuffer import GBuffer
 from jaxfx.scene.primitives import Scene
 from jaxfx.xla import compute_jit
 
-__all__ = ["gbuffer", "ambient_occlusion", "ao_ray_offset", "SAMPLERS"]
+__all__ = ["trace_gbuffer", "gbuffer", "ambient_occlusion", "ao_ray_offset", "SAMPLERS"]
 
 SAMPLERS = ("r2", "random")
 
@@ -95,42 +97,17 @@ def _tiny(dtype: Any) -> float:
     return float(np.sqrt(np.finfo(dtype).tiny))
 
 
-def _dot(a, b):
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
-def _cross(a, b):
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
-
-def _safe_sqrt(x):
-    pos = x > 0
-    return jnp.where(pos, jnp.sqrt(jnp.where(pos, x, 1.0)), 0.0)
-
-
-def _normalize(v):
-    n2 = _dot(v, v)
-    ok = n2 > 0
-    inv = jnp.where(ok, jax.lax.rsqrt(jnp.where(ok, n2, 1.0)), 0.0)
-    return tuple(x * inv for x in v)
-
-
-def _safe_atan2(y, x):
-    ok = (x != 0) | (y != 0)
-    return jnp.where(ok, jnp.arctan2(jnp.where(ok, y, 0.0), jnp.where(ok, x, 1.0)), 0.0)
-
-
 # --- intersection kernels: scalar (or per-ray) params, rays (C,); return t (finite), valid, aux ---
 
 
 def _hit_sphere(g, o, d, tmin):
     cx, cy, cz, r = g[:4]
     f = (o[0] - cx, o[1] - cy, o[2] - cz)
-    b = _dot(f, d)
+    b = dot3(f, d)
     h = (f[0] - b * d[0], f[1] - b * d[1], f[2] - b * d[2])
-    disc = r * r - _dot(h, h)
-    sq = _safe_sqrt(disc)
-    fl = _safe_sqrt(_dot(f, f))
+    disc = r * r - dot3(h, h)
+    sq = safe_sqrt(disc)
+    fl = safe_sqrt(dot3(f, f))
     c = (fl - r) * (fl + r)
     q = -b - jnp.where(b >= 0, sq, -sq)
     qnz = q != 0
@@ -142,7 +119,7 @@ def _hit_sphere(g, o, d, tmin):
 
 def _hit_plane(g, o, d, tmin):
     p, n = g[:3], g[3:6]
-    den = _dot(n, d)
+    den = dot3(n, d)
     num = (p[0] - o[0]) * n[0] + (p[1] - o[1]) * n[1] + (p[2] - o[2]) * n[2]
     ok = jnp.abs(den) > _tiny(den.dtype)
     t = num / jnp.where(ok, den, 1.0)
@@ -169,15 +146,15 @@ def _hit_box(g, o, d, tmin):
 
 def _hit_tri(g, o, d, tmin):
     v0, e1, e2 = g[0:3], g[3:6], g[6:9]
-    pv = _cross(d, e2)
-    det = _dot(e1, pv)
+    pv = cross3(d, e2)
+    det = dot3(e1, pv)
     ok = jnp.abs(det) > _tiny(det.dtype)
     inv = 1.0 / jnp.where(ok, det, 1.0)
     s = (o[0] - v0[0], o[1] - v0[1], o[2] - v0[2])
-    u = _dot(s, pv) * inv
-    qv = _cross(s, e1)
-    v = _dot(d, qv) * inv
-    t = _dot(e2, qv) * inv
+    u = dot3(s, pv) * inv
+    qv = cross3(s, e1)
+    v = dot3(d, qv) * inv
+    t = dot3(e2, qv) * inv
     tol = 64.0 * float(np.finfo(det.dtype).eps)
     inside = (u >= -tol) & (v >= -tol) & (u + v <= 1.0 + tol)
     return t, ok & inside & (t > tmin), (u, v)
@@ -230,9 +207,9 @@ def _occ_sphere(g, ray):
     cx, cy, cz, r = g[:4]
     o, d = ray["o"], ray["d"]
     f = (o[0] - cx, o[1] - cy, o[2] - cz)
-    b = _dot(f, d)
+    b = dot3(f, d)
     h = (f[0] - b * d[0], f[1] - b * d[1], f[2] - b * d[2])
-    disc = r * r - _dot(h, h)
+    disc = r * r - dot3(h, h)
     sq = jnp.sqrt(jnp.maximum(disc, 0.0))
     t0, t1 = -b - sq, -b + sq
     first = jnp.where(t0 > 0, t0, t1)
@@ -242,7 +219,7 @@ def _occ_sphere(g, ray):
 def _occ_plane(g, ray):
     p, n = g[:3], g[3:6]
     o = ray["o"]
-    den = _dot(n, ray["d"])
+    den = dot3(n, ray["d"])
     num = (p[0] - o[0]) * n[0] + (p[1] - o[1]) * n[1] + (p[2] - o[2]) * n[2]
     # t = num / den in (0, tmax)  <=>  num, den of one sign and |num| < tmax |den|
     return (num * den > 0) & (jnp.abs(num) < ray["tmax"] * jnp.abs(den))
@@ -264,15 +241,15 @@ def _occ_box(g, ray):
 def _occ_tri(g, ray):
     v0, e1, e2 = g[0:3], g[3:6], g[6:9]
     o, d = ray["o"], ray["d"]
-    pv = _cross(d, e2)
-    det = _dot(e1, pv)
+    pv = cross3(d, e2)
+    det = dot3(e1, pv)
     sgn = jnp.where(det >= 0, 1.0, -1.0).astype(det.dtype)
     adet = det * sgn
     s = (o[0] - v0[0], o[1] - v0[1], o[2] - v0[2])
-    u = _dot(s, pv) * sgn
-    qv = _cross(s, e1)
-    v = _dot(d, qv) * sgn
-    t = _dot(e2, qv) * sgn
+    u = dot3(s, pv) * sgn
+    qv = cross3(s, e1)
+    v = dot3(d, qv) * sgn
+    t = dot3(e2, qv) * sgn
     tol = (64.0 * float(np.finfo(det.dtype).eps)) * adet
     inside = (u >= -tol) & (v >= -tol) & (u + v <= adet + tol)
     return (adet > _tiny(det.dtype)) & inside & (t > 0) & (t < ray["tmax"] * adet)
@@ -323,19 +300,19 @@ def _shade(kind, g, o, d, tmin, dtype):
     t, _, aux = _HIT[kind](g, o, d, tmin)
     p = tuple(o[i] + t * d[i] for i in range(3))
     if kind == "sphere":
-        n = _normalize((p[0] - g[0], p[1] - g[1], p[2] - g[2]))
-        u = 0.5 + _safe_atan2(n[1], n[0]) * (0.5 / math.pi)
-        v = _safe_atan2(_safe_sqrt(n[0] * n[0] + n[1] * n[1]), n[2]) * (1.0 / math.pi)
+        n = normalize3((p[0] - g[0], p[1] - g[1], p[2] - g[2]))[0]
+        u = 0.5 + safe_atan2(n[1], n[0]) * (0.5 / math.pi)
+        v = safe_atan2(safe_sqrt(n[0] * n[0] + n[1] * n[1]), n[2]) * (1.0 / math.pi)
         uv = (u, v)
     elif kind == "plane":
         n = g[3:6]
         use_z = jnp.abs(n[1]) > 0.9
         zero, one = jnp.zeros_like(n[0]), jnp.ones_like(n[0])
         e = (zero, jnp.where(use_z, zero, one), jnp.where(use_z, one, zero))
-        t1 = _normalize(_cross(e, n))
-        t2 = _cross(n, t1)
+        t1 = normalize3(cross3(e, n))[0]
+        t2 = cross3(n, t1)
         rel = (p[0] - g[0], p[1] - g[1], p[2] - g[2])
-        uv = (_dot(rel, t1), _dot(rel, t2))
+        uv = (dot3(rel, t1), dot3(rel, t2))
     elif kind == "box":
         entered, tn, tf = aux
         lo, hi = g[:3], g[3:6]
@@ -352,7 +329,7 @@ def _shade(kind, g, o, d, tmin, dtype):
         )
     else:
         bu, bv = aux
-        n = _normalize(_cross(g[3:6], g[6:9]))
+        n = normalize3(cross3(g[3:6], g[6:9]))[0]
         w = 1.0 - bu - bv
         uv = (w * g[9] + bu * g[11] + bv * g[13], w * g[10] + bu * g[12] + bv * g[14])
     return t, n, uv
@@ -389,7 +366,7 @@ def _closest(geom: _Geom, o, d, tmin, tmax, dtype):
         t_out = jnp.where(mine, t, t_out)
         n_out = tuple(jnp.where(mine, a, b) for a, b in zip(n, n_out, strict=False))
         uv_out = tuple(jnp.where(mine, a, b) for a, b in zip(uv, uv_out, strict=False))
-    flip = _dot(n_out, d) > 0
+    flip = dot3(n_out, d) > 0
     n_out = tuple(jnp.where(flip, -x, x) for x in n_out)
     return t_out, n_out, uv_out, best_id, hit
 
@@ -455,7 +432,7 @@ def _gbuffer_impl(geom: _Geom, camera: Camera, albedo: jax.Array, *, chunk: int,
         i, dch = args
         d = (dch[0], dch[1], dch[2])
         o = tuple(jnp.broadcast_to(eye[k], d[0].shape) for k in range(3))
-        df = _dot(d, fwd)
+        df = dot3(d, fwd)
         tmin, tmax = camera.near / df, camera.far / df
         t, nrm, uv, pid, hit = _closest(geom, o, d, tmin, tmax, dtype)
         pos = jnp.stack([jnp.where(hit, o[k] + t * d[k], 0.0) for k in range(3)])
@@ -480,7 +457,7 @@ def _gbuffer_impl(geom: _Geom, camera: Camera, albedo: jax.Array, *, chunk: int,
     return GBuffer(depth, normal, mask, world_normal=world_normal, position=position, uv=uv, prim_id=pid, albedo=alb)
 
 
-def gbuffer(scene: Scene, *, chunk_size: int = 65536, progress: bool = False) -> GBuffer:
+def trace_gbuffer(scene: Scene, *, chunk_size: int = 65536, progress: bool = False) -> GBuffer:
     """Ray-trace the G-buffer of ``scene`` seen by its camera (docs/design.md#scene-format).
 
     One primary ray per pixel centre. Returns a :class:`~jaxfx.gbuffer.GBuffer` of shape
@@ -503,9 +480,13 @@ def gbuffer(scene: Scene, *, chunk_size: int = 65536, progress: bool = False) ->
     Differentiable with respect to the scene's arrays (``equinox.filter_grad``), finite
     everywhere. Works under ``jit`` and ``vmap``.
 
-    Example: ``gb = gbuffer(load_scene("sphere_on_plane"))``.
+    Example: ``gb = trace_gbuffer(load_scene("sphere_on_plane"))``.
     """
-    return _trace_gbuffer("gbuffer", scene, chunk_size, progress)
+    return _trace_gbuffer("trace_gbuffer", scene, chunk_size, progress)
+
+
+gbuffer = trace_gbuffer
+"""Alias of :func:`trace_gbuffer` (the name it had first)."""
 
 
 def _trace_gbuffer(fn: str, scene: Any, chunk_size: Any, progress: Any) -> GBuffer:
@@ -521,14 +502,24 @@ def _trace_gbuffer(fn: str, scene: Any, chunk_size: Any, progress: Any) -> GBuff
 
 
 def ao_ray_offset(position: jax.Array) -> jax.Array:
-    """Distance by which an AO ray origin is moved off the surface along its normal:
-    ``max(1e-4, 2e-6 max_i |p_i|)`` for world positions ``position`` (..., 3) (docs/references.md#ambient-occlusion).
-    Returns (...) in the dtype of ``position``."""
+    """Distance by which an AO ray origin is moved off the surface along its normal.
+
+    ``max(1e-4, 2e-6 max_i |p_i|)`` (docs/references.md#ambient-occlusion).
+
+    Args:
+        position: world positions (..., 3), floating.
+
+    Returns:
+        (...) offsets in world units, in the dtype of ``position``.
+
+    Raises:
+        TypeError: ``position`` is not floating.
+        ValueError: its last axis is not 3.
+    """
     fn = "ao_ray_offset"
     _checks.check_floating(fn, "position", position)
     _checks.check_trailing(fn, "position", position, 3)
-    p = jnp.asarray(position)
-    return jnp.maximum(jnp.asarray(1e-4, p.dtype), 2e-6 * jnp.max(jnp.abs(p), axis=-1))
+    return _offset(jnp.asarray(position), axis=-1)
 
 
 def _uniform(bits: jax.Array, dtype: Any) -> jax.Array:
@@ -536,16 +527,6 @@ def _uniform(bits: jax.Array, dtype: Any) -> jax.Array:
     if jnp.finfo(dtype).bits <= 32:
         return (bits >> 8).astype(dtype) * jnp.asarray(2.0**-24, dtype)
     return bits.astype(dtype) * jnp.asarray(2.0**-32, dtype)
-
-
-def _onb(n):
-    """Orthonormal tangent, bitangent for unit n (Duff et al. 2017, branchless)."""
-    sign = jnp.where(n[2] >= 0, 1.0, -1.0).astype(n[2].dtype)
-    a = -1.0 / (sign + n[2])
-    b = n[0] * n[1] * a
-    t = (1.0 + sign * n[0] * n[0] * a, sign * b, -sign * n[0])
-    bt = (b, sign + n[1] * n[1] * a, -n[1])
-    return t, bt
 
 
 @compute_jit(static_argnames=("samples", "chunk", "sampler", "progress"))
@@ -564,9 +545,9 @@ def _ao_impl(key, geom: _Geom, position, normal, mask, tmax, *, samples: int, ch
     def body(args):
         i, pc, nc, mc, ic = args
         nv = (nc[0], nc[1], nc[2])
-        eps = jnp.maximum(jnp.asarray(1e-4, dtype), 2e-6 * jnp.max(jnp.abs(pc), axis=0))
+        eps = _offset(pc, axis=0)
         o = tuple(pc[k] + eps * nv[k] for k in range(3))
-        tv, bv = _onb(nv)
+        tv, bv = orthonormal_basis(nv)
         keys = jax.vmap(jax.random.fold_in, in_axes=(None, 0))(key, ic)
         if sampler == "r2":
             shift = jax.vmap(lambda k_: jax.random.bits(k_, (2,), jnp.uint32))(keys)
@@ -596,7 +577,7 @@ def _ao_impl(key, geom: _Geom, position, normal, mask, tmax, *, samples: int, ch
     count = _map(body, (jnp.arange(n_chunks), pos, nrm, msk, pix))
     count = count.reshape(-1)[:p].reshape(h, w)
     vis = 1.0 - count.astype(dtype) / samples
-    err = _safe_sqrt(vis * (1.0 - vis) / samples)
+    err = safe_sqrt(vis * (1.0 - vis) / samples)
     return jnp.where(mask, vis, 1.0), jnp.where(mask, err, 0.0)
 
 
@@ -635,8 +616,8 @@ def ambient_occlusion(
     (1 = unoccluded) and its binomial standard error ``sqrt(V (1 - V) / samples)``. Sky pixels
     are 1 with error 0.
 
-    Arguments: a PRNG ``key`` (``jax.random.key`` or a legacy ``PRNGKey``) and the scene. The
-    order ``(scene, key)`` is accepted too: the two are told apart by type.
+    Arguments: a PRNG ``key`` (``jax.random.key`` or a legacy ``PRNGKey``) first, as everywhere
+    in jaxfx, then the scene; the old order ``(scene, key)`` raises a ``TypeError`` saying so.
 
     Options: ``sampler="r2"`` (default) draws the ``samples`` directions of a pixel from the
     R2 low-discrepancy sequence shifted by a random offset per pixel (Cranley-Patterson
@@ -657,8 +638,11 @@ def ambient_occlusion(
         ao, err = ambient_occlusion(jax.random.key(0), scene, samples=256, max_distance=1.0)
     """
     fn = "ambient_occlusion"
-    if not _is_key(key) and _is_key(scene):
-        key, scene = scene, key
+    if isinstance(key, Scene) and _is_key(scene):
+        raise TypeError(
+            f"{fn}: arguments are (key, scene, gbuffer, ...), got (scene, key): "
+            f"call ambient_occlusion(key, scene, ...) (a PRNG key comes first in jaxfx)"
+        )
     scene = _check_scene(fn, scene)
     if not _is_key(key):
         raise TypeError(

@@ -39,6 +39,7 @@ import json
 import math
 import os
 from collections.abc import Mapping, Sequence
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -58,7 +59,19 @@ from jaxfx.scene.primitives import (
     TextureSpec,
 )
 
-__all__ = ["SceneError", "scene_from_dict", "scene_to_dict", "load_scene", "save_scene"]
+__all__ = [
+    "SceneError",
+    "BUILTIN_SCENES",
+    "builtin_scene_path",
+    "make_scene",
+    "scene_from_dict",
+    "scene_to_dict",
+    "load_scene",
+    "save_scene",
+]
+
+BUILTIN_SCENES = ("sphere_on_plane", "corner", "cornell_box", "stress", "textured")
+"""Names of the scene files bundled in ``jaxfx/scene/data`` (described in :mod:`jaxfx.scene.library`)."""
 
 DEFAULT_ALBEDO = (0.8, 0.8, 0.8)
 
@@ -409,6 +422,41 @@ def _build_scene(
     return _arrays(prims, cam, settings, dtype)
 
 
+def make_scene(
+    camera: Camera | dict[str, Any],
+    primitives: Sequence[dict[str, Any]],
+    *,
+    ao: dict[str, Any] | None = None,
+    dtype: Any = None,
+) -> Scene:
+    """Build a :class:`Scene` in code: ``camera`` is a :class:`~jaxfx.camera.Camera` or a
+    scene-format camera dict, ``primitives`` scene-format dicts (see :func:`sphere`,
+    :func:`plane`, :func:`box`, :func:`mesh`), ``ao`` an optional ``"ao"`` block.
+
+    Validated exactly as a JSON file (errors name the path, e.g. ``primitives[1].radius``).
+    ``dtype`` defaults to the camera's dtype (float32 for a dict).
+
+    Example (a crease of two planes)::
+
+        scene = make_scene(
+            {"eye": [3, -3, 2], "target": [0, 0, 0], "fov_y_deg": 45, "width": 32, "height": 32},
+            [plane([0, 0, 0], [0, 0, 1]), plane([0, 0, 0], [1, 0, 0])],
+        )
+    """
+    return _build_scene(camera, primitives, ao, dtype=dtype, fn="make_scene")
+
+
+def builtin_scene_path(name: str) -> Path:
+    """Path of the JSON file of the built-in scene ``name`` (one of ``BUILTIN_SCENES``).
+
+    Raises:
+        ValueError: ``name`` is not a built-in scene.
+    """
+    if name not in BUILTIN_SCENES:
+        raise ValueError(f"builtin_scene: name must be one of {BUILTIN_SCENES}, got {name!r}")
+    return Path(str(resources.files("jaxfx.scene") / "data" / f"{name}.json"))
+
+
 def scene_from_dict(d: Mapping[str, Any], *, dtype: Any = None, base_dir: str | os.PathLike | None = None) -> Scene:
     """Build a :class:`Scene` from a parsed scene document (the JSON format above).
 
@@ -504,8 +552,6 @@ def load_scene(path_or_name: str | os.PathLike, *, dtype: Any = None) -> Scene:
     exist. Any fault (bad JSON, unknown key, wrong type, missing field, degenerate primitive)
     raises :class:`SceneError` naming the file and the JSON path; nothing is half-loaded.
     """
-    from jaxfx.scene.library import BUILTIN_SCENES, builtin_scene
-
     fn = "load_scene"
     if not isinstance(path_or_name, (str, os.PathLike)):
         raise TypeError(
@@ -514,7 +560,7 @@ def load_scene(path_or_name: str | os.PathLike, *, dtype: Any = None) -> Scene:
     path = Path(path_or_name)
     if not path.is_file():
         if isinstance(path_or_name, str) and path_or_name in BUILTIN_SCENES:
-            return builtin_scene(path_or_name, dtype=dtype)
+            return _load_file(builtin_scene_path(path_or_name), dtype=dtype, fn=fn, source=f"{path_or_name} (built-in)")
         raise SceneError(
             f"{fn}: {str(path_or_name)!r} is neither a scene file nor a built-in scene; "
             f"built-ins are {list(BUILTIN_SCENES)}"

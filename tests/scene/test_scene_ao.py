@@ -182,9 +182,10 @@ def test_deterministic_and_independent_of_chunking(capsys):
     gb = gbuffer(s)
     a = ambient_occlusion(KEY, s, gb, samples=N)
     b = ambient_occlusion(KEY, s, gb, samples=N)
-    c = ambient_occlusion(s, KEY, gb, samples=N)  # (scene, key) order is accepted too
+    with pytest.raises(TypeError, match=r"ambient_occlusion: arguments are \(key, scene, gbuffer"):
+        ambient_occlusion(s, KEY, gb, samples=N)  # the old (scene, key) order is refused, with the fix in the message
     d = ambient_occlusion(KEY, s, gb, samples=N, chunk_size=1000, progress=True)
-    for other in (b, c, d):
+    for other in (b, d):
         np.testing.assert_array_equal(np.asarray(a[0]), np.asarray(other[0]))
         np.testing.assert_array_equal(np.asarray(a[1]), np.asarray(other[1]))
     assert "3/3 chunks" in capsys.readouterr().err
