@@ -1,0 +1,513 @@
+"""The frame pipeline: the effects composed into one pure, jit-able, differentiable frame
+(docs/design.md#pipeline).
+
+    frame = frame_from_gbuffer(gb, camera)                  # or Frame(depth, normal, mask, camera=cam)
+    config = PipelineConfig(estimator="gtao", outputs=("color", "ao"))
+    out = jax.jit(render_frame, static_argnums=1)(frame, config, default_params(config))
+    out["color"]                                            # (H, W, 3)
+
+A frame is a :class:`Frame` of plain arrays (depth, view-space normals, mask, optional albedo,
+uv, prim_id) and its :class:`~jaxfx.camera.Camera`; the pipeline never needs a
+:class:`~jaxfx.scene.Scene`. What runs is described by a :class:`PipelineConfig` (frozen and
+hashable: a ``jit`` static argument); every float that shapes the result lives in a
+:class:`PipelineParams` pytree beside it, so ``jax.grad`` of a loss on any output reaches the
+SSAO, denoiser, composite and post parameters that influence it.
+
+Passes, in order, each under ``jax.named_scope("jaxfx/<pass>")`` (so they can be found in
+the lowered program and in profiles):
+
+1. ``jaxfx/texture`` (``config.texture``): per-primitive textures of the ``materials``
+   sampled at the frame's uv, mipmapped where minified (:func:`jaxfx.texture.sample_mip`).
+2. ``jaxfx/sdf`` (``config.decals``): SDF decals on their primitives (:mod:`jaxfx.effects.sdf`).
+3. ``jaxfx/ssao`` (``config.estimator`` not None): :func:`jaxfx.effects.ssao.ssao` with the
+   estimator's keyword options ``config.ssao_options``, at full or half resolution.
+4. ``jaxfx/denoise``: ``"none"``, ``"gaussian"`` (:func:`jaxfx.effects.blur.gaussian` of
+   ``params.ao_sigma``), ``"kernel"`` (a symmetric separable kernel from the half weights
+   ``params.ao_kernel``, normalised), ``"bilateral"`` (cross-bilateral X then Y) or
+   ``"bilateral_2d"`` (the full window), all of radius ``config.denoise_radius`` pixels.
+   Sky pixels stay exactly 1.
+5. ``jaxfx/composite``: ``albedo * (ambient * AO + direct * max(0, n . l))`` with the view-space
+   light direction ``l`` (default the headlight ``(0, 0, 1)``), the sky colour where the mask
+   is off.
+6. ``jaxfx/post`` (``config.post_blur``): Gaussian blur of the colour, ``params.post_sigma``.
+
+Only the requested ``config.outputs`` and the passes they need are traced: a pruned pass is
+absent from the program, not just dead code (tests/test_pipeline.py checks the lowered text).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxfx import _checks, _numerics
+from jaxfx.camera import Camera, normals_from_depth
+from jaxfx.effects import bilateral, blur, ssao
+from jaxfx.gbuffer import GBuffer
+
+__all__ = [
+    "OUTPUTS",
+    "DENOISERS",
+    "PASSES",
+    "PipelineConfig",
+    "PipelineParams",
+    "Frame",
+    "default_params",
+    "frame_from_gbuffer",
+    "render_frame",
+]
+
+OUTPUTS = ("color", "ao", "ao_raw", "albedo")
+"""Names ``render_frame`` can return: shaded colour ``(H, W, 3)``, denoised AO ``(H, W)``, raw
+SSAO ``(H, W)``, the albedo after texture and decal passes ``(H, W, 3)``."""
+
+DENOISERS = ("none", "gaussian", "kernel", "bilateral", "bilateral_2d")
+"""AO denoise choices of :class:`PipelineConfig`."""
+
+PASSES = ("texture", "sdf", "ssao", "denoise", "composite", "post")
+"""The passes in order; each runs under ``jax.named_scope("jaxfx/<pass>")``."""
+
+_SKY = (0.55, 0.7, 0.9)
+_ALBEDO = (0.8, 0.8, 0.8)
+
+
+@dataclasses.dataclass(frozen=True)
+class PipelineConfig:
+    """Static description of a frame's passes (hashable: pass it as a ``jit`` static argument).
+
+    Attributes:
+      estimator: SSAO estimator (one of :data:`jaxfx.effects.ssao.ESTIMATORS`) or None for no
+        SSAO (AO is 1 everywhere, no SSAO and no denoise pass).
+      ssao_options: the estimator's keyword options as ``((name, value), ...)``, e.g.
+        ``(("samples", 16), ("softness", 0.05))``; a Mapping is accepted and sorted.
+      half_resolution: run SSAO on the 2x2-downsampled G-buffer and upsample jointly (even H, W).
+      denoise: one of :data:`DENOISERS` (default ``"bilateral"``).
+      denoise_radius: taps each side of the denoiser (pixels, >= 1; default 4).
+      texture: run the texture pass (needs ``materials``, uv and prim_id).
+      decals: run the SDF decal pass (needs ``materials``, uv and prim_id).
+      post_blur: Gaussian-blur the colour at the end.
+      post_radius: taps each side of the post blur (pixels, >= 1; default 2).
+      outputs: names from :data:`OUTPUTS` to return (default ``("color",)``).
+
+    Raises:
+      ValueError: an unknown estimator, denoiser or output name, a radius < 1, an empty
+        ``outputs`` or options that are not ``(str, hashable)`` pairs.
+    """
+
+    estimator: str | None = "gtao"
+    ssao_options: tuple[tuple[str, Any], ...] = ()
+    half_resolution: bool = False
+    denoise: str = "bilateral"
+    denoise_radius: int = 4
+    texture: bool = False
+    decals: bool = False
+    post_blur: bool = False
+    post_radius: int = 2
+    outputs: tuple[str, ...] = ("color",)
+
+    def __post_init__(self):
+        fn = "PipelineConfig"
+        if self.estimator is not None:
+            _checks.check_choice(fn, "estimator", self.estimator, ssao.ESTIMATORS)
+        opts = self.ssao_options
+        if isinstance(opts, Mapping):
+            opts = tuple(sorted(opts.items()))
+        try:
+            opts = tuple((k, v) for k, v in opts)
+        except (TypeError, ValueError):
+            raise ValueError(f"{fn}: ssao_options must be (name, value) pairs, got {self.ssao_options!r}") from None
+        for k, v in opts:
+            if not isinstance(k, str):
+                raise ValueError(f"{fn}: ssao_options names must be strings, got {k!r}")
+            if k in ("estimator", "half_resolution"):
+                raise ValueError(f"{fn}: ssao_options must not set {k!r}; it is a PipelineConfig field")
+            try:
+                hash(v)
+            except TypeError:
+                raise ValueError(f"{fn}: ssao_options value of {k!r} must be hashable, got {v!r}") from None
+        object.__setattr__(self, "ssao_options", opts)
+        _checks.check_choice(fn, "denoise", self.denoise, DENOISERS)
+        for name in ("denoise_radius", "post_radius"):
+            _checks.check_positive_int(fn, name, getattr(self, name))
+        for name in ("half_resolution", "texture", "decals", "post_blur"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{fn}: {name} must be a bool, got {getattr(self, name)!r}")
+        outputs = (self.outputs,) if isinstance(self.outputs, str) else tuple(self.outputs)
+        if not outputs:
+            raise ValueError(f"{fn}: outputs must name at least one of {OUTPUTS}, got ()")
+        for o in outputs:
+            _checks.check_choice(fn, "outputs", o, OUTPUTS)
+        object.__setattr__(self, "outputs", tuple(dict.fromkeys(outputs)))
+
+    def replace(self, **changes: Any) -> PipelineConfig:
+        """A copy with ``changes`` applied (and checked)."""
+        return dataclasses.replace(self, **changes)
+
+
+class PipelineParams(eqx.Module):
+    """Every float parameter of the pipeline (a pytree: differentiate or fit any of it).
+
+    Attributes:
+      ssao: the estimator's params Module (e.g. :class:`~jaxfx.effects.ssao.GTAOParams`), or
+        None when the config has no estimator.
+      bilateral: :class:`~jaxfx.effects.bilateral.BilateralParams` of the bilateral denoisers.
+      ao_sigma: Gaussian denoise standard deviation (pixels), scalar.
+      ao_kernel: ``(denoise_radius + 1,)`` half weights (centre first) of the ``"kernel"``
+        denoiser's symmetric separable kernel; normalised inside the pass (only ratios matter).
+      ambient: ambient light (multiplied by AO), scalar.
+      direct: strength of the Lambert headlight term, scalar.
+      light_dir: view-space direction towards the light ``(3,)`` (normalised inside).
+      sky: sky colour ``(3,)`` linear RGB.
+      albedo: albedo ``(3,)`` where the frame has none.
+      post_sigma: post blur standard deviation (pixels), scalar.
+    """
+
+    ssao: Any
+    bilateral: bilateral.BilateralParams
+    ao_sigma: jax.Array
+    ao_kernel: jax.Array
+    ambient: jax.Array
+    direct: jax.Array
+    light_dir: jax.Array
+    sky: jax.Array
+    albedo: jax.Array
+    post_sigma: jax.Array
+
+
+def _f32(x: Any) -> jax.Array:
+    return jnp.asarray(x, jnp.float32)
+
+
+def default_params(config: PipelineConfig, *, radius: Any = None) -> PipelineParams:
+    """Default :class:`PipelineParams` for ``config``.
+
+    Args:
+      config: the :class:`PipelineConfig` (its estimator and denoise radius shape the params).
+      radius: SSAO radius in view-space (world) units replacing the estimator's default (0.5).
+
+    Returns:
+      PipelineParams: the estimator's default params (float32 arrays), ``BilateralParams()``,
+      ``ao_sigma = denoise_radius / 2``, ``ao_kernel`` the Gaussian half weights of that sigma,
+      ``ambient = 0.6``, ``direct = 0.4``, headlight ``(0, 0, 1)``, sky ``(0.55, 0.7, 0.9)``,
+      albedo ``0.8`` grey, ``post_sigma = 1``.
+
+    Raises:
+      TypeError: ``config`` is not a PipelineConfig.
+    """
+    if not isinstance(config, PipelineConfig):
+        raise TypeError(f"default_params: config must be a PipelineConfig, got {type(config).__name__}")
+    sp = None
+    if config.estimator is not None:
+        sp = jax.tree_util.tree_map(_f32, ssao.default_params(config.estimator))
+        if radius is not None:
+            sp = dataclasses.replace(sp, radius=_f32(radius))
+    r = config.denoise_radius
+    sigma = 0.5 * r
+    k = np.arange(r + 1, dtype=np.float64)
+    return PipelineParams(
+        ssao=sp,
+        bilateral=jax.tree_util.tree_map(_f32, bilateral.BilateralParams()),
+        ao_sigma=_f32(sigma),
+        ao_kernel=_f32(np.exp(-0.5 * (k / sigma) ** 2)),
+        ambient=_f32(0.6),
+        direct=_f32(0.4),
+        light_dir=_f32((0.0, 0.0, 1.0)),
+        sky=_f32(_SKY),
+        albedo=_f32(_ALBEDO),
+        post_sigma=_f32(1.0),
+    )
+
+
+class Frame(eqx.Module):
+    """One frame's G-buffer as plain arrays, and its camera (a pytree; stack frames on a
+    leading axis for :func:`render_batch`).
+
+    Attributes:
+      depth: linear view depth ``(H, W)`` (``+inf`` or ``<= 0`` = sky).
+      normal: unit view-space normals ``(H, W, 3)`` facing the camera.
+      mask: ``(H, W)`` bool, True on geometry.
+      camera: the :class:`~jaxfx.camera.Camera` (``(H, W)`` its shape).
+      albedo: ``(H, W, 3)`` linear RGB or None.
+      uv: surface texture coordinates ``(H, W, 2)`` or None.
+      prim_id: ``(H, W)`` int32 primitive index (-1 = sky) or None.
+    """
+
+    depth: jax.Array
+    normal: jax.Array
+    mask: jax.Array
+    camera: Camera
+    albedo: jax.Array | None = None
+    uv: jax.Array | None = None
+    prim_id: jax.Array | None = None
+
+    def __init__(
+        self,
+        depth: Any,
+        normal: Any = None,
+        mask: Any = None,
+        *,
+        camera: Camera,
+        albedo: Any = None,
+        uv: Any = None,
+        prim_id: Any = None,
+    ):
+        """Check and convert the arrays.
+
+        Args:
+          depth: ``(H, W)`` floating linear view depth.
+          normal: ``(H, W, 3)`` view-space normals, or None (from the depth,
+            :func:`jaxfx.camera.normals_from_depth`).
+          mask: ``(H, W)`` bool, or None (finite positive depth).
+          camera: the frame's camera (keyword).
+          albedo: ``(H, W, 3)`` or None.
+          uv: ``(H, W, 2)`` or None.
+          prim_id: ``(H, W)`` integer or None.
+
+        Raises:
+          TypeError: ``camera`` is not a Camera, depth is not floating, prim_id not integer.
+          ValueError: an array's shape is not the camera's ``(H, W)`` (with its trailing axis).
+        """
+        fn = "Frame"
+        if not isinstance(camera, Camera):
+            raise TypeError(f"{fn}: camera must be a jaxfx.camera.Camera, got {type(camera).__name__}")
+        hw = camera.shape
+        _checks.check_floating(fn, "depth", depth)
+        depth = jnp.asarray(depth)
+        _checks.check_shape(fn, "depth", depth, hw, what=f"(H, W) = {hw} (the camera's)")
+        if normal is None:
+            normal = normals_from_depth(camera, depth)
+        normal = jnp.asarray(normal)
+        _checks.check_floating(fn, "normal", normal)
+        _checks.check_shape(fn, "normal", normal, hw + (3,), what=f"(H, W, 3) = {hw + (3,)}")
+        if mask is None:
+            mask = jnp.isfinite(depth) & (depth > 0)
+        mask = jnp.asarray(mask)
+        _checks.check_shape(fn, "mask", mask, hw, what=f"(H, W) = {hw}")
+        self.depth, self.normal, self.mask, self.camera = depth, normal.astype(depth.dtype), mask.astype(bool), camera
+        if albedo is not None:
+            albedo = jnp.asarray(albedo)
+            _checks.check_floating(fn, "albedo", albedo)
+            _checks.check_shape(fn, "albedo", albedo, hw + (3,), what=f"(H, W, 3) = {hw + (3,)}")
+        if uv is not None:
+            uv = jnp.asarray(uv)
+            _checks.check_floating(fn, "uv", uv)
+            _checks.check_shape(fn, "uv", uv, hw + (2,), what=f"(H, W, 2) = {hw + (2,)}")
+        if prim_id is not None:
+            prim_id = jnp.asarray(prim_id)
+            if not jnp.issubdtype(prim_id.dtype, jnp.integer):
+                raise TypeError(f"{fn}: prim_id must have an integer dtype, got {prim_id.dtype}")
+            _checks.check_shape(fn, "prim_id", prim_id, hw, what=f"(H, W) = {hw}")
+        self.albedo, self.uv, self.prim_id = albedo, uv, prim_id
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(H, W)`` of the frame (the last two axes of depth, so batched frames work too)."""
+        return tuple(self.depth.shape[-2:])
+
+
+def frame_from_gbuffer(gbuffer: GBuffer, camera: Camera) -> Frame:
+    """The :class:`Frame` of a :class:`~jaxfx.gbuffer.GBuffer` (e.g. from the ray tracer).
+
+    Args:
+      gbuffer: depth, normal, mask and optional albedo, uv, prim_id ``(H, W, ...)``.
+      camera: the camera that rendered it.
+
+    Returns:
+      Frame: the same arrays (no copies) and the camera.
+
+    Raises:
+      TypeError: ``gbuffer`` is not a GBuffer or ``camera`` not a Camera.
+      ValueError: shapes differ from the camera's ``(H, W)``.
+    """
+    if not isinstance(gbuffer, GBuffer):
+        raise TypeError(f"frame_from_gbuffer: gbuffer must be a jaxfx.gbuffer.GBuffer, got {type(gbuffer).__name__}")
+    return Frame(
+        gbuffer.depth,
+        gbuffer.normal,
+        gbuffer.mask,
+        camera=camera,
+        albedo=gbuffer.albedo,
+        uv=gbuffer.uv,
+        prim_id=gbuffer.prim_id,
+    )
+
+
+# ---------------------------------------------------------------------------- the passes
+
+
+def _needs(config: PipelineConfig) -> set[str]:
+    """The passes that the requested outputs need."""
+    out = set(config.outputs)
+    need: set[str] = set()
+    if "color" in out:
+        need |= {"composite", "albedo", "ao"}
+        if config.post_blur:
+            need.add("post")
+    if "albedo" in out:
+        need.add("albedo")
+    if "ao" in out:
+        need.add("ao")
+    if "ao" in need and config.estimator is not None:
+        need |= {"ssao", "denoise"} if config.denoise != "none" else {"ssao"}
+    if "ao_raw" in out and config.estimator is not None:
+        need.add("ssao")
+    if "albedo" in need:
+        if config.texture:
+            need.add("texture")
+        if config.decals:
+            need.add("sdf")
+    return need
+
+
+def _check_inputs(frame: Frame, config: PipelineConfig, materials: Any, need: set[str]) -> None:
+    fn = "render_frame"
+    for pass_, flag in (("texture", "texture"), ("sdf", "decals")):
+        if pass_ in need:
+            missing = [n for n in ("uv", "prim_id") if getattr(frame, n) is None]
+            if missing:
+                raise ValueError(f"{fn}: the {pass_} pass (config.{flag}) needs frame.{' and frame.'.join(missing)}")
+            if materials is None:
+                raise ValueError(f"{fn}: the {pass_} pass (config.{flag}) needs materials (materials_from_scene)")
+
+
+def _ssao_pass(frame: Frame, config: PipelineConfig, params: PipelineParams) -> jax.Array:
+    with jax.named_scope("jaxfx/ssao"):
+        gb = GBuffer(frame.depth, frame.normal, frame.mask)
+        return ssao.ssao(
+            gb,
+            frame.camera,
+            params.ssao,
+            estimator=config.estimator,
+            half_resolution=config.half_resolution,
+            **dict(config.ssao_options),
+        )
+
+
+def _kernel(half: jax.Array, dtype: Any) -> jax.Array:
+    """The symmetric kernel ``(2r + 1,)`` of half weights ``(r + 1,)`` (centre first), summing to 1."""
+    half = jnp.asarray(half).astype(dtype)
+    full = jnp.concatenate([half[:0:-1], half])
+    return full / jnp.sum(full)
+
+
+def _denoise_pass(ao_raw: jax.Array, frame: Frame, config: PipelineConfig, params: PipelineParams) -> jax.Array:
+    with jax.named_scope("jaxfx/denoise"):
+        r = config.denoise_radius
+        if config.denoise == "gaussian":
+            out = blur.gaussian(ao_raw, params.ao_sigma, radius=r)
+        elif config.denoise == "kernel":
+            k = params.ao_kernel
+            if np.shape(k) != (r + 1,):
+                raise ValueError(
+                    f"render_frame: params.ao_kernel must be (denoise_radius + 1,) = ({r + 1},), got {np.shape(k)}"
+                )
+            out = blur.separable(ao_raw, _kernel(k, _numerics.compute_dtype(ao_raw.dtype)).astype(ao_raw.dtype))
+        else:
+            return bilateral.cross_bilateral(
+                ao_raw,
+                frame.depth,
+                frame.normal,
+                params.bilateral,
+                radius=r,
+                separable=config.denoise == "bilateral",
+            )
+        return jnp.where(frame.mask, out, jnp.ones((), out.dtype))
+
+
+def _albedo_pass(frame: Frame, config: PipelineConfig, params: PipelineParams, materials: Any, need: set[str]):
+    dtype = _numerics.compute_dtype(frame.depth.dtype)
+    if frame.albedo is not None:
+        albedo = frame.albedo.astype(dtype)
+    else:
+        albedo = jnp.broadcast_to(jnp.asarray(params.albedo, dtype), frame.shape + (3,))
+    return albedo
+
+
+def _composite_pass(albedo: jax.Array, ao: jax.Array, frame: Frame, params: PipelineParams) -> jax.Array:
+    with jax.named_scope("jaxfx/composite"):
+        dtype = _numerics.compute_dtype(frame.depth.dtype)
+        n = frame.normal.astype(dtype)
+        light, _ = _numerics.normalize3(tuple(jnp.asarray(params.light_dir, dtype)[i] for i in range(3)))
+        lambert = jnp.clip(_numerics.dot3(tuple(n[..., i] for i in range(3)), light), 0.0, 1.0)
+        shade = jnp.asarray(params.ambient, dtype) * ao.astype(dtype) + jnp.asarray(params.direct, dtype) * lambert
+        lit = albedo.astype(dtype) * shade[..., None]
+        sky = jnp.broadcast_to(jnp.asarray(params.sky, dtype), lit.shape)
+        return jnp.where(frame.mask[..., None], lit, sky)
+
+
+def _post_pass(color: jax.Array, config: PipelineConfig, params: PipelineParams) -> jax.Array:
+    with jax.named_scope("jaxfx/post"):
+        return blur.gaussian(color, params.post_sigma, radius=config.post_radius)
+
+
+def _check_render_args(fn: str, frame: Any, config: Any, params: Any) -> None:
+    if not isinstance(frame, Frame):
+        raise TypeError(f"{fn}: frame must be a jaxfx.pipeline.Frame, got {type(frame).__name__}")
+    if not isinstance(config, PipelineConfig):
+        raise TypeError(f"{fn}: config must be a PipelineConfig, got {type(config).__name__}")
+    if not isinstance(params, PipelineParams):
+        raise TypeError(f"{fn}: params must be a PipelineParams, got {type(params).__name__}")
+    if config.estimator is not None:
+        cls = type(ssao.default_params(config.estimator))
+        if not isinstance(params.ssao, cls):
+            raise ValueError(
+                f"{fn}: params.ssao must be a {cls.__name__} for estimator {config.estimator!r}, "
+                f"got {type(params.ssao).__name__}"
+            )
+
+
+def render_frame(
+    frame: Frame, config: PipelineConfig, params: PipelineParams | None = None, materials: Any = None
+) -> dict[str, jax.Array]:
+    """Render one frame through the pipeline's passes (module docstring): pure, jit-able
+    (``config`` static), differentiable in ``params``.
+
+    Args:
+      frame: the :class:`Frame` (``(H, W)`` arrays and camera).
+      config: the :class:`PipelineConfig` (static).
+      params: the :class:`PipelineParams` (default :func:`default_params` of ``config``).
+      materials: textures and decals as arrays (``materials_from_scene``), needed by the
+        texture and decal passes only.
+
+    Returns:
+      dict: exactly the names in ``config.outputs``: ``"color"`` ``(H, W, 3)`` linear RGB,
+      ``"ao"`` / ``"ao_raw"`` ``(H, W)`` visibility in [0, 1] (1 = unoccluded, sky 1),
+      ``"albedo"`` ``(H, W, 3)``. AO keeps the depth's dtype; colours are in its compute dtype
+      (float32 for half precision) cast back to the depth's dtype.
+
+    Raises:
+      TypeError: arguments of the wrong types.
+      ValueError: a pass the frame cannot feed (texture or decals without uv / prim_id /
+        materials), params of another estimator, an ``ao_kernel`` of the wrong length.
+    """
+    fn = "render_frame"
+    if params is None:
+        params = default_params(config) if isinstance(config, PipelineConfig) else None
+    _check_render_args(fn, frame, config, params)
+    need = _needs(config)
+    _check_inputs(frame, config, materials, need)
+    dtype = frame.depth.dtype
+    result: dict[str, jax.Array] = {}
+    ao_raw = ao = None
+    if "ssao" in need:
+        ao_raw = _ssao_pass(frame, config, params)
+    elif "ao" in need or "ao_raw" in config.outputs:
+        ao_raw = jnp.ones(frame.shape, dtype)
+    if "ao" in need:
+        ao = _denoise_pass(ao_raw, frame, config, params) if "denoise" in need else ao_raw
+    albedo = _albedo_pass(frame, config, params, materials, need) if "albedo" in need else None
+    color = None
+    if "composite" in need:
+        color = _composite_pass(albedo, ao, frame, params)
+        if "post" in need:
+            color = _post_pass(color, config, params)
+    for name in config.outputs:
+        value = {"color": color, "ao": ao, "ao_raw": ao_raw, "albedo": albedo}[name]
+        result[name] = value.astype(dtype)
+    return result
