@@ -388,20 +388,24 @@ def _softmin(x: jax.Array, t: jax.Array, axis: int) -> jax.Array:
     return jnp.squeeze(m - (t * jnp.log(s)) * t, axis)
 
 
+def _soft_scale(sampling: tuple[float, float] | None, dtype: Any) -> tuple[float, float, float]:
+    """``(c, lo, hi)``: the power of two the soft form works in units of, and the bounds of
+    the temperature in those units (below ``lo`` the soft minimum is the exact one to the
+    dtype's precision, above ``hi`` it is 0, or exact with a single background weight)."""
+    c = 2.0 ** round(math.log2(max(sampling or (1.0, 1.0))))
+    return c, (1e-5 if dtype == jnp.float32 else 1e-10), 1e10
+
+
 @functools.partial(jax.jit, static_argnums=(2, 3))
-def _soft_distance(weights: jax.Array, temperature: Any, sampling, dtype) -> jax.Array:
+def _soft_distance(weights: jax.Array, tn: jax.Array, sampling, dtype) -> jax.Array:
     """``sqrt(-t^2 log sum_q w_q exp(-|p - q|^2 / t^2))``: separable soft minima of squared
-    distances, in units of the larger spacing (a power of two, exact)."""
+    distances, in units of the larger spacing ``c`` (a power of two, exact); ``tn`` is the
+    temperature in those units."""
     h, w = weights.shape
     sampling = (1.0, 1.0) if sampling is None else sampling
-    c = 2.0 ** round(math.log2(max(sampling)))
+    c, lo, hi = _soft_scale(sampling, dtype)
     sy, sx = sampling[0] / c, sampling[1] / c
-    t = jnp.asarray(temperature, dtype)
-    t = eqx.error_if(t, ~(t > 0), "distance_transform: temperature must be > 0")
-    # below T_MIN the soft minimum is the exact one to the dtype's precision, above T_MAX it
-    # is 0 (or exact, with a single background weight): both limits are reached there
-    lo, hi = (1e-5, 1e10) if dtype == jnp.float32 else (1e-10, 1e10)
-    tn = jnp.clip(t / jnp.asarray(c, dtype), lo, hi)
+    tn = jnp.clip(tn, lo, hi)
     big = jnp.asarray(1e30 if dtype == jnp.float32 else 1e300, dtype)  # no weight: far away
     pos = weights > 0
     a0 = jnp.where(pos, -(tn * jnp.log(jnp.where(pos, weights, jnp.ones_like(weights)))) * tn, big)
@@ -490,17 +494,23 @@ def distance_transform(
             dt = mask.dtype if dtype is None else _numerics.output_dtype(fn, dtype)
         else:
             raise TypeError(f"{fn}: mask must be bool or float weights with temperature, got {mask.dtype}")
-        if isinstance(temperature, (str, bytes, bool)) or not (
-            jnp.issubdtype(jnp.result_type(temperature), jnp.floating)
-            or jnp.issubdtype(jnp.result_type(temperature), jnp.integer)
-        ):
-            raise TypeError(f"{fn}: temperature must be a real number, got {temperature!r}")
-        t = _numerics.concrete(temperature, np.float64)
-        if t is not None and not (np.ndim(t) == 0 and t > 0 and np.isfinite(t)):
+        if isinstance(temperature, (str, bytes, bool)) or np.ndim(temperature) != 0:
+            raise TypeError(f"{fn}: temperature must be a real scalar, got {temperature!r}")
+        try:
+            t = _numerics.concrete(temperature, np.float64)
+        except (TypeError, ValueError):
+            raise TypeError(f"{fn}: temperature must be a real scalar, got {temperature!r}") from None
+        if t is not None and not (t > 0 and np.isfinite(t)):
             raise ValueError(f"{fn}: temperature must be a finite scalar > 0, got {temperature!r}")
         ct = _numerics.compute_dtype(dt)
         weights = (~mask).astype(ct) if mask.dtype == jnp.bool_ else 1 - mask.astype(ct)
-        return _soft_distance(weights, jnp.asarray(temperature, ct), sampling, ct).astype(dt)
+        c, lo, hi = _soft_scale(sampling, ct)
+        if t is not None:  # in float64 first: a subnormal float32 temperature would flush to 0
+            tn = jnp.asarray(np.clip(float(t) / c, lo, hi), ct)
+        else:
+            tt = jnp.asarray(temperature, ct)
+            tn = eqx.error_if(tt, ~(tt > 0), "distance_transform: temperature must be > 0") / jnp.asarray(c, ct)
+        return _soft_distance(weights, tn, sampling, ct).astype(dt)
     mask = _numerics.check_mask(fn, mask)
     dt = _numerics.output_dtype(fn, dtype)
     return _edt_batch(~mask[None], sampling, _numerics.compute_dtype(dt))[0].astype(dt)

@@ -13,7 +13,8 @@ Conventions, stated once:
   (pass ``1/R`` for texels of a texture magnified R times).
 
 A low leaf: it imports only :mod:`jaxfx.distance` (the exact distance transform of the edge
-metrics), so anything may use it.
+metrics) and the private numerics, so anything may use it. Half-precision inputs are computed
+in float32 and the results returned in the input dtype.
 Everything is jit- and vmap-compatible; RMSE/MAE/PSNR are differentiable with finite
 gradients everywhere (double-``where`` at zero error).
 """
@@ -25,8 +26,9 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from jaxfx import distance
+from jaxfx import _numerics, distance
 
 __all__ = [
     "rmse",
@@ -41,35 +43,40 @@ __all__ = [
 ]
 
 
+def _as_array(fn: str, name: str, x: Any) -> jax.Array:
+    try:
+        return jnp.asarray(x)
+    except (TypeError, ValueError):
+        raise TypeError(f"{fn}: {name} must be an array or array-like of numbers, got {type(x).__name__}") from None
+
+
 def _prepare(fn: str, pred: Any, target: Any, mask: Any):
-    pred, target = jnp.asarray(pred), jnp.asarray(target)
+    """Inputs checked and in the compute dtype (float32 for half precision), and the output dtype."""
+    pred, target = _as_array(fn, "pred", pred), _as_array(fn, "target", target)
     if not jnp.issubdtype(pred.dtype, jnp.floating):
         raise TypeError(f"{fn}: pred must have a floating dtype, got {pred.dtype}")
     if pred.shape != target.shape:
         raise ValueError(f"{fn}: target must have pred's shape {pred.shape}, got {target.shape}")
-    target = target.astype(pred.dtype)
+    out = pred.dtype
+    ct = _numerics.compute_dtype(out)
+    pred, target = pred.astype(ct), target.astype(ct)
     if mask is None:
-        return pred, target, None
-    mask = jnp.asarray(mask)
+        return pred, target, None, out
+    mask = _as_array(fn, "mask", mask)
     if mask.shape != pred.shape[: mask.ndim]:
         raise ValueError(f"{fn}: mask must have shape {pred.shape} or a leading part of it, got {mask.shape}")
     if not (mask.dtype == jnp.bool_ or jnp.issubdtype(mask.dtype, jnp.floating)):
         raise TypeError(f"{fn}: mask must be bool or float weights, got {mask.dtype}")
-    w = mask.astype(pred.dtype).reshape(mask.shape + (1,) * (pred.ndim - mask.ndim))
-    return pred, target, jnp.broadcast_to(w, pred.shape)
+    w = mask.astype(ct).reshape(mask.shape + (1,) * (pred.ndim - mask.ndim))
+    return pred, target, jnp.broadcast_to(w, pred.shape), out
 
 
 def _mean(x: jax.Array, w: jax.Array | None) -> jax.Array:
     if w is None:
-        return jnp.mean(x)
+        return jnp.mean(x) if x.size else jnp.zeros((), x.dtype)  # nothing compared: 0 error
     total = jnp.sum(w)
     ok = total > 0
     return jnp.where(ok, jnp.sum(x * w) / jnp.where(ok, total, jnp.ones_like(total)), jnp.zeros_like(total))
-
-
-def _safe_sqrt(x: jax.Array) -> jax.Array:
-    ok = x > 0
-    return jnp.where(ok, jnp.sqrt(jnp.where(ok, x, jnp.ones_like(x))), jnp.zeros_like(x))
 
 
 def rmse(pred: jax.Array, target: jax.Array, mask: jax.Array | None = None) -> jax.Array:
@@ -80,47 +87,86 @@ def rmse(pred: jax.Array, target: jax.Array, mask: jax.Array | None = None) -> j
       mask: optional bool or float weights, ``pred``'s shape or a leading part of it.
     Returns:
       scalar in ``pred``'s dtype (0 for an empty mask); finite gradient at zero error.
+    Raises:
+      TypeError: a non-float ``pred``, a mask that is not bool or float, inputs that are
+        not numbers.
+      ValueError: ``target`` or ``mask`` of the wrong shape.
     """
-    pred, target, w = _prepare("rmse", pred, target, mask)
+    pred, target, w, out = _prepare("rmse", pred, target, mask)
     e = pred - target
-    return _safe_sqrt(_mean(e * e, w))
+    return _numerics.safe_sqrt(_mean(e * e, w)).astype(out)
 
 
 def mae(pred: jax.Array, target: jax.Array, mask: jax.Array | None = None) -> jax.Array:
-    """Mean absolute error ``sum w |pred - target| / sum w`` over ``mask``; shapes and
-    mask as :func:`rmse`. Returns a scalar in ``pred``'s dtype."""
-    pred, target, w = _prepare("mae", pred, target, mask)
-    return _mean(jnp.abs(pred - target), w)
+    """Mean absolute error ``sum w |pred - target| / sum w`` over ``mask``.
+
+    Args:
+      pred, target, mask: as :func:`rmse`.
+    Returns:
+      scalar in ``pred``'s dtype (0 for an empty mask).
+    Raises:
+      TypeError, ValueError: as :func:`rmse`.
+    """
+    pred, target, w, out = _prepare("mae", pred, target, mask)
+    return _mean(jnp.abs(pred - target), w).astype(out)
 
 
 def psnr(pred: jax.Array, target: jax.Array, mask: jax.Array | None = None, *, data_range: Any = 1.0) -> jax.Array:
     """Peak signal-to-noise ratio ``10 log10(data_range^2 / MSE)`` in dB over ``mask``
     (MSE as in :func:`rmse`; ``data_range`` 1 for images in [0, 1], 255 for 8-bit).
 
-    Returns a scalar in ``pred``'s dtype, ``+inf`` where the MSE is 0 (with zero
-    gradient there).
+    Args:
+      pred, target, mask: as :func:`rmse`.
+      data_range: the peak value, a real scalar, finite and > 0 (a traced value <= 0 gives
+        NaN).
+    Returns:
+      scalar in ``pred``'s dtype, ``+inf`` where the MSE is 0 (with zero gradient there).
+    Raises:
+      TypeError: as :func:`rmse`, or a ``data_range`` that is not a real scalar.
+      ValueError: as :func:`rmse`, or a concrete ``data_range`` that is not finite and > 0.
     """
-    pred, target, w = _prepare("psnr", pred, target, mask)
+    fn = "psnr"
+    pred, target, w, out = _prepare(fn, pred, target, mask)
+    if isinstance(data_range, (str, bytes, bool)) or np.ndim(data_range) != 0:
+        raise TypeError(f"{fn}: data_range must be a real scalar > 0, got {data_range!r}")
+    try:
+        r_c = _numerics.concrete(data_range, np.float64)
+    except (TypeError, ValueError):
+        raise TypeError(f"{fn}: data_range must be a real scalar > 0, got {data_range!r}") from None
+    if r_c is not None and not (np.isfinite(r_c) and r_c > 0):
+        raise ValueError(f"{fn}: data_range must be finite and > 0, got {data_range!r}")
     e = pred - target
     mse = _mean(e * e, w)
     r = jnp.asarray(data_range, pred.dtype)
     ok = mse > 0
-    val = 10 * jnp.log10(r * r / jnp.where(ok, mse, jnp.ones_like(mse)))
-    return jnp.where(ok, val, jnp.asarray(jnp.inf, pred.dtype))
+    # 20 log10(r) - 10 log10(mse): no r^2 to overflow (data_range 1e20 in float32)
+    val = 20 * jnp.log10(jnp.where(r > 0, r, jnp.ones_like(r))) - 10 * jnp.log10(jnp.where(ok, mse, jnp.ones_like(mse)))
+    val = jnp.where(r > 0, val, jnp.asarray(jnp.nan, pred.dtype))  # a traced data_range <= 0
+    return jnp.where(ok, val, jnp.asarray(jnp.inf, pred.dtype)).astype(out)
 
 
 def _check_masks(fn: str, pred: Any, ref: Any) -> tuple[jax.Array, jax.Array]:
-    pred, ref = jnp.asarray(pred), jnp.asarray(ref)
+    pred, ref = _as_array(fn, "pred", pred), _as_array(fn, "ref", ref)
     if pred.dtype != jnp.bool_ or ref.dtype != jnp.bool_:
         raise TypeError(f"{fn}: pred and ref must be bool masks, got {pred.dtype} and {ref.dtype}")
     if pred.shape != ref.shape or pred.ndim != 2:
         raise ValueError(f"{fn}: pred and ref must be (H, W) masks of one shape, got {pred.shape} and {ref.shape}")
+    if 0 in pred.shape:
+        raise ValueError(f"{fn}: pred and ref must have non-zero sizes, got shape {pred.shape}")
     return pred, ref
 
 
 def iou(pred: jax.Array, ref: jax.Array) -> jax.Array:
-    """Intersection over union ``|pred & ref| / |pred | ref|`` of two (H, W) bool masks
-    (1 when both are empty). Returns a float32 scalar."""
+    """Intersection over union ``|pred & ref| / |pred | ref|`` of two bool masks.
+
+    Args:
+      pred, ref: (H, W) bool masks (or array-likes) of one shape.
+    Returns:
+      float32 scalar (1 when both are empty).
+    Raises:
+      TypeError: masks that are not bool.
+      ValueError: masks not (H, W), of different shapes or with an empty axis.
+    """
     pred, ref = _check_masks("iou", pred, ref)
     inter = jnp.sum(pred & ref, dtype=jnp.float32)
     union = jnp.sum(pred | ref, dtype=jnp.float32)
@@ -128,18 +174,37 @@ def iou(pred: jax.Array, ref: jax.Array) -> jax.Array:
 
 
 def misfilled_fraction(pred: jax.Array, ref: jax.Array) -> jax.Array:
-    """Fraction of the image area where two (H, W) bool masks differ (the mis-filled
-    area, docs/references.md#signed-distance-fields). Returns a float32 scalar."""
+    """Fraction of the image area where two bool masks differ (the mis-filled area,
+    docs/references.md#signed-distance-fields).
+
+    Args:
+      pred, ref: (H, W) bool masks of one shape.
+    Returns:
+      float32 scalar in [0, 1].
+    Raises:
+      TypeError, ValueError: as :func:`iou`.
+    """
     pred, ref = _check_masks("misfilled_fraction", pred, ref)
     return jnp.mean((pred != ref).astype(jnp.float32))
 
 
 def inner_boundary(mask: jax.Array) -> jax.Array:
-    """Pixels of an (H, W) bool mask that have a 4-neighbour outside it (the image border
-    does not count as outside). A shape shifted by one pixel moves this set by one."""
-    mask = jnp.asarray(mask)
-    if mask.dtype != jnp.bool_ or mask.ndim != 2:
-        raise TypeError(f"inner_boundary: mask must be an (H, W) bool array, got {mask.dtype} {mask.shape}")
+    """Pixels of a mask that have a 4-neighbour outside it (the image border does not
+    count as outside). A shape shifted by one pixel moves this set by one.
+
+    Args:
+      mask: (H, W) bool mask (or array-like).
+    Returns:
+      (H, W) bool.
+    Raises:
+      TypeError: a mask that is not bool.
+      ValueError: a mask that is not (H, W).
+    """
+    mask = _as_array("inner_boundary", "mask", mask)
+    if mask.ndim != 2:
+        raise ValueError(f"inner_boundary: mask must be (H, W), got shape {mask.shape}")
+    if mask.dtype != jnp.bool_:
+        raise TypeError(f"inner_boundary: mask must be a bool array, got {mask.dtype}")
     p = jnp.pad(mask, 1, mode="edge")
     h, w = mask.shape
     out = jnp.zeros_like(mask)
@@ -156,14 +221,32 @@ def edge_displacement_map(
     Returns ``(pred_to_ref, ref_to_pred)``, (H, W) float32 each: on the
     :func:`inner_boundary` pixels of ``pred``, the exact Euclidean distance to the
     nearest boundary pixel of ``ref`` (and the converse), in pixels times ``scale``; NaN
-    elsewhere. Distances are capped at ``max_distance`` pixels (a Python int; the cap
-    is reported as the value). A mask without boundary gives the cap.
+    elsewhere. Distances are capped at ``max_distance`` pixels (the cap is reported as
+    the value). A mask without boundary gives the cap.
+
+    Args:
+      pred, ref: (H, W) bool masks of one shape.
+      scale: units per pixel, a real scalar, finite and > 0.
+      max_distance: the cap in pixels, an int >= 1.
+    Returns:
+      ``(pred_to_ref, ref_to_pred)``, (H, W) float32 each.
+    Raises:
+      TypeError: as :func:`iou`, or a ``scale`` that is not a real scalar.
+      ValueError: as :func:`iou`, a bad ``max_distance`` or ``scale``.
     """
     fn = "edge_displacement_map"
     pred, ref = _check_masks(fn, pred, ref)
-    if isinstance(max_distance, bool) or not isinstance(max_distance, int) or max_distance < 1:
+    if isinstance(max_distance, bool) or not isinstance(max_distance, (int, np.integer)) or max_distance < 1:
         raise ValueError(f"{fn}: max_distance must be an int >= 1, got {max_distance!r}")
-    return _displacement_maps(pred, ref, jnp.asarray(scale, jnp.float32), max_distance)
+    if isinstance(scale, (str, bytes, bool)) or np.ndim(scale) != 0:
+        raise TypeError(f"{fn}: scale must be a real scalar > 0, got {scale!r}")
+    try:
+        s_c = _numerics.concrete(scale, np.float64)
+    except (TypeError, ValueError):
+        raise TypeError(f"{fn}: scale must be a real scalar > 0, got {scale!r}") from None
+    if s_c is not None and not (np.isfinite(s_c) and s_c > 0):
+        raise ValueError(f"{fn}: scale must be finite and > 0, got {scale!r}")
+    return _displacement_maps(pred, ref, jnp.asarray(scale, jnp.float32), int(max_distance))
 
 
 @functools.partial(jax.jit, static_argnums=3)
@@ -177,7 +260,13 @@ def _displacement_maps(pred, ref, s, max_distance):
 
 
 class EdgeStats(NamedTuple):
-    """Edge displacement statistics (units of :func:`edge_displacement`'s ``scale``)."""
+    """Edge displacement statistics (units of :func:`edge_displacement`'s ``scale``).
+
+    Attributes:
+      mean: mean displacement over both masks' boundary pixels.
+      p99: its 99th percentile.
+      max: its maximum.
+    """
 
     mean: jax.Array
     p99: jax.Array
@@ -189,8 +278,14 @@ def edge_displacement(pred: jax.Array, ref: jax.Array, *, scale: Any = 1.0, max_
     ((H, W) bool): mean, 99th percentile and maximum over the boundary pixels of both of
     the distance to the other's boundary (:func:`edge_displacement_map`), in pixels times
     ``scale`` (``1/R`` gives texels of a texture magnified ``R`` times). Identical masks
-    give 0; a one-pixel shift gives 1 pixel. Returns :class:`EdgeStats` of float32
-    scalars (all 0 when neither mask has a boundary).
+    give 0; a one-pixel shift gives 1 pixel.
+
+    Args:
+      pred, ref, scale, max_distance: as :func:`edge_displacement_map`.
+    Returns:
+      :class:`EdgeStats` of float32 scalars (all 0 when neither mask has a boundary).
+    Raises:
+      TypeError, ValueError: as :func:`edge_displacement_map`.
     """
     a, b = edge_displacement_map(pred, ref, scale=scale, max_distance=max_distance)
     return _edge_stats(a, b)

@@ -113,3 +113,25 @@ def test_edge_displacement_against_brute_force(rng):
     assert float(capped.max) == 4.0
     a, b = metrics.edge_displacement_map(jnp.asarray(ref), jnp.asarray(ref))
     assert np.nanmax(np.asarray(a)) == 0 and np.isnan(np.asarray(b)[0, 0])
+
+
+def test_bad_data_range_half_precision_lists_and_empty_inputs():
+    # issue 16: psnr(data_range=0) was NaN, float16 sums overflowed, lists raised "Cannot
+    # determine dtype". References: numpy float64 formulas.
+    a, b = np.full((300, 300), 200.0), np.zeros((300, 300))
+    for r in (0.0, -1.0, np.inf):
+        with pytest.raises(ValueError, match="psnr: data_range must be finite and > 0"):
+            metrics.psnr(a, b, data_range=r)
+    for dtype in (jnp.float16, jnp.bfloat16):
+        x, y = jnp.asarray(a, dtype), jnp.asarray(b, dtype)
+        out = metrics.rmse(x, y), metrics.mae(x, y), metrics.psnr(x / 255, y, data_range=1.0)
+        assert all(o.dtype == dtype for o in out)
+        np.testing.assert_allclose([float(o) for o in out], [200.0, 200.0, 20 * np.log10(255 / 200)], rtol=1e-2)
+    np.testing.assert_allclose(float(metrics.rmse([1.0, 2.0], [1.0, 4.0], [True, True])), np.sqrt(2.0), rtol=1e-6)
+    assert float(metrics.rmse(jnp.zeros((0,)), jnp.zeros((0,)))) == 0.0
+    with pytest.raises(ValueError, match="iou: pred and ref must have non-zero sizes"):
+        metrics.iou(jnp.zeros((0, 3), bool), jnp.zeros((0, 3), bool))
+    with pytest.raises(ValueError, match="edge_displacement_map: scale must be finite and > 0"):
+        metrics.edge_displacement(jnp.ones((4, 4), bool), jnp.ones((4, 4), bool), scale=0.0)
+    with pytest.raises(ValueError, match="inner_boundary: mask must be \\(H, W\\)"):
+        metrics.inner_boundary(jnp.ones((2, 4, 4), bool))

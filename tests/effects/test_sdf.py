@@ -3,10 +3,12 @@ a numpy point-to-segment distance with a crossing-number inside test, numpy floa
 square roots, jax.scipy.ndimage.map_coordinates (GL bilinear), exact box-filter coverage
 of a straight edge, and supersampled coverage of the vector art."""
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import scipy.ndimage as ndi
 from jax.scipy.ndimage import map_coordinates
 from jax.test_util import check_grads
 
@@ -31,7 +33,7 @@ def test_bad_input_names_the_argument():
         sdf.distance_transform(m, sampling=(1.0, -1.0))
     with pytest.raises(ValueError, match="encode: out_shape must not be larger"):
         sdf.encode(m, (32, 8), spread=2.0)
-    with pytest.raises(ValueError, match="encode: spread must be > 0"):
+    with pytest.raises(ValueError, match="encode: spread must be finite and > 0"):
         sdf.encode(m, (8, 8), spread=0.0)
     for bits in (0, 17):
         with pytest.raises(ValueError, match="encode: bits must be in 1..16"):
@@ -48,6 +50,203 @@ def test_bad_input_names_the_argument():
         sdf.encode_shapes(sdf.glyph("disc"), (16, 8), spread=2.0)
     with pytest.raises(ValueError, match="glyph: name must be one of"):
         sdf.glyph("Q")
+
+
+def test_bad_values_and_types_are_named_errors():
+    # issue 16: each of these was accepted (a wrong answer) or a numpy / JAX error naming nothing
+    m = np.ones((6, 7), bool)
+    tex = jnp.full((4, 4), 0.5)
+    cases = [
+        (ValueError, "decode: spread must be finite and > 0", lambda: sdf.decode(tex, spread=0)),
+        (
+            ValueError,
+            "render: spread must be finite and > 0",
+            lambda: sdf.render(tex, jnp.zeros((2, 2)), spread=np.inf),
+        ),
+        (TypeError, "rasterize: shape must be an integer", lambda: sdf.rasterize(sdf.glyph("disc"), (4.5, 4))),
+        (TypeError, "encode: out_shape must be an integer", lambda: sdf.encode(m, (4.5, 4), spread=1.0)),
+        (ValueError, "SDFStyle: color must be straight RGBA in \\[0, 1\\]", lambda: sdf.SDFStyle(color=(2, 0, 0, 1))),
+        (ValueError, "SDFStyle: outline_outer must be finite", lambda: sdf.SDFStyle(outline_outer=np.inf)),
+        (TypeError, "SDFStyle: softness must be a real number", lambda: sdf.SDFStyle(softness="a")),
+        (ValueError, "over: top .* leading shape", lambda: sdf.over(jnp.ones((4, 4, 4)), jnp.ones((3, 3, 3)))),
+        (TypeError, "distance_transform: sampling must be a number", lambda: sdf.distance_transform(m, sampling="a")),
+        (TypeError, "signed_distance: sampling must be a number", lambda: sdf.signed_distance(m, sampling=True)),
+        (
+            ValueError,
+            "distance_transform: temperature must be a finite scalar > 0",
+            lambda: sdf.distance_transform(m, temperature=0),
+        ),
+        (ValueError, "glyph: name must be one of", lambda: sdf.glyph(["A"])),
+        (
+            ValueError,
+            "render: combine='median' needs",
+            lambda: sdf.render(tex, jnp.zeros((2, 2)), spread=1.0, combine="median"),
+        ),
+        (ValueError, "render: wrap must be one of", lambda: sdf.render(tex, jnp.zeros((2, 2)), spread=1.0, wrap="x")),
+        (
+            TypeError,
+            "render: params must be an SDFStyle",
+            lambda: sdf.render(tex, jnp.zeros((2, 2)), params={}, spread=1.0),
+        ),
+        (ValueError, "Circle: radius must be finite and > 0", lambda: sdf.Circle((0.5, 0.5), 0.0)),
+        (ValueError, "decal_transform: size must be finite and > 0", lambda: sdf.decal_transform((0, 0), (0, 1))),
+        (
+            TypeError,
+            "decal: mask must be a bool",
+            lambda: sdf.decal(tex, jnp.zeros((2, 2, 2)), jnp.zeros((2, 3)), jnp.ones((2, 2)), spread=1.0),
+        ),
+    ]
+    for exc, msg, call in cases:
+        with pytest.raises(exc, match=msg):
+            call()
+
+
+def test_polygon_repeated_vertices_are_skipped_and_degenerate_rings_rejected():
+    # issue 16: a repeated consecutive vertex (a zero-length edge) made the distance 0 or NaN
+    # everywhere. Reference: the numpy distance of the ring without the repeats.
+    clean = [(0.2, 0.2), (0.8, 0.2), (0.8, 0.8), (0.2, 0.8)]
+    dup = sdf.Polygon([[(0.2, 0.2), (0.8, 0.2), (0.8, 0.2), (0.8, 0.8), (0.2, 0.8), (0.2, 0.2)]])
+    n = 8
+    c = (np.arange(n) + 0.5) / n
+    p = np.stack(np.meshgrid(c, c), axis=-1)
+    np.testing.assert_allclose(
+        np.asarray(sdf.shape_distance(dup, p.astype(np.float32))), np_polygon_sd([clean], p), atol=1e-6
+    )
+    for channels in (1, 3):
+        tex = sdf.encode_shapes(dup, (n, n), spread=2.0, bits=None, channels=channels)
+        ref = sdf.encode_shapes(sdf.Polygon([clean]), (n, n), spread=2.0, bits=None, channels=channels)
+        np.testing.assert_allclose(np.asarray(tex), np.asarray(ref), atol=1e-6)
+    g = jax.grad(
+        lambda e: jnp.sum(sdf.encode_shapes(eqx.tree_at(lambda q: q.edges, dup, e), (n, n), spread=2.0, bits=None))
+    )(dup.edges)
+    assert np.all(np.isfinite(np.asarray(g)))
+    for ring, why in (
+        ([(0.5, 0.5)] * 4, "distinct"),
+        ([(0.5, 0.5)], "distinct"),
+        ([(0, 0), (1, 1), (2, 2)], "zero area"),
+    ):
+        with pytest.raises(ValueError, match=f"Polygon: ring 0 .*{why}"):
+            sdf.Polygon([ring])
+    with pytest.raises(ValueError, match="Polygon: ring 0 has non-finite"):
+        sdf.Polygon([[(0, 0), (1, 0), (np.nan, 1)]])
+
+
+def test_edt_any_finite_spacing_and_tiny_temperatures_are_finite():
+    # issue 16: sampling >= 1e19 overflowed the float32 squares (inf; scipy is finite), and
+    # temperatures <= 1e-19 gave inf with a NaN gradient. References: scipy's
+    # distance_transform_edt(m, sampling) rounded to float32; the soft form's t -> 0 limit
+    # is the exact distance.
+    m = np.ones((6, 7), bool)
+    m[2, 3] = m[5, 0] = False
+    for sampling in (1e19, (3e-31, 1e-30)):
+        out = np.asarray(sdf.distance_transform(m, sampling=sampling))
+        np.testing.assert_allclose(out, ndi.distance_transform_edt(m, sampling=sampling).astype(np.float32), rtol=2e-7)
+    f = jax.jit(lambda t: jnp.sum(sdf.distance_transform(m, temperature=t)))
+    exact = ndi.distance_transform_edt(m).sum()
+    for t in (1e-20, 1e-30):
+        np.testing.assert_allclose(float(f(t)), exact, rtol=1e-6)
+        assert np.isfinite(float(jax.grad(f)(jnp.float32(t))))
+    np.testing.assert_allclose(float(jnp.sum(sdf.distance_transform(m, temperature=1e-45))), exact, rtol=1e-6)
+
+
+def test_array_likes_are_accepted():
+    # issue 16: Python lists gave "Cannot determine dtype of [[...]]"; they equal the arrays
+    tex = [[0.2, 0.7], [0.7, 0.2]]
+    uv = [[0.5, 0.5], [0.1, 0.9]]
+    np.testing.assert_array_equal(
+        np.asarray(sdf.render(tex, uv, spread=1.0)),
+        np.asarray(sdf.render(jnp.asarray(tex), jnp.asarray(uv), spread=1.0)),
+    )
+    np.testing.assert_array_equal(np.asarray(sdf.distance_transform([[True, False, True]])), [[1.0, 0.0, 1.0]])
+    np.testing.assert_array_equal(
+        np.asarray(sdf.encode_coverage(tex, (2, 2), spread=1.0)),
+        np.asarray(sdf.encode_coverage(jnp.asarray(tex), (2, 2), spread=1.0)),
+    )
+    np.testing.assert_allclose(np.asarray(sdf.over([0.0, 0.0, 0.0, 0.5], [1.0, 1.0, 1.0])), [0.5, 0.5, 0.5])
+    np.testing.assert_allclose(np.asarray(sdf.decode([0.5, 1.0], spread=2.0)), [0.0, 2.0])
+
+
+@pytest.mark.parametrize("dtype", ["float16", "bfloat16"])
+def test_half_precision_computes_in_float32_and_keeps_the_dtype(dtype):
+    # the policy (docs/design.md#conventions): every function accepts half precision, computes
+    # in float32 and returns the input dtype; reference: the float32 result, rounded
+    dt = jnp.dtype(dtype)
+    m = np.zeros((12, 12), bool)
+    m[3:9, 2:10] = True
+    e = sdf.glyph("E")
+    tex32 = sdf.encode_shapes(e, (8, 8), spread=2.0, bits=None)
+    uv32 = T.uv_grid(6, 6)
+    place = sdf.decal_transform((0.5, 0.5), (0.8, 0.8))
+
+    def h(x, d):  # an input in half precision, then in the dtype under test
+        return x.astype(dt).astype(d)
+
+    calls = {
+        "distance_transform": lambda d: sdf.distance_transform(m, dtype=d),
+        "soft": lambda d: sdf.distance_transform(h(jnp.asarray(m, jnp.float32), d), temperature=0.5),
+        "signed_distance": lambda d: sdf.signed_distance(m, dtype=d),
+        "feature_transform": lambda d: sdf.feature_transform(m, dtype=d)[0],
+        "rasterize": lambda d: sdf.rasterize(e, (8, 8), supersample=2, dtype=d),
+        "encode": lambda d: sdf.encode(m, (6, 6), spread=2.0, dtype=d),
+        "encode_coverage": lambda d: sdf.encode_coverage(h(jnp.asarray(m, jnp.float32), d), (6, 6), spread=2.0),
+        "encode_shapes": lambda d: sdf.encode_shapes(e, (8, 8), spread=2.0, channels=3, dtype=d),
+        "decode": lambda d: sdf.decode(h(tex32, d), spread=2.0),
+        "shape_distance": lambda d: sdf.shape_distance(e, h(uv32, d)),
+        "msdf_distance": lambda d: sdf.msdf_distance(e, h(uv32, d)),
+        "render": lambda d: sdf.render(h(tex32, d), h(uv32, d), spread=2.0, pixels_per_texel=2.0),
+        "decal": lambda d: sdf.decal(h(tex32, d), h(uv32, d), h(place, d), spread=2.0),
+        "decal_transform": lambda d: sdf.decal_transform((0.5, 0.5), (0.8, 0.8), rotation=0.3, dtype=d),
+        "over": lambda d: sdf.over(jnp.full((3, 4), 0.5, d), jnp.ones((3, 3), d)),
+        "median3": lambda d: sdf.median3(h(tex32[:6, :6].reshape(-1, 3), d)),
+    }
+    for name, call in calls.items():
+        half, ref = call(dt), call(jnp.float32)
+        assert half.dtype == dt, name
+        np.testing.assert_array_equal(
+            np.asarray(half, np.float32), np.asarray(ref.astype(dt), np.float32), err_msg=name
+        )
+
+
+N_EXTREME = 8
+# jitted once, shared by both spreads (the spread is traced)
+_coverage_vg = jax.jit(
+    jax.value_and_grad(lambda c, s: jnp.sum(sdf.encode_coverage(c, (N_EXTREME, N_EXTREME), spread=s, bits=None) ** 2))
+)
+_shapes_vg = jax.jit(
+    jax.value_and_grad(
+        lambda q, s: jnp.sum(sdf.encode_shapes(q, (N_EXTREME, N_EXTREME), spread=s, bits=None, channels=3) ** 2)
+    )
+)
+_EXTREME_STYLE = sdf.SDFStyle(outline_outer=0.5, softness=0.5)
+_render_vg = jax.jit(
+    jax.value_and_grad(
+        lambda t, u, a, b, s: jnp.sum(sdf.render(t, u, a, b, _EXTREME_STYLE, spread=s) ** 2), argnums=(0, 1, 2, 3)
+    )
+)
+
+
+@pytest.mark.parametrize("spread", [1.0, 64.0])
+def test_extreme_spreads_and_shapes_give_finite_values_and_gradients(spread):
+    # stability cases (docs/stability.md): spreads 1 and 64 texels, empty and full masks and
+    # coverage, one-texel shapes; every output and gradient finite, textures in [0, 1]
+    n = N_EXTREME
+    one = np.zeros((n, n), bool)
+    one[3, 4] = True
+
+    def finite(*xs):
+        return all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree_util.tree_leaves(xs))
+
+    for m in (np.zeros((n, n), bool), np.ones((n, n), bool), one):
+        tex = np.asarray(sdf.encode(m, (n, n), spread=spread, bits=None))
+        assert finite(tex) and tex.min() >= 0 and tex.max() <= 1
+        assert finite(_coverage_vg(jnp.asarray(m, jnp.float32), spread))
+    circle = sdf.Circle((4.5 / n, 3.5 / n), 0.5 / n)
+    square = sdf.Polygon([[(4 / n, 3 / n), (5 / n, 3 / n), (5 / n, 4 / n), (4 / n, 4 / n)]])
+    for shape in (circle, square):
+        assert finite(_shapes_vg(shape, spread))
+    uv, dx, dy = plane(6, 3.0)
+    for t in (jnp.zeros((n, n)), jnp.ones((n, n)), jnp.asarray(sdf.encode(one, (n, n), spread=spread, bits=None))):
+        assert finite(_render_vg(t, uv, dx, dy, spread))
 
 
 # ------------------------------------------------------------------ encoding

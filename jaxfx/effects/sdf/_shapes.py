@@ -32,18 +32,34 @@ class Circle(eqx.Module):
     """A disc in art space: ``center`` (2,) ``(x, y)`` and ``radius`` (), art units.
 
     Signed distance ``radius - |p - center|`` (exact).
+
+    Args:
+      center: (2,) float (float32 from Python numbers).
+      radius: scalar, finite and > 0.
+    Raises:
+      TypeError: values that are not numbers.
+      ValueError: wrong shapes, non-finite values or a radius <= 0 (concrete values).
     """
 
     center: Any
     radius: Any
 
     def __init__(self, center: Any, radius: Any):
-        self.center = jnp.asarray(center, jnp.float32) if not hasattr(center, "dtype") else jnp.asarray(center)
-        self.radius = jnp.asarray(radius, self.center.dtype)
-        if self.center.shape != (2,) or self.radius.shape != ():
-            raise ValueError(
-                f"Circle: center must be (2,) and radius (), got {self.center.shape} and {self.radius.shape}"
-            )
+        try:
+            c = jnp.asarray(center, jnp.float32) if not hasattr(center, "dtype") else jnp.asarray(center)
+            r = jnp.asarray(radius, c.dtype)
+        except (TypeError, ValueError):
+            raise TypeError(f"Circle: center and radius must be numbers, got {center!r} and {radius!r}") from None
+        if not jnp.issubdtype(c.dtype, jnp.floating):
+            c, r = c.astype(jnp.float32), r.astype(jnp.float32)
+        if c.shape != (2,) or r.shape != ():
+            raise ValueError(f"Circle: center must be (2,) and radius (), got {c.shape} and {r.shape}")
+        cc, rc = _numerics.concrete(c, np.float64), _numerics.concrete(r, np.float64)
+        if cc is not None and not np.all(np.isfinite(cc)):
+            raise ValueError(f"Circle: center must be finite, got {cc}")
+        if rc is not None and not (np.isfinite(rc) and rc > 0):
+            raise ValueError(f"Circle: radius must be finite and > 0, got {float(rc)}")
+        self.center, self.radius = c, r
 
 
 def _ring_area(ring: np.ndarray) -> float:
@@ -68,24 +84,67 @@ def _ring_colors(n: int) -> list[int]:
     return colors
 
 
+def _ring_list(rings: Any) -> list[Any]:
+    if isinstance(rings, (str, bytes)):
+        raise TypeError(f"Polygon: rings must be a sequence of (N, 2) vertex arrays, got {rings!r}")
+    try:
+        out = list(rings)
+    except TypeError:
+        raise TypeError(f"Polygon: rings must be a sequence of (N, 2) vertex arrays, got {rings!r}") from None
+    if not out:
+        raise ValueError("Polygon: rings must be a non-empty sequence of (N, 2) vertex arrays, got none")
+    return out
+
+
+def _clean_ring(k: int, ring: Any) -> np.ndarray:
+    """Ring ``k`` as a float64 (N, 2) array without repeated consecutive vertices, checked."""
+    try:
+        r = np.asarray(ring, np.float64)
+    except (TypeError, ValueError):
+        raise TypeError(f"Polygon: ring {k} must be an (N, 2) array of numbers, got {ring!r}") from None
+    if r.ndim != 2 or r.shape[1] != 2:
+        raise ValueError(
+            f"Polygon: ring {k} must be an (N, 2) vertex array (rings is a sequence of rings), got shape {r.shape}"
+        )
+    if not np.all(np.isfinite(r)):
+        raise ValueError(f"Polygon: ring {k} has non-finite vertices")
+    keep = np.any(r != np.roll(r, -1, axis=0), axis=1) if len(r) > 1 else np.ones(len(r), bool)  # the last of a run
+    r = r[keep] if keep.any() else r[:1]
+    if len(r) < 3:
+        raise ValueError(
+            f"Polygon: ring {k} has {len(r)} distinct consecutive vertices, a ring needs at least 3 (degenerate)"
+        )
+    if _ring_area(r) == 0.0:
+        raise ValueError(f"Polygon: ring {k} has zero area (degenerate: its vertices are collinear)")
+    return r
+
+
 class Polygon(eqx.Module):
     """A polygon in art space: one or more closed rings, filled with the even-odd rule.
 
-    Built from ``rings`` (a sequence of (N_k, 2) vertex lists, ``N_k >= 3``). The rings
+    Built from ``rings`` (a sequence of (N_k, 2) vertex lists, finite). Repeated
+    consecutive vertices (a closing vertex equal to the first included) are dropped, as
+    their zero-length edges bound nothing; a ring left with fewer than 3 distinct vertices
+    or with zero area is degenerate and raises ``ValueError``. The rings
     are re-oriented so that the inside lies where ``cross(edge, p - start) > 0`` (outer
     rings positive shoelace area in y-down coordinates, holes negative), which gives the
     per-edge pseudo-distances their sign. Fields: ``edges`` (E, 2, 2) start/end points
     (art units, ``dtype``, default float32), ``colors`` (static tuple of E 3-bit
     MSDF channel masks).
+
+    Args:
+      rings: sequence of (N_k, 2) vertex arrays ``(x, y)``, concrete.
+      dtype: float dtype of ``edges``.
+    Raises:
+      TypeError: rings that are not arrays of numbers.
+      ValueError: no rings, rings not (N, 2), non-finite vertices, degenerate rings.
     """
 
     edges: jax.Array
     colors: tuple[int, ...] = eqx.field(static=True)
 
     def __init__(self, rings: Sequence[Any], *, dtype: Any = jnp.float32):
-        np_rings = [np.asarray(r, np.float64) for r in rings]
-        if not np_rings or any(r.ndim != 2 or r.shape[1] != 2 or r.shape[0] < 3 for r in np_rings):
-            raise ValueError("Polygon: rings must be a non-empty sequence of (N, 2) vertex arrays with N >= 3")
+        np_rings = [_clean_ring(k, r) for k, r in enumerate(_ring_list(rings))]
         edges, colors = [], []
         for k, ring in enumerate(np_rings):
             depth = sum(_inside_ring(ring[0], other) for m, other in enumerate(np_rings) if m != k)
@@ -106,10 +165,12 @@ def _segment_terms(edges: jax.Array, p: jax.Array):
     e = b - a
     q = p[..., None, :] - a  # (..., E, 2)
     len2 = jnp.sum(e * e, axis=-1)
-    t = jnp.clip(jnp.sum(q * e, axis=-1) / len2, 0.0, 1.0)
+    # a zero-length edge (vertices moved together under a transform) is its start point
+    t = jnp.clip(_numerics.safe_divide(jnp.sum(q * e, axis=-1), len2), 0.0, 1.0)
     dist = _numerics.safe_norm(q - t[..., None] * e)
     cross = e[..., 0] * q[..., 1] - e[..., 1] * q[..., 0]
-    pseudo = cross / jnp.sqrt(len2)
+    inv, _ = _numerics.safe_rsqrt(len2)
+    pseudo = cross * inv
     crossing = _crossings(a, b, p)
     return dist, pseudo, crossing, t
 
@@ -188,7 +249,18 @@ def polygon_msdf(poly: Polygon, p: jax.Array) -> jax.Array:
 
 
 def median3(v: jax.Array) -> jax.Array:
-    """Median of the last axis of size 3: ``max(min(r, g), min(max(r, g), b))``."""
+    """Median of the last axis of size 3: ``max(min(r, g), min(max(r, g), b))``.
+
+    Args:
+      v: (..., 3) array.
+    Returns:
+      (...) medians, ``v``'s dtype (exact in every dtype).
+    Raises:
+      ValueError: ``v`` without a trailing axis of size 3.
+    """
+    if np.ndim(v) == 0 or np.shape(v)[-1] != 3:
+        raise ValueError(f"median3: v must have a trailing axis of size 3, got shape {np.shape(v)}")
+    v = jnp.asarray(v)
     r, g, b = v[..., 0], v[..., 1], v[..., 2]
     return jnp.maximum(jnp.minimum(r, g), jnp.minimum(jnp.maximum(r, g), b))
 

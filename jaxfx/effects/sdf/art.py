@@ -186,12 +186,17 @@ def shape_distance(shapes: Any, points: jax.Array) -> jax.Array:
     fn = "shape_distance"
     shapes = _shapes.check_shapes(fn, shapes)
     points = _check_points(fn, points)
-    p = points.astype(_numerics.compute_dtype(points.dtype))
+    return _shape_distance(shapes, points.astype(_numerics.compute_dtype(points.dtype))).astype(points.dtype)
+
+
+@jax.jit
+def _shape_distance(shapes: tuple[Any, ...], p: jax.Array) -> jax.Array:
+    """The union's distance (jitted: one compile per shapes and points shape, also eagerly)."""
     d = None
     for s in shapes:
         ds = _shapes.shape_distance_one(s, p)
         d = ds if d is None else jnp.maximum(d, ds)
-    return d.astype(points.dtype)
+    return d
 
 
 def msdf_distance(shapes: Any, points: jax.Array) -> jax.Array:
@@ -215,7 +220,11 @@ def msdf_distance(shapes: Any, points: jax.Array) -> jax.Array:
     fn = "msdf_distance"
     shapes = _shapes.check_shapes(fn, shapes)
     points = _check_points(fn, points)
-    p = points.astype(_numerics.compute_dtype(points.dtype))
+    return _msdf_distance(shapes, points.astype(_numerics.compute_dtype(points.dtype))).astype(points.dtype)
+
+
+@jax.jit
+def _msdf_distance(shapes: tuple[Any, ...], p: jax.Array) -> jax.Array:
     d = None
     for s in shapes:
         if isinstance(s, Polygon):
@@ -223,7 +232,7 @@ def msdf_distance(shapes: Any, points: jax.Array) -> jax.Array:
         else:
             ds = jnp.broadcast_to(_shapes.circle_distance(s, p)[..., None], p.shape[:-1] + (3,))
         d = ds if d is None else jnp.maximum(d, ds)
-    return d.astype(points.dtype)
+    return d
 
 
 def rasterize(shapes: Any, shape: Sequence[int], *, supersample: int = 1, dtype: Any = None) -> jax.Array:

@@ -8,10 +8,12 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxfx import _checks, _numerics
 from jaxfx import texture as _texture
 from jaxfx.effects._fusion import own_buffer
+from jaxfx.effects.sdf import _args
 from jaxfx.effects.sdf.render import SDFStyle, render
 
 __all__ = ["decal_transform", "decal"]
@@ -22,17 +24,35 @@ def decal_transform(center: Any, size: Any, *, rotation: Any = 0.0, dtype: Any =
     (2,) in surface uv, ``size`` (2,) its extent ``(du, dv)`` in surface uv, turned by
     ``rotation`` radians (counter-clockwise in uv): ``decal_uv = A @ (uv, 1)`` with
     ``A = [R(-rotation) / size | 0.5 - R(-rotation) center / size]``. Differentiable.
+
+    Args:
+      center: (2,) decal centre in surface uv.
+      size: (2,) decal extent ``(du, dv)`` in surface uv, > 0.
+      rotation: scalar, radians.
+      dtype: float dtype of the map (default float32; half precision computed in float32).
+    Returns:
+      (2, 3) affine map, ``dtype``.
+    Raises:
+      TypeError: inputs that are not numbers, a bad ``dtype``.
+      ValueError: shapes other than (2,) / scalar, non-finite values, ``size`` <= 0.
     """
-    dt = _numerics.output_dtype("decal_transform", dtype)
-    c, s = jnp.asarray(center, dt), jnp.asarray(size, dt)
+    fn = "decal_transform"
+    out_dt = _numerics.output_dtype(fn, dtype)
+    dt = _numerics.compute_dtype(out_dt)
+    c = _args.as_array(fn, "center", center).astype(dt)
+    s = _args.as_array(fn, "size", size).astype(dt)
     if c.shape != (2,) or s.shape != (2,):
-        raise ValueError(f"decal_transform: center and size must be (2,), got {c.shape} and {s.shape}")
-    _checks.check_positive("decal_transform", "size", size)
+        raise ValueError(f"{fn}: center and size must be (2,), got {c.shape} and {s.shape}")
+    if np.ndim(rotation) != 0:
+        raise ValueError(f"{fn}: rotation must be a scalar (radians), got shape {np.shape(rotation)}")
+    _args.check_finite(fn, "center", center)
+    _args.check_finite(fn, "size", size, positive=True)
+    _args.check_finite(fn, "rotation", rotation)
     th = jnp.asarray(rotation, dt)
     cos, sin = jnp.cos(th), jnp.sin(th)
     rot = jnp.stack([jnp.stack([cos, sin]), jnp.stack([-sin, cos])])  # R(-theta)
     lin = rot / s[:, None]
-    return jnp.concatenate([lin, (0.5 - lin @ c)[:, None]], axis=1)
+    return jnp.concatenate([lin, (0.5 - lin @ c)[:, None]], axis=1).astype(out_dt)
 
 
 @jax.jit
@@ -85,22 +105,36 @@ def decal(
       duv_dx, duv_dy: optional (H, W, 2) surface uv derivatives per pixel.
       params, spread, combine, units, check_spread: as :func:`render`.
     Returns:
-      (H, W, 4) premultiplied RGBA, the texture's dtype.
+      (H, W, 4) premultiplied RGBA, the texture's dtype (half precision computed in
+      float32).
+    Raises:
+      TypeError: non-float texture, uv, transform or derivatives, a non-bool mask.
+      ValueError: shapes other than the above, one derivative without the other, and as
+        :func:`~jaxfx.effects.sdf.render.render`.
     """
     fn = "decal"
-    _checks.check_floating(fn, "surface_uv", surface_uv)
+    surface_uv = _args.as_float_array(fn, "surface_uv", surface_uv)
     _checks.check_ndim(fn, "surface_uv", surface_uv, (3,), what="(H, W, 2)")
     _checks.check_trailing(fn, "surface_uv", surface_uv, 2)
-    _checks.check_floating(fn, "transform", transform)
+    transform = _args.as_float_array(fn, "transform", transform)
     _checks.check_shape(fn, "transform", transform, (2, 3))
-    texture = _checks.check_image(fn, texture, "texture")
-    dt = texture.dtype
-    suv = jnp.asarray(surface_uv, dt)
-    a = jnp.asarray(transform, dt)
+    texture = _checks.check_image(fn, _args.as_float_array(fn, "texture", texture), "texture")
+    out_dt = texture.dtype
+    dt = _numerics.compute_dtype(out_dt)
+    texture = texture.astype(dt)
+    suv = surface_uv.astype(dt)
+    a = transform.astype(dt)
     if (duv_dx is None) != (duv_dy is None):
         raise ValueError(f"{fn}: give both duv_dx and duv_dy or neither")
     if duv_dx is not None:
+        for name, dv in (("duv_dx", duv_dx), ("duv_dy", duv_dy)):
+            _checks.check_shape(fn, name, _args.as_float_array(fn, name, dv), suv.shape)
         duv_dx, duv_dy = jnp.asarray(duv_dx, dt), jnp.asarray(duv_dy, dt)
+    if mask is not None:
+        mask = _args.as_array(fn, "mask", mask)
+        _checks.check_shape(fn, "mask", mask, suv.shape[:2])
+        if mask.dtype != jnp.bool_:
+            raise TypeError(f"{fn}: mask must be a bool array, got {mask.dtype}")
     uv, ddx, ddy = _decal_uv(suv, a, duv_dx, duv_dy)
 
     def shade(uv, ddx, ddy):
@@ -121,6 +155,5 @@ def decal(
     # (and the quad differences) inside every gather tap and tangent (measured 2x)
     out = own_buffer(shade, uv, ddx, ddy)
     if mask is not None:
-        _checks.check_shape(fn, "mask", mask, suv.shape[:2])
-        out = jnp.where(jnp.asarray(mask)[..., None], out, jnp.zeros_like(out))
-    return out
+        out = jnp.where(mask[..., None], out, jnp.zeros_like(out))
+    return out.astype(out_dt)

@@ -20,21 +20,18 @@ import numpy as np
 
 from jaxfx import _checks, _numerics, distance
 from jaxfx import texture as _texture
-from jaxfx.effects.sdf import _shapes, art
+from jaxfx.effects.sdf import _args, _shapes, art
 
 __all__ = ["encode", "encode_coverage", "encode_shapes", "decode"]
 
 
-def _check_encode(fn: str, src_shape: tuple[int, int], out_shape: Any, spread: Any, bits: Any):
-    try:
-        out = tuple(int(s) for s in out_shape)
-    except TypeError:
-        raise TypeError(f"{fn}: out_shape must be a pair of ints (h, w), got {out_shape!r}") from None
-    if len(out) != 2 or min(out) < 1:
+def _check_encode(fn: str, src_shape: tuple[int, int] | None, out_shape: Any, spread: Any, bits: Any):
+    if isinstance(out_shape, (str, bytes)) or np.ndim(out_shape) != 1 or len(tuple(out_shape)) != 2:
         raise ValueError(f"{fn}: out_shape must be a pair of positive ints (h, w), got {out_shape!r}")
+    out = tuple(_checks.check_positive_int(fn, "out_shape", s) for s in out_shape)
     if src_shape is not None and (out[0] > src_shape[0] or out[1] > src_shape[1]):
         raise ValueError(f"{fn}: out_shape must not be larger than the source {src_shape}, got {out}")
-    _checks.check_positive(fn, "spread", spread)
+    _args.check_spread(fn, spread)
     if bits is not None:
         if isinstance(bits, bool) or not isinstance(bits, (int, np.integer)):
             raise TypeError(f"{fn}: bits must be an int in 1..16 or None, got {bits!r}")
@@ -78,7 +75,11 @@ def encode(
       bits: quantisation, 1..16 or ``None`` (default 8, an 8-bit texture channel).
       dtype: float dtype of the texture (default float32; float64 under x64).
     Returns:
-      (h, w) texture in [0, 1].
+      (h, w) texture in [0, 1], ``dtype``.
+    Raises:
+      TypeError: a non-bool mask, non-integer ``out_shape`` or ``bits``, a bad ``dtype``.
+      ValueError: a mask not (H, W) or empty, ``out_shape`` not positive or larger than
+        the mask, ``spread`` not finite and > 0, ``bits`` outside 1..16.
     """
     fn = "encode"
     mask = _numerics.check_mask(fn, mask)
@@ -137,11 +138,15 @@ def encode_coverage(coverage: jax.Array, out_shape: Sequence[int], *, spread: An
       out_shape, spread, bits: as :func:`encode`.
     Returns:
       (h, w) texture in [0, 1], ``coverage``'s dtype.
+    Raises:
+      TypeError: non-float coverage, and as :func:`encode`.
+      ValueError: coverage not (H, W) or empty, and as :func:`encode`.
     """
     fn = "encode_coverage"
-    _checks.check_floating(fn, "coverage", coverage)
+    coverage = _args.as_float_array(fn, "coverage", coverage)
     _checks.check_ndim(fn, "coverage", coverage, (2,), what="(H, W)")
-    coverage = jnp.asarray(coverage)
+    if 0 in coverage.shape:
+        raise ValueError(f"{fn}: coverage must have non-zero sizes, got shape {coverage.shape}")
     ct = _numerics.compute_dtype(coverage.dtype)
     c = jnp.clip(coverage.astype(ct), 0.0, 1.0)
     out = _check_encode(fn, c.shape, out_shape, spread, bits)
@@ -218,11 +223,16 @@ def encode_shapes(
     Returns:
       (h, w) or (h, w, 3) texture in [0, 1]; differentiable in the shapes' coordinates
       (before quantisation: pass ``bits=None`` for gradients).
+    Raises:
+      TypeError: ``shapes`` that are not shapes, and as :func:`encode`.
+      ValueError: ``channels`` not 1 or 3, circles on a non-square texture, and as
+        :func:`encode`.
     """
     fn = "encode_shapes"
     shapes = _shapes.check_shapes(fn, shapes)
     out = _check_encode(fn, None, out_shape, spread, bits)
-    _checks.check_choice(fn, "channels", channels, (1, 3))
+    if isinstance(channels, bool) or channels not in (1, 3):
+        raise ValueError(f"{fn}: channels must be 1 or 3, got {channels!r}")
     dt = _numerics.output_dtype(fn, dtype)
     ct = _numerics.compute_dtype(dt)
     h, w = out
@@ -250,11 +260,15 @@ def decode(values: jax.Array, *, spread: Any, combine: str | None = None) -> jax
       combine: ``None`` (values are single-channel), ``"median"``
         (MSDF, C = 3), ``"min"`` (intersection, AND) or ``"max"`` (union, OR).
     Returns:
-      (...) distances, ``values``' dtype.
+      (...) distances, ``values``' dtype (half precision computed in float32).
+    Raises:
+      TypeError: non-float values.
+      ValueError: ``spread`` not a finite scalar > 0, an unknown ``combine``, values
+        without the channel axis ``combine`` needs.
     """
     fn = "decode"
-    values = jnp.asarray(values)
-    _checks.check_floating(fn, "values", values)
+    values = _args.as_float_array(fn, "values", values)
+    _args.check_spread(fn, spread)
     ct = _numerics.compute_dtype(values.dtype)
     a = _combine(fn, values.astype(ct), combine)
     return ((a - 0.5) * (2 * jnp.asarray(spread, ct))).astype(values.dtype)
@@ -264,6 +278,8 @@ def _combine(fn: str, v: jax.Array, combine: str | None) -> jax.Array:
     if combine is None:
         return v
     _checks.check_choice(fn, "combine", combine, ("median", "min", "max"))
+    if v.ndim == 0:
+        raise ValueError(f"{fn}: values must be (..., C) to combine channels, got shape ()")
     if combine == "median":
         _checks.check_trailing(fn, "values", v, 3)
         return art.median3(v)

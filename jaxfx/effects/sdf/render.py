@@ -19,9 +19,27 @@ import numpy as np
 from jaxfx import _checks, _numerics
 from jaxfx import texture as _texture
 from jaxfx.effects._fusion import own_buffer
+from jaxfx.effects.sdf import _args
 from jaxfx.effects.sdf import encode as _encode
 
 __all__ = ["SDFStyle", "effect_reach", "render", "over"]
+
+
+_STYLE_FIELDS = (
+    "color",
+    "outline_color",
+    "glow_color",
+    "shadow_color",
+    "dilate",
+    "softness",
+    "outline_inner",
+    "outline_outer",
+    "glow_width",
+    "shadow_softness",
+    "aa_width",
+    "shadow_offset",
+)
+_WIDTHS = ("dilate", "softness", "outline_inner", "outline_outer", "glow_width", "shadow_softness")
 
 
 class SDFStyle(eqx.Module):
@@ -47,7 +65,12 @@ class SDFStyle(eqx.Module):
                        pixel, exact coverage of a straight edge), default 1.
 
     Distances and widths are in texels of the SDF texture, or in screen pixels with
-    ``render(..., units="pixels")``. Concrete widths are checked (>= 0).
+    ``render(..., units="pixels")``.
+
+    Raises:
+      TypeError: a field that is not a number or array of numbers.
+      ValueError: colours not RGBA (4,) in [0, 1], ``shadow_offset`` not (2,), widths
+        not finite scalars >= 0, non-finite ``dilate`` or offset (concrete fields only).
     """
 
     color: Any = (1.0, 1.0, 1.0, 1.0)
@@ -64,13 +87,27 @@ class SDFStyle(eqx.Module):
     aa_width: Any = 1.0
 
     def __check_init__(self):
-        for name in ("softness", "outline_inner", "outline_outer", "glow_width", "shadow_softness", "aa_width"):
-            _checks.check_positive("SDFStyle", name, getattr(self, name), allow_zero=True)
         for name in ("color", "outline_color", "glow_color", "shadow_color"):
             if np.shape(getattr(self, name)) != (4,):
                 raise ValueError(f"SDFStyle: {name} must be RGBA (4,), got shape {np.shape(getattr(self, name))}")
+            c = _args_concrete("SDFStyle", name, getattr(self, name))
+            if c is not None and not np.all((c >= 0) & (c <= 1)):
+                raise ValueError(f"SDFStyle: {name} must be straight RGBA in [0, 1], got {c}")
         if np.shape(self.shadow_offset) != (2,):
             raise ValueError(f"SDFStyle: shadow_offset must be (2,), got shape {np.shape(self.shadow_offset)}")
+        for name in _WIDTHS + ("aa_width",):
+            if np.ndim(getattr(self, name)) != 0:
+                raise ValueError(f"SDFStyle: {name} must be a scalar, got shape {np.shape(getattr(self, name))}")
+        for name in ("softness", "outline_inner", "outline_outer", "glow_width", "shadow_softness", "aa_width"):
+            _args.check_finite("SDFStyle", name, getattr(self, name), positive=True, allow_zero=True)
+        for name in ("dilate", "shadow_offset"):
+            _args.check_finite("SDFStyle", name, getattr(self, name))
+
+
+def _args_concrete(fn: str, name: str, value: Any) -> np.ndarray | None:
+    """A concrete style field as float64 (``None`` when traced), checked finite."""
+    _args.check_finite(fn, name, value)
+    return _numerics.concrete(value, np.float64)
 
 
 def _is_zero(x: Any) -> bool:
@@ -86,8 +123,16 @@ def effect_reach(params: SDFStyle = SDFStyle()) -> Any:
 
     A texture encoded with ``spread`` represents distances up to ``spread`` texels only;
     beyond, the field saturates and the effect is clipped (:func:`render` checks this).
-    Returns a scalar (a Python-convertible array when the fields are concrete).
+
+    Args:
+      params: an :class:`SDFStyle`.
+    Returns:
+      scalar (a numpy value when the fields are concrete, else a JAX array).
+    Raises:
+      TypeError: ``params`` not an :class:`SDFStyle`.
     """
+    if not isinstance(params, SDFStyle):
+        raise TypeError(f"effect_reach: params must be an SDFStyle, got {type(params).__name__}")
     names = (
         "shadow_color",
         "shadow_softness",
@@ -130,19 +175,37 @@ def _lead(v: jax.Array, ndim: int) -> jax.Array:
 def over(top: jax.Array, bottom: jax.Array) -> jax.Array:
     """Porter-Duff "over" of premultiplied colours: ``top + (1 - top_alpha) bottom``.
 
-    ``top`` is (..., 4) premultiplied RGBA; ``bottom`` is (..., 4) premultiplied RGBA or
-    (..., 3) opaque RGB (then the result is (..., 3)). Used to composite :func:`render`
-    and :func:`decal` output onto a frame.
+    Used to composite :func:`render` and :func:`decal` output onto a frame.
+
+    Args:
+      top: (..., 4) premultiplied RGBA.
+      bottom: (..., 4) premultiplied RGBA or (..., 3) opaque RGB, its leading shape equal
+        to (or broadcastable with) ``top``'s.
+    Returns:
+      (..., C) with ``bottom``'s C, the inputs' promoted dtype (half precision computed in
+      float32).
+    Raises:
+      TypeError: non-float inputs.
+      ValueError: ``top`` not (..., 4), ``bottom`` not (..., 3|4), leading shapes that do
+        not broadcast.
     """
     fn = "over"
-    _checks.check_floating(fn, "top", top)
-    _checks.check_floating(fn, "bottom", bottom)
+    top = _args.as_float_array(fn, "top", top)
+    bottom = _args.as_float_array(fn, "bottom", bottom)
     _checks.check_trailing(fn, "top", top, 4)
-    top, bottom = jnp.asarray(top), jnp.asarray(bottom)
-    if bottom.shape[-1] not in (3, 4):
+    if bottom.ndim == 0 or bottom.shape[-1] not in (3, 4):
         raise ValueError(f"{fn}: bottom must be (..., 3) RGB or (..., 4) RGBA, got shape {bottom.shape}")
-    rest = 1 - top[..., 3:4]
-    return top[..., : bottom.shape[-1]] + rest * bottom
+    try:
+        np.broadcast_shapes(top.shape[:-1], bottom.shape[:-1])
+    except ValueError:
+        raise ValueError(
+            f"{fn}: top (..., 4) and bottom (..., C) must have the same (or broadcastable) leading shape, "
+            f"got {top.shape} and {bottom.shape}"
+        ) from None
+    dt = jnp.result_type(top, bottom)
+    ct = _numerics.compute_dtype(dt)
+    t, b = top.astype(ct), bottom.astype(ct)
+    return (t[..., : b.shape[-1]] + (1 - t[..., 3:4]) * b).astype(dt)
 
 
 def _texel_scale(duv_dx: jax.Array, duv_dy: jax.Array, tex_hw: tuple[int, int]) -> jax.Array:
@@ -211,17 +274,28 @@ def render(
       wrap: texture wrap mode (``"border"`` for decals: outside is far outside).
       check_spread: report effects wider than the spread (see above).
     Returns:
-      (..., 4) premultiplied RGBA, the texture's dtype; differentiable in the texture,
-      uv, the derivatives and the style.
+      (..., 4) premultiplied RGBA, the texture's dtype (half precision computed in
+      float32); differentiable in the texture, uv, the derivatives and the style.
+    Raises:
+      TypeError: non-float texture, uv or derivatives, uv of another dtype than the
+        texture, ``params`` not an :class:`SDFStyle`.
+      ValueError: shapes other than the above, an unknown ``units``, ``wrap`` or
+        ``combine`` (or one the channels do not allow), ``spread`` or
+        ``pixels_per_texel`` not finite and > 0, conflicting screen-scale arguments, and
+        effects reaching beyond the spread (see above).
     """
     fn = "render"
-    texture = _checks.check_image(fn, texture, "texture")
-    uv = _checks.check_uv(fn, uv)
-    dt = texture.dtype
-    if uv.dtype != dt:
-        raise TypeError(f"{fn}: uv must have the texture's dtype {dt}, got {uv.dtype}")
+    texture = _checks.check_image(fn, _args.as_float_array(fn, "texture", texture), "texture")
+    uv = _checks.check_uv(fn, _args.as_float_array(fn, "uv", uv))
+    out_dt = texture.dtype
+    if uv.dtype != out_dt:
+        raise TypeError(f"{fn}: uv must have the texture's dtype {out_dt}, got {uv.dtype}")
+    dt = _numerics.compute_dtype(out_dt)
+    if not isinstance(params, SDFStyle):
+        raise TypeError(f"{fn}: params must be an SDFStyle, got {type(params).__name__}")
     _checks.check_choice(fn, "units", units, ("texels", "pixels"))
-    _checks.check_positive(fn, "spread", spread)
+    _checks.check_choice(fn, "wrap", wrap, _texture.WRAPS)
+    _args.check_spread(fn, spread)
     channels = 1 if texture.ndim == 2 else texture.shape[2]
     if combine is None:
         if channels == 3:
@@ -230,21 +304,26 @@ def render(
             raise ValueError(
                 f"{fn}: combine must be given for a texture with {channels} channels ('median', 'min' or 'max')"
             )
-    tex = texture[..., 0] if (texture.ndim == 3 and channels == 1) else texture
+    else:
+        _checks.check_choice(fn, "combine", combine, ("median", "min", "max"))
+        if channels == 1 or (combine == "median" and channels != 3):
+            need = "3 channels" if combine == "median" else "more than one channel"
+            raise ValueError(f"{fn}: combine={combine!r} needs a texture with {need}, got shape {texture.shape}")
+    tex = (texture[..., 0] if (texture.ndim == 3 and channels == 1) else texture).astype(dt)
+    uv = uv.astype(dt)
     if (duv_dx is None) != (duv_dy is None):
         raise ValueError(f"{fn}: give both duv_dx and duv_dy or neither")
     have_derivs = duv_dx is not None
     if have_derivs:
         for name, dv in (("duv_dx", duv_dx), ("duv_dy", duv_dy)):
-            _checks.check_floating(fn, name, dv)
-            _checks.check_shape(fn, name, dv, uv.shape)
+            _checks.check_shape(fn, name, _args.as_float_array(fn, name, dv), uv.shape)
         duv_dx, duv_dy = jnp.asarray(duv_dx, dt), jnp.asarray(duv_dy, dt)
     if have_derivs and pixels_per_texel is not None:
         raise ValueError(f"{fn}: give duv_dx/duv_dy or pixels_per_texel, not both")
     if units == "pixels" and not have_derivs and pixels_per_texel is None:
         raise ValueError(f"{fn}: units='pixels' needs duv_dx/duv_dy or pixels_per_texel")
     if pixels_per_texel is not None:
-        _checks.check_positive(fn, "pixels_per_texel", pixels_per_texel)
+        _args.check_finite(fn, "pixels_per_texel", pixels_per_texel, positive=True)
     glow_on = not _is_zero(params.glow_color[3]) and not _is_zero(params.glow_width)
     shadow_on = not _is_zero(params.shadow_color[3])
     # the spread check, decided at trace time where the numbers are known
@@ -280,7 +359,7 @@ def render(
             runtime_check = True
     arrays = {k: jnp.asarray(getattr(params, k), dt) for k in _STYLE_FIELDS}
     ppt = None if pixels_per_texel is None else jnp.asarray(pixels_per_texel, dt)
-    return _render_core(
+    out = _render_core(
         tex,
         uv,
         duv_dx,
@@ -295,23 +374,7 @@ def render(
         shadow_on=shadow_on,
         runtime_check=runtime_check,
     )
-
-
-_STYLE_FIELDS = (
-    "color",
-    "outline_color",
-    "glow_color",
-    "shadow_color",
-    "dilate",
-    "softness",
-    "outline_inner",
-    "outline_outer",
-    "glow_width",
-    "shadow_softness",
-    "aa_width",
-    "shadow_offset",
-)
-_WIDTHS = ("dilate", "softness", "outline_inner", "outline_outer", "glow_width", "shadow_softness")
+    return out.astype(out_dt)
 
 
 @functools.partial(jax.jit, static_argnames=("combine", "units", "wrap", "glow_on", "shadow_on", "runtime_check"))
