@@ -181,3 +181,130 @@ def test_bad_config_and_inputs_are_named():
         pl.render_frame(f, pl.PipelineConfig(), pl.default_params(pl.PipelineConfig(estimator="sao")))
     with pytest.raises(TypeError, match="render_frame: frame"):
         pl.render_frame({"depth": 1}, pl.PipelineConfig())
+
+
+# ---------------------------------------------------------------------------- batches
+
+
+def test_batch_equals_a_loop_chunked_and_over_params():
+    stacked, _ = small_batch()
+    config = pl.PipelineConfig(estimator="crytek", ssao_options=(("samples", 4),), denoise_radius=2, outputs=("ao",))
+    frames = [jax.tree_util.tree_map(lambda x, i=i: x[i], stacked) for i in range(6)]
+    params = pl.default_params(config)
+    loop = np.stack([np.asarray(render(f, config, params)["ao"]) for f in frames])
+    out = pl.render_batch(stacked, config, params, chunk_size=4)  # lax.map over 2 chunks, the last padded
+    assert out["ao"].shape == (6, 8, 8)
+    np.testing.assert_allclose(out["ao"], loop, atol=1e-6)
+    # three parameter sets on one frame
+    radii = jnp.asarray([0.3, 0.6, 0.9])
+    sets = jax.tree_util.tree_map(lambda x: jnp.stack([jnp.asarray(x)] * 3), params)
+    sets = dataclasses.replace(sets, ssao=dataclasses.replace(sets.ssao, radius=radii))
+    out = pl.render_batch(frames[0], config, sets, batch_params=True, batch_frames=False)
+    for i, r in enumerate(radii):
+        p = dataclasses.replace(params, ssao=dataclasses.replace(params.ssao, radius=r))
+        np.testing.assert_allclose(out["ao"][i], render(frames[0], config, p)["ao"], atol=1e-6)
+    assert float(jnp.std(out["ao"][:, 4, 4])) > 0  # the radius matters at the centre pixel
+    with pytest.raises(ValueError, match="stack_frames: frames\\[1\\] has size"):
+        small = pl.Frame(np.ones((6, 6), np.float32), camera=with_resolution(frames[0].camera, 6, 6))
+        pl.stack_frames([frames[0], small])
+    with pytest.raises(ValueError, match="render_batch: frames.depth must be \\(N, H, W\\)"):
+        pl.render_batch(frames[0], config, params)
+
+
+SMALL_BATCH = """
+import numpy as np
+from jaxfx import pipeline as pl
+from jaxfx.camera import look_at
+
+
+def small_batch():
+    # six 8 x 8 frames (a step in a tilted floor) under an orbiting camera, and a config that
+    # compiles fast (shading only), for the sharded and multi-process runs
+    frames = []
+    for a in np.linspace(0.0, 1.0, 6):
+        cam = look_at((3 * np.cos(a), 3 * np.sin(a), 2.0), (0, 0, 0), width=8, height=8)
+        step = 0.4 * (np.abs(np.arange(8) - 3.5) < 1.5)[None, :]
+        depth = 3.0 + 0.15 * np.arange(8)[:, None] + step
+        frames.append(pl.Frame(depth.astype(np.float32), camera=cam))
+    return pl.stack_frames(frames), pl.PipelineConfig(estimator=None, outputs=("color",))
+"""
+
+WORKER = (
+    r"""
+import sys
+import jax
+
+mode, out_path = sys.argv[1], sys.argv[2]
+if mode == "distributed":
+    jax.config.update("jax_cpu_collectives_implementation", "gloo")
+    pid, port = int(sys.argv[3]), sys.argv[4]
+    jax.distributed.initialize(coordinator_address=f"127.0.0.1:{port}", num_processes=2, process_id=pid)
+from jax.experimental import multihost_utils
+"""
+    + SMALL_BATCH
+    + r"""
+frames, config = small_batch()
+mesh = jax.sharding.Mesh(np.array(jax.devices()), ("batch",))
+assert len(jax.devices()) == 2, jax.devices()
+out = pl.render_batch(frames, config, mesh=mesh, chunk_size=2)["color"]
+ao = multihost_utils.process_allgather(out, tiled=True) if mode == "distributed" else np.asarray(out)
+if jax.process_index() == 0:
+    np.savez(out_path, ao=ao, shards=len(out.addressable_shards), devices=len(jax.devices()))
+"""
+)
+
+
+def small_batch():
+    """The subprocesses' batch (SMALL_BATCH), built here for the single-process reference."""
+    scope = {}
+    exec(SMALL_BATCH, scope)
+    return scope["small_batch"]()
+
+
+@pytest.fixture(scope="module")
+def small_reference():
+    frames, config = small_batch()
+    return np.asarray(pl.render_batch(frames, config)["color"])
+
+
+def _run_worker(tmp_path, args, env_extra=None, wait=True):
+    import os
+    import subprocess
+    import sys
+
+    script = tmp_path / "worker.py"
+    script.write_text(WORKER)
+    env = {**os.environ, **(env_extra or {})}
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env["PYTHONPATH"] = root + os.pathsep + env.get("PYTHONPATH", "")
+    cmd = [sys.executable, str(script), *args]
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    return proc
+
+
+def test_sharded_batch_equals_unsharded(tmp_path, small_reference):
+    out = tmp_path / "sharded.npz"
+    proc = _run_worker(tmp_path, ["sharded", str(out)], {"XLA_FLAGS": "--xla_force_host_platform_device_count=2"})
+    log, _ = proc.communicate(timeout=300)
+    assert proc.returncode == 0, log
+    got = np.load(out)
+    assert int(got["devices"]) == 2 and int(got["shards"]) == 2  # the result lives on both devices
+    np.testing.assert_allclose(got["ao"], small_reference, atol=1e-6)
+
+
+def test_two_processes_under_jax_distributed_equal_one(tmp_path, small_reference):
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = str(s.getsockname()[1])
+    out = tmp_path / "distributed.npz"
+    procs = [_run_worker(tmp_path, ["distributed", str(out), str(i), port]) for i in range(2)]
+    logs = [p.communicate(timeout=300)[0] for p in procs]
+    if any("gloo" in log.lower() and "not" in log.lower() and p.returncode for p, log in zip(procs, logs, strict=True)):
+        pytest.skip(f"gloo CPU collectives unavailable: {logs[0][-300:]}")
+    for p, log in zip(procs, logs, strict=True):
+        assert p.returncode == 0, log
+    got = np.load(out)
+    assert int(got["devices"]) == 2 and int(got["shards"]) == 1  # each process held one shard
+    np.testing.assert_allclose(got["ao"], small_reference, atol=1e-6)
