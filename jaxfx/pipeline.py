@@ -38,6 +38,7 @@ absent from the program, not just dead code (tests/test_pipeline.py checks the l
 from __future__ import annotations
 
 import dataclasses
+import os
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -46,9 +47,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxfx import _checks, _numerics
+from jaxfx import _checks, _numerics, texture
 from jaxfx.camera import Camera, normals_from_depth
-from jaxfx.effects import bilateral, blur, ssao
+from jaxfx.effects import bilateral, blur, sdf, ssao
 from jaxfx.gbuffer import GBuffer
 
 __all__ = [
@@ -63,6 +64,11 @@ __all__ = [
     "render_frame",
     "render_batch",
     "stack_frames",
+    "TextureLayer",
+    "DecalLayer",
+    "Materials",
+    "config_from_scene",
+    "materials_from_scene",
 ]
 
 OUTPUTS = ("color", "ao", "ao_raw", "albedo")
@@ -95,6 +101,9 @@ class PipelineConfig:
       decals: run the SDF decal pass (needs ``materials``, uv and prim_id).
       post_blur: Gaussian-blur the colour at the end.
       post_radius: taps each side of the post blur (pixels, >= 1; default 2).
+      mip_filter: how the texture pass samples where a texture is minified (one of
+        :data:`jaxfx.texture.MIP_FILTERS`, default ``"trilinear"``); where it is magnified the
+        texture's own filter (the scene's) samples level 0.
       outputs: names from :data:`OUTPUTS` to return (default ``("color",)``).
 
     Raises:
@@ -111,6 +120,7 @@ class PipelineConfig:
     decals: bool = False
     post_blur: bool = False
     post_radius: int = 2
+    mip_filter: str = "trilinear"
     outputs: tuple[str, ...] = ("color",)
 
     def __post_init__(self):
@@ -135,6 +145,7 @@ class PipelineConfig:
                 raise ValueError(f"{fn}: ssao_options value of {k!r} must be hashable, got {v!r}") from None
         object.__setattr__(self, "ssao_options", opts)
         _checks.check_choice(fn, "denoise", self.denoise, DENOISERS)
+        _checks.check_choice(fn, "mip_filter", self.mip_filter, texture.MIP_FILTERS)
         for name in ("denoise_radius", "post_radius"):
             _checks.check_positive_int(fn, name, getattr(self, name))
         for name in ("half_resolution", "texture", "decals", "post_blur"):
@@ -340,6 +351,197 @@ def frame_from_gbuffer(gbuffer: GBuffer, camera: Camera) -> Frame:
     )
 
 
+# ---------------------------------------------------------------------------- materials
+
+
+class TextureLayer(eqx.Module):
+    """One primitive's texture for the texture pass.
+
+    Attributes:
+      prim: the primitive index (``frame.prim_id == prim`` selects its pixels; static).
+      pyramid: mip levels ``(h, w, C)`` of the texture, level 0 first (:func:`jaxfx.texture.mip_pyramid`).
+      scale: ``(2,)`` uv scale: the texture is sampled at ``uv * scale``.
+      filter: magnification filter (:func:`jaxfx.texture.sample`'s; static).
+      wrap: wrap mode (static).
+    """
+
+    prim: int = eqx.field(static=True)
+    pyramid: tuple[jax.Array, ...]
+    scale: jax.Array
+    filter: str = eqx.field(static=True, default="linear")
+    wrap: str = eqx.field(static=True, default="repeat")
+
+
+class DecalLayer(eqx.Module):
+    """One SDF decal for the decal pass.
+
+    Attributes:
+      prim: the primitive it is drawn on (static).
+      texture: the SDF texture ``(h, w)`` (:func:`jaxfx.effects.sdf.encode`).
+      transform: ``(2, 3)`` surface uv -> decal uv (:func:`jaxfx.effects.sdf.decal_transform`).
+      style: the :class:`~jaxfx.effects.sdf.SDFStyle` (fill, outline, glow, shadow; widths in texels).
+      spread: the texture's distance range in texels (static).
+    """
+
+    prim: int = eqx.field(static=True)
+    texture: jax.Array
+    transform: jax.Array
+    style: sdf.SDFStyle
+    spread: float = eqx.field(static=True, default=4.0)
+
+
+class Materials(eqx.Module):
+    """Textures and decals as arrays (:func:`materials_from_scene`, or built by hand).
+
+    Attributes:
+      textures: tuple of :class:`TextureLayer` (the texture pass multiplies the albedo by each).
+      decals: tuple of :class:`DecalLayer` (the decal pass paints each over the albedo, in order).
+    """
+
+    textures: tuple[TextureLayer, ...] = ()
+    decals: tuple[DecalLayer, ...] = ()
+
+
+def config_from_scene(
+    scene: Any,
+    *,
+    outputs: Sequence[str] = ("color",),
+    estimator: str | None = "gtao",
+    **fields: Any,
+) -> PipelineConfig:
+    """The :class:`PipelineConfig` a scene needs: the texture pass only when a primitive has
+    a texture, the decal pass only when one has a decal, SSAO only when ``estimator`` is
+    given, and only the ``outputs`` asked for.
+
+    Args:
+      scene: a :class:`jaxfx.scene.Scene`.
+      outputs: names from :data:`OUTPUTS`.
+      estimator: SSAO estimator, or None for no AO (no SSAO and no denoise pass).
+      **fields: any other :class:`PipelineConfig` field (``denoise``, ``ssao_options``, ...).
+
+    Returns:
+      PipelineConfig: the configuration.
+
+    Raises:
+      TypeError: ``scene`` is not a Scene.
+      ValueError: as :class:`PipelineConfig`.
+    """
+    from jaxfx.scene import Scene
+
+    if not isinstance(scene, Scene):
+        raise TypeError(f"config_from_scene: scene must be a jaxfx.scene.Scene, got {type(scene).__name__}")
+    for name in ("texture", "decals"):
+        if name in fields:
+            raise ValueError(f"config_from_scene: {name} follows from the scene; build PipelineConfig directly instead")
+    return PipelineConfig(
+        estimator=estimator,
+        outputs=tuple(outputs),
+        texture=any(t is not None for t in scene.textures),
+        decals=any(d is not None for d in scene.decals),
+        **fields,
+    )
+
+
+def _rgb(img: np.ndarray) -> np.ndarray:
+    img = np.asarray(img, np.float32)
+    if img.ndim == 2:
+        img = img[..., None]
+    return np.repeat(img[..., :1], 3, axis=-1) if img.shape[-1] < 3 else img[..., :3]
+
+
+def _decal_mask(spec: Any, font: Any, aspect: float, padding: float) -> np.ndarray:
+    if spec.glyphs is not None:
+        from jaxfx.text import text_mask
+
+        return text_mask(spec.glyphs, height=128, font=font, padding=padding, aspect=aspect)
+    from jaxfx.io import read_image
+
+    img = np.asarray(read_image(spec.mask), np.float32)
+    if img.ndim == 3:
+        img = img[..., 3] if img.shape[-1] == 4 else img[..., 0]
+    return img >= 0.5
+
+
+def _decal_layer_of(prim: int, spec: Any, texels: int, font: Any) -> DecalLayer:
+    """The :class:`DecalLayer` of a scene's :class:`~jaxfx.scene.DecalSpec`."""
+    su, sv = (float(x) for x in spec.size)
+    aspect = su / sv
+    h, w = (max(4, round(texels / aspect)), texels) if aspect >= 1 else (texels, max(4, round(texels * aspect)))
+    k = w / su  # texels per surface-uv unit (square texels: h / sv is the same to rounding)
+    widths = [e.width for e in (spec.outline, spec.glow, spec.shadow) if e is not None]
+    mask = _decal_mask(spec, font, aspect, padding=0.1 + (max(widths) / sv if widths else 0.0))
+    if mask.shape[0] < h or mask.shape[1] < w:
+        h, w = min(h, mask.shape[0]), min(w, mask.shape[1])
+    none = (0.0, 0.0, 0.0, 0.0)
+    style = dict(color=(*spec.color, 1.0), shadow_color=none, glow_color=none)
+    if spec.outline is not None:
+        style.update(outline_outer=spec.outline.width * k, outline_color=(*spec.outline.color, 1.0))
+    if spec.glow is not None:
+        style.update(glow_width=spec.glow.width * k, glow_color=(*spec.glow.color, 1.0))
+    if spec.shadow is not None:
+        off = (spec.shadow.offset[0] / su, spec.shadow.offset[1] / sv)
+        style.update(shadow_offset=off, shadow_softness=spec.shadow.width * k, shadow_color=(*spec.shadow.color, 1.0))
+    style = sdf.SDFStyle(**{n: np.asarray(v, np.float32) for n, v in style.items()})
+    shadow_shift = 0.0 if spec.shadow is None else float(np.max(np.abs(style.shadow_offset))) * max(h, w)
+    spread = float(np.ceil(float(sdf.effect_reach(style)) + shadow_shift)) + 2.0
+    tex = sdf.encode(mask, (h, w), spread=spread)
+    transform = sdf.decal_transform(spec.center, spec.size, rotation=np.deg2rad(spec.rotation_deg))
+    return DecalLayer(prim=prim, texture=tex, transform=transform, style=style, spread=spread)
+
+
+def materials_from_scene(
+    scene: Any, *, texture_size: int = 256, decal_texels: int = 64, font: str | os.PathLike | None = None
+) -> Materials:
+    """The scene's textures and decals as arrays for :func:`render_frame`.
+
+    Textures: each primitive's :class:`~jaxfx.scene.TextureSpec` as RGB images
+    (:func:`jaxfx.scene.texture_image`, patterns at ``texture_size`` texels) and their mip
+    pyramids. Decals: text rasterized with Pillow (:func:`jaxfx.text.text_mask`; ``font`` a
+    TrueType/OpenType file, default Pillow's built-in font) or the mask image, encoded to an
+    SDF of ``decal_texels`` texels along its longer side (:func:`jaxfx.effects.sdf.encode`),
+    with the fill, outline, glow and shadow of the :class:`~jaxfx.scene.DecalSpec` (widths in
+    the primitive's uv units, converted to texels).
+
+    Args:
+      scene: a :class:`jaxfx.scene.Scene`.
+      texture_size: texels per side of pattern textures (a multiple of 8).
+      decal_texels: SDF texels along a decal's longer side (>= 8).
+      font: font file for text decals, or None.
+
+    Returns:
+      Materials: one layer per textured primitive and per decal, in primitive order.
+
+    Raises:
+      TypeError: ``scene`` is not a Scene.
+      ValueError: bad sizes, text the font cannot draw, unreadable image or font files.
+      ImportError: a text decal without Pillow installed.
+    """
+    fn = "materials_from_scene"
+    from jaxfx.scene import Scene, texture_image
+
+    if not isinstance(scene, Scene):
+        raise TypeError(f"{fn}: scene must be a jaxfx.scene.Scene, got {type(scene).__name__}")
+    texels = _checks.check_positive_int(fn, "decal_texels", decal_texels, minimum=8)
+    textures, decals = [], []
+    for prim, spec in enumerate(scene.textures):
+        if spec is None:
+            continue
+        img = _rgb(texture_image(spec, size=texture_size))
+        textures.append(
+            TextureLayer(
+                prim=prim,
+                pyramid=texture.mip_pyramid(jnp.asarray(img)),
+                scale=_f32(spec.scale),
+                filter=spec.filter,
+                wrap=spec.wrap,
+            )
+        )
+    for prim, spec in enumerate(scene.decals):
+        if spec is not None:
+            decals.append(_decal_layer_of(prim, spec, texels, font))
+    return Materials(textures=tuple(textures), decals=tuple(decals))
+
+
 # ---------------------------------------------------------------------------- the passes
 
 
@@ -369,6 +571,8 @@ def _needs(config: PipelineConfig) -> set[str]:
 
 def _check_inputs(frame: Frame, config: PipelineConfig, materials: Any, need: set[str]) -> None:
     fn = "render_frame"
+    if materials is not None and not isinstance(materials, Materials):
+        raise TypeError(f"{fn}: materials must be a jaxfx.pipeline.Materials or None, got {type(materials).__name__}")
     for pass_, flag in (("texture", "texture"), ("sdf", "decals")):
         if pass_ in need:
             missing = [n for n in ("uv", "prim_id") if getattr(frame, n) is None]
@@ -428,7 +632,43 @@ def _albedo_pass(frame: Frame, config: PipelineConfig, params: PipelineParams, m
         albedo = frame.albedo.astype(dtype)
     else:
         albedo = jnp.broadcast_to(jnp.asarray(params.albedo, dtype), frame.shape + (3,))
+    if "texture" in need and materials.textures:
+        with jax.named_scope("jaxfx/texture"):
+            for layer in materials.textures:
+                albedo = _texture_layer(albedo, frame, layer, config.mip_filter)
+    if "sdf" in need and materials.decals:
+        with jax.named_scope("jaxfx/sdf"):
+            for layer in materials.decals:
+                albedo = _decal_layer(albedo, frame, layer)
     return albedo
+
+
+def _texture_layer(albedo: jax.Array, frame: Frame, layer: TextureLayer, mip_filter: str) -> jax.Array:
+    """``albedo`` times the layer's texture on its primitive's pixels."""
+    dtype = albedo.dtype
+    uv = frame.uv.astype(dtype) * jnp.asarray(layer.scale, dtype)
+    pyramid = tuple(jnp.asarray(t, dtype) for t in layer.pyramid)
+    ddx, ddy = texture.uv_derivatives_quad(uv)
+    lod = texture.lod_from_derivatives(ddx, ddy, pyramid[0].shape[:2])
+    minified = texture.sample_mip(pyramid, uv, lod, filter=mip_filter, wrap=layer.wrap)
+    magnified = texture.sample(pyramid[0], uv, filter=layer.filter, wrap=layer.wrap)
+    tex = jnp.where((lod > 0)[..., None], minified, magnified)
+    on = (frame.prim_id == layer.prim)[..., None]
+    return jnp.where(on, albedo * tex, albedo)
+
+
+def _decal_layer(albedo: jax.Array, frame: Frame, layer: DecalLayer) -> jax.Array:
+    """The layer's SDF decal composited ("over") onto ``albedo`` on its primitive's pixels."""
+    dtype = albedo.dtype
+    rgba = sdf.decal(
+        jnp.asarray(layer.texture, dtype),
+        frame.uv.astype(dtype),
+        jnp.asarray(layer.transform, dtype),
+        frame.prim_id == layer.prim,
+        params=layer.style,
+        spread=layer.spread,
+    )
+    return sdf.over(rgba.astype(dtype), albedo)
 
 
 def _composite_pass(albedo: jax.Array, ao: jax.Array, frame: Frame, params: PipelineParams) -> jax.Array:
