@@ -646,7 +646,7 @@ def _albedo_pass(frame: Frame, config: PipelineConfig, params: PipelineParams, m
 def _texture_layer(albedo: jax.Array, frame: Frame, layer: TextureLayer, mip_filter: str) -> jax.Array:
     """``albedo`` times the layer's texture on its primitive's pixels."""
     dtype = albedo.dtype
-    uv = frame.uv.astype(dtype) * jnp.asarray(layer.scale, dtype)
+    uv = frame.uv.astype(dtype) * jnp.asarray(layer.scale, dtype).reshape(1, 1, 2)
     pyramid = tuple(jnp.asarray(t, dtype) for t in layer.pyramid)
     ddx, ddy = texture.uv_derivatives_quad(uv)
     lod = texture.lod_from_derivatives(ddx, ddy, pyramid[0].shape[:2])

@@ -6,6 +6,7 @@ each configuration is compiled once (module-scoped fixtures).
 """
 
 import dataclasses
+import re
 
 import jax
 import jax.numpy as jnp
@@ -116,9 +117,15 @@ def test_gradients_reach_ssao_and_denoiser_params(frame, bilateral_run):
     assert float(jnp.abs(g.ambient)) > 0 and float(jnp.abs(g.direct)) > 0
 
 
-def _lowered(frame, config, params=None):
+def _scopes(text):
+    """The jaxfx/<pass> scopes named in a lowered program's locations (``loc("jit(f)/jaxfx/ssao/mul")``;
+    file paths such as ``jaxfx/texture.py`` do not count)."""
+    return {"jaxfx/" + m for m in re.findall(r'loc\("[^"]*?jaxfx/(\w+)/', text)}
+
+
+def _lowered(frame, config, params=None, materials=None):
     params = pl.default_params(config) if params is None else params
-    return render.lower(frame, config, params).as_text(debug_info=True)
+    return _scopes(render.lower(frame, config, params, materials).as_text(debug_info=True))
 
 
 @pytest.mark.parametrize(
@@ -308,3 +315,88 @@ def test_two_processes_under_jax_distributed_equal_one(tmp_path, small_reference
     got = np.load(out)
     assert int(got["devices"]) == 2 and int(got["shards"]) == 1  # each process held one shard
     np.testing.assert_allclose(got["ao"], small_reference, atol=1e-6)
+
+
+# ---------------------------------------------------------------------------- texture and decal passes
+
+
+@pytest.fixture(scope="module")
+def surface():
+    """A 16 x 16 frame of two primitives (left half 0, right half 1) with uv growing faster
+    down the rows (minified there) and hand-built materials: a random texture on primitive 0,
+    a text decal on primitive 1."""
+    from jaxfx import texture as tx
+    from jaxfx.camera import look_at
+    from jaxfx.effects import sdf
+    from jaxfx.text import text_mask
+
+    cam = look_at((0, -3, 1), (0, 0, 0), width=16, height=16)
+    i, j = np.meshgrid(np.arange(16), np.arange(16), indexing="ij")
+    uv = np.stack([j / 16.0 * (1 + i / 4.0), i / 16.0 + 0.02 * j], axis=-1).astype(np.float32)
+    prim = (j >= 8).astype(np.int32)
+    depth = np.full((16, 16), 2.0, np.float32)
+    frame = pl.Frame(depth, albedo=np.full((16, 16, 3), 0.8, np.float32), uv=uv, prim_id=prim, camera=cam)
+    img = np.random.default_rng(0).uniform(0.2, 1.0, (8, 8, 3)).astype(np.float32)
+    layer = pl.TextureLayer(prim=0, pyramid=tx.mip_pyramid(jnp.asarray(img)), scale=jnp.asarray([1.0, 0.5]))
+    tex = sdf.encode(text_mask("Hi", height=48, aspect=2.0), (16, 32), spread=4.0)
+    style = sdf.SDFStyle(color=(0.9, 0.1, 0.1, 1.0), outline_outer=1.0, glow_color=(0, 0, 0, 0))
+    transform = sdf.decal_transform((1.0, 0.4), (1.2, 0.6))
+    decal = pl.DecalLayer(prim=1, texture=tex, transform=transform, style=style, spread=4.0)
+    return frame, pl.Materials(textures=(layer,), decals=(decal,))
+
+
+def test_texture_and_decal_passes_equal_direct_calls(surface):
+    from jaxfx import texture as tx
+    from jaxfx.effects import sdf
+
+    frame, materials = surface
+    config = pl.PipelineConfig(estimator=None, texture=True, decals=True, outputs=("albedo",))
+    got = np.asarray(render(frame, config, pl.default_params(config), materials)["albedo"])
+    layer, decal = materials.textures[0], materials.decals[0]
+    uv = frame.uv * jnp.asarray([[[1.0, 0.5]]])
+    ddx, ddy = tx.uv_derivatives_quad(uv)
+    lod = tx.lod_from_derivatives(ddx, ddy, (8, 8))
+    assert float(jnp.max(lod)) > 0.5 and float(jnp.min(lod)) < 0  # both minified and magnified pixels
+    mip = tx.sample_mip(layer.pyramid, uv, lod, filter="trilinear", wrap="repeat")
+    mag = tx.sample(layer.pyramid[0], uv, filter="linear", wrap="repeat")
+    texel = np.where(np.asarray(lod)[..., None] > 0, mip, mag)
+    albedo = np.where(np.asarray(frame.prim_id == 0)[..., None], 0.8 * texel, 0.8)
+    rgba = sdf.decal(decal.texture, frame.uv, decal.transform, frame.prim_id == 1, params=decal.style, spread=4.0)
+    ref = np.asarray(sdf.over(rgba, jnp.asarray(albedo, jnp.float32)))
+    assert float(np.max(np.asarray(rgba)[..., 3])) > 0.5  # the decal is visible in this frame
+    np.testing.assert_allclose(got, ref, atol=1e-5)
+
+
+def test_passes_a_scene_does_not_need_are_left_out(surface):
+    frame, materials = surface
+    plain = pl.config_from_scene(load_scene("sphere_on_plane"), outputs=("color",), estimator=None)
+    rich = pl.config_from_scene(load_scene("textured"), outputs=("color",), estimator=None)
+    assert (plain.texture, plain.decals, rich.texture, rich.decals) == (False, False, True, True)
+    text = _lowered(frame, rich, materials=materials)
+    assert "jaxfx/texture" in text and "jaxfx/sdf" in text
+    for config, absent in (
+        (plain, ("jaxfx/texture", "jaxfx/sdf")),
+        (rich.replace(decals=False), ("jaxfx/sdf",)),
+        (rich.replace(texture=False), ("jaxfx/texture",)),
+        (rich.replace(outputs=("ao",)), ("jaxfx/texture", "jaxfx/sdf", "jaxfx/composite")),
+    ):
+        text = _lowered(frame, config, materials=materials)
+        for scope in absent:
+            assert scope not in text, (config, scope)
+    with pytest.raises(ValueError, match="sdf pass .config.decals. needs materials"):
+        pl.render_frame(frame, rich.replace(texture=False))
+
+
+def test_text_mask_from_a_real_font():
+    from jaxfx.text import text_mask
+
+    m = text_mask("jaxfx", height=40)
+    assert m.dtype == np.bool_ and 0.05 < m.mean() < 0.6 and m.shape[1] > 2 * m.shape[0]
+    wide = text_mask("jaxfx", height=40, aspect=4.0)
+    assert abs(wide.shape[1] / wide.shape[0] - 4.0) < 0.1 and wide.sum() == m.sum()  # same ink, more margin
+    assert not np.array_equal(text_mask("AO", height=40), text_mask("OA", height=40))
+    assert text_mask("Zürich ?!", height=24).any()  # any printable text
+    with pytest.raises(ValueError, match="text_mask: text must hold printable"):
+        text_mask("   ")
+    with pytest.raises(ValueError, match="load_font: font .* cannot be read"):
+        text_mask("x", font=__file__)
