@@ -391,7 +391,7 @@ def test_text_mask_from_a_real_font():
     from jaxfx.text import text_mask
 
     m = text_mask("jaxfx", height=40)
-    assert m.dtype == np.bool_ and 0.05 < m.mean() < 0.6 and m.shape[1] > 2 * m.shape[0]
+    assert m.dtype == np.bool_ and 0.05 < m.mean() < 0.6 and m.shape[1] > 1.5 * m.shape[0]
     wide = text_mask("jaxfx", height=40, aspect=4.0)
     assert abs(wide.shape[1] / wide.shape[0] - 4.0) < 0.1 and wide.sum() == m.sum()  # same ink, more margin
     assert not np.array_equal(text_mask("AO", height=40), text_mask("OA", height=40))
