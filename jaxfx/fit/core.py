@@ -1,0 +1,524 @@
+"""The fitting machinery: scenes with ground truth, the rendered residuals, the optimistix solve
+with an influence check, annealed softness, 1-D searches and the exhaustive grid baseline
+(docs/design.md#fitting, docs/references.md#fitting-with-optimistix).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+
+from jaxfx.camera import Camera, with_resolution
+from jaxfx.effects import blur, ssao
+from jaxfx.effects.bilateral import cross_bilateral
+from jaxfx.effects.paramfile import to_world
+from jaxfx.fit import space as sp
+from jaxfx.gbuffer import GBuffer
+
+__all__ = [
+    "FitFrame",
+    "FitScene",
+    "RenderSpec",
+    "SOLVERS",
+    "DENOISERS",
+    "prepare_scene",
+    "prepare_scenes",
+    "with_ground_truth",
+    "render",
+    "Problem",
+    "SolveResult",
+    "result_name",
+]
+
+SOLVERS = ("levenberg_marquardt", "dogleg", "gauss_newton")
+DENOISERS = ("none", "gaussian", "kernel", "bilateral")
+_RESULT_NAMES = {int(item._value): name for name, item in optx.RESULTS._name_to_item.items()}
+
+
+def result_name(result: Any) -> str:
+    """The name (``"successful"``, ``"max_steps_reached"``, ...) of an optimistix result code."""
+    return _RESULT_NAMES[int(np.asarray(result._value))]
+
+
+def _result_message(result: Any) -> str:
+    msg = optx.RESULTS[result]
+    return msg.splitlines()[0] if msg else "converged"
+
+
+# ---------------------------------------------------------------------------------------
+# scenes
+
+
+class FitFrame(eqx.Module):
+    """One frame's arrays for a fit (a pytree; no names, so frames of one size share programs).
+
+    Fields: ``camera``; ``depth`` (H, W) linear view depth (inf = sky); ``normal`` (H, W, 3)
+    view-space normals; ``gt`` (H, W) ground-truth visibility (masked pixels hold 1);
+    ``weight`` (H, W) per-pixel residual weight, 0 where masked (sky, border band, NaN truth);
+    ``reach`` () the ground truth's ray bound ``D`` (world units).
+    """
+
+    camera: Camera
+    depth: jax.Array
+    normal: jax.Array
+    gt: jax.Array
+    weight: jax.Array
+    reach: jax.Array
+
+
+@dataclasses.dataclass(frozen=True)
+class FitScene:
+    """A named :class:`FitFrame` with its bookkeeping: ``stderr`` (H, W) of the truth,
+    ``valid`` (H, W) bool fitted pixels, ``nan_pixels`` hit pixels left out for a NaN truth."""
+
+    name: str
+    frame: FitFrame
+    stderr: Any
+    valid: Any
+    nan_pixels: int
+
+    @property
+    def pixels(self) -> int:
+        """Number of fitted (valid) pixels."""
+        return int(np.sum(np.asarray(self.valid)))
+
+
+def _weights(valid: np.ndarray, stderr: np.ndarray, weighting: str) -> np.ndarray:
+    if weighting == "none":
+        w = valid.astype(np.float64)
+    else:
+        # 1 / sqrt(floor^2 + stderr^2), mean 1 over the valid pixels; the floor keeps
+        # unoccluded pixels (stderr 0) from dominating
+        w = np.where(valid, 1.0 / np.sqrt(0.02**2 + np.square(stderr)), 0.0)
+    n = max(int(valid.sum()), 1)
+    return w / max(w.sum() / n, 1e-30)
+
+
+def with_ground_truth(
+    scene: FitScene, gt: Any, stderr: Any = None, *, border: int = 0, weighting: str = "none"
+) -> FitScene:
+    """``scene`` with another ground truth ``gt`` (H, W) (e.g. made by an estimator with known
+    params). NaN pixels are masked and counted; ``stderr`` defaults to zeros.
+
+    Args:
+      scene: a :class:`FitScene`.
+      gt: visibility (H, W), NaN allowed (masked).
+      stderr: its standard error (H, W) or None.
+      border: screen-border band in pixels left out of the fit.
+      weighting: ``"none"`` or ``"stderr"`` (weights ``1/sqrt(0.02^2 + stderr^2)``).
+
+    Returns:
+      The new :class:`FitScene`.
+
+    Raises:
+      ValueError: ``gt`` of another shape, unknown weighting.
+    """
+    fr = scene.frame
+    gt = np.asarray(gt, np.float64)
+    if gt.shape != fr.depth.shape:
+        raise ValueError(f"with_ground_truth: gt must be {fr.depth.shape}, got {gt.shape}")
+    se = np.zeros_like(gt) if stderr is None else np.asarray(stderr, np.float64)
+    return _make_scene(scene.name, fr.camera, fr.depth, fr.normal, gt, se, fr.reach, border, weighting)
+
+
+def _make_scene(name, camera, depth, normal, gt, stderr, reach, border, weighting) -> FitScene:
+    if weighting not in ("none", "stderr"):
+        raise ValueError(f"prepare_scene: weighting must be 'none' or 'stderr', got {weighting!r}")
+    dtype = jnp.asarray(depth).dtype
+    d = np.asarray(depth)
+    hit = np.isfinite(d) & (d > 0)
+    bad = hit & ~np.isfinite(gt)
+    valid = hit & ~bad
+    if border > 0:
+        band = np.zeros_like(valid)
+        band[border:-border, border:-border] = True
+        valid &= band
+    w = _weights(valid, np.nan_to_num(stderr), weighting)
+    frame = FitFrame(
+        camera=camera,
+        depth=jnp.asarray(depth),
+        normal=jnp.asarray(normal),
+        gt=jnp.asarray(np.where(valid, gt, 1.0), dtype),
+        weight=jnp.asarray(w, dtype),
+        reach=jnp.asarray(reach, dtype),
+    )
+    return FitScene(name, frame, np.where(valid, stderr, 0.0), valid, int(bad.sum()))
+
+
+def prepare_scene(
+    scene: Any,
+    *,
+    size: tuple[int, int] | None = (128, 128),
+    reach: float | None = None,
+    gt_samples: int = 256,
+    seed: int | None = None,
+    border: int | None = None,
+    weighting: str = "none",
+    dtype: Any = None,
+    name: str | None = None,
+) -> FitScene:
+    """Trace a scene's G-buffer and its ground truth bounded at the reach ``D``.
+
+    Args:
+      scene: a built-in scene name, a JSON path or a :class:`jaxfx.scene.Scene`.
+      size: ``(width, height)`` to render at (None: the scene's own).
+      reach: ``D`` in world units; default the scene's ``ao.max_distance``, else 0.15 x the
+        median hit depth.
+      gt_samples: rays per pixel of the ground truth.
+      seed: PRNG seed (default the scene's ``ao.seed``).
+      border: screen-border band left out, pixels (default ``min(H, W) // 16``).
+      weighting: ``"none"`` or ``"stderr"`` (see :func:`with_ground_truth`).
+      dtype: float dtype of the scene (default float32).
+      name: the scene's name in reports (default the built-in name or file stem).
+
+    Returns:
+      A :class:`FitScene`.
+
+    Raises:
+      ValueError: invalid scene or options (from :mod:`jaxfx.scene`).
+    """
+    from jaxfx.scene import Scene, ambient_occlusion, gbuffer, load_scene
+
+    if isinstance(scene, Scene):
+        sc, label = scene, name or "scene"
+    else:
+        sc, label = load_scene(scene, dtype=dtype), name or str(scene).rsplit("/", 1)[-1].removesuffix(".json")
+    if size is not None:
+        sc = eqx.tree_at(lambda s: s.camera, sc, with_resolution(sc.camera, int(size[0]), int(size[1])))
+    gb = gbuffer(sc)
+    d = np.asarray(gb.depth)
+    hit = np.isfinite(d) & (d > 0)
+    if reach is None:
+        reach = sc.ao.max_distance
+    if reach is None:
+        reach = 0.15 * float(np.median(d[hit])) if hit.any() else 1.0
+    key = jax.random.key(sc.ao.seed if seed is None else seed)
+    gt, se = ambient_occlusion(key, sc, gb, samples=gt_samples, max_distance=float(reach))
+    h, w = sc.camera.shape
+    band = max(1, min(h, w) // 16) if border is None else border
+    return _make_scene(
+        label,
+        sc.camera,
+        gb.depth,
+        gb.normal,
+        np.asarray(gt, np.float64),
+        np.asarray(se, np.float64),
+        reach,
+        band,
+        weighting,
+    )
+
+
+def prepare_scenes(scenes: Sequence[Any], **kwargs: Any) -> list[FitScene]:
+    """:func:`prepare_scene` of each of ``scenes`` with the same keyword options."""
+    return [prepare_scene(s, **kwargs) for s in scenes]
+
+
+# ---------------------------------------------------------------------------------------
+# rendering
+
+
+@dataclasses.dataclass(frozen=True)
+class RenderSpec:
+    """What is rendered (static, hashable): ``estimator`` and its keyword ``options``
+    (``(("samples", 8),)``), the ``denoise`` pass (one of :data:`DENOISERS`) and its
+    ``denoise_radius`` (taps each side)."""
+
+    estimator: str
+    options: tuple[tuple[str, Any], ...] = ()
+    denoise: str = "none"
+    denoise_radius: int = 4
+
+
+def _full_kernel(half: jax.Array) -> jax.Array:
+    h = jnp.abs(half)
+    full = jnp.concatenate([h[:0:-1], h])
+    return full / jnp.sum(full)
+
+
+def render(spec: RenderSpec, frame: FitFrame, params: dict[str, Any], softness: Any = 0.0) -> jax.Array:
+    """The AO image (H, W) of ``frame`` for params in reach units.
+
+    Args:
+      spec: the :class:`RenderSpec`.
+      frame: a :class:`FitFrame` (its ``reach`` turns the radius into world units).
+      params: ``{"ssao": Module}`` plus ``"bilateral"`` (BilateralParams), ``"ao_kernel"``
+        (half-kernel ``(r + 1,)``) or ``"ao_sigma"`` as the denoiser needs.
+      softness: the estimator's softness (0: hard), a number or scalar array.
+
+    Returns:
+      Visibility (H, W) in the frame's dtype.
+    """
+    gb = GBuffer(frame.depth, frame.normal)
+    world = to_world(params["ssao"], frame.reach)
+    ao = ssao.ssao(gb, frame.camera, world, estimator=spec.estimator, softness=softness, **dict(spec.options))
+    r = spec.denoise_radius
+    if spec.denoise == "gaussian":
+        ao = blur.gaussian(ao, params["ao_sigma"], radius=r)
+    elif spec.denoise == "kernel":
+        k = _full_kernel(jnp.asarray(params["ao_kernel"], ao.dtype))
+        ao = blur.separable(ao, k, k)
+    elif spec.denoise == "bilateral":
+        ao = cross_bilateral(ao, frame.depth, frame.normal, params["bilateral"], radius=r)
+    return ao
+
+
+# ---------------------------------------------------------------------------------------
+# the solve
+
+
+def _recorder_verbose(**kwargs: Any) -> None:
+    """optimistix ``verbose`` callable: every step's numbers go to the host recorder."""
+    keys = ("num_steps", "accepted_steps", "loss_this_step", "loss_last_accepted_step", "step_size")
+    jax.debug.callback(_RECORD.push, *[kwargs[k][1] for k in keys], ordered=True)
+
+
+class _Recorder:
+    """Host-side sink of the per-step callbacks of the running solve."""
+
+    def __init__(self) -> None:
+        self.rows: list[dict[str, float]] = []
+        self.sink: Callable[[dict[str, float]], None] | None = None
+
+    def push(self, step, accepted, loss_eval, loss_acc, step_size) -> None:
+        row = {
+            "step": int(step) + 1,
+            "accepted_steps": int(accepted),
+            "loss_eval": float(loss_eval),
+            "loss": float(loss_acc),
+            "step_size": float(step_size),
+        }
+        self.rows.append(row)
+        if self.sink is not None:
+            self.sink(row)
+
+
+_RECORD = _Recorder()
+
+
+@functools.cache
+def _solver(name: str, rtol: float, atol: float) -> Any:
+    if name == "levenberg_marquardt":
+        return optx.LevenbergMarquardt(rtol=rtol, atol=atol, verbose=_recorder_verbose)
+    if name == "dogleg":
+        return optx.Dogleg(rtol=rtol, atol=atol, verbose=_recorder_verbose)
+    if name == "gauss_newton":
+        return optx.GaussNewton(rtol=rtol, atol=atol, verbose=_recorder_verbose)
+    raise ValueError(f"fit: solver must be one of {SOLVERS}, got {name!r}")
+
+
+class _Args(eqx.Module):
+    """Everything the residuals read that is not the fitted vector (arrays only: changing any
+    of them reuses the compiled program)."""
+
+    frames: tuple[FitFrame, ...]
+    base: dict[str, Any]  # the params dict the fitted fields are written into
+    y_fixed: jax.Array  # values of frozen / searched fields (unconstrained)
+    free: jax.Array  # bool (n,)
+    softness: jax.Array
+    inv_scale: jax.Array  # 1 / (initial RMS): residuals O(1)
+    residual_scale: jax.Array  # a user's extra factor (the stiff-case tests)
+
+
+@dataclasses.dataclass(frozen=True)
+class SolveResult:
+    """One optimistix solve: ``y`` (n,) numpy, ``result`` name, ``message``, ``steps``,
+    ``success`` (result successful and ``y`` finite)."""
+
+    y: np.ndarray
+    result: str
+    message: str
+    steps: int
+    success: bool
+
+
+class Problem:
+    """A fit problem: render ``spec`` on ``frames`` with params ``base`` whose ``space`` fields
+    are fitted. Compiled programs (solve, Jacobian, losses) are built once per problem
+    structure and shared by every problem of the same structure (sizes, spec, space, solver).
+
+    Args:
+      spec: :class:`RenderSpec`.
+      space: the :class:`~jaxfx.fit.space.Space` of fitted fields.
+      frames: the :class:`FitFrame` s fitted together (any sizes).
+      base: the params dict (reach units) the fields are written into.
+      solver: one of :data:`SOLVERS`; ``rtol``, ``atol``: its tolerances; ``max_steps``: cap.
+      residual_scale: extra factor on the residuals (removed again by the normalisation).
+    """
+
+    def __init__(
+        self,
+        spec: RenderSpec,
+        space: sp.Space,
+        frames: Sequence[FitFrame],
+        base: dict[str, Any],
+        *,
+        solver: str = "levenberg_marquardt",
+        rtol: float = 1e-5,
+        atol: float = 1e-6,
+        max_steps: int = 40,
+        residual_scale: float = 1.0,
+    ):
+        if solver not in SOLVERS:
+            raise ValueError(f"fit: solver must be one of {SOLVERS}, got {solver!r}")
+        self.spec, self.space, self.frames, self.base = spec, space, tuple(frames), base
+        self.solver, self.rtol, self.atol, self.max_steps = solver, float(rtol), float(atol), int(max_steps)
+        self.dtype = self.frames[0].depth.dtype
+        self.residual_scale = residual_scale
+
+    # --- arrays -----------------------------------------------------------------------
+    def args(self, y_fixed: Any, free: Any, softness: float, inv_scale: float = 1.0) -> _Args:
+        """The solver's ``args`` (arrays of the problem's dtype)."""
+        dt = self.dtype
+        return _Args(
+            self.frames,
+            jax.tree_util.tree_map(lambda x: jnp.asarray(x, dt), self.base),
+            jnp.asarray(y_fixed, dt),
+            jnp.asarray(free, bool),
+            jnp.asarray(softness, dt),
+            jnp.asarray(inv_scale, dt),
+            jnp.asarray(self.residual_scale, dt),
+        )
+
+    def params_of(self, y: Any) -> dict[str, Any]:
+        """The params dict (numpy scalars, reach units) of an unconstrained vector."""
+        vals = self.space.decode(jnp.asarray(y, self.dtype))
+        out = sp.apply(self.base, vals)
+        return jax.tree_util.tree_map(lambda x: np.asarray(x), out)
+
+    # --- compiled programs --------------------------------------------------------------
+    def _key(self) -> tuple:
+        shapes = tuple((f.camera.width, f.camera.height) for f in self.frames)
+        treedef = jax.tree_util.tree_structure(self.base)
+        return (
+            self.spec,
+            self.space,
+            shapes,
+            str(treedef),
+            str(self.dtype),
+            self.solver,
+            self.rtol,
+            self.atol,
+            self.max_steps,
+        )
+
+    def solve(self, y0: Any, args: _Args, sink: Callable[[dict], None] | None = None) -> tuple[SolveResult, list]:
+        """One ``optx.least_squares`` solve from ``y0`` (``throw=False``; the result inspected).
+
+        Returns:
+          ``(SolveResult, history rows)``; a non-finite ``y`` is a failure whatever the code.
+        """
+        fn = _programs(self._key(), self)["solve"]
+        _RECORD.rows, _RECORD.sink = [], sink
+        try:
+            y, result, steps = fn(jnp.asarray(y0, self.dtype), args)
+            jax.block_until_ready(y)
+        finally:
+            _RECORD.sink = None
+        rows = list(_RECORD.rows)
+        y = np.asarray(y, np.float64)
+        name = result_name(result)
+        finite = bool(np.all(np.isfinite(y)))
+        message = _result_message(result) if finite else "the solve produced non-finite parameters"
+        return SolveResult(y, name, message, int(steps), finite and name == "successful"), rows
+
+    def jacobian_norms(self, y: Any, args: _Args) -> np.ndarray:
+        """Column norms (n,) of the residuals' Jacobian at ``y`` (``jax.jacfwd``)."""
+        return np.asarray(_programs(self._key(), self)["jac"](jnp.asarray(y, self.dtype), args), np.float64)
+
+    def losses(self, ys: Any, args: _Args) -> np.ndarray:
+        """Mean-square residual (normalised units) of each row of ``ys`` (k, n), vmapped in batches."""
+        return np.asarray(_programs(self._key(), self)["batch"](jnp.asarray(ys, self.dtype), args), np.float64)
+
+    def compiled_losses(self, ys: Any, args: _Args) -> Callable[[Any], np.ndarray]:
+        """:meth:`losses` compiled ahead of time for the shape of ``ys`` (to time compile and run apart)."""
+        ys = jnp.asarray(ys, self.dtype)
+        run = _programs(self._key(), self)["batch"].lower(ys, args).compile()
+        return lambda y: np.asarray(run(jnp.asarray(y, self.dtype), args), np.float64)
+
+    def scene_rmse(self, y: Any, args: _Args) -> np.ndarray:
+        """Per frame: the (weighted) masked RMSE of the rendered AO against the truth."""
+        return np.asarray(_programs(self._key(), self)["rmse"](jnp.asarray(y, self.dtype), args), np.float64)
+
+
+def _count(fr: FitFrame) -> jax.Array:
+    return jnp.maximum(jnp.sum(fr.weight > 0).astype(fr.weight.dtype), 1.0)
+
+
+def _residuals(spec: RenderSpec, space: sp.Space, y: jax.Array, a: _Args) -> tuple[jax.Array, ...]:
+    y_full = jnp.where(a.free, y, a.y_fixed)
+    params = sp.apply(a.base, space.decode(y_full))
+    out = []
+    n = len(a.frames)
+    for fr in a.frames:
+        ao = render(spec, fr, params, a.softness)
+        w = fr.weight * (a.inv_scale * a.residual_scale * jax.lax.rsqrt(_count(fr) * n))
+        out.append(jnp.where(fr.weight > 0, (ao - fr.gt) * w, 0.0))
+    return tuple(out)
+
+
+def _frame_rmse(spec: RenderSpec, space: sp.Space, y: jax.Array, a: _Args) -> jax.Array:
+    y_full = jnp.where(a.free, y, a.y_fixed)
+    params = sp.apply(a.base, space.decode(y_full))
+    out = []
+    for fr in a.frames:
+        ao = render(spec, fr, params, a.softness)
+        e = jnp.where(fr.weight > 0, jnp.square(ao - fr.gt) * fr.weight, 0.0)
+        out.append(jnp.sqrt(jnp.sum(e) / _count(fr)))
+    return jnp.stack(out)
+
+
+_PROGRAMS: dict[tuple, dict[str, Any]] = {}
+
+
+def _programs(key: tuple, problem: Problem) -> dict[str, Any]:
+    """The compiled programs of a problem structure (built once, then shared)."""
+    if key in _PROGRAMS:
+        return _PROGRAMS[key]
+    solver = _solver(problem.solver, problem.rtol, problem.atol)
+    max_steps, spec, space = problem.max_steps, problem.spec, problem.space
+
+    def residuals(y, a):
+        return _residuals(spec, space, y, a)
+
+    def solve(y0, a):
+        sol = optx.least_squares(residuals, solver, y0, a, max_steps=max_steps, throw=False)
+        return sol.value, sol.result, sol.stats["num_steps"]
+
+    def jac(y, a):
+        j = jax.jacfwd(residuals)(y, a)
+        return jnp.sqrt(sum(jnp.sum(jnp.square(c), axis=(0, 1)) for c in j))
+
+    def loss(y, a):
+        return sum(jnp.sum(jnp.square(r)) for r in residuals(y, a))
+
+    def batch(ys, a):
+        return jax.lax.map(lambda y: loss(y, a), ys, batch_size=min(ys.shape[0], 16))
+
+    progs = {
+        "solve": jax.jit(solve),
+        "jac": jax.jit(jac),
+        "batch": jax.jit(batch),
+        "rmse": jax.jit(lambda y, a: _frame_rmse(spec, space, y, a)),
+    }
+    _PROGRAMS[key] = progs
+    return progs
+
+
+def timed(fn: Callable[[], Any]) -> tuple[Any, float]:
+    """``(fn(), seconds)`` with the result blocked on."""
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(fn())
+    return out, time.perf_counter() - t0
+
+
+__all__ += ["timed"]
