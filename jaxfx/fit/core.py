@@ -9,6 +9,7 @@ import dataclasses
 import functools
 import time
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 import equinox as eqx
@@ -23,6 +24,7 @@ from jaxfx.effects.bilateral import cross_bilateral
 from jaxfx.effects.paramfile import to_world
 from jaxfx.fit import space as sp
 from jaxfx.gbuffer import GBuffer
+from jaxfx.io import read_npz, write_npz
 
 __all__ = [
     "FitFrame",
@@ -165,6 +167,7 @@ def prepare_scene(
     weighting: str = "none",
     dtype: Any = None,
     name: str | None = None,
+    cache: Any = None,
 ) -> FitScene:
     """Trace a scene's G-buffer and its ground truth bounded at the reach ``D``.
 
@@ -179,6 +182,8 @@ def prepare_scene(
       weighting: ``"none"`` or ``"stderr"`` (see :func:`with_ground_truth`).
       dtype: float dtype of the scene (default float32).
       name: the scene's name in reports (default the built-in name or file stem).
+      cache: a directory where the ground truth is stored and looked up (npz per scene, size,
+        reach, samples, seed and dtype), or None.
 
     Returns:
       A :class:`FitScene`.
@@ -201,8 +206,21 @@ def prepare_scene(
         reach = sc.ao.max_distance
     if reach is None:
         reach = 0.15 * float(np.median(d[hit])) if hit.any() else 1.0
-    key = jax.random.key(sc.ao.seed if seed is None else seed)
-    gt, se = ambient_occlusion(key, sc, gb, samples=gt_samples, max_distance=float(reach))
+    seed = sc.ao.seed if seed is None else seed
+    cached = None
+    if cache is not None:
+        h, w = sc.camera.shape
+        cached = (
+            Path(cache) / f"{label}_{w}x{h}_D{float(reach):.6g}_n{gt_samples}_s{seed}_{np.dtype(sc.dtype).name}.npz"
+        )
+    if cached is not None and cached.exists():
+        z = read_npz(cached)
+        gt, se = z["gt"], z["stderr"]
+    else:
+        gt, se = ambient_occlusion(jax.random.key(seed), sc, gb, samples=gt_samples, max_distance=float(reach))
+        if cached is not None:
+            cached.parent.mkdir(parents=True, exist_ok=True)
+            write_npz(cached, gt=np.asarray(gt), stderr=np.asarray(se))
     h, w = sc.camera.shape
     band = max(1, min(h, w) // 16) if border is None else border
     return _make_scene(
@@ -437,7 +455,12 @@ class Problem:
 
     def losses(self, ys: Any, args: _Args) -> np.ndarray:
         """Mean-square residual (normalised units) of each row of ``ys`` (k, n), vmapped in batches."""
-        return np.asarray(_programs(self._key(), self)["batch"](jnp.asarray(ys, self.dtype), args), np.float64)
+        ys = np.asarray(ys, np.float64)
+        k = ys.shape[0]
+        pad = -k % _BATCH  # rows padded to a multiple of the batch: few distinct programs
+        ys = np.concatenate([ys, np.repeat(ys[:1], pad, axis=0)]) if pad else ys
+        out = _programs(self._key(), self)["batch"](jnp.asarray(ys, self.dtype), args)
+        return np.asarray(out, np.float64)[:k]
 
     def compiled_losses(self, ys: Any, args: _Args) -> Callable[[Any], np.ndarray]:
         """:meth:`losses` compiled ahead of time for the shape of ``ys`` (to time compile and run apart)."""
@@ -478,6 +501,7 @@ def _frame_rmse(spec: RenderSpec, space: sp.Space, y: jax.Array, a: _Args) -> ja
 
 
 _PROGRAMS: dict[tuple, dict[str, Any]] = {}
+_BATCH = 16  # parameter sets evaluated together (vmapped) by the batch program
 
 
 def _programs(key: tuple, problem: Problem) -> dict[str, Any]:
@@ -502,7 +526,7 @@ def _programs(key: tuple, problem: Problem) -> dict[str, Any]:
         return sum(jnp.sum(jnp.square(r)) for r in residuals(y, a))
 
     def batch(ys, a):
-        return jax.lax.map(lambda y: loss(y, a), ys, batch_size=min(ys.shape[0], 16))
+        return jax.lax.map(lambda y: loss(y, a), ys, batch_size=min(ys.shape[0], _BATCH))
 
     progs = {
         "solve": jax.jit(solve),

@@ -165,6 +165,8 @@ def _fit(
     search: bool,
     residual_scale: float,
     progress: Callable[[str], None] | None,
+    hold: Sequence[str] = (),
+    radius_scan: bool = False,
 ) -> FitResult:
     t0 = time.perf_counter()
     scenes = _check_scenes(fn, scenes, "scenes")
@@ -191,7 +193,12 @@ def _fit(
     y0 = space.encode(sp.values_of(space, base))
     n = len(names)
     is_search = np.array([f.search for f in space.fields], bool)
-    free = ~is_search  # searched (or, without search, held) fields are not gradient-fitted
+    unknown = sorted(set(hold) - set(names))
+    if unknown:
+        raise ValueError(f"{fn}: hold names {unknown}, which are not fitted fields {list(names)}")
+    held = np.array([k in hold for k in names], bool)
+    free = ~is_search & ~held  # searched (or, without search, held) fields are not gradient-fitted
+    is_search = is_search & ~held
     all_free = np.ones(n, bool)
     hard0 = problem.args(y0, all_free, 0.0)
 
@@ -253,8 +260,23 @@ def _fit(
         say(f"{fn}: {msg}")
         return finish(y0, 0, "nothing_to_fit", msg, False, [], [], (), {}, {})
 
+    y = y0.copy()
+    # a coarse scan of the radius (factors 2^-7 .. 2^7 of the start, hard loss) first: the
+    # gradient cannot find a radius far off (samples off-screen or inside one pixel)
+    scan = {}
+    ir = names.index("ssao.radius") if "ssao.radius" in names else -1
+    if radius_scan and ir >= 0 and not held[ir] and space.fields[ir].kind == "log":
+        ys = np.repeat(y0[None], 16, axis=0)
+        ys[1:, ir] = y0[ir] + np.log(2.0) * np.linspace(-7.0, 7.0, 15)
+        losses = problem.losses(ys, hard0)
+        j = int(np.argmin(losses))
+        scan = {"ssao.radius": [(float(np.exp(v[ir])), math.sqrt(max(x, 0))) for v, x in zip(ys, losses, strict=True)]}
+        if j > 0:
+            y = ys[j].copy()
+            say(f"{fn}: radius scan: {math.exp(y0[ir]):.4g} -> {math.exp(y[ir]):.4g} (rmse {math.sqrt(losses[j]):.5f})")
+
     # influence check at the start, with the first (softest) stage's softness
-    norms = problem.jacobian_norms(y0, problem.args(y0, all_free, anneal[0]))
+    norms = problem.jacobian_norms(y, problem.args(y, all_free, anneal[0]))
     finite = np.isfinite(norms)
     top = float(np.max(np.where(finite & free, norms, 0.0))) if np.any(free) else 0.0
     rel = np.where(finite, norms / top, 0.0) if top > 0 else np.zeros(n)
@@ -269,10 +291,9 @@ def _fit(
         return finish(y0, 0, "no_influence", msg, False, [], [], frozen, influence, {})
 
     # normalise: the start's residuals have unit mean square in every stage
-    l0 = float(problem.losses(y0[None], problem.args(y0, all_free, anneal[0]))[0])
+    l0 = float(problem.losses(y[None], problem.args(y, all_free, anneal[0]))[0])
     inv_scale = 1.0 / math.sqrt(l0) if l0 > 0 and math.isfinite(l0) else 1.0
 
-    y = y0.copy()
     stages, history, steps, result, message, ok = [], [], 0, "successful", "converged", True
     if np.any(free):
         for k, soft in enumerate(anneal):
@@ -334,11 +355,12 @@ def _fit(
             )
 
     after = _rms(rmse_all(y))
-    if not after <= loss_before:
+    if not after < loss_before:
         message = (
             f"{message}; the fit did not lower the hard loss ({loss_before:.5f} -> {after:.5f}): start params kept"
         )
         y, ok = y0, False
+    searched.update({k: (v[0][0], float(np.exp(y[ir])), v) for k, v in scan.items()})
     say(f"{fn}: rmse {loss_before:.5f} -> {min(after, loss_before):.5f}, {steps} steps, {result}")
     return finish(y, steps, result, message, ok, stages, history, frozen, influence, searched)
 
@@ -356,6 +378,8 @@ def fit_ssao(
     rtol: float = 1e-5,
     atol: float = 1e-6,
     search: bool = True,
+    hold: Sequence[str] = (),
+    radius_scan: bool = True,
     residual_scale: float = 1.0,
     progress: Callable[[str], None] | None = None,
 ) -> FitResult:
@@ -378,6 +402,10 @@ def fit_ssao(
       solver: ``"levenberg_marquardt"``, ``"dogleg"`` or ``"gauss_newton"``.
       max_steps: steps per stage; rtol, atol: the solver's tolerances.
       search: 1-D search the ``search`` fields (else they are held).
+      hold: paths of fields held at the start value (e.g. ``("ssao.radius",)``); the
+        compiled programs are the same as without.
+      radius_scan: before the gradient fit, scan the radius over factors ``2^-7 .. 2^7`` of
+        the start (hard loss) and start from the best (a radius far off has no gradient).
       residual_scale: a factor on every residual (normalised away; for tests).
       progress: called with one line per solver step and stage.
 
@@ -410,6 +438,8 @@ def fit_ssao(
         search=search,
         residual_scale=residual_scale,
         progress=progress,
+        hold=tuple(hold),
+        radius_scan=radius_scan,
     )
 
 

@@ -1,0 +1,239 @@
+"""``jaxfx fit``: fit an estimator on built-in (or given) scenes and write params, a report and
+images (docs/design.md#fitting). Registered in the CLI by ``add_fit_parser`` / ``cmd_fit``."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+
+from jaxfx.fit.core import FitScene, prepare_scene, render
+from jaxfx.fit.fitting import FitResult, fit_ssao
+from jaxfx.io import atomic_write, write_png
+
+__all__ = ["FIT_SCENES", "HOLDOUT_SCENES", "add_fit_parser", "cmd_fit", "write_images", "write_report", "loss_curve"]
+
+FIT_SCENES = ("sphere_on_plane", "corner", "stress")
+HOLDOUT_SCENES = ("cornell_box", "textured")
+
+
+def add_fit_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Add the ``fit`` sub-command to an ``argparse`` sub-parsers object.
+
+    Args:
+      subparsers: the result of ``ArgumentParser.add_subparsers()``.
+
+    Returns:
+      The ``fit`` parser (its ``func`` default is :func:`cmd_fit`).
+    """
+    p = subparsers.add_parser(
+        "fit",
+        help="fit an SSAO estimator's params to ray-traced ground truth",
+        description=(
+            "Fit ESTIMATOR's params (radius as a fraction of the reach D, falloff, bias, powers) to ray-traced "
+            "AO bounded at D with Levenberg-Marquardt (optimistix), on fit scenes, scoring held-out scenes. "
+            "Writes DIR/params.json (load with --params in demo / jaxfx.effects.paramfile.load_params), "
+            "DIR/report.md, per-scene ground-truth / before / after / error PNGs and loss_curve.png."
+        ),
+    )
+    p.add_argument("--estimator", required=True, help="crytek, hemisphere, sao, hbao or gtao")
+    p.add_argument("--scenes", nargs="+", default=list(FIT_SCENES), help=f"fit scenes (default {' '.join(FIT_SCENES)})")
+    p.add_argument(
+        "--holdout",
+        nargs="*",
+        default=list(HOLDOUT_SCENES),
+        help=f"held-out scenes (default {' '.join(HOLDOUT_SCENES)})",
+    )
+    p.add_argument(
+        "--reach",
+        type=float,
+        default=None,
+        help="D, world units (default each scene's ao.max_distance, else 0.15 x its median depth)",
+    )
+    p.add_argument("--gt-samples", type=int, default=256, help="ground-truth rays per pixel (default 256)")
+    p.add_argument("--size", default="128x128", help="WxH to render every scene at (default 128x128)")
+    p.add_argument("--max-steps", type=int, default=30, help="solver steps per anneal stage (default 30)")
+    p.add_argument("--solver", default="levenberg_marquardt", help="levenberg_marquardt, dogleg or gauss_newton")
+    p.add_argument("--out", required=True, help="output directory")
+    p.set_defaults(func=cmd_fit)
+    return p
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise ValueError(f"jaxfx fit: --size must be WxH (e.g. 128x128), got {text!r}") from None
+    if w < 8 or h < 8:
+        raise ValueError(f"jaxfx fit: --size must be at least 8x8, got {text!r}")
+    return w, h
+
+
+def write_images(result: FitResult, scenes: Sequence[FitScene], out: Path) -> list[str]:
+    """Per scene: ``<name>_gt.png``, ``_before.png``, ``_after.png`` and ``_error.png``
+    (``|after - truth|`` x 4, masked pixels black). Returns the file names written."""
+    names = []
+    fn = jax.jit(lambda fr, p: render(result.spec, fr, p))
+    for s in scenes:
+        valid = np.asarray(s.valid)
+        gt = np.where(valid, np.asarray(s.frame.gt), np.nan)
+        before = np.asarray(fn(s.frame, result.start))
+        after = np.asarray(fn(s.frame, result.params))
+        err = np.where(valid, np.abs(after - np.asarray(s.frame.gt)) * 4.0, 0.0)
+        for tag, img in (("gt", np.nan_to_num(gt, nan=0.0)), ("before", before), ("after", after), ("error", err)):
+            write_png(out / f"{s.name}_{tag}.png", np.clip(img, 0.0, 1.0))
+            names.append(f"{s.name}_{tag}.png")
+    return names
+
+
+def loss_curve(result: FitResult, path: Path) -> bool:
+    """Plot the per-step RMSE (accepted and trial) to ``path``; False when matplotlib is missing."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return False
+    fig, ax = plt.subplots(figsize=(6, 3.5), dpi=100)
+    x = np.arange(1, len(result.history) + 1)
+    ax.plot(x, [h["rmse"] for h in result.history], label="accepted (soft)")
+    ax.plot(x, [h["rmse_eval"] for h in result.history], ".", ms=3, alpha=0.5, label="trial (soft)")
+    ax.axhline(result.loss_before, color="grey", ls="--", lw=0.8, label="start (hard)")
+    ax.axhline(result.loss_after, color="k", ls=":", lw=0.8, label="fitted (hard)")
+    ax.set_xlabel("solver step (all anneal stages)")
+    ax.set_ylabel("masked RMSE")
+    ax.set_title(f"{result.estimator}: {result.result}")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+
+    def write(f):
+        fig.savefig(f, format="png")
+
+    atomic_write(path, write, suffix=".png")
+    plt.close(fig)
+    return True
+
+
+def _fmt_params(params: dict[str, Any]) -> list[str]:
+    rows = []
+
+    def walk(prefix: str, node: Any) -> None:
+        if hasattr(node, "__dataclass_fields__"):
+            for k in node.__dataclass_fields__:
+                walk(f"{prefix}.{k}" if prefix else k, getattr(node, k))
+        elif isinstance(node, dict):
+            for k, v in node.items():
+                walk(f"{prefix}.{k}" if prefix else k, v)
+        else:
+            a = np.asarray(node)
+            rows.append(f"{prefix} = {float(a):.6g}" if a.ndim == 0 else f"{prefix} = {np.round(a, 5).tolist()}")
+
+    walk("", params)
+    return rows
+
+
+def write_report(result: FitResult, path: Path, *, command: str = "", extra: Sequence[str] = ()) -> None:
+    """Write ``report.md`` of a fit: settings, result, params before/after, per-scene table."""
+    lines = [
+        f"# Fit of `{result.estimator}`",
+        "",
+        f"Command: `{command}`" if command else "",
+        "",
+        f"- result: **{result.result}** ({'success' if result.success else 'not a success'}): {result.message}",
+        f"- masked RMSE on the fit scenes (hard estimator): {result.loss_before:.5f} -> {result.loss_after:.5f}",
+        f"- held-out RMSE: {result.holdout_rmse('before'):.5f} -> {result.holdout_rmse('after'):.5f}",
+        f"- steps: {result.steps}; wall time {result.wall_time:.1f} s (compiles included)",
+        f"- options: {dict(result.spec.options)}; NaN ground-truth pixels masked: {result.nan_pixels}",
+        f"- frozen for no influence: {', '.join(result.frozen) or 'none'}",
+        "",
+        "| stage | softness | steps | result | hard RMSE |",
+        "|---|---|---|---|---|",
+    ]
+    for i, st in enumerate(result.stages):
+        lines.append(f"| {i + 1} | {st['softness']:g} | {st['steps']} | {st['result']} | {st['rmse_hard']:.5f} |")
+    for k, (b, a, _) in result.searched.items():
+        lines.append(f"\n1-D search of `{k}`: {b:.4g} -> {a:.4g}")
+    lines += [
+        "",
+        "| scene | split | pixels | NaN | RMSE before | RMSE after | change |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name, s in result.per_scene.items():
+        ch = (s["after"] / s["before"] - 1.0) * 100 if s["before"] > 0 else float("nan")
+        lines.append(
+            f"| {name} | {s['split']} | {s['pixels']} | {s['nan_pixels']} | {s['before']:.5f} | {s['after']:.5f} | "
+            f"{ch:+.1f}% |"
+        )
+    lines += [
+        "",
+        "Params (reach units), start:",
+        "",
+        "```",
+        *_fmt_params(result.start),
+        "```",
+        "",
+        "fitted:",
+        "",
+        "```",
+        *_fmt_params(result.params),
+        "```",
+        "",
+        *extra,
+        "",
+    ]
+    text = "\n".join(lines)
+    atomic_write(path, lambda f: f.write(text.encode()), suffix=".md")
+
+
+def cmd_fit(args: argparse.Namespace) -> int:
+    """Run ``jaxfx fit`` (prints progress to stdout, errors to stderr). Returns the exit code:
+    0 on a successful fit, 1 when the fit failed or had nothing to fit, 2 on bad arguments."""
+    from jaxfx.effects import ssao
+
+    if args.estimator not in ssao.ESTIMATORS:
+        print(f"jaxfx fit: --estimator must be one of {ssao.ESTIMATORS}, got {args.estimator!r}", file=sys.stderr)
+        return 2
+    try:
+        size = _size(args.size)
+        if args.gt_samples < 1 or args.max_steps < 1:
+            raise ValueError("jaxfx fit: --gt-samples and --max-steps must be >= 1")
+        if args.reach is not None and not (args.reach > 0 and math.isfinite(args.reach)):
+            raise ValueError(f"jaxfx fit: --reach must be > 0, got {args.reach}")
+        t0 = time.perf_counter()
+        kw = {"size": size, "reach": args.reach, "gt_samples": args.gt_samples}
+        fit_sc = [prepare_scene(s, **kw) for s in args.scenes]
+        held = [prepare_scene(s, **kw) for s in args.holdout]
+    except ValueError as e:
+        print(str(e) if str(e).startswith("jaxfx") else f"jaxfx fit: {e}", file=sys.stderr)
+        return 2
+    print(
+        f"jaxfx fit: {len(fit_sc)} fit + {len(held)} held-out scenes at {size[0]}x{size[1]}, ground truth "
+        f"{args.gt_samples} rays in {time.perf_counter() - t0:.1f} s"
+    )
+    res = fit_ssao(
+        fit_sc,
+        estimator=args.estimator,
+        holdout=held,
+        max_steps=args.max_steps,
+        solver=args.solver,
+        progress=lambda line: print(line, flush=True),
+    )
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    res.save(out / "params.json", notes={"command": " ".join(["jaxfx", *sys.argv[1:]])})
+    write_images(res, fit_sc + held, out)
+    plotted = loss_curve(res, out / "loss_curve.png")
+    if not plotted:
+        print("jaxfx fit: matplotlib is not installed: loss_curve.png skipped")
+    write_report(res, out / "report.md", command=" ".join(["jaxfx", *sys.argv[1:]]))
+    print(f"jaxfx fit: {res.result}: {res.message}")
+    print(f"jaxfx fit: wrote {out / 'params.json'}, report.md, images" + (", loss_curve.png" if plotted else ""))
+    return 0 if res.success else 1

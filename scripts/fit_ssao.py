@@ -1,0 +1,235 @@
+"""Fit every SSAO estimator to ray-traced ground truth and ship the results in jaxfx/data/fitted/.
+
+For each estimator it fits the params (radius in units of the reach D, falloff, bias, powers;
+:func:`jaxfx.fit.fit_ssao`) on the fit scenes and scores the held-out scenes against the
+published defaults at the same reach (gtao with final power 1). Then, side by side in the same
+run: the exhaustive grid baseline (XeGTAO's way) over the same fields of one estimator against
+the gradient fit (best loss, wall time), and the denoiser fits (a symmetric separable kernel and
+the bilateral sharpness params on low-sample SSAO) against the fixed Gaussian and the default
+bilateral at the same tap count.
+
+Writes ``jaxfx/data/fitted/<estimator>.json`` (with ``--write``), ``jaxfx/data/fitted/README.md``
+(the measured table and this command), and per estimator ``OUT/<estimator>/`` (report.md,
+images, loss curve). Ground truth is cached in ``OUT/cache``.
+
+Usage (the shipped files)::
+
+    PYTHONPATH=$PWD python scripts/fit_ssao.py --write
+
+Options: ``--size N`` (default 128), ``--gt-samples`` (256), ``--estimators``, ``--grid E``
+(default hemisphere; ``none`` skips), ``--grid-points`` (4), ``--no-denoise``, ``--max-steps``.
+Timings taken on a loaded machine are ratios only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from jaxfx.effects import ssao  # noqa: E402
+from jaxfx.effects.bilateral import BilateralParams  # noqa: E402
+from jaxfx.fit import (  # noqa: E402
+    RenderSpec,
+    evaluate,
+    fit_denoiser,
+    fit_ssao,
+    gaussian_half_kernel,
+    grid_search,
+    prepare_scenes,
+    space,
+)
+from jaxfx.fit.command import FIT_SCENES, HOLDOUT_SCENES, loss_curve, write_images, write_report  # noqa: E402
+
+FITTED = ROOT / "jaxfx" / "data" / "fitted"
+TARGET = {"crytek": 0.0, "hemisphere": 25.0, "sao": 25.0, "hbao": 25.0, "gtao": 40.0}
+
+
+def _rms(v):
+    return math.sqrt(sum(x * x for x in v) / len(v)) if v else float("nan")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--size", type=int, default=128)
+    ap.add_argument("--gt-samples", type=int, default=256)
+    ap.add_argument("--estimators", nargs="+", default=list(ssao.ESTIMATORS))
+    ap.add_argument("--scenes", nargs="+", default=list(FIT_SCENES))
+    ap.add_argument("--holdout", nargs="+", default=list(HOLDOUT_SCENES))
+    ap.add_argument("--max-steps", type=int, default=30)
+    ap.add_argument("--grid", default="hemisphere")
+    ap.add_argument("--grid-points", type=int, default=4)
+    ap.add_argument("--no-denoise", action="store_true")
+    ap.add_argument("--denoise-samples", type=int, default=4)
+    ap.add_argument("--out", default=str(ROOT / "out" / "fit"))
+    ap.add_argument("--write", action="store_true", help="write jaxfx/data/fitted/ (the shipped params)")
+    a = ap.parse_args(argv)
+    out = Path(a.out)
+    cmd = "PYTHONPATH=$PWD python scripts/fit_ssao.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    t0 = time.perf_counter()
+    kw = {"size": (a.size, a.size), "gt_samples": a.gt_samples, "cache": out / "cache"}
+    fit_sc, held = prepare_scenes(a.scenes, **kw), prepare_scenes(a.holdout, **kw)
+    print(f"scenes ready in {time.perf_counter() - t0:.1f} s: fit {a.scenes}, held out {a.holdout}", flush=True)
+    for s in fit_sc + held:
+        print(f"  {s.name}: reach {float(s.frame.reach):.4g}, {s.pixels} fitted pixels", flush=True)
+
+    md = [
+        "# Fitted SSAO params (reach units)",
+        "",
+        f"Made by `{cmd.strip()}` at {a.size}x{a.size}, ground truth {a.gt_samples} rays/pixel bounded at each "
+        "scene's reach D (its `ao.max_distance`, else 0.15 x its median depth). Fit scenes: "
+        f"{', '.join(a.scenes)}; held out (never fitted): {', '.join(a.holdout)}. Baseline: the published defaults "
+        "with the (effective) radius equal to D, gtao with final power 1. Load with "
+        "`jaxfx.effects.paramfile.fitted_params(name)` and apply with `to_world(params, D)`.",
+        "",
+        "| estimator | fit RMSE before -> after | held-out RMSE before -> after | held-out cut | target | met | "
+        "steps | result | wall s |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    results = {}
+    for e in a.estimators:
+        print(f"\n== {e}", flush=True)
+        res = fit_ssao(
+            fit_sc, estimator=e, holdout=held, max_steps=a.max_steps, progress=lambda s: print(s, flush=True)
+        )
+        results[e] = res
+        hb, ha = res.holdout_rmse("before"), res.holdout_rmse("after")
+        cut = (1 - ha / hb) * 100 if hb > 0 else float("nan")
+        met = cut >= TARGET[e] if e != "crytek" else ha < hb
+        md.append(
+            f"| {e} | {res.loss_before:.4f} -> {res.loss_after:.4f} | {hb:.4f} -> {ha:.4f} | {cut:.1f}% | "
+            f"{'improved' if e == 'crytek' else f'>= {TARGET[e]:.0f}%'} | {'yes' if met else 'no'} | {res.steps} | "
+            f"{res.result} | {res.wall_time:.0f} |"
+        )
+        d = out / e
+        d.mkdir(parents=True, exist_ok=True)
+        res.save(d / "params.json", notes={"command": cmd.strip()})
+        if a.write:
+            res.save(FITTED / f"{e}.json", notes={"command": cmd.strip()})
+        write_images(res, fit_sc + held, d)
+        loss_curve(res, d / "loss_curve.png")
+        write_report(res, d / "report.md", command=cmd.strip())
+        print(f"{e}: held-out {hb:.4f} -> {ha:.4f} ({cut:.1f}%), {res.result}", flush=True)
+
+    md += [
+        "",
+        "Per scene (RMSE before -> after):",
+        "",
+        "| estimator | "
+        + " | ".join(f"{s.name} ({'fit' if s in fit_sc else 'held out'})" for s in fit_sc + held)
+        + " |",
+        "|---" * (len(fit_sc) + len(held) + 1) + "|",
+    ]
+    for e, res in results.items():
+        md.append(
+            f"| {e} | "
+            + " | ".join(
+                f"{res.per_scene[s.name]['before']:.4f} -> {res.per_scene[s.name]['after']:.4f}" for s in fit_sc + held
+            )
+            + " |"
+        )
+
+    if a.grid != "none" and a.grid in results:
+        e = a.grid
+        print(f"\n== grid baseline ({e}) against the gradient fit", flush=True)
+        start = space.default_reach_params(e)
+        spc = space.ssao_space(e, start)
+        spec = RenderSpec(e, results[e].spec.options)
+        grid = grid_search(fit_sc, spec=spec, space=spc, base={"ssao": start}, points=a.grid_points)
+        warm = fit_ssao(fit_sc, estimator=e, max_steps=a.max_steps)  # compiled programs reused: run time only
+        ratio = warm.wall_time / max(grid.wall_time - grid.compile_time, 1e-9)
+        md += [
+            "",
+            f"## Gradient fit against the exhaustive grid ({e}, same fields, same fit scenes)",
+            "",
+            "| method | evaluations / steps | best fit-scene RMSE | wall s (run) | wall s (with compiles) |",
+            "|---|---|---|---|---|",
+            f"| grid {a.grid_points}^{len(grid.axes)} | {grid.evaluations} | {grid.loss:.5f} | "
+            f"{grid.wall_time - grid.compile_time:.2f} | {grid.wall_time:.2f} |",
+            f"| Levenberg-Marquardt | {warm.steps} | {warm.loss_after:.5f} | {warm.wall_time:.2f} | "
+            f"{results[e].wall_time:.2f} |",
+            "",
+            f"Gradient fit / grid run time: {ratio:.3f} (target <= 0.1); loss "
+            f"{'<=' if warm.loss_after <= grid.loss else '>'} the grid's best. Grid axes: "
+            + "; ".join(f"`{k}` {[round(v, 4) for v in vs]}" for k, vs in grid.axes.items()),
+        ]
+        print(md[-4], md[-3], md[-1], sep="\n", flush=True)
+
+    if not a.no_denoise:
+        e = "hemisphere" if "hemisphere" in results else next(iter(results))
+        p = results[e].params["ssao"]
+        opts = {"samples": a.denoise_samples} if e in ("crytek", "hemisphere", "sao") else None
+        r = 4
+        print(f"\n== denoisers on {e} with {opts} (radius {r}: {2 * r + 1} taps)", flush=True)
+        o = tuple(sorted(opts.items())) if opts else results[e].spec.options
+        base = {
+            "none": evaluate(RenderSpec(e, o), {"ssao": p}, held),
+            "gaussian": evaluate(RenderSpec(e, o, "gaussian", r), {"ssao": p, "ao_sigma": (r + 1) / 2}, held),
+            "bilateral (defaults)": evaluate(
+                RenderSpec(e, o, "bilateral", r), {"ssao": p, "bilateral": BilateralParams()}, held
+            ),
+        }
+        fk = fit_denoiser(
+            fit_sc,
+            estimator=e,
+            ssao_params=p,
+            denoiser="kernel",
+            radius=r,
+            options=opts,
+            holdout=held,
+            progress=lambda s: print(s, flush=True),
+        )
+        fb = fit_denoiser(
+            fit_sc,
+            estimator=e,
+            ssao_params=p,
+            denoiser="bilateral",
+            radius=r,
+            options=opts,
+            holdout=held,
+            progress=lambda s: print(s, flush=True),
+        )
+        rows = {k: _rms(list(v.values())) for k, v in base.items()}
+        rows["fitted kernel"] = fk.holdout_rmse("after")
+        rows["fitted bilateral"] = fb.holdout_rmse("after")
+        md += [
+            "",
+            f"## Denoisers ({e}, {opts}, {2 * r + 1} taps, fitted SSAO params; held-out RMSE)",
+            "",
+            "| denoiser | held-out RMSE |",
+            "|---|---|",
+            *[f"| {k} | {v:.5f} |" for k, v in rows.items()],
+            "",
+            "Fitted half-kernel (centre first, unnormalised): "
+            f"{[round(float(x), 4) for x in abs(fk.params['ao_kernel'])]}; "
+            f"Gaussian sigma {(r + 1) / 2} half-kernel: {[round(float(x), 4) for x in gaussian_half_kernel(r)]}. "
+            "Fitted bilateral: "
+            + ", ".join(
+                f"{k} {float(getattr(fb.params['bilateral'], k)):.4g}"
+                for k in ("sigma_space", "depth_sigma", "normal_power")
+            ),
+        ]
+        print("\n".join(md[-9:]), flush=True)
+        if a.write:
+            fk.save(out / "denoise_kernel.json")
+            fb.save(out / "denoise_bilateral.json")
+
+    md += [
+        "",
+        f"Total wall time {time.perf_counter() - t0:.0f} s (2 shared cores; timings under load are ratios only).",
+    ]
+    text = "\n".join(md) + "\n"
+    (out / "README.md").write_text(text)
+    if a.write:
+        (FITTED / "README.md").write_text(text)
+    print("\n" + text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
