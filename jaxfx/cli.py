@@ -1,8 +1,15 @@
 """The ``jaxfx`` command.
 
     jaxfx --version
-    jaxfx demo [SCENE] [--out DIR] [--estimator NAME] [--gt-samples N]
+    jaxfx demo [SCENE] [--out DIR] [--estimator E] [--params FILE] [--ground-truth FILE.npz]
+               [--gt-samples N] [--width W --height H]
     jaxfx render SCENE --out DIR [--samples N] [--max-distance D] [--seed S]
+    jaxfx fit ...   (jaxfx.fit.command)
+
+``cli`` only parses, prints and writes files: the frame is :mod:`jaxfx.pipeline`'s
+(:func:`jaxfx.pipeline.evaluate_scene`). Bad input is one line on stderr and exit status 2,
+before anything is rendered where it can be checked first (``--out``, counts, seeds), and a
+file set is written to a temporary folder renamed into place, so no partial result is left.
 
 Each subcommand is one ``_add_<name>(subparsers)`` function that declares its arguments and
 one ``_cmd_<name>(args) -> int`` function that runs it; :func:`main` dispatches.
@@ -11,7 +18,6 @@ one ``_cmd_<name>(args) -> int`` function that runs it; :func:`main` dispatches.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
 import time
 from collections.abc import Sequence
@@ -20,6 +26,8 @@ from pathlib import Path
 import jaxfx
 
 __all__ = ["main", "build_parser"]
+
+_MAX_SIDE = 16384  # pixels per side; a frame holds at most a quarter of _MAX_SIDE^2 pixels
 
 
 def _add_render(subparsers: argparse._SubParsersAction) -> None:
@@ -73,14 +81,24 @@ def _checked_scene(cmd: str, args: argparse.Namespace, *, counts: Sequence[str],
             return None
     for name in lengths:
         value = getattr(args, name)
-        if value is not None and not value > 0:
-            print(f"jaxfx {cmd}: --{name.replace('_', '-')} must be > 0, got {value}", file=sys.stderr)
+        if value is not None and not (value > 0 and value < float("inf")):
+            print(f"jaxfx {cmd}: --{name.replace('_', '-')} must be a finite number > 0, got {value}", file=sys.stderr)
+            return None
+    for name in ("width", "height"):
+        value = getattr(args, name, None)
+        if value is not None and value > _MAX_SIDE:
+            print(f"jaxfx {cmd}: --{name} must be <= {_MAX_SIDE} pixels, got {value}", file=sys.stderr)
             return None
     try:
-        return _resized(load_scene(args.scene), args.width, args.height)
-    except (SceneError, ValueError, OSError) as e:
-        print(f"jaxfx {cmd}: {e}", file=sys.stderr)
+        scene = _resized(load_scene(args.scene), args.width, args.height)
+    except (SceneError, ValueError, OSError, OverflowError, RecursionError, UnicodeDecodeError) as e:
+        print(f"jaxfx {cmd}: {' '.join(str(e).split())}", file=sys.stderr)
         return None
+    h, w = scene.shape
+    if h * w > _MAX_SIDE * _MAX_SIDE // 4:
+        print(f"jaxfx {cmd}: the frame {w}x{h} is too large (at most {_MAX_SIDE**2 // 4} pixels)", file=sys.stderr)
+        return None
+    return scene
 
 
 def _cmd_render(args: argparse.Namespace) -> int:
@@ -91,6 +109,8 @@ def _cmd_render(args: argparse.Namespace) -> int:
     from jaxfx.scene import ambient_occlusion, gbuffer
     from jaxfx.xla import COMPUTE_OPTIONS
 
+    if not _check_out("render", args.out) or not _check_seed("render", args.seed):
+        return 2
     scene = _checked_scene("render", args, counts=("samples", "width", "height"), lengths=("max_distance",))
     if scene is None:
         return 2
@@ -126,17 +146,21 @@ def _cmd_render(args: argparse.Namespace) -> int:
         k: np.asarray(getattr(gb, k)) for k in ("depth", "normal", "world_normal", "position", "uv", "prim_id", "mask")
     }
     host["ao"], host["ao_stderr"] = np.asarray(ao), np.asarray(err)
-    write_npz(out / "gbuffer.npz", **host)
     mask = host["mask"]
-    write_png(out / "ao.png", host["ao"])
     depth = host["depth"]
     if mask.any():
         lo, hi = float(depth[mask].min()), float(depth[mask].max())
         shade = 1.0 - (depth - lo) / (hi - lo) if hi > lo else np.ones_like(depth)
     else:
         shade = np.zeros_like(depth)
-    write_png(out / "depth.png", np.where(mask, shade, 0.0))
-    write_png(out / "normal.png", np.where(mask[..., None], 0.5 * (host["normal"] + 1.0), 0.0))
+
+    def write(d: Path) -> None:
+        write_npz(d / "gbuffer.npz", **host)
+        write_png(d / "ao.png", host["ao"])
+        write_png(d / "depth.png", np.where(mask, shade, 0.0))
+        write_png(d / "normal.png", np.where(mask[..., None], 0.5 * (host["normal"] + 1.0), 0.0))
+
+    _write_set(out, write)
 
     n_ao = int(mask.sum()) * samples
     print(
@@ -152,14 +176,21 @@ def _cmd_render(args: argparse.Namespace) -> int:
 def _add_demo(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "demo",
-        help="the main job: G-buffer -> SSAO -> bilateral blur -> composite, against ray-traced AO",
+        help="the main job: G-buffer -> SSAO -> denoise -> composite through the pipeline, against ground-truth AO",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
         description=(
-            "Ray-trace SCENE's G-buffer (a built-in name or a JSON path; default cornell_box), run "
-            "a screen-space AO estimator and the depth/normal-aware bilateral denoiser (X then Y), "
-            "shade the frame with the result, and ray-trace ground-truth AO to measure the error. "
-            "Prints each pass's compile time and median run time beside the error against ground "
-            "truth, and writes DIR/color.png, ao_raw.png, ao.png, ao_gt.png and panel.png "
-            "(colour | raw SSAO | denoised | ground truth)."
+            "Ray-trace SCENE's G-buffer (a built-in name or a JSON path; default cornell_box), render the frame\n"
+            "through jaxfx.pipeline (textures and decals when the scene has them, SSAO, the bilateral denoiser,\n"
+            "the composite) and measure the AO against ground truth: ray-traced, or --ground-truth FILE.npz.\n"
+            "Prints each pass's compile time and median run time and the masked RMSE / MAE / bias of raw and\n"
+            "denoised AO; writes DIR/color.png, ao_raw.png, ao.png, ao_gt.png, ao_error.png (signed error of\n"
+            "the denoised AO, blue = too dark, red = too bright, with a legend), panel.png and summary.json.\n"
+            "\n"
+            "Reach rule: the ground truth counts occluders within the reach D = the scene's ao.max_distance\n"
+            "when it is set, else the estimator's effective radius (radius x radius_multiplier: 1.457 for\n"
+            "gtao, 1 for the others) at the default radius 0.15 x the median depth. The estimator's radius\n"
+            "follows from D: D / radius_multiplier by default, fraction x D for a --params file (radii in\n"
+            "reach units), or --radius R."
         ),
     )
     p.add_argument(
@@ -171,127 +202,232 @@ def _add_demo(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--out", default="out/demo", metavar="DIR", help="output folder (default out/demo)")
     p.add_argument(
-        "--estimator", default="gtao", help="SSAO estimator: crytek, hemisphere, sao, hbao or gtao (default gtao)"
+        "--estimator",
+        default=None,
+        help="SSAO estimator: crytek, hemisphere, sao, hbao or gtao (default: the --params file's, else gtao)",
+    )
+    p.add_argument("--params", default=None, metavar="FILE", help="params JSON (jaxfx fit; 'fitted:NAME' = shipped)")
+    p.add_argument(
+        "--ground-truth",
+        default=None,
+        metavar="FILE.npz",
+        help="reference AO: an .npz with ao (H, W) and optionally ao_stderr (as jaxfx render writes)",
     )
     p.add_argument(
         "--gt-samples", type=int, default=64, metavar="N", help="ground-truth AO rays per pixel (default 64)"
     )
-    p.add_argument(
-        "--radius",
-        type=float,
-        default=None,
-        metavar="R",
-        help="SSAO radius in world units (default: the scene's ao.max_distance, else 0.15 x the median depth); "
-        "the ground truth counts hits within the estimator's effective radius",
-    )
+    p.add_argument("--radius", type=float, default=None, metavar="R", help="SSAO radius in world units (reach rule)")
     p.add_argument("--width", type=int, default=None, help="override the camera's width (pixels)")
     p.add_argument("--height", type=int, default=None, help="override the camera's height (pixels)")
     p.add_argument("--seed", type=int, default=0, help="PRNG seed of the ground truth")
-    p.add_argument("--repeats", type=int, default=5, help="timed runs per pass after compilation")
+    p.add_argument("--repeats", type=int, default=5, help="runs per pass (the first after compiling is not timed)")
+    p.add_argument("--font", default=None, metavar="FILE", help="TrueType font for text decals (default Pillow's)")
     p.set_defaults(func=_cmd_demo)
 
 
-def _timed(fn, *args, repeats: int, compute: bool = False):
-    """``(result, compile_s, median_run_s)`` of a jitted ``fn`` (with :mod:`jaxfx.xla`'s
-    options for compute-bound passes when ``compute``)."""
-    import statistics
+def _check_out(cmd: str, out: str) -> bool:
+    """True when ``out`` can be (or is) a writable folder; else print one line and return False."""
+    import os
 
+    path = Path(out).absolute()
+    if path.exists() and not path.is_dir():
+        print(f"jaxfx {cmd}: --out {out} is a file, not a folder", file=sys.stderr)
+        return False
+    probe = path
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir():
+        print(f"jaxfx {cmd}: --out {out} is under {probe}, which is a file", file=sys.stderr)
+        return False
+    if not os.access(probe, os.W_OK | os.X_OK):
+        print(f"jaxfx {cmd}: --out {out}: {probe} is not writable", file=sys.stderr)
+        return False
+    return True
+
+
+def _write_set(out: Path, write) -> None:
+    """Write a set of files so that a reader never sees part of it: ``write(tmp_dir)`` fills a
+    temporary folder beside ``out``, which is then renamed to ``out`` (or, when ``out`` exists,
+    its files are renamed into it one by one; each rename is atomic)."""
+    import os
+    import shutil
+    import tempfile
+
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        write(tmp)
+        if not out.exists():
+            os.replace(tmp, out)
+            return
+        for f in sorted(tmp.iterdir()):
+            os.replace(f, out / f.name)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _diverging(err, scale: float):
+    """Signed error -> RGB: blue (negative) through white (0) to red (positive) at +-scale."""
+    import numpy as np
+
+    t = np.clip(np.asarray(err, np.float64) / scale, -1.0, 1.0)[..., None]
+    white = np.ones(3)
+    blue, red = np.array([0.23, 0.30, 0.75]), np.array([0.71, 0.02, 0.15])
+    return np.where(t < 0, white + (-t) * (blue - white), white + t * (red - white))
+
+
+def _error_image(err, mask, scale: float):
+    """The signed-error map (grey sky) with a colour bar and its labels underneath; small
+    frames are enlarged (whole pixels) to at least 192 pixels wide so the labels fit."""
+    import numpy as np
+
+    k = max(1, -(-192 // err.shape[1]))
+    err = np.repeat(np.repeat(err, k, axis=0), k, axis=1)
+    mask = np.repeat(np.repeat(mask, k, axis=0), k, axis=1)
+    h, w = err.shape
+    img = np.where(mask[..., None], _diverging(err, scale), 0.5)
+    bar_h = max(12, h // 8)
+    label_h = 12
+    bar = _diverging(np.broadcast_to(np.linspace(-scale, scale, w)[None, :], (bar_h, w)), scale)
+    legend = np.ones((bar_h + label_h, w, 3))
+    legend[:bar_h] = bar
+    try:
+        from PIL import Image, ImageDraw, ImageFont
+
+        canvas = Image.fromarray((legend * 255).round().astype(np.uint8))
+        draw = ImageDraw.Draw(canvas)
+        font = ImageFont.load_default()
+        for text, x, anchor in ((f"-{scale:.2g}", 1, "la"), ("0", w // 2, "ma"), (f"+{scale:.2g}", w - 1, "ra")):
+            draw.text((x, bar_h), text, fill=(0, 0, 0), font=font, anchor=anchor)
+        legend = np.asarray(canvas, np.float64) / 255.0
+    except ImportError:  # no labels without Pillow; summary.json has the range
+        pass
+    return np.concatenate([img, legend], axis=0)
+
+
+def _jsonable(params) -> dict:
     import jax
+    import numpy as np
 
-    from jaxfx.xla import COMPUTE_OPTIONS
-
-    t0 = time.perf_counter()
-    compiled = jax.jit(fn, compiler_options=COMPUTE_OPTIONS if compute else None).lower(*args).compile()
-    t_compile = time.perf_counter() - t0
-    out = jax.block_until_ready(compiled(*args))
-    runs = []
-    for _ in range(max(1, repeats)):
-        t0 = time.perf_counter()
-        jax.block_until_ready(compiled(*args))
-        runs.append(time.perf_counter() - t0)
-    return out, t_compile, statistics.median(runs)
+    out = {}
+    for path, leaf in jax.tree_util.tree_flatten_with_path(params)[0]:
+        v = np.asarray(leaf)
+        out[jax.tree_util.keystr(path).lstrip(".")] = v.tolist() if v.ndim else float(v)
+    return out
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    import jax
-    import jax.numpy as jnp
+    import json
+
     import numpy as np
 
-    from jaxfx import metrics
-    from jaxfx.effects import bilateral, ssao
-    from jaxfx.io import write_png
-    from jaxfx.scene import ambient_occlusion, gbuffer
+    from jaxfx import pipeline
+    from jaxfx.effects import ssao
+    from jaxfx.io import read_npz, write_png
 
-    if args.estimator not in ssao.ESTIMATORS:
+    if args.estimator is not None and args.estimator not in ssao.ESTIMATORS:
         print(f"jaxfx demo: --estimator must be one of {ssao.ESTIMATORS}, got {args.estimator!r}", file=sys.stderr)
+        return 2
+    if not _check_out("demo", args.out) or not _check_seed("demo", args.seed):
         return 2
     scene = _checked_scene("demo", args, counts=("gt_samples", "width", "height", "repeats"), lengths=("radius",))
     if scene is None:
         return 2
-    cam = scene.camera
-    h, w = scene.shape
+    try:
+        params = None
+        if args.params is not None:
+            from jaxfx.effects.paramfile import load_params
 
-    rows = []
-    gb, c, r = _timed(gbuffer, scene, repeats=1, compute=True)
-    rows.append(("G-buffer (ray traced)", c, r))
-    depth = np.asarray(gb.depth)
-    finite = depth[np.isfinite(depth)]
-    radius = args.radius or scene.ao.max_distance or (0.15 * float(np.median(finite)) if finite.size else 1.0)
-    params = dataclasses.replace(ssao.default_params(args.estimator), radius=jnp.asarray(radius, jnp.float32))
-    reach = radius * float(getattr(params, "radius_multiplier", 1.0))
-    print(
-        f"jaxfx demo: {args.scene} {w}x{h}, {args.estimator} radius {radius:.4g} (reach {reach:.4g}), "
-        f"ground truth {args.gt_samples} rays/pixel bounded at {reach:.4g}"
-    )
-    ao_raw, c, r = _timed(lambda g, p: ssao.ssao(g, cam, p), gb, params, repeats=args.repeats, compute=True)
-    rows.append((f"SSAO {args.estimator}", c, r))
-    ao, c, r = _timed(
-        lambda a, g: bilateral.cross_bilateral(a, g.depth, g.normal), ao_raw, gb, repeats=args.repeats, compute=True
-    )
-    rows.append(("bilateral blur X, Y", c, r))
+            params = load_params(args.params, estimator=args.estimator)
+        estimator = args.estimator or (params["estimator"] if params else "gtao")
+        gt = None
+        if args.ground_truth is not None:
+            try:
+                gt = dict(read_npz(args.ground_truth))
+            except (OSError, ValueError) as e:
+                raise ValueError(f"--ground-truth {args.ground_truth}: cannot read it as .npz: {e}") from None
+            if "ao" not in gt:
+                raise ValueError(f"--ground-truth {args.ground_truth} has no 'ao' array (it has {sorted(gt)})")
+            if gt["ao"].shape != scene.shape:
+                raise ValueError(
+                    f"--ground-truth {args.ground_truth}: ao is {gt['ao'].shape}, the frame (H, W) is {scene.shape}"
+                )
+            gt["source"] = args.ground_truth
+        h, w = scene.shape
+        print(f"jaxfx demo: {args.scene} {w}x{h}, {estimator}", flush=True)
+        ev = pipeline.evaluate_scene(
+            scene,
+            estimator=estimator,
+            params=params,
+            radius=args.radius,
+            ground_truth=gt,
+            gt_samples=args.gt_samples,
+            seed=args.seed,
+            repeats=args.repeats,
+            font=args.font,
+        )
+    except (ValueError, ImportError) as e:
+        print(f"jaxfx demo: {' '.join(str(e).split())}", file=sys.stderr)
+        return 2
 
-    def shade(a, g):
-        # albedo x (ambient + headlight Lambert), both occluded by AO; sky light blue
-        lambert = jnp.clip(g.normal[..., 2], 0.0, 1.0)
-        lit = g.albedo * (a * (0.35 + 0.65 * lambert))[..., None]
-        return jnp.where(g.mask[..., None], lit, jnp.asarray([[[0.55, 0.7, 0.9]]], lit.dtype))
+    img = ev.images
+    mask = img["mask"]
+    gt_text = f"ground truth {ev.gt_samples} rays/pixel" if ev.gt_source == "traced" else f"ground truth {ev.gt_source}"
+    print(f"radius {ev.radius:.4g}, reach {ev.reach:.4g} (world units), {gt_text}, denoise {ev.config.denoise}")
+    print(f"{'pass':<30} {'compile s':>9} {'run ms':>9}")
+    for name, c, r in ev.timings:
+        print(f"{name:<30} {c:>9.2f} {r * 1e3:>9.2f}")
+    print(f"{'AO vs ground truth':<30} {'RMSE':>9} {'MAE':>9} {'bias':>9}")
+    for tag in ("raw", "denoised"):
+        e = ev.errors[tag]
+        print(f"{tag:<30} {e['rmse']:>9.4f} {e['mae']:>9.4f} {e['bias']:>+9.4f}")
+    print(f"{'ground truth std. error (RMS)':<30} {ev.gt_stderr_rms:>9.4f}")
 
-    color, c, r = _timed(shade, ao, gb, repeats=args.repeats)
-    rows.append(("composite", c, r))
-    key = jax.random.key(args.seed)
-    (gt, se), c, r = _timed(
-        lambda k, g: ambient_occlusion(k, scene, g, samples=args.gt_samples, max_distance=reach),
-        key,
-        gb,
-        repeats=1,
-        compute=True,
-    )
-    rows.append((f"ground truth AO ({args.gt_samples} spp)", c, r))
+    err = img["ao"] - img["ao_gt"]
+    scale = float(max(0.05, np.max(np.abs(err[mask])) if mask.any() else 0.05))
+    summary = {
+        "scene": args.scene,
+        "width": w,
+        "height": h,
+        "estimator": estimator,
+        "params_file": args.params,
+        "params": _jsonable(ev.params),
+        "config": {k: v for k, v in vars(ev.config).items() if k != "ssao_options"},
+        "radius": ev.radius,
+        "reach": ev.reach,
+        "ground_truth": {"source": ev.gt_source, "samples": ev.gt_samples, "stderr_rms": ev.gt_stderr_rms},
+        "passes": [{"name": n, "compile_s": c, "run_ms": r * 1e3} for n, c, r in ev.timings],
+        "frame_ms": ev.timings[-1 if ev.gt_source != "traced" else -2][2] * 1e3,
+        "errors": ev.errors,
+        "error_map_range": [-scale, scale],
+    }
 
-    mask = gb.mask
-    print(f"{'pass':<28} {'compile s':>9} {'run ms':>9}")
-    for name, c, r in rows:
-        print(f"{name:<28} {c:>9.2f} {r * 1e3:>9.2f}")
-    frame = sum(r for name, _, r in rows[1:4])
-    print(f"{'frame (SSAO+blur+composite)':<28} {'':>9} {frame * 1e3:>9.2f}")
-    e_raw = float(metrics.rmse(ao_raw, gt, mask=mask))
-    e_blur = float(metrics.rmse(ao, gt, mask=mask))
-    noise = float(metrics.rmse(se, jnp.zeros_like(se), mask=mask))
-    print(
-        f"AO RMSE vs ground truth: raw {e_raw:.4f}, denoised {e_blur:.4f} "
-        f"(ground-truth standard error, RMS {noise:.4f})"
-    )
+    def grey(a):
+        return np.repeat(np.asarray(a)[..., None], 3, axis=-1)
 
+    def write(d: Path) -> None:
+        write_png(d / "color.png", np.clip(img["color"], 0, 1))
+        write_png(d / "ao_raw.png", img["ao_raw"])
+        write_png(d / "ao.png", img["ao"])
+        write_png(d / "ao_gt.png", img["ao_gt"])
+        write_png(d / "ao_error.png", _error_image(err, mask, scale))
+        panel = [np.clip(img["color"], 0, 1), grey(img["ao_raw"]), grey(img["ao"]), grey(img["ao_gt"])]
+        panel.append(np.where(mask[..., None], _diverging(err, scale), 0.5))
+        write_png(d / "panel.png", np.concatenate(panel, axis=1))
+        (d / "summary.json").write_text(json.dumps(summary, indent=1))
+
+    _write_set(Path(args.out), write)
     out = Path(args.out)
-    write_png(out / "color.png", color)
-    write_png(out / "ao_raw.png", ao_raw)
-    write_png(out / "ao.png", ao)
-    write_png(out / "ao_gt.png", gt)
-    grey = lambda a: np.repeat(np.asarray(a)[..., None], 3, axis=-1)  # noqa: E731
-    panel = np.concatenate([np.asarray(color), grey(ao_raw), grey(ao), grey(gt)], axis=1)
-    write_png(out / "panel.png", panel)
-    print(f"wrote {out / 'color.png'}, ao_raw.png, ao.png, ao_gt.png, panel.png")
+    print(f"wrote {out / 'color.png'}, ao_raw.png, ao.png, ao_gt.png, ao_error.png, panel.png, summary.json")
     return 0
+
+
+def _check_seed(cmd: str, seed) -> bool:
+    if seed is not None and not 0 <= seed < 2**63:
+        print(f"jaxfx {cmd}: --seed must be in [0, 2**63), got {seed}", file=sys.stderr)
+        return False
+    return True
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -301,6 +437,9 @@ def build_parser() -> argparse.ArgumentParser:
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     _add_demo(subparsers)
     _add_render(subparsers)
+    from jaxfx.fit.command import add_fit_parser
+
+    add_fit_parser(subparsers)
     return parser
 
 

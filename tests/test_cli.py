@@ -104,41 +104,99 @@ def test_render_errors(tmp_path, capsys):
     assert main(["render", "corner", "--out", str(tmp_path), "--samples", "0"]) == 2
 
 
-def test_demo_runs_the_main_job_and_writes_pngs(tmp_path, capsys):
+DEMO_FILES = ("color.png", "ao_raw.png", "ao.png", "ao_gt.png", "ao_error.png", "panel.png", "summary.json")
+
+
+def test_demo_runs_the_main_job_and_writes_every_file(tmp_path, capsys):
     from jaxfx import io
-    from jaxfx.cli import main
 
     out = tmp_path / "demo"
-    rc = main(
-        [
-            "demo",
-            "sphere_on_plane",
-            "--width",
-            "32",
-            "--height",
-            "32",
-            "--gt-samples",
-            "8",
-            "--repeats",
-            "1",
-            "--out",
-            str(out),
-        ]
-    )
-    assert rc == 0
+    argv = ["demo", "sphere_on_plane", "--estimator", "crytek", "--width", "24", "--height", "24"]
+    assert main([*argv, "--gt-samples", "8", "--repeats", "1", "--out", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "AO RMSE vs ground truth" in text and "SSAO gtao" in text
-    for name in ("color.png", "ao_raw.png", "ao.png", "ao_gt.png", "panel.png"):
-        img = io.read_image(out / name)
-        assert img.shape[:2] == (32, 32 * (4 if name == "panel.png" else 1))
+    assert "SSAO crytek" in text and "ground truth AO (8 spp)" in text and "RMSE" in text and "bias" in text
+    assert sorted(p.name for p in out.iterdir()) == sorted(DEMO_FILES)  # and no temporary folder left
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+    for name in DEMO_FILES[:4]:
+        assert io.read_image(out / name).shape[:2] == (24, 24)
+    assert io.read_image(out / "panel.png").shape[:2] == (24, 24 * 5)
+    err = io.read_image(out / "ao_error.png")
+    assert err.shape[1] >= 192 and err.shape[0] > err.shape[1]  # enlarged, with the legend below
     gt = io.read_image(out / "ao_gt.png")
     assert gt.min() < 0.9  # the sphere occludes the floor in the ground truth
     assert io.read_image(out / "ao_raw.png").min() < 1.0  # and the estimator sees some of it
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["estimator"] == "crytek" and summary["ground_truth"]["samples"] == 8
+    # crytek's radius multiplier is 1: without ao.max_distance the reach is the radius
+    assert summary["reach"] == pytest.approx(summary["radius"])
+    names = [p["name"] for p in summary["passes"]]
+    assert "SSAO crytek" in names and "frame (render_frame)" in names
+    for tag in ("raw", "denoised"):
+        assert set(summary["errors"][tag]) == {"rmse", "mae", "bias"}
+
+
+def test_demo_with_params_file_and_ground_truth_file(tmp_path, capsys):
+    from jaxfx import io
+    from jaxfx.effects import bilateral, ssao
+    from jaxfx.effects.paramfile import save_params
+
+    params = tmp_path / "crytek.json"
+    save_params(params, "crytek", ssao.CrytekParams(radius=0.5), bilateral=bilateral.BilateralParams(depth_sigma=0.02))
+    gt = tmp_path / "gt.npz"
+    io.write_npz(gt, ao=np.full((16, 16), 0.8, np.float32), ao_stderr=np.full((16, 16), 0.01, np.float32))
+    out = tmp_path / "demo"
+    argv = ["demo", "sphere_on_plane", "--width", "16", "--height", "16", "--repeats", "1"]
+    assert main([*argv, "--params", str(params), "--ground-truth", str(gt), "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "SSAO crytek" in text and "ground truth AO" not in text  # the file's estimator; nothing traced
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["estimator"] == "crytek" and summary["params_file"] == str(params)
+    assert summary["radius"] == pytest.approx(0.5 * summary["reach"])  # the file's radius is in reach units
+    assert summary["params"]["bilateral.depth_sigma"] == pytest.approx(0.02)
+    assert summary["ground_truth"]["source"] == str(gt) and summary["ground_truth"]["samples"] is None
+    assert summary["ground_truth"]["stderr_rms"] == pytest.approx(0.01)
+    np.testing.assert_allclose(io.read_image(out / "ao_gt.png"), round(0.8 * 255) / 255, atol=1e-6)
+    ao = io.read_image(out / "ao.png")
+    mask = ao < 1.0  # sky is exactly 1; where geometry is visible the bias is ao - 0.8 (to png rounding)
+    assert abs(summary["errors"]["denoised"]["bias"] - float(np.mean(ao[mask] - 0.8))) < 0.05
+
+
+def test_demo_and_render_reject_bad_input_before_rendering(tmp_path, capsys):
+    from jaxfx import io
+    from jaxfx.effects import ssao
+    from jaxfx.effects.paramfile import save_params
+
+    a_file = tmp_path / "file.txt"
+    a_file.write_text("x")
+    for cmd in (["demo", "corner"], ["render", "corner"]):
+        for out, message in ((a_file, "is a file"), (a_file / "sub", "which is a file")):
+            assert main([*cmd, "--out", str(out)]) == 2
+            err = capsys.readouterr().err
+            assert message in err and err.count("\n") == 1, err
+        assert main([*cmd, "--out", str(tmp_path / "o"), "--seed", str(2**70)]) == 2
+        assert "--seed must be in" in capsys.readouterr().err
+        assert main([*cmd, "--out", str(tmp_path / "o"), "--width", "100000", "--height", "100000"]) == 2
+        assert "--width must be <=" in capsys.readouterr().err
+    params = tmp_path / "sao.json"
+    save_params(params, "sao", ssao.SAOParams(radius=0.5))
+    small = ["--width", "16", "--height", "16", "--out", str(tmp_path / "o")]
+    assert main(["demo", "corner", "--estimator", "gtao", "--params", str(params), *small]) == 2
+    err = capsys.readouterr().err
+    assert "sao" in err and err.count("\n") == 1, err
+    gt = tmp_path / "gt.npz"
+    io.write_npz(gt, ao=np.ones((8, 8), np.float32))
+    assert main(["demo", "corner", "--ground-truth", str(gt), *small]) == 2
+    assert "ao is (8, 8), the frame (H, W) is (16, 16)" in capsys.readouterr().err
+    io.write_npz(gt, depth=np.ones((16, 16), np.float32))
+    assert main(["demo", "corner", "--ground-truth", str(gt), *small]) == 2
+    assert "has no 'ao' array" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()  # no partial output from any of them
 
 
 def test_demo_rejects_bad_options(capsys):
-    from jaxfx.cli import main
-
     assert main(["demo", "--estimator", "nope"]) == 2
     assert "--estimator must be one of" in capsys.readouterr().err
     assert main(["demo", "no_such_scene"]) == 2
+    with pytest.raises(SystemExit):
+        main(["demo", "--help"])
+    assert "Reach rule" in capsys.readouterr().out
