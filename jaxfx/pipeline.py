@@ -38,7 +38,8 @@ absent from the program, not just dead code (tests/test_pipeline.py checks the l
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping
+import os
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import equinox as eqx
@@ -46,9 +47,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxfx import _checks, _numerics
+from jaxfx import _checks, _numerics, texture
 from jaxfx.camera import Camera, normals_from_depth
-from jaxfx.effects import bilateral, blur, ssao
+from jaxfx.effects import bilateral, blur, sdf, ssao
 from jaxfx.gbuffer import GBuffer
 
 __all__ = [
@@ -61,6 +62,16 @@ __all__ = [
     "default_params",
     "frame_from_gbuffer",
     "render_frame",
+    "render_batch",
+    "stack_frames",
+    "TextureLayer",
+    "DecalLayer",
+    "Materials",
+    "config_from_scene",
+    "materials_from_scene",
+    "ssao_reach",
+    "Evaluation",
+    "evaluate_scene",
 ]
 
 OUTPUTS = ("color", "ao", "ao_raw", "albedo")
@@ -93,6 +104,9 @@ class PipelineConfig:
       decals: run the SDF decal pass (needs ``materials``, uv and prim_id).
       post_blur: Gaussian-blur the colour at the end.
       post_radius: taps each side of the post blur (pixels, >= 1; default 2).
+      mip_filter: how the texture pass samples where a texture is minified (one of
+        :data:`jaxfx.texture.MIP_FILTERS`, default ``"trilinear"``); where it is magnified the
+        texture's own filter (the scene's) samples level 0.
       outputs: names from :data:`OUTPUTS` to return (default ``("color",)``).
 
     Raises:
@@ -109,6 +123,7 @@ class PipelineConfig:
     decals: bool = False
     post_blur: bool = False
     post_radius: int = 2
+    mip_filter: str = "trilinear"
     outputs: tuple[str, ...] = ("color",)
 
     def __post_init__(self):
@@ -133,6 +148,7 @@ class PipelineConfig:
                 raise ValueError(f"{fn}: ssao_options value of {k!r} must be hashable, got {v!r}") from None
         object.__setattr__(self, "ssao_options", opts)
         _checks.check_choice(fn, "denoise", self.denoise, DENOISERS)
+        _checks.check_choice(fn, "mip_filter", self.mip_filter, texture.MIP_FILTERS)
         for name in ("denoise_radius", "post_radius"):
             _checks.check_positive_int(fn, name, getattr(self, name))
         for name in ("half_resolution", "texture", "decals", "post_blur"):
@@ -338,6 +354,197 @@ def frame_from_gbuffer(gbuffer: GBuffer, camera: Camera) -> Frame:
     )
 
 
+# ---------------------------------------------------------------------------- materials
+
+
+class TextureLayer(eqx.Module):
+    """One primitive's texture for the texture pass.
+
+    Attributes:
+      prim: the primitive index (``frame.prim_id == prim`` selects its pixels; static).
+      pyramid: mip levels ``(h, w, C)`` of the texture, level 0 first (:func:`jaxfx.texture.mip_pyramid`).
+      scale: ``(2,)`` uv scale: the texture is sampled at ``uv * scale``.
+      filter: magnification filter (:func:`jaxfx.texture.sample`'s; static).
+      wrap: wrap mode (static).
+    """
+
+    prim: int = eqx.field(static=True)
+    pyramid: tuple[jax.Array, ...]
+    scale: jax.Array
+    filter: str = eqx.field(static=True, default="linear")
+    wrap: str = eqx.field(static=True, default="repeat")
+
+
+class DecalLayer(eqx.Module):
+    """One SDF decal for the decal pass.
+
+    Attributes:
+      prim: the primitive it is drawn on (static).
+      texture: the SDF texture ``(h, w)`` (:func:`jaxfx.effects.sdf.encode`).
+      transform: ``(2, 3)`` surface uv -> decal uv (:func:`jaxfx.effects.sdf.decal_transform`).
+      style: the :class:`~jaxfx.effects.sdf.SDFStyle` (fill, outline, glow, shadow; widths in texels).
+      spread: the texture's distance range in texels (static).
+    """
+
+    prim: int = eqx.field(static=True)
+    texture: jax.Array
+    transform: jax.Array
+    style: sdf.SDFStyle
+    spread: float = eqx.field(static=True, default=4.0)
+
+
+class Materials(eqx.Module):
+    """Textures and decals as arrays (:func:`materials_from_scene`, or built by hand).
+
+    Attributes:
+      textures: tuple of :class:`TextureLayer` (the texture pass multiplies the albedo by each).
+      decals: tuple of :class:`DecalLayer` (the decal pass paints each over the albedo, in order).
+    """
+
+    textures: tuple[TextureLayer, ...] = ()
+    decals: tuple[DecalLayer, ...] = ()
+
+
+def config_from_scene(
+    scene: Any,
+    *,
+    outputs: Sequence[str] = ("color",),
+    estimator: str | None = "gtao",
+    **fields: Any,
+) -> PipelineConfig:
+    """The :class:`PipelineConfig` a scene needs: the texture pass only when a primitive has
+    a texture, the decal pass only when one has a decal, SSAO only when ``estimator`` is
+    given, and only the ``outputs`` asked for.
+
+    Args:
+      scene: a :class:`jaxfx.scene.Scene`.
+      outputs: names from :data:`OUTPUTS`.
+      estimator: SSAO estimator, or None for no AO (no SSAO and no denoise pass).
+      **fields: any other :class:`PipelineConfig` field (``denoise``, ``ssao_options``, ...).
+
+    Returns:
+      PipelineConfig: the configuration.
+
+    Raises:
+      TypeError: ``scene`` is not a Scene.
+      ValueError: as :class:`PipelineConfig`.
+    """
+    from jaxfx.scene import Scene
+
+    if not isinstance(scene, Scene):
+        raise TypeError(f"config_from_scene: scene must be a jaxfx.scene.Scene, got {type(scene).__name__}")
+    for name in ("texture", "decals"):
+        if name in fields:
+            raise ValueError(f"config_from_scene: {name} follows from the scene; build PipelineConfig directly instead")
+    return PipelineConfig(
+        estimator=estimator,
+        outputs=tuple(outputs),
+        texture=any(t is not None for t in scene.textures),
+        decals=any(d is not None for d in scene.decals),
+        **fields,
+    )
+
+
+def _rgb(img: np.ndarray) -> np.ndarray:
+    img = np.asarray(img, np.float32)
+    if img.ndim == 2:
+        img = img[..., None]
+    return np.repeat(img[..., :1], 3, axis=-1) if img.shape[-1] < 3 else img[..., :3]
+
+
+def _decal_mask(spec: Any, font: Any, aspect: float, padding: float) -> np.ndarray:
+    if spec.glyphs is not None:
+        from jaxfx.text import text_mask
+
+        return text_mask(spec.glyphs, height=128, font=font, padding=padding, aspect=aspect)
+    from jaxfx.io import read_image
+
+    img = np.asarray(read_image(spec.mask), np.float32)
+    if img.ndim == 3:
+        img = img[..., 3] if img.shape[-1] == 4 else img[..., 0]
+    return img >= 0.5
+
+
+def _decal_layer_of(prim: int, spec: Any, texels: int, font: Any) -> DecalLayer:
+    """The :class:`DecalLayer` of a scene's :class:`~jaxfx.scene.DecalSpec`."""
+    su, sv = (float(x) for x in spec.size)
+    aspect = su / sv
+    h, w = (max(4, round(texels / aspect)), texels) if aspect >= 1 else (texels, max(4, round(texels * aspect)))
+    k = w / su  # texels per surface-uv unit (square texels: h / sv is the same to rounding)
+    widths = [e.width for e in (spec.outline, spec.glow, spec.shadow) if e is not None]
+    mask = _decal_mask(spec, font, aspect, padding=0.1 + (max(widths) / sv if widths else 0.0))
+    if mask.shape[0] < h or mask.shape[1] < w:
+        h, w = min(h, mask.shape[0]), min(w, mask.shape[1])
+    none = (0.0, 0.0, 0.0, 0.0)
+    style = dict(color=(*spec.color, 1.0), shadow_color=none, glow_color=none)
+    if spec.outline is not None:
+        style.update(outline_outer=spec.outline.width * k, outline_color=(*spec.outline.color, 1.0))
+    if spec.glow is not None:
+        style.update(glow_width=spec.glow.width * k, glow_color=(*spec.glow.color, 1.0))
+    if spec.shadow is not None:
+        off = (spec.shadow.offset[0] / su, spec.shadow.offset[1] / sv)
+        style.update(shadow_offset=off, shadow_softness=spec.shadow.width * k, shadow_color=(*spec.shadow.color, 1.0))
+    style = sdf.SDFStyle(**{n: np.asarray(v, np.float32) for n, v in style.items()})
+    shadow_shift = 0.0 if spec.shadow is None else float(np.max(np.abs(style.shadow_offset))) * max(h, w)
+    spread = float(np.ceil(float(sdf.effect_reach(style)) + shadow_shift)) + 2.0
+    tex = sdf.encode(mask, (h, w), spread=spread)
+    transform = sdf.decal_transform(spec.center, spec.size, rotation=np.deg2rad(spec.rotation_deg))
+    return DecalLayer(prim=prim, texture=tex, transform=transform, style=style, spread=spread)
+
+
+def materials_from_scene(
+    scene: Any, *, texture_size: int = 256, decal_texels: int = 64, font: str | os.PathLike | None = None
+) -> Materials:
+    """The scene's textures and decals as arrays for :func:`render_frame`.
+
+    Textures: each primitive's :class:`~jaxfx.scene.TextureSpec` as RGB images
+    (:func:`jaxfx.scene.texture_image`, patterns at ``texture_size`` texels) and their mip
+    pyramids. Decals: text rasterized with Pillow (:func:`jaxfx.text.text_mask`; ``font`` a
+    TrueType/OpenType file, default Pillow's built-in font) or the mask image, encoded to an
+    SDF of ``decal_texels`` texels along its longer side (:func:`jaxfx.effects.sdf.encode`),
+    with the fill, outline, glow and shadow of the :class:`~jaxfx.scene.DecalSpec` (widths in
+    the primitive's uv units, converted to texels).
+
+    Args:
+      scene: a :class:`jaxfx.scene.Scene`.
+      texture_size: texels per side of pattern textures (a multiple of 8).
+      decal_texels: SDF texels along a decal's longer side (>= 8).
+      font: font file for text decals, or None.
+
+    Returns:
+      Materials: one layer per textured primitive and per decal, in primitive order.
+
+    Raises:
+      TypeError: ``scene`` is not a Scene.
+      ValueError: bad sizes, text the font cannot draw, unreadable image or font files.
+      ImportError: a text decal without Pillow installed.
+    """
+    fn = "materials_from_scene"
+    from jaxfx.scene import Scene, texture_image
+
+    if not isinstance(scene, Scene):
+        raise TypeError(f"{fn}: scene must be a jaxfx.scene.Scene, got {type(scene).__name__}")
+    texels = _checks.check_positive_int(fn, "decal_texels", decal_texels, minimum=8)
+    textures, decals = [], []
+    for prim, spec in enumerate(scene.textures):
+        if spec is None:
+            continue
+        img = _rgb(texture_image(spec, size=texture_size))
+        textures.append(
+            TextureLayer(
+                prim=prim,
+                pyramid=texture.mip_pyramid(jnp.asarray(img)),
+                scale=_f32(spec.scale),
+                filter=spec.filter,
+                wrap=spec.wrap,
+            )
+        )
+    for prim, spec in enumerate(scene.decals):
+        if spec is not None:
+            decals.append(_decal_layer_of(prim, spec, texels, font))
+    return Materials(textures=tuple(textures), decals=tuple(decals))
+
+
 # ---------------------------------------------------------------------------- the passes
 
 
@@ -367,6 +574,8 @@ def _needs(config: PipelineConfig) -> set[str]:
 
 def _check_inputs(frame: Frame, config: PipelineConfig, materials: Any, need: set[str]) -> None:
     fn = "render_frame"
+    if materials is not None and not isinstance(materials, Materials):
+        raise TypeError(f"{fn}: materials must be a jaxfx.pipeline.Materials or None, got {type(materials).__name__}")
     for pass_, flag in (("texture", "texture"), ("sdf", "decals")):
         if pass_ in need:
             missing = [n for n in ("uv", "prim_id") if getattr(frame, n) is None]
@@ -426,7 +635,43 @@ def _albedo_pass(frame: Frame, config: PipelineConfig, params: PipelineParams, m
         albedo = frame.albedo.astype(dtype)
     else:
         albedo = jnp.broadcast_to(jnp.asarray(params.albedo, dtype), frame.shape + (3,))
+    if "texture" in need and materials.textures:
+        with jax.named_scope("jaxfx/texture"):
+            for layer in materials.textures:
+                albedo = _texture_layer(albedo, frame, layer, config.mip_filter)
+    if "sdf" in need and materials.decals:
+        with jax.named_scope("jaxfx/sdf"):
+            for layer in materials.decals:
+                albedo = _decal_layer(albedo, frame, layer)
     return albedo
+
+
+def _texture_layer(albedo: jax.Array, frame: Frame, layer: TextureLayer, mip_filter: str) -> jax.Array:
+    """``albedo`` times the layer's texture on its primitive's pixels."""
+    dtype = albedo.dtype
+    uv = frame.uv.astype(dtype) * jnp.asarray(layer.scale, dtype).reshape(1, 1, 2)
+    pyramid = tuple(jnp.asarray(t, dtype) for t in layer.pyramid)
+    ddx, ddy = texture.uv_derivatives_quad(uv)
+    lod = texture.lod_from_derivatives(ddx, ddy, pyramid[0].shape[:2])
+    minified = texture.sample_mip(pyramid, uv, lod, filter=mip_filter, wrap=layer.wrap)
+    magnified = texture.sample(pyramid[0], uv, filter=layer.filter, wrap=layer.wrap)
+    tex = jnp.where((lod > 0)[..., None], minified, magnified)
+    on = (frame.prim_id == layer.prim)[..., None]
+    return jnp.where(on, albedo * tex, albedo)
+
+
+def _decal_layer(albedo: jax.Array, frame: Frame, layer: DecalLayer) -> jax.Array:
+    """The layer's SDF decal composited ("over") onto ``albedo`` on its primitive's pixels."""
+    dtype = albedo.dtype
+    rgba = sdf.decal(
+        jnp.asarray(layer.texture, dtype),
+        frame.uv.astype(dtype),
+        jnp.asarray(layer.transform, dtype),
+        frame.prim_id == layer.prim,
+        params=layer.style,
+        spread=layer.spread,
+    )
+    return sdf.over(rgba.astype(dtype), albedo)
 
 
 def _composite_pass(albedo: jax.Array, ao: jax.Array, frame: Frame, params: PipelineParams) -> jax.Array:
@@ -511,3 +756,439 @@ def render_frame(
         value = {"color": color, "ao": ao, "ao_raw": ao_raw, "albedo": albedo}[name]
         result[name] = value.astype(dtype)
     return result
+
+
+# ---------------------------------------------------------------------------- batches
+
+
+def stack_frames(frames: Sequence[Frame]) -> Frame:
+    """Frames of one size stacked on a new leading axis (cameras too), for :func:`render_batch`.
+
+    Args:
+      frames: one or more :class:`Frame` of the same ``(H, W)``, dtypes and optional fields.
+
+    Returns:
+      Frame: every array ``(N, ...)`` (the camera's arrays too; its width/height are shared).
+
+    Raises:
+      ValueError: no frames, or frames that differ in size, dtype or which fields they have.
+    """
+    fn = "stack_frames"
+    frames = list(frames)
+    if not frames:
+        raise ValueError(f"{fn}: frames must hold at least one Frame, got none")
+    for i, f in enumerate(frames):
+        if not isinstance(f, Frame):
+            raise TypeError(f"{fn}: frames[{i}] must be a Frame, got {type(f).__name__}")
+    first = jax.tree_util.tree_structure(frames[0])
+    shapes0 = [(np.shape(x), jnp.result_type(x)) for x in jax.tree_util.tree_leaves(frames[0])]
+    for i, f in enumerate(frames[1:], 1):
+        if f.shape != frames[0].shape:
+            raise ValueError(
+                f"{fn}: frames[{i}] has size {f.shape}, frames[0] {frames[0].shape} (all frames of a batch must "
+                "match in size)"
+            )
+        if jax.tree_util.tree_structure(f) != first:
+            raise ValueError(f"{fn}: frames[{i}] differs from frames[0] in its fields or camera size")
+        shapes = [(np.shape(x), jnp.result_type(x)) for x in jax.tree_util.tree_leaves(f)]
+        if shapes != shapes0:
+            raise ValueError(
+                f"{fn}: frames[{i}] has size {f.shape}, frames[0] {frames[0].shape} (all frames of a batch must "
+                "match in size and dtypes)"
+            )
+    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *frames)
+
+
+def _frame_split(frames: Frame) -> tuple[Any, int]:
+    """The bool tree of a batched Frame's leaves that carry the batch axis (the camera's only
+    when it is batched, e.g. an orbit) and the batch size."""
+    fn = "render_batch"
+    if frames.depth.ndim != 3:
+        raise ValueError(f"{fn}: frames.depth must be (N, H, W) (stack_frames), got shape {frames.depth.shape}")
+    n = frames.depth.shape[0]
+    cam_batched = np.ndim(frames.camera.eye) == 2
+    batched = jax.tree_util.tree_map(lambda _: True, frames)
+    batched = eqx.tree_at(lambda f: f.camera, batched, jax.tree_util.tree_map(lambda _: cam_batched, frames.camera))
+    for x, b in zip(jax.tree_util.tree_leaves(frames), jax.tree_util.tree_leaves(batched), strict=True):
+        if b and np.shape(x)[:1] != (n,):
+            raise ValueError(
+                f"{fn}: every batched frame array must have the batch size {n} first, got shape {np.shape(x)}"
+            )
+    return batched, n
+
+
+def _pad(x: jax.Array, n: int, total: int) -> jax.Array:
+    """``x`` with its leading axis of ``n`` padded to ``total`` by repeating the last entry."""
+    if total == n:
+        return x
+    return jnp.concatenate([x, jnp.repeat(x[-1:], total - n, axis=0)])
+
+
+def render_batch(
+    frames: Frame,
+    config: PipelineConfig,
+    params: PipelineParams | None = None,
+    materials: Any = None,
+    *,
+    batch_params: bool = False,
+    batch_frames: bool = True,
+    chunk_size: int | None = None,
+    mesh: jax.sharding.Mesh | None = None,
+) -> dict[str, jax.Array]:
+    """:func:`render_frame` over a batch: ``jax.vmap`` over frames and/or parameter sets, one
+    compilation for the batch (docs/performance.md#batches).
+
+    The batch is cut into chunks of ``chunk_size`` items, each chunk vmapped and the chunks run
+    one after another with ``lax.map`` (memory bounded by one chunk; cache-sized chunks can be
+    faster per frame than one wide vmap). With a ``mesh`` the batch axis is sharded over the
+    mesh's devices (its first axis): each device renders its share; results equal the unsharded
+    run. Under ``jax.distributed`` (several processes, each with its devices) pass a mesh over
+    ``jax.devices()`` and the same inputs on every process; the result is a global array, each
+    process holding its devices' shards (gather with
+    ``jax.experimental.multihost_utils.process_allgather``).
+
+    Args:
+      frames: a :class:`Frame` whose arrays have a leading batch axis (:func:`stack_frames`;
+        the camera batched too, e.g. an orbit, or shared), or one frame when ``batch_frames``
+        is False.
+      config: the :class:`PipelineConfig` (static).
+      params: :class:`PipelineParams`, batched on a leading axis when ``batch_params``.
+      materials: as for :func:`render_frame` (shared by the batch).
+      batch_params: params leaves carry the batch axis (N parameter sets).
+      batch_frames: frames carry the batch axis (default). With both, item i pairs frame i with
+        parameter set i.
+      chunk_size: items per vmapped chunk (default: the whole batch, or per device with a mesh).
+      mesh: a ``jax.sharding.Mesh`` to shard the batch over (its first axis name).
+
+    Returns:
+      dict: each output of ``config.outputs`` with a leading batch axis ``(N, ...)``.
+
+    Raises:
+      ValueError: frames without a batch axis, batches of different sizes, a chunk size < 1,
+        nothing batched.
+    """
+    fn = "render_batch"
+    if params is None:
+        params = default_params(config) if isinstance(config, PipelineConfig) else None
+    if not isinstance(frames, Frame):
+        raise TypeError(f"{fn}: frames must be a jaxfx.pipeline.Frame (stack_frames), got {type(frames).__name__}")
+    if not (batch_frames or batch_params):
+        raise ValueError(f"{fn}: batch_frames and batch_params are both False: nothing to batch")
+    sizes = []
+    if batch_frames:
+        sizes.append(_frame_split(frames)[1])
+    if batch_params:
+        leaves = jax.tree_util.tree_leaves(params)
+        ns = {np.shape(x)[0] if np.ndim(x) else None for x in leaves}
+        if len(ns) != 1 or None in ns:
+            raise ValueError(f"{fn}: with batch_params every params leaf needs the same leading batch axis, got {ns}")
+        sizes.append(ns.pop())
+    if len(set(sizes)) != 1:
+        raise ValueError(f"{fn}: frames hold {sizes[0]} items but params {sizes[1]}: batch sizes must match")
+    n = sizes[0]
+    n_dev = 1 if mesh is None else int(mesh.devices.shape[0])
+    if chunk_size is None:
+        chunk_size = -(-n // n_dev)
+    chunk = _checks.check_positive_int(fn, "chunk_size", chunk_size)
+    per = chunk * n_dev
+    total = -(-n // per) * per
+    run = _batch_program(config, batch_frames, batch_params, chunk, n_dev, total, n, mesh)
+    if mesh is not None and not all(d.process_index == jax.process_index() for d in mesh.devices.flat):
+        frames, params, materials = _global_inputs(mesh, (frames, params, materials))
+    return run(frames, params, materials)
+
+
+def _global_inputs(mesh, trees):
+    """Replicated global arrays of every process's (identical) inputs, for a multi-process mesh."""
+    rep = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
+
+    def one(x):
+        if isinstance(x, jax.Array) and not x.is_fully_addressable:
+            return x
+        host = np.asarray(x)
+        return jax.make_array_from_callback(host.shape, rep, lambda idx: host[idx])
+
+    return tuple(jax.tree_util.tree_map(one, t) for t in trees)
+
+
+_PROGRAMS: dict[Any, Any] = {}
+
+
+def _batch_program(config, batch_frames, batch_params, chunk, n_dev, total, n, mesh):
+    """The jitted batch function (cached per static description)."""
+    key = (config, batch_frames, batch_params, chunk, n_dev, total, n, mesh)
+    if key in _PROGRAMS:
+        return _PROGRAMS[key]
+    axis = None if mesh is None else mesh.axis_names[0]
+    per = chunk * n_dev
+    steps = total // per
+    P = jax.sharding.PartitionSpec
+
+    def constrain(x, spec):
+        if mesh is None:
+            return x
+        return jax.lax.with_sharding_constraint(x, jax.sharding.NamedSharding(mesh, spec))
+
+    def split(x):
+        # (n, ...) -> (steps, n_dev * chunk, ...): each step's items shared by the devices
+        x = _pad(jnp.asarray(x), n, total).reshape((steps, per) + np.shape(x)[1:])
+        return constrain(x, P(None, axis))
+
+    def body(frames, params, materials):
+        if batch_frames:
+            f_batched, f_shared = eqx.partition(frames, _frame_split(frames)[0])
+            f_batched = jax.tree_util.tree_map(split, f_batched)
+        else:
+            f_batched, f_shared = None, frames
+        p_batched = jax.tree_util.tree_map(split, params) if batch_params else None
+
+        def item(fb, pb):
+            f = eqx.combine(fb, f_shared) if batch_frames else frames
+            return render_frame(f, config, pb if batch_params else params, materials)
+
+        def step(xs):
+            return jax.vmap(item)(*xs)
+
+        xs = (f_batched, p_batched)
+        if steps == 1:
+            out = jax.tree_util.tree_map(lambda v: v[None], step(jax.tree_util.tree_map(lambda x: x[0], xs)))
+        else:
+            out = jax.lax.map(step, xs)
+        return {k: constrain(v.reshape((total,) + v.shape[2:]), P(axis))[:n] for k, v in out.items()}
+
+    prog = jax.jit(body)
+    _PROGRAMS[key] = prog
+    return prog
+
+
+# ---------------------------------------------------------------------------- scene evaluation (jaxfx demo)
+
+
+def ssao_reach(scene: Any, depth: Any, estimator: str, *, radius: Any = None, radius_fraction: Any = None):
+    """The demo's reach rule: ``(radius, reach)`` in world units for ``estimator`` on ``scene``.
+
+    The ground truth's reach ``D`` is the scene's ``ao.max_distance`` when it is set; else the
+    estimator's effective radius (``radius * radius_multiplier``, gtao's 1.457, 1 for the others)
+    of the default radius ``0.15 x`` the median depth of the frame's geometry. The estimator's
+    radius follows from ``D``: ``D / radius_multiplier`` by default, ``radius_fraction * D``
+    for params in reach units (a params file), or ``radius`` when given.
+
+    Args:
+      scene: the :class:`jaxfx.scene.Scene` (its ``ao.max_distance``).
+      depth: the frame's depth ``(H, W)`` (sky not finite).
+      estimator: one of :data:`jaxfx.effects.ssao.ESTIMATORS`.
+      radius: an explicit SSAO radius (world units, > 0) or None.
+      radius_fraction: the radius as a fraction of the reach (params in reach units) or None.
+
+    Returns:
+      tuple: ``(radius, reach)`` as Python floats.
+
+    Raises:
+      ValueError: an unknown estimator or a radius that is not > 0.
+    """
+    fn = "ssao_reach"
+    _checks.check_choice(fn, "estimator", estimator, ssao.ESTIMATORS)
+    mult = float(getattr(ssao.default_params(estimator), "radius_multiplier", 1.0))
+    if radius is not None and not float(radius) > 0:
+        raise ValueError(f"{fn}: radius must be > 0, got {radius}")
+    d = np.asarray(depth, np.float64)
+    finite = d[np.isfinite(d) & (d > 0)]
+    default_radius = 0.15 * float(np.median(finite)) if finite.size else 1.0
+    reach = scene.ao.max_distance
+    if reach is None:
+        reach = (float(radius) if radius is not None else default_radius) * mult
+    reach = float(reach)
+    if radius is not None:
+        return float(radius), reach
+    if radius_fraction is not None:
+        return float(radius_fraction) * reach, reach
+    return reach / mult, reach
+
+
+@dataclasses.dataclass(frozen=True)
+class Evaluation:
+    """What :func:`evaluate_scene` measured (host arrays and numbers, ready to write).
+
+    Attributes:
+      images: ``"color"`` ``(H, W, 3)``, ``"ao_raw"``, ``"ao"``, ``"ao_gt"``, ``"ao_stderr"``
+        ``(H, W)`` numpy arrays, and ``"mask"`` ``(H, W)`` bool.
+      config: the :class:`PipelineConfig` that rendered the frame.
+      params: the :class:`PipelineParams` (world units).
+      radius: SSAO radius (world units); reach: the ground truth's reach (world units).
+      gt_source: ``"traced"`` or the ground-truth file; gt_samples: rays per pixel or None.
+      timings: ``((name, compile_s, median_run_s), ...)`` per pass, then the whole frame.
+      errors: ``{"raw": {...}, "denoised": {...}}`` masked ``rmse``, ``mae``, ``bias``
+        (mean of estimate - ground truth) against the ground truth.
+      gt_stderr_rms: RMS over the mask of the ground truth's standard error (0 when unknown).
+    """
+
+    images: dict
+    config: PipelineConfig
+    params: PipelineParams
+    radius: float
+    reach: float
+    gt_source: str
+    gt_samples: int | None
+    timings: tuple
+    errors: dict
+    gt_stderr_rms: float
+
+
+def _timed(fn: Any, *args: Any, repeats: int, compute: bool = True):
+    """``(result, compile_s, median_run_s)`` of ``jit(fn)(*args)``."""
+    import statistics
+    import time
+
+    from jaxfx.xla import COMPUTE_OPTIONS
+
+    t0 = time.perf_counter()
+    compiled = jax.jit(fn, compiler_options=COMPUTE_OPTIONS if compute else None).lower(*args).compile()
+    t_compile = time.perf_counter() - t0
+    out = jax.block_until_ready(compiled(*args))
+    runs = []
+    for _ in range(max(1, repeats - 1)):
+        t0 = time.perf_counter()
+        jax.block_until_ready(compiled(*args))
+        runs.append(time.perf_counter() - t0)
+    return out, t_compile, statistics.median(runs)
+
+
+def _errors(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray) -> dict[str, float]:
+    if not mask.any():
+        return {"rmse": 0.0, "mae": 0.0, "bias": 0.0}
+    e = (np.asarray(pred, np.float64) - np.asarray(gt, np.float64))[mask]
+    return {"rmse": float(np.sqrt(np.mean(e * e))), "mae": float(np.mean(np.abs(e))), "bias": float(np.mean(e))}
+
+
+def evaluate_scene(
+    scene: Any,
+    *,
+    estimator: str = "gtao",
+    params: Mapping[str, Any] | None = None,
+    radius: Any = None,
+    ground_truth: Mapping[str, Any] | None = None,
+    gt_samples: int = 64,
+    seed: int = 0,
+    repeats: int = 5,
+    font: str | os.PathLike | None = None,
+) -> Evaluation:
+    """The main job (``jaxfx demo``): trace the scene's G-buffer, render the frame through the
+    pipeline, and measure its AO against ground truth, timing each pass.
+
+    Args:
+      scene: a :class:`jaxfx.scene.Scene`.
+      estimator: SSAO estimator.
+      params: a params file's content (:func:`jaxfx.effects.paramfile.load_params`: ``"ssao"``
+        in reach units, optional ``"bilateral"`` and ``"ao_kernel"``) or None for the defaults.
+      radius: an explicit SSAO radius (world units) or None (:func:`ssao_reach`).
+      ground_truth: ``{"ao": (H, W), "ao_stderr": (H, W) optional}`` used instead of tracing.
+      gt_samples: ground-truth rays per pixel when tracing.
+      seed: PRNG seed of the traced ground truth.
+      repeats: runs per pass (the first, after compiling, is not timed).
+      font: font file for text decals (None: Pillow's built-in font).
+
+    Returns:
+      Evaluation: images, timings, errors.
+
+    Raises:
+      ValueError: params of another estimator, a ground truth of another size or without
+        ``"ao"``, or bad counts.
+    """
+    fn = "evaluate_scene"
+    from jaxfx.scene import Scene, ambient_occlusion, gbuffer
+
+    if not isinstance(scene, Scene):
+        raise TypeError(f"{fn}: scene must be a jaxfx.scene.Scene, got {type(scene).__name__}")
+    _checks.check_choice(fn, "estimator", estimator, ssao.ESTIMATORS)
+    gt_samples = _checks.check_positive_int(fn, "gt_samples", gt_samples)
+    repeats = _checks.check_positive_int(fn, "repeats", repeats)
+    h, w = scene.shape
+    if ground_truth is not None:
+        if "ao" not in ground_truth:
+            raise ValueError(f"{fn}: the ground truth has no 'ao' array (keys {sorted(ground_truth)})")
+        if np.shape(ground_truth["ao"]) != (h, w):
+            raise ValueError(
+                f"{fn}: the ground truth's ao is {np.shape(ground_truth['ao'])}, the frame (H, W) = {(h, w)}"
+            )
+        se = ground_truth.get("ao_stderr")
+        if se is not None and np.shape(se) != (h, w):
+            raise ValueError(f"{fn}: the ground truth's ao_stderr is {np.shape(se)}, the frame (H, W) = {(h, w)}")
+    ssao_file = None
+    if params is not None:
+        if params.get("estimator", estimator) != estimator:
+            raise ValueError(f"{fn}: the params are for estimator {params.get('estimator')!r}, not {estimator!r}")
+        ssao_file = params.get("ssao")
+    fields: dict[str, Any] = {}
+    kernel = None if params is None else params.get("ao_kernel")
+    if kernel is not None:
+        fields.update(denoise="kernel", denoise_radius=len(kernel) - 1)
+    config = config_from_scene(scene, outputs=("color", "ao", "ao_raw"), estimator=estimator, **fields)
+    materials = materials_from_scene(scene, font=font) if (config.texture or config.decals) else None
+
+    timings = []
+    gb, c, r = _timed(gbuffer, scene, repeats=1)
+    timings.append(("G-buffer (ray traced)", c, r))
+    frame = frame_from_gbuffer(gb, scene.camera)
+    fraction = None if ssao_file is None else float(np.asarray(ssao_file.radius))
+    rad, reach = ssao_reach(scene, gb.depth, estimator, radius=radius, radius_fraction=fraction)
+    p = default_params(config, radius=rad)
+    if ssao_file is not None:
+        p = dataclasses.replace(
+            p, ssao=jax.tree_util.tree_map(_f32, dataclasses.replace(ssao_file, radius=np.float32(rad)))
+        )
+    if params is not None and params.get("bilateral") is not None:
+        p = dataclasses.replace(p, bilateral=jax.tree_util.tree_map(_f32, params["bilateral"]))
+    if kernel is not None:
+        p = dataclasses.replace(p, ao_kernel=_f32(kernel))
+
+    need = _needs(config)
+    ao_raw, c, r = _timed(lambda f, q: _ssao_pass(f, config, q), frame, p, repeats=repeats)
+    timings.append((f"SSAO {estimator}", c, r))
+    ao, c, r = _timed(lambda a, f, q: _denoise_pass(a, f, config, q), ao_raw, frame, p, repeats=repeats)
+    timings.append((f"denoise {config.denoise}", c, r))
+    albedo, c, r = _timed(
+        lambda f, q, m: _albedo_pass(f, config, q, m, need), frame, p, materials, repeats=repeats, compute=False
+    )
+    if config.texture or config.decals:
+        timings.append(("texture + decals", c, r))
+    color, c, r = _timed(lambda a, o, f, q: _composite_pass(a, o, f, q), albedo, ao, frame, p, repeats=repeats)
+    timings.append(("composite", c, r))
+    _, c, r = _timed(lambda f, q, m: render_frame(f, config, q, m), frame, p, materials, repeats=repeats)
+    timings.append(("frame (render_frame)", c, r))
+
+    mask = np.asarray(gb.mask)
+    if ground_truth is None:
+        key = jax.random.key(seed)
+        (gt, se), c, r = _timed(
+            lambda k, g: ambient_occlusion(k, scene, g, samples=gt_samples, max_distance=reach), key, gb, repeats=1
+        )
+        timings.append((f"ground truth AO ({gt_samples} spp)", c, r))
+        source, samples = "traced", gt_samples
+    else:
+        gt = ground_truth["ao"]
+        se = ground_truth.get("ao_stderr")
+        se = np.zeros((h, w)) if se is None else se
+        source, samples = str(ground_truth.get("source", "file")), None
+    gt, se = np.asarray(gt, np.float32), np.asarray(se, np.float32)
+    images = {
+        "color": np.asarray(color, np.float32),
+        "ao_raw": np.asarray(ao_raw, np.float32),
+        "ao": np.asarray(ao, np.float32),
+        "ao_gt": gt,
+        "ao_stderr": se,
+        "mask": mask,
+    }
+    errors = {"raw": _errors(images["ao_raw"], gt, mask), "denoised": _errors(images["ao"], gt, mask)}
+    se_rms = float(np.sqrt(np.mean(np.square(se[mask], dtype=np.float64)))) if mask.any() else 0.0
+    return Evaluation(
+        images=images,
+        config=config,
+        params=p,
+        radius=rad,
+        reach=reach,
+        gt_source=source,
+        gt_samples=samples,
+        timings=tuple(timings),
+        errors=errors,
+        gt_stderr_rms=se_rms,
+    )

@@ -6,6 +6,7 @@ each configuration is compiled once (module-scoped fixtures).
 """
 
 import dataclasses
+import re
 
 import jax
 import jax.numpy as jnp
@@ -116,9 +117,15 @@ def test_gradients_reach_ssao_and_denoiser_params(frame, bilateral_run):
     assert float(jnp.abs(g.ambient)) > 0 and float(jnp.abs(g.direct)) > 0
 
 
-def _lowered(frame, config, params=None):
+def _scopes(text):
+    """The jaxfx/<pass> scopes named in a lowered program's locations (``loc("jit(f)/jaxfx/ssao/mul")``;
+    file paths such as ``jaxfx/texture.py`` do not count)."""
+    return {"jaxfx/" + m for m in re.findall(r'loc\("[^"]*?jaxfx/(\w+)/', text)}
+
+
+def _lowered(frame, config, params=None, materials=None):
     params = pl.default_params(config) if params is None else params
-    return render.lower(frame, config, params).as_text(debug_info=True)
+    return _scopes(render.lower(frame, config, params, materials).as_text(debug_info=True))
 
 
 @pytest.mark.parametrize(
@@ -181,3 +188,215 @@ def test_bad_config_and_inputs_are_named():
         pl.render_frame(f, pl.PipelineConfig(), pl.default_params(pl.PipelineConfig(estimator="sao")))
     with pytest.raises(TypeError, match="render_frame: frame"):
         pl.render_frame({"depth": 1}, pl.PipelineConfig())
+
+
+# ---------------------------------------------------------------------------- batches
+
+
+def test_batch_equals_a_loop_chunked_and_over_params():
+    stacked, _ = small_batch()
+    config = pl.PipelineConfig(estimator="crytek", ssao_options=(("samples", 4),), denoise_radius=2, outputs=("ao",))
+    frames = [jax.tree_util.tree_map(lambda x, i=i: x[i], stacked) for i in range(6)]
+    params = pl.default_params(config)
+    loop = np.stack([np.asarray(render(f, config, params)["ao"]) for f in frames])
+    out = pl.render_batch(stacked, config, params, chunk_size=4)  # lax.map over 2 chunks, the last padded
+    assert out["ao"].shape == (6, 8, 8)
+    np.testing.assert_allclose(out["ao"], loop, atol=1e-6)
+    # three parameter sets on one frame
+    radii = jnp.asarray([0.3, 0.6, 0.9])
+    sets = jax.tree_util.tree_map(lambda x: jnp.stack([jnp.asarray(x)] * 3), params)
+    sets = dataclasses.replace(sets, ssao=dataclasses.replace(sets.ssao, radius=radii))
+    out = pl.render_batch(frames[0], config, sets, batch_params=True, batch_frames=False)
+    for i, r in enumerate(radii):
+        p = dataclasses.replace(params, ssao=dataclasses.replace(params.ssao, radius=r))
+        np.testing.assert_allclose(out["ao"][i], render(frames[0], config, p)["ao"], atol=1e-6)
+    assert float(jnp.std(out["ao"][:, 4, 4])) > 0  # the radius matters at the centre pixel
+    with pytest.raises(ValueError, match="stack_frames: frames\\[1\\] has size"):
+        small = pl.Frame(np.ones((6, 6), np.float32), camera=with_resolution(frames[0].camera, 6, 6))
+        pl.stack_frames([frames[0], small])
+    with pytest.raises(ValueError, match="render_batch: frames.depth must be \\(N, H, W\\)"):
+        pl.render_batch(frames[0], config, params)
+
+
+SMALL_BATCH = """
+import numpy as np
+from jaxfx import pipeline as pl
+from jaxfx.camera import look_at
+
+
+def small_batch():
+    # six 8 x 8 frames (a step in a tilted floor) under an orbiting camera, and a config that
+    # compiles fast (shading only), for the sharded and multi-process runs
+    frames = []
+    for a in np.linspace(0.0, 1.0, 6):
+        cam = look_at((3 * np.cos(a), 3 * np.sin(a), 2.0), (0, 0, 0), width=8, height=8)
+        step = 0.4 * (np.abs(np.arange(8) - 3.5) < 1.5)[None, :]
+        depth = 3.0 + 0.15 * np.arange(8)[:, None] + step
+        frames.append(pl.Frame(depth.astype(np.float32), camera=cam))
+    return pl.stack_frames(frames), pl.PipelineConfig(estimator=None, outputs=("color",))
+"""
+
+WORKER = (
+    r"""
+import sys
+import jax
+
+mode, out_path = sys.argv[1], sys.argv[2]
+if mode == "distributed":
+    jax.config.update("jax_cpu_collectives_implementation", "gloo")
+    pid, port = int(sys.argv[3]), sys.argv[4]
+    jax.distributed.initialize(coordinator_address=f"127.0.0.1:{port}", num_processes=2, process_id=pid)
+from jax.experimental import multihost_utils
+"""
+    + SMALL_BATCH
+    + r"""
+frames, config = small_batch()
+mesh = jax.sharding.Mesh(np.array(jax.devices()), ("batch",))
+assert len(jax.devices()) == 2, jax.devices()
+out = pl.render_batch(frames, config, mesh=mesh, chunk_size=2)["color"]
+ao = multihost_utils.process_allgather(out, tiled=True) if mode == "distributed" else np.asarray(out)
+if jax.process_index() == 0:
+    np.savez(out_path, ao=ao, shards=len(out.addressable_shards), devices=len(jax.devices()))
+"""
+)
+
+
+def small_batch():
+    """The subprocesses' batch (SMALL_BATCH), built here for the single-process reference."""
+    scope = {}
+    exec(SMALL_BATCH, scope)
+    return scope["small_batch"]()
+
+
+@pytest.fixture(scope="module")
+def small_reference():
+    frames, config = small_batch()
+    return np.asarray(pl.render_batch(frames, config)["color"])
+
+
+def _run_worker(tmp_path, args, env_extra=None, wait=True):
+    import os
+    import subprocess
+    import sys
+
+    script = tmp_path / "worker.py"
+    script.write_text(WORKER)
+    env = {**os.environ, **(env_extra or {})}
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env["PYTHONPATH"] = root + os.pathsep + env.get("PYTHONPATH", "")
+    cmd = [sys.executable, str(script), *args]
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    return proc
+
+
+def test_sharded_batch_equals_unsharded(tmp_path, small_reference):
+    out = tmp_path / "sharded.npz"
+    proc = _run_worker(tmp_path, ["sharded", str(out)], {"XLA_FLAGS": "--xla_force_host_platform_device_count=2"})
+    log, _ = proc.communicate(timeout=300)
+    assert proc.returncode == 0, log
+    got = np.load(out)
+    assert int(got["devices"]) == 2 and int(got["shards"]) == 2  # the result lives on both devices
+    np.testing.assert_allclose(got["ao"], small_reference, atol=1e-6)
+
+
+def test_two_processes_under_jax_distributed_equal_one(tmp_path, small_reference):
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = str(s.getsockname()[1])
+    out = tmp_path / "distributed.npz"
+    procs = [_run_worker(tmp_path, ["distributed", str(out), str(i), port]) for i in range(2)]
+    logs = [p.communicate(timeout=300)[0] for p in procs]
+    if any("gloo" in log.lower() and "not" in log.lower() and p.returncode for p, log in zip(procs, logs, strict=True)):
+        pytest.skip(f"gloo CPU collectives unavailable: {logs[0][-300:]}")
+    for p, log in zip(procs, logs, strict=True):
+        assert p.returncode == 0, log
+    got = np.load(out)
+    assert int(got["devices"]) == 2 and int(got["shards"]) == 1  # each process held one shard
+    np.testing.assert_allclose(got["ao"], small_reference, atol=1e-6)
+
+
+# ---------------------------------------------------------------------------- texture and decal passes
+
+
+@pytest.fixture(scope="module")
+def surface():
+    """A 16 x 16 frame of two primitives (left half 0, right half 1) with uv growing faster
+    down the rows (minified there) and hand-built materials: a random texture on primitive 0,
+    a text decal on primitive 1."""
+    from jaxfx import texture as tx
+    from jaxfx.camera import look_at
+    from jaxfx.effects import sdf
+    from jaxfx.text import text_mask
+
+    cam = look_at((0, -3, 1), (0, 0, 0), width=16, height=16)
+    i, j = np.meshgrid(np.arange(16), np.arange(16), indexing="ij")
+    uv = np.stack([j / 16.0 * (1 + i / 4.0), i / 16.0 + 0.02 * j], axis=-1).astype(np.float32)
+    prim = (j >= 8).astype(np.int32)
+    depth = np.full((16, 16), 2.0, np.float32)
+    frame = pl.Frame(depth, albedo=np.full((16, 16, 3), 0.8, np.float32), uv=uv, prim_id=prim, camera=cam)
+    img = np.random.default_rng(0).uniform(0.2, 1.0, (8, 8, 3)).astype(np.float32)
+    layer = pl.TextureLayer(prim=0, pyramid=tx.mip_pyramid(jnp.asarray(img)), scale=jnp.asarray([1.0, 0.5]))
+    tex = sdf.encode(text_mask("Hi", height=48, aspect=2.0), (16, 32), spread=4.0)
+    style = sdf.SDFStyle(color=(0.9, 0.1, 0.1, 1.0), outline_outer=1.0, glow_color=(0, 0, 0, 0))
+    transform = sdf.decal_transform((1.0, 0.4), (1.2, 0.6))
+    decal = pl.DecalLayer(prim=1, texture=tex, transform=transform, style=style, spread=4.0)
+    return frame, pl.Materials(textures=(layer,), decals=(decal,))
+
+
+def test_texture_and_decal_passes_equal_direct_calls(surface):
+    from jaxfx import texture as tx
+    from jaxfx.effects import sdf
+
+    frame, materials = surface
+    config = pl.PipelineConfig(estimator=None, texture=True, decals=True, outputs=("albedo",))
+    got = np.asarray(render(frame, config, pl.default_params(config), materials)["albedo"])
+    layer, decal = materials.textures[0], materials.decals[0]
+    uv = frame.uv * jnp.asarray([[[1.0, 0.5]]])
+    ddx, ddy = tx.uv_derivatives_quad(uv)
+    lod = tx.lod_from_derivatives(ddx, ddy, (8, 8))
+    assert float(jnp.max(lod)) > 0.5 and float(jnp.min(lod)) < 0  # both minified and magnified pixels
+    mip = tx.sample_mip(layer.pyramid, uv, lod, filter="trilinear", wrap="repeat")
+    mag = tx.sample(layer.pyramid[0], uv, filter="linear", wrap="repeat")
+    texel = np.where(np.asarray(lod)[..., None] > 0, mip, mag)
+    albedo = np.where(np.asarray(frame.prim_id == 0)[..., None], 0.8 * texel, 0.8)
+    rgba = sdf.decal(decal.texture, frame.uv, decal.transform, frame.prim_id == 1, params=decal.style, spread=4.0)
+    ref = np.asarray(sdf.over(rgba, jnp.asarray(albedo, jnp.float32)))
+    assert float(np.max(np.asarray(rgba)[..., 3])) > 0.5  # the decal is visible in this frame
+    np.testing.assert_allclose(got, ref, atol=1e-5)
+
+
+def test_passes_a_scene_does_not_need_are_left_out(surface):
+    frame, materials = surface
+    plain = pl.config_from_scene(load_scene("sphere_on_plane"), outputs=("color",), estimator=None)
+    rich = pl.config_from_scene(load_scene("textured"), outputs=("color",), estimator=None)
+    assert (plain.texture, plain.decals, rich.texture, rich.decals) == (False, False, True, True)
+    text = _lowered(frame, rich, materials=materials)
+    assert "jaxfx/texture" in text and "jaxfx/sdf" in text
+    for config, absent in (
+        (plain, ("jaxfx/texture", "jaxfx/sdf")),
+        (rich.replace(decals=False), ("jaxfx/sdf",)),
+        (rich.replace(texture=False), ("jaxfx/texture",)),
+        (rich.replace(outputs=("ao",)), ("jaxfx/texture", "jaxfx/sdf", "jaxfx/composite")),
+    ):
+        text = _lowered(frame, config, materials=materials)
+        for scope in absent:
+            assert scope not in text, (config, scope)
+    with pytest.raises(ValueError, match="sdf pass .config.decals. needs materials"):
+        pl.render_frame(frame, rich.replace(texture=False))
+
+
+def test_text_mask_from_a_real_font():
+    from jaxfx.text import text_mask
+
+    m = text_mask("jaxfx", height=40)
+    assert m.dtype == np.bool_ and 0.05 < m.mean() < 0.6 and m.shape[1] > 1.5 * m.shape[0]
+    wide = text_mask("jaxfx", height=40, aspect=4.0)
+    assert abs(wide.shape[1] / wide.shape[0] - 4.0) < 0.1 and wide.sum() == m.sum()  # same ink, more margin
+    assert not np.array_equal(text_mask("AO", height=40), text_mask("OA", height=40))
+    assert text_mask("Zürich ?!", height=24).any()  # any printable text
+    with pytest.raises(ValueError, match="text_mask: text must hold printable"):
+        text_mask("   ")
+    with pytest.raises(ValueError, match="load_font: font .* cannot be read"):
+        text_mask("x", font=__file__)
