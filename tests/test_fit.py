@@ -153,9 +153,9 @@ def test_space_keeps_ranges():
                 x = float(v[f.path])
                 assert np.isfinite(x) and x >= 0.0, (estimator, f.path, x)
                 if f.kind == "sigmoid":
-                    assert f.lo <= x <= f.hi
+                    assert f.lo <= x <= f.hi * (1 + 1e-6)  # float32 sigmoid saturates to hi
                 if f.kind == "below":
-                    assert x <= float(v[f.other])
+                    assert x <= float(v[f.other]) * (1 + 1e-6)
         comp = [f for f in sp_.fields if f.path.endswith("thin_occluder_compensation")]
         assert all(f.lo == 0.0 for f in comp)
     # encode inverts decode away from the bounds
@@ -327,3 +327,16 @@ def test_fit_command_arguments(capsys, tmp_path):
     assert cmd_fit(bad) == 2 and "--estimator must be one of" in capsys.readouterr().err
     bad = parser.parse_args(["fit", "--estimator", "sao", "--size", "big", "--out", str(tmp_path)])
     assert cmd_fit(bad) == 2 and "--size must be WxH" in capsys.readouterr().err
+
+
+def test_render_is_the_pipeline(real, ren):
+    # the fit's render (softness traced) is the pipeline's "ao" at softness 0
+    from jaxfx.pipeline import Frame, PipelineConfig, default_params, render_frame
+
+    fr = real[0].frame
+    config = PipelineConfig(estimator="hemisphere", ssao_options=SPEC.options, denoise="none", outputs=("ao",))
+    world = paramfile.to_world(TRUTH, fr.reach)
+    params = eqx.tree_at(lambda p: p.ssao, default_params(config), world)
+    frame = Frame(fr.depth, fr.normal, jnp.isfinite(fr.depth) & (fr.depth > 0), camera=fr.camera)
+    want = np.asarray(jax.jit(render_frame, static_argnums=1)(frame, config, params)["ao"])
+    np.testing.assert_allclose(np.asarray(ren(fr, {"ssao": TRUTH})), want, atol=1e-6)

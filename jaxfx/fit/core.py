@@ -258,13 +258,16 @@ class RenderSpec:
 
 
 def _full_kernel(half: jax.Array) -> jax.Array:
-    h = jnp.abs(half)
+    h = jnp.abs(half)  # the fit's weights are positive (log space); abs keeps any start valid
     full = jnp.concatenate([h[:0:-1], h])
     return full / jnp.sum(full)
 
 
 def render(spec: RenderSpec, frame: FitFrame, params: dict[str, Any], softness: Any = 0.0) -> jax.Array:
-    """The AO image (H, W) of ``frame`` for params in reach units.
+    """The AO image (H, W) of ``frame`` for params in reach units: the passes of
+    :func:`jaxfx.pipeline.render_frame` (``"ao"`` output; ``"ao_raw"`` when ``spec.denoise``
+    is ``"none"``) with the estimator's softness as a traced argument, so the annealed stages
+    of a fit share one compiled program (tests check it equals the pipeline at softness 0).
 
     Args:
       spec: the :class:`RenderSpec`.
@@ -280,11 +283,12 @@ def render(spec: RenderSpec, frame: FitFrame, params: dict[str, Any], softness: 
     world = to_world(params["ssao"], frame.reach)
     ao = ssao.ssao(gb, frame.camera, world, estimator=spec.estimator, softness=softness, **dict(spec.options))
     r = spec.denoise_radius
+    hit = gb.mask
     if spec.denoise == "gaussian":
-        ao = blur.gaussian(ao, params["ao_sigma"], radius=r)
+        ao = jnp.where(hit, blur.gaussian(ao, params["ao_sigma"], radius=r), jnp.ones((), ao.dtype))
     elif spec.denoise == "kernel":
         k = _full_kernel(jnp.asarray(params["ao_kernel"], ao.dtype))
-        ao = blur.separable(ao, k, k)
+        ao = jnp.where(hit, blur.separable(ao, k, k), jnp.ones((), ao.dtype))
     elif spec.denoise == "bilateral":
         ao = cross_bilateral(ao, frame.depth, frame.normal, params["bilateral"], radius=r)
     return ao

@@ -10,6 +10,7 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
+import jax
 import numpy as np
 
 from jaxfx.effects import paramfile
@@ -210,8 +211,21 @@ def _fit(
     empty = [s.name for s in scenes if s.pixels == 0]
     gt_max_occ = max(float(np.max(np.where(np.asarray(s.valid), 1.0 - np.asarray(s.frame.gt), 0.0))) for s in scenes)
 
+    start_vals = sp.values_of(space, base)
+
+    def exact(y: np.ndarray) -> dict[str, Any]:
+        # fields that did not move keep their start values bit for bit (no encode/decode round trip)
+        vals = {k: float(v) for k, v in space.decode(np.asarray(y, np.float64)).items()}
+        same = {f.path: bool(y[i] == y0[i]) for i, f in enumerate(space.fields)}
+        for f in space.fields:
+            if same[f.path] and (f.kind != "below" or same[f.other]):
+                vals[f.path] = start_vals[f.path]
+        dt = problem.dtype
+        out = sp.apply(base, {k: np.asarray(v, dt) for k, v in vals.items()})
+        return jax.tree_util.tree_map(lambda x: np.asarray(x, dt), out)
+
     def finish(y, steps, result, message, success, stages, history, frozen, influence, searched):
-        params = problem.params_of(y)
+        params = exact(y)
         after = rmse_all(y)
         per = {}
         for s, b, a in zip(scenes, before, after, strict=True):
@@ -229,7 +243,7 @@ def _fit(
         return FitResult(
             estimator=spec.estimator,
             params=params,
-            start=problem.params_of(y0),
+            start=exact(y0),
             fields=names,
             frozen=tuple(frozen),
             influence=influence,
