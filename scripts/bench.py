@@ -1,34 +1,171 @@
 """jaxfx benchmarks against their peers (OpenCV, scipy, dm_pix, plain JAX), in one process.
 
-Usage: ``python scripts/bench.py [--quick] [--only SECTION ...] [--csv FILE]``
+Usage: ``python scripts/bench.py [--quick] [--only SECTION ...] [--csv FILE] [--json FILE] [--md FILE]``
 
-Every ``scripts/bench_<section>.py`` contributes ``cases(quick)``; all rows are timed here and
-printed as one table: median time per call after a warm-up (compile) call, the first call's
-time apart, throughput, and the ratio to the group's reference peer (ratio < 1: faster than
-the peer). The rows of one group are timed interleaved (``benchlib.time_interleaved``), so a
-slow phase of the machine slows them all and their ratios hold. The machine is shared and noisy: compare ratios inside
-one run, not absolute times across runs. Run with tcmalloc for realistic numbers
-(docs/performance.md#allocator): ``LD_PRELOAD=$(ls /usr/lib/*/libtcmalloc_minimal.so.4) python scripts/bench.py``.
+Every ``scripts/bench_<section>.py`` contributes ``cases(quick)`` (and ``pipeline``, built in
+here, the whole frame of :mod:`jaxfx.pipeline` where the checkout has it); all rows are timed
+here and printed as one table: median time per call after a warm-up (compile) call, the first
+call's time apart, throughput, and the ratio to the group's reference peer (ratio < 1: faster
+than the peer). The rows of one group are timed interleaved (``benchlib.time_interleaved``),
+so a slow phase of the machine slows them all and their ratios hold.
+
+Every run starts by printing the machine (CPU model, cores, AVX-512 yes/no, jax/jaxlib,
+allocator, XLA flags) and measuring the copy bandwidth; rows that declare the bytes they must
+move get their memory-bandwidth bound (bytes / bandwidth) and how close they are to it
+(``bound %`` = bound / median: 100 % = at the bound). ``--json`` writes rows, machine and
+bandwidth (the raw results the docs tables are made from: ``scripts/bench.py --render-docs
+FILE.json`` rewrites ``docs/bench/README.md`` between its markers from such a file);
+``--md`` writes the table as Markdown.
+
+The machine is shared and noisy: compare ratios inside one run, not absolute times across
+runs. Run with tcmalloc for realistic numbers (docs/performance.md#allocator):
+``LD_PRELOAD=$(ls /usr/lib/*/libtcmalloc_minimal.so.4) python scripts/bench.py``.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import datetime
 import importlib
-import os
+import json
 import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
-sys.path.insert(0, str(HERE.parent))
+sys.path.insert(0, str(ROOT))
 
-from benchlib import time_interleaved  # noqa: E402
+from benchlib import copy_bandwidth, machine_info, machine_line, time_interleaved  # noqa: E402
+
+DOC = ROOT / "docs" / "bench" / "README.md"
+START, END = "<!-- bench-table:start -->", "<!-- bench-table:end -->"
 
 
 def sections() -> list[str]:
-    return sorted(p.stem[len("bench_") :] for p in HERE.glob("bench_*.py"))
+    found = sorted(p.stem[len("bench_") :] for p in HERE.glob("bench_*.py"))
+    return found + ["pipeline"]
+
+
+def _section_cases(name: str, quick: bool) -> list:
+    if name == "pipeline":
+        from benchlib import pipeline_cases
+
+        return pipeline_cases(quick)
+    return importlib.import_module(f"bench_{name}").cases(quick)
+
+
+def run(names: list[str], *, quick: bool, repeats: int, bandwidth: float) -> list[dict]:
+    """Time every case of the sections ``names``; one dict per row."""
+    rows = []
+    for name in names:
+        try:
+            cases = _section_cases(name, quick)
+        except ImportError as exc:  # a section whose layer this checkout lacks (e.g. pipeline)
+            print(f"  ! section {name} skipped: {exc}", file=sys.stderr)
+            continue
+        ref_time: dict[str, float] = {}
+        timed = []
+        groups: dict[str, list] = {}
+        for case in cases:
+            groups.setdefault(case.group, []).append(case)
+        for group in groups.values():  # a group's rows interleaved: their ratios share phases
+            for case, res in zip(group, time_interleaved([c.fn for c in group], rounds=repeats), strict=False):
+                if isinstance(res, BaseException):
+                    print(f"  ! {case.group} / {case.name}: {type(res).__name__}: {res}", file=sys.stderr)
+                    continue
+                first, med = res
+                timed.append((case, first, med))
+                if case.reference:
+                    ref_time[case.group] = med
+        for case, first, med in timed:
+            ratio = med / ref_time[case.group] if case.group in ref_time else None
+            bound_ms = case.bytes / bandwidth * 1e3 if case.bytes else None
+            rows.append(
+                dict(
+                    section=name,
+                    group=case.group,
+                    name=case.name,
+                    median_ms=med * 1e3,
+                    first_ms=first * 1e3,
+                    throughput=f"{case.work / med:.1f} {case.unit}/s" if case.work else "",
+                    ratio=ratio,
+                    bytes=case.bytes,
+                    bound_ms=bound_ms,
+                    bound_pct=100.0 * bound_ms / (med * 1e3) if bound_ms else None,
+                    note=case.note,
+                )
+            )
+    return rows
+
+
+def _fmt(v, spec: str) -> str:
+    return "" if v is None else format(v, spec)
+
+
+def print_table(rows: list[dict]) -> None:
+    width = max((len(r["group"]) for r in rows), default=10)
+    print(
+        f"{'group':<{width}}  {'impl':<30} {'median ms':>10} {'first ms':>10} {'ratio':>7} "
+        f"{'bound ms':>9} {'bound %':>8}  throughput"
+    )
+    last = None
+    for r in rows:
+        g = r["group"] if r["group"] != last else ""
+        last = r["group"]
+        ratio = _fmt(r["ratio"], ".2f") + ("x" if r["ratio"] is not None else "")
+        print(
+            f"{g:<{width}}  {r['name']:<30} {r['median_ms']:>10.2f} {r['first_ms']:>10.1f} {ratio:>7} "
+            f"{_fmt(r['bound_ms'], '.2f'):>9} {_fmt(r['bound_pct'], '.0f'):>8}  {r['throughput']} {r['note']}"
+        )
+
+
+def markdown(result: dict) -> str:
+    """The Markdown table (machine and bandwidth first) of a ``--json`` result."""
+    m = result["machine"]
+    lines = [
+        f"Machine: {machine_line(m)}.",
+        "",
+        f"Copy bandwidth measured in the same run: {result['bandwidth_gbs']:.1f} GB/s "
+        f"(fastest numpy copy of 64 MiB, read + write). Run {result['date']}, "
+        f"{'--quick' if result['quick'] else 'full sizes'}, {result['repeats']} interleaved rounds.",
+        "",
+        "| group | impl | median ms | first ms | ratio to peer | bound ms | % of bound | throughput | note |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    last = None
+    for r in result["rows"]:
+        g = r["group"] if r["group"] != last else ""
+        last = r["group"]
+        ratio = "" if r["ratio"] is None else f"{r['ratio']:.2f}x"
+        lines.append(
+            f"| {g} | {r['name']} | {r['median_ms']:.2f} | {r['first_ms']:.0f} | {ratio} | "
+            f"{_fmt(r['bound_ms'], '.2f')} | {_fmt(r['bound_pct'], '.0f')} | {r['throughput']} | {r['note']} |"
+        )
+    lines += [
+        "",
+        "ratio < 1: faster than the group's reference peer. bound ms: the least bytes the call must move "
+        "divided by the copy bandwidth; % of bound = bound / median (100 % = memory-bound at the copy rate; "
+        "above 100 %: the data stayed in cache, which the DRAM copy rate does not bound).",
+    ]
+    return "\n".join(lines)
+
+
+def render_docs(json_path: Path, doc: Path = DOC) -> Path:
+    """Rewrite the table between the markers of ``doc`` from a ``--json`` result file."""
+    result = json.loads(Path(json_path).read_text())
+    text = doc.read_text() if doc.exists() else f"# Benchmarks\n\n{START}\n{END}\n"
+    if START not in text or END not in text:
+        text = text.rstrip("\n") + f"\n\n{START}\n{END}\n"
+    head, rest = text.split(START, 1)
+    _, tail = rest.split(END, 1)
+    src = json_path.resolve().relative_to(ROOT) if json_path.resolve().is_relative_to(ROOT) else json_path
+    note = f"<!-- generated by scripts/bench.py --render-docs {src}; do not edit -->"
+    body = f"{START}\n{note}\n{markdown(result)}\n{END}"
+    doc.parent.mkdir(parents=True, exist_ok=True)
+    doc.write_text(head + body + tail)
+    return doc
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -39,60 +176,40 @@ def main(argv: list[str] | None = None) -> int:
         "--repeats", type=int, default=7, help="rounds of interleaved timing per group (3 calls per row each)"
     )
     ap.add_argument("--csv", type=Path, default=None, help="also write the rows as CSV")
+    ap.add_argument("--json", type=Path, default=None, help="write rows + machine + bandwidth as JSON")
+    ap.add_argument("--md", type=Path, default=None, help="write the table as Markdown")
+    ap.add_argument(
+        "--render-docs", type=Path, default=None, metavar="JSON", help=f"only rewrite {DOC.relative_to(ROOT)} from JSON"
+    )
     args = ap.parse_args(argv)
-    import jax
-
-    alloc = "tcmalloc" if "tcmalloc" in os.environ.get("LD_PRELOAD", "") else "glibc malloc"
-    print(f"# jax {jax.__version__}, backend {jax.default_backend()}, {os.cpu_count()} cpus, allocator: {alloc}")
-    rows = []
-    for name in args.only or sections():
-        mod = importlib.import_module(f"bench_{name}")
-        cases = mod.cases(args.quick)
-        ref_time: dict[str, float] = {}
-        timed = []
-        groups: dict[str, list] = {}
-        for case in cases:
-            groups.setdefault(case.group, []).append(case)
-        for group in groups.values():  # a group's rows interleaved: their ratios share phases
-            for case, res in zip(group, time_interleaved([c.fn for c in group], rounds=args.repeats), strict=False):
-                if isinstance(res, BaseException):
-                    print(f"  ! {case.group} / {case.name}: {type(res).__name__}: {res}", file=sys.stderr)
-                    continue
-                first, med = res
-                timed.append((case, first, med))
-                if case.reference:
-                    ref_time[case.group] = med
-        for case, first, med in timed:
-            ratio = med / ref_time[case.group] if case.group in ref_time else float("nan")
-            thr = f"{case.work / med:.1f} {case.unit}/s" if case.work else ""
-            rows.append(
-                dict(
-                    section=name,
-                    group=case.group,
-                    name=case.name,
-                    median_ms=med * 1e3,
-                    first_ms=first * 1e3,
-                    throughput=thr,
-                    ratio=ratio,
-                    note=case.note,
-                )
-            )
-    width = max((len(r["group"]) for r in rows), default=10)
-    print(f"{'group':<{width}}  {'impl':<28} {'median ms':>10} {'first ms':>10} {'ratio':>7}  throughput")
-    last = None
-    for r in rows:
-        g = r["group"] if r["group"] != last else ""
-        last = r["group"]
-        ratio = "" if r["ratio"] != r["ratio"] else f"{r['ratio']:.2f}x"
-        print(
-            f"{g:<{width}}  {r['name']:<28} {r['median_ms']:>10.2f} {r['first_ms']:>10.1f} {ratio:>7}  "
-            f"{r['throughput']} {r['note']}"
-        )
+    if args.render_docs:
+        print(f"wrote {render_docs(args.render_docs)}")
+        return 0
+    machine = machine_info()
+    print(f"# {machine_line(machine)}")
+    bandwidth = copy_bandwidth()
+    print(f"# copy bandwidth {bandwidth / 1e9:.1f} GB/s (fastest numpy copy of 64 MiB, read + write)")
+    rows = run(args.only or sections(), quick=args.quick, repeats=args.repeats, bandwidth=bandwidth)
+    print_table(rows)
+    result = dict(
+        date=datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
+        quick=args.quick,
+        repeats=args.repeats,
+        machine=machine,
+        bandwidth_gbs=bandwidth / 1e9,
+        rows=rows,
+    )
     if args.csv:
         with open(args.csv, "w", newline="") as f:
             wr = csv.DictWriter(f, fieldnames=list(rows[0]) if rows else ["section"])
             wr.writeheader()
             wr.writerows(rows)
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(result, indent=1) + "\n")
+    if args.md:
+        args.md.parent.mkdir(parents=True, exist_ok=True)
+        args.md.write_text(markdown(result) + "\n")
     return 0
 
 

@@ -199,10 +199,32 @@ def _bilateral_cases(h: int, w: int, quick: bool, rng) -> list[Case]:
     return out
 
 
+def _least_bytes(case: Case, h: int, w: int) -> float:
+    """The least memory traffic of one call (inputs read once, output written once, float32):
+    the numerator of the row's memory-bandwidth bound (docs/performance.md#bounds)."""
+    px = 4.0 * h * w
+    g, name = case.group, case.name
+    n = int(g.rsplit("batch ", 1)[1]) if "batch " in g else 1
+    chans = 3 if "RGB" in g else 1
+    if g.startswith("gaussian"):
+        return 2 * chans * px * n  # image in, image out
+    extra = 3 * px if "normals" in name else 0.0  # view-space normals, 3 floats per pixel
+    if g.startswith("upsample"):
+        if name.startswith("cv2"):
+            return 0.25 * px + px  # low-resolution values in, values out
+        return 2 * 0.25 * px + 2 * px + extra  # low values and depth, high depth in; values out
+    if name.startswith("cv2"):
+        return 2 * px * n  # intensity-guided: values in, values out
+    return (3 * px + extra) * n  # values and depth in, values out
+
+
 def cases(quick: bool) -> list[Case]:
     h, w = (540, 960) if quick else (1080, 1920)
     rng = np.random.default_rng(0)
-    return _blur_cases(h, w, quick, rng) + _bilateral_cases(h, w, quick, rng)
+    out = _blur_cases(h, w, quick, rng) + _bilateral_cases(h, w, quick, rng)
+    for case in out:
+        case.bytes = _least_bytes(case, h, w)
+    return out
 
 
 if __name__ == "__main__":

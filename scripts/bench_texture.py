@@ -1,4 +1,9 @@
-"""Benchmark section: jaxfx.texture against cv2.remap / cv2.resize and map_coordinates."""
+"""Benchmark section: jaxfx.texture against cv2.remap / cv2.resize and map_coordinates.
+
+Every row declares the least bytes one call moves, so ``scripts/bench.py`` prints its
+memory-bandwidth bound beside it (random-uv sampling is gather-bound: the bound is the floor
+it would reach if every texel fetch hit cache).
+"""
 
 from __future__ import annotations
 
@@ -65,4 +70,12 @@ def cases(quick: bool) -> list[Case]:
             )
         ir = jax.jit(lambda t, s=shape: jax.image.resize(t, (h, w) + s[2:], "linear", antialias=False))
         out.append(Case(group2, "jax.image.resize", lambda t=small, ir=ir: ir(t), work=h * w / 1e6, unit="Mpix"))
+        # the least traffic of one call (docs/performance.md#bounds): sampling reads the uv
+        # (2 floats/px), the texture once and writes the output; resizing reads the small image
+        # and writes the large one
+        for case in out:
+            if case.bytes is None and case.group == group:
+                case.bytes = 4.0 * h * w * (2 + 2 * chans)
+            elif case.bytes is None and case.group == group2:
+                case.bytes = 4.0 * h * w * chans * 1.25
     return out

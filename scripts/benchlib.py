@@ -4,17 +4,25 @@ Each section module defines ``cases(quick: bool) -> list[Case]``; ``scripts/benc
 collects them, times every case in one process and prints one table with ratios to the
 section's reference peer. Times are medians of repeats after a warm-up (compile) call;
 compile time is reported apart.
+
+:func:`machine_info` describes the machine every run prints and writes beside its rows (CPU
+model, cores, vector extensions, jax/jaxlib versions, allocator, XLA flags), and
+:func:`copy_bandwidth` measures the memory bandwidth that ``Case.bytes`` rows are bounded by
+(docs/performance.md#bounds).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import os
+import platform
 import statistics
 import time
 from collections.abc import Callable
 from typing import Any
 
 import jax
+import numpy as np
 
 
 @dataclasses.dataclass
@@ -23,7 +31,9 @@ class Case:
 
     ``reference=True`` marks the row the group's ratios are taken against (e.g. cv2).
     ``work`` (optional) is a count of units per call (pixels, rays, samples) for a
-    throughput column, with ``unit`` its name (e.g. "Mpix", "Mray").
+    throughput column, with ``unit`` its name (e.g. "Mpix", "Mray"). ``bytes`` (optional) is
+    the least memory traffic one call must move (every input read once, the output written
+    once): with the measured copy bandwidth it gives the row's memory-bandwidth bound.
     """
 
     group: str
@@ -33,6 +43,7 @@ class Case:
     work: float | None = None
     unit: str = ""
     note: str = ""
+    bytes: float | None = None
 
 
 def block(x: Any) -> Any:
@@ -87,3 +98,89 @@ def time_interleaved(
                 times[i].append(time.perf_counter() - t0)
         done += 1
     return [f if isinstance(f, BaseException) else (f, statistics.median(times[i])) for i, f in enumerate(firsts)]
+
+
+_VECTOR_FLAGS = ("sse4_2", "avx", "avx2", "fma", "avx512f", "avx512bw", "avx512vl", "avx512_bf16", "amx_tile", "neon")
+
+
+def _cpuinfo() -> dict[str, Any]:
+    """CPU model, logical cores and the vector extensions from ``/proc/cpuinfo`` (Linux);
+    ``platform`` values elsewhere."""
+    model, flags = platform.processor() or platform.machine(), set()
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                key, _, value = line.partition(":")
+                key = key.strip()
+                if key in ("model name", "Model", "cpu model") and model in ("", platform.machine()):
+                    model = value.strip()
+                elif key in ("flags", "Features") and not flags:
+                    flags = set(value.split())
+    except OSError:  # not Linux: the model from platform, no flags
+        pass
+    return {
+        "cpu_model": model,
+        "cores": os.cpu_count(),
+        "cores_usable": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
+        "vector_flags": [f for f in _VECTOR_FLAGS if f in flags],
+        "avx512": "avx512f" in flags,
+    }
+
+
+def machine_info() -> dict[str, Any]:
+    """The machine a run measured: CPU (``jaxfx.xla.cpu_info()`` where that exists, else
+    ``/proc/cpuinfo``), jax and jaxlib versions, backend and devices, allocator (from
+    ``LD_PRELOAD``), ``XLA_FLAGS``, Python and OS."""
+    import jaxlib
+
+    try:  # the core layer's own detection, where this checkout has it
+        from jaxfx.xla import cpu_info  # type: ignore[attr-defined]
+
+        cpu = dict(cpu_info()) if callable(cpu_info) else _cpuinfo()
+        cpu = {**_cpuinfo(), **cpu}
+    except ImportError:
+        cpu = _cpuinfo()
+    preload = os.environ.get("LD_PRELOAD", "")
+    if "tcmalloc" in preload:
+        alloc = "tcmalloc"
+    elif "jemalloc" in preload:
+        alloc = "jemalloc"
+    else:
+        alloc = "glibc malloc" if not preload else f"LD_PRELOAD={preload}"
+    return {
+        **cpu,
+        "jax": jax.__version__,
+        "jaxlib": jaxlib.__version__,
+        "backend": jax.default_backend(),
+        "devices": [str(d.device_kind) for d in jax.devices()],
+        "allocator": alloc,
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
+        "python": platform.python_version(),
+        "os": f"{platform.system()} {platform.release()}",
+    }
+
+
+def machine_line(m: dict[str, Any]) -> str:
+    """One printable line for :func:`machine_info`'s dict."""
+    flags = ",".join(m.get("vector_flags", [])) or "none found"
+    return (
+        f"{m['cpu_model']}, {m['cores']} logical cores ({m.get('cores_usable', m['cores'])} usable), "
+        f"AVX-512 {'yes' if m.get('avx512') else 'no'} (flags: {flags}); jax {m['jax']} / jaxlib {m['jaxlib']}, "
+        f"backend {m['backend']}; allocator {m['allocator']}; XLA_FLAGS={m['xla_flags'] or '(none)'}"
+    )
+
+
+def copy_bandwidth(nbytes: int = 64 << 20, *, repeats: int = 7) -> float:
+    """Measured memory bandwidth in bytes/s: ``numpy.copyto`` of ``nbytes`` (default 64 MiB,
+    far above the caches), counted as ``2 * nbytes`` moved (one read, one write); the fastest
+    of ``repeats`` copies after one warm-up copy (a bound is what the machine can reach, and a
+    shared machine's slow phases only ever lower it)."""
+    src = np.ones(nbytes // 4, np.float32)
+    dst = np.empty_like(src)
+    np.copyto(dst, src)
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        np.copyto(dst, src)
+        times.append(time.perf_counter() - t0)
+    return 2.0 * src.nbytes / min(times)
