@@ -33,7 +33,7 @@ def test_compute_jit_matches_jit_as_call_and_decorator():
 
 def test_compute_jit_forwards_options_and_lets_the_caller_override():
     x = jnp.ones(8)
-    assert xla.COMPUTE_OPTIONS == {"xla_cpu_prefer_vector_width": 512}
+    assert xla.COMPUTE_OPTIONS == xla.compute_options()
     out = xla.compute_jit(lambda v: v + 1, compiler_options={"xla_cpu_prefer_vector_width": 256})(x)
     np.testing.assert_array_equal(np.asarray(out), 2.0)
     # an option XLA does not know reaches XLA (and is refused there): options are forwarded
@@ -44,3 +44,34 @@ def test_compute_jit_forwards_options_and_lets_the_caller_override():
 def test_compute_jit_rejects_a_non_callable():
     with pytest.raises(TypeError, match="compute_jit: fun must be callable, got int"):
         xla.compute_jit(3)
+
+
+# /proc/cpuinfo excerpts (the flag lines abridged) of the two CPU kinds the project measured on
+_AVX512 = "processor\t: 0\nmodel name\t: Intel(R) Xeon(R) 8375C\nflags\t\t: fpu sse2 avx avx2 fma avx512f\n"
+_ZEN3 = "processor\t: 0\nmodel name\t: AMD EPYC 7R13\nflags\t\t: fpu sse2 avx avx2 fma\nprocessor\t: 1\n"
+
+
+def test_vector_width_and_options_follow_the_cpu_flags():
+    avx512 = xla.cpu_info(_AVX512)
+    zen3 = xla.cpu_info(_ZEN3)
+    assert avx512["model"].startswith("Intel") and zen3["cores"] == 2
+    assert avx512["vector_width"] == 512 and zen3["vector_width"] == 256 and zen3["flags"] == ["avx", "avx2", "fma"]
+    assert xla.vector_width(avx512["flags"]) == 512 and xla.vector_width(zen3["flags"]) == 256
+    assert xla.vector_width([]) == 128
+    # 512-bit preferred vectors only with AVX-512 (issue: on Zen 3 they made SSAO slower)
+    assert xla.compute_options(avx512["flags"]) == {"xla_cpu_prefer_vector_width": 512}
+    assert xla.compute_options(zen3["flags"]) == {}
+    info = xla.cpu_info()
+    assert set(info) == {"model", "cores", "flags", "vector_width"}
+    assert info["cores"] >= 1 and info["vector_width"] in (128, 256, 512)
+    assert xla.COMPUTE_OPTIONS == xla.compute_options()
+    with pytest.raises(TypeError, match="vector_width: flags must be an iterable"):
+        xla.vector_width("avx2")
+
+
+def test_compute_jit_nested_with_closed_over_values_only():
+    # no tracer among the arguments, but an outer jit is tracing: the nested form is used
+    c = jnp.arange(4.0)
+    g = xla.compute_jit(lambda: c * 2, compiler_options={"xla_cpu_prefer_vector_width": 256})
+    out = jax.jit(lambda v: g() + v)(jnp.ones(4))
+    np.testing.assert_array_equal(np.asarray(out), np.arange(4.0) * 2 + 1)
