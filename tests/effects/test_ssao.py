@@ -233,6 +233,112 @@ def test_gtao_matches_numpy_reference_float64(view):
 
 
 # ---------------------------------------------------------------------------------------
+# half precision, extreme scales, bad values inside the frame
+
+
+def _as(tree, dtype):
+    """Every floating array of ``tree`` in ``dtype`` (masks and ids unchanged)."""
+    return jax.tree_util.tree_map(lambda x: x.astype(dtype) if jnp.issubdtype(x.dtype, jnp.floating) else x, tree)
+
+
+@pytest.mark.parametrize("dtype", [jnp.float16, jnp.bfloat16], ids=["float16", "bfloat16"])
+@pytest.mark.parametrize("estimator", S.ESTIMATORS)
+def test_half_precision_computes_in_float32(estimator, dtype):
+    # The policy (docs/design.md#conventions): half precision in, float32 inside, the input
+    # dtype out. Frames: the crease, and a camera-facing plane at depth 1e4 (where half
+    # precision arithmetic overflowed: squared depths in radius units exceed 65504).
+    crease, far = planes_gbuffer(VIEWS[0], [FLOOR, WALL]), planes_gbuffer((0.0, 0.0, 1e4), [FLOOR])
+    cams = stack([crease[0], far[0]])
+    half = stack([_as(crease[1], dtype), _as(far[1], dtype)])
+    v = np.asarray(run(estimator, half, cams, batched=True).astype(jnp.float32))
+    assert run(estimator, half, cams, batched=True).dtype == dtype
+    # the float32 program on the same (exactly upcast) inputs, rounded to the half dtype; one
+    # half-precision ulp of slack for float32 rounding of a differently fused program
+    ref = np.asarray(run(estimator, _as(half, jnp.float32), cams, batched=True).astype(dtype).astype(jnp.float32))
+    np.testing.assert_allclose(v, ref, atol=float(jnp.finfo(dtype).eps))
+    assert v[0].min() < 0.9  # the crease is occluded
+    # the far plane: crytek's grey flat (exactly 0.75, see test_crytek_grey_flats), else unoccluded
+    np.testing.assert_allclose(v[1], 0.75 if estimator == "crytek" else 1.0, atol=float(jnp.finfo(dtype).eps))
+
+
+def test_half_precision_half_resolution():
+    # gtao with half_resolution (the downsample and joint upsample too) in float16; bfloat16
+    # takes the same casts (test_half_precision_computes_in_float32)
+    dtype = jnp.float16
+    cam, gb = planes_gbuffer(VIEWS[0], [FLOOR, WALL])
+    half = np.asarray(run("gtao", _as(gb, dtype), cam, half_resolution=True).astype(jnp.float32))
+    assert run("gtao", _as(gb, dtype), cam, half_resolution=True).dtype == dtype
+    # within the documented half-resolution difference of the full-resolution float32 frame
+    assert np.abs(half - np.asarray(run("gtao", gb, cam))).mean() < 0.03
+
+
+@pytest.mark.parametrize("estimator", S.ESTIMATORS)
+def test_extreme_depth_over_radius(estimator):
+    # float32, the radius fixed at its default 0.5 and the scene scaled: a tilted unoccluded
+    # plane stays unoccluded (crytek: its grey flat, 0.75 once the radius is subpixel: every
+    # sample lands on the pixel itself and the 8 cube corners split 4/4), never NaN; the crease
+    # scaled together with the radius is unchanged (scale invariance)
+    cam, gb = planes_gbuffer(VIEWS[1], [FLOOR])
+    for k in (1e10, 1e25, 1e-30):
+        v = np.asarray(run(estimator, GBuffer(gb.depth * k, gb.normal), cam))
+        assert np.all(np.isfinite(v)), k
+        if estimator == "crytek":
+            assert abs(v.mean() - 0.75) < 0.01 and np.all(np.abs(v - 0.75) < 0.05), k
+        else:
+            np.testing.assert_allclose(v, 1.0, atol=2e-5, err_msg=str(k))
+    cam, gb = planes_gbuffer(VIEWS[0], [FLOOR, WALL])
+    base = eqx.tree_at(lambda q: q.radius, S.default_params(estimator), np.float32(1.5))  # the compiled signature
+    ref = np.asarray(run(estimator, gb, cam, base))
+    for k in (1e20, 1e-30):
+        p = eqx.tree_at(lambda q: q.radius, base, np.float32(base.radius * k))
+        # float32 rounding of depth * k and radius * k (one ulp each) moves elevations by ~1e-7
+        np.testing.assert_allclose(np.asarray(run(estimator, GBuffer(gb.depth * k, gb.normal), cam, p)), ref, atol=1e-5)
+
+
+def test_normals_from_depth_in_radius_units():
+    # depth alone: the normals are reconstructed from depth / radius, so scaling the scene and
+    # the radius together changes nothing even where world-unit normals would underflow or
+    # overflow (float32 cross products of neighbour offsets: ~depth^2)
+    cam, gb = planes_gbuffer(VIEWS[0], [FLOOR, WALL])
+    base = eqx.tree_at(lambda q: q.radius, S.default_params("sao"), np.float32(1.5))
+    ref = np.asarray(run("sao", gb.depth, cam, base))
+    assert ref.min() < 0.9
+    for k in (1e20, 1e-20):
+        p = eqx.tree_at(lambda q: q.radius, base, np.float32(base.radius * k))
+        np.testing.assert_allclose(np.asarray(run("sao", gb.depth * k, cam, p)), ref, atol=1e-5, err_msg=str(k))
+
+
+@pytest.mark.parametrize("estimator", S.ESTIMATORS)
+def test_non_finite_normal_is_sanitised(estimator):
+    # a NaN or inf normal counts as facing the camera (0, 0, 1), as at sky pixels
+    cam, gb = planes_gbuffer(VIEWS[0], [FLOOR, WALL])
+    facing = gb.normal.at[12, 20].set(jnp.asarray([0.0, 0.0, 1.0]))
+    ref = np.asarray(run(estimator, GBuffer(gb.depth, facing), cam))
+    for bad in (jnp.nan, jnp.inf):
+        v = np.asarray(run(estimator, GBuffer(gb.depth, gb.normal.at[12, 20, 1].set(bad)), cam))
+        np.testing.assert_array_equal(v, ref)
+
+
+def test_non_finite_params_are_errors():
+    cam, gb = planes_gbuffer(VIEWS[0], [FLOOR])
+    with pytest.raises(ValueError, match="CrytekParams: radius must be finite, got inf"):
+        S.CrytekParams(radius=math.inf)
+    with pytest.raises(ValueError, match="LinearFalloff: end must be finite, got nan"):
+        S.LinearFalloff(end=math.nan)
+    with pytest.raises(ValueError, match="SAOParams: epsilon must be finite"):
+        S.SAOParams(epsilon=-math.inf)
+    # built around the constructor's check, concrete: caught at trace time
+    p = eqx.tree_at(lambda q: q.falloff.exponent, S.default_params("sao"), np.float32(np.inf))
+    with pytest.raises(ValueError, match=r"sao: params.falloff.exponent must be finite, got inf"):
+        S.sao(gb, cam, p)
+    # traced (a fit): eqx.error_if when the program runs (docs/ssao.md#conventions)
+    for estimator, where in (("crytek", lambda q: q.radius), ("sao", lambda q: q.falloff.power)):
+        p = eqx.tree_at(where, S.default_params(estimator), jnp.float32(jnp.inf))
+        with pytest.raises(jax.errors.JaxRuntimeError, match="every params field and softness must be finite"):
+            jax.block_until_ready(run(estimator, gb, cam, p))
+
+
+# ---------------------------------------------------------------------------------------
 # inputs, noise, resolution
 
 

@@ -35,7 +35,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxfx import _checks
-from jaxfx.camera import Camera, with_resolution
+from jaxfx.camera import Camera, normals_from_depth, with_resolution
 from jaxfx.effects.bilateral import joint_upsample
 from jaxfx.effects.ssao import _core
 from jaxfx.effects.ssao._noise import NOISES
@@ -129,16 +129,24 @@ def ssao(
     run, _ = _ESTIMATORS[estimator]
     if not half_resolution:
         return run(inputs, camera, params, **options)
-    if not isinstance(inputs, GBuffer):
-        depth, normal, _ = _core.geometry(fn, inputs, camera)
-        inputs = GBuffer(depth, normal)
-    else:
-        _core.geometry(fn, inputs, camera)
     h, w = camera.shape
+    geo = _core.geometry(fn, inputs, camera)
     if h % 2 or w % 2:
         raise ValueError(f"{fn}: half_resolution needs even (H, W), got {(h, w)}")
-    low = downsample(inputs)
+    if isinstance(inputs, GBuffer):  # every floating field in the compute dtype
+        compute = jnp.dtype(geo.depth.dtype)
+        full = jax.tree_util.tree_map(
+            lambda x: x.astype(compute) if jnp.issubdtype(x.dtype, jnp.floating) else x, inputs
+        )
+        full = eqx.tree_at(lambda g: g.normal, full, geo.normal)  # sanitised
+    else:
+        normal = geo.normal
+        if normal is None:  # from depth, in units of the radius (as the estimators do)
+            radius = (default_params(estimator) if params is None else params).radius
+            normal = normals_from_depth(camera, jnp.where(geo.sky, jnp.inf, geo.depth / radius))
+        full = GBuffer(jnp.where(geo.sky, jnp.inf, geo.depth), normal)
+    low = downsample(full)
     ao_low = run(low, with_resolution(camera, w // 2, h // 2), params, **options)
-    out = joint_upsample(ao_low, low.depth, inputs.depth, inputs.normal)
-    sky = ~(jnp.isfinite(inputs.depth) & (inputs.depth > 0)) | ~inputs.mask
-    return jnp.where(sky, 1.0, jnp.clip(out, 0.0, 1.0)).astype(inputs.depth.dtype)
+    out = joint_upsample(ao_low, low.depth, full.depth, full.normal)
+    sky = ~(jnp.isfinite(full.depth) & (full.depth > 0)) | ~full.mask
+    return jnp.where(sky, 1.0, jnp.clip(out, 0.0, 1.0)).astype(geo.dtype)

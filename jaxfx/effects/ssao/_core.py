@@ -21,6 +21,7 @@ every falloff gives them weight 0.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any, NamedTuple
 
 import equinox as eqx
@@ -34,6 +35,14 @@ from jaxfx.effects.ssao import _math, _noise
 from jaxfx.gbuffer import GBuffer, unpack_normal_depth
 
 SKY_FACTOR = 1e3
+
+# Depth in radius units is clamped to [Z_MIN, Z_MAX] (docs/ssao.md#conventions, units). Beyond
+# Z_MAX the radius is under 1e-12 of the depth: every sample lands on the receiving pixel or
+# on a neighbour billions of radii away, so the clamped depth gives the same visibility, and
+# squared distances (up to (SKY_FACTOR Z_MAX W/f)^2) stay finite in float32. Below Z_MIN the
+# screen radius f/z would overflow float32.
+Z_MIN = 1e-30
+Z_MAX = 1e12
 
 # Pixels per tile: the per-pixel planes of a tile stay in cache while its samples run.
 # Measured at 960x540 (scripts/bench_ssao.py): whole frames were 1.3-2x slower, 4k-pixel
@@ -57,6 +66,20 @@ def _param_array(x: Any) -> Any:
 def param_field(default: float) -> Any:
     """An ``eqx.field`` of a params Module: a differentiable scalar with ``default``."""
     return eqx.field(default=default, converter=_param_array)
+
+
+def check_finite_fields(module: eqx.Module) -> None:
+    """Raise ValueError naming the class and field if a concrete array field of ``module``
+    (not a nested Module; traced fields are checked by :func:`run`) is not finite."""
+    name = type(module).__name__
+    for field in dataclasses.fields(module):
+        value = getattr(module, field.name)
+        if isinstance(value, eqx.Module):
+            continue
+        arr = _numerics.concrete(value)
+        if arr is not None and np.issubdtype(arr.dtype, np.number) and not np.all(np.isfinite(arr)):
+            shown = arr.item() if arr.ndim == 0 else arr
+            raise ValueError(f"{name}: {field.name} must be finite, got {shown}")
 
 
 # ---------------------------------------------------------------------------------------
@@ -103,24 +126,22 @@ def _pad_rows(x: jax.Array, rows: int) -> jax.Array:
 
 def tiled(
     kernel: Any,
-    depth: jax.Array,
+    z: jax.Array,
     normal: jax.Array,
     sky: jax.Array,
-    radius: jax.Array,
     tan_half_fov: jax.Array,
     planes: tuple[jax.Array, ...],
 ) -> jax.Array:
     """Run ``kernel(frame_tile, *plane_tiles) -> (th, W)`` over row tiles of the frame and
-    return the (H, W) result. ``depth`` (H, W) may hold non-finite sky; ``normal`` (H, W, 3);
-    ``planes``: extra per-pixel (H, W) inputs (noise), tiled alongside.
+    return the (H, W) result. ``z`` (H, W): depth in radius units, 1 at sky pixels;
+    ``normal`` (H, W, 3); ``planes``: extra per-pixel (H, W) inputs (noise), tiled alongside.
 
     Tiles of ``TILE_PIXELS`` pixels are processed one after the other (``lax.map``) so the
     sample loop inside a tile reads and writes cache-resident planes instead of streaming
     every per-pixel plane from memory once per sample.
     """
-    dtype = depth.dtype
-    h, w = depth.shape
-    z = jnp.where(sky, 1.0, depth) / radius
+    dtype = z.dtype
+    h, w = z.shape
     zfar = jnp.max(jnp.where(sky, 0.0, z))
     zsky = jax.lax.stop_gradient(SKY_FACTOR * (zfar + 1.0))
     zflat = jnp.where(sky, zsky, z).reshape(-1)
@@ -259,13 +280,26 @@ def scalars(table: np.ndarray, k: jax.Array, dtype: Any) -> list[jax.Array]:
 # the prologue and epilogue every estimator shares
 
 
-def geometry(fn: str, inputs: Any, camera: Camera, *, normals: bool = True) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """(depth (H, W), normal (H, W, 3), sky (H, W) bool) from any accepted input form;
-    with ``normals=False`` depth alone is not differentiated into normals (crytek)."""
+class Geometry(NamedTuple):
+    """One frame's checked geometry, in the compute dtype."""
+
+    depth: jax.Array  # (H, W), non-finite or non-positive at sky
+    normal: jax.Array | None  # (H, W, 3) unit view-space normals; None: from depth, in radius units
+    sky: jax.Array  # (H, W) bool
+    dtype: Any  # the dtype of the output (the input depth's)
+
+
+def geometry(fn: str, inputs: Any, camera: Camera, *, normals: bool = True) -> Geometry:
+    """Depth, normals and sky from any accepted input form, in
+    :func:`jaxfx._numerics.compute_dtype` of the depth (float32 for half precision).
+    Depth alone leaves the normals to :func:`run` (from depth in radius units); with
+    ``normals=False`` (crytek) they are a zero plane. A normal that is not finite is replaced
+    by ``(0, 0, 1)`` (facing the camera), as the sky's is."""
     if not isinstance(camera, Camera):
         raise TypeError(f"{fn}: camera must be a jaxfx.camera.Camera, got {type(camera).__name__}")
     hw = camera.shape
     mask = None
+    normal = None
     if isinstance(inputs, GBuffer):
         depth, normal, mask = inputs.depth, inputs.normal, inputs.mask
         _checks.check_shape(fn, "gbuffer.depth", depth, hw, what=f"(H, W) = {hw} (the camera's)")
@@ -275,7 +309,6 @@ def geometry(fn: str, inputs: Any, camera: Camera, *, normals: bool = True) -> t
         if x.ndim == 2:
             _checks.check_shape(fn, "depth", x, hw, what=f"(H, W) = {hw} (the camera's)")
             depth = x
-            normal = normals_from_depth(camera, x) if normals else jnp.zeros(hw + (3,), x.dtype)
         elif x.ndim == 3 and x.shape[-1] == 3:
             _checks.check_shape(fn, "packed", x, hw + (3,), what=f"(H, W, 3) = {hw + (3,)}")
             normal, depth = unpack_normal_depth(x)
@@ -285,15 +318,27 @@ def geometry(fn: str, inputs: Any, camera: Camera, *, normals: bool = True) -> t
                 f"with (H, W) = {hw}, got shape {x.shape}"
             )
     _checks.check_floating(fn, "depth", depth)
-    _checks.check_floating(fn, "normal", normal)
-    _checks.check_shape(fn, "normal", normal, hw + (3,), what=f"(H, W, 3) = {hw + (3,)}")
-    if normal.dtype != depth.dtype:
-        raise TypeError(f"{fn}: normal dtype must equal depth dtype {depth.dtype}, got {normal.dtype}")
+    out_dtype = jnp.dtype(depth.dtype)
+    dtype = _numerics.compute_dtype(out_dtype)
+    depth = depth.astype(dtype)
     sky = ~(jnp.isfinite(depth) & (depth > 0))
     if mask is not None:
         sky = sky | ~mask
-    normal = jnp.where(sky[..., None], jnp.asarray([0.0, 0.0, 1.0], depth.dtype), normal)
-    return depth, normal, sky
+    if normal is None:
+        if not normals:
+            normal = jnp.zeros(hw + (3,), dtype)
+        return Geometry(depth, normal, sky, out_dtype)
+    _checks.check_floating(fn, "normal", normal)
+    _checks.check_shape(fn, "normal", normal, hw + (3,), what=f"(H, W, 3) = {hw + (3,)}")
+    if normal.dtype != out_dtype:
+        raise TypeError(f"{fn}: normal dtype must equal depth dtype {out_dtype}, got {normal.dtype}")
+    return Geometry(depth, _sanitised_normal(normal.astype(dtype), sky), sky, out_dtype)
+
+
+def _sanitised_normal(normal: jax.Array, sky: jax.Array) -> jax.Array:
+    """``(0, 0, 1)`` at sky pixels and where a component is not finite."""
+    bad = sky | ~jnp.all(jnp.isfinite(normal), axis=-1)
+    return jnp.where(bad[..., None], jnp.asarray([0.0, 0.0, 1.0], normal.dtype), normal)
 
 
 def _cast(params: eqx.Module, dtype: Any) -> Any:
@@ -315,37 +360,70 @@ def _check_params(fn: str, params: Any, cls: type) -> Any:
     return params
 
 
+def _checked_params(fn: str, params: Any, softness: Any) -> tuple[jax.Array, ...]:
+    """Raise ValueError for a concrete params field that is not finite; return the traced
+    fields (and a traced softness) for :func:`run`'s run-time check."""
+    traced = []
+    for path, leaf in jax.tree_util.tree_flatten_with_path(params)[0]:
+        arr = _numerics.concrete(leaf)
+        if arr is None:
+            traced.append(leaf)
+        elif not np.all(np.isfinite(arr)):
+            shown = arr.item() if arr.ndim == 0 else arr
+            raise ValueError(f"{fn}: params{jax.tree_util.keystr(path)} must be finite, got {shown}")
+    if not _math.is_hard(softness) and _numerics.concrete(softness) is None:
+        traced.append(softness)
+    return tuple(traced)
+
+
 class Setup(NamedTuple):
     """What :func:`setup` gives an estimator."""
 
-    geometry: tuple[jax.Array, jax.Array, jax.Array]  # depth, normal, sky
+    geometry: Geometry
     params: Any  # the params Module, every field in the compute dtype
     noise: _noise.Noise
     tan_half_fov: jax.Array
+    camera: Camera
+    traced: tuple[jax.Array, ...]  # traced params fields and softness, checked when run
 
 
 def setup(fn, inputs, camera, params, cls, noise, key, softness, *, normals=True) -> Setup:
     """Checks and conversions shared by the estimators."""
     params = _check_params(fn, params, cls)
-    depth, normal, sky = geometry(fn, inputs, camera, normals=normals)
+    geo = geometry(fn, inputs, camera, normals=normals)
     _math.check_softness(fn, softness)
-    dtype = depth.dtype
+    traced = _checked_params(fn, params, softness)
+    dtype = geo.depth.dtype
     p = _cast(params, dtype)
     return Setup(
-        (depth, normal, sky),
+        geo,
         p,
         _noise.noise(fn, noise, key, camera.shape, dtype),
         jnp.asarray(camera.tan_half_fov, dtype),
+        camera,
+        traced,
     )
 
 
-def run(fn, geometry, radius, tan_half_fov, kernel, planes):
+def run(fn: str, setup: Setup, radius: jax.Array, kernel: Any, planes: tuple[jax.Array, ...]) -> jax.Array:
     """Run ``kernel(frame_tile, *planes) -> visibility tile`` in radius units over tiles;
-    sky pixels get 1, everything is clipped to [0, 1]."""
-    depth, normal, sky = geometry
+    sky pixels get 1, everything is clipped to [0, 1], returned in the input's dtype."""
+    depth, normal, sky, out_dtype = setup.geometry
+    r = _numerics.concrete(radius)
+    if r is not None and not np.all(r > 0):
+        raise ValueError(f"{fn}: radius must be > 0, got {r.item() if r.ndim == 0 else r}")
+    # Traced values are checked when the program runs: eqx.error_if raises a JaxRuntimeError
+    # with this message (EQX_ON_ERROR=nan returns NaN instead, =breakpoint stops there).
     radius = eqx.error_if(radius, ~(radius > 0), f"{fn}: radius must be > 0")
+    if setup.traced:
+        finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in setup.traced]))
+        radius = eqx.error_if(radius, ~finite, f"{fn}: every params field and softness must be finite")
+    z = jnp.clip(jnp.where(sky, 1.0, depth) / radius, Z_MIN, Z_MAX)
+    if normal is None:  # from depth in radius units: the normals of a scaled scene are the same
+        normal = normals_from_depth(setup.camera, jnp.where(sky, jnp.inf, z))
+        normal = _sanitised_normal(normal, sky)
 
     def finished(fr, *rest):
         return jnp.where(fr.sky, 1.0, jnp.clip(kernel(fr, *rest), 0.0, 1.0))
 
-    return tiled(finished, depth, normal, sky, radius, tan_half_fov, planes).astype(depth.dtype)
+    return tiled(finished, z, normal, sky, setup.tan_half_fov, planes).astype(out_dtype)

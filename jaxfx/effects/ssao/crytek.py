@@ -62,7 +62,8 @@ def crytek(
     """
     fn = "crytek"
     n = _checks.check_positive_int(fn, "samples", samples)
-    geometry, p, nse, tan = _core.setup(fn, inputs, camera, params, CrytekParams, noise, key, softness, normals=False)
+    setup = _core.setup(fn, inputs, camera, params, CrytekParams, noise, key, softness, normals=False)
+    p, noise_planes = setup.params, setup.noise
     kernel = _crytek_kernel(n)
 
     def tile(fr, c, s):
@@ -74,11 +75,13 @@ def crytek(
             kx, ky, kz = _core.scalars(kernel, k, dtype)
             ds = fr.z - kz
             zs, _, _ = _core.fetch_projected(fr, sx0 + (kx * fc - ky * fs), sy0 + (kx * fs + ky * fc), ds)
-            vis = _math.step(zs - ds, softness)
+            # accessible when the scene is behind the sample: zs > z - kz, written as a
+            # difference of depths so it holds where z - kz rounds to z (far in radius units)
+            vis = _math.step((zs - fr.z) + kz, softness)
             w = p.falloff(jnp.maximum(fr.z - zs, 0.0) / zs)
             return acc + (0.5 + w * (vis - 0.5))
 
         big_a = jax.lax.fori_loop(0, n, jax.checkpoint(body), jnp.zeros_like(fr.z), unroll=min(n, 8)) / n
         return big_a + p.contrast * big_a * big_a
 
-    return _core.run(fn, geometry, p.radius, tan, tile, nse.rotation(1.0))
+    return _core.run(fn, setup, p.radius, tile, noise_planes.rotation(1.0))

@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxfx import _checks
-from jaxfx.effects.ssao._core import param_field
+from jaxfx.effects.ssao._core import check_finite_fields, param_field
 from jaxfx.effects.ssao._math import safe_pow
 
 __all__ = ["AbstractFalloff", "PolynomialFalloff", "LinearFalloff", "SmoothstepFalloff"]
@@ -21,7 +21,11 @@ __all__ = ["AbstractFalloff", "PolynomialFalloff", "LinearFalloff", "SmoothstepF
 
 class AbstractFalloff(eqx.Module):
     """Attenuation ``w(t)`` in [0, 1] of a normalised sample distance ``t >= 0``
-    (distance divided by the estimator's radius). Subclasses are the falloff families."""
+    (distance divided by the estimator's radius). Subclasses are the falloff families; their
+    fields must be finite."""
+
+    def __check_init__(self):
+        check_finite_fields(self)
 
     @abc.abstractmethod
     def __call__(self, t: jax.Array) -> jax.Array:

@@ -63,7 +63,8 @@ def gtao(
     fn = "gtao"
     n_slices = _checks.check_positive_int(fn, "slices", slices)
     n_steps = _checks.check_positive_int(fn, "steps", steps)
-    geometry, p, noise_planes, tan = _core.setup(fn, inputs, camera, params, GTAOParams, noise, key, softness)
+    setup = _core.setup(fn, inputs, camera, params, GTAOParams, noise, key, softness)
+    p, noise_planes, tan = setup.params, setup.noise, setup.tan_half_fov
     weight = _falloff_weight(p)
     angle = math.pi * np.arange(n_slices) / n_slices
     turn = np.stack([np.cos(angle), np.sin(angle)], -1)
@@ -83,7 +84,7 @@ def gtao(
         return _math.safe_pow(jnp.clip(vis, 0.0, 1.0), p.final_power)
 
     planes = noise_planes.rotation(0.5 / n_slices) + (noise_planes.b,)
-    return _core.run(fn, geometry, p.radius * p.radius_multiplier, tan, tile, planes)
+    return _core.run(fn, setup, p.radius * p.radius_multiplier, tile, planes)
 
 
 class _View(NamedTuple):

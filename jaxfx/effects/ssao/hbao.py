@@ -48,7 +48,8 @@ def hbao(
     fn = "hbao"
     nd = _checks.check_positive_int(fn, "directions", directions)
     ns = _checks.check_positive_int(fn, "steps", steps)
-    geometry, p, nse, tan = _core.setup(fn, inputs, camera, params, HBAOParams, noise, key, softness)
+    setup = _core.setup(fn, inputs, camera, params, HBAOParams, noise, key, softness)
+    p, noise_planes = setup.params, setup.noise
     sin_bias = jnp.sin(p.angle_bias)
     turn = np.stack([np.cos(2.0 * math.pi * np.arange(nd) / nd), np.sin(2.0 * math.pi * np.arange(nd) / nd)], -1)
 
@@ -80,4 +81,4 @@ def hbao(
         acc = jax.lax.fori_loop(0, nd, jax.checkpoint(direction), jnp.zeros_like(fr.z))
         return 1.0 - p.strength / (1.0 - sin_bias) * (acc / nd)
 
-    return _core.run(fn, geometry, p.radius, tan, tile, nse.rotation(1.0 / nd) + (nse.b,))
+    return _core.run(fn, setup, p.radius, tile, noise_planes.rotation(1.0 / nd) + (noise_planes.b,))

@@ -71,7 +71,8 @@ def hemisphere(
     """
     fn = "hemisphere"
     n = _checks.check_positive_int(fn, "samples", samples)
-    geometry, p, nse, tan = _core.setup(fn, inputs, camera, params, HemisphereParams, noise, key, softness)
+    setup = _core.setup(fn, inputs, camera, params, HemisphereParams, noise, key, softness)
+    p, noise_planes = setup.params, setup.noise
     kernel = _hemisphere_kernel(n)
 
     def tile(fr, c, s):
@@ -79,7 +80,7 @@ def hemisphere(
         (tx, ty, tz), (bx, by, bz) = _core.tangent_frame(fr, c, s)
         f = fr.f
         # screen numerators (f x, f y) and depth of p and of the three kernel axes
-        sx0, sy0, d0 = f * fr.px, f * fr.py, fr.z - p.bias
+        sx0, sy0 = f * fr.px, f * fr.py
         axes = ((f * tx, f * ty, -tz), (f * bx, f * by, -bz), (f * fr.nx, f * fr.ny, -fr.nz))
         dot_a, dot_b, dot_c, pn = fr.pixel_dot()
         pn = pn + p.bias
@@ -89,13 +90,16 @@ def hemisphere(
             (ax, ay, ad), (bx_, by_, bd), (nx_, ny_, nd) = axes
             sx = sx0 + kx * ax + ky * bx_ + kz * nx_
             sy = sy0 + kx * ay + ky * by_ + kz * ny_
-            ds_b = d0 + kx * ad + ky * bd + kz * nd  # sample depth minus the bias
-            zs, row, col = _core.fetch_projected(fr, sx, sy, ds_b + p.bias)
+            dk = kx * ad + ky * bd + kz * nd  # sample depth minus the pixel's
+            zs, row, col = _core.fetch_projected(fr, sx, sy, fr.z + dk)
             above = zs * (col * dot_a - row * dot_b + dot_c) - pn  # (q - p).n - bias
-            occ = _math.both_positive(ds_b - zs, above, softness)
-            return acc + occ * p.falloff(jnp.abs(fr.z - zs))
+            dz = fr.z - zs
+            # in front of the sample by more than the bias: a difference of depths, so it holds
+            # where z + dk rounds to z (far in radius units)
+            occ = _math.both_positive(dz + (dk - p.bias), above, softness)
+            return acc + occ * p.falloff(jnp.abs(dz))
 
         acc = jax.lax.fori_loop(0, n, jax.checkpoint(body), jnp.zeros_like(fr.z), unroll=min(n, 8))
         return _math.safe_pow(jnp.maximum(1.0 - acc / n, 0.0), p.power)
 
-    return _core.run(fn, geometry, p.radius, tan, tile, nse.rotation(1.0))
+    return _core.run(fn, setup, p.radius, tile, noise_planes.rotation(1.0))

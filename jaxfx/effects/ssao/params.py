@@ -13,14 +13,18 @@ import equinox as eqx
 import jax
 
 from jaxfx import _checks
-from jaxfx.effects.ssao._core import param_field
+from jaxfx.effects.ssao._core import check_finite_fields, param_field
 from jaxfx.effects.ssao.falloff import AbstractFalloff, LinearFalloff, PolynomialFalloff, SmoothstepFalloff
 
 __all__ = ["CrytekParams", "HemisphereParams", "SAOParams", "HBAOParams", "GTAOParams"]
 
 
 class _Params(eqx.Module):
+    """Every concrete field finite (trace-time), ``radius > 0``; traced fields are checked
+    when the estimator runs (``eqx.error_if``, docs/ssao.md#conventions)."""
+
     def __check_init__(self):
+        check_finite_fields(self)
         _checks.check_positive(type(self).__name__, "radius", self.radius)
 
 

@@ -51,7 +51,8 @@ def sao(
     """
     fn = "sao"
     n = _checks.check_positive_int(fn, "samples", samples)
-    geometry, p, nse, tan = _core.setup(fn, inputs, camera, params, SAOParams, noise, key, softness)
+    setup = _core.setup(fn, inputs, camera, params, SAOParams, noise, key, softness)
+    p, noise_planes = setup.params, setup.noise
     turns = _spiral_turns(n)
     alpha = (np.arange(n) + 0.5) / n
     theta = 2.0 * math.pi * alpha * turns
@@ -75,4 +76,4 @@ def sao(
         v = jnp.maximum(1.0 - p.intensity * (5.0 / n) * acc, 0.0)
         return _math.safe_pow(v, p.power)
 
-    return _core.run(fn, geometry, p.radius, tan, tile, nse.rotation(1.0))
+    return _core.run(fn, setup, p.radius, tile, noise_planes.rotation(1.0))
