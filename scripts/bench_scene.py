@@ -3,10 +3,18 @@
 Rows: the G-buffer (one primary ray per pixel) and ground-truth AO of every built-in scene,
 and AO against primitive count (spheres, boxes, mesh triangles over a floor) to show how time
 grows. Throughput is in Mray/s; AO counts the rays of hit pixels (sky pixels are traced too
-but not counted). No peer renderer (an Embree-based one) is installed here, so these rows
-have no reference.
+but not counted).
 
-Alone: ``LD_PRELOAD=/usr/lib/x86_64-linux-gnu/libtcmalloc_minimal.so.4 python scripts/bench_scene.py [--quick]``
+The Embree section (``--embree``, also in ``cases``): occlusion rays on the same triangles and
+the same ray set for jaxfx (:func:`jaxfx.scene.occluded`, BVH and, where it finishes, the flat
+loop) and Embree 4 through ``embreex`` (the peer, reference row), over bumpy sphere meshes of
+about 1k / 10k / 100k / 1M triangles (:func:`jaxfx.scene.sphere_mesh`); rays per second wall and
+per CPU-second, the same run; plus BVH build time and memory. Rays: origins on the surface
+(random triangles, random barycentrics, pushed 1e-4 along the outward normal), directions
+cosine distributed about the normal, unbounded, as AO rays are.
+
+Alone: ``LD_PRELOAD=/usr/lib/x86_64-linux-gnu/libtcmalloc_minimal.so.4 python scripts/bench_scene.py``
+``[--quick] [--embree]``
 """
 
 from __future__ import annotations
@@ -22,7 +30,19 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from benchlib import Case  # noqa: E402
 
-from jaxfx.scene import BUILTIN_SCENES, ambient_occlusion, box, gbuffer, load_scene, make_scene, mesh, plane, sphere  # noqa: E402
+from jaxfx.scene import (  # noqa: E402
+    BUILTIN_SCENES,
+    ambient_occlusion,
+    box,
+    gbuffer,
+    load_scene,
+    make_scene,
+    mesh,
+    occluded,
+    plane,
+    sphere,
+    sphere_mesh,
+)
 
 KEY = jax.random.key(0)
 
@@ -56,6 +76,82 @@ def _ao_cases(group: str, name: str, scene, samples: int, note: str = "") -> lis
     rays = int(np.asarray(gb.mask).sum()) * samples
     f = jax.jit(lambda k, s, g: ambient_occlusion(k, s, g, samples=samples)[0])
     return [Case(group, name, lambda: f(KEY, scene, gb), work=rays / 1e6, unit="Mray", note=note)]
+
+
+# cube-sphere resolutions: 12 n^2 triangles = 972, 2,028, 4,800, 10,092, 101,568, 1,002,252
+EMBREE_RESOLUTIONS = (9, 13, 20, 29, 92, 289)
+
+
+def ray_set(verts: np.ndarray, faces: np.ndarray, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """``n`` AO-like rays off the mesh surface: (n, 3) float32 origins and unit directions."""
+    rng = np.random.default_rng(seed)
+    tri = rng.integers(0, len(faces), n)
+    a, b, c = (verts[faces[tri, k]] for k in range(3))
+    u, v = rng.random((2, n, 1))
+    flip = (u + v) > 1
+    u, v = np.where(flip, 1 - u, u), np.where(flip, 1 - v, v)
+    p = a + u * (b - a) + v * (c - a)
+    nrm = np.cross(b - a, c - a)
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    t1 = np.cross(nrm, np.where(np.abs(nrm[:, :1]) > 0.9, [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]))
+    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+    t2 = np.cross(nrm, t1)
+    r1, r2 = rng.random((2, n, 1))
+    d = np.sqrt(r1) * np.cos(2 * np.pi * r2) * t1 + np.sqrt(r1) * np.sin(2 * np.pi * r2) * t2 + np.sqrt(1 - r1) * nrm
+    return (p + 1e-4 * nrm).astype(np.float32), (d / np.linalg.norm(d, axis=1, keepdims=True)).astype(np.float32)
+
+
+def embree_cases(quick: bool) -> list[Case]:
+    """jaxfx occlusion rays against Embree on the same triangles and rays (see the docstring)."""
+    import time
+
+    try:
+        from embreex import rtcore_scene
+        from embreex.mesh_construction import TriangleMesh
+    except ImportError:  # the bench extra is not installed: jaxfx rows only
+        rtcore_scene = None
+    out: list[Case] = []
+    n_rays = 16384 if quick else 65536
+    resolutions = EMBREE_RESOLUTIONS[:5] if quick else EMBREE_RESOLUTIONS
+    for res in resolutions:
+        verts, faces = sphere_mesh(res, amplitude=0.08)
+        cam = {"eye": [0, -4, 0], "target": [0, 0, 0], "fov_y_deg": 45, "width": 8, "height": 8}
+        t0 = time.perf_counter()
+        scene = make_scene(cam, [mesh(verts, faces)])
+        build_s = time.perf_counter() - t0
+        o, d = ray_set(verts, faces, n_rays)
+        group = f"scene occlusion {len(faces)} tris {n_rays} rays"
+        note = f"scene+BVH build {build_s:.1f}s, BVH {scene.bvh.nbytes / 2**20:.1f} MiB, {scene.bvh.num_nodes} nodes"
+        f = jax.jit(lambda s, o, d: occluded(s, o, d, bvh=True))
+        out.append(Case(group, "jaxfx.scene.occluded bvh", lambda f=f, s=scene, o=o, d=d: f(s, o, d), work=n_rays / 1e6,
+                        unit="Mray", note=note))  # fmt: skip
+        if len(faces) <= 12000:
+            g = jax.jit(lambda s, o, d: occluded(s, o, d, bvh=False))
+            out.append(Case(group, "jaxfx.scene.occluded flat", lambda g=g, s=scene, o=o, d=d: g(s, o, d),
+                            work=n_rays / 1e6, unit="Mray"))  # fmt: skip
+        if rtcore_scene is not None:
+            es = rtcore_scene.EmbreeScene()
+            TriangleMesh(es, verts[faces].astype(np.float32))
+            es.run(o[:1], d[:1], query="OCCLUDED")  # Embree builds its BVH on the first query
+            out.append(Case(group, "embree4 (embreex) occluded", lambda es=es, o=o, d=d: es.run(o, d, query="OCCLUDED"),
+                            reference=True, work=n_rays / 1e6, unit="Mray"))  # fmt: skip
+    return out
+
+
+def check_embree_agrees(quick: bool = True) -> float:
+    """Fraction of rays where jaxfx and Embree disagree on occlusion (rays grazing an edge may)."""
+    from embreex import rtcore_scene
+    from embreex.mesh_construction import TriangleMesh
+
+    verts, faces = sphere_mesh(29, amplitude=0.08)
+    cam = {"eye": [0, -4, 0], "target": [0, 0, 0], "fov_y_deg": 45, "width": 8, "height": 8}
+    scene = make_scene(cam, [mesh(verts, faces)])
+    o, d = ray_set(verts, faces, 8192)
+    es = rtcore_scene.EmbreeScene()
+    TriangleMesh(es, verts[faces].astype(np.float32))
+    ours = np.asarray(occluded(scene, o, d, bvh=True))
+    theirs = es.run(o, d, query="OCCLUDED") != -1
+    return float(np.mean(ours != theirs)), float(np.mean(ours))
 
 
 def cases(quick: bool) -> list[Case]:
@@ -96,7 +192,7 @@ def cases(quick: bool) -> list[Case]:
                 _many(kind, n, size),
                 samples,
             )
-    return out
+    return out + embree_cases(quick)
 
 
 if __name__ == "__main__":
@@ -106,7 +202,11 @@ if __name__ == "__main__":
     from benchlib import block, time_call
 
     quick = "--quick" in sys.argv
-    for case in cases(quick):
+    if "--embree" in sys.argv:
+        disagree, frac = check_embree_agrees()
+        print(f"jaxfx vs embree occlusion: {100 * frac:.1f}% of rays occluded, disagreement {100 * disagree:.3f}%")
+    todo = embree_cases(quick) if "--embree" in sys.argv else cases(quick)
+    for case in todo:
         first, med = time_call(case.fn, repeats=3)
         cpu = []  # process CPU seconds (all threads): a load-independent measure of the work
         for _ in range(3):

@@ -7,7 +7,8 @@ docs/references.md#ray-tracing).
     ao, err = ambient_occlusion(jax.random.key(0), scene, gb, samples=256)
 """
 
-from jaxfx.scene.library import BUILTIN_SCENES, builtin_scene, builtin_scene_path
+from jaxfx.scene.library import BUILTIN_SCENES, builtin_scene, builtin_scene_path, mesh_scene, sphere_mesh
+from jaxfx.scene.meshio import MESH_SUFFIXES, MeshFileError, mesh_file, read_mesh
 from jaxfx.scene.primitives import (
     PRIMITIVE_TYPES,
     TEXTURE_FILTERS,
@@ -24,7 +25,15 @@ from jaxfx.scene.primitives import (
     sphere,
     texture_image,
 )
-from jaxfx.scene.raytrace import SAMPLERS, ambient_occlusion, ao_ray_offset, gbuffer, trace_gbuffer
+from jaxfx.scene.raytrace import (
+    BVH_CUTOVER,
+    SAMPLERS,
+    ambient_occlusion,
+    ao_ray_offset,
+    gbuffer,
+    occluded,
+    trace_gbuffer,
+)
 from jaxfx.scene.schema import SceneError, load_scene, make_scene, save_scene, scene_from_dict, scene_to_dict
 
 __all__ = [
@@ -34,6 +43,10 @@ __all__ = [
     "DecalSpec",
     "DecalEffect",
     "SceneError",
+    "MeshFileError",
+    "MESH_SUFFIXES",
+    "read_mesh",
+    "mesh_file",
     "PRIMITIVE_TYPES",
     "TEXTURE_PATTERNS",
     "TEXTURE_FILTERS",
@@ -52,8 +65,12 @@ __all__ = [
     "save_scene",
     "builtin_scene",
     "builtin_scene_path",
+    "sphere_mesh",
+    "mesh_scene",
     "trace_gbuffer",
     "gbuffer",
     "ambient_occlusion",
+    "occluded",
+    "BVH_CUTOVER",
     "ao_ray_offset",
 ]

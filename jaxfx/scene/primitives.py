@@ -50,6 +50,7 @@ __all__ = [
     "DecalSpec",
     "DecalEffect",
     "PRIMITIVE_TYPES",
+    "MAX_SAMPLES",
     "TEXTURE_PATTERNS",
     "TEXTURE_FILTERS",
     "TEXTURE_WRAPS",
@@ -61,6 +62,8 @@ __all__ = [
 ]
 
 PRIMITIVE_TYPES = ("sphere", "plane", "box", "mesh")
+MAX_SAMPLES = 2**24
+"""Most AO rays per pixel (the scene file's ``ao.samples`` and ``ambient_occlusion``'s limit)."""
 TEXTURE_PATTERNS = ("checker", "grid", "stripes")
 
 
@@ -135,7 +138,10 @@ class Scene(eqx.Module):
     * ``mesh_vertices`` (Nv, 3) of all meshes, ``vertex_id`` (Nv,) int32 the mesh each
       belongs to; ``tri_faces`` (Nt, 3) int32 rows of ``mesh_vertices``; ``tri_uv`` (Nt, 3, 2)
       uv at each triangle corner; ``tri_id`` (Nt,) int32;
-    * ``albedo`` (P, 3) RGB in [0, 1] per primitive.
+    * ``albedo`` (P, 3) RGB in [0, 1] per primitive;
+    * ``bvh``: the :class:`jaxfx.scene.bvh.BVH` over the spheres, boxes and triangles (its
+      topology; the boxes are refitted from the arrays above at every trace), ``None`` for a
+      scene of planes only.
 
     ``*_id`` is the primitive's index in the scene's primitive list. Static fields:
     ``kinds`` (P,) the kind of each primitive, ``textures`` / ``decals`` (P,) a
@@ -162,6 +168,7 @@ class Scene(eqx.Module):
     tri_uv: jax.Array
     tri_id: jax.Array
     albedo: jax.Array
+    bvh: Any
     kinds: tuple[str, ...] = eqx.field(static=True)
     textures: tuple[TextureSpec | None, ...] = eqx.field(static=True)
     decals: tuple[DecalSpec | None, ...] = eqx.field(static=True)

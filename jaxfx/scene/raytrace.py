@@ -33,22 +33,24 @@ from __future__ import annotations
 
 import functools
 import math
+import os
 import sys
-from typing import Any, NamedTuple
+from typing import Any
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from jaxfx import _checks
 from jaxfx._numerics import ao_ray_offset as _offset
-from jaxfx._numerics import cross3, dot3, normalize3, orthonormal_basis, safe_atan2, safe_sqrt
+from jaxfx._numerics import dot3, normalize3, orthonormal_basis, safe_sqrt
 from jaxfx.camera import Camera, ray_directions, world_to_view_direction
 from jaxfx.gbuffer import GBuffer
-from jaxfx.scene.primitives import Scene
+from jaxfx.scene._intersect import Geom, any_hit_flat, closest_flat, geometry
+from jaxfx.scene.bvh import BVH, BVH_KINDS, any_hit, closest_hit, node_bounds
+from jaxfx.scene.primitives import MAX_SAMPLES, Scene
 from jaxfx.xla import compute_jit
 
-__all__ = ["trace_gbuffer", "gbuffer", "ambient_occlusion", "ao_ray_offset", "SAMPLERS"]
+__all__ = ["trace_gbuffer", "gbuffer", "ambient_occlusion", "occluded", "ao_ray_offset", "SAMPLERS", "BVH_CUTOVER"]
 
 SAMPLERS = ("r2", "random")
 
@@ -56,224 +58,6 @@ SAMPLERS = ("r2", "random")
 # as 0.32 fixed point so that frac(shift + k alpha) is exact in uint32 arithmetic.
 _PLASTIC = 1.32471795724474602596
 _R2 = tuple(int(round((x % 1.0) * 2.0**32)) % 2**32 for x in (1.0 / _PLASTIC, 1.0 / _PLASTIC**2))
-
-
-class _Geom(NamedTuple):
-    """Per kind an (N, k) parameter matrix in the scene dtype (row = primitive)."""
-
-    sphere: jax.Array | None  # cx, cy, cz, r
-    plane: jax.Array | None  # px, py, pz, nx, ny, nz
-    box: jax.Array | None  # lo x, y, z, hi x, y, z
-    tri: jax.Array | None  # v0 xyz, e1 xyz, e2 xyz, uv0 uv, uv1 uv, uv2 uv
-    ids: tuple[jax.Array | None, ...]  # per kind (N,) int32 primitive index
-
-
-_KINDS = ("sphere", "plane", "box", "tri")
-
-
-def _split(row: jax.Array) -> tuple[jax.Array, ...]:
-    """Parameters of one primitive (k,) -> k scalars (or (C, k) -> k arrays (C,))."""
-    return tuple(row[..., j] for j in range(row.shape[-1]))
-
-
-def _geometry(scene: Scene, dtype: Any) -> _Geom:
-    c = lambda x: jnp.asarray(x, dtype)  # noqa: E731
-    sph = pl = bx = tri = None
-    if scene.sphere_radius.shape[0]:
-        sph = jnp.concatenate([c(scene.sphere_center), c(scene.sphere_radius)[:, None]], axis=1)
-    if scene.plane_point.shape[0]:
-        pl = jnp.concatenate([c(scene.plane_point), c(scene.plane_normal)], axis=1)
-    if scene.box_min.shape[0]:
-        bx = jnp.concatenate([c(scene.box_min), c(scene.box_max)], axis=1)
-    if scene.tri_faces.shape[0]:
-        v = c(scene.mesh_vertices)[scene.tri_faces]  # (Nt, 3, 3)
-        uv = c(scene.tri_uv).reshape(-1, 6)
-        tri = jnp.concatenate([v[:, 0], v[:, 1] - v[:, 0], v[:, 2] - v[:, 0], uv], axis=1)
-    ids = tuple(x if x.shape[0] else None for x in (scene.sphere_id, scene.plane_id, scene.box_id, scene.tri_id))
-    return _Geom(sph, pl, bx, tri, ids)
-
-
-def _tiny(dtype: Any) -> float:
-    return float(np.sqrt(np.finfo(dtype).tiny))
-
-
-# --- intersection kernels: scalar (or per-ray) params, rays (C,); return t (finite), valid, aux ---
-
-
-def _hit_sphere(g, o, d, tmin):
-    cx, cy, cz, r = g[:4]
-    f = (o[0] - cx, o[1] - cy, o[2] - cz)
-    b = dot3(f, d)
-    h = (f[0] - b * d[0], f[1] - b * d[1], f[2] - b * d[2])
-    disc = r * r - dot3(h, h)
-    sq = safe_sqrt(disc)
-    fl = safe_sqrt(dot3(f, f))
-    c = (fl - r) * (fl + r)
-    q = -b - jnp.where(b >= 0, sq, -sq)
-    qnz = q != 0
-    tb = jnp.where(qnz, c / jnp.where(qnz, q, 1.0), 0.0)
-    t0, t1 = jnp.minimum(q, tb), jnp.maximum(q, tb)
-    t = jnp.where(t0 > tmin, t0, t1)
-    return t, (disc >= 0) & (t > tmin), None
-
-
-def _hit_plane(g, o, d, tmin):
-    p, n = g[:3], g[3:6]
-    den = dot3(n, d)
-    num = (p[0] - o[0]) * n[0] + (p[1] - o[1]) * n[1] + (p[2] - o[2]) * n[2]
-    ok = jnp.abs(den) > _tiny(den.dtype)
-    t = num / jnp.where(ok, den, 1.0)
-    return t, ok & (t > tmin), None
-
-
-def _hit_box(g, o, d, tmin):
-    lo, hi = g[:3], g[3:6]
-    tiny = _tiny(d[0].dtype)
-    tn, tf = [], []
-    for k in range(3):
-        ok = jnp.abs(d[k]) > tiny
-        inv = 1.0 / jnp.where(ok, d[k], 1.0)
-        ta, tb = (lo[k] - o[k]) * inv, (hi[k] - o[k]) * inv
-        inside = (o[k] >= lo[k]) & (o[k] <= hi[k])
-        tn.append(jnp.where(ok, jnp.minimum(ta, tb), jnp.where(inside, -jnp.inf, jnp.inf)))
-        tf.append(jnp.where(ok, jnp.maximum(ta, tb), jnp.where(inside, jnp.inf, -jnp.inf)))
-    t_in = jnp.maximum(jnp.maximum(tn[0], tn[1]), tn[2])
-    t_out = jnp.minimum(jnp.minimum(tf[0], tf[1]), tf[2])
-    entered = t_in > tmin
-    t = jnp.where(entered, t_in, t_out)
-    return t, (t_in <= t_out) & (t > tmin), (entered, tn, tf)
-
-
-def _hit_tri(g, o, d, tmin):
-    v0, e1, e2 = g[0:3], g[3:6], g[6:9]
-    pv = cross3(d, e2)
-    det = dot3(e1, pv)
-    ok = jnp.abs(det) > _tiny(det.dtype)
-    inv = 1.0 / jnp.where(ok, det, 1.0)
-    s = (o[0] - v0[0], o[1] - v0[1], o[2] - v0[2])
-    u = dot3(s, pv) * inv
-    qv = cross3(s, e1)
-    v = dot3(d, qv) * inv
-    t = dot3(e2, qv) * inv
-    tol = 64.0 * float(np.finfo(det.dtype).eps)
-    inside = (u >= -tol) & (v >= -tol) & (u + v <= 1.0 + tol)
-    return t, ok & inside & (t > tmin), (u, v)
-
-
-_HIT = {"sphere": _hit_sphere, "plane": _hit_plane, "box": _hit_box, "tri": _hit_tri}
-
-
-def _present(geom: _Geom):
-    for k, kind in enumerate(_KINDS):
-        g = getattr(geom, kind)
-        if g is not None:
-            yield k, kind, g
-
-
-_BLOCK = 4  # AO: primitives per unrolled block; kinds with more loop over blocks (fori_loop)
-
-
-def _foreach(g: jax.Array, step, state, block: int = _BLOCK):
-    """``state = step(params, i, state)`` for every primitive ``i`` of one kind, where
-    ``params`` are its scalar parameters. Up to ``block`` primitives are unrolled into one
-    elementwise kernel over the rays; more run as a ``fori_loop`` over blocks of
-    ``block`` (the last block padded with copies of the last primitive, which change
-    neither an any-hit nor a strict nearest-hit test), so kernels and compile time stay small
-    for any primitive count."""
-    n = g.shape[0]
-    if n <= block:
-        for i in range(n):
-            state = step(_split(g[i]), i, state)
-        return state
-    blocks = -(-n // block)
-    pad = blocks * block - n
-    gp = jnp.concatenate([g, jnp.repeat(g[-1:], pad, axis=0)]) if pad else g
-
-    def body(b, st):
-        for j in range(block):
-            i = jnp.minimum(b * block + j, n - 1)
-            st = step(_split(jax.lax.dynamic_index_in_dim(gp, i, keepdims=False)), i, st)
-        return st
-
-    return jax.lax.fori_loop(0, blocks, body, state)
-
-
-# Occlusion (any-hit) kernels for AO rays: same geometry as the _hit_* kernels, written
-# without divisions (the comparisons are multiplied through by the denominators' magnitude),
-# returning only "hit at 0 < t < tmax". ``ray`` holds o, d, inv_d (3 each) and tmax.
-
-
-def _occ_sphere(g, ray):
-    cx, cy, cz, r = g[:4]
-    o, d = ray["o"], ray["d"]
-    f = (o[0] - cx, o[1] - cy, o[2] - cz)
-    b = dot3(f, d)
-    h = (f[0] - b * d[0], f[1] - b * d[1], f[2] - b * d[2])
-    disc = r * r - dot3(h, h)
-    sq = jnp.sqrt(jnp.maximum(disc, 0.0))
-    t0, t1 = -b - sq, -b + sq
-    first = jnp.where(t0 > 0, t0, t1)
-    return (disc >= 0) & (t1 > 0) & (first < ray["tmax"])
-
-
-def _occ_plane(g, ray):
-    p, n = g[:3], g[3:6]
-    o = ray["o"]
-    den = dot3(n, ray["d"])
-    num = (p[0] - o[0]) * n[0] + (p[1] - o[1]) * n[1] + (p[2] - o[2]) * n[2]
-    # t = num / den in (0, tmax)  <=>  num, den of one sign and |num| < tmax |den|
-    return (num * den > 0) & (jnp.abs(num) < ray["tmax"] * jnp.abs(den))
-
-
-def _occ_box(g, ray):
-    lo, hi = g[:3], g[3:6]
-    o, inv = ray["o"], ray["inv_d"]
-    t_in, t_out = None, None
-    for k in range(3):
-        ta, tb = (lo[k] - o[k]) * inv[k], (hi[k] - o[k]) * inv[k]
-        tn, tf = jnp.minimum(ta, tb), jnp.maximum(ta, tb)
-        t_in = tn if t_in is None else jnp.maximum(t_in, tn)
-        t_out = tf if t_out is None else jnp.minimum(t_out, tf)
-    first = jnp.where(t_in > 0, t_in, t_out)
-    return (t_in <= t_out) & (t_out > 0) & (first < ray["tmax"])
-
-
-def _occ_tri(g, ray):
-    v0, e1, e2 = g[0:3], g[3:6], g[6:9]
-    o, d = ray["o"], ray["d"]
-    pv = cross3(d, e2)
-    det = dot3(e1, pv)
-    sgn = jnp.where(det >= 0, 1.0, -1.0).astype(det.dtype)
-    adet = det * sgn
-    s = (o[0] - v0[0], o[1] - v0[1], o[2] - v0[2])
-    u = dot3(s, pv) * sgn
-    qv = cross3(s, e1)
-    v = dot3(d, qv) * sgn
-    t = dot3(e2, qv) * sgn
-    tol = (64.0 * float(np.finfo(det.dtype).eps)) * adet
-    inside = (u >= -tol) & (v >= -tol) & (u + v <= adet + tol)
-    return (adet > _tiny(det.dtype)) & inside & (t > 0) & (t < ray["tmax"] * adet)
-
-
-_OCC = {"sphere": _occ_sphere, "plane": _occ_plane, "box": _occ_box, "tri": _occ_tri}
-
-
-def _any_hit(geom: _Geom, o, d, tmax) -> jax.Array:
-    """(C,) bool: does the ray (origins o, unit directions d) hit anything at 0 < t < tmax?"""
-    tiny = _tiny(d[0].dtype)
-    # rays parallel to a slab get a huge finite inverse (no inf * 0 = NaN); a ray lying exactly
-    # in a box face plane counts as missing that box
-    inv = tuple(1.0 / jnp.where(jnp.abs(x) > tiny, x, jnp.where(x >= 0, tiny, -tiny)) for x in d)
-    ray = {"o": o, "d": d, "inv_d": inv, "tmax": tmax}
-    occ = jnp.zeros(o[0].shape, bool)
-    for _, kind, g in _present(geom):
-        test = _OCC[kind]
-
-        def step(params, i, acc, test=test):
-            return acc | test(params, ray)
-
-        occ = _foreach(g, step, occ)
-    return occ
 
 
 def _cos_sin_turns(u: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -292,83 +76,6 @@ def _cos_sin_turns(u: jax.Array) -> tuple[jax.Array, jax.Array]:
     c = jnp.where(quad == 0, cs, jnp.where(quad == 1, -sn, jnp.where(quad == 2, -cs, sn)))
     s = jnp.where(quad == 0, sn, jnp.where(quad == 1, cs, jnp.where(quad == 2, -sn, -cs)))
     return c, s
-
-
-def _shade(kind, g, o, d, tmin, dtype):
-    """Hit of the winning primitive of ``kind`` (params gathered per pixel, shape (C,)):
-    returns t, unit outward world normal (3,) and uv (2,)."""
-    t, _, aux = _HIT[kind](g, o, d, tmin)
-    p = tuple(o[i] + t * d[i] for i in range(3))
-    if kind == "sphere":
-        n = normalize3((p[0] - g[0], p[1] - g[1], p[2] - g[2]))[0]
-        u = 0.5 + safe_atan2(n[1], n[0]) * (0.5 / math.pi)
-        v = safe_atan2(safe_sqrt(n[0] * n[0] + n[1] * n[1]), n[2]) * (1.0 / math.pi)
-        uv = (u, v)
-    elif kind == "plane":
-        n = g[3:6]
-        use_z = jnp.abs(n[1]) > 0.9
-        zero, one = jnp.zeros_like(n[0]), jnp.ones_like(n[0])
-        e = (zero, jnp.where(use_z, zero, one), jnp.where(use_z, one, zero))
-        t1 = normalize3(cross3(e, n))[0]
-        t2 = cross3(n, t1)
-        rel = (p[0] - g[0], p[1] - g[1], p[2] - g[2])
-        uv = (dot3(rel, t1), dot3(rel, t2))
-    elif kind == "box":
-        entered, tn, tf = aux
-        lo, hi = g[:3], g[3:6]
-        sel = [jnp.where(entered, tn[k], -tf[k]) for k in range(3)]
-        ax0 = (sel[0] >= sel[1]) & (sel[0] >= sel[2])
-        ax1 = ~ax0 & (sel[1] >= sel[2])
-        ax2 = ~ax0 & ~ax1
-        axes = (ax0, ax1, ax2)
-        n = tuple(jnp.where(a, 1.0, 0.0).astype(dtype) for a in axes)
-        rel = [(p[k] - lo[k]) / (hi[k] - lo[k]) for k in range(3)]
-        uv = (
-            jnp.where(ax0, rel[1], jnp.where(ax1, rel[2], rel[0])),
-            jnp.where(ax0, rel[2], jnp.where(ax1, rel[0], rel[1])),
-        )
-    else:
-        bu, bv = aux
-        n = normalize3(cross3(g[3:6], g[6:9]))[0]
-        w = 1.0 - bu - bv
-        uv = (w * g[9] + bu * g[11] + bv * g[13], w * g[10] + bu * g[12] + bv * g[14])
-    return t, n, uv
-
-
-def _closest(geom: _Geom, o, d, tmin, tmax, dtype):
-    """Nearest hit at tmin < t < tmax for rays (3 of (C,)); returns t, world normal facing
-    the ray origin, uv, primitive id (-1 = none) and the hit mask."""
-    shape = o[0].shape
-    o_, d_ = jax.lax.stop_gradient((o, d))
-    tmin_, tmax_ = jax.lax.stop_gradient((tmin, tmax))
-    state = (jnp.full(shape, jnp.inf, dtype), jnp.full(shape, -1, jnp.int32), jnp.zeros(shape, jnp.int32))
-    for k, kind, g in _present(geom):
-        hit, ids = _HIT[kind], geom.ids[k]
-
-        def step(params, i, st, hit=hit, ids=ids):
-            best_t, best_id, best_i = st
-            t, valid, _ = hit(params, o_, d_, tmin_)
-            pid = ids[i]
-            take = valid & (t < tmax_) & ((t < best_t) | ((t == best_t) & (pid < best_id)))
-            return jnp.where(take, t, best_t), jnp.where(take, pid, best_id), jnp.where(take, i, best_i)
-
-        state = _foreach(jax.lax.stop_gradient(g), step, state, block=1)
-    _, best_id, best_i = state
-    hit = best_id >= 0
-    zero = jnp.zeros(shape, dtype)
-    t_out, n_out, uv_out = zero, (zero, zero, zero), (zero, zero)
-    for k, kind, g in _present(geom):
-        ids = geom.ids[k]
-        idx = jnp.clip(best_i, 0, ids.shape[0] - 1)
-        mine = hit & (ids[idx] == best_id)  # the winner is of this kind (ids are unique)
-        gp = _split(g[idx])  # one gather of (C, k) rows
-        t, n, uv = _shade(kind, gp, o, d, tmin, dtype)
-        t_out = jnp.where(mine, t, t_out)
-        n_out = tuple(jnp.where(mine, a, b) for a, b in zip(n, n_out, strict=False))
-        uv_out = tuple(jnp.where(mine, a, b) for a, b in zip(uv, uv_out, strict=False))
-    flip = dot3(n_out, d) > 0
-    n_out = tuple(jnp.where(flip, -x, x) for x in n_out)
-    return t_out, n_out, uv_out, best_id, hit
 
 
 # --- chunking ---------------------------------------------------------------------------------
@@ -415,12 +122,49 @@ def _check_scene(fn: str, scene: Any) -> Scene:
     return scene
 
 
+# --- acceleration -----------------------------------------------------------------------------
+
+BVH_CUTOVER = 16
+"""``bvh=None`` uses the BVH from this many bounded primitives (spheres, boxes, triangles) up."""
+
+
+def _bounded(scene: Scene) -> int:
+    return int(scene.sphere_radius.shape[0] + scene.box_min.shape[0] + scene.tri_faces.shape[0])
+
+
+def _pick_bvh(fn: str, scene: Scene, bvh: Any) -> BVH | None:
+    if bvh is not None and not isinstance(bvh, bool):
+        raise TypeError(f"{fn}: bvh must be True, False or None (automatic), got {type(bvh).__name__} {bvh!r}")
+    if scene.bvh is None or bvh is False:
+        return None
+    return scene.bvh if bvh or _bounded(scene) >= BVH_CUTOVER else None
+
+
+def _accel_closest(bvh: BVH | None, geom: Geom):
+    if bvh is None:
+        return None, ()
+    bounds = node_bounds(bvh, geom)
+
+    def accel(o, d, tmin, tmax, state):
+        return closest_hit(bvh, bounds, geom, o, d, tmin, tmax, state)
+
+    return accel, BVH_KINDS
+
+
+def _accel_any(bvh: BVH | None, geom: Geom):
+    if bvh is None:
+        return None, ()
+    bounds = node_bounds(bvh, geom)
+    return (lambda ray, occ: any_hit(bvh, bounds, geom, ray, occ)), BVH_KINDS
+
+
 # --- G-buffer ---------------------------------------------------------------------------------
 
 
 @compute_jit(static_argnames=("chunk", "progress"))
-def _gbuffer_impl(geom: _Geom, camera: Camera, albedo: jax.Array, *, chunk: int, progress: bool):
+def _gbuffer_impl(geom: Geom, bvh: BVH | None, camera: Camera, albedo: jax.Array, *, chunk: int, progress: bool):
     dtype = camera.eye.dtype
+    accel, skip = _accel_closest(bvh, geom)
     h, w = camera.shape
     p = h * w
     dirs = ray_directions(camera).reshape(p, 3).T
@@ -434,7 +178,7 @@ def _gbuffer_impl(geom: _Geom, camera: Camera, albedo: jax.Array, *, chunk: int,
         o = tuple(jnp.broadcast_to(eye[k], d[0].shape) for k in range(3))
         df = dot3(d, fwd)
         tmin, tmax = camera.near / df, camera.far / df
-        t, nrm, uv, pid, hit = _closest(geom, o, d, tmin, tmax, dtype)
+        t, nrm, uv, pid, hit = closest_flat(geom, o, d, tmin, tmax, dtype, skip=skip, accel=accel)
         pos = jnp.stack([jnp.where(hit, o[k] + t * d[k], 0.0) for k in range(3)])
         depth = jnp.where(hit, t * df, jnp.inf)
         if progress:
@@ -457,7 +201,7 @@ def _gbuffer_impl(geom: _Geom, camera: Camera, albedo: jax.Array, *, chunk: int,
     return GBuffer(depth, normal, mask, world_normal=world_normal, position=position, uv=uv, prim_id=pid, albedo=alb)
 
 
-def trace_gbuffer(scene: Scene, *, chunk_size: int = 65536, progress: bool = False) -> GBuffer:
+def trace_gbuffer(scene: Scene, *, chunk_size: int = 65536, progress: bool = False, bvh: bool | None = None) -> GBuffer:
     """Ray-trace the G-buffer of ``scene`` seen by its camera (docs/design.md#scene-format).
 
     One primary ray per pixel centre. Returns a :class:`~jaxfx.gbuffer.GBuffer` of shape
@@ -482,19 +226,57 @@ def trace_gbuffer(scene: Scene, *, chunk_size: int = 65536, progress: bool = Fal
 
     Example: ``gb = trace_gbuffer(load_scene("sphere_on_plane"))``.
     """
-    return _trace_gbuffer("trace_gbuffer", scene, chunk_size, progress)
+    return _trace_gbuffer("trace_gbuffer", scene, chunk_size, progress, bvh)
 
 
 gbuffer = trace_gbuffer
 """Alias of :func:`trace_gbuffer` (the name it had first)."""
 
 
-def _trace_gbuffer(fn: str, scene: Any, chunk_size: Any, progress: Any) -> GBuffer:
+GBUFFER_BYTES_PER_PIXEL = 17
+"""Scene-dtype numbers per pixel of a traced G-buffer (depth, 2 normals, position, uv, albedo,
+prim_id, mask), about twice that while it is assembled."""
+
+
+def _available_memory() -> int | None:
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return int(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def _check_frame_memory(fn: str, camera: Camera) -> None:
+    """Refuse a frame whose G-buffer cannot fit in memory, before anything is traced."""
+    h, w = camera.shape
+    need = 2 * GBUFFER_BYTES_PER_PIXEL * jnp.dtype(camera.eye.dtype).itemsize * h * w
+    have = _available_memory()
+    if have is not None and need > have:
+        raise ValueError(
+            f"{fn}: a {w} x {h} frame needs about {need / 1e9:.1f} GB for its G-buffer, more than the "
+            f"{have / 1e9:.1f} GB of memory available; trace a smaller frame, or tiles of it (cameras "
+            f"of the same eye with a narrower field of view), one at a time"
+        )
+
+
+def _trace_gbuffer(fn: str, scene: Any, chunk_size: Any, progress: Any, bvh: Any) -> GBuffer:
     scene = _check_scene(fn, scene)
+    _check_frame_memory(fn, scene.camera)
     chunk = _chunk_size(fn, chunk_size, scene.camera.width * scene.camera.height)
     dtype = scene.camera.eye.dtype
     return _gbuffer_impl(
-        _geometry(scene, dtype), scene.camera, jnp.asarray(scene.albedo, dtype), chunk=chunk, progress=bool(progress)
+        geometry(scene, dtype),
+        _pick_bvh(fn, scene, bvh),
+        scene.camera,
+        jnp.asarray(scene.albedo, dtype),
+        chunk=chunk,
+        progress=bool(progress),
     )
 
 
@@ -530,8 +312,22 @@ def _uniform(bits: jax.Array, dtype: Any) -> jax.Array:
 
 
 @compute_jit(static_argnames=("samples", "chunk", "sampler", "progress"))
-def _ao_impl(key, geom: _Geom, position, normal, mask, tmax, *, samples: int, chunk: int, sampler: str, progress: bool):
+def _ao_impl(
+    key,
+    geom: Geom,
+    bvh: BVH | None,
+    position,
+    normal,
+    mask,
+    tmax,
+    *,
+    samples: int,
+    chunk: int,
+    sampler: str,
+    progress: bool,
+):
     dtype = position.dtype
+    accel, skip = _accel_any(bvh, geom)
     h, w = mask.shape
     p = h * w
     idx = jnp.arange(p, dtype=jnp.int32)
@@ -565,7 +361,7 @@ def _ao_impl(key, geom: _Geom, position, normal, mask, tmax, *, samples: int, ch
             cphi, sphi = _cos_sin_turns(u2)
             x, y, z = r * cphi, r * sphi, jnp.sqrt(1.0 - u1)
             d = tuple(x * tv[k] + y * bv[k] + z * nv[k] for k in range(3))
-            return count + _any_hit(geom, o, d, tm).astype(jnp.int32)
+            return count + any_hit_flat(geom, o, d, tm, skip=skip, accel=accel).astype(jnp.int32)
 
         zeros = jnp.zeros(mc.shape, jnp.int32)
         # a chunk of sky only traces nothing
@@ -602,6 +398,7 @@ def ambient_occlusion(
     chunk_size: int = 16384,
     sampler: str = "r2",
     progress: bool = False,
+    bvh: bool | None = None,
 ) -> tuple[jax.Array, jax.Array]:
     """Ray-traced ground-truth ambient occlusion of ``scene``.
 
@@ -650,10 +447,12 @@ def ambient_occlusion(
             f"{type(key).__name__} {getattr(key, 'dtype', '')}{tuple(jnp.shape(key)) if hasattr(key, 'shape') else ''}"
         )
     samples = _checks.check_positive_int(fn, "samples", samples)
+    if samples > MAX_SAMPLES:
+        raise ValueError(f"{fn}: samples must be <= {MAX_SAMPLES} (2**24), got {samples}")
     _checks.check_choice(fn, "sampler", sampler, SAMPLERS)
     dtype = scene.camera.eye.dtype
     if gbuffer is None:
-        gbuffer = _trace_gbuffer(fn, scene, 65536, progress)
+        gbuffer = _trace_gbuffer(fn, scene, 65536, progress, bvh)
     if not isinstance(gbuffer, GBuffer):
         raise TypeError(f"{fn}: gbuffer must be a GBuffer or None, got {type(gbuffer).__name__}")
     if gbuffer.position is None or gbuffer.world_normal is None:
@@ -675,7 +474,8 @@ def ambient_occlusion(
     normal = jnp.where(mask[..., None], normal, jnp.asarray([0.0, 0.0, 1.0], dtype))
     return _ao_impl(
         key,
-        _geometry(scene, dtype),
+        geometry(scene, dtype),
+        _pick_bvh(fn, scene, bvh),
         position,
         normal,
         mask,
@@ -685,3 +485,72 @@ def ambient_occlusion(
         sampler=sampler,
         progress=bool(progress),
     )
+
+
+@compute_jit(static_argnames=("chunk",))
+def _occluded_impl(geom: Geom, bvh: BVH | None, origins, directions, tmax, *, chunk: int):
+    accel, skip = _accel_any(bvh, geom)
+    n = origins.shape[0]
+    o_c, d_c = _chunks(origins.T, chunk), _chunks(directions.T, chunk)
+    t_c = _chunks(jnp.broadcast_to(tmax, (n,))[None], chunk)[:, 0]
+
+    def body(args):
+        oc, dc, tc = args
+        d, _ = normalize3((dc[0], dc[1], dc[2]))
+        return any_hit_flat(geom, (oc[0], oc[1], oc[2]), d, tc, skip=skip, accel=accel)
+
+    return _map(body, (o_c, d_c, t_c)).reshape(-1)[:n]
+
+
+def occluded(
+    scene: Scene,
+    origins: jax.Array,
+    directions: jax.Array,
+    *,
+    max_distance: float | jax.Array | None = None,
+    chunk_size: int = 16384,
+    bvh: bool | None = None,
+) -> jax.Array:
+    """Any-hit queries for arbitrary rays: does the ray meet a primitive at ``0 < t < max_distance``?
+
+    The test the AO rays use (docs/references.md#ray-tracing), for rays you make yourself, e.g.
+    shadow rays or a benchmark's ray set.
+
+    Args:
+        scene: the :class:`Scene` (its camera is not used).
+        origins: (N, 3) ray origins (world units), floating.
+        directions: (N, 3) ray directions (normalised here; a zero direction hits nothing).
+        max_distance: scalar or (N,) reach along the unit direction (world units; ``None`` =
+            unbounded).
+        chunk_size: rays traced at a time (memory is O(chunk_size)).
+        bvh: ``True`` / ``False`` to force / forbid the BVH, ``None`` to choose by size
+            (:data:`BVH_CUTOVER`).
+
+    Returns:
+        (N,) bool.
+
+    Raises:
+        TypeError: ``scene`` is not a Scene, arrays are not floating, ``bvh`` is not a bool/None.
+        ValueError: shapes are wrong or ``max_distance`` is not positive.
+    """
+    fn = "occluded"
+    scene = _check_scene(fn, scene)
+    dtype = scene.dtype
+    for name, x in (("origins", origins), ("directions", directions)):
+        _checks.check_floating(fn, name, x)
+        _checks.check_trailing(fn, name, x, 3)
+        _checks.check_ndim(fn, name, x, (2,), what="(N, 3)")
+    o, d = jnp.asarray(origins, dtype), jnp.asarray(directions, dtype)
+    if o.shape != d.shape:
+        raise ValueError(f"{fn}: origins and directions must have the same shape, got {o.shape} and {d.shape}")
+    if max_distance is None:
+        tmax = jnp.asarray(jnp.inf, dtype)
+    else:
+        _checks.check_positive(fn, "max_distance", max_distance)
+        tmax = jnp.asarray(max_distance, dtype)
+        if tmax.shape not in ((), (o.shape[0],)):
+            raise ValueError(f"{fn}: max_distance must be a scalar or (N,) = ({o.shape[0]},), got {tmax.shape}")
+    if o.shape[0] == 0:
+        return jnp.zeros((0,), bool)
+    chunk = _chunk_size(fn, chunk_size, o.shape[0])
+    return _occluded_impl(geometry(scene, dtype), _pick_bvh(fn, scene, bvh), o, d, tmax, chunk=chunk)

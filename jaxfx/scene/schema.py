@@ -9,7 +9,8 @@ and ``ao`` (optional)::
        {"type": "sphere", "center": [x,y,z], "radius": r},
        {"type": "plane",  "point": [x,y,z], "normal": [x,y,z]},
        {"type": "box",    "min": [x,y,z], "max": [x,y,z]},
-       {"type": "mesh",   "vertices": [[x,y,z], ...], "faces": [[i,j,k], ...], "uv": [[u,v], ...]}],
+       {"type": "mesh",   "vertices": [[x,y,z], ...], "faces": [[i,j,k], ...], "uv": [[u,v], ...]},
+       {"type": "mesh",   "file": "bunny.ply", "transform": [[1,0,0,0], [0,1,0,0], [0,0,1,0], [0,0,0,1]]}],
      "ao": {"samples": 256, "max_distance": null, "seed": 1}}
 
 Every primitive may also carry ``"albedo": [r, g, b]`` (in [0, 1], default 0.8 grey),
@@ -25,7 +26,8 @@ Every primitive may also carry ``"albedo": [r, g, b]`` (in [0, 1], default 0.8 g
   ``{"width": softness, "color": rgb, "offset": [du, dv]}`` (uv units of the primitive).
 
 Defaults: camera ``up`` +z, ``near`` 0.1, ``far`` 100; ao ``samples`` 256, ``max_distance``
-null (unbounded), ``seed`` 0. Image paths are relative to the scene file's folder.
+null (unbounded), ``seed`` 0. Image and mesh paths are relative to the scene file's folder
+(mesh files: OBJ, PLY, STL, glTF, GLB through trimesh, see :mod:`jaxfx.scene.meshio`).
 
 Validation is complete before anything is built: an unknown key, a wrong type, a missing
 field or a degenerate primitive (radius <= 0, zero normal, empty box, zero-area triangle,
@@ -35,6 +37,7 @@ the JSON path, e.g. ``load_scene: scene.json: primitives[2].radius must be > 0, 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -43,11 +46,16 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
 from jaxfx.camera import Camera, camera_to_dict, look_at
+from jaxfx.scene._intersect import geometry
+from jaxfx.scene.bvh import scene_bvh
+from jaxfx.scene.meshio import MeshFileError, read_mesh
 from jaxfx.scene.primitives import (
+    MAX_SAMPLES,
     PRIMITIVE_TYPES,
     TEXTURE_FILTERS,
     TEXTURE_PATTERNS,
@@ -74,6 +82,10 @@ BUILTIN_SCENES = ("sphere_on_plane", "corner", "cornell_box", "stress", "texture
 """Names of the scene files bundled in ``jaxfx/scene/data`` (described in :mod:`jaxfx.scene.library`)."""
 
 DEFAULT_ALBEDO = (0.8, 0.8, 0.8)
+MAX_SIDE = 65536
+"""Largest camera width / height a scene file may ask for (the frame's memory is checked again
+against the machine's when it is traced)."""
+SCENE_DTYPES = ("float32", "float64")
 
 _CAMERA_REQUIRED = ("eye", "target", "fov_y_deg", "width", "height")
 _CAMERA_OPTIONAL = ("up", "near", "far")
@@ -82,7 +94,7 @@ _PRIM_KEYS = {
     "sphere": (("center", "radius"), ()),
     "plane": (("point", "normal"), ()),
     "box": (("min", "max"), ()),
-    "mesh": (("vertices", "faces"), ("uv",)),
+    "mesh": ((), ("vertices", "faces", "uv", "file", "transform")),
 }
 
 
@@ -100,6 +112,7 @@ class _Ctx:
 
     def __init__(self, fn: str, source: str | None, base_dir: Path | None, check_files: bool):
         self.fn, self.source, self.base_dir, self.check_files = fn, source, base_dir, check_files
+        self.dtype = np.dtype(np.float64)  # numbers must be finite in this dtype (the scene's)
 
     def fail(self, path: str, msg: str) -> SceneError:
         where = f"{self.source}: " if self.source else ""
@@ -128,18 +141,32 @@ def _mapping(ctx: _Ctx, v: Any, path: str, required: Sequence[str], optional: Se
 def _number(ctx: _Ctx, v: Any, path: str) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
         raise ctx.fail(path, f"must be a number, got {type(v).__name__} {v!r}")
-    x = float(v)
+    try:
+        x = float(v)
+    except OverflowError:
+        raise ctx.fail(path, f"must be finite, got an integer of {len(str(abs(int(v))))} digits") from None
     if not math.isfinite(x):
         raise ctx.fail(path, f"must be finite, got {v!r}")
+    big = float(np.finfo(ctx.dtype).max)
+    if abs(x) > big:
+        raise ctx.fail(path, f"must be finite in the scene's dtype {ctx.dtype.name} (|x| <= {big:.4g}), got {x!r}")
     return x
 
 
-def _integer(ctx: _Ctx, v: Any, path: str, minimum: int | None = None) -> int:
+def _integer(ctx: _Ctx, v: Any, path: str, minimum: int | None = None, maximum: int = 2**31 - 1) -> int:
     if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
-        raise ctx.fail(path, f"must be an integer, got {type(v).__name__} {v!r}")
+        raise ctx.fail(path, f"must be an integer, got {type(v).__name__} {_short(v)}")
     if minimum is not None and v < minimum:
-        raise ctx.fail(path, f"must be >= {minimum}, got {v!r}")
+        raise ctx.fail(path, f"must be >= {minimum}, got {_short(v)}")
+    if v > maximum:
+        raise ctx.fail(path, f"must be <= {maximum}, got {_short(v)}")
     return int(v)
+
+
+def _short(v: Any) -> str:
+    """``repr(v)``, or its digit count for a huge integer (no 400-digit messages)."""
+    text = repr(v) if not isinstance(v, int) or abs(v) < 10**30 else f"an integer of {len(str(abs(v)))} digits"
+    return text if len(text) <= 80 else text[:77] + "..."
 
 
 def _string(ctx: _Ctx, v: Any, path: str) -> str:
@@ -213,8 +240,8 @@ def _camera(ctx: _Ctx, v: Any, dtype: Any) -> Camera:
     fov = _number(ctx, d["fov_y_deg"], "camera.fov_y_deg")
     if not 0.0 < fov < 180.0:
         raise ctx.fail("camera.fov_y_deg", f"must be in (0, 180), got {fov!r}")
-    width = _integer(ctx, d["width"], "camera.width", 1)
-    height = _integer(ctx, d["height"], "camera.height", 1)
+    width = _integer(ctx, d["width"], "camera.width", 1, MAX_SIDE)
+    height = _integer(ctx, d["height"], "camera.height", 1, MAX_SIDE)
     near = _number(ctx, d["near"], "camera.near") if "near" in d else 0.1
     far = _number(ctx, d["far"], "camera.far") if "far" in d else 100.0
     if near < 0:
@@ -226,18 +253,24 @@ def _camera(ctx: _Ctx, v: Any, dtype: Any) -> Camera:
         raise ctx.fail("camera.target", f"must differ from camera.eye, got both {list(eye)}")
     if np.linalg.norm(np.cross(f / np.linalg.norm(f), up)) < 1e-9 * max(1.0, float(np.linalg.norm(up))):
         raise ctx.fail("camera.up", f"must not be zero or parallel to target - eye, got {list(up)}")
-    return look_at(eye, target, up, fov_y_deg=fov, width=width, height=height, near=near, far=far, dtype=dtype)
+    cam = look_at(eye, target, up, fov_y_deg=fov, width=width, height=height, near=near, far=far, dtype=dtype)
+    leaves = [np.asarray(x) for x in jax.tree_util.tree_leaves(cam)]
+    if not all(np.all(np.isfinite(x)) for x in leaves if np.issubdtype(x.dtype, np.floating)):
+        raise ctx.fail(
+            path, f"is not finite in the scene's dtype {ctx.dtype.name} (eye, target too large or far apart)"
+        )
+    return cam
 
 
 def _ao(ctx: _Ctx, v: Any) -> AOSettings:
     if v is None:
         return AOSettings()
     d = _mapping(ctx, v, "ao", (), ("samples", "max_distance", "seed"))
-    samples = _integer(ctx, d["samples"], "ao.samples", 1) if "samples" in d else 256
+    samples = _integer(ctx, d["samples"], "ao.samples", 1, MAX_SAMPLES) if "samples" in d else 256
     md = d.get("max_distance")
     if md is not None:
         md = _positive(ctx, _number(ctx, md, "ao.max_distance"), "ao.max_distance")
-    seed = _integer(ctx, d["seed"], "ao.seed", 0) if "seed" in d else 0
+    seed = _integer(ctx, d["seed"], "ao.seed", 0, 2**32 - 1) if "seed" in d else 0
     return AOSettings(samples=samples, max_distance=md, seed=seed)
 
 
@@ -329,31 +362,107 @@ def _primitive(ctx: _Ctx, v: Any, path: str) -> dict[str, Any]:
                 raise ctx.fail(_join(p("max"), k), f"must be > min[{k}] = {lo[k]!r}, got {hi[k]!r} (empty box)")
         out["min"], out["max"] = lo, hi
     else:
-        verts_in = _list(ctx, d["vertices"], p("vertices"), min_length=3)
-        verts = np.array([_vector(ctx, x, _join(p("vertices"), i), 3) for i, x in enumerate(verts_in)])
-        faces_in = _list(ctx, d["faces"], p("faces"), min_length=1)
-        faces = []
-        for i, face in enumerate(faces_in):
-            fp = _join(p("faces"), i)
-            idx = [_integer(ctx, x, _join(fp, k)) for k, x in enumerate(_list(ctx, face, fp, length=3))]
-            for k, x in enumerate(idx):
-                if not 0 <= x < len(verts):
-                    raise ctx.fail(_join(fp, k), f"must index vertices (0 <= i < {len(verts)}), got {x}")
-            a, b, c = verts[idx]
-            e1, e2 = b - a, c - a
-            area2 = float(np.linalg.norm(np.cross(e1, e2)))
-            if not area2 > 1e-12 * float(np.linalg.norm(e1) * np.linalg.norm(e2)) or area2 == 0:
-                raise ctx.fail(fp, f"is a degenerate (zero-area) triangle {idx}")
-            faces.append(idx)
-        out["vertices"], out["faces"] = verts, np.array(faces, np.int64)
-        out["uv"] = None
-        if "uv" in d:
-            uv_in = _list(ctx, d["uv"], p("uv"), length=len(verts))
-            out["uv"] = np.array([_vector(ctx, x, _join(p("uv"), i), 2) for i, x in enumerate(uv_in)])
+        if "file" in d:
+            out["vertices"], out["faces"], out["uv"] = _mesh_from_file(ctx, d, path)
+        else:
+            for key in ("vertices", "faces"):
+                if key not in d:
+                    raise ctx.fail(p(key), "is missing (required unless the mesh has a 'file')")
+            if "transform" in d:
+                raise ctx.fail(p("transform"), "is only allowed with 'file'")
+            out["vertices"], out["faces"], out["uv"] = _mesh_arrays(ctx, d, path)
     out["albedo"] = _color(ctx, d["albedo"], p("albedo")) if "albedo" in d else DEFAULT_ALBEDO
     out["texture"] = _texture(ctx, d["texture"], p("texture")) if d.get("texture") is not None else None
     out["decal"] = _decal(ctx, d["decal"], p("decal")) if d.get("decal") is not None else None
     return out
+
+
+def _dense(v: Any, dtype: Any, shape_tail: tuple[int, ...], big: float = np.inf) -> np.ndarray | None:
+    """``v`` as a numpy array of ``dtype`` with trailing shape ``shape_tail`` when it plainly is
+    one (the fast path for large meshes), else ``None`` (the element-wise checks then say why)."""
+    try:
+        a = np.asarray(v)
+    except (ValueError, TypeError, OverflowError):
+        return None
+    if a.ndim != 1 + len(shape_tail) or a.shape[1:] != shape_tail or a.dtype == object:
+        return None
+    if np.issubdtype(dtype, np.integer):
+        return a.astype(np.int64) if np.issubdtype(a.dtype, np.integer) and a.dtype != np.bool_ else None
+    if a.dtype == np.bool_ or not (np.issubdtype(a.dtype, np.integer) or np.issubdtype(a.dtype, np.floating)):
+        return None
+    a = a.astype(np.float64)
+    return a if np.all(np.abs(a) <= big) else None
+
+
+def _degenerate(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(F,) bool: zero-area triangles (relative to their edge lengths)."""
+    a, b, c = verts[faces[:, 0]], verts[faces[:, 1]], verts[faces[:, 2]]
+    e1, e2 = b - a, c - a
+    area2 = np.linalg.norm(np.cross(e1, e2), axis=1)
+    return ~(area2 > 1e-12 * np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1)) | (area2 == 0)
+
+
+def _mesh_arrays(ctx: _Ctx, d: Mapping[str, Any], path: str):
+    """Validate a mesh's vertices (V, 3), faces (F, 3) and optional uv (V, 2): vectorised when
+    the data are plainly well-formed, element by element (to name the faulty entry) otherwise."""
+    big = float(np.finfo(ctx.dtype).max)
+    verts = _dense(d["vertices"], np.float64, (3,), big)
+    faces = _dense(d["faces"], np.int64, (3,))
+    uv = _dense(d["uv"], np.float64, (2,), big) if "uv" in d else None
+    fast = verts is not None and faces is not None and len(verts) >= 3 and len(faces) >= 1
+    fast = fast and ("uv" not in d or (uv is not None and len(uv) == len(verts)))
+    if fast and np.all((faces >= 0) & (faces < len(verts))) and not np.any(_degenerate(verts, faces)):
+        return verts, faces, uv
+    return _mesh_slow(ctx, d, path)
+
+
+def _mesh_from_file(ctx: _Ctx, d: Mapping[str, Any], path: str):
+    p = lambda key: _join(path, key)  # noqa: E731
+    for key in ("vertices", "faces", "uv"):
+        if key in d:
+            raise ctx.fail(p(key), "must not be given with 'file' (the file holds the mesh)")
+    name = _string(ctx, d["file"], p("file"))
+    full = Path(name) if Path(name).is_absolute() or ctx.base_dir is None else ctx.base_dir / name
+    transform = None
+    if "transform" in d:
+        rows = _list(ctx, d["transform"], p("transform"), length=4)
+        transform = [_vector(ctx, r, _join(p("transform"), i), 4) for i, r in enumerate(rows)]
+    try:
+        m = read_mesh(full, transform=transform)
+    except (MeshFileError, ValueError) as e:
+        msg = str(e).removeprefix("read_mesh: ")
+        raise ctx.fail(p("file"), f"({name!r}): {msg}") from None
+    big = float(np.finfo(ctx.dtype).max)
+    if np.abs(m["vertices"]).max() > big:
+        raise ctx.fail(p("file"), f"({name!r}): vertices are not finite in the scene's dtype {ctx.dtype.name}")
+    return m["vertices"], m["faces"], m["uv"]
+
+
+def _mesh_slow(ctx: _Ctx, d: Mapping[str, Any], path: str):
+    p = lambda key: _join(path, key)  # noqa: E731
+    out: dict[str, Any] = {}
+    verts_in = _list(ctx, d["vertices"], p("vertices"), min_length=3)
+    verts = np.array([_vector(ctx, x, _join(p("vertices"), i), 3) for i, x in enumerate(verts_in)])
+    faces_in = _list(ctx, d["faces"], p("faces"), min_length=1)
+    faces = []
+    for i, face in enumerate(faces_in):
+        fp = _join(p("faces"), i)
+        idx = [_integer(ctx, x, _join(fp, k)) for k, x in enumerate(_list(ctx, face, fp, length=3))]
+        for k, x in enumerate(idx):
+            if not 0 <= x < len(verts):
+                raise ctx.fail(_join(fp, k), f"must index vertices (0 <= i < {len(verts)}), got {x}")
+        a, b, c = verts[idx]
+        e1, e2 = b - a, c - a
+        area2 = float(np.linalg.norm(np.cross(e1, e2)))
+        if not area2 > 1e-12 * float(np.linalg.norm(e1) * np.linalg.norm(e2)) or area2 == 0:
+            raise ctx.fail(fp, f"is a degenerate (zero-area) triangle {idx}")
+        faces.append(idx)
+    out["vertices"], out["faces"] = verts, np.array(faces, np.int64)
+    out["uv"] = None
+    if "uv" in d:
+        uv_in = _list(ctx, d["uv"], p("uv"), length=len(verts))
+        out["uv"] = np.array([_vector(ctx, x, _join(p("uv"), i), 2) for i, x in enumerate(uv_in)])
+    return out["vertices"], out["faces"], out["uv"]
 
 
 def _arrays(prims: list[dict[str, Any]], camera: Camera, ao: AOSettings, dtype: Any) -> Scene:
@@ -373,7 +482,7 @@ def _arrays(prims: list[dict[str, Any]], camera: Camera, ao: AOSettings, dtype: 
         tri_uv.append(q["uv"][q["faces"]] if q["uv"] is not None else np.broadcast_to(corners, (len(q["faces"]), 3, 2)))
         tri_id += [i] * len(q["faces"])
         offset += len(q["vertices"])
-    return Scene(
+    scene = Scene(
         camera=camera,
         sphere_center=f(of("sphere", "center"), (3,)),
         sphere_radius=f(of("sphere", "radius"), ()),
@@ -395,7 +504,9 @@ def _arrays(prims: list[dict[str, Any]], camera: Camera, ao: AOSettings, dtype: 
         decals=tuple(q["decal"] for q in prims),
         mesh_uv=tuple(q["type"] == "mesh" and q["uv"] is not None for q in prims),
         ao=ao,
+        bvh=None,
     )
+    return dataclasses.replace(scene, bvh=scene_bvh(geometry(scene, dtype)))
 
 
 def _build_scene(
@@ -410,12 +521,23 @@ def _build_scene(
     check_files: bool = False,
 ) -> Scene:
     ctx = _Ctx(fn, source, base_dir, check_files)
+    if dtype is not None:
+        try:
+            ok = np.dtype(dtype).name in SCENE_DTYPES
+        except TypeError:
+            ok = False
+        if not ok:
+            raise TypeError(f"{fn}: dtype must be one of {list(SCENE_DTYPES)} (or None), got {dtype!r}")
     if isinstance(camera, Camera):
         dtype = dtype or camera.eye.dtype
+        if np.dtype(dtype).name not in SCENE_DTYPES:
+            raise TypeError(f"{fn}: the camera's dtype must be one of {list(SCENE_DTYPES)}, got {np.dtype(dtype).name}")
         cam = camera
     else:
+        ctx.dtype = np.dtype(dtype or jnp.float32)
         cam = _camera(ctx, camera, dtype or jnp.float32)
         dtype = dtype or jnp.float32
+    ctx.dtype = np.dtype(dtype)
     items = _list(ctx, primitives, "primitives")
     prims = [_primitive(ctx, q, f"primitives[{i}]") for i, q in enumerate(items)]
     settings = _ao(ctx, ao)
@@ -570,11 +692,20 @@ def load_scene(path_or_name: str | os.PathLike, *, dtype: Any = None) -> Scene:
 
 def _load_file(path: Path, *, dtype: Any, fn: str, source: str | None = None) -> Scene:
     source = source or str(path)
-    text = path.read_text(encoding="utf-8")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as e:
+        raise SceneError(
+            f"{fn}: {source}: is not a JSON scene file (not UTF-8 text: byte {e.start} is {e.object[e.start]:#04x})"
+        ) from None
+    except OSError as e:
+        raise SceneError(f"{fn}: {source}: cannot be read: {e.strerror or e}") from None
     try:
         d = json.loads(text)
     except json.JSONDecodeError as e:
         raise SceneError(f"{fn}: {source}: invalid JSON at line {e.lineno} column {e.colno}: {e.msg}") from None
+    except RecursionError:
+        raise SceneError(f"{fn}: {source}: invalid scene: JSON nested too deeply") from None
     ctx = _Ctx(fn, source, path.parent, True)
     top = _mapping(ctx, d, "", ("camera", "primitives"), ("ao",))
     return _build_scene(

@@ -1,0 +1,128 @@
+"""The BVH (jaxfx.scene.bvh): traversal against the flat loop on random scenes (the same closest
+primitive, the same distance bit for bit, the same any-hit answers), the built tree's invariants
+checked from outside (every primitive in one leaf, leaves no larger than asked, node boxes that
+contain their primitives, skip pointers that are a preorder), and a closed form on a tessellated
+sphere within its tessellation error."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxfx.scene import ambient_occlusion, box, make_scene, mesh, plane, sphere, sphere_mesh, trace_gbuffer
+from jaxfx.scene.bvh import build_bvh
+
+KEY = jax.random.key(3)
+
+
+def random_scene(seed, n_tris=120, n_spheres=8, n_boxes=8, size=32):
+    """A floor plane, a triangle soup, spheres and boxes scattered in [-2, 2]^2 x [0, 2]."""
+    rng = np.random.default_rng(seed)
+    centers = rng.uniform([-1.5, -1.5, 0.1], [1.5, 1.5, 1.5], (n_tris, 3))
+    verts = (centers[:, None, :] + rng.normal(scale=0.25, size=(n_tris, 3, 3))).reshape(-1, 3)
+    faces = np.arange(3 * n_tris).reshape(-1, 3)
+    prims = [plane([0, 0, 0], [0, 0, 1]), mesh(verts, faces)]
+    for c in rng.uniform([-2, -2, 0.2], [2, 2, 2], (n_spheres, 3)):
+        prims.append(sphere(c, rng.uniform(0.05, 0.3)))
+    for c in rng.uniform([-2, -2, 0.2], [2, 2, 2], (n_boxes, 3)):
+        prims.append(box(c - rng.uniform(0.05, 0.3, 3), c + rng.uniform(0.05, 0.3, 3)))
+    cam = {"eye": [3.5, -4.0, 3.0], "target": [0, 0, 0.8], "fov_y_deg": 55, "width": size, "height": size}
+    return make_scene(cam, prims)
+
+
+@pytest.fixture(scope="module", params=[0])
+def traced(request):
+    s = random_scene(request.param)
+    return s, trace_gbuffer(s, bvh=False), trace_gbuffer(s, bvh=True)
+
+
+def test_closest_hit_equals_flat_loop(traced):
+    _, flat, fast = traced
+    pid_a, pid_b = np.asarray(flat.prim_id), np.asarray(fast.prim_id)
+    assert 0.1 < np.mean(pid_a > 0) < 1.0  # the view holds many bounded primitives and some floor / sky
+    np.testing.assert_array_equal(pid_a, pid_b)
+    for name in ("depth", "position", "world_normal", "uv"):
+        np.testing.assert_array_equal(np.asarray(getattr(flat, name)), np.asarray(getattr(fast, name)), err_msg=name)
+
+
+def test_any_hit_equals_flat_loop(traced):
+    s, gb, _ = traced
+    a = ambient_occlusion(KEY, s, gb, samples=4, max_distance=1.0, bvh=False)
+    b = ambient_occlusion(KEY, s, gb, samples=4, max_distance=1.0, bvh=True)
+    np.testing.assert_array_equal(np.asarray(a[0]), np.asarray(b[0]))
+    assert 0.05 < float(1 - np.mean(np.asarray(a[0]))) < 0.95  # the rays do get occluded, not all of them
+
+
+def test_tree_invariants():
+    rng = np.random.default_rng(5)
+    lo = rng.uniform(-1, 1, (500, 3))
+    hi = lo + rng.uniform(0, 0.2, (500, 3))
+    lo[:40] = lo[0]  # a cluster of identical boxes must still split (by position)
+    hi[:40] = hi[0]
+    t = build_bvh(lo, hi, leaf_size=3)
+    count, first, skip, right = t["count"], t["first"], t["skip"], t["right"]
+    n = len(count)
+    assert np.sort(t["order"]).tolist() == list(range(500))  # each primitive in exactly one leaf
+    assert count.max() <= 3 and count.sum() == 500
+    # boxes by a plain recursive union, then containment and the preorder skip pointers
+    box_lo, box_hi = np.full((n, 3), np.inf), np.full((n, 3), -np.inf)
+
+    def walk(k):
+        if count[k]:
+            prims = t["order"][first[k] : first[k] + count[k]]
+            box_lo[k], box_hi[k] = lo[prims].min(0), hi[prims].max(0)
+            return k + 1
+        end = walk(k + 1)
+        assert right[k] == end
+        end = walk(right[k])
+        box_lo[k], box_hi[k] = np.minimum(box_lo[k + 1], box_lo[right[k]]), np.maximum(box_hi[k + 1], box_hi[right[k]])
+        return end
+
+    assert walk(0) == n
+    for k in range(n):
+        assert skip[k] == (k + 1 if count[k] else skip[right[k]])
+    assert skip[0] == n
+    with pytest.raises(ValueError, match="build_bvh: lo and hi must be finite"):
+        build_bvh(np.full((2, 3), np.nan), np.ones((2, 3)))
+
+
+def test_tessellated_sphere_depth_and_ao_closed_form():
+    """A unit sphere of 12 * 24^2 triangles seen from above the floor: the depth of the mesh is
+    the analytic sphere's within the tessellation's sagitta, and floor AO under it matches the
+    sphere closed form 1 - cos(theta) (r / d)^2 of docs/references.md#ambient-occlusion."""
+    verts, faces = sphere_mesh(24, center=(0.0, 0.0, 1.5), radius=0.5)
+    # largest distance between a triangle and the sphere: the sagitta r (1 - cos(a)) of the cap a
+    # triangle's circumcircle cuts; the longest triangle edge of the cube-sphere grid is a cell
+    # diagonal, which spans at most 2 sqrt(2) / n radians (at a face centre), so a <= sqrt(2) / n
+    sagitta = 0.5 * (1 - np.cos(np.sqrt(2) / 24))
+    cam = {"eye": [0, -0.01, 6], "target": [0, 0, 0], "up": [0, 1, 0], "fov_y_deg": 60, "width": 40, "height": 40}
+    tess = make_scene(cam, [plane([0, 0, 0], [0, 0, 1]), mesh(verts, faces)])
+    exact = make_scene(cam, [plane([0, 0, 0], [0, 0, 1]), sphere([0, 0, 1.5], 0.5)])
+    gt, ge = trace_gbuffer(tess), trace_gbuffer(exact)
+    # where the surface faces the camera (view normal z > 1/2) a ray's depth error is at most
+    # sagitta / (n . view) <= 2 sagitta (plus float32 rounding)
+    on = (np.asarray(gt.prim_id) == 1) & (np.asarray(ge.prim_id) == 1) & (np.asarray(ge.normal)[..., 2] > 0.5)
+    assert on.sum() > 20
+    dz = np.abs(np.asarray(gt.depth) - np.asarray(ge.depth))[on]
+    assert dz.max() <= 2 * sagitta + 1e-5, (dz.max(), sagitta)
+    n = 256
+    v, _ = ambient_occlusion(KEY, tess, gt, samples=n)
+    p = np.asarray(gt.position, np.float64)
+    rel = np.array([0, 0, 1.5]) - p
+    dist = np.linalg.norm(rel, axis=-1)
+    cos_t = rel[..., 2] / dist
+    truth = np.clip(1 - cos_t * (0.5 / dist) ** 2, 0, 1)
+    # the closed form holds where the whole sphere is above the floor point's horizon
+    above = np.arccos(np.clip(cos_t, -1, 1)) + np.arcsin(np.clip(0.5 / dist, 0, 1)) < np.pi / 2 - 1e-3
+    floor = (np.asarray(gt.prim_id) == 0) & above
+    sigma = np.sqrt(truth * (1 - truth) / n)
+    err = np.abs(np.asarray(v, np.float64) - truth)[floor]
+    assert np.all(err <= 5 * sigma[floor] + 1 / n + 2 * sagitta)
+    assert abs(np.mean((np.asarray(v, np.float64) - truth)[floor])) < 0.01
+
+
+def test_rejects_bad_bvh_option():
+    s = random_scene(0, n_tris=2, n_spheres=0, n_boxes=0, size=4)
+    with pytest.raises(TypeError, match="trace_gbuffer: bvh must be True, False or None"):
+        trace_gbuffer(s, bvh="yes")
+    assert jnp.isfinite(trace_gbuffer(s, bvh=True).depth).any()
