@@ -215,7 +215,7 @@ if __name__ == "__main__":
             cpu.append(time.process_time() - t0)
         cpu_s = statistics.median(cpu)
         rate = (
-            f"{case.work / med:7.1f} {case.unit}/s wall {case.work / cpu_s:7.1f} {case.unit}/cpu-s" if case.work else ""
+            f"{case.work / med:7.3f} {case.unit}/s wall {case.work / cpu_s:7.3f} {case.unit}/cpu-s" if case.work else ""
         )
         print(
             f"{case.group:45s} {case.name:28s} first {first:5.2f}s median {med * 1e3:7.1f} ms {rate}  {case.note}",

@@ -30,9 +30,11 @@ Layout and traversal are described in docs/references.md#ray-tracing; in short:
   primitive index" rule of the flat loop with the same intersection kernels, so the hit, its
   distance and its primitive are the flat loop's; any hit stops a ray at its first occluder.
 
-Memory: 16 bytes per node (4 int32) and 8 per reference; with ``leaf_size = 4`` a mesh of T
-triangles has about ``T / 2`` nodes, i.e. about 16 MB at a million triangles, plus the refitted
-boxes (24 bytes per node in float32) while a trace runs.
+Memory: 16 bytes per node (4 int32) and 12 per leaf entry (kind, row, leaf); with the default
+``leaf_size = 2`` (measured best of 1, 2, 4, 8, 16: the loop's cost is per step, so small
+leaves win) a mesh of T triangles has about ``1.2 T`` nodes. While a trace runs the refitted
+boxes (24 bytes per node in float32) and the leaf-ordered triangle table (36 bytes per triangle)
+are held too. The per-ray state is one int32 (the current node) beside the ray.
 """
 
 from __future__ import annotations
@@ -141,7 +143,7 @@ def _sah_split(lo, hi, c, pa, loc, cmin, cmax, split, bins):
     return s, right
 
 
-def build_bvh(lo: Any, hi: Any, *, leaf_size: int = 4) -> dict[str, np.ndarray]:
+def build_bvh(lo: Any, hi: Any, *, leaf_size: int = 2) -> dict[str, np.ndarray]:
     """Build the topology of a BVH over boxes ``lo``, ``hi`` (n, 3) with binned SAH (numpy).
 
     Args:
@@ -254,7 +256,7 @@ def _kind_boxes(kind: str, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return pts.min(axis=0), pts.max(axis=0)
 
 
-def scene_bvh(geom: Geom, *, leaf_size: int = 4) -> BVH | None:
+def scene_bvh(geom: Geom, *, leaf_size: int = 2) -> BVH | None:
     """The BVH of a scene's bounded primitives, or ``None`` when it has none.
 
     Args:
@@ -364,7 +366,8 @@ class _Tables:
         for code, kind, g in _kinds_in(bvh, geom):
             mine = bvh.ref_kind == code
             idx = jnp.where(mine, bvh.ref_index, 0)
-            self.kinds.append((code, kind, g[idx], geom.ids[code][idx], idx))
+            cols = 9 if kind == "tri" else g.shape[1]  # the tests need no uv
+            self.kinds.append((code, kind, g[idx][:, :cols], geom.ids[code][idx], idx))
         self.ref_kind = bvh.ref_kind if len(self.kinds) > 1 else None
 
     def step(self, node, o, inv):

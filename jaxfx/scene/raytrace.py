@@ -124,8 +124,11 @@ def _check_scene(fn: str, scene: Any) -> Scene:
 
 # --- acceleration -----------------------------------------------------------------------------
 
-BVH_CUTOVER = 16
-"""``bvh=None`` uses the BVH from this many bounded primitives (spheres, boxes, triangles) up."""
+BVH_CUTOVER = 3000
+"""``bvh=None`` uses the BVH from this many bounded primitives (spheres, boxes, triangles) up.
+
+Measured with ``scripts/bench_scene.py --embree`` (occlusion rays on bumpy sphere meshes): the
+flat loop is faster at 1k and 2k triangles, the BVH from about 5k (docs/performance.md)."""
 
 
 def _bounded(scene: Scene) -> int:
