@@ -17,6 +17,10 @@ independent renderer reads exactly the same geometry):
   camera in front of far objects, far shapes against the sky); 19 primitives of all kinds.
 * ``textured``: a checker floor with a glyph decal (outline), a striped sphere, a grid box and
   a sign (a mesh quad with uv) carrying a glyph decal with glow and drop shadow.
+
+Made in code (no file, no download): :func:`sphere_mesh` (a tessellated, optionally bumpy
+sphere of ``12 n²`` triangles) and :func:`mesh_scene` (that mesh, 101,568 triangles by default,
+over a floor), for the BVH's tests and benchmark.
 """
 
 from __future__ import annotations

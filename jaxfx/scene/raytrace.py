@@ -1,6 +1,6 @@
-"""Pure-JAX ray tracing of analytic scenes: G-buffers and ray-traced ground-truth AO.
+"""Pure-JAX ray tracing of scenes: G-buffers, ray-traced ground-truth AO, any-hit queries.
 
-Conventions (docs/design.md#conventions-§4, docs/references.md#ambient-occlusion), stated once:
+Conventions (docs/design.md#conventions, docs/references.md#ambient-occlusion), stated once:
 
 * Primary rays start at the camera eye and go through pixel centres
   (:func:`jaxfx.camera.ray_directions`); near/far clip linear depth ``t (d·f)``: a surface
@@ -13,13 +13,17 @@ Conventions (docs/design.md#conventions-§4, docs/references.md#ambient-occlusio
   ray is occluded when it hits anything at a distance ``0 < t < max_distance`` from its origin.
   Visibility is ``1 - occluded / N`` with binomial standard error ``sqrt(V (1 - V) / N)``.
 
-Implementation: primitives are held as a structure of arrays; the rays of a chunk of pixels
-are separate x, y, z planes, and each primitive is tested against all of them in one
-elementwise kernel (blocks of 4 primitives unrolled, more in a ``fori_loop`` over blocks), so
-cost grows linearly with the number of primitives (a mesh costs one unit per triangle; there is
-no acceleration structure). Pixels are processed in chunks (``lax.map``), AO samples are a
-``fori_loop`` inside a chunk, so memory is bounded by the chunk and independent of the sample
-count. AO rays use division-free any-hit tests and a polynomial ``cos``/``sin``.
+Implementation (docs/references.md#ray-tracing): primitives are held as a structure of arrays;
+the rays of a chunk of pixels are separate x, y, z planes. Two ways to find hits, with the same
+intersection kernels (:mod:`jaxfx.scene._intersect`) and so the same answers: the *flat loop*
+tests each primitive against all rays in one elementwise kernel (blocks of 4 primitives
+unrolled, more in a ``fori_loop``), cost linear in the primitive count; the *BVH*
+(:mod:`jaxfx.scene.bvh`) holds spheres, boxes and triangles (planes are always flat-tested) and
+costs about log(primitives) steps per ray. ``bvh=None`` picks the BVH from
+:data:`BVH_CUTOVER` bounded primitives up (measured); ``True`` / ``False`` force it. Pixels are
+processed in chunks (``lax.map``), AO samples are a ``fori_loop`` inside a chunk, so memory is
+bounded by the chunk and independent of the sample count. AO rays use division-free any-hit
+tests and a polynomial ``cos``/``sin``.
 
 Intersections are robust in float32: sphere roots use the stable quadratic with the
 discriminant ``r² - |f - (f·d) d|²`` and ``c = (|f| - r)(|f| + r)``; slab tests treat rays
@@ -223,7 +227,13 @@ def trace_gbuffer(scene: Scene, *, chunk_size: int = 65536, progress: bool = Fal
 
     ``chunk_size`` pixels are traced at a time (memory is O(chunk_size)); the result does
     not depend on it beyond float rounding (a few ulps where the compiled arithmetic differs);
-    ``progress`` prints a progress line to stderr.
+    ``progress`` prints a progress line to stderr. ``bvh``: ``True`` / ``False`` force / forbid
+    the BVH, ``None`` (default) uses it from :data:`BVH_CUTOVER` bounded primitives up; the
+    G-buffer is the same either way (bit for bit in the tests).
+
+    Raises: ``TypeError`` for a non-Scene or a non-bool ``bvh``; ``ValueError`` for a bad
+    ``chunk_size`` or a frame whose G-buffer cannot fit in the available memory (checked before
+    tracing).
     Differentiable with respect to the scene's arrays (``equinox.filter_grad``), finite
     everywhere. Works under ``jit`` and ``vmap``.
 
@@ -430,8 +440,13 @@ def ambient_occlusion(
     independent of ``samples``; at 1920 x 1080 in float32 the AO step holds 52 MB of inputs,
     75 MB of temporaries and 17 MB of output for any sample count, 256 included, beside the
     135 MB G-buffer, which needs 136 MB of temporaries while it is traced). ``progress``
-    prints a progress line to stderr.
+    prints a progress line to stderr. ``bvh`` as for :func:`trace_gbuffer` (the image is the
+    same either way, bit for bit in the tests).
     Works under ``jit`` and ``vmap``; gradients are zero (visibility is piecewise constant).
+
+    Raises: ``TypeError`` for the old ``(scene, key)`` order, a non-key, a non-Scene or a bad
+    ``gbuffer``; ``ValueError`` for ``samples`` outside ``1..2**24``, a bad ``sampler``,
+    ``max_distance`` or ``chunk_size``.
 
     Example::
 
