@@ -75,8 +75,9 @@ def render(width: int = 480, height: int = 270) -> np.ndarray:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="docs/images/mipmap_plane.png")
+    ap.add_argument("--width", type=int, default=480, help="panel width in pixels (height 9/16 of it)")
     args = ap.parse_args()
-    print("wrote", io.write_png(args.out, render()))
+    print("wrote", io.write_png(args.out, render(args.width, max(2, args.width * 9 // 16))))
     print("panels: nearest | bilinear / linear_mipmap_nearest | trilinear")
 
 

@@ -18,12 +18,17 @@ SMALL = {"JAXFX_EXAMPLE_SIZE": "16", "JAXFX_EXAMPLE_FRAMES": "3", "JAXFX_EXAMPLE
         ("pipeline_gradients.py", "final loss"),
         ("orbit_batch.py", "frames/s"),
         ("quickstart.py", "pipeline:"),
+        ("mipmap_plane.py --width 32 --out {tmp}/plane.png", "wrote"),
     ],
 )
-def test_example_runs(name, expect):
+def test_example_runs(name, expect, tmp_path):
     env = {**os.environ, **SMALL, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
     proc = subprocess.run(
-        [sys.executable, str(ROOT / "examples" / name)], env=env, capture_output=True, text=True, timeout=600
+        [sys.executable, str(ROOT / "examples" / name.split()[0]), *name.format(tmp=tmp_path).split()[1:]],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert expect in proc.stdout
