@@ -91,8 +91,17 @@ def _checked_scene(cmd: str, args: argparse.Namespace, *, counts: Sequence[str],
             return None
     try:
         scene = _resized(load_scene(args.scene), args.width, args.height)
-    except (SceneError, ValueError, OSError, OverflowError, RecursionError, UnicodeDecodeError) as e:
+    except UnicodeDecodeError:  # a ValueError: before the general clause
+        print(f"jaxfx {cmd}: {args.scene}: not a text (JSON) scene file", file=sys.stderr)
+        return None
+    except (SceneError, ValueError, OSError) as e:
         print(f"jaxfx {cmd}: {' '.join(str(e).split())}", file=sys.stderr)
+        return None
+    except RecursionError:
+        print(f"jaxfx {cmd}: {args.scene}: the JSON is nested too deeply", file=sys.stderr)
+        return None
+    except OverflowError as e:
+        print(f"jaxfx {cmd}: {args.scene}: a number is out of range ({e})", file=sys.stderr)
         return None
     h, w = scene.shape
     if h * w > _MAX_SIDE * _MAX_SIDE // 4:
@@ -128,18 +137,22 @@ def _cmd_render(args: argparse.Namespace) -> int:
         ),
         compiler_options=COMPUTE_OPTIONS,
     )
-    t0 = time.perf_counter()
-    trace = trace.lower(scene).compile()
-    t_compile = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    gb = jax.block_until_ready(trace(scene))
-    t_primary = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    occlusion = occlusion.lower(key, scene, gb).compile()
-    t_compile += time.perf_counter() - t0
-    t0 = time.perf_counter()
-    ao, err = jax.block_until_ready(occlusion(key, scene, gb))
-    t_ao = time.perf_counter() - t0
+    try:
+        t0 = time.perf_counter()
+        trace = trace.lower(scene).compile()
+        t_compile = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        gb = jax.block_until_ready(trace(scene))
+        t_primary = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        occlusion = occlusion.lower(key, scene, gb).compile()
+        t_compile += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        ao, err = jax.block_until_ready(occlusion(key, scene, gb))
+        t_ao = time.perf_counter() - t0
+    except ValueError as e:  # the tracer's own checks: one line, nothing written
+        print(f"jaxfx render: {' '.join(str(e).split())}", file=sys.stderr)
+        return 2
 
     out = Path(args.out)
     host = {

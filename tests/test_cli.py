@@ -177,6 +177,13 @@ def test_demo_and_render_reject_bad_input_before_rendering(tmp_path, capsys):
         assert "--seed must be in" in capsys.readouterr().err
         assert main([*cmd, "--out", str(tmp_path / "o"), "--width", "100000", "--height", "100000"]) == 2
         assert "--width must be <=" in capsys.readouterr().err
+    binary, deep = tmp_path / "binary.json", tmp_path / "deep.json"
+    binary.write_bytes(bytes(range(256)))
+    deep.write_text("[" * 100_000 + "]" * 100_000)
+    for scene in (binary, deep):
+        assert main(["render", str(scene), "--out", str(tmp_path / "o")]) == 2
+        err = capsys.readouterr().err
+        assert str(scene) in err and err.count("\n") == 1, err
     params = tmp_path / "sao.json"
     save_params(params, "sao", ssao.SAOParams(radius=0.5))
     small = ["--width", "16", "--height", "16", "--out", str(tmp_path / "o")]
