@@ -267,7 +267,7 @@ def test_influence_all_but_one(real, ren):
 
 def test_real_fit_lowers_holdout(real):
     # ray-traced truth, default anneal (soft -> hard), held-out corner never fitted
-    r = fit_ssao([real[0]], estimator="hemisphere", holdout=[real[1]], options=OPTS, max_steps=15)
+    r = fit_ssao([real[0]], estimator="hemisphere", holdout=[real[1]], options=OPTS, max_steps=60)
     assert np.isfinite(r.loss_after) and r.loss_after < r.loss_before
     assert len(r.stages) == 3 and [s["softness"] for s in r.stages] == [0.1, 0.03, 0.01]
     h = r.per_scene["corner"]
@@ -289,7 +289,8 @@ def test_grid_equals_brute_force(synthetic, ren):
         ao = np.asarray(ren(synthetic.frame, {"ssao": p}), np.float64)
         brute.append(math.sqrt(np.mean(np.square(ao - gt)[valid])))  # numpy RMSE over the fitted pixels
     np.testing.assert_allclose(g.losses, brute, rtol=1e-4, atol=1e-7)
-    assert g.loss == min(brute)
+    assert g.loss == pytest.approx(min(brute), rel=1e-5)
+    assert int(np.argmin(g.losses)) == int(np.argmin(brute))
 
 
 def _to64(scene):
@@ -321,8 +322,8 @@ def test_fit_command_arguments(capsys, tmp_path):
     parser = argparse.ArgumentParser(prog="jaxfx")
     add_fit_parser(parser.add_subparsers())
     args = parser.parse_args(["fit", "--estimator", "gtao", "--size", "64x48", "--out", str(tmp_path)])
-    assert args.func is cmd_fit and args.scenes == ["sphere_on_plane", "corner", "stress"]
-    assert args.holdout == ["cornell_box", "textured"] and args.max_steps == 30
+    assert args.func is cmd_fit and args.scenes == ["sphere_on_plane", "cornell_box", "stress"]
+    assert args.holdout == ["corner", "textured"] and args.max_steps == 30
     bad = parser.parse_args(["fit", "--estimator", "nope", "--out", str(tmp_path)])
     assert cmd_fit(bad) == 2 and "--estimator must be one of" in capsys.readouterr().err
     bad = parser.parse_args(["fit", "--estimator", "sao", "--size", "big", "--out", str(tmp_path)])

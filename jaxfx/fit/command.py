@@ -20,8 +20,10 @@ from jaxfx.io import atomic_write, write_png
 
 __all__ = ["FIT_SCENES", "HOLDOUT_SCENES", "add_fit_parser", "cmd_fit", "write_images", "write_report", "loss_curve"]
 
-FIT_SCENES = ("sphere_on_plane", "corner", "stress")
-HOLDOUT_SCENES = ("cornell_box", "textured")
+# the fit set spans open (sphere_on_plane), enclosed (cornell_box) and cluttered (stress)
+# geometry; corner (a crease) and textured (boxes on a plane) are never fitted
+FIT_SCENES = ("sphere_on_plane", "cornell_box", "stress")
+HOLDOUT_SCENES = ("corner", "textured")
 
 
 def add_fit_parser(subparsers: Any) -> argparse.ArgumentParser:

@@ -421,17 +421,7 @@ class Problem:
     def _key(self) -> tuple:
         shapes = tuple((f.camera.width, f.camera.height) for f in self.frames)
         treedef = jax.tree_util.tree_structure(self.base)
-        return (
-            self.spec,
-            self.space,
-            shapes,
-            str(treedef),
-            str(self.dtype),
-            self.solver,
-            self.rtol,
-            self.atol,
-            self.max_steps,
-        )
+        return (self.spec, self.space, shapes, str(treedef), str(self.dtype))
 
     def solve(self, y0: Any, args: _Args, sink: Callable[[dict], None] | None = None) -> tuple[SolveResult, list]:
         """One ``optx.least_squares`` solve from ``y0`` (``throw=False``; the result inspected).
@@ -439,7 +429,7 @@ class Problem:
         Returns:
           ``(SolveResult, history rows)``; a non-finite ``y`` is a failure whatever the code.
         """
-        fn = _programs(self._key(), self)["solve"]
+        fn = _solve_program(self._key() + (self.solver, self.rtol, self.atol, self.max_steps), self)
         _RECORD.rows, _RECORD.sink = [], sink
         try:
             y, result, steps = fn(jnp.asarray(y0, self.dtype), args)
@@ -458,19 +448,15 @@ class Problem:
         return np.asarray(_programs(self._key(), self)["jac"](jnp.asarray(y, self.dtype), args), np.float64)
 
     def losses(self, ys: Any, args: _Args) -> np.ndarray:
-        """Mean-square residual (normalised units) of each row of ``ys`` (k, n), vmapped in batches."""
+        """Mean-square residual (normalised units) of each row of ``ys`` (k, n): one compiled
+        program evaluates :data:`BATCH` parameter sets at once (vmapped), called per chunk."""
         ys = np.asarray(ys, np.float64)
         k = ys.shape[0]
-        pad = -k % _BATCH  # rows padded to a multiple of the batch: few distinct programs
+        pad = -k % BATCH
         ys = np.concatenate([ys, np.repeat(ys[:1], pad, axis=0)]) if pad else ys
-        out = _programs(self._key(), self)["batch"](jnp.asarray(ys, self.dtype), args)
-        return np.asarray(out, np.float64)[:k]
-
-    def compiled_losses(self, ys: Any, args: _Args) -> Callable[[Any], np.ndarray]:
-        """:meth:`losses` compiled ahead of time for the shape of ``ys`` (to time compile and run apart)."""
-        ys = jnp.asarray(ys, self.dtype)
-        run = _programs(self._key(), self)["batch"].lower(ys, args).compile()
-        return lambda y: np.asarray(run(jnp.asarray(y, self.dtype), args), np.float64)
+        run = _programs(self._key(), self)["batch"]
+        out = [run(jnp.asarray(ys[i : i + BATCH], self.dtype), args) for i in range(0, len(ys), BATCH)]
+        return np.concatenate([np.asarray(o, np.float64) for o in out])[:k]
 
     def scene_rmse(self, y: Any, args: _Args) -> np.ndarray:
         """Per frame: the (weighted) masked RMSE of the rendered AO against the truth."""
@@ -505,13 +491,41 @@ def _frame_rmse(spec: RenderSpec, space: sp.Space, y: jax.Array, a: _Args) -> ja
 
 
 _PROGRAMS: dict[tuple, dict[str, Any]] = {}
-_BATCH = 16  # parameter sets evaluated together (vmapped) by the batch program
+BATCH = 16  # parameter sets evaluated together (vmapped) by the batch program
 
 
 def _programs(key: tuple, problem: Problem) -> dict[str, Any]:
     """The compiled programs of a problem structure (built once, then shared)."""
     if key in _PROGRAMS:
         return _PROGRAMS[key]
+    spec, space = problem.spec, problem.space
+
+    def residuals(y, a):
+        return _residuals(spec, space, y, a)
+
+    def jac(y, a):
+        j = jax.jacfwd(residuals)(y, a)
+        return jnp.sqrt(sum(jnp.sum(jnp.square(c), axis=(0, 1)) for c in j))
+
+    def loss(y, a):
+        return sum(jnp.sum(jnp.square(r)) for r in residuals(y, a))
+
+    def batch(ys, a):
+        return jax.vmap(loss, in_axes=(0, None))(ys, a)
+
+    progs = {
+        "jac": jax.jit(jac),
+        "batch": jax.jit(batch),
+        "rmse": jax.jit(lambda y, a: _frame_rmse(spec, space, y, a)),
+    }
+    _PROGRAMS[key] = progs
+    return progs
+
+
+def _solve_program(key: tuple, problem: Problem) -> Any:
+    """The compiled ``optx.least_squares`` solve of a problem structure and solver settings."""
+    if key in _PROGRAMS:
+        return _PROGRAMS[key]["solve"]
     solver = _solver(problem.solver, problem.rtol, problem.atol)
     max_steps, spec, space = problem.max_steps, problem.spec, problem.space
 
@@ -522,24 +536,8 @@ def _programs(key: tuple, problem: Problem) -> dict[str, Any]:
         sol = optx.least_squares(residuals, solver, y0, a, max_steps=max_steps, throw=False)
         return sol.value, sol.result, sol.stats["num_steps"]
 
-    def jac(y, a):
-        j = jax.jacfwd(residuals)(y, a)
-        return jnp.sqrt(sum(jnp.sum(jnp.square(c), axis=(0, 1)) for c in j))
-
-    def loss(y, a):
-        return sum(jnp.sum(jnp.square(r)) for r in residuals(y, a))
-
-    def batch(ys, a):
-        return jax.lax.map(lambda y: loss(y, a), ys, batch_size=min(ys.shape[0], _BATCH))
-
-    progs = {
-        "solve": jax.jit(solve),
-        "jac": jax.jit(jac),
-        "batch": jax.jit(batch),
-        "rmse": jax.jit(lambda y, a: _frame_rmse(spec, space, y, a)),
-    }
-    _PROGRAMS[key] = progs
-    return progs
+    _PROGRAMS[key] = {"solve": jax.jit(solve)}
+    return _PROGRAMS[key]["solve"]
 
 
 def timed(fn: Callable[[], Any]) -> tuple[Any, float]:

@@ -59,7 +59,7 @@ class FitResult:
       loss_before, loss_after: masked RMSE (hard estimator, over the fitted scenes: root of the
         mean of per-scene mean squares).
       steps: solver steps, all stages. result: the last stage's optimistix result name;
-      message: a sentence; success: every stage successful, parameters finite, loss lowered.
+      message: a sentence; success: the last stage successful, every solve finite, loss lowered.
       stages: per anneal stage ``{"softness", "steps", "result", "rmse_hard"}``.
       history: per solver step ``{"stage", "step", "rmse", "rmse_eval", "step_size"}``.
       per_scene: ``{name: {"split": "fit"|"holdout", "before", "after", "pixels", "nan_pixels"}}``.
@@ -337,11 +337,12 @@ def _fit(
                 f"hard rmse {hard:.5f}"
             )
             result, message = res.result, res.message
-            if not res.success:
-                ok = False
-                if not np.all(np.isfinite(res.y)):
-                    message = f"stage {k + 1}: {res.message}; the last finite parameters are kept"
-                    break
+            # an earlier stage may stop at max_steps (the next, harder one goes on from there);
+            # the last stage's code decides, and any non-finite solve is a failure
+            ok = res.success if k == len(anneal) - 1 else ok
+            if not np.all(np.isfinite(res.y)):
+                ok, message = False, f"stage {k + 1}: {res.message}; the last finite parameters are kept"
+                break
 
     searched: dict[str, Any] = {}
     if search:
@@ -594,7 +595,8 @@ def fit_joint(
 class GridResult:
     """The exhaustive baseline: ``params`` (best, reach units), ``loss`` (its RMSE, hard),
     ``axes`` ``{path: values}``, ``combos`` (k, n) values and ``losses`` (k,) RMSE of each,
-    ``evaluations`` (k), ``wall_time`` (s, compile included), ``compile_time`` (s)."""
+    ``evaluations`` (k), ``wall_time`` (s, compile included), ``compile_time`` (s: the first
+    batch, compile included, before the timed sweep; 0-ish when the program was built already)."""
 
     params: dict[str, Any]
     loss: float
@@ -634,7 +636,7 @@ def grid_search(
     points: int = 4,
 ) -> GridResult:
     """Exhaustive search over every combination of ``axes`` (hard estimator), vmapped over
-    parameter sets in batches (``jax.lax.map``); fields not in ``axes`` keep ``base``'s values.
+    parameter sets in chunks of 16 (one compiled program); fields not in ``axes`` keep ``base``'s values.
 
     Args:
       scenes: the scenes scored (as the gradient fit's). spec, space, base: the problem.
@@ -671,9 +673,9 @@ def grid_search(
     prob = Problem(spec, space, [s.frame for s in scenes], base)
     args = prob.args(ys[0], np.ones(len(space), bool), 0.0)
     t1 = time.perf_counter()
-    run = prob.compiled_losses(np.stack(ys), args)
+    prob.losses(np.stack(ys[:1]), args)  # the batch program's compile (+ one batch run)
     compile_time = time.perf_counter() - t1
-    losses = run(np.stack(ys))
+    losses = prob.losses(np.stack(ys), args)
     rmse = np.sqrt(np.maximum(losses, 0.0))
     j = int(np.argmin(rmse))
     return GridResult(
