@@ -37,7 +37,7 @@ ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(ROOT))
 
-from benchlib import copy_bandwidth, machine_info, machine_line, time_interleaved  # noqa: E402
+from benchlib import copy_bandwidth, machine_info, machine_line, pass_shares, time_interleaved  # noqa: E402
 
 DOC = ROOT / "docs" / "bench" / "README.md"
 START, END = "<!-- bench-table:start -->", "<!-- bench-table:end -->"
@@ -190,6 +190,7 @@ def main(argv: list[str] | None = None) -> int:
     bandwidth = copy_bandwidth()
     print(f"# copy bandwidth {bandwidth / 1e9:.1f} GB/s (fastest numpy copy of 64 MiB, read + write)")
     rows = run(args.only or sections(), quick=args.quick, repeats=args.repeats, bandwidth=bandwidth)
+    pass_shares(rows)
     print_table(rows)
     result = dict(
         date=datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),

@@ -130,7 +130,14 @@ def _cpuinfo() -> dict[str, Any]:
 def machine_info() -> dict[str, Any]:
     """The machine a run measured: CPU (``jaxfx.xla.cpu_info()`` where that exists, else
     ``/proc/cpuinfo``), jax and jaxlib versions, backend and devices, allocator (from
-    ``LD_PRELOAD``), ``XLA_FLAGS``, Python and OS."""
+    ``LD_PRELOAD``), ``XLA_FLAGS``, Python and OS. The same as ``jaxfx.report.machine_info``
+    where this checkout has the report layer (so bench and report describe machines alike)."""
+    try:
+        from jaxfx.report import machine_info as report_machine_info
+
+        return report_machine_info()
+    except ImportError:  # a checkout without jaxfx.report: the same fields from here
+        pass
     import jaxlib
 
     try:  # the core layer's own detection, where this checkout has it
@@ -184,3 +191,82 @@ def copy_bandwidth(nbytes: int = 64 << 20, *, repeats: int = 7) -> float:
         np.copyto(dst, src)
         times.append(time.perf_counter() - t0)
     return 2.0 * src.nbytes / min(times)
+
+
+def pipeline_cases(quick: bool) -> list[Case]:
+    """The ``pipeline`` section: whole frames of :mod:`jaxfx.pipeline` on the ``textured``
+    scene at 960x540 (``quick``: 480x270).
+
+    Groups: frames per second at batch 1 and 16 (``quick``: 4) for the full configuration
+    (texture + SDF decals + gtao + bilateral denoise + composite, colour out) and a pruned one
+    (gtao + bilateral, AO out only); and the passes added one at a time (composite alone,
+    + texture, + decals, + gtao, + bilateral denoise = full), whose successive differences
+    are each pass's share of the full frame (``bench.py`` writes the shares into the notes).
+    Raises ImportError where this checkout has no pipeline.
+    """
+    from jaxfx import pipeline
+    from jaxfx.camera import camera_from_dict
+    from jaxfx.scene import builtin_scene, gbuffer, scene_from_dict, scene_to_dict
+
+    h, w = (270, 480) if quick else (540, 960)
+    d = scene_to_dict(builtin_scene("textured"))
+    d["camera"]["width"], d["camera"]["height"] = w, h
+    scene = scene_from_dict({**d, "camera": camera_from_dict(d["camera"])})
+    frame = pipeline.frame_from_gbuffer(gbuffer(scene), scene.camera)
+    materials = pipeline.materials_from_scene(scene)
+    full = pipeline.config_from_scene(scene, outputs=("color",), estimator="gtao", denoise="bilateral")
+    pruned = pipeline.PipelineConfig(estimator="gtao", denoise="bilateral", outputs=("ao",))
+    n = 4 if quick else 16
+    batch = pipeline.stack_frames([frame] * n)
+    out: list[Case] = []
+    px = 4.0 * h * w
+    g_in = px * (1 + 3 + 1 + 2 + 1)  # depth, normal, mask, uv, prim_id (float32 / int32 each)
+    for tag, cfg, out_bytes in (("full", full, 3 * px), ("pruned (gtao + bilateral, AO only)", pruned, px)):
+        params = pipeline.default_params(cfg)
+        f1 = jax.jit(lambda fr, pr, c=cfg: pipeline.render_frame(fr, c, pr, materials))
+        fb = jax.jit(lambda fr, pr, c=cfg: pipeline.render_batch(fr, c, pr, materials))
+        group = f"pipeline {tag} {w}x{h}"
+        out.append(
+            Case(group, "batch 1", lambda f=f1, p=params: f(frame, p), work=1, unit="frames", bytes=g_in + out_bytes)
+        )
+        out.append(
+            Case(
+                group,
+                f"batch {n} (per call = {n} frames)",
+                lambda f=fb, p=params: f(batch, p),
+                work=n,
+                unit="frames",
+                bytes=n * (g_in + out_bytes),
+            )
+        )
+    steps = (
+        ("composite only", dict(estimator=None, texture=False, decals=False)),
+        ("+ texture", dict(estimator=None, decals=False)),
+        ("+ decals", dict(estimator=None)),
+        ("+ gtao", dict(denoise="none")),
+        ("+ bilateral denoise (= full)", dict()),
+    )
+    group = f"pipeline passes {w}x{h}"
+    for name, change in steps:
+        fields = {f.name: getattr(full, f.name) for f in dataclasses.fields(full)}
+        cfg = pipeline.PipelineConfig(**{**fields, **change})
+        params = pipeline.default_params(cfg)
+        f = jax.jit(lambda fr, pr, c=cfg: pipeline.render_frame(fr, c, pr, materials))
+        out.append(Case(group, name, lambda f=f, p=params: f(frame, p), work=1, unit="frames"))
+    return out
+
+
+def pass_shares(rows: list[dict[str, Any]]) -> None:
+    """Write each pass's share of the full frame into the notes of the ``pipeline passes``
+    rows (successive differences of the cumulative configurations), in place."""
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for r in rows:
+        if r["group"].startswith("pipeline passes"):
+            groups.setdefault(r["group"], []).append(r)
+    for rs in groups.values():
+        total = rs[-1]["median_ms"]
+        prev = 0.0
+        for r in rs:
+            delta = r["median_ms"] - prev
+            r["note"] = f"pass {delta:+.2f} ms = {100 * delta / total:.0f} % of the full frame"
+            prev = r["median_ms"]

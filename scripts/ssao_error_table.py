@@ -2,7 +2,9 @@
 
 For each built-in scene (its own camera and ``"ao"`` settings: samples, max_distance, seed)
 it traces the G-buffer and the ground-truth visibility with :mod:`jaxfx.scene`, runs every
-estimator of :mod:`jaxfx.effects.ssao` with its default parameters and options, and reports
+estimator of :mod:`jaxfx.effects.ssao` with its default parameters and options through the
+frame pipeline (:func:`jaxfx.pipeline.render_frame`, no denoiser, AO output only: the same
+path ``jaxfx report`` sweeps, docs/design.md#reports), and reports
 over the hit pixels: RMSE, mean absolute error, bias (mean of estimate - truth), and the RMSE
 after a 4x4 box mean of both images (what remains once the 4x4 rotation noise is averaged,
 as a denoiser would). The mean standard error of the ground truth is given per scene: errors
@@ -35,6 +37,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from jaxfx import pipeline  # noqa: E402
 from jaxfx.camera import with_resolution  # noqa: E402
 from jaxfx.effects import ssao as S  # noqa: E402
 from jaxfx.io import atomic_write  # noqa: E402
@@ -75,14 +78,19 @@ def evaluate(size: int | None = None):
                 bounded[r] = np.asarray(
                     ambient_occlusion(jax.random.key(ao.seed), scene, gb, samples=ao.samples, max_distance=r)[0]
                 )
+        frame = pipeline.frame_from_gbuffer(gb, cam)
         est = {}
         for e in S.ESTIMATORS:
-            f = jax.jit(lambda g, c, e=e: S.ssao(g, c, estimator=e), compiler_options=COMPUTE_OPTIONS)
-            jax.block_until_ready(f(gb, cam))
+            config = pipeline.PipelineConfig(estimator=e, denoise="none", outputs=("ao",))
+            params = pipeline.default_params(config)
+            f = jax.jit(
+                lambda fr, pr, c=config: pipeline.render_frame(fr, c, pr)["ao"], compiler_options=COMPUTE_OPTIONS
+            )
+            jax.block_until_ready(f(frame, params))
             times = []
             for _ in range(5):  # the median of 5 runs: one run moves by up to 2x on a shared machine
                 t0 = time.perf_counter()
-                v = np.asarray(jax.block_until_ready(f(gb, cam)))
+                v = np.asarray(jax.block_until_ready(f(frame, params)))
                 times.append(time.perf_counter() - t0)
             p = S.default_params(e)
             r = float(p.radius * getattr(p, "radius_multiplier", 1.0))

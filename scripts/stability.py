@@ -174,22 +174,29 @@ def _gb(cam, depth, normal=None):
 _ESTIMATOR_CALLS: dict[str, Callable] = {}
 
 
+FLAT_AO = {"crytek": 0.75}
+"""AO of an open flat surface per estimator: 1, except crytek's grey flats (3/4 by its design:
+each antipodal pair of its sphere samples has one behind the surface; docs/ssao.md)."""
+
+
 def _per_estimator(dev: dict[str, float], tol: float) -> str:
     bad = [f"{e} {d:.3g}" for e, d in dev.items() if not d <= tol]
     return ("over tolerance: " + ", ".join(bad)) if bad else "every estimator within tolerance"
 
 
 def _ssao_fn(estimator: str):
-    """One jitted ``ssao(depth, normal) -> (ao, grad of sum(ao) wrt depth)`` per estimator,
-    shared across cases (params traced, so scaling the radius does not recompile)."""
+    """One jitted ``(depth, normal, cam, params) -> (ao, d sum(ao)/d depth, d sum(ao)/d normal)``
+    per estimator, shared by every case (params and camera traced: scaling the radius or the
+    camera does not recompile; one compilation per frame shape)."""
     if estimator not in _ESTIMATOR_CALLS:
 
         def f(depth, normal, cam, params):
-            def total(d):
-                return jnp.sum(S.ssao(GBuffer(d, normal), cam, params, estimator=estimator))
+            def total(d, n):
+                return jnp.sum(S.ssao(GBuffer(d, n), cam, params, estimator=estimator))
 
             ao = S.ssao(GBuffer(depth, normal), cam, params, estimator=estimator)
-            return ao, jax.grad(total)(depth)
+            gd, gn = jax.grad(total, argnums=(0, 1))(depth, normal)
+            return ao, gd, gn
 
         _ESTIMATOR_CALLS[estimator] = jax.jit(f)
     return _ESTIMATOR_CALLS[estimator]
@@ -207,9 +214,9 @@ def _ssao_case_depth_scale(scale: float) -> Callable[[int], Outcome]:
         outs, grads, dev = [], [], 0.0
         for e in SSAO_ESTIMATORS:
             cam1, d1 = _corner_depth(size)
-            ref, _ = _ssao_fn(e)(d1, C.normals_from_depth(cam1, d1), cam1, _scaled_params(e, 1.0))
+            ref, _, _ = _ssao_fn(e)(d1, C.normals_from_depth(cam1, d1), cam1, _scaled_params(e, 1.0))
             cam, d = _corner_depth(size, scale)
-            ao, g = _ssao_fn(e)(d, C.normals_from_depth(cam, d), cam, _scaled_params(e, scale))
+            ao, g, _ = _ssao_fn(e)(d, C.normals_from_depth(cam, d), cam, _scaled_params(e, scale))
             outs.append(ao)
             grads.append(g * scale)  # d/d(depth/scale): the scale-free gradient
             dev = max(dev, _maxabs(ao, ref))
@@ -242,7 +249,7 @@ def _scene_scale(scale: float) -> Callable[[int], Outcome]:
         truth, _ = ambient_occlusion(jax.random.key(0), scene, gb, samples=16, max_distance=2.0 * scale)
         outs, grads = [gb.depth, gb.normal, truth], []
         for e in ("hemisphere", "gtao"):
-            ao, g = _ssao_fn(e)(gb.depth, gb.normal, scene.camera, _scaled_params(e, scale))
+            ao, g, _ = _ssao_fn(e)(gb.depth, gb.normal, scene.camera, _scaled_params(e, scale))
             outs.append(ao)
             grads.append(g * scale)
         # the unit-scale reference of the same quantities
@@ -306,7 +313,7 @@ def _grazing(size: int) -> Outcome:
     nd = C.normals_from_depth(cam, gb.depth)
     outs, grads, dev = [jnp.where(gb.mask[..., None], nd, 0.0)], [], 0.0
     for e in SSAO_ESTIMATORS:
-        ao, g = _ssao_fn(e)(gb.depth, gb.normal, cam, S.default_params(e))
+        ao, g, _ = _ssao_fn(e)(gb.depth, gb.normal, cam, S.default_params(e))
         outs.append(jnp.where(gb.mask, ao, 1.0))
         grads.append(jnp.where(gb.mask, g, 0.0))
         dev = max(dev, float(np.max(np.where(gb.mask, 1.0 - np.asarray(ao), 0.0))))
@@ -323,7 +330,7 @@ def _sky(size: int) -> Outcome:
     n = C.normals_from_depth(cam, d)
     outs, grads = [jnp.where(jnp.isfinite(d)[..., None], n, 0.0)], []
     for e in SSAO_ESTIMATORS:
-        ao, g = _ssao_fn(e)(d, n, cam, S.default_params(e))
+        ao, g, _ = _ssao_fn(e)(d, n, cam, S.default_params(e))
         outs.append(ao)
         grads.append(g)
     v = jnp.linspace(0.0, 1.0, size * size).reshape(size, size)
@@ -341,15 +348,10 @@ def _tiny_frames(h: int, w: int) -> Callable[[int], Outcome]:
         outs, grads = [n], []
         dev, per = 0.0, {}
         for e in SSAO_ESTIMATORS:
-            ao, g = jax.jit(
-                lambda dd, nn, e=e: (
-                    S.ssao(GBuffer(dd, nn), cam, estimator=e),
-                    jax.grad(lambda q: jnp.sum(S.ssao(GBuffer(q, nn), cam, estimator=e)))(dd),
-                )
-            )(d, n)
+            ao, g, _ = _ssao_fn(e)(d, n, cam, S.default_params(e))
             outs.append(ao)
             grads.append(g)
-            per[e] = float(np.max(np.abs(1.0 - np.asarray(ao))))
+            per[e] = float(np.max(np.abs(FLAT_AO.get(e, 1.0) - np.asarray(ao))))
             dev = max(dev, per[e])
         x = jnp.arange(h * w, dtype=jnp.float32).reshape(h, w)
         gx = jax.grad(lambda a: jnp.sum(blur.gaussian(a, 1.5, radius=3) ** 2))(x)
@@ -358,7 +360,12 @@ def _tiny_frames(h: int, w: int) -> Callable[[int], Outcome]:
         uv = jnp.full((h, w, 2), 0.3)
         outs.append(texture.sample(x, uv))
         return Outcome(
-            outs, grads, dev, 1e-3, "flat frame: AO = 1; blur, bilateral, sample finite", note=_per_estimator(per, 1e-3)
+            outs,
+            grads,
+            dev,
+            1e-3,
+            "flat frame: AO = 1 (crytek 0.75); blur, bilateral, sample finite",
+            note=_per_estimator(per, 1e-3),
         )
 
     return run
@@ -499,12 +506,12 @@ def _normals(kind: str) -> Callable[[int], Outcome]:
         if kind == "scaled":
             dev = _maxabs(yb, ref_b)
         for e in SSAO_ESTIMATORS:
-            f = jax.jit(lambda nn, e=e: S.ssao(GBuffer(d, nn), cam, estimator=e))
-            ao = f(n)
+            f = _ssao_fn(e)
+            ao, gd, gn = f(d, n, cam, S.default_params(e))
             outs.append(ao)
-            grads.append(jax.grad(lambda nn, f=f: jnp.sum(f(nn)))(n))
+            grads += [gd, gn]
             if kind == "scaled":
-                dev = max(dev, _maxabs(ao, f(n_unit)))
+                dev = max(dev, _maxabs(ao, f(d, n_unit, cam, S.default_params(e))[0]))
         if kind == "scaled":
             return Outcome(outs, grads, dev, 1e-4, "same as unit normals (x1e3)")
         return Outcome(outs, grads, None, None, f"{kind} normals: finite SSAO and bilateral")

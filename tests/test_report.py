@@ -1,0 +1,160 @@
+"""jaxfx.report: the sweep's rows against direct pipeline evaluations, the Pareto marking
+against a brute-force check, and the files the report writes (at a tiny size)."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+
+import jax
+import numpy as np
+import pytest
+
+from jaxfx import pipeline
+from jaxfx import report as R
+from jaxfx.camera import camera_from_dict
+from jaxfx.scene import ambient_occlusion, builtin_scene, gbuffer, scene_from_dict, scene_to_dict
+
+SIZE = 16
+TRUTH_SPP = 8
+POINTS = (R.SweepPoint("hemisphere", 4, False, "none"), R.SweepPoint("gtao", 4, True, "bilateral"))
+
+
+@pytest.fixture(scope="module")
+def rep():
+    return R.run_report(
+        ["sphere_on_plane"],
+        points=POINTS,
+        size=SIZE,
+        time_shape=(SIZE, SIZE),
+        truth_samples=TRUTH_SPP,
+        rounds=1,
+        truth_spp=(2, 4),
+        progress=False,
+    )
+
+
+def _frame_and_truth():
+    scene = builtin_scene("sphere_on_plane")
+    d = scene_to_dict(scene)
+    d["camera"]["width"] = d["camera"]["height"] = SIZE
+    scene = scene_from_dict({**d, "camera": camera_from_dict(d["camera"])})
+    gb = gbuffer(scene)
+    truth, _ = ambient_occlusion(
+        jax.random.key(scene.ao.seed), scene, gb, samples=TRUTH_SPP, max_distance=scene.ao.max_distance
+    )
+    return pipeline.frame_from_gbuffer(gb, scene.camera), np.asarray(truth, np.float64)
+
+
+def test_rows_equal_direct_pipeline_evaluations(rep):
+    frame, truth = _frame_and_truth()
+    m = np.asarray(frame.mask)
+    assert len(rep.rows) == len(POINTS)
+    for point, row in zip(POINTS, rep.rows, strict=True):
+        assert row["label"] == point.label and row["scene"] == "sphere_on_plane"
+        config = pipeline.PipelineConfig(
+            estimator=point.estimator,
+            ssao_options=R.ssao_options(point.estimator, point.samples),
+            half_resolution=point.half_resolution,
+            denoise=point.denoise,
+            outputs=("ao",),
+        )
+        ao = pipeline.render_frame(frame, config, pipeline.default_params(config))["ao"]
+        d = np.asarray(ao, np.float64)[m] - truth[m]
+        # errors written from their definitions over the hit pixels (numpy, float64)
+        np.testing.assert_allclose(row["rmse"], np.sqrt(np.mean(d * d)), rtol=1e-5, atol=1e-7)
+        np.testing.assert_allclose(row["mae"], np.mean(np.abs(d)), rtol=1e-5, atol=1e-7)
+        np.testing.assert_allclose(row["bias"], np.mean(d), rtol=1e-5, atol=1e-7)
+        assert row["ms"] > 0 and row["compile_s"] > 0
+
+
+def _brute_front(c, e):
+    out = []
+    for i in range(len(c)):
+        if not (np.isfinite(c[i]) and np.isfinite(e[i])):
+            out.append(False)
+            continue
+        dominated = any(
+            np.isfinite(c[j])
+            and np.isfinite(e[j])
+            and c[j] <= c[i]
+            and e[j] <= e[i]
+            and (c[j] < c[i] or e[j] < e[i])
+            for j in range(len(c))
+        )
+        out.append(not dominated)
+    return out
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_pareto_mask_matches_brute_force(seed):
+    rng = np.random.default_rng(seed)
+    n = 40
+    c = rng.integers(0, 8, n).astype(float)  # small integer ranges: many ties in cost and error
+    e = rng.integers(0, 8, n).astype(float)
+    if seed % 2:
+        c[rng.integers(0, n, 3)] = np.nan
+        e[rng.integers(0, n, 2)] = np.inf
+    assert R.pareto_mask(c, e) == _brute_front(c, e)
+
+
+def test_pareto_mask_rejects_mismatched_lengths():
+    with pytest.raises(ValueError, match="pareto_mask: cost and error"):
+        R.pareto_mask([1.0, 2.0], [1.0])
+
+
+def test_summary_pareto_marks_follow_the_front(rep):
+    cost = [s["ms"] for s in rep.summary]
+    err = [s["rmse"] for s in rep.summary]
+    assert [s["pareto"] for s in rep.summary] == _brute_front(cost, err)
+    assert any(s["pareto"] for s in rep.summary)
+
+
+def test_writes_every_file(rep, tmp_path):
+    written = R.write_report(rep, tmp_path / "out")
+    for name in ("report.csv", "report.json", "report.md", "pareto.png"):
+        assert (tmp_path / "out" / name).stat().st_size > 0, name
+    assert written["pareto.png"] == tmp_path / "out" / "pareto.png"
+    with open(tmp_path / "out" / "report.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [r["label"] for r in rows] == [p.label for p in POINTS]
+    doc = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert {"cpu_model", "cores", "jax", "jaxlib", "allocator", "xla_flags", "avx512"} <= set(doc["meta"]["machine"])
+    assert doc["meta"]["batch_size"] == 1 and "smaller than the report's 960x540" in doc["meta"]["time_note"]
+    assert [c["spp"] for c in doc["truth_curve"]] == [2, 4]
+    md = (tmp_path / "out" / "report.md").read_text()
+    front = [s["label"] for s in rep.summary if s["pareto"]]
+    assert md.count("| * |") == len(front)
+    assert (tmp_path / "out" / "pareto.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_without_matplotlib_the_png_is_skipped_and_said(rep, tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "matplotlib", None)  # import matplotlib raises ImportError
+    written = R.write_report(rep, tmp_path)
+    assert written["pareto.png"] is None and not (tmp_path / "pareto.png").exists()
+    assert "pareto.png skipped: matplotlib is not installed" in (tmp_path / "report.md").read_text()
+
+
+def test_ssao_options_and_sweep():
+    # factorisations of the sample count: hbao directions x steps, gtao 2 sides x slices x steps
+    assert R.ssao_options("hemisphere", 16) == (("samples", 16),)
+    assert R.ssao_options("hbao", 16) == (("directions", 4), ("steps", 4))
+    assert R.ssao_options("gtao", 16) == (("slices", 2), ("steps", 4))
+    assert R.ssao_options("gtao", 64) == (("slices", 4), ("steps", 8))
+    with pytest.raises(ValueError, match="ssao_options: estimator"):
+        R.ssao_options("nope", 4)
+    full = R.sweep(fitted=False)
+    assert {p.denoise for p in full} == {"none", "gaussian", "bilateral", "bilateral_2d"}
+    assert {p.samples for p in full} == {4, 8, 16, 32, 64} and {p.half_resolution for p in full} == {False, True}
+    labels = [p.label for p in full]
+    assert len(labels) == len(set(labels))
+
+
+def test_cli_parser():
+    ap = argparse.ArgumentParser()
+    sub = ap.add_subparsers()
+    R.add_report_parser(sub)
+    args = ap.parse_args(["report", "--quick", "--scenes", "corner", "--out", "x"])
+    assert args.func is R.cmd_report and args.quick and args.scenes == ["corner"] and args.out == "x"

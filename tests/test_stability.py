@@ -1,0 +1,83 @@
+"""The stability cases of scripts/stability.py at small sizes: finite outputs, finite gradients
+and the deviation from each case's expected value (closed forms, unit-scale results, the
+documented border value; see docs/stability.md).
+
+Cases failing today for a known cause are ``xfail(strict=True)`` with that cause, so the mark
+flips when the fix lands. The SSAO cases run two estimators (one compiled program each,
+shared by every case of the same frame size) to stay inside the suite's time budget; the
+script runs all five.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "scripts"))
+
+import stability  # noqa: E402
+
+SIZE = 8
+stability.SSAO_ESTIMATORS = ("crytek", "gtao")
+
+KNOWN = {
+    "sigma 1e6, default radius": (
+        "core (jaxfx/effects/blur.py): the default radius of a huge sigma is unbounded "
+        "(4 sigma = 4e6 taps each side), so blur.gaussian(ones((4, 4)), 1e6) runs for minutes"
+    ),
+}
+
+SUITE = (
+    "depth x0.0001, radius x0.0001",
+    "depth x1e+06, radius x1e+06",
+    "near/far 1e7 (1e-3..1e4)",
+    "sky beside geometry",
+    "1x1 frame",
+    "1xN frame",
+    "sigma -> 0",
+    "sigma 1e6, radius 7",
+    "sigma 1e6, default radius",
+    "all weights underflow",
+    "depth step 1e6",
+    "zero-length normals",
+    "denormal normals",
+    "non-unit normals",
+    "uv far outside [0, 1]",
+    "NaN / inf uv",
+    "spread 1",
+    "spread 64",
+    "1-texel shape",
+    "empty mask",
+    "full mask",
+)
+
+CASES = {c.name: c for c in stability.cases()}
+
+
+def _param(name):
+    marks = [pytest.mark.xfail(strict=True, reason=KNOWN[name])] if name in KNOWN else []
+    return pytest.param(name, marks=marks, id=name)
+
+
+def test_suite_names_exist():
+    assert set(SUITE) <= set(CASES), set(SUITE) - set(CASES)
+
+
+@pytest.mark.parametrize("name", [_param(n) for n in SUITE])
+def test_case(name):
+    case = CASES[name]
+    if name == "sigma 1e6, default radius":
+        # a fixed default radius finishes in well under this (imports included)
+        out = stability._blur_sigma_huge_default(SIZE, limit_s=10.0)
+        r = stability.Result(case.group, name, "", stability._all_finite(out.outputs), None, out.deviation,
+                             out.tol, out.expected, out.note, 0.0)
+    else:
+        r = stability.evaluate(case, SIZE)
+    assert not r.error, r.error
+    assert r.finite_outputs, f"{name}: non-finite outputs"
+    assert r.finite_grads is not False, f"{name}: non-finite gradients"
+    if r.tol is not None and r.deviation is not None:
+        assert r.deviation <= r.tol, f"{name}: deviation {r.deviation:.3g} > {r.tol:.3g} ({r.expected}); {r.note}"
+    assert r.passed
