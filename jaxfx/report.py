@@ -50,6 +50,8 @@ __all__ = [
     "sweep",
     "ssao_options",
     "pareto_mask",
+    "reach",
+    "evaluate_point",
     "machine_info",
     "run_report",
     "write_report",
@@ -134,23 +136,38 @@ def ssao_options(estimator: str, samples: int) -> tuple[tuple[str, Any], ...]:
 
 
 def _fitted_available(estimator: str) -> bool:
-    return _fitted_params(estimator) is not None
+    return _fitted_file(estimator) is not None
 
 
-def _fitted_params(estimator: str) -> Any:
-    """The fitted SSAO params of ``estimator`` from :mod:`jaxfx.effects.paramfile`, or None
-    where this installation has no fit results (or no paramfile module)."""
+def _fitted_file(estimator: str) -> dict[str, Any] | None:
+    """The shipped fitted params of ``estimator`` (``jaxfx.effects.paramfile.fitted_params``,
+    reach units), or None where this installation has none."""
     try:
         from jaxfx.effects import paramfile  # the fit layer's params files, where present
     except ImportError:
         return None
-    loader = getattr(paramfile, "fitted_params", None) or getattr(paramfile, "load_fitted", None)
-    if loader is None:
-        return None
     try:
-        return loader(estimator)
-    except (FileNotFoundError, KeyError, ValueError, OSError):
+        path = paramfile.fitted_path(estimator)
+        return paramfile.fitted_params(estimator) if path.exists() else None
+    except (FileNotFoundError, ValueError, OSError):
         return None
+
+
+def reach(frame: pipeline.Frame, max_distance: float | None) -> float:
+    """The reach ``D`` fitted params are scaled by (the fit's definition): the scene's
+    ``ao.max_distance``, else 0.15 x the median depth of the hit pixels.
+
+    Args:
+      frame: the frame (depth and mask).
+      max_distance: the scene's AO ray length, or None (unbounded).
+
+    Returns:
+      float: D in world units.
+    """
+    if max_distance is not None:
+        return float(max_distance)
+    d = np.asarray(frame.depth, np.float64)[np.asarray(frame.mask)]
+    return 0.15 * float(np.median(d)) if d.size else 1.0
 
 
 def sweep(
@@ -385,14 +402,24 @@ def _scene_at(name: str, width: int | None = None, height: int | None = None):
     return scene_from_dict({**d, "camera": camera_from_dict(d["camera"], dtype=scene.dtype)})
 
 
-def _params_of(point: SweepPoint, config: pipeline.PipelineConfig) -> pipeline.PipelineParams:
+def _params_of(
+    point: SweepPoint, config: pipeline.PipelineConfig, frame: pipeline.Frame, max_distance: float | None
+) -> pipeline.PipelineParams:
+    """Default pipeline params, with the fitted SSAO (and bilateral) params of the estimator
+    scaled to the frame's reach for ``params="fitted"`` points."""
     params = pipeline.default_params(config)
     if point.params == "fitted":
-        fitted = _fitted_params(point.estimator)
+        fitted = _fitted_file(point.estimator)
         if fitted is not None:
             import equinox as eqx
 
-            params = eqx.tree_at(lambda p: p.ssao, params, fitted)
+            from jaxfx.effects import paramfile
+
+            params = eqx.tree_at(
+                lambda p: p.ssao, params, paramfile.to_world(fitted["ssao"], reach(frame, max_distance))
+            )
+            if fitted.get("bilateral") is not None:
+                params = eqx.tree_at(lambda p: p.bilateral, params, fitted["bilateral"])
     return params
 
 
@@ -406,19 +433,23 @@ def _errors(ao: Any, truth: Any, mask: Any) -> dict[str, float]:
     }
 
 
-def evaluate_point(point: SweepPoint, frame: pipeline.Frame, truth: Any) -> dict[str, float]:
+def evaluate_point(
+    point: SweepPoint, frame: pipeline.Frame, truth: Any, *, max_distance: float | None = None
+) -> dict[str, float]:
     """Masked RMSE, MAE and bias of one configuration's AO on one frame, against ``truth``.
 
     Args:
       point: the configuration.
       frame: the :class:`jaxfx.pipeline.Frame` (its mask selects the measured pixels).
       truth: ``(H, W)`` ground-truth visibility.
+      max_distance: the scene's AO ray length (None: unbounded); fitted params are scaled
+        to the reach it gives (:func:`reach`).
 
     Returns:
       dict: ``rmse``, ``mae``, ``bias`` (floats).
     """
     config = point.config()
-    ao = _render_fn(config)(frame, _params_of(point, config))["ao"]
+    ao = _render_fn(config)(frame, _params_of(point, config, frame, max_distance))["ao"]
     return _errors(ao, truth, frame.mask)
 
 
@@ -432,7 +463,7 @@ def _render_fn(config: pipeline.PipelineConfig) -> Callable:
 
 
 def _time_points(
-    points, frame, *, rounds: int, progress: _Progress, known: dict[str, float]
+    points, frame, *, rounds: int, progress: _Progress, known: dict[str, float], max_distance: float | None
 ) -> tuple[list[float], list[float]]:
     """Per point: (compile s, median ms per frame), interleaved rounds after compilation.
     The first call at the timing shape compiles, unless the evaluation already compiled
@@ -440,7 +471,7 @@ def _time_points(
     fns, compile_s = [], []
     for p in points:
         cfg = p.config()
-        params = _params_of(p, cfg)
+        params = _params_of(p, cfg, frame, max_distance)
         f = _render_fn(cfg)
         t0 = time.perf_counter()
         jax.block_until_ready(f(frame, params))
@@ -550,7 +581,7 @@ def run_report(
         bar.step(f"truth {name}")
         for p in pts:
             t0 = time.perf_counter()
-            errs = evaluate_point(p, frame, truth)
+            errs = evaluate_point(p, frame, truth, max_distance=ao_set.max_distance)
             first_call.setdefault(p.label, time.perf_counter() - t0)
             row = {
                 "label": p.label,
@@ -576,7 +607,9 @@ def run_report(
     else:
         tscene = _scene_at(names[0], tshape[1], tshape[0])
         tframe = pipeline.frame_from_gbuffer(gbuffer(tscene), tscene.camera)
-    compile_s, ms = _time_points(pts, tframe, rounds=rounds, progress=bar, known=known)
+    compile_s, ms = _time_points(
+        pts, tframe, rounds=rounds, progress=bar, known=known, max_distance=first_scene.ao.max_distance
+    )
     per = {p.label: (c, t) for p, c, t in zip(pts, compile_s, ms, strict=True)}
     for row in rows:
         row["compile_s"], row["ms"] = per[row["label"]]
@@ -611,6 +644,11 @@ def run_report(
             + f", batch size 1, median of {rounds} interleaved rounds after compilation (compile apart), "
             "AO output only (ssao + denoise passes) on the first scene's G-buffer"
         ),
+        "fitted_note": (
+            "fitted params: jaxfx/data/fitted/<estimator>.json (reach units) scaled by each scene's reach D "
+            "(ao.max_distance, else 0.15 x median hit depth), as the fit defines it; the fit's target is the truth "
+            "bounded at D, the report's is the scene's own ground truth"
+        ),
         "batch_size": 1,
         "rounds": rounds,
         "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
@@ -639,6 +677,8 @@ def markdown(report: Report, *, png_note: str = "") -> str:
         "",
         f"Scenes: {', '.join(m['scenes'])} (errors at {m['error_size']}; masked to hit pixels, against "
         f"ray-traced ground truth). Timing: {m['time_note']}. Run {m['date']}{', --quick' if m['quick'] else ''}.",
+        "",
+        f"{m['fitted_note'][0].upper()}{m['fitted_note'][1:]}.",
         "",
     ]
     if png_note:

@@ -8,6 +8,7 @@ import csv
 import json
 import sys
 
+import equinox as eqx
 import jax
 import numpy as np
 import pytest
@@ -15,11 +16,12 @@ import pytest
 from jaxfx import pipeline
 from jaxfx import report as R
 from jaxfx.camera import camera_from_dict
+from jaxfx.effects import paramfile
 from jaxfx.scene import ambient_occlusion, builtin_scene, gbuffer, scene_from_dict, scene_to_dict
 
 SIZE = 16
 TRUTH_SPP = 8
-POINTS = (R.SweepPoint("hemisphere", 4, False, "none"), R.SweepPoint("gtao", 4, True, "bilateral"))
+POINTS = (R.SweepPoint("hemisphere", 4, False, "none", "fitted"), R.SweepPoint("gtao", 4, True, "bilateral"))
 
 
 @pytest.fixture(scope="module")
@@ -61,7 +63,12 @@ def test_rows_equal_direct_pipeline_evaluations(rep):
             denoise=point.denoise,
             outputs=("ao",),
         )
-        ao = pipeline.render_frame(frame, config, pipeline.default_params(config))["ao"]
+        params = pipeline.default_params(config)
+        if point.params == "fitted":  # the shipped fit, radius scaled by the reach (0.15 x median hit depth)
+            fitted = paramfile.fitted_params(point.estimator)
+            d_reach = 0.15 * float(np.median(np.asarray(frame.depth, np.float64)[m]))
+            params = eqx.tree_at(lambda p: p.ssao, params, paramfile.to_world(fitted["ssao"], d_reach))
+        ao = pipeline.render_frame(frame, config, params)["ao"]
         d = np.asarray(ao, np.float64)[m] - truth[m]
         # errors written from their definitions over the hit pixels (numpy, float64)
         np.testing.assert_allclose(row["rmse"], np.sqrt(np.mean(d * d)), rtol=1e-5, atol=1e-7)
@@ -77,11 +84,7 @@ def _brute_front(c, e):
             out.append(False)
             continue
         dominated = any(
-            np.isfinite(c[j])
-            and np.isfinite(e[j])
-            and c[j] <= c[i]
-            and e[j] <= e[i]
-            and (c[j] < c[i] or e[j] < e[i])
+            np.isfinite(c[j]) and np.isfinite(e[j]) and c[j] <= c[i] and e[j] <= e[i] and (c[j] < c[i] or e[j] < e[i])
             for j in range(len(c))
         )
         out.append(not dominated)

@@ -71,8 +71,18 @@ def test_case(name):
     if name == "sigma 1e6, default radius":
         # a fixed default radius finishes in well under this (imports included)
         out = stability._blur_sigma_huge_default(SIZE, limit_s=10.0)
-        r = stability.Result(case.group, name, "", stability._all_finite(out.outputs), None, out.deviation,
-                             out.tol, out.expected, out.note, 0.0)
+        r = stability.Result(
+            case.group,
+            name,
+            "",
+            stability._all_finite(out.outputs),
+            None,
+            out.deviation,
+            out.tol,
+            out.expected,
+            out.note,
+            0.0,
+        )
     else:
         r = stability.evaluate(case, SIZE)
     assert not r.error, r.error
