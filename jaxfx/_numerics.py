@@ -47,6 +47,21 @@ def safe_divide(num: jax.Array, den: jax.Array, *, fallback: Any = 0.0) -> jax.A
     return jnp.where(ok, out, jnp.asarray(fallback, out.dtype))
 
 
+def safe_divide_wide(num: jax.Array, den: jax.Array, *, fallback: Any = 0.0) -> jax.Array:
+    """``num / den`` for every finite ``den``, up to the dtype's largest number; ``fallback``
+    where ``den == 0``.
+
+    XLA:CPU computes a quotient as ``num * (1 / den)`` and flushes subnormals to zero, so
+    for ``|den| > 1 / tiny`` (8.5e37 in float32) a plain division gives 0 even for
+    ``num == den``. Dividing twice by ``sqrt(|den|)`` keeps both reciprocals normal.
+    """
+    ok = den != 0
+    root = jnp.sqrt(jnp.abs(jnp.where(ok, den, jnp.ones_like(den))))
+    signed = jnp.where(den < 0, -root, root)
+    out = (num / root) / signed
+    return jnp.where(ok, out, jnp.asarray(fallback, out.dtype))
+
+
 def safe_norm(v: jax.Array, *, axis: int = -1, keepdims: bool = False) -> jax.Array:
     """Euclidean length over ``axis``; 0 (with gradient 0) for the zero vector."""
     return safe_sqrt(jnp.sum(v * v, axis=axis, keepdims=keepdims))
