@@ -56,6 +56,7 @@ from jax import lax
 from jax.scipy.special import erf, erfc
 
 from jaxfx import _checks, texture
+from jaxfx._numerics import compute_dtype, concrete
 from jaxfx.effects._fusion import own_buffer
 
 __all__ = [
@@ -89,6 +90,11 @@ _TEXTURE_WRAP = {"reflect": "mirror", "wrap": "repeat", "nearest": "clamp", "con
 # erfc(35.4), below the smallest float64), so flooring sigma here keeps 1/sigma**2 and
 # d/dsigma finite for any positive sigma without changing a single weight.
 _SIGMA_FLOOR = 0.01
+# Kernels of more taps than this each side run as a loop over the taps (one program whatever
+# the radius) instead of unrolled shifted slices (compile time grows with the unrolled count).
+_UNROLL_RADIUS = 32
+# Above this radius a folded Gaussian's tails are summed in closed form, not tap by tap.
+_DIRECT_RADIUS = 2**22
 
 
 # ---------------------------------------------------------------------------- borders
@@ -243,49 +249,91 @@ def _write_ends(whole: jax.Array, left: jax.Array, right: jax.Array) -> jax.Arra
     return lax.dynamic_update_slice(whole, right, zeros + (whole.shape[-1] - right.shape[-1],))
 
 
-# ---------------------------------------------------------------------------- own buffer
-
-
 # ---------------------------------------------------------------------------- checks
 
 
-def _concrete(x: Any) -> np.ndarray | None:
-    """``x`` as a numpy array, or None when it is traced (not known at trace time)."""
-    try:
-        return np.asarray(x)
-    except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
-        return None
-
-
 def _check_kernel(fn: str, name: str, kernel: Any, dtype: Any) -> jax.Array:
+    kernel = _checks.as_array(fn, name, kernel)
     shape = tuple(np.shape(kernel))
     if len(shape) != 1:
         raise ValueError(f"{fn}: {name} must be a 1D array of odd length 2r+1, got shape {shape}")
     if shape[0] % 2 == 0:
         raise ValueError(f"{fn}: {name} must have odd length 2r+1, got length {shape[0]}")
-    if not jnp.issubdtype(jnp.result_type(kernel), jnp.number):
-        raise TypeError(f"{fn}: {name} must be numeric, got {jnp.result_type(kernel)}")
+    kd = jnp.result_type(kernel)
+    if not (jnp.issubdtype(kd, jnp.floating) or jnp.issubdtype(kd, jnp.integer)):
+        raise TypeError(f"{fn}: {name} must be real (floating or integer), got {kd}")
     return jnp.asarray(kernel).astype(dtype)
 
 
 def _is_symmetric(kernel: Any) -> bool:
     """True when ``kernel`` is concrete and exactly symmetric (then pairs share a multiply)."""
-    k = _concrete(kernel)
+    k = concrete(kernel)
     return k is not None and bool(np.array_equal(k, k[::-1]))
 
 
 def _check_sigma(fn: str, sigma: Any) -> float | None:
-    """Validate ``sigma`` (a positive scalar); return it as a float when it is concrete."""
-    if np.ndim(sigma) != 0:
-        raise ValueError(f"{fn}: sigma must be a scalar, got shape {np.shape(sigma)}")
-    if not jnp.issubdtype(jnp.result_type(sigma), jnp.number):
-        raise TypeError(f"{fn}: sigma must be a real number, got {jnp.result_type(sigma)}")
-    s = _concrete(sigma)
+    """Validate ``sigma`` (a positive real scalar); return it as a float when it is concrete."""
+    s = _checks.real_scalar(fn, "sigma", sigma)
     if s is None:
         return None
     if not (np.isfinite(s) and s > 0):
-        raise ValueError(f"{fn}: sigma must be a finite number > 0, got {s.item()}")
-    return float(s)
+        raise ValueError(f"{fn}: sigma must be a finite number > 0, got {s}")
+    return s
+
+
+def _check_cval(fn: str, cval: Any) -> None:
+    """``cval`` (the value outside the image for ``constant``) must be a real scalar."""
+    if isinstance(cval, jax.core.Tracer):
+        if np.ndim(cval) != 0:
+            raise ValueError(f"{fn}: cval must be a scalar, got shape {np.shape(cval)}")
+        return
+    _checks.real_scalar(fn, "cval", cval)
+
+
+# ---------------------------------------------------------------------------- folding
+
+
+def _fold_radius(n: int, mode: str) -> int:
+    """The most taps each side a kernel needs on an axis of ``n`` pixels with ``mode``:
+    the extension repeats with period ``P`` (``reflect`` 2n, ``mirror`` 2n - 2, ``wrap`` n)
+    or is constant beyond the edge pixel (``nearest``: n - 1; ``constant``: n, where every
+    tap is ``cval``), so longer kernels fold onto this many taps without changing a value."""
+    if mode == "reflect":
+        return n
+    if mode == "mirror":
+        return max(n - 1, 0)
+    if mode == "wrap":
+        return n // 2
+    return n - 1 if mode == "nearest" else n
+
+
+def _fold(w: jax.Array, n: int, mode: str) -> jax.Array:
+    """Kernel ``w`` (length 2r+1) folded onto ``2R + 1`` taps, ``R = _fold_radius(n, mode)``,
+    with the same result on an axis of ``n`` pixels (a symmetric kernel stays symmetric).
+
+    Periodic modes sum the weights of taps ``k`` that are equal modulo the period (for an
+    even period the tap half a period away is split between ``-R`` and ``R``); ``nearest``
+    and ``constant`` add every weight beyond ``R`` onto the outermost tap. Static slices and
+    reshapes only: the program does not grow with ``r``."""
+    r = (w.shape[0] - 1) // 2
+    big_r = _fold_radius(n, mode)
+    if r <= big_r:
+        return w
+    if mode in ("nearest", "constant"):
+        lo = jnp.sum(w[: r - big_r + 1], keepdims=True)
+        hi = jnp.sum(w[r + big_r :], keepdims=True)
+        return jnp.concatenate([lo, w[r - big_r + 1 : r + big_r], hi])
+    period = {"reflect": 2 * n, "mirror": 2 * n - 2, "wrap": n}[mode]
+    if period <= 1:  # one pixel: every tap reads it
+        return jnp.sum(w, keepdims=True)
+    left = (-r) % period  # zeros in front so that position 0 is an offset = 0 mod period
+    total = -(-(left + 2 * r + 1) // period) * period
+    f = jnp.pad(w, (left, total - left - 2 * r - 1)).reshape(-1, period).sum(axis=0)  # f[q]: offsets = q
+    folded = jnp.concatenate([f[period - big_r :], f[: big_r + 1]])  # offsets -R..R
+    if period % 2 == 0:  # offset R = -R (mod period): half the weight at each end
+        half = jnp.asarray(0.5, w.dtype)
+        folded = folded.at[0].multiply(half).at[-1].multiply(half)
+    return folded
 
 
 # ---------------------------------------------------------------------------- kernels
@@ -298,12 +346,25 @@ def default_radius(sigma: float, *, truncate: float = 4.0) -> int:
     :func:`scipy.ndimage.gaussian_filter` (and, to within one tap, OpenCV's automatic
     ``ksize`` for float images), so :func:`gaussian` with its defaults equals
     ``scipy.ndimage.gaussian_filter(image, sigma)`` per channel. At 4 sigma the
-    truncated tails hold 6e-5 of the mass. ``sigma`` must be a concrete number.
+    truncated tails hold 6e-5 of the mass.
+
+    Args:
+      sigma: standard deviation in pixels, a concrete finite number > 0.
+      truncate: kernel half-width in standard deviations, a finite number > 0.
+    Returns:
+      The radius (taps each side), a Python int >= 1.
+    Raises:
+      ValueError: sigma or truncate not finite and > 0, or sigma traced.
+      TypeError: sigma or truncate not a real number.
     """
-    s = _check_sigma("default_radius", sigma)
+    fn = "default_radius"
+    s = _check_sigma(fn, sigma)
     if s is None:
-        raise ValueError("default_radius: sigma must be a concrete number, got a traced value")
-    return max(1, int(truncate * s + 0.5))
+        raise ValueError(f"{fn}: sigma must be a concrete number, got a traced value")
+    t = _checks.check_finite_scalar(fn, "truncate", truncate, minimum=0.0)
+    if t is None:
+        raise ValueError(f"{fn}: truncate must be a concrete number, got a traced value")
+    return max(1, int(t * s + 0.5))
 
 
 def gaussian_kernel(sigma: Any, *, radius: int | None = None, method: str = "sampled", dtype: Any = None) -> jax.Array:
@@ -321,8 +382,21 @@ def gaussian_kernel(sigma: Any, *, radius: int | None = None, method: str = "sam
     shader's ``0.16, 0.15, 0.12, 0.09, 0.05``; note that this kernel is truncated at
     ``4 / 2.7 = 1.48 sigma``, so its own standard deviation is only 2.15 pixels.
 
-    ``dtype`` defaults to sigma's floating dtype (float32 for a Python number unless x64).
-    Returns ``(2 r + 1,)``; element ``r`` is the centre tap.
+    Args:
+      sigma: standard deviation in pixels, > 0; a Python number or a scalar array (traced
+        is allowed when ``radius`` is given; a traced sigma <= 0 fails through
+        :func:`equinox.error_if`, which under ``jit`` surfaces as an ``EqxRuntimeError``,
+        or as ``JaxRuntimeError`` naming it, depending on ``EQX_ON_ERROR``).
+      radius: taps each side, a Python int >= 1 (default :func:`default_radius`).
+      method: ``"sampled"`` or ``"integrated"``.
+      dtype: of the result; defaults to sigma's floating dtype (float32 for a Python number
+        unless x64). Half precision is computed in float32 and rounded at the end.
+    Returns:
+      ``(2 r + 1,)`` weights summing to 1; element ``r`` is the centre tap.
+    Raises:
+      ValueError: sigma not a finite number > 0 (concrete), radius < 1, unknown method, or
+        a traced sigma without ``radius``.
+      TypeError: sigma not a real number, radius not an integer.
     """
     fn = "gaussian_kernel"
     _checks.check_choice(fn, "method", method, GAUSSIAN_METHODS)
@@ -333,19 +407,72 @@ def gaussian_kernel(sigma: Any, *, radius: int | None = None, method: str = "sam
         radius = default_radius(s_val)
     r = _checks.check_positive_int(fn, "radius", radius)
     dtype = _checks.float_dtype(sigma) if dtype is None else jnp.dtype(dtype)
+    cd = compute_dtype(dtype)
+    if s_val is not None:  # a constant of the program (evaluated now, not by XLA)
+        with jax.ensure_compile_time_eval():
+            w = _gaussian_taps(_sigma_array(fn, s_val, s_val, cd), r, method)
+            return (w / jnp.sum(w)).astype(dtype)
+    w = _gaussian_taps(_sigma_array(fn, sigma, s_val, cd), r, method)
+    return (w / jnp.sum(w)).astype(dtype)
+
+
+def _sigma_array(fn: str, sigma: Any, s_val: float | None, dtype: Any) -> jax.Array:
+    """``sigma`` as an array of ``dtype``, checked (traced: ``eqx.error_if``) and floored."""
     s = jnp.asarray(sigma).astype(dtype)
     if s_val is None:
         s = eqx.error_if(s, ~(s > 0), f"{fn}: sigma must be > 0")
-    s = jnp.maximum(s, jnp.asarray(_SIGMA_FLOOR, dtype))
-    k = jnp.asarray(np.arange(-r, r + 1), dtype)
+    return jnp.maximum(s, jnp.asarray(_SIGMA_FLOOR, dtype))
+
+
+def _gaussian_taps(s: jax.Array, r: int, method: str, start: int | None = None, count: int | None = None) -> jax.Array:
+    """Unnormalised weights of offsets ``start .. start + count - 1`` (default ``-r..r``);
+    the offsets come from an ``iota``, so no constant of the kernel's size enters the program."""
+    start = -r if start is None else start
+    count = 2 * r + 1 if count is None else count
+    k = (lax.iota(jnp.int32, count) + start).astype(s.dtype)
     if method == "sampled":
-        w = jnp.exp(-0.5 * jnp.square(k / s))
-    else:
-        scale = s * math.sqrt(2.0)
-        a = jnp.abs(k)
-        hi = (a + 0.5) / scale
-        lo = (a - 0.5) / scale
-        w = jnp.where(a == 0, erf(hi), 0.5 * (erfc(lo) - erfc(hi)))
+        return jnp.exp(-0.5 * jnp.square(k / s))
+    scale = s * math.sqrt(2.0)
+    a = jnp.abs(k)
+    hi = (a + 0.5) / scale
+    lo = (a - 0.5) / scale
+    return jnp.where(a == 0, erf(hi), 0.5 * (erfc(lo) - erfc(hi)))
+
+
+def _folded_gaussian(s: jax.Array, s_val: float | None, r: int, n: int, mode: str, method: str) -> jax.Array:
+    """The normalised Gaussian kernel of radius ``r`` folded for an axis of ``n`` pixels
+    (:func:`_fold`): equal in effect to :func:`gaussian_kernel`, with at most
+    ``2 _fold_radius(n, mode) + 1`` taps.
+
+    Sums over the folded tails take O(r) time in one vectorised op up to ``_DIRECT_RADIUS``;
+    beyond it the periodic modes are uniform once ``sigma >= 2 P`` (by Poisson summation the
+    folded weights differ from ``1 / P`` by ``exp(-2 pi^2 sigma^2 / P^2) < 1e-34``: a huge
+    sigma gives the mean), and the ``nearest``/``constant`` tails are summed in closed form
+    (the normal CDF; the trapezoid rule for ``sampled``, exact to ``O(1 / sigma^2)``).
+    """
+    big_r = _fold_radius(n, mode)
+    if r <= big_r:
+        w = _gaussian_taps(s, r, method)
+        return w / jnp.sum(w)
+    period = {"reflect": 2 * n, "mirror": 2 * n - 2, "wrap": n}.get(mode)
+    if big_r == 0:
+        return jnp.ones((1,), s.dtype)
+    if period is not None and s_val is not None and s_val >= 2 * period:
+        w = jnp.full((2 * big_r + 1,), 1.0 / period, s.dtype)
+        if period % 2 == 0:
+            w = w.at[0].set(0.5 / period).at[-1].set(0.5 / period)
+        return w
+    if r <= _DIRECT_RADIUS or period is not None:
+        w = _fold(_gaussian_taps(s, r, method), n, mode)
+        return w / jnp.sum(w)
+    inner = _gaussian_taps(s, r, method, start=-(big_r - 1), count=2 * big_r - 1)
+    scale = s * math.sqrt(2.0)
+    if method == "sampled":  # sum_{j=R}^{r} exp(-j^2 / 2 s^2) by the trapezoid rule
+        g = jnp.exp(-0.5 * jnp.square(float(big_r) / s)) + jnp.exp(-0.5 * jnp.square(float(r) / s))
+        tail = s * math.sqrt(math.pi / 2) * (erf(float(r) / scale) - erf(float(big_r) / scale)) + 0.5 * g
+    else:  # the masses of pixels R..r telescope
+        tail = 0.5 * (erfc((big_r - 0.5) / scale) - erfc((float(r) + 0.5) / scale))
+    w = jnp.concatenate([tail[None], inner, tail[None]])
     return w / jnp.sum(w)
 
 
@@ -355,6 +482,8 @@ def gaussian_kernel(sigma: Any, *, radius: int | None = None, method: str = "sam
 def _taps_pass(x, w, cval, *, axis: int, unit: int, mode: str, symmetric: bool, pad_rows: int = 0, padded: int = 0):
     """Correlate ``x`` with the 1D kernel ``w`` along ``axis`` (pixels of ``unit`` entries)."""
     r = (w.shape[0] - 1) // 2
+    if r > _UNROLL_RADIUS:
+        return _loop_pass(x, w, cval, axis=axis, unit=unit, mode=mode, pad_rows=pad_rows, padded=padded)
 
     def combine(tap: Tap) -> jax.Array:
         if symmetric:  # w[r - k] == w[r + k]: one multiply per pair of taps
@@ -368,6 +497,31 @@ def _taps_pass(x, w, cval, *, axis: int, unit: int, mode: str, symmetric: bool, 
         return acc
 
     return _stencil([x], [unit], axis, r, mode, [cval], combine, pad_rows=pad_rows, padded=padded)
+
+
+def _loop_pass(x, w, cval, *, axis: int, unit: int, mode: str, pad_rows: int = 0, padded: int = 0):
+    """:func:`_taps_pass` for long kernels: the border-extended axis is gathered once and a
+    ``fori_loop`` adds one shifted slice per tap, so the program is the same for every radius
+    (docs/performance.md#compile-time). Spare rows are honoured as :func:`_stencil` does."""
+    if padded:
+        x = lax.slice_in_dim(x, padded, x.shape[-2] - padded, axis=-2)
+    ax = axis % x.ndim
+    r = (w.shape[0] - 1) // 2
+    n = x.shape[ax] // unit
+    idx, inside = _border_index(np.arange(-r, n + r), n, mode)
+    xp = _take_pixels(x, idx, unit, ax)
+    if not inside.all():
+        keep = jnp.asarray(_pixel_mask(inside, unit, ax, x.ndim))
+        xp = jnp.where(keep, xp, jnp.asarray(cval).astype(x.dtype))
+
+    def body(k, acc):
+        return acc + w[k] * lax.dynamic_slice_in_dim(xp, k * unit, n * unit, axis=ax)
+
+    out = lax.fori_loop(0, 2 * r + 1, body, jnp.zeros_like(x))
+    if pad_rows:
+        zero = jnp.zeros(out.shape[:-2] + (pad_rows, out.shape[-1]), out.dtype)
+        out = jnp.concatenate([zero, out, zero], axis=-2)
+    return out
 
 
 def _two_pass(image, pass_x, pass_y, args_x, args_y, radius_x: int, *, y_first: bool) -> jax.Array:
@@ -396,11 +550,14 @@ def _commutes(mode: str, cval: Any) -> bool:
     """Whether Y-then-X equals X-then-Y for any kernels (not so for a non-zero ``cval``)."""
     if mode != "constant":
         return True
-    c = _concrete(cval)
+    c = concrete(cval)
     return c is not None and bool(np.all(c == 0))
 
 
 def _separable(image, kx, ky, mode, cval, sym_x, sym_y):
+    """The two passes of :func:`separable` in ``image``'s dtype, each kernel folded first
+    (:func:`_fold`) so that no pass has more taps than its axis can tell apart."""
+    kx, ky = _fold(kx, image.shape[1], mode), _fold(ky, image.shape[0], mode)
     cv = jnp.asarray(cval).astype(image.dtype)
     px = functools.partial(_taps_pass, mode=mode, symmetric=sym_x)
     py = functools.partial(_taps_pass, mode=mode, symmetric=sym_y)
@@ -429,15 +586,29 @@ def separable(
 
     Example: ``separable(ao, w, w)`` with ``w = gaussian_kernel(sigma, radius=4)`` and a
     traced ``sigma`` is what a fit of the blur differentiates.
+
+    Args:
+      image: ``(H, W)`` or ``(H, W, C)`` floating image (array-like accepted).
+      kernel_x: ``(2 r + 1,)`` real weights along X; kernel_y: along Y (default kernel_x).
+      border: one of :data:`BORDERS`; cval: real scalar outside the image for ``constant``.
+    Returns:
+      The filtered image, ``image``'s shape and dtype (half precision computed in float32).
+      Kernels longer than an axis can use are folded onto the taps that axis can tell apart
+      (same result), and long kernels run as a loop, so compile time does not grow with ``r``.
+    Raises:
+      ValueError: wrong shapes, even kernel length, unknown border, non-scalar cval.
+      TypeError: non-floating image, complex or non-numeric kernel or cval.
     """
     fn = "separable"
     image = _checks.check_image(fn, image)
     mode = _border_mode(fn, border)
-    kx = _check_kernel(fn, "kernel_x", kernel_x, image.dtype)
-    ky = kx if kernel_y is None else _check_kernel(fn, "kernel_y", kernel_y, image.dtype)
+    _check_cval(fn, cval)
+    cd = compute_dtype(image.dtype)
+    kx = _check_kernel(fn, "kernel_x", kernel_x, cd)
+    ky = kx if kernel_y is None else _check_kernel(fn, "kernel_y", kernel_y, cd)
     sym_x = _is_symmetric(kernel_x)
     sym_y = sym_x if kernel_y is None else _is_symmetric(kernel_y)
-    return _separable(image, kx, ky, mode, cval, sym_x, sym_y)
+    return _separable(image.astype(cd), kx, ky, mode, cval, sym_x, sym_y).astype(image.dtype)
 
 
 def gaussian(
@@ -462,16 +633,53 @@ def gaussian(
 
     Example: ``blurred = gaussian(frame, 2.7, radius=4, border="mirror")`` (OpenCV's
     ``GaussianBlur(frame, (9, 9), 2.7)``).
+
+    A kernel longer than the image is folded onto the taps the border mode can tell apart
+    (:func:`separable`), so any sigma is cheap: with ``reflect``, ``mirror`` or ``wrap`` a
+    huge sigma gives the image's mean; with ``nearest`` the mean of the two edge pixels.
+
+    Args:
+      image: ``(H, W)`` or ``(H, W, C)`` floating image (array-like accepted).
+      sigma: standard deviation in pixels, a real scalar > 0 (traced: see
+        :func:`gaussian_kernel`).
+      radius: taps each side (Python int >= 1), default :func:`default_radius`.
+      border: one of :data:`BORDERS`; method: one of :data:`GAUSSIAN_METHODS`;
+      cval: real scalar outside the image for ``constant``.
+    Returns:
+      The blurred image, ``image``'s shape and dtype (half precision computed in float32).
+    Raises:
+      ValueError: bad shapes, sigma not finite and > 0, unknown border/method, non-scalar
+        cval, a traced sigma without ``radius``.
+      TypeError: non-floating image, sigma or cval not a real number.
     """
     fn = "gaussian"
     image = _checks.check_image(fn, image)
     mode = _border_mode(fn, border)
     _checks.check_choice(fn, "method", method, GAUSSIAN_METHODS)
+    _check_cval(fn, cval)
     s_val = _check_sigma(fn, sigma)
     if radius is None and s_val is None:
         raise ValueError(f"{fn}: radius must be given when sigma is traced, got radius=None")
-    k = gaussian_kernel(sigma, radius=radius, method=method, dtype=image.dtype)
-    return _separable(image, k, k, mode, cval, True, True)
+    return _gaussian(fn, image, sigma, s_val, radius, mode, method, cval)
+
+
+def _gaussian(fn, image, sigma, s_val, radius, mode, method, cval, *, positive=False):
+    """:func:`gaussian` after its checks: per-axis folded kernels, computed in float32 for
+    half precision. ``positive``: a traced sigma is > 0 by construction (no runtime check)."""
+    r = default_radius(s_val) if radius is None else _checks.check_positive_int(fn, "radius", radius)
+    cd = compute_dtype(image.dtype)
+
+    def kernels(s):
+        kx = _folded_gaussian(s, s_val, r, image.shape[1], mode, method)
+        ky = kx if image.shape[0] == image.shape[1] else _folded_gaussian(s, s_val, r, image.shape[0], mode, method)
+        return kx, ky
+
+    if s_val is not None:  # constants of the program (evaluated now, not by XLA)
+        with jax.ensure_compile_time_eval():
+            kx, ky = kernels(_sigma_array(fn, s_val, s_val, cd))
+    else:
+        kx, ky = kernels(_sigma_array(fn, sigma, 1.0 if positive else None, cd))
+    return _separable(image.astype(cd), kx, ky, mode, cval, True, True).astype(image.dtype)
 
 
 # ---------------------------------------------------------------------------- linear taps
@@ -502,7 +710,7 @@ def _linear_plan(w: jax.Array) -> list[tuple[int, int, jax.Array, jax.Array]]:
 
 def _check_mergeable(fn: str, name: str, kernel: Any) -> None:
     """Raise unless every merged pair of taps of a concrete ``kernel`` has one sign."""
-    k = _concrete(kernel)
+    k = concrete(kernel)
     if k is None:
         return
     r = (len(k) - 1) // 2
@@ -529,14 +737,25 @@ def linear_taps(kernel: jax.Array) -> tuple[jax.Array, jax.Array]:
     each pair have the same sign (a fetch interpolates, it cannot extrapolate): a concrete
     kernel that breaks this raises ``ValueError``. Differentiable in ``kernel``; keeps its
     floating dtype. :func:`separable_linear` filters with this plan.
+
+    Args:
+      kernel: ``(2 r + 1,)`` real weights (array-like accepted).
+    Returns:
+      ``(offsets, weights)``, each ``(1 + 2 ceil(r / 2),)``, offsets in pixels, in the
+      kernel's floating dtype (half precision computed in float32).
+    Raises:
+      ValueError: not 1D of odd length, or a concrete kernel with a mixed-sign pair.
+      TypeError: complex or non-numeric kernel.
     """
     fn = "linear_taps"
-    w = _check_kernel(fn, "kernel", kernel, _checks.float_dtype(kernel))
+    kernel = _checks.as_array(fn, "kernel", kernel)
+    dtype = _checks.float_dtype(kernel)
+    w = _check_kernel(fn, "kernel", kernel, compute_dtype(dtype))
     _check_mergeable(fn, "kernel", kernel)
     plan = sorted(_linear_plan(w), key=lambda p: p[0])
     offsets = jnp.stack([base + step * frac for base, step, _, frac in plan])
     weights = jnp.stack([total for _, _, total, _ in plan])
-    return offsets, weights
+    return offsets.astype(dtype), weights.astype(dtype)
 
 
 def _linear_pass(x, w, cval, *, axis: int, unit: int, mode: str, pad_rows: int = 0, padded: int = 0):
@@ -575,19 +794,31 @@ def separable_linear(
     ``(H, W)`` or ``(H, W, C)``; returns its shape and dtype; differentiable in the image and
     kernels. On a CPU it saves no memory traffic; it exists to reproduce (and fit) the GPU
     shader's arithmetic.
+
+    Args:
+      image: ``(H, W)`` or ``(H, W, C)`` floating image; kernel_x, kernel_y, border, cval: as
+        :func:`separable`.
+    Returns:
+      The filtered image in ``image``'s shape and dtype (half precision computed in float32).
+    Raises:
+      ValueError, TypeError: as :func:`separable`, and a concrete kernel whose merged pair
+        of taps has mixed signs.
     """
     fn = "separable_linear"
     image = _checks.check_image(fn, image)
     mode = _border_mode(fn, border)
-    kx = _check_kernel(fn, "kernel_x", kernel_x, image.dtype)
-    ky = kx if kernel_y is None else _check_kernel(fn, "kernel_y", kernel_y, image.dtype)
+    _check_cval(fn, cval)
+    cd = compute_dtype(image.dtype)
+    kx = _check_kernel(fn, "kernel_x", kernel_x, cd)
+    ky = kx if kernel_y is None else _check_kernel(fn, "kernel_y", kernel_y, cd)
     _check_mergeable(fn, "kernel_x", kernel_x)
     if kernel_y is not None:
         _check_mergeable(fn, "kernel_y", kernel_y)
-    cv = jnp.asarray(cval).astype(image.dtype)
+    cv = jnp.asarray(cval).astype(cd)
     p = functools.partial(_linear_pass, mode=mode)
     r_x = (kx.shape[0] - 1) // 2
-    return _two_pass(image, p, p, (kx, cv), (ky, cv), r_x, y_first=_commutes(mode, cval))
+    out = _two_pass(image.astype(cd), p, p, (kx, cv), (ky, cv), r_x, y_first=_commutes(mode, cval))
+    return out.astype(image.dtype)
 
 
 # ---------------------------------------------------------------------------- reduced resolution
@@ -640,13 +871,26 @@ def gaussian_downsampled(
     Smooth content (wavelength 8 sigma): max 0.0071 / 0.0009 / 0.0001. So it pays from
     ``sigma`` about 4 on. Sizes that ``factor`` does not divide are off by up to 0.03 within
     ``2 sigma`` of the bottom/right border (37 x 51 noise, ``sigma=8``): the extension there
-    reflects about the padded edge, not the image's. ``(H, W)`` or ``(H, W, C)``; returns
-    the image's shape and dtype.
+    reflects about the padded edge, not the image's.
+
+    Args:
+      image: ``(H, W)`` or ``(H, W, C)`` floating image.
+      sigma: real scalar > the floor above; traced is allowed with ``radius`` (a traced sigma
+        at or below the floor fails through :func:`equinox.error_if`, see
+        :func:`gaussian_kernel`).
+      factor: block size, a Python int >= 1 (1 is :func:`gaussian`); radius, border,
+        method, cval: as :func:`gaussian` (radius in low-res taps).
+    Returns:
+      The image's shape and dtype (half precision computed in float32).
+    Raises:
+      ValueError: sigma at or below the floor, factor < 1, and :func:`gaussian`'s errors.
+      TypeError: as :func:`gaussian`.
     """
     fn = "gaussian_downsampled"
     image = _checks.check_image(fn, image)
     mode = _border_mode(fn, border)
     _checks.check_choice(fn, "method", method, GAUSSIAN_METHODS)
+    _check_cval(fn, cval)
     f = _checks.check_positive_int(fn, "factor", factor)
     s_val = _check_sigma(fn, sigma)
     if f == 1:
@@ -654,14 +898,19 @@ def gaussian_downsampled(
     floor = _reduced_sigma_floor(f)
     if s_val is not None and s_val <= floor:
         raise ValueError(f"{fn}: sigma must be > {floor:.4g} for factor {f}, got {s_val}")
-    dtype = image.dtype
+    out_dtype = image.dtype
+    dtype = compute_dtype(out_dtype)
+    image = image.astype(dtype)
     s = jnp.asarray(sigma).astype(dtype)
+    if s_val is None:
+        s = eqx.error_if(s, ~(s > floor), f"{fn}: sigma must be > {floor:.4g} for factor {f}")
     extra = jnp.asarray(floor**2, dtype)
     s_low = jnp.sqrt(jnp.maximum(jnp.square(s) - extra, jnp.asarray(_SIGMA_FLOOR**2, dtype))) / f
     if radius is None:
         if s_val is None:
             raise ValueError(f"{fn}: radius must be given when sigma is traced, got radius=None")
         radius = default_radius(math.sqrt(s_val**2 - floor**2) / f)
+    radius = _checks.check_positive_int(fn, "radius", radius)
     h, w = image.shape[:2]
     hl, wl = -(-h // f), -(-w // f)
     x = image
@@ -679,7 +928,7 @@ def gaussian_downsampled(
     x = x.reshape((hl, wl, f) + tail)
     x = sum(lax.index_in_dim(x, p, axis=2, keepdims=False) for p in range(f))
     low = x * jnp.asarray(1.0 / f**2, dtype)
-    k = gaussian_kernel(s_low, radius=radius, method=method, dtype=dtype)
-    low = _separable(low, k, k, mode, cval, True, True)
+    s_low_val = None if s_val is None else math.sqrt(s_val**2 - floor**2) / f
+    low = _gaussian(fn, low, s_low, s_low_val, radius, mode, method, cval, positive=True)
     up = texture.resize(low, (hl * f, wl * f), filter="linear", wrap=_RESIZE_WRAP.get(mode, "clamp"))
-    return up[:h, :w]
+    return up[:h, :w].astype(out_dtype)

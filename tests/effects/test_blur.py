@@ -344,3 +344,115 @@ def test_compiled_blur_keeps_the_intermediate_in_its_own_buffer(shape):
     txt = _hlo(lambda a, w: blur.separable(a, w), x, k)
     assert txt.count(" multiply(") <= 6 * (2 * r + 1), txt.count(" multiply(")
     assert not [ln for ln in txt.splitlines() if " copy(" in ln and full in ln]
+
+
+# ---------------------------------------------------------------------------- hardening (issue 16)
+
+
+def test_kernels_longer_than_the_image_fold_to_the_same_result(x64, rng):
+    # scipy.ndimage.gaussian_filter with truncate=4 is the reference (no folding there)
+    x = rng.random((5, 4))
+    f = jax.jit(lambda a, mode: blur.gaussian(a, 7.0, border=mode), static_argnums=1)
+    for mode in SCIPY_MODES:
+        np.testing.assert_allclose(f(jnp.asarray(x), mode), ndi.gaussian_filter(x, 7.0, mode=mode), atol=1e-12)
+
+
+def test_program_size_does_not_grow_with_the_radius():
+    # the kernel is folded onto what a 6 x 5 image can tell apart: sigma 40 (r = 160) and
+    # sigma 4000 (r = 16000) lower to programs of the same size (before: 4e4 unrolled taps)
+    x = jnp.ones((6, 5))
+    sizes = [len(jax.jit(lambda a, s=s: blur.gaussian(a, s)).lower(x).as_text()) for s in (40.0, 4000.0)]
+    assert sizes[0] == sizes[1]
+
+
+def test_long_kernels_run_as_a_loop_and_equal_scipy(rng):
+    # radius 48 > the unrolled limit on a 70 x 60 image: the fori_loop pass
+    x = rng.random((70, 60)).astype(np.float32)
+    got = jax.jit(lambda a: blur.gaussian(a, 12.0))(jnp.asarray(x))
+    np.testing.assert_allclose(got, ndi.gaussian_filter(x.astype(np.float64), 12.0), atol=2e-6)
+
+
+def test_huge_sigma_gives_the_mean():
+    x = np.arange(20.0, dtype=np.float32).reshape(4, 5)
+    f = jax.jit(lambda a, s, mode: blur.gaussian(a, s, border=mode), static_argnums=(1, 2))
+    for s in (1e6, 1e30):
+        np.testing.assert_allclose(f(jnp.asarray(x), s, "reflect"), np.full_like(x, x.mean()), rtol=1e-6)
+        np.testing.assert_allclose(f(jnp.asarray(x), s, "wrap"), np.full_like(x, x.mean()), rtol=1e-6)
+        # mirror (reflect-101) has period 2n - 2: the edge pixels count half
+        wy = np.array([0.5, 1, 1, 0.5])
+        wx = np.array([0.5, 1, 1, 1, 0.5])
+        mirror = (wy[:, None] * wx[None, :] * x).sum() / (wy.sum() * wx.sum())
+        np.testing.assert_allclose(f(jnp.asarray(x), s, "mirror"), np.full_like(x, mirror), rtol=1e-5)
+        corners = (x[0, 0] + x[0, -1] + x[-1, 0] + x[-1, -1]) / 4  # nearest: half the mass past each edge
+        np.testing.assert_allclose(f(jnp.asarray(x), s, "nearest"), np.full_like(x, corners), rtol=1e-4)
+        np.testing.assert_allclose(f(jnp.asarray(x), s, "constant"), np.zeros_like(x), atol=1e-4)
+
+
+@pytest.mark.parametrize("dtype", [jnp.float16, jnp.bfloat16])
+def test_half_precision_computed_in_float32(dtype, rng):
+    x = jnp.asarray(rng.random((12, 10, 3)), jnp.float32)
+    k = blur.gaussian_kernel(1.5, radius=3)
+
+    def f(im):
+        return (
+            blur.gaussian(im, 1.5),
+            blur.separable(im, k),
+            blur.separable_linear(im, k),
+            blur.gaussian_downsampled(im, 3.0),
+        )
+
+    ref = jax.jit(f)(x)
+    got = jax.jit(f)(x.astype(dtype))
+    eps = float(jnp.finfo(dtype).eps)
+    for g, r in zip(got, ref, strict=True):
+        assert g.dtype == dtype
+        # only the input and the output are rounded: within two half-precision ulps
+        np.testing.assert_allclose(np.asarray(g, np.float32), r, atol=2 * eps)
+    kh = blur.gaussian_kernel(1.5, radius=3, dtype=dtype)
+    assert kh.dtype == dtype
+    np.testing.assert_allclose(np.asarray(kh, np.float32), k, atol=eps)
+    offsets, weights = blur.linear_taps(k.astype(dtype))
+    assert offsets.dtype == dtype and weights.dtype == dtype
+
+
+def test_array_likes_and_unactionable_inputs():
+    x = [[0.0, 1.0, 2.0], [3.0, 4.0, 5.0]]
+    ref = blur.gaussian(jnp.asarray(x, jnp.float32), 1.0)
+    np.testing.assert_allclose(blur.gaussian(x, 1.0), ref, atol=1e-6)
+    np.testing.assert_allclose(
+        blur.separable(x, [0.25, 0.5, 0.25]), blur.separable(jnp.asarray(x), jnp.array([0.25, 0.5, 0.25]))
+    )
+    im = jnp.ones((8, 8))
+    cases = [
+        (lambda: blur.gaussian(im, "2"), TypeError, "gaussian: sigma must be a real number"),
+        (lambda: blur.gaussian(im, 2 + 1j), TypeError, "gaussian: sigma must be a real number"),
+        (lambda: blur.gaussian(im, True), TypeError, "gaussian: sigma must be a real number"),
+        (
+            lambda: blur.gaussian(im, 1.0, border="constant", cval=jnp.ones(3)),
+            ValueError,
+            "gaussian: cval must be a scalar",
+        ),
+        (lambda: blur.gaussian(im, 1.0, cval="a"), TypeError, "gaussian: cval must be a real number"),
+        (
+            lambda: blur.default_radius(1.0, truncate=float("nan")),
+            ValueError,
+            "default_radius: truncate must be finite",
+        ),
+        (lambda: blur.default_radius(1.0, truncate=-1), ValueError, "default_radius: truncate must be > 0"),
+        (lambda: blur.separable(im, jnp.ones(3, jnp.complex64)), TypeError, "separable: kernel_x must be real"),
+        (lambda: blur.separable(im, [[1.0], [2.0, 3.0]]), TypeError, "separable: kernel_x must be an array"),
+        (lambda: blur.gaussian(None, 1.0), TypeError, "gaussian: image must be an array"),
+        (lambda: blur.gaussian([["a"]], 1.0), TypeError, "gaussian: image must be an array"),
+    ]
+    for call, exc, msg in cases:
+        with pytest.raises(exc, match=msg):
+            call()
+
+
+def test_traced_sigma_below_the_downsampled_floor_is_an_error():
+    # concrete: a ValueError before tracing; traced: equinox.error_if (EQX_ON_ERROR decides
+    # how it surfaces; the message is in the error either way)
+    f = jax.jit(lambda s: blur.gaussian_downsampled(jnp.ones((8, 8)), s, radius=2))
+    np.testing.assert_allclose(f(3.0), 1.0, rtol=1e-6)
+    with pytest.raises(Exception, match="gaussian_downsampled: sigma must be > 1"):
+        jax.block_until_ready(f(0.5))
