@@ -15,9 +15,13 @@ Conventions, stated once:
   ``catmull_rom`` (interpolating cubic, 4x4 taps).
 * Non-finite ``uv`` (NaN or +-inf in either component) is defined: the result is the
   ``border`` value (default 0) in every wrap mode, with zero gradient.
-* Coordinates are clipped to +-2^22 texels before indexing, so any finite uv is safe.
+* Any finite uv is safe and right: ``repeat`` and ``mirror`` first reduce uv modulo their
+  period (1 and 2), which is exact in floating point, and ``clamp``/``border`` coordinates
+  are clipped to +-2^22 texels (far outside, where the answer no longer changes).
 
 Every function keeps the texture's dtype and is differentiable in texture values and uv.
+float16 and bfloat16 textures are sampled in float32 and the result rounded to the input
+dtype (docs/design.md#conventions); array-likes (nested lists) are accepted for arrays.
 Taps are blended as they are gathered (no stacked tap arrays: docs/performance.md#gathers-convolutions-and-resize).
 """
 
@@ -32,6 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxfx import _checks
+from jaxfx._numerics import compute_dtype, safe_divide_wide
 
 __all__ = [
     "WRAPS",
@@ -48,7 +53,6 @@ __all__ = [
     "uv_derivatives",
     "uv_derivatives_quad",
     "resize",
-    "naive_shader_bilinear",
 ]
 
 WRAPS = ("repeat", "mirror", "clamp", "border")
@@ -58,12 +62,23 @@ _COORD_LIMIT = float(2**22)
 
 
 def uv_grid(height: int, width: int, *, dtype: Any = jnp.float32) -> jax.Array:
-    """uv of every pixel centre, shape (H, W, 2): ``((j + 0.5)/W, (i + 0.5)/H)``."""
-    height = _checks.check_positive_int("uv_grid", "height", height)
-    width = _checks.check_positive_int("uv_grid", "width", width)
-    u = (jnp.arange(width, dtype=dtype) + 0.5) / width
-    v = (jnp.arange(height, dtype=dtype) + 0.5) / height
-    return jnp.stack(jnp.broadcast_arrays(u[None, :], v[:, None]), axis=-1)
+    """uv of every pixel centre: ``((j + 0.5)/W, (i + 0.5)/H)``.
+
+    Args:
+      height, width: image size in pixels, integers >= 1.
+      dtype: a floating dtype (half precision is computed in float32, then rounded).
+    Returns:
+      (H, W, 2) uv in ``dtype``.
+    Raises:
+      TypeError, ValueError: sizes not integers >= 1, or a non-floating dtype.
+    """
+    height = _checks.check_size("uv_grid", "height", height)
+    width = _checks.check_size("uv_grid", "width", width)
+    dtype = _checks.check_dtype("uv_grid", dtype)
+    cd = compute_dtype(dtype)
+    u = (jnp.arange(width, dtype=cd) + 0.5) / width
+    v = (jnp.arange(height, dtype=cd) + 0.5) / height
+    return jnp.stack(jnp.broadcast_arrays(u[None, :], v[:, None]), axis=-1).astype(dtype)
 
 
 def wrap_index(i: jax.Array, n: Any, *, wrap: str) -> tuple[jax.Array, jax.Array]:
@@ -74,12 +89,28 @@ def wrap_index(i: jax.Array, n: Any, *, wrap: str) -> tuple[jax.Array, jax.Array
     border value. Modes (docs/references.md#texture-sampling): ``repeat`` ``i mod n``; ``mirror`` (MIRRORED_REPEAT)
     ``(n-1) - mirror((i mod 2n) - n)`` with ``mirror(k) = k if k >= 0 else -(1+k)``;
     ``clamp`` (CLAMP_TO_EDGE) ``clip(i, 0, n-1)``; ``border`` (CLAMP_TO_BORDER).
+
+    Args:
+      i: integer array of indices (any shape).
+      n: axis size >= 1 (a traced ``n`` below 1 is treated as 1).
+      wrap: one of :data:`WRAPS`.
+    Returns:
+      ``(index, inside)``: ``i``'s shape, index in ``[0, n)``, inside bool.
+    Raises:
+      ValueError: a concrete ``n`` < 1 (an empty axis has no index to return), unknown wrap.
+      TypeError: non-integer ``i`` or ``n``.
     """
-    _checks.check_choice("wrap_index", "wrap", wrap, WRAPS)
-    i = jnp.asarray(i)
+    fn = "wrap_index"
+    _checks.check_choice(fn, "wrap", wrap, WRAPS)
+    i = jnp.asarray(_checks.as_array(fn, "i", i))
     if not jnp.issubdtype(i.dtype, jnp.integer):
-        raise TypeError(f"wrap_index: i must be an integer array, got {i.dtype}")
-    n = jnp.asarray(n, i.dtype)
+        raise TypeError(f"{fn}: i must be an integer array, got {i.dtype}")
+    n_arr = _checks.as_array(fn, "n", n)
+    if not jnp.issubdtype(jnp.result_type(n_arr), jnp.integer):
+        raise TypeError(f"{fn}: n must be an integer size, got {jnp.result_type(n_arr)}")
+    if not isinstance(n_arr, jax.core.Tracer) and np.any(np.asarray(n_arr) < 1):
+        raise ValueError(f"{fn}: n must be >= 1, got {np.asarray(n_arr).tolist()}")
+    n = jnp.maximum(jnp.asarray(n_arr, i.dtype), 1)
     if wrap == "repeat":
         return jnp.mod(i, n), jnp.ones(i.shape, bool)
     if wrap == "mirror":
@@ -123,10 +154,16 @@ class _Plane:
         return (weight[..., None] if self.channels else weight) * v
 
 
-def _scaled(s, n, dtype):
-    """``s n`` (texel units), clipped to +-2^22; non-finite -> 0 with a flag."""
+def _scaled(s, n, dtype, wrap="clamp"):
+    """``s n`` (texel units); non-finite -> 0 with a flag. ``repeat``/``mirror`` reduce ``s``
+    modulo their period first (exact: the result of ``s - p floor(s / p)`` is representable),
+    the others clip to +-2^22 texels, so every finite ``s`` gives the right texel."""
     finite = jnp.isfinite(s)
-    x = jnp.where(finite, s, 0.0).astype(dtype) * jnp.asarray(n, dtype)
+    s = jnp.where(finite, s, 0.0).astype(dtype)
+    if wrap in ("repeat", "mirror"):
+        period = 1.0 if wrap == "repeat" else 2.0
+        s = s - period * jnp.floor(s / period)
+    x = s * jnp.asarray(n, dtype)
     return jnp.clip(x, -_COORD_LIMIT, _COORD_LIMIT), finite
 
 
@@ -196,8 +233,8 @@ def _catmull_rom(plane: _Plane, x, y):
 
 
 def _filtered(plane: _Plane, u, v, filter: str, dtype):
-    x, fin_x = _scaled(u, plane.w, dtype)
-    y, fin_y = _scaled(v, plane.h, dtype)
+    x, fin_x = _scaled(u, plane.w, dtype, plane.wrap)
+    y, fin_y = _scaled(v, plane.h, dtype, plane.wrap)
     if filter == "nearest":  # texel floor(u W), exactly
         out = plane.tap(jnp.floor(y).astype(jnp.int32), jnp.floor(x).astype(jnp.int32), jnp.ones(x.shape, dtype))
     else:
@@ -217,6 +254,20 @@ def _flat(texture):
     return texture.reshape((h * w,) + texture.shape[2:])
 
 
+def _border(fn: str, border: Any, texture: jax.Array, dtype: Any) -> jax.Array:
+    """The border value as an array of ``dtype``: a real scalar, or (C,) for (H, W, C)."""
+    channels = texture.shape[2:]
+    if isinstance(border, (str, bytes, bool)) or border is None:
+        raise TypeError(f"{fn}: border must be a real scalar or {channels or '()'} values, got {border!r}")
+    b = _checks.as_array(fn, "border", border)
+    if jnp.issubdtype(jnp.result_type(b), jnp.complexfloating):
+        raise TypeError(f"{fn}: border must be real, got {jnp.result_type(b)}")
+    if np.shape(b) not in ((), channels):
+        want = "a scalar" if not channels else f"a scalar or shape {channels}"
+        raise ValueError(f"{fn}: border must be {want} for a texture of shape {texture.shape}, got shape {np.shape(b)}")
+    return jnp.asarray(b).astype(dtype)
+
+
 # ---------------------------------------------------------------------------- public sampling
 
 
@@ -230,16 +281,20 @@ def fetch(texture: jax.Array, ij: jax.Array, *, wrap: str = "clamp", border: Any
       border: value for ``wrap="border"`` taps outside the texture (scalar or (C,)).
     Returns:
       (...) or (..., C) in the texture's dtype.
+    Raises:
+      ValueError: bad shapes, unknown wrap, border of the wrong size.
+      TypeError: non-floating texture, non-integer ij.
     """
     fn = "fetch"
     texture = _checks.check_image(fn, texture, "texture")
+    ij = _checks.as_array(fn, "ij", ij)
     _checks.check_trailing(fn, "ij", ij, 2)
     ij = jnp.asarray(ij)
     if not jnp.issubdtype(ij.dtype, jnp.integer):
         raise TypeError(f"{fn}: ij must be an integer array, got {ij.dtype}")
     _check_wrap(fn, wrap)
     h, w = texture.shape[:2]
-    plane = _Plane(_flat(texture), h, w, 0, wrap, jnp.asarray(border, texture.dtype))
+    plane = _Plane(_flat(texture), h, w, 0, wrap, _border(fn, border, texture, texture.dtype))
     ij = ij.astype(jnp.int32)
     return plane.tap(ij[..., 0], ij[..., 1], jnp.ones(ij.shape[:-1], texture.dtype))
 
@@ -264,6 +319,9 @@ def sample(
         (scalar or (C,)).
     Returns:
       (...) for a (H, W) texture, (..., C) for (H, W, C); the texture's dtype.
+    Raises:
+      ValueError: bad shapes, unknown filter or wrap, border of the wrong size.
+      TypeError: non-floating texture or uv, non-real border.
 
     Example::
 
@@ -275,54 +333,37 @@ def sample(
     _checks.check_choice(fn, "filter", filter, FILTERS)
     _check_wrap(fn, wrap)
     h, w = texture.shape[:2]
-    plane = _Plane(_flat(texture), h, w, 0, wrap, jnp.asarray(border, texture.dtype))
-    return _filtered(plane, uv[..., 0], uv[..., 1], filter, texture.dtype)
-
-
-def naive_shader_bilinear(texture: jax.Array, uv: jax.Array, *, sampler: str = "nearest") -> jax.Array:
-    """ANTI-EXAMPLE: the widely copied ``texture2DBilinear`` shader, reproduced faithfully.
-
-    It fetches ``uv``, ``uv + (1/W, 0)``, ``uv + (0, 1/H)``, ``uv + (1/W, 1/H)`` with the
-    given ``sampler`` (``"nearest"`` or ``"linear"``, CLAMP_TO_EDGE) and blends them with
-    ``fract(uv * size)``. With a nearest sampler it returns the correct bilinear value at
-    ``uv + half a texel`` (the image shifts by half a texel); with a linear sampler it
-    filters twice and jumps at every texel boundary. Kept only to document and test that
-    error (docs/references.md#texture-sampling); use :func:`sample` with ``filter="linear"``.
-
-    Shapes as :func:`sample`.
-    """
-    fn = "naive_shader_bilinear"
-    texture = _checks.check_image(fn, texture, "texture")
-    uv = _checks.check_uv(fn, uv)
-    _checks.check_choice(fn, "sampler", sampler, ("nearest", "linear"))
-    h, w = texture.shape[:2]
-    size = jnp.asarray([w, h], uv.dtype).reshape((1,) * (uv.ndim - 1) + (2,))
-    texel = 1.0 / size
-    f = uv * size
-    f = (f - jnp.floor(f)).astype(texture.dtype)
-    tl = sample(texture, uv, filter=sampler)
-    ex = jnp.asarray([1.0, 0.0], uv.dtype).reshape(texel.shape)
-    tr = sample(texture, uv + texel * ex, filter=sampler)
-    bl = sample(texture, uv + texel * (1.0 - ex), filter=sampler)
-    br = sample(texture, uv + texel, filter=sampler)
-    fx, fy = f[..., 0], f[..., 1]
-    if texture.ndim == 3:
-        fx, fy = fx[..., None], fy[..., None]
-    top = tl + fx * (tr - tl)
-    bottom = bl + fx * (br - bl)
-    return top + fy * (bottom - top)
+    cd = compute_dtype(texture.dtype)
+    plane = _Plane(_flat(texture).astype(cd), h, w, 0, wrap, _border(fn, border, texture, cd))
+    return _filtered(plane, uv[..., 0], uv[..., 1], filter, cd).astype(texture.dtype)
 
 
 # ---------------------------------------------------------------------------- mipmaps
 
 
+def _tex_shape(fn: str, name: str, shape: Any) -> tuple[int, int]:
+    """``(H, W)`` from a texture shape ``(H, W, ...)`` of integer sizes >= 1."""
+    try:
+        dims = tuple(shape)
+    except TypeError:
+        raise TypeError(f"{fn}: {name} must be a shape (H, W, ...), got {shape!r}") from None
+    if len(dims) < 2:
+        raise ValueError(f"{fn}: {name} must be a shape (H, W, ...) of at least 2 sizes, got {dims!r}")
+    return _checks.check_size(fn, f"{name}[0]", dims[0]), _checks.check_size(fn, f"{name}[1]", dims[1])
+
+
 def mip_levels(shape: Sequence[int]) -> int:
-    """Number of levels of a full mip chain for a (H, W, ...) ``shape``:
-    ``floor(log2(max(H, W))) + 1`` (down to 1 x 1)."""
-    h, w = int(shape[0]), int(shape[1])
-    if h < 1 or w < 1:
-        raise ValueError(f"mip_levels: shape must have positive sizes, got {tuple(shape)}")
-    return int(math.floor(math.log2(max(h, w)))) + 1
+    """Number of levels of a full mip chain: ``floor(log2(max(H, W))) + 1`` (down to 1 x 1).
+
+    Args:
+      shape: a texture shape ``(H, W, ...)`` with integer sizes >= 1.
+    Returns:
+      The level count, a Python int >= 1.
+    Raises:
+      ValueError, TypeError: fewer than 2 sizes, or sizes that are not integers >= 1.
+    """
+    h, w = _tex_shape("mip_levels", "shape", shape)
+    return max(h, w).bit_length()
 
 
 def _box_axis(x: jax.Array, axis: int, n_out: int) -> jax.Array:
@@ -359,7 +400,16 @@ def mip_pyramid(texture: jax.Array, *, levels: int | None = None) -> tuple[jax.A
     the area-weighted box average of the previous one over the texel's footprint in uv
     (for power-of-two sizes: the mean of 2 x 2 blocks, so level ``l`` is the mean of
     ``2^l x 2^l`` blocks of level 0). ``levels`` defaults to the full chain
-    (:func:`mip_levels`). Returns a tuple of arrays, level 0 first (the texture itself).
+    (:func:`mip_levels`).
+
+    Args:
+      texture: (H, W) or (H, W, C) floating texture.
+      levels: number of levels, 1 .. :func:`mip_levels` (default all).
+    Returns:
+      A tuple of arrays, level 0 first (the texture itself), in the texture's dtype (half
+      precision averaged in float32).
+    Raises:
+      ValueError, TypeError: a bad texture, or levels not an integer in range.
     """
     fn = "mip_pyramid"
     texture = _checks.check_image(fn, texture, "texture")
@@ -370,12 +420,13 @@ def mip_pyramid(texture: jax.Array, *, levels: int | None = None) -> tuple[jax.A
     if levels > full:
         raise ValueError(f"{fn}: levels must be <= {full} for shape {texture.shape}, got {levels}")
     h, w = texture.shape[:2]
-    out = [texture]
+    cd = compute_dtype(texture.dtype)
+    out = [texture.astype(cd)]
     for l in range(1, levels):
         prev = out[-1]
         prev = _box_axis(prev, 0, max(1, h >> l))
         out.append(_box_axis(prev, 1, max(1, w >> l)))
-    return tuple(out)
+    return (texture,) + tuple(t.astype(texture.dtype) for t in out[1:])
 
 
 def _check_pyramid(fn: str, pyramid: Any) -> tuple[jax.Array, ...]:
@@ -413,6 +464,10 @@ def sample_mip(
       wrap, border: as :func:`sample`.
     Returns:
       (...) or (..., C) in the pyramid's dtype.
+    Raises:
+      ValueError: levels that do not match, a lod that does not broadcast to ``uv.shape[:-1]``,
+        unknown filter or wrap, a border of the wrong size.
+      TypeError: a pyramid that is not a sequence of floating levels, non-floating uv or lod.
 
     Levels live in one flat buffer, so each sample costs 4 (or 8) gathers however many
     levels there are.
@@ -420,25 +475,34 @@ def sample_mip(
     fn = "sample_mip"
     levels = _check_pyramid(fn, pyramid)
     uv = _checks.check_uv(fn, uv)
+    lod = _checks.as_array(fn, "lod", lod)
     _checks.check_floating(fn, "lod", lod)
     _checks.check_choice(fn, "filter", filter, MIP_FILTERS)
     _check_wrap(fn, wrap)
-    dtype = levels[0].dtype
-    lod = jnp.broadcast_to(jnp.asarray(lod, dtype), uv.shape[:-1])
+    want = uv.shape[:-1]
+    try:
+        ok = np.broadcast_shapes(np.shape(lod), want) == want
+    except ValueError:
+        ok = False
+    if not ok:
+        raise ValueError(f"{fn}: lod must be a scalar or broadcast to uv.shape[:-1] {want}, got {np.shape(lod)}")
+    out_dtype = levels[0].dtype
+    dtype = compute_dtype(out_dtype)
+    lod = jnp.broadcast_to(jnp.asarray(lod).astype(dtype), want)
     n = len(levels)
-    flat = jnp.concatenate([_flat(t) for t in levels], axis=0)
+    flat = jnp.concatenate([_flat(t).astype(dtype) for t in levels], axis=0)
     sizes = np.array([t.shape[:2] for t in levels], dtype=np.int32)
     offsets = np.concatenate([[0], np.cumsum(sizes[:, 0] * sizes[:, 1])[:-1]]).astype(np.int32)
     hs, ws, offs = jnp.asarray(sizes[:, 0]), jnp.asarray(sizes[:, 1]), jnp.asarray(offsets)
     lam = jnp.clip(jnp.where(jnp.isnan(lod), 0.0, lod), 0.0, float(n - 1))
-    bvalue = jnp.asarray(border, dtype)
+    bvalue = _border(fn, border, levels[0], dtype)
 
     def at_level(l):
         plane = _Plane(flat, hs[l], ws[l], offs[l], wrap, bvalue)
         return _filtered(plane, uv[..., 0], uv[..., 1], "linear", dtype)
 
     if filter == "linear_mipmap_nearest":
-        return at_level(jnp.floor(lam + 0.5).astype(jnp.int32))
+        return at_level(jnp.floor(lam + 0.5).astype(jnp.int32)).astype(out_dtype)
     l0 = jnp.floor(lam)
     t = lam - l0
     l0i = l0.astype(jnp.int32)
@@ -446,7 +510,7 @@ def sample_mip(
     a, b = at_level(l0i), at_level(l1i)
     if a.ndim > t.ndim:
         t = t[..., None]
-    return a + t * (b - a)
+    return (a + t * (b - a)).astype(out_dtype)
 
 
 def lod_from_derivatives(duv_dx: jax.Array, duv_dy: jax.Array, tex_shape: Sequence[int]) -> jax.Array:
@@ -454,21 +518,43 @@ def lod_from_derivatives(duv_dx: jax.Array, duv_dy: jax.Array, tex_shape: Sequen
 
     ``rho = max(|(du/dx W, dv/dx H)|, |(du/dy W, dv/dy H)|)`` for a (H, W, ...) texture;
     ``duv_dx``/``duv_dy`` are (..., 2) (uv change per screen pixel along x and y).
-    Returns (...) levels; a zero footprint gives a very negative (finite) lod, which
-    :func:`sample_mip` clamps to 0. Gradients are finite everywhere.
+    A zero footprint gives a very negative (finite) lod, which :func:`sample_mip` clamps to
+    0. The lengths are taken after dividing by the largest component, so any finite
+    derivative (up to the dtype's largest number) gives a finite lod, with finite gradients.
+
+    Args:
+      duv_dx, duv_dy: (..., 2) floating uv derivatives per screen pixel (same shape).
+      tex_shape: the texture's shape ``(H, W, ...)``, integer sizes >= 1.
+    Returns:
+      (...) levels in the derivatives' dtype (half precision computed in float32).
+    Raises:
+      ValueError: mismatched or wrong shapes, a tex_shape with fewer than 2 sizes or a
+        size < 1.
+      TypeError: non-floating derivatives, non-integer sizes.
     """
     fn = "lod_from_derivatives"
     for name, d in (("duv_dx", duv_dx), ("duv_dy", duv_dy)):
         _checks.check_floating(fn, name, d)
         _checks.check_trailing(fn, name, d, 2)
+    h, w = _tex_shape(fn, "tex_shape", tex_shape)
     duv_dx, duv_dy = jnp.asarray(duv_dx), jnp.asarray(duv_dy)
     if duv_dx.shape != duv_dy.shape:
         raise ValueError(f"{fn}: duv_dx and duv_dy must have the same shape, got {duv_dx.shape} and {duv_dy.shape}")
-    size = jnp.asarray([tex_shape[1], tex_shape[0]], duv_dx.dtype).reshape((1,) * (duv_dx.ndim - 1) + (2,))
-    a = jnp.sum((duv_dx * size) ** 2, axis=-1)
-    b = jnp.sum((duv_dy * size) ** 2, axis=-1)
-    rho2 = jnp.maximum(jnp.maximum(a, b), jnp.finfo(duv_dx.dtype).tiny)
-    return 0.5 * jnp.log2(rho2)
+    out_dtype = jnp.result_type(duv_dx, duv_dy)
+    dtype = compute_dtype(out_dtype)
+    size = jnp.asarray([w, h], dtype).reshape((1,) * (duv_dx.ndim - 1) + (2,))
+    dx, dy = duv_dx.astype(dtype), duv_dy.astype(dtype)
+    # rho = m * max(|dx / m * size|, |dy / m * size|) with m the largest |component|: no
+    # square overflows, and log2 rho = log2 m + log2 (the rest)
+    m = jnp.maximum(jnp.max(jnp.abs(dx), axis=-1), jnp.max(jnp.abs(dy), axis=-1))
+    tiny = jnp.asarray(jnp.finfo(dtype).tiny, dtype)
+    ok = m >= tiny
+    m_safe = jnp.where(ok, m, jnp.ones((), dtype))[..., None]
+    a = jnp.sum(jnp.square(safe_divide_wide(dx, m_safe) * size), axis=-1)
+    b = jnp.sum(jnp.square(safe_divide_wide(dy, m_safe) * size), axis=-1)
+    rest = jnp.maximum(jnp.maximum(a, b), tiny)
+    lod = jnp.where(ok, jnp.log2(m_safe[..., 0]) + 0.5 * jnp.log2(rest), 0.5 * jnp.log2(tiny))
+    return lod.astype(out_dtype)
 
 
 def uv_derivatives(uv_fn: Callable[[jax.Array], jax.Array], xy: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -481,8 +567,14 @@ def uv_derivatives(uv_fn: Callable[[jax.Array], jax.Array], xy: jax.Array) -> tu
       xy: (..., 2) float pixel coordinates (e.g. pixel centres ``(j + 0.5, i + 0.5)``).
     Returns:
       ``(duv_dx, duv_dy)``, each (..., 2): uv change per pixel along x and along y.
+    Raises:
+      TypeError: ``uv_fn`` not callable, non-floating ``xy``.
+      ValueError: ``xy`` without a trailing axis of size 2.
     """
     fn = "uv_derivatives"
+    if not callable(uv_fn):
+        raise TypeError(f"{fn}: uv_fn must be a callable mapping (..., 2) pixels to uv, got {type(uv_fn).__name__}")
+    xy = _checks.as_array(fn, "xy", xy)
     _checks.check_floating(fn, "xy", xy)
     _checks.check_trailing(fn, "xy", xy, 2)
     xy = jnp.asarray(xy)
@@ -504,8 +596,11 @@ def uv_derivatives_quad(uv: jax.Array) -> tuple[jax.Array, jax.Array]:
         reuses the difference of its neighbour quad.
     Returns:
       ``(duv_dx, duv_dy)``, each (H, W, 2).
+    Raises:
+      ValueError: not (H, W, 2) or smaller than 2 x 2; TypeError: non-floating uv.
     """
     fn = "uv_derivatives_quad"
+    uv = _checks.as_array(fn, "uv", uv)
     _checks.check_floating(fn, "uv", uv)
     _checks.check_ndim(fn, "uv", uv, (3,), what="(H, W, 2)")
     _checks.check_trailing(fn, "uv", uv, 2)
@@ -598,17 +693,34 @@ def resize(image: jax.Array, shape: Sequence[int], *, filter: str = "linear", wr
     which is much faster than a gather. No antialiasing: for large reductions build a
     :func:`mip_pyramid` instead. ``wrap`` is ``clamp`` by default (``border`` is not
     offered here: use :func:`sample` for that).
+
+    Args:
+      image: (H, W) or (H, W, C) floating image.
+      shape: output ``(H2, W2)``, integers >= 1.
+      filter: one of :data:`FILTERS`; wrap: ``clamp``, ``repeat`` or ``mirror``.
+    Returns:
+      (H2, W2) or (H2, W2, C) in the image's dtype (half precision computed in float32).
+    Raises:
+      ValueError, TypeError: a bad image, shape, filter or wrap.
     """
     fn = "resize"
     image = _checks.check_image(fn, image)
-    if len(tuple(shape)) != 2:
-        raise ValueError(f"{fn}: shape must be (H, W), got {tuple(shape)!r}")
-    h2 = _checks.check_positive_int(fn, "shape[0]", shape[0])
-    w2 = _checks.check_positive_int(fn, "shape[1]", shape[1])
+    try:
+        dims = tuple(shape)
+    except TypeError:
+        raise TypeError(f"{fn}: shape must be (H, W), got {shape!r}") from None
+    if len(dims) != 2:
+        raise ValueError(f"{fn}: shape must be (H, W), got {dims!r}")
+    h2 = _checks.check_size(fn, "shape[0]", dims[0])
+    w2 = _checks.check_size(fn, "shape[1]", dims[1])
     _checks.check_choice(fn, "filter", filter, FILTERS)
     _checks.check_choice(fn, "wrap", wrap, ("repeat", "mirror", "clamp"))
     # columns first: the interleave along W is the dearer one, do it on fewer rows when
     # upsampling (rows last: interleaving whole rows is a cheap copy)
+    out_dtype = image.dtype
+    image = image.astype(compute_dtype(out_dtype))
     if h2 >= image.shape[0]:
-        return _resize_axis(_resize_axis(image, 1, w2, filter, wrap), 0, h2, filter, wrap)
-    return _resize_axis(_resize_axis(image, 0, h2, filter, wrap), 1, w2, filter, wrap)
+        out = _resize_axis(_resize_axis(image, 1, w2, filter, wrap), 0, h2, filter, wrap)
+    else:
+        out = _resize_axis(_resize_axis(image, 0, h2, filter, wrap), 1, w2, filter, wrap)
+    return out.astype(out_dtype)

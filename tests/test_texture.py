@@ -9,6 +9,7 @@ import pytest
 from jax.scipy.ndimage import map_coordinates
 from jax.test_util import check_grads
 
+from jaxfx import antipatterns
 from jaxfx import texture as T
 
 SCIPY_MODE = {"repeat": "wrap", "mirror": "reflect", "clamp": "nearest", "border": "constant"}
@@ -259,7 +260,7 @@ def test_naive_shader_bilinear_is_shifted_half_a_texel(rng):
     h, w = 8, 8
     tex = jnp.asarray(rng.random((h, w)), jnp.float32)
     uv = jnp.asarray(rng.uniform(0.1, 0.75, (200, 2)), jnp.float32)
-    naive = T.naive_shader_bilinear(tex, uv, sampler="nearest")
+    naive = antipatterns.naive_shader_bilinear(tex, uv, sampler="nearest")
     shifted = T.sample(tex, uv + jnp.asarray([[0.5 / w, 0.5 / h]], jnp.float32))
     np.testing.assert_allclose(naive, shifted, atol=1e-5)
     assert float(jnp.abs(naive - T.sample(tex, uv)).max()) > 0.05
@@ -268,7 +269,7 @@ def test_naive_shader_bilinear_is_shifted_half_a_texel(rng):
     eps = 1e-4
     u = jnp.asarray([4.0 / w - eps, 4.0 / w + eps], jnp.float32)
     pts = jnp.stack([u, jnp.full(2, 0.5, jnp.float32)], -1)
-    jump = T.naive_shader_bilinear(step, pts, sampler="linear")
+    jump = antipatterns.naive_shader_bilinear(step, pts, sampler="linear")
     correct = T.sample(step, pts)
     assert abs(float(jump[1] - jump[0])) > 0.4
     assert abs(float(correct[1] - correct[0])) < 1e-2
@@ -362,8 +363,8 @@ def test_remaining_functions_under_jit_and_vmap(rng):
     ij = jnp.asarray(rng.integers(-3, 9, (2, 9, 2)), jnp.int32)
     f = jax.jit(jax.vmap(lambda t, k: T.fetch(t, k, wrap="mirror")))(tex, ij)
     np.testing.assert_array_equal(f[1], T.fetch(tex[1], ij[1], wrap="mirror"))
-    n = jax.jit(jax.vmap(lambda t, c: T.naive_shader_bilinear(t, c)))(tex, uv)
-    np.testing.assert_allclose(n[0], T.naive_shader_bilinear(tex[0], uv[0]), atol=1e-6)
+    n = jax.jit(jax.vmap(lambda t, c: antipatterns.naive_shader_bilinear(t, c)))(tex, uv)
+    np.testing.assert_allclose(n[0], antipatterns.naive_shader_bilinear(tex[0], uv[0]), atol=1e-6)
     img = jnp.asarray(rng.random((2, 4, 6, 2)), jnp.float32)
     dx, dy = jax.jit(jax.vmap(T.uv_derivatives_quad))(img)
     lod = jax.jit(jax.vmap(lambda a, b: T.lod_from_derivatives(a, b, (6, 7))))(dx, dy)
@@ -372,3 +373,92 @@ def test_remaining_functions_under_jit_and_vmap(rng):
     assert bool(jnp.all(jnp.isfinite(g)))
     wi, inside = jax.jit(jax.vmap(lambda k: T.wrap_index(k, 5, wrap="border")))(ij[..., 0])
     assert wi.dtype == jnp.int32 and bool(jnp.all((wi >= 0) & (wi < 5)))
+
+
+# ---------------------------------------------------------------------------- hardening (issue 16)
+
+
+@pytest.mark.parametrize("wrap", ["repeat", "mirror"])
+def test_uv_far_outside_is_reduced_exactly(wrap, rng):
+    # 1e6 + 0.25 and 1e6 + 1.25 are exact float32 values; with period 1 (repeat) or 2
+    # (mirror) they read the texture at 0.25 and at 0.25 / 0.75 (mirror folds 1.25 to 0.75)
+    tex = jnp.asarray(rng.random((5, 8)), jnp.float32)
+    far = jnp.asarray([[1e6 + 0.25, 0.4], [1e6 + 1.25, 0.4], [-1e6 + 0.25, 0.4]], jnp.float32)
+    u1 = 0.25 if wrap == "repeat" else 0.75
+    near = jnp.asarray([[0.25, 0.4], [u1, 0.4], [0.25, 0.4]], jnp.float32)
+    f = jax.jit(lambda t, c: T.sample(t, c, wrap=wrap))
+    np.testing.assert_allclose(f(tex, far), f(tex, near), atol=1e-6)
+
+
+@pytest.mark.parametrize("wrap", T.WRAPS)
+def test_nan_and_huge_uv_are_finite_in_every_wrap(wrap, rng):
+    tex = jnp.asarray(rng.random((4, 6, 3)), jnp.float32)
+    uv = jnp.asarray([[jnp.nan, 0.5], [3e38, -3e38], [0.5, jnp.inf]], jnp.float32)
+    out = T.sample(tex, uv, wrap=wrap, border=jnp.asarray([0.1, 0.2, 0.3]))
+    assert np.all(np.isfinite(out))
+    np.testing.assert_allclose(out[0], [0.1, 0.2, 0.3], atol=1e-7)  # non-finite uv: the border
+
+
+def test_wrap_index_needs_a_non_empty_axis():
+    for wrap in T.WRAPS:
+        with pytest.raises(ValueError, match="wrap_index: n must be >= 1, got 0"):
+            T.wrap_index(jnp.arange(3), 0, wrap=wrap)
+    idx, _ = T.wrap_index(jnp.asarray([-1, 0, 5]), 1, wrap="mirror")
+    np.testing.assert_array_equal(idx, [0, 0, 0])
+
+
+def test_lod_is_finite_for_huge_derivatives():
+    # lod = log2(max(|d| * size)): 1e19 * 8 = 2^3 * 1e19 and 1e30 * 8 (float64 log2 reference)
+    for d in (1e19, 1e30, 3e38):
+        dx = jnp.asarray([[d, 0.0]], jnp.float32)
+        lod = T.lod_from_derivatives(dx, jnp.zeros_like(dx), (4, 8))
+        np.testing.assert_allclose(lod, [np.log2(np.float64(np.float32(d)) * 8)], rtol=1e-6)
+    g = jax.grad(lambda a: T.lod_from_derivatives(a, a, (4, 8)).sum())(jnp.asarray([[1e30, 0.0], [0.0, 0.0]]))
+    assert np.all(np.isfinite(g))
+
+
+@pytest.mark.parametrize("dtype", [jnp.float16, jnp.bfloat16])
+def test_half_precision_texture_functions(dtype, rng):
+    tex = jnp.asarray(rng.random((8, 16, 2)), jnp.float32)
+    uv = jnp.asarray(rng.random((5, 2)), jnp.float32)
+    eps = float(jnp.finfo(dtype).eps)
+
+    def f(t, c):
+        pyr = T.mip_pyramid(t)
+        lod = T.lod_from_derivatives(c * 0.1, c * 0.05, t.shape)
+        return T.sample(t, c), T.sample_mip(pyr, c, lod), pyr[-1], T.resize(t, (16, 32)), lod
+
+    ref = jax.jit(f)(tex.astype(dtype).astype(jnp.float32), uv.astype(dtype).astype(jnp.float32))
+    got = jax.jit(f)(tex.astype(dtype), uv.astype(dtype))
+    for g, r in zip(got, ref, strict=True):
+        assert g.dtype == dtype
+        np.testing.assert_allclose(np.asarray(g, np.float32), r, atol=2 * eps * max(1.0, float(np.max(np.abs(r)))))
+    assert T.uv_grid(3, 4, dtype=dtype).dtype == dtype
+
+
+def test_array_likes_and_unactionable_inputs():
+    tex = [[0.0, 1.0], [2.0, 3.0]]
+    np.testing.assert_allclose(T.sample(tex, [[0.5, 0.5]]), [1.5])
+    t3 = jnp.ones((4, 4, 3))
+    pyr = T.mip_pyramid(t3)
+    uv = jnp.full((2, 2), 0.5)
+    cases = [
+        (lambda: T.sample(t3, uv, wrap="border", border=jnp.ones(2)), ValueError, "sample: border must be a scalar or"),
+        (lambda: T.sample(jnp.ones((4, 4)), uv, border=jnp.ones(3)), ValueError, "sample: border must be a scalar for"),
+        (lambda: T.sample(t3, uv, border="x"), TypeError, "sample: border must be a real"),
+        (lambda: T.fetch(t3, jnp.zeros((1, 2), jnp.int32), border=jnp.ones(4)), ValueError, "fetch: border must be"),
+        (lambda: T.sample_mip(pyr, uv, jnp.zeros(3)), ValueError, "sample_mip: lod must be a scalar or broadcast"),
+        (lambda: T.mip_levels((4,)), ValueError, "mip_levels: shape must be a shape \\(H, W, ...\\) of at least 2"),
+        (lambda: T.mip_levels((4.5, 4)), TypeError, "mip_levels: shape\\[0\\] must be an integer"),
+        (lambda: T.lod_from_derivatives(uv, uv, (8,)), ValueError, "lod_from_derivatives: tex_shape must be a shape"),
+        (lambda: T.lod_from_derivatives(uv, uv, (0, 0)), ValueError, "lod_from_derivatives: tex_shape\\[0\\] must be"),
+        (lambda: T.uv_derivatives(None, uv), TypeError, "uv_derivatives: uv_fn must be a callable"),
+        (lambda: T.uv_grid(2, 2, dtype=jnp.int32), TypeError, "uv_grid: dtype must be a floating dtype, got int32"),
+        (lambda: T.resize(t3, (4.5, 4)), TypeError, "resize: shape\\[0\\] must be an integer"),
+        (lambda: T.sample(None, uv), TypeError, "sample: texture must be an array"),
+        (lambda: T.sample(t3, [[0.5, "a"]]), TypeError, "sample: uv must be an array"),
+    ]
+    for call, exc, msg in cases:
+        with pytest.raises(exc, match=msg):
+            call()
+    np.testing.assert_array_equal(T.resize(t3, (8.0, 8.0)).shape, (8, 8, 3))  # integral floats are sizes
