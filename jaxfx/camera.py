@@ -1,7 +1,7 @@
 """Pinhole camera: pixel rays, projection between view space and the screen, and
 reconstruction of view-space positions and normals from linear depth.
 
-Conventions (docs/design.md#conventions-§4), stated once:
+Conventions (docs/design.md#conventions), stated once:
 
 * Right-handed, OpenGL-style. ``f = normalize(target - eye)``, ``r = normalize(f x up)``,
   ``u = r x f``; the view-space axes are ``(r, u, -f)``, so the camera looks down ``-z``.
@@ -14,7 +14,8 @@ Conventions (docs/design.md#conventions-§4), stated once:
 * Near/far are clip planes on linear depth.
 
 All functions take the camera first and keep the dtype of their array inputs (the camera's
-float32 fields are cast to it).
+float32 fields are cast to it); float16 and bfloat16 inputs are computed in float32 and the
+results rounded to the input dtype (docs/design.md#conventions).
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxfx import _checks
+from jaxfx._numerics import compute_dtype, cross3, dot3, normalize3, safe_divide_wide
 from jaxfx.texture import uv_grid
 
 __all__ = [
@@ -108,11 +110,22 @@ def look_at(
 
     ``fov_y_deg`` is the full vertical field of view in degrees (0 < fov < 180);
     ``width``/``height`` in pixels; ``near`` < ``far`` are clip distances on linear depth.
-    The basis is built in float64 and stored in ``dtype``.
+    The basis is built in float64 and stored in ``dtype`` (a floating dtype).
+
+    Args:
+      eye, target, up: 3 finite numbers each (world units); up must not be parallel to
+        ``target - eye``.
+      fov_y_deg, width, height, near, far, dtype: as above (keyword-only).
+    Returns:
+      A :class:`Camera`.
+    Raises:
+      ValueError: non-finite or degenerate vectors, fov outside (0, 180), bad near/far or sizes.
+      TypeError: sizes not integers, a non-floating dtype.
 
     Example: ``cam = look_at((0, -3, 2), (0, 0, 0), fov_y_deg=45, width=64, height=48)``.
     """
     fn = "look_at"
+    dtype = _checks.check_dtype(fn, dtype)
     eye_, target_, up_ = _vec3(fn, "eye", eye), _vec3(fn, "target", target), _vec3(fn, "up", up)
     width = _checks.check_positive_int(fn, "width", width)
     height = _checks.check_positive_int(fn, "height", height)
@@ -151,6 +164,13 @@ def camera_from_dict(d: Mapping[str, Any], *, dtype: Any = jnp.float32) -> Camer
 
     Keys: ``eye``, ``target``, ``up`` (3 numbers each), ``fov_y_deg``, ``width``, ``height``,
     ``near``, ``far``. ``up`` defaults to +z, ``near``/``far`` to 0.1/100. Unknown keys are an error.
+
+    Args:
+      d: the mapping; dtype: a floating dtype for the camera's arrays.
+    Returns:
+      A :class:`Camera`.
+    Raises:
+      ValueError, TypeError: unknown or missing keys, and :func:`look_at`'s errors.
     """
     fn = "camera_from_dict"
     if not isinstance(d, Mapping):
@@ -175,7 +195,16 @@ def camera_from_dict(d: Mapping[str, Any], *, dtype: Any = jnp.float32) -> Camer
 
 
 def camera_to_dict(camera: Camera) -> dict[str, Any]:
-    """The scene format's ``"camera"`` object for ``camera`` (target = eye + forward)."""
+    """The scene format's ``"camera"`` object for ``camera`` (target = eye + forward).
+
+    Args:
+      camera: the camera.
+    Returns:
+      A dict with ``eye``, ``target``, ``up`` (3 floats each), ``fov_y_deg``, ``width``,
+      ``height``, ``near``, ``far``, which :func:`camera_from_dict` reads back.
+    Raises:
+      Nothing for a :class:`Camera`.
+    """
     eye = np.asarray(camera.eye, np.float64)
     return {
         "eye": eye.tolist(),
@@ -215,24 +244,38 @@ def _ndc(camera: Camera, dtype: Any) -> tuple[jax.Array, jax.Array]:
 def view_ray_directions(camera: Camera, *, dtype: Any = None) -> jax.Array:
     """Unit view-space directions through every pixel centre, shape (H, W, 3).
 
-    ``dtype`` defaults to the camera's dtype.
+    Args:
+      camera: the camera; dtype: floating result dtype, default the camera's.
+    Returns:
+      (H, W, 3) unit vectors.
+    Raises:
+      TypeError: a non-floating dtype.
     """
-    dtype = dtype or camera.eye.dtype
+    out = _checks.check_dtype("view_ray_directions", dtype or camera.eye.dtype)
+    dtype = compute_dtype(out)
     cam = _cast(camera, dtype)
     x, y = _ndc(cam, dtype)
     t = cam.tan_half_fov
     dx, dy = x * (t * camera.aspect), y * t
-    inv = jax.lax.rsqrt(dx * dx + dy * dy + 1.0)
-    return jnp.stack([dx * inv, dy * inv, -inv], axis=-1)
+    inv = jax.lax.rsqrt(dx * dx + dy * dy + 1.0)  # the argument is >= 1
+    return jnp.stack([dx * inv, dy * inv, -inv], axis=-1).astype(out)
 
 
 def ray_directions(camera: Camera, *, dtype: Any = None) -> jax.Array:
     """Unit world-space directions through every pixel centre, shape (H, W, 3) (docs/design.md#scene-format).
 
-    All rays start at ``camera.eye``. ``dtype`` defaults to the camera's dtype.
+    All rays start at ``camera.eye``.
+
+    Args:
+      camera: the camera; dtype: floating result dtype, default the camera's.
+    Returns:
+      (H, W, 3) unit vectors.
+    Raises:
+      TypeError: a non-floating dtype.
     """
-    dtype = dtype or camera.eye.dtype
-    return view_to_world_direction(camera, view_ray_directions(camera, dtype=dtype))
+    out = _checks.check_dtype("ray_directions", dtype or camera.eye.dtype)
+    d = view_ray_directions(camera, dtype=compute_dtype(out))
+    return view_to_world_direction(camera, d).astype(out)
 
 
 def _basis(camera: Camera, dtype: Any) -> jax.Array:
@@ -347,6 +390,7 @@ def pixels_per_unit(camera: Camera, depth: jax.Array) -> jax.Array:
 
 
 def _check_depth(fn: str, camera: Camera, depth: Any) -> jax.Array:
+    depth = _checks.as_array(fn, "depth", depth)
     _checks.check_floating(fn, "depth", depth)
     _checks.check_shape(fn, "depth", depth, camera.shape, what=f"(H, W) = {camera.shape}")
     return jnp.asarray(depth)
@@ -360,6 +404,10 @@ def view_position(camera: Camera, depth: jax.Array) -> jax.Array:
     """
     fn = "view_position"
     depth = _check_depth(fn, camera, depth)
+    return _view_position(camera, depth.astype(compute_dtype(depth.dtype))).astype(depth.dtype)
+
+
+def _view_position(camera: Camera, depth: jax.Array) -> jax.Array:
     sky = ~(jnp.isfinite(depth) & (depth > 0))
     z = jnp.where(sky, jnp.asarray(camera.far, depth.dtype), depth)
     return unproject(camera, uv_grid(camera.height, camera.width, dtype=depth.dtype), z)
@@ -402,27 +450,48 @@ def normals_from_depth(camera: Camera, depth: jax.Array) -> jax.Array:
     with the smaller depth change is used, so normals stay right at depth discontinuities.
     The normal is oriented to face the camera. Sky pixels, and pixels with no valid
     neighbour along an axis, get the normal facing straight back at the camera ``(0, 0, 1)``.
-    Finite, with finite gradients, for every input.
+
+    Scale-invariant: each difference is divided by its largest component and normalised
+    before the cross product, so the result is the same for a scene scaled by any factor
+    and right for every finite depth (no square of a depth difference can under- or
+    overflow). Finite, with finite gradients, for every input. float16/bfloat16 depth is
+    computed in float32 (in half precision the differences of a depth-1 plane underflow).
+
+    Args:
+      camera: the camera that saw ``depth``.
+      depth: (H, W) floating linear depth (array-like accepted).
+    Returns:
+      (H, W, 3) unit view-space normals in depth's dtype.
+    Raises:
+      ValueError: depth not of shape ``camera.shape``; TypeError: non-floating depth.
     """
     fn = "normals_from_depth"
     depth = _check_depth(fn, camera, depth)
+    out_dtype = depth.dtype
+    depth = depth.astype(compute_dtype(out_dtype))
     valid = jnp.isfinite(depth) & (depth > 0)
-    p = jnp.moveaxis(view_position(camera, depth), -1, 0)  # (3, H, W) planes
-    dx = _one_sided(p, valid, axis=1)  # along columns
-    dy = _one_sided(p, valid, axis=0)  # along rows (downwards on screen)
-    n = jnp.stack(
-        [
-            dy[1] * dx[2] - dy[2] * dx[1],
-            dy[2] * dx[0] - dy[0] * dx[2],
-            dy[0] * dx[1] - dy[1] * dx[0],
-        ]
-    )
-    n2 = jnp.sum(n * n, axis=0)
-    ok = valid & (n2 > jnp.finfo(depth.dtype).tiny)
-    inv = jax.lax.rsqrt(jnp.where(ok, n2, 1.0))
-    n = n * inv[None]
-    facing = jnp.sum(n * p, axis=0) <= 0  # camera at origin: n . (0 - p) >= 0
-    n = jnp.where(facing[None], n, -n)
-    back = jnp.asarray([0.0, 0.0, 1.0], depth.dtype)[:, None, None]
-    n = jnp.where(ok[None], n, back)
-    return jnp.moveaxis(n, 0, -1)
+    p = jnp.moveaxis(_view_position(camera, depth), -1, 0)  # (3, H, W) planes
+    ux, ok_x = _direction(_one_sided(p, valid, axis=1))  # along columns
+    uy, ok_y = _direction(_one_sided(p, valid, axis=0))  # along rows (downwards on screen)
+    n, ok_n = normalize3(cross3(uy, ux), floor=jnp.finfo(depth.dtype).tiny)
+    ok = valid & ok_x & ok_y & ok_n
+    # camera at the origin: faces it when n . p <= 0; p / |p|_inf keeps the dot finite
+    scale = jnp.max(jnp.abs(p), axis=0)
+    q = tuple(safe_divide_wide(p[i], scale) for i in range(3))
+    facing = dot3(n, q) <= 0
+    sign = jnp.where(facing, jnp.ones((), depth.dtype), -jnp.ones((), depth.dtype))
+    back = (0.0, 0.0, 1.0)
+    n = jnp.stack([jnp.where(ok, sign * n[i], jnp.asarray(back[i], depth.dtype)) for i in range(3)], axis=-1)
+    return n.astype(out_dtype)
+
+
+def _direction(d: jax.Array) -> tuple[tuple[jax.Array, jax.Array, jax.Array], jax.Array]:
+    """Unit vectors along the (3, H, W) differences ``d`` as planes, and where ``d != 0``.
+
+    Dividing by the largest component first keeps every square in range, whatever the
+    scale (a difference of 1e-30 or 1e30 gives the same direction)."""
+    m = jnp.max(jnp.abs(d), axis=0)
+    ok = m > 0
+    v = tuple(safe_divide_wide(d[i], m) for i in range(3))  # components in [-1, 1]
+    u, _ = normalize3(v)
+    return u, ok

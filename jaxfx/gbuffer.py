@@ -21,6 +21,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxfx import _checks
+from jaxfx._numerics import compute_dtype, safe_divide, safe_divide_wide
 
 __all__ = [
     "GBuffer",
@@ -80,7 +81,6 @@ class GBuffer(eqx.Module):
         _checks.check_floating(fn, "normal", normal)
         depth = jnp.asarray(depth)
         normal = jnp.asarray(normal)
-        hw = depth.shape[-2:] if depth.ndim >= 2 else depth.shape
         if depth.ndim < 2:
             raise ValueError(f"{fn}: depth must be (H, W), got shape {depth.shape}")
         if normal.shape != depth.shape + (3,):
@@ -99,7 +99,6 @@ class GBuffer(eqx.Module):
         ):
             if arr is not None and tuple(jnp.shape(arr)) != depth.shape + trail:
                 raise ValueError(f"{fn}: {name} must have shape {depth.shape + trail}, got {jnp.shape(arr)}")
-        del hw
         self.depth = depth
         self.normal = normal
         self.mask = mask
@@ -125,31 +124,51 @@ def octahedral_encode(n: jax.Array) -> jax.Array:
 
     ``p = n.xy / (|x| + |y| + |z|)``, folded over the diagonals for ``z < 0``. A zero vector
     maps to (0, 0) (decoded as +z). Finite gradients everywhere.
+
+    Args:
+      n: (..., 3) floating vectors (unit length expected; only the direction matters).
+    Returns:
+      (..., 2) in [-1, 1]^2, n's dtype (half precision computed in float32).
+    Raises:
+      ValueError: no trailing axis of size 3; TypeError: non-floating n.
     """
     fn = "octahedral_encode"
+    n = _checks.as_array(fn, "n", n)
     _checks.check_floating(fn, "n", n)
     _checks.check_trailing(fn, "n", n, 3)
     n = jnp.asarray(n)
+    out_dtype = n.dtype
+    n = n.astype(compute_dtype(out_dtype))
+    n = safe_divide_wide(n, jnp.max(jnp.abs(n), axis=-1, keepdims=True))  # no overflow in the L1 sum
     l1 = jnp.sum(jnp.abs(n), axis=-1)
-    ok = l1 > 0
-    inv = 1.0 / jnp.where(ok, l1, 1.0)
-    x = jnp.where(ok, n[..., 0] * inv, 0.0)
-    y = jnp.where(ok, n[..., 1] * inv, 0.0)
+    x = safe_divide(n[..., 0], l1)
+    y = safe_divide(n[..., 1], l1)
     fold = n[..., 2] < 0
     fx = (1.0 - jnp.abs(y)) * _sign(x)
     fy = (1.0 - jnp.abs(x)) * _sign(y)
-    return jnp.stack([jnp.where(fold, fx, x), jnp.where(fold, fy, y)], axis=-1)
+    return jnp.stack([jnp.where(fold, fx, x), jnp.where(fold, fy, y)], axis=-1).astype(out_dtype)
 
 
 def octahedral_decode(e: jax.Array) -> jax.Array:
     """Inverse of :func:`octahedral_encode`: (..., 2) in [-1, 1]^2 to unit vectors (..., 3).
 
-    Inputs outside the square are clamped into it.
+    Inputs outside the square are clamped into it (NaN decodes as +z).
+
+    Args:
+      e: (..., 2) floating octahedral coordinates.
+    Returns:
+      (..., 3) unit vectors in e's dtype (half precision computed in float32).
+    Raises:
+      ValueError: no trailing axis of size 2; TypeError: non-floating e.
     """
     fn = "octahedral_decode"
+    e = _checks.as_array(fn, "e", e)
     _checks.check_floating(fn, "e", e)
     _checks.check_trailing(fn, "e", e, 2)
-    e = jnp.clip(jnp.asarray(e), -1.0, 1.0)
+    e = jnp.asarray(e)
+    out_dtype = e.dtype
+    e = e.astype(compute_dtype(out_dtype))
+    e = jnp.clip(jnp.where(jnp.isnan(e), jnp.zeros((), e.dtype), e), -1.0, 1.0)
     x, y = e[..., 0], e[..., 1]
     z = 1.0 - jnp.abs(x) - jnp.abs(y)
     fold = z < 0
@@ -158,7 +177,7 @@ def octahedral_decode(e: jax.Array) -> jax.Array:
         jnp.where(fold, (1.0 - jnp.abs(x)) * _sign(y), y),
     )
     v = jnp.stack([x, y, z], axis=-1)
-    return v * jax.lax.rsqrt(jnp.sum(v * v, axis=-1, keepdims=True))  # |v|^2 >= 1/3
+    return (v * jax.lax.rsqrt(jnp.sum(v * v, axis=-1, keepdims=True))).astype(out_dtype)  # |v|^2 >= 1/3
 
 
 def pack_normal_depth(normal: jax.Array, depth: jax.Array, *, bits: int | None = None) -> jax.Array:
@@ -168,8 +187,18 @@ def pack_normal_depth(normal: jax.Array, depth: jax.Array, *, bits: int | None =
     stays ``+inf``). With ``bits`` (1..16) the two normal channels are quantised to
     ``2^bits - 1`` levels, as an 8/10/16-bit render target would store them (the error
     table is in the module docstring). Works on any leading shape (...), not only (H, W).
+
+    Args:
+      normal: (..., 3) unit normals; depth: (...) of the same dtype; bits: 1..16 or None.
+    Returns:
+      (..., 3) packed texture in the inputs' dtype.
+    Raises:
+      ValueError: shapes or dtypes that do not match, bits out of range.
+      TypeError: non-floating inputs, bits not an integer.
     """
     fn = "pack_normal_depth"
+    normal = _checks.as_array(fn, "normal", normal)
+    depth = _checks.as_array(fn, "depth", depth)
     _checks.check_floating(fn, "normal", normal)
     _checks.check_trailing(fn, "normal", normal, 3)
     _checks.check_floating(fn, "depth", depth)
@@ -178,23 +207,33 @@ def pack_normal_depth(normal: jax.Array, depth: jax.Array, *, bits: int | None =
         raise ValueError(
             f"{fn}: depth must have shape {normal.shape[:-1]} and dtype {normal.dtype}, got {depth.dtype}{depth.shape}"
         )
-    e = 0.5 * octahedral_encode(normal) + 0.5
+    e = 0.5 * octahedral_encode(normal.astype(compute_dtype(normal.dtype))) + 0.5
     if bits is not None:
         bits = _checks.check_positive_int(fn, "bits", bits)
         if bits > 16:
             raise ValueError(f"{fn}: bits must be in 1..16, got {bits}")
         scale = float(2**bits - 1)
         e = jnp.round(e * scale) / scale
-    return jnp.concatenate([e, depth[..., None]], axis=-1)
+    return jnp.concatenate([e.astype(depth.dtype), depth[..., None]], axis=-1)
 
 
 def unpack_normal_depth(packed: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """Inverse of :func:`pack_normal_depth`: (..., 3) to ``(normal (..., 3), depth (...))``."""
+    """Inverse of :func:`pack_normal_depth`: (..., 3) to ``(normal (..., 3), depth (...))``.
+
+    Args:
+      packed: (..., 3) floating packed texture.
+    Returns:
+      ``(normal (..., 3), depth (...))`` in packed's dtype.
+    Raises:
+      ValueError: no trailing axis of size 3; TypeError: non-floating input.
+    """
     fn = "unpack_normal_depth"
+    packed = _checks.as_array(fn, "packed", packed)
     _checks.check_floating(fn, "packed", packed)
     _checks.check_trailing(fn, "packed", packed, 3)
     packed = jnp.asarray(packed)
-    return octahedral_decode(2.0 * packed[..., :2] - 1.0), packed[..., 2]
+    e = 2.0 * packed[..., :2].astype(compute_dtype(packed.dtype)) - 1.0
+    return octahedral_decode(e).astype(packed.dtype), packed[..., 2]
 
 
 def downsample(gbuffer: GBuffer, *, depth_mode: str = "min") -> GBuffer:
@@ -209,6 +248,13 @@ def downsample(gbuffer: GBuffer, *, depth_mode: str = "min") -> GBuffer:
     ``depth_mode``: ``"min"`` (nearest surface; sky only if the whole block is sky),
     ``"max"`` (farthest), or ``"nearest"`` (the top-left pixel, point sampling).
     H and W must be even.
+
+    Args:
+      gbuffer: a single-frame :class:`GBuffer` (H, W even); depth_mode: as above.
+    Returns:
+      A :class:`GBuffer` of (H/2, W/2), every field's dtype kept.
+    Raises:
+      TypeError: not a GBuffer; ValueError: odd sizes, a batch, unknown depth_mode.
     """
     fn = "downsample"
     if not isinstance(gbuffer, GBuffer):

@@ -1,4 +1,4 @@
-"""jaxfx.camera against the docs/design.md#conventions-§4 formulas written out in numpy, and closed-form
+"""jaxfx.camera against the docs/design.md#conventions formulas written out in numpy, and closed-form
 geometry (planes seen through the camera)."""
 
 import jax
@@ -207,3 +207,52 @@ def test_bad_input_messages(call, exc, words):
         call()
     for word in words:
         assert word in str(info.value), (word, str(info.value))
+
+
+# ---------------------------------------------------------------------------- hardening (issue 16)
+
+
+def test_normals_from_depth_are_scale_invariant():
+    # scaling every depth by s scales the scene about the eye: the normals of the plane stay
+    # the closed-form ones (float64 numpy) at every finite scale of float32
+    cam = make(16, 12)
+    n = np.array([0.2, -0.3, 1.0])
+    depth, n_view = plane_depth(cam, n / np.linalg.norm(n), (0.0, 0.0, 0.0))
+    n_view = n_view if n_view[2] > 0 else -n_view
+    f = jax.jit(lambda d: C.normals_from_depth(cam, d))
+    for s in (1e-30, 1e-9, 1.0, 1e12, 1e30):
+        rec = f(jnp.asarray(depth * s, jnp.float32))
+        np.testing.assert_allclose(rec[1:-1, 1:-1], np.broadcast_to(n_view, rec[1:-1, 1:-1].shape), atol=2e-3)
+
+
+@pytest.mark.parametrize("dtype", [jnp.float16, jnp.bfloat16])
+def test_half_precision_normals_and_positions(dtype):
+    # a tilted plane at depth about 1: the half-precision depth, computed in float32, gives
+    # the float32 result of the same (rounded) depth, to the output's rounding
+    cam = make(16, 12)
+    n = np.array([0.4, -0.3, 1.0])
+    depth, _ = plane_depth(cam, n / np.linalg.norm(n), (0.0, 0.0, 0.0))
+    d = jnp.asarray(depth / depth.mean(), dtype)
+    eps = float(jnp.finfo(dtype).eps)
+    got = C.normals_from_depth(cam, d)
+    ref = C.normals_from_depth(cam, d.astype(jnp.float32))
+    assert got.dtype == dtype
+    np.testing.assert_allclose(np.asarray(got, np.float32), ref, atol=2 * eps)
+    pos = C.view_position(cam, d)
+    assert pos.dtype == dtype
+    assert C.view_ray_directions(cam, dtype=dtype).dtype == dtype
+
+
+def test_dtype_must_be_floating_and_lists_are_accepted():
+    with pytest.raises(TypeError, match="look_at: dtype must be a floating dtype, got int32"):
+        C.look_at(EYE, TARGET, dtype=jnp.int32)
+    d = {"eye": EYE, "target": TARGET, "fov_y_deg": 50.0, "width": 4, "height": 3}
+    with pytest.raises(TypeError, match="look_at: dtype must be a floating dtype"):
+        C.camera_from_dict(d, dtype="int32")
+    with pytest.raises(TypeError, match="view_ray_directions: dtype must be a floating dtype"):
+        C.view_ray_directions(make(4, 3), dtype=jnp.int32)
+    cam = make(4, 3)
+    depth = [[2.0] * 4] * 3
+    np.testing.assert_allclose(C.normals_from_depth(cam, depth), C.normals_from_depth(cam, jnp.full((3, 4), 2.0)))
+    with pytest.raises(TypeError, match="normals_from_depth: depth must be an array"):
+        C.normals_from_depth(cam, None)
