@@ -23,8 +23,12 @@ The SSAO denoiser of the frame pipeline. Conventions, stated once:
   Outputs and gradients are finite for every finite input, including ``depth_sigma`` and
   ``sigma_space`` -> 0 and huge depth differences (``rel`` is clipped to ``+-1e6``, sigmas
   are floored at tiny values that change no weight, and a weight sum below ``sqrt(tiny)``
-  (1e-18 in float32) counts as underflowed). Depths must stay below 1e24.
-* Normals are expected to be unit length (``n_p . n_q`` is not renormalised).
+  (1e-18 in float32) counts as underflowed). Depth is divided by its largest surface value
+  first (``rel`` does not change), so every finite depth works, from subnormal to the
+  dtype's largest number.
+* Normals are renormalised (after dividing by their largest component, so subnormal and
+  huge ones too); zero-length or non-finite normals count as ``(0, 0, 1)``, facing the camera.
+* float16 and bfloat16 inputs are filtered in float32 and the result rounded to their dtype.
 * ``separable=True`` filters along X then along Y with the same guides (the classic SSAO
   blur; 2(2r+1) taps); it approximates the ``(2r+1)^2`` 2D filter and leaks around corners
   of depth edges. Measured on smooth depth (32 x 32 noise values in [0, 1], radius 4,
@@ -48,6 +52,7 @@ import numpy as np
 from jax import lax
 
 from jaxfx import _checks
+from jaxfx._numerics import compute_dtype, safe_divide_wide
 from jaxfx.effects._fusion import own_buffer
 
 __all__ = ["BilateralParams", "cross_bilateral", "joint_upsample"]
@@ -194,16 +199,48 @@ def _slope(z: jax.Array, axis: int) -> jax.Array:
 
 
 def _check_guides(fn: str, values: Any, depth: Any, normals: Any):
+    """Checked values, depth and normals, all in the compute dtype of the values."""
     values = _checks.check_image(fn, values, "values")
     hw = values.shape[:2]
+    cd = compute_dtype(values.dtype)
+    depth = _checks.as_array(fn, "depth", depth)
     _checks.check_floating(fn, "depth", depth)
     _checks.check_shape(fn, "depth", depth, hw, what=f"(H, W) = {hw} like values")
-    depth = jnp.asarray(depth).astype(values.dtype)
+    depth = jnp.asarray(depth).astype(cd)
     if normals is not None:
+        normals = _checks.as_array(fn, "normals", normals)
         _checks.check_floating(fn, "normals", normals)
         _checks.check_shape(fn, "normals", normals, hw + (3,), what=f"(H, W, 3) = {hw + (3,)}")
-        normals = jnp.asarray(normals).astype(values.dtype)
-    return values, depth, normals
+        normals = _unit_normals(jnp.asarray(normals).astype(cd))
+    return values.astype(cd), depth, normals
+
+
+def _unit_normals(n: jax.Array) -> jax.Array:
+    """(..., 3) normals made unit length; zero-length or non-finite ones become (0, 0, 1)."""
+    finite = jnp.all(jnp.isfinite(n), axis=-1, keepdims=True)
+    n = jnp.where(finite, n, jnp.zeros((), n.dtype))
+    m = jnp.max(jnp.abs(n), axis=-1, keepdims=True)
+    ok = m > 0
+    v = safe_divide_wide(n, m)  # components in [-1, 1]: the square cannot under- or overflow
+    len2 = jnp.sum(v * v, axis=-1, keepdims=True)
+    v = v * lax.rsqrt(jnp.where(ok, len2, jnp.ones((), n.dtype)))
+    return jnp.where(ok, v, jnp.asarray([0.0, 0.0, 1.0], n.dtype))
+
+
+def _scaled_depth(*depths: jax.Array) -> tuple[jax.Array, ...]:
+    """Depths divided by their common largest surface value, floored at tiny: ``rel`` is
+    unchanged, and every finite depth stays far below the ``_FAR`` sentinel. Invalid depth
+    (sky) stays invalid."""
+    oks = [jnp.isfinite(d) & (d > 0) for d in depths]
+    big = jnp.max(
+        jnp.stack([jnp.max(jnp.where(ok, d, jnp.zeros((), d.dtype))) for d, ok in zip(depths, oks, strict=True)])
+    )
+    big = lax.stop_gradient(jnp.where(big > 0, big, jnp.ones((), big.dtype)))  # rel does not depend on it
+    tiny = jnp.asarray(jnp.finfo(big.dtype).tiny, big.dtype)
+    return tuple(
+        jnp.where(ok, jnp.maximum(safe_divide_wide(d, big), tiny), jnp.asarray(jnp.inf, d.dtype))
+        for d, ok in zip(depths, oks, strict=True)
+    )
 
 
 # ---------------------------------------------------------------------------- cross bilateral
@@ -331,9 +368,21 @@ def cross_bilateral(
     shape and dtype; differentiable in values, depth, normals and ``params``.
 
     Example: ``ao = cross_bilateral(ao_raw, gbuf.depth, gbuf.normal, BilateralParams(depth_sigma=0.02))``.
+
+    Args:
+      values: ``(H, W)`` or ``(H, W, C)`` floating values to filter.
+      depth: ``(H, W)`` linear depth; normals: ``(H, W, 3)`` or None.
+      params: :class:`BilateralParams`; radius, separable, slope_compensation: as above.
+    Returns:
+      The values' shape and dtype.
+    Raises:
+      ValueError: shapes that do not match, radius < 1.
+      TypeError: non-floating arrays, params not a BilateralParams, non-bool flags.
     """
     fn = "cross_bilateral"
+    out_dtype = _checks.dtype_of(fn, "values", values)
     values, depth, normals = _check_guides(fn, values, depth, normals)
+    (depth,) = _scaled_depth(depth)
     r = _checks.check_positive_int(fn, "radius", radius)
     if not isinstance(separable, bool) or not isinstance(slope_compensation, bool):
         raise TypeError(
@@ -351,7 +400,7 @@ def cross_bilateral(
     out = (_separable_bilateral if separable else _full_bilateral)(
         jnp.where(sky, zero, v), z, n, wts, r, slope_compensation
     )
-    return _unplanes(jnp.where(sky, v, out), values.ndim)
+    return _unplanes(jnp.where(sky, v, out), values.ndim).astype(out_dtype)
 
 
 # ---------------------------------------------------------------------------- upsampling
@@ -406,10 +455,23 @@ def joint_upsample(
     its nearest low-res sample (the one that covers it): no NaN, no halo.
     Returns ``(H, W)`` or ``(H, W, C)`` in the values' dtype; differentiable in every array
     input and ``params``.
+
+    Args:
+      low_values, low_depth: half-resolution values and depth; high_depth, high_normals:
+        full-resolution guides (normals optional); params: :class:`BilateralParams`;
+        radius: low-res taps each side (>= 1).
+    Returns:
+      ``(H, W)`` or ``(H, W, C)`` in the values' dtype (half precision computed in float32).
+    Raises:
+      ValueError: sizes that do not match (low must be ceil or floor of half), radius < 1.
+      TypeError: non-floating arrays, params not a BilateralParams.
     """
     fn = "joint_upsample"
     low_values = _checks.check_image(fn, low_values, "low_values")
+    out_dtype = low_values.dtype
     hl, wl = low_values.shape[:2]
+    low_depth = _checks.as_array(fn, "low_depth", low_depth)
+    high_depth = _checks.as_array(fn, "high_depth", high_depth)
     _checks.check_floating(fn, "low_depth", low_depth)
     _checks.check_shape(fn, "low_depth", low_depth, (hl, wl), what=f"(h, w) = {(hl, wl)} like low_values")
     _checks.check_floating(fn, "high_depth", high_depth)
@@ -418,12 +480,17 @@ def joint_upsample(
     _check_low(fn, "low_values.shape[0]", hl, h)
     _check_low(fn, "low_values.shape[1]", wl, w)
     if high_normals is not None:
+        high_normals = _checks.as_array(fn, "high_normals", high_normals)
         _checks.check_floating(fn, "high_normals", high_normals)
         _checks.check_shape(fn, "high_normals", high_normals, (h, w, 3), what=f"(H, W, 3) = {(h, w, 3)}")
     if not isinstance(params, BilateralParams):
         raise TypeError(f"{fn}: params must be a BilateralParams, got {type(params).__name__}")
     big_r = _checks.check_positive_int(fn, "radius", radius)
-    dtype = low_values.dtype
+    dtype = compute_dtype(out_dtype)
+    low_values = low_values.astype(dtype)
+    low_depth, high_depth = _scaled_depth(jnp.asarray(low_depth).astype(dtype), jnp.asarray(high_depth).astype(dtype))
+    if high_normals is not None:
+        high_normals = _unit_normals(jnp.asarray(high_normals).astype(dtype))
     wts = _Weights.of(params, dtype)
     hc, wc = (h + 1) // 2, (w + 1) // 2  # the ceil grid; a floor grid lacks its last row/column
 
@@ -474,4 +541,4 @@ def joint_upsample(
     c = v.shape[0]
     ph = own_buffer(phases, v_l, z_l, by_phase(z_h), None if n_h is None else by_phase(n_h), n_l)
     out = ph.reshape(2, 2, c, hc, wc).transpose(2, 3, 0, 4, 1).reshape(c, 2 * hc, 2 * wc)[:, :h, :w]
-    return _unplanes(out, low_values.ndim)
+    return _unplanes(out, low_values.ndim).astype(out_dtype)

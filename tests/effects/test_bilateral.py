@@ -258,15 +258,17 @@ def test_underflow_falls_back_to_the_centre(x64, rng):
     zl = 1e3 * (1 + rng.random((4, 4)))  # low-res depth that disagrees everywhere
     vl = rng.random((4, 4))
     tiny = B.BilateralParams(depth_sigma=1e-30)
-    zero_normals, only_centre, up = jax.jit(
+    zero_normals, no_normals, only_centre, up = jax.jit(
         lambda v, z, vl, zl: (
             B.cross_bilateral(v, z, jnp.zeros((8, 8, 3)), radius=2),
+            B.cross_bilateral(v, z, radius=2),
             B.cross_bilateral(v, z, params=tiny, radius=2, separable=False),
             B.joint_upsample(vl, zl, z, params=B.BilateralParams(depth_sigma=1e-3)),
         )
     )(v, z, vl, zl)
-    # zero normals: every neighbour weighs 0 (the centre weighs 1) -> each pixel keeps its value
-    np.testing.assert_array_equal(zero_normals, v)
+    # zero-length normals carry no direction: they count as (0, 0, 1), all alike, so the
+    # normal term is 1 and the result is the filter without normals
+    np.testing.assert_allclose(zero_normals, no_normals, atol=1e-12)
     # depth_sigma -> 0: only the centre survives
     np.testing.assert_allclose(only_centre, v, atol=1e-12)
     # joint upsampling whose every weight underflows: the nearest low-res sample
@@ -467,3 +469,66 @@ def test_bad_input_messages():
     for call, exc, msg in cases:
         with pytest.raises(exc, match=msg):
             call()
+
+
+# ---------------------------------------------------------------------------- hardening (issue 16)
+
+
+def test_every_finite_depth_scale_gives_the_same_result(rng):
+    # rel = (z_q - z_p) / z_p does not depend on the scale; depth is divided by its largest
+    # surface value inside, so 1e30 is not mistaken for sky and 1e-30 does not underflow
+    z = jnp.asarray(1 + rng.random((9, 10)), jnp.float32)
+    v = jnp.asarray(rng.random((9, 10)), jnp.float32)
+    f = jax.jit(lambda z, zl: (B.cross_bilateral(v, z, radius=2), B.joint_upsample(v[::2, ::2], zl, z)))
+    ref = f(z, z[::2, ::2])
+    for s in (1e-30, 1e30, 3e37):
+        for got, r in zip(f(z * s, z[::2, ::2] * s), ref, strict=True):
+            np.testing.assert_allclose(got, r, atol=2e-6)
+
+
+def test_huge_depth_differences_keep_the_edge(rng):
+    z = np.ones((6, 8), np.float32)
+    z[:, 4:] = 1e6  # a depth step of a factor 1e6
+    v = np.where(np.arange(8)[None, :] < 4, 0.0, 1.0).astype(np.float32) * np.ones((6, 1), np.float32)
+    out = B.cross_bilateral(v, z, radius=3)
+    assert np.all(np.isfinite(out))
+    np.testing.assert_allclose(out, v, atol=1e-6)  # nothing crosses the step
+
+
+def test_non_unit_and_subnormal_normals_are_renormalised(rng):
+    z = jnp.asarray(1 + 0.01 * rng.random((8, 8)), jnp.float32)
+    v = jnp.asarray(rng.random((8, 8)), jnp.float32)
+    n = jnp.asarray(_unit_normals(rng, (8, 8)), jnp.float32)
+    f = jax.jit(lambda n: B.cross_bilateral(v, z, n, radius=2))
+    ref = f(n)
+    for s in (3.0, 1e20, 1e-40):  # 1e-40 is subnormal in float32
+        np.testing.assert_allclose(f(n * s), ref, atol=2e-6)
+    bad = n.at[2, 3].set(jnp.nan).at[4, 4].set(0.0)
+    assert np.all(np.isfinite(f(bad)))
+
+
+@pytest.mark.parametrize("dtype", [jnp.float16, jnp.bfloat16])
+def test_half_precision_computed_in_float32(dtype, rng):
+    z = jnp.asarray(1 + rng.random((10, 12)), jnp.float32).astype(dtype)
+    v = jnp.asarray(rng.random((10, 12)), jnp.float32).astype(dtype)
+    n = jnp.asarray(_unit_normals(rng, (10, 12)), jnp.float32).astype(dtype)
+
+    def f(a, b, c):
+        return B.cross_bilateral(a, b, c, radius=2), B.joint_upsample(a[::2, ::2], b[::2, ::2], b, c)
+
+    eps = float(jnp.finfo(dtype).eps)
+    ref = jax.jit(f)(v.astype(jnp.float32), z.astype(jnp.float32), n.astype(jnp.float32))
+    for got, r in zip(jax.jit(f)(v, z, n), ref, strict=True):
+        assert got.dtype == dtype
+        np.testing.assert_allclose(np.asarray(got, np.float32), r, atol=2 * eps)
+
+
+def test_params_and_array_likes():
+    for bad, exc in (("a", TypeError), (True, TypeError), (float("inf"), ValueError), (float("nan"), ValueError)):
+        with pytest.raises(exc, match="BilateralParams: sigma_space must be"):
+            B.BilateralParams(sigma_space=bad)
+    v = [[0.0, 1.0], [1.0, 0.0]]
+    out = B.cross_bilateral(v, [[1.0, 1.0], [1.0, 1.0]], radius=1)
+    assert out.shape == (2, 2) and np.all(np.isfinite(out))
+    with pytest.raises(TypeError, match="cross_bilateral: depth must be an array"):
+        B.cross_bilateral(v, None)
