@@ -15,15 +15,6 @@ def rng():
     return np.random.default_rng(0)
 
 
-# tolerance per dtype for comparisons against float64 references
-TOL = {np.dtype("float32"): 2e-5, np.dtype("float64"): 1e-12}
-
-
-def tol(dtype):
-    """Absolute tolerance used for a result of ``dtype``."""
-    return TOL[np.dtype(dtype)]
-
-
 @pytest.fixture
 def x64():
     """Run the test body with 64-bit floats enabled (restored afterwards)."""

@@ -1,9 +1,13 @@
 """API conventions for every public function in every jaxfx module (as dm_pix's api_test):
-a docstring, presence in ``__all__``, and options passed by keyword only."""
+a docstring, presence in ``__all__``, options passed by keyword only; and the documentation
+promises of the house rules that are cheap to check (links resolve inside the repository,
+Args / Returns / Raises sections, shapes stated)."""
 
 import importlib
 import inspect
+import pathlib
 import pkgutil
+import re
 
 import equinox as eqx
 import pytest
@@ -73,3 +77,81 @@ def test_public_classes_documented(modname):
 
 def test_version():
     assert isinstance(jaxfx.__version__, str) and jaxfx.__version__.count(".") == 2
+
+
+# ---------------------------------------------------------------------------- documentation promises
+
+# the anchors of the repository's own docs that code may link to (docs/design.md etc. are
+# written by the docs; a link elsewhere would not resolve)
+DOC_ANCHORS = {
+    "docs/design.md": {"data-flow", "layout", "conventions", "scene-format", "pipeline", "fitting", "reports", "tests"},
+    "docs/references.md": {
+        "texture-sampling",
+        "gaussian-blur",
+        "bilateral-filtering",
+        "ambient-occlusion",
+        "signed-distance-fields",
+        "fitting-with-optimistix",
+        "ray-tracing",
+    },
+    "docs/performance.md": {
+        "allocator",
+        "separable-filters-and-fusion",
+        "planes-not-channels",
+        "gathers-convolutions-and-resize",
+        "sample-loops",
+        "batches",
+        "bounds",
+        "compile-time",
+        "cpu-features",
+    },
+}
+_SOURCES = sorted(pathlib.Path(jaxfx.__file__).parent.rglob("*.py"))
+
+
+def test_doc_links_name_known_anchors_and_no_outside_documents():
+    bad = []
+    for path in _SOURCES:
+        text = path.read_text(encoding="utf-8")
+        for doc, anchor in re.findall(r"(docs/[a-z_]+\.md)#([A-Za-z0-9_§-]+)", text):
+            if doc in DOC_ANCHORS and anchor not in DOC_ANCHORS[doc]:
+                bad.append(f"{path.name}: {doc}#{anchor}")
+        # citations of the design notes outside the repository ("DESIGN §4", "STYLE")
+        bad += [f"{path.name}: {m}" for m in re.findall(r"\b(?:DESIGN|REFERENCES|PERFORMANCE) ?§ ?\d+", text)]
+    assert not bad, bad
+
+
+# Modules whose public functions document Args / Returns / Raises (Google style), as the
+# house rules ask of every module: add a module here once its docstrings follow.
+SECTIONED_MODULES = (
+    "jaxfx.antipatterns",
+    "jaxfx.effects.bilateral",
+    "jaxfx.effects.blur",
+    "jaxfx.gbuffer",
+    "jaxfx.texture",
+    "jaxfx.xla",
+)
+
+
+@pytest.mark.parametrize("modname", SECTIONED_MODULES)
+def test_docstrings_have_args_returns_raises(modname):
+    module = importlib.import_module(modname)
+    missing = []
+    for name, obj in _public(module):
+        if not inspect.isfunction(obj):
+            continue
+        doc = inspect.getdoc(obj) or ""
+        needs = ["Returns:", "Raises:"] + (["Args:"] if inspect.signature(obj).parameters else [])
+        missing += [f"{name}: {s}" for s in needs if s not in doc]
+    assert not missing, f"{modname}: {missing}"
+
+
+def test_array_functions_mention_shapes():
+    # every public function of the array modules states the shapes it takes or gives
+    shape = re.compile(r"\((?:\.\.\.|[A-Za-z]\w*,|\d)")
+    quiet = []
+    for modname in ("jaxfx.texture", "jaxfx.camera", "jaxfx.gbuffer", "jaxfx.effects.blur", "jaxfx.effects.bilateral"):
+        for name, obj in _public(importlib.import_module(modname)):
+            if inspect.isfunction(obj) and not shape.search(obj.__doc__ or ""):
+                quiet.append(f"{modname}.{name}")
+    assert not quiet, quiet
