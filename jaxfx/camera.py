@@ -222,6 +222,13 @@ def with_resolution(camera: Camera, width: int, height: int) -> Camera:
     """The same camera (pose, vertical field of view, near/far) rendering ``width`` x ``height``
     pixels, e.g. ``with_resolution(cam, cam.width // 2, cam.height // 2)`` for a half-resolution
     pass. The aspect ratio must stay the same (to 1e-9), or the horizontal field would change.
+
+    Args:
+      camera: the camera; width, height: the new size in pixels, integers >= 1.
+    Returns:
+      A :class:`Camera` of the new size.
+    Raises:
+      ValueError: the aspect ratio changes; TypeError: sizes not integers.
     """
     fn = "with_resolution"
     width = _checks.check_positive_int(fn, "width", width)
@@ -296,25 +303,57 @@ def _check_points(fn: str, name: str, p: Any) -> jax.Array:
 
 
 def world_to_view_direction(camera: Camera, v: jax.Array) -> jax.Array:
-    """Rotate world-space vectors (..., 3) into view space (no translation)."""
+    """Rotate world-space vectors (..., 3) into view space (no translation).
+
+    Args:
+      camera: the camera; v: (..., 3) floating vectors.
+    Returns:
+      (..., 3) in v's dtype.
+    Raises:
+      ValueError: no trailing axis of size 3; TypeError: non-floating v.
+    """
     v = _check_points("world_to_view_direction", "v", v)
     return v @ _basis(camera, v.dtype).T
 
 
 def view_to_world_direction(camera: Camera, v: jax.Array) -> jax.Array:
-    """Rotate view-space vectors (..., 3) into world space (no translation)."""
+    """Rotate view-space vectors (..., 3) into world space (no translation).
+
+    Args:
+      camera: the camera; v: (..., 3) floating vectors.
+    Returns:
+      (..., 3) in v's dtype.
+    Raises:
+      ValueError: no trailing axis of size 3; TypeError: non-floating v.
+    """
     v = _check_points("view_to_world_direction", "v", v)
     return v @ _basis(camera, v.dtype)
 
 
 def world_to_view(camera: Camera, points: jax.Array) -> jax.Array:
-    """World-space points (..., 3) to view space (..., 3); the camera sits at the origin."""
+    """World-space points (..., 3) to view space (..., 3); the camera sits at the origin.
+
+    Args:
+      camera: the camera; points: (..., 3) floating points.
+    Returns:
+      (..., 3) in the points' dtype.
+    Raises:
+      ValueError: no trailing axis of size 3; TypeError: non-floating points.
+    """
     p = _check_points("world_to_view", "points", points)
     return (p - _rows(camera.eye, p)) @ _basis(camera, p.dtype).T
 
 
 def view_to_world(camera: Camera, points: jax.Array) -> jax.Array:
-    """View-space points (..., 3) to world space (..., 3)."""
+    """View-space points (..., 3) to world space (..., 3).
+
+    Args:
+      camera: the camera; points: (..., 3) floating points.
+    Returns:
+      (..., 3) in the points' dtype.
+    Raises:
+      ValueError: no trailing axis of size 3; TypeError: non-floating points.
+    """
     p = _check_points("view_to_world", "points", points)
     return p @ _basis(camera, p.dtype) + _rows(camera.eye, p)
 
@@ -325,6 +364,13 @@ def project(camera: Camera, points: jax.Array) -> tuple[jax.Array, jax.Array]:
     ``uv`` follows the pixel convention (centre of pixel (i, j) at ((j+.5)/W, (i+.5)/H));
     ``depth = -z``. Points at or behind the camera (depth <= 0) give non-finite-free but
     meaningless uv (the divide is guarded); check ``depth > camera.near`` yourself.
+
+    Args:
+      camera: the camera; points: (..., 3) floating view-space points.
+    Returns:
+      ``(uv (..., 2), depth (...))`` in the points' dtype.
+    Raises:
+      ValueError: no trailing axis of size 3; TypeError: non-floating points.
     """
     p = _check_points("project", "points", points)
     cam = _cast(camera, p.dtype)
@@ -342,6 +388,13 @@ def unproject(camera: Camera, uv: jax.Array, depth: jax.Array) -> jax.Array:
     """View-space points (..., 3) seen at ``uv`` (..., 2) with linear ``depth`` (...).
 
     The inverse of :func:`project` for finite depth.
+
+    Args:
+      camera: the camera; uv: (..., 2) floating; depth: (...) floating linear depth.
+    Returns:
+      (..., 3) view-space points in uv's dtype.
+    Raises:
+      ValueError: shapes that do not match; TypeError: non-floating inputs.
     """
     fn = "unproject"
     _checks.check_floating(fn, "uv", uv)
@@ -362,6 +415,13 @@ def uv_to_pixel(camera: Camera, uv: jax.Array) -> jax.Array:
     """uv (..., 2) to continuous pixel coordinates ``(x, y) = (u W, v H)`` (..., 2).
 
     The centre of pixel (i, j) is at ``(j + 0.5, i + 0.5)``; ``x`` runs along columns.
+
+    Args:
+      camera: the camera; uv: (..., 2) floating.
+    Returns:
+      (..., 2) in uv's dtype.
+    Raises:
+      ValueError: no trailing axis of size 2.
     """
     _checks.check_trailing("uv_to_pixel", "uv", uv, 2)
     uv = jnp.asarray(uv)
@@ -369,7 +429,15 @@ def uv_to_pixel(camera: Camera, uv: jax.Array) -> jax.Array:
 
 
 def pixel_to_uv(camera: Camera, xy: jax.Array) -> jax.Array:
-    """Continuous pixel coordinates (..., 2) ``(x, y)`` to uv (..., 2); see :func:`uv_to_pixel`."""
+    """Continuous pixel coordinates (..., 2) ``(x, y)`` to uv (..., 2); see :func:`uv_to_pixel`.
+
+    Args:
+      camera: the camera; xy: (..., 2) floating.
+    Returns:
+      (..., 2) in xy's dtype.
+    Raises:
+      ValueError: no trailing axis of size 2.
+    """
     _checks.check_trailing("pixel_to_uv", "xy", xy, 2)
     xy = jnp.asarray(xy)
     return xy / jnp.asarray([camera.width, camera.height], xy.dtype).reshape((1,) * (xy.ndim - 1) + (2,))
@@ -380,6 +448,13 @@ def pixels_per_unit(camera: Camera, depth: jax.Array) -> jax.Array:
 
     A view-space radius ``R`` at depth ``z`` covers ``R * pixels_per_unit(camera, z)`` pixels
     (docs/references.md#ambient-occlusion). Non-positive or non-finite depth gives 0.
+
+    Args:
+      camera: the camera; depth: (...) floating linear depth.
+    Returns:
+      (...) pixels per world unit, depth's dtype.
+    Raises:
+      TypeError: non-floating depth.
     """
     _checks.check_floating("pixels_per_unit", "depth", depth)
     depth = jnp.asarray(depth)
@@ -401,6 +476,13 @@ def view_position(camera: Camera, depth: jax.Array) -> jax.Array:
 
     Sky pixels (non-finite or non-positive depth) are placed on the far plane so the
     result stays finite; use the G-buffer mask (or ``isfinite(depth)``) to tell them apart.
+
+    Args:
+      camera: the camera; depth: (H, W) floating linear depth (array-like accepted).
+    Returns:
+      (H, W, 3) view-space positions in depth's dtype (half precision computed in float32).
+    Raises:
+      ValueError: depth not of shape ``camera.shape``; TypeError: non-floating depth.
     """
     fn = "view_position"
     depth = _check_depth(fn, camera, depth)

@@ -21,6 +21,14 @@ def atomic_write(path: str | os.PathLike, write: Callable[[Any], None], *, suffi
     """Call ``write(file_object)`` on a temporary file beside ``path``, then rename it to ``path``.
 
     The parent folder is created if needed. Returns the final path.
+
+    Args:
+      path: the destination file; write: called with the open binary file object;
+      suffix: of the temporary file (default the path's).
+    Returns:
+      The final path.
+    Raises:
+      OSError: the folder cannot be created or written (no file is left behind).
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -37,7 +45,15 @@ def atomic_write(path: str | os.PathLike, write: Callable[[Any], None], *, suffi
 
 
 def to_uint8(image: Any, *, lo: float = 0.0, hi: float = 1.0) -> np.ndarray:
-    """Map values in ``[lo, hi]`` to uint8 (clipped; NaN becomes 0). (H, W) or (H, W, C)."""
+    """Map values in ``[lo, hi]`` to uint8 (clipped; NaN becomes 0). (H, W) or (H, W, C).
+
+    Args:
+      image: (H, W) or (H, W, C) numbers; lo, hi: the range mapped to 0 and 255.
+    Returns:
+      A uint8 numpy array of the image's shape.
+    Raises:
+      ValueError: ``hi <= lo``.
+    """
     x = np.asarray(image, dtype=np.float64)
     if hi <= lo:
         raise ValueError(f"to_uint8: hi must be > lo, got lo={lo}, hi={hi}")
@@ -47,7 +63,15 @@ def to_uint8(image: Any, *, lo: float = 0.0, hi: float = 1.0) -> np.ndarray:
 
 def write_png(path: str | os.PathLike, image: Any, *, lo: float = 0.0, hi: float = 1.0) -> Path:
     """Write a float image (H, W), (H, W, 3) or (H, W, 4) with values in ``[lo, hi]`` as 8-bit
-    PNG (uint8 input is written as is). Atomic."""
+    PNG (uint8 input is written as is). Atomic.
+
+    Args:
+      path: the .png file; image: (H, W), (H, W, 1|3|4); lo, hi: as :func:`to_uint8`.
+    Returns:
+      The final path.
+    Raises:
+      ValueError: another shape; OSError: the file cannot be written.
+    """
     import imageio.v3 as iio
 
     arr = np.asarray(image)
@@ -61,7 +85,15 @@ def write_png(path: str | os.PathLike, image: Any, *, lo: float = 0.0, hi: float
 
 
 def read_image(path: str | os.PathLike) -> np.ndarray:
-    """Read an image file as float32 in [0, 1] ((H, W) grey or (H, W, C))."""
+    """Read an image file as float32 in [0, 1] ((H, W) grey or (H, W, C)).
+
+    Args:
+      path: an image file imageio can read.
+    Returns:
+      (H, W) or (H, W, C) float32 numpy array.
+    Raises:
+      OSError: the file cannot be read.
+    """
     import imageio.v3 as iio
 
     arr = np.asarray(iio.imread(Path(path)))
@@ -73,12 +105,28 @@ def read_image(path: str | os.PathLike) -> np.ndarray:
 
 
 def write_npz(path: str | os.PathLike, **arrays: Any) -> Path:
-    """Write named arrays to an uncompressed ``.npz`` file. Atomic."""
+    """Write named arrays to an uncompressed ``.npz`` file. Atomic.
+
+    Args:
+      path: the .npz file; **arrays: name -> array (any shape).
+    Returns:
+      The final path.
+    Raises:
+      OSError: the file cannot be written.
+    """
     host = {k: np.asarray(v) for k, v in arrays.items()}
     return atomic_write(path, lambda f: np.savez(f, **host), suffix=".npz")
 
 
 def read_npz(path: str | os.PathLike) -> dict[str, np.ndarray]:
-    """Read every array of an ``.npz`` file into a dict."""
+    """Read every array of an ``.npz`` file into a dict.
+
+    Args:
+      path: the .npz file.
+    Returns:
+      A dict of name -> numpy array (each its stored shape).
+    Raises:
+      OSError: the file cannot be read.
+    """
     with np.load(Path(path)) as data:
         return {k: data[k] for k in data.files}

@@ -125,9 +125,11 @@ def test_doc_links_name_known_anchors_and_no_outside_documents():
 # house rules ask of every module: add a module here once its docstrings follow.
 SECTIONED_MODULES = (
     "jaxfx.antipatterns",
+    "jaxfx.camera",
     "jaxfx.effects.bilateral",
     "jaxfx.effects.blur",
     "jaxfx.gbuffer",
+    "jaxfx.io",
     "jaxfx.texture",
     "jaxfx.xla",
 )
