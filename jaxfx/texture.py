@@ -644,7 +644,8 @@ def _resize_axis(x: jax.Array, axis: int, n_out: int, filter: str, wrap: str) ->
     When ``n_out / n_in = a / b`` with a small period ``a`` (2x up, 2x down, 3/2, ...),
     output phase ``p`` (outputs ``p, p + a, ...``) has constant weights and its taps are
     strided slices of the wrap-padded input; the phases are interleaved by a reshape.
-    This avoids a gather across the axis (4-5x faster than the gather on this CPU).
+    This avoids a gather across the axis, which is much slower
+    (docs/performance.md#gathers-convolutions-and-resize).
     Other ratios gather whole rows/columns with static indices.
     """
     n_in = x.shape[axis]

@@ -26,10 +26,10 @@ def own_buffer(fn: Callable[..., Any], x: jax.Array, *args: Any, in_place: bool 
     control-flow body, so ``fn`` runs as the taken branch of a ``lax.cond`` whose
     predicate XLA cannot prove (a constant ``True`` behind an optimization barrier): ``x``
     is written once and every tap reads it. This is the one-trip ``while_loop`` trick of
-    docs/performance.md#separable-filters-and-fusion in the form that costs nothing else: a ``while_loop`` must copy its
-    result back into the loop state (one more pass over the image, measured +0.6 ms at
-    1080p) and is not reverse-differentiable, while ``cond`` writes the branch result in
-    place and differentiates (the pass's transpose also runs inside a ``cond``). With
+    docs/performance.md#separable-filters-and-fusion in the form that costs nothing else: a
+    ``while_loop`` must copy its result back into the loop state (one more pass over the image)
+    and is not reverse-differentiable, while ``cond`` writes the branch result in place and
+    differentiates (the pass's transpose also runs inside a ``cond``). With
     ``in_place`` (``fn`` returns an updated ``x``), the untaken branch returns ``x`` so XLA
     can update ``x``'s buffer instead of copying it. The predicate is unbatched, so
     ``vmap`` keeps the ``cond``. Every multi-pass filter in jaxfx.effects (blur, bilateral,

@@ -112,8 +112,8 @@ class _Weights(eqx.Module):
 
 def _dot3(a: jax.Array, b: jax.Array) -> jax.Array:
     """Per-pixel dot product of planar 3-vectors ``(..., 3, rows, cols)`` -> ``(..., 1, rows,
-    cols)`` as three plane products (a reduction over the plane axis in the tap loop is ~50x
-    slower)."""
+    cols)`` as three plane products (a reduction over the plane axis in the tap loop is far
+    slower: docs/performance.md#planes-not-channels)."""
     return (
         a[..., 0:1, :, :] * b[..., 0:1, :, :]
         + a[..., 1:2, :, :] * b[..., 1:2, :, :]
