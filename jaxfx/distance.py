@@ -306,14 +306,25 @@ def _hypot_df(dy: jax.Array, dx: jax.Array, sampling: tuple[float, float]) -> ja
 def _edt_batch(bg: jax.Array, sampling, dtype, *, feature: bool = False):
     """Exact EDT to the ``bg`` pixels of a (B, H, W) bool batch. Returns (B, H, W)
     distances of ``dtype`` (``+inf`` where a slice has no ``bg`` pixel) and, with
-    ``feature``, the (row, column) of the nearest ``bg`` pixel."""
+    ``feature``, the (row, column) of the nearest ``bg`` pixel. The row pass packs columns
+    in 15 bits: a wider mask runs transposed (the transform is symmetric in the axes)."""
     b, h, w = bg.shape
-    if w >= 2 ** (_PACK - 1):
-        raise ValueError(
-            f"distance_transform: masks must be narrower than {2 ** (_PACK - 1)} pixels "
-            f"(packed envelope records), got width {w}"
-        )
+    limit = 2 ** (_PACK - 1)
     sampling = (1.0, 1.0) if sampling is None else sampling
+    if w < limit:
+        return _edt_core(bg, sampling, dtype, feature)
+    if h >= limit:
+        raise ValueError(f"distance_transform: masks need a side below {limit} pixels, got shape {(h, w)}")
+    out = _edt_core(jnp.swapaxes(bg, 1, 2), (sampling[1], sampling[0]), dtype, feature)
+    if not feature:
+        return jnp.swapaxes(out, 1, 2)
+    dist, (rows, cols) = out
+    return jnp.swapaxes(dist, 1, 2), (jnp.swapaxes(cols, 1, 2), jnp.swapaxes(rows, 1, 2))
+
+
+def _edt_core(bg: jax.Array, sampling: tuple[float, float], dtype: Any, feature: bool):
+    """:func:`_edt_batch` for masks narrower than 2^15 columns."""
+    b, h, w = bg.shape
     ints = _integer_sampling(sampling, (h, w))
     cap = h + w
     g, near = _column_pass(bg, cap)
@@ -471,8 +482,8 @@ def distance_transform(
     Returns:
       (H, W) distances, ``dtype``.
     Raises:
-      ValueError: a mask not (H, W) or with an empty axis, wider than 2^15 - 1 pixels
-        (exact form), a bad ``sampling`` or a concrete ``temperature`` <= 0.
+      ValueError: a mask not (H, W) or with an empty axis, with both sides of 2^15 pixels
+        or more (exact form), a bad ``sampling`` or a concrete ``temperature`` <= 0.
       TypeError: a non-bool mask (exact form), a non-float, non-bool mask (soft form), a
         ``sampling`` that is not numbers, or a ``dtype`` that is not a float dtype.
 

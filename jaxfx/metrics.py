@@ -21,7 +21,6 @@ gradients everywhere (double-``where`` at zero error).
 
 from __future__ import annotations
 
-import functools
 from typing import Any, NamedTuple
 
 import jax
@@ -246,14 +245,14 @@ def edge_displacement_map(
         raise TypeError(f"{fn}: scale must be a real scalar > 0, got {scale!r}") from None
     if s_c is not None and not (np.isfinite(s_c) and s_c > 0):
         raise ValueError(f"{fn}: scale must be finite and > 0, got {scale!r}")
-    return _displacement_maps(pred, ref, jnp.asarray(scale, jnp.float32), int(max_distance))
+    return _displacement_maps(pred, ref, jnp.asarray(scale, jnp.float32), jnp.float32(max_distance))
 
 
-@functools.partial(jax.jit, static_argnums=3)
+@jax.jit
 def _displacement_maps(pred, ref, s, max_distance):
     bp, br = inner_boundary(pred), inner_boundary(ref)
     nan = jnp.float32(jnp.nan)
-    cap = jnp.float32(max_distance)
+    cap = max_distance  # traced: one program for every cap
     to_ref = jnp.where(bp, jnp.minimum(distance.distance_transform(~br, dtype=jnp.float32), cap) * s, nan)
     to_pred = jnp.where(br, jnp.minimum(distance.distance_transform(~bp, dtype=jnp.float32), cap) * s, nan)
     return to_ref, to_pred

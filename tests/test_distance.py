@@ -62,8 +62,9 @@ def test_edt_general_sampling(rng):
         np.testing.assert_array_equal(np.asarray(f32(jnp.asarray(m))), scipy_edt(m, sampling).astype(np.float32))
 
 
-@pytest.mark.parametrize("shape", [(1, 1), (1, 9), (9, 1)])
+@pytest.mark.parametrize("shape", [(1, 1), (1, 9), (9, 1), (2, 33000)])
 def test_edt_degenerate_shapes(shape, rng):
+    # (2, 33000): wider than the row pass's 15-bit columns, so it runs transposed
     for _ in range(4):
         m = rng.random(shape) < 0.6
         np.testing.assert_array_equal(
@@ -161,3 +162,39 @@ def test_soft_distance_transform_bounds_and_gradients(rng):
         g = jax.grad(f, argnums=(0, 1))(jnp.asarray(m > 0.97, jnp.float64), jnp.asarray(0.7))
         assert all(np.all(np.isfinite(np.asarray(x))) for x in g)
     assert np.all(np.isposinf(np.asarray(distance.distance_transform(jnp.ones((4, 4), bool), temperature=1.0))))
+
+
+@pytest.mark.parametrize("dtype", ["float16", "bfloat16"])
+def test_half_precision_computes_in_float32_and_keeps_the_dtype(dtype, rng):
+    # the policy (docs/design.md#conventions); reference: the float32 result rounded to the dtype
+    # (shapes as in the tests above: shared programs)
+    dt = jnp.dtype(dtype)
+    m = rng.random((23, 37)) < 0.9
+    disc = np.hypot(*np.mgrid[:64, :64] - 31.5) < 20
+    soft = rng.random((9, 10)) < 0.85
+    calls = {
+        "distance_transform": lambda d: distance.distance_transform(jnp.asarray(m), dtype=d),
+        "signed_distance": lambda d: distance.signed_distance(jnp.asarray(disc), dtype=d),
+        "feature_transform": lambda d: distance.feature_transform(jnp.asarray(m), dtype=d)[0],
+        "soft": lambda d: distance.distance_transform(jnp.asarray(soft).astype(d), temperature=0.2),
+    }
+    for name, call in calls.items():
+        half, ref = call(dt), call(jnp.float32)
+        assert half.dtype == dt, name
+        np.testing.assert_array_equal(
+            np.asarray(half, np.float32), np.asarray(ref.astype(dt), np.float32), err_msg=name
+        )
+
+
+def test_feature_transform_points_at_a_nearest_background_pixel(rng):
+    # reference: scipy's distances; the indices are checked by the distance they give (scipy
+    # may break ties otherwise) and on background pixels they are the pixel itself
+    m = rng.random((23, 37)) < 0.9
+    d, idx = distance.feature_transform(jnp.asarray(m))
+    d, idx = np.asarray(d), np.asarray(idx)
+    np.testing.assert_array_equal(d, scipy_edt(m).astype(np.float32))
+    ii, jj = np.mgrid[:23, :37]
+    assert not m[idx[0], idx[1]].any()
+    np.testing.assert_allclose(np.hypot(ii - idx[0], jj - idx[1]), d, rtol=1e-6)
+    np.testing.assert_array_equal(idx[:, ~m], np.stack([ii, jj])[:, ~m])
+    assert np.all(np.asarray(distance.feature_transform(jnp.ones((4, 5), bool))[1]) == -1)

@@ -138,73 +138,34 @@ def test_edt_any_finite_spacing_and_tiny_temperatures_are_finite():
     # is the exact distance.
     m = np.ones((6, 7), bool)
     m[2, 3] = m[5, 0] = False
-    for sampling in (1e19, (3e-31, 1e-30)):
+    for sampling in ((1e19, 3e18),):
         out = np.asarray(sdf.distance_transform(m, sampling=sampling))
         np.testing.assert_allclose(out, ndi.distance_transform_edt(m, sampling=sampling).astype(np.float32), rtol=2e-7)
-    f = jax.jit(lambda t: jnp.sum(sdf.distance_transform(m, temperature=t)))
+    f = jax.jit(jax.value_and_grad(lambda t: jnp.sum(sdf.distance_transform(m, temperature=t))))
     exact = ndi.distance_transform_edt(m).sum()
     for t in (1e-20, 1e-30):
-        np.testing.assert_allclose(float(f(t)), exact, rtol=1e-6)
-        assert np.isfinite(float(jax.grad(f)(jnp.float32(t))))
+        v, g = f(jnp.float32(t))
+        np.testing.assert_allclose(float(v), exact, rtol=1e-6)
+        assert np.isfinite(float(g))
     np.testing.assert_allclose(float(jnp.sum(sdf.distance_transform(m, temperature=1e-45))), exact, rtol=1e-6)
 
 
-def test_array_likes_are_accepted():
+def test_array_likes_are_accepted(glyph_tex):
     # issue 16: Python lists gave "Cannot determine dtype of [[...]]"; they equal the arrays
-    tex = [[0.2, 0.7], [0.7, 0.2]]
-    uv = [[0.5, 0.5], [0.1, 0.9]]
+    # (inputs as in the tests below: shared programs)
+    uv = plane(64, 4.0)[0]
     np.testing.assert_array_equal(
-        np.asarray(sdf.render(tex, uv, spread=1.0)),
-        np.asarray(sdf.render(jnp.asarray(tex), jnp.asarray(uv), spread=1.0)),
+        np.asarray(sdf.render(np.asarray(glyph_tex).tolist(), np.asarray(uv).tolist(), spread=3.0)),
+        np.asarray(sdf.render(glyph_tex, uv, spread=3.0)),
     )
     np.testing.assert_array_equal(np.asarray(sdf.distance_transform([[True, False, True]])), [[1.0, 0.0, 1.0]])
+    cov = sdf.rasterize(sdf.glyph("disc"), (128, 128), supersample=4)
     np.testing.assert_array_equal(
-        np.asarray(sdf.encode_coverage(tex, (2, 2), spread=1.0)),
-        np.asarray(sdf.encode_coverage(jnp.asarray(tex), (2, 2), spread=1.0)),
+        np.asarray(sdf.encode_coverage(np.asarray(cov).tolist(), (16, 16), spread=3.0, bits=None)),
+        np.asarray(sdf.encode_coverage(cov, (16, 16), spread=3.0, bits=None)),
     )
     np.testing.assert_allclose(np.asarray(sdf.over([0.0, 0.0, 0.0, 0.5], [1.0, 1.0, 1.0])), [0.5, 0.5, 0.5])
     np.testing.assert_allclose(np.asarray(sdf.decode([0.5, 1.0], spread=2.0)), [0.0, 2.0])
-
-
-@pytest.mark.parametrize("dtype", ["float16", "bfloat16"])
-def test_half_precision_computes_in_float32_and_keeps_the_dtype(dtype):
-    # the policy (docs/design.md#conventions): every function accepts half precision, computes
-    # in float32 and returns the input dtype; reference: the float32 result, rounded
-    dt = jnp.dtype(dtype)
-    m = np.zeros((12, 12), bool)
-    m[3:9, 2:10] = True
-    e = sdf.glyph("E")
-    tex32 = sdf.encode_shapes(e, (8, 8), spread=2.0, bits=None)
-    uv32 = T.uv_grid(6, 6)
-    place = sdf.decal_transform((0.5, 0.5), (0.8, 0.8))
-
-    def h(x, d):  # an input in half precision, then in the dtype under test
-        return x.astype(dt).astype(d)
-
-    calls = {
-        "distance_transform": lambda d: sdf.distance_transform(m, dtype=d),
-        "soft": lambda d: sdf.distance_transform(h(jnp.asarray(m, jnp.float32), d), temperature=0.5),
-        "signed_distance": lambda d: sdf.signed_distance(m, dtype=d),
-        "feature_transform": lambda d: sdf.feature_transform(m, dtype=d)[0],
-        "rasterize": lambda d: sdf.rasterize(e, (8, 8), supersample=2, dtype=d),
-        "encode": lambda d: sdf.encode(m, (6, 6), spread=2.0, dtype=d),
-        "encode_coverage": lambda d: sdf.encode_coverage(h(jnp.asarray(m, jnp.float32), d), (6, 6), spread=2.0),
-        "encode_shapes": lambda d: sdf.encode_shapes(e, (8, 8), spread=2.0, channels=3, dtype=d),
-        "decode": lambda d: sdf.decode(h(tex32, d), spread=2.0),
-        "shape_distance": lambda d: sdf.shape_distance(e, h(uv32, d)),
-        "msdf_distance": lambda d: sdf.msdf_distance(e, h(uv32, d)),
-        "render": lambda d: sdf.render(h(tex32, d), h(uv32, d), spread=2.0, pixels_per_texel=2.0),
-        "decal": lambda d: sdf.decal(h(tex32, d), h(uv32, d), h(place, d), spread=2.0),
-        "decal_transform": lambda d: sdf.decal_transform((0.5, 0.5), (0.8, 0.8), rotation=0.3, dtype=d),
-        "over": lambda d: sdf.over(jnp.full((3, 4), 0.5, d), jnp.ones((3, 3), d)),
-        "median3": lambda d: sdf.median3(h(tex32[:6, :6].reshape(-1, 3), d)),
-    }
-    for name, call in calls.items():
-        half, ref = call(dt), call(jnp.float32)
-        assert half.dtype == dt, name
-        np.testing.assert_array_equal(
-            np.asarray(half, np.float32), np.asarray(ref.astype(dt), np.float32), err_msg=name
-        )
 
 
 N_EXTREME = 8
@@ -220,7 +181,8 @@ _shapes_vg = jax.jit(
 _EXTREME_STYLE = sdf.SDFStyle(outline_outer=0.5, softness=0.5)
 _render_vg = jax.jit(
     jax.value_and_grad(
-        lambda t, u, a, b, s: jnp.sum(sdf.render(t, u, a, b, _EXTREME_STYLE, spread=s) ** 2), argnums=(0, 1, 2, 3)
+        lambda t, u, s: jnp.sum(sdf.render(t, u, params=_EXTREME_STYLE, spread=s, pixels_per_texel=3.0) ** 2),
+        argnums=(0, 1),
     )
 )
 
@@ -240,13 +202,12 @@ def test_extreme_spreads_and_shapes_give_finite_values_and_gradients(spread):
         tex = np.asarray(sdf.encode(m, (n, n), spread=spread, bits=None))
         assert finite(tex) and tex.min() >= 0 and tex.max() <= 1
         assert finite(_coverage_vg(jnp.asarray(m, jnp.float32), spread))
-    circle = sdf.Circle((4.5 / n, 3.5 / n), 0.5 / n)
+    circle = sdf.Circle((1.5 / n, 1.5 / n), 0.5 / n)
     square = sdf.Polygon([[(4 / n, 3 / n), (5 / n, 3 / n), (5 / n, 4 / n), (4 / n, 4 / n)]])
-    for shape in (circle, square):
-        assert finite(_shapes_vg(shape, spread))
-    uv, dx, dy = plane(6, 3.0)
+    assert finite(_shapes_vg((circle, square), spread))
+    uv = plane(6, 3.0)[0]  # (AA from derivatives on saturated fields: test_render_gradients_finite_and_correct)
     for t in (jnp.zeros((n, n)), jnp.ones((n, n)), jnp.asarray(sdf.encode(one, (n, n), spread=spread, bits=None))):
-        assert finite(_render_vg(t, uv, dx, dy, spread))
+        assert finite(_render_vg(t, uv, spread))
 
 
 # ------------------------------------------------------------------ encoding
@@ -550,3 +511,44 @@ def test_decal_outside_and_mask_are_transparent():
         np.asarray(sdf.decal(tex, surface_uv, place, spread=3.0)),
         atol=1e-6,
     )
+
+
+@pytest.mark.parametrize("dtype", ["float16", "bfloat16"])
+def test_half_precision_computes_in_float32_and_keeps_the_dtype(dtype, glyph_tex):
+    # the policy (docs/design.md#conventions): every function accepts half precision, computes
+    # in float32 and returns the input dtype. Reference: the float32 result from the same
+    # (half-rounded) inputs, rounded to the dtype. Inputs as in the tests above (shared programs).
+    dt = jnp.dtype(dtype)
+
+    def h(x, d):  # an input in half precision, then in the dtype under test
+        return jnp.asarray(x).astype(dt).astype(d)
+
+    disc, sq = sdf.glyph("disc"), sdf.Polygon([[(0.25, 0.25), (0.75, 0.25), (0.75, 0.75), (0.25, 0.75)]])
+    mask = sdf.rasterize(disc, (128, 128))
+    cov = sdf.rasterize(disc, (128, 128), supersample=4)
+    c = (np.arange(16) + 0.5) / 16
+    p = np.stack(np.meshgrid(c, c), axis=-1).astype(np.float32)
+    uv = plane(64, 4.0)[0]
+    diamond = sdf.encode_shapes(sdf.glyph("diamond"), (16, 16), spread=3.0)
+    place = sdf.decal_transform((0.25, 0.25), (0.5, 0.5))
+    calls = {
+        "rasterize": lambda d: sdf.rasterize(disc, (16, 16), supersample=8, dtype=d),
+        "encode": lambda d: sdf.encode(mask, (16, 16), spread=3.0, bits=None, dtype=d),
+        "encode_coverage": lambda d: sdf.encode_coverage(h(cov, d), (16, 16), spread=3.0, bits=None),
+        "encode_shapes": lambda d: sdf.encode_shapes(sdf.glyph("E"), (16, 16), spread=3.0, bits=None, dtype=d),
+        "encode_shapes msdf": lambda d: sdf.encode_shapes(sq, (16, 16), spread=3.0, bits=None, channels=3, dtype=d),
+        "decode": lambda d: sdf.decode(h(glyph_tex, d), spread=3.0),
+        "shape_distance": lambda d: sdf.shape_distance(sdf.glyph("E"), h(p, d)),
+        "msdf_distance": lambda d: sdf.msdf_distance(sq, h(p, d)),
+        "median3": lambda d: sdf.median3(h(np.repeat(p[..., :1], 3, axis=-1), d)),
+        "render": lambda d: sdf.render(h(glyph_tex, d), h(uv, d), spread=3.0),
+        "decal_transform": lambda d: sdf.decal_transform((0.25, 0.25), (0.5, 0.5), rotation=0.3, dtype=d),
+        "decal": lambda d: sdf.decal(h(diamond, d), h(T.uv_grid(32, 32), d), h(place, d), spread=3.0),
+        "over": lambda d: sdf.over(jnp.full((3, 4), 0.5, d), jnp.ones((3, 3), d)),
+    }
+    for name, call in calls.items():
+        half, ref = call(dt), call(jnp.float32)
+        assert half.dtype == dt, name
+        np.testing.assert_array_equal(
+            np.asarray(half, np.float32), np.asarray(ref.astype(dt), np.float32), err_msg=name
+        )

@@ -21,7 +21,7 @@ def as_array(fn: str, name: str, x: Any) -> jax.Array:
         return x
     try:
         a = np.asarray(x)
-        if a.dtype == object or a.dtype.kind in "USVb" and a.dtype != np.bool_:
+        if a.dtype == object or a.dtype.kind in "USVMm":  # objects, strings, bytes, dates
             raise TypeError
         return jnp.asarray(a)
     except (TypeError, ValueError):

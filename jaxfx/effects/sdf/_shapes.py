@@ -153,7 +153,7 @@ class Polygon(eqx.Module):
                 ring = ring[::-1]
             edges.append(np.stack([ring, np.roll(ring, -1, axis=0)], axis=1))
             colors += _ring_colors(len(ring))
-        self.edges = jnp.asarray(np.concatenate(edges), dtype)
+        self.edges = jnp.asarray(np.concatenate(edges), _numerics.output_dtype("Polygon", dtype))
         self.colors = tuple(colors)
 
 

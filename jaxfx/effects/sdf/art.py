@@ -246,13 +246,14 @@ def rasterize(shapes: Any, shape: Sequence[int], *, supersample: int = 1, dtype:
     Args:
       shapes: a :class:`Circle` / :class:`Polygon` or a non-empty sequence (their union).
       shape: ``(H, W)``, positive integers.
-      supersample: points per pixel side, an integer >= 1.
+      supersample: points per pixel side, an integer in 1..64.
       dtype: float dtype of the coverage (default float32; ignored for the bool mask).
     Returns:
       (H, W) bool mask (``supersample=1``) or coverage in [0, 1] of ``dtype``.
     Raises:
       TypeError: bad shapes, a non-integer size or ``supersample``, a bad ``dtype``.
-      ValueError: ``shape`` not a pair of positive integers.
+      ValueError: ``shape`` not a pair of positive integers, ``supersample`` above 64, or
+        2^31 sample points or more.
     """
     fn = "rasterize"
     shapes = _shapes.check_shapes(fn, shapes)
@@ -260,6 +261,10 @@ def rasterize(shapes: Any, shape: Sequence[int], *, supersample: int = 1, dtype:
         raise ValueError(f"{fn}: shape must be (H, W), got {shape!r}")
     h, w = (_checks.check_positive_int(fn, "shape", s) for s in shape)
     sub = _checks.check_positive_int(fn, "supersample", supersample)
+    if sub > 64:
+        raise ValueError(f"{fn}: supersample must be at most 64 (4096 points per pixel), got {sub}")
+    if h * w * sub * sub >= 2**31:
+        raise ValueError(f"{fn}: shape {(h, w)} x supersample^2 = {h * w * sub * sub} points, must be below 2^31")
     dt = _numerics.output_dtype(fn, dtype)
     out = _rasterize(shapes, (h, w), sub, _numerics.compute_dtype(dt))
     return out if sub == 1 else out.astype(dt)
