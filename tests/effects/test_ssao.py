@@ -325,8 +325,20 @@ def test_non_finite_params_are_errors():
         S.CrytekParams(radius=math.inf)
     with pytest.raises(ValueError, match="LinearFalloff: end must be finite, got nan"):
         S.LinearFalloff(end=math.nan)
-    with pytest.raises(ValueError, match="SAOParams: epsilon must be finite"):
-        S.SAOParams(epsilon=-math.inf)
+    with pytest.raises(ValueError, match="SAOParams: bias must be finite"):
+        S.SAOParams(bias=-math.inf)
+    # values that are finite but make the estimator divide by zero
+    with pytest.raises(ValueError, match="SAOParams: epsilon must be > 0"):
+        S.SAOParams(epsilon=0.0)
+    with pytest.raises(ValueError, match=r"HBAOParams: angle_bias must be in \[0, pi/2\)"):
+        S.HBAOParams(angle_bias=math.pi / 2)
+    with pytest.raises(ValueError, match="softness must be a finite number >= 0, got inf"):
+        S.sao(gb, cam, softness=np.float32(np.inf))
+    # counts that would build huge tables or unrolled programs before anything runs
+    with pytest.raises(ValueError, match=r"hemisphere: samples must be an integer in \[1, 4096\], got 10{15}"):
+        S.hemisphere(gb, cam, samples=10**15)
+    with pytest.raises(ValueError, match=r"gtao: slices must be an integer in \[1, 64\]"):
+        S.gtao(gb, cam, slices=65)
     # built around the constructor's check, concrete: caught at trace time
     p = eqx.tree_at(lambda q: q.falloff.exponent, S.default_params("sao"), np.float32(np.inf))
     with pytest.raises(ValueError, match=r"sao: params.falloff.exponent must be finite, got inf"):

@@ -51,7 +51,18 @@ TILE_PIXELS = 16384
 
 
 # ---------------------------------------------------------------------------------------
-# params fields
+# options and params fields
+
+
+def check_count(fn: str, name: str, value: Any, maximum: int) -> int:
+    """``value`` as an int in ``[1, maximum]`` (a sample, step or slice count), else raise.
+
+    The cap keeps tables and compiled loops bounded (a count of 1e15 would build a numpy
+    table of that many samples, or unroll that many slices, before anything is traced)."""
+    n = _checks.check_positive_int(fn, name, value)
+    if n > maximum:
+        raise ValueError(f"{fn}: {name} must be an integer in [1, {maximum}], got {n}")
+    return n
 
 
 def _param_array(x: Any) -> Any:

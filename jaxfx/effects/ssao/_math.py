@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxfx import _checks
+from jaxfx import _numerics
 
 # Floor under the arguments of rsqrt / reciprocals / sqrt taken with ``max`` instead of a
 # double ``where``: one op instead of three, and the derivative at the floor (floor^-1.5,
@@ -90,7 +90,9 @@ def check_softness(fn: str, softness: Any) -> None:
         return
     if np.ndim(softness) != 0:
         raise ValueError(f"{fn}: softness must be a scalar, got shape {np.shape(softness)}")
-    _checks.check_positive(fn, "softness", softness, allow_zero=True)
+    value = _numerics.concrete(softness)
+    if value is not None and not (np.isfinite(value) and value >= 0):
+        raise ValueError(f"{fn}: softness must be a finite number >= 0, got {value}")
 
 
 def step(x: jax.Array, softness: Any) -> jax.Array:

@@ -12,7 +12,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxfx import _checks
 from jaxfx.camera import Camera
 from jaxfx.effects.ssao import _core, _math
 from jaxfx.effects.ssao.params import CrytekParams
@@ -61,7 +60,7 @@ def crytek(
     Example: ``v = crytek(depth, cam)``.
     """
     fn = "crytek"
-    n = _checks.check_positive_int(fn, "samples", samples)
+    n = _core.check_count(fn, "samples", samples, 4096)
     setup = _core.setup(fn, inputs, camera, params, CrytekParams, noise, key, softness, normals=False)
     p, noise_planes = setup.params, setup.noise
     kernel = _crytek_kernel(n)

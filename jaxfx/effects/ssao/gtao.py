@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxfx import _checks, _numerics
+from jaxfx import _numerics
 from jaxfx.camera import Camera
 from jaxfx.effects.ssao import _core, _math, _noise
 from jaxfx.effects.ssao.params import GTAOParams
@@ -61,8 +61,8 @@ def gtao(
     Example: ``v = gtao(gbuffer, cam, slices=3, steps=3)``.
     """
     fn = "gtao"
-    n_slices = _checks.check_positive_int(fn, "slices", slices)
-    n_steps = _checks.check_positive_int(fn, "steps", steps)
+    n_slices = _core.check_count(fn, "slices", slices, 64)
+    n_steps = _core.check_count(fn, "steps", steps, 1024)
     setup = _core.setup(fn, inputs, camera, params, GTAOParams, noise, key, softness)
     p, noise_planes, tan = setup.params, setup.noise, setup.tan_half_fov
     weight = _falloff_weight(p)

@@ -12,7 +12,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxfx import _checks
 from jaxfx.camera import Camera
 from jaxfx.effects.ssao import _core, _math
 from jaxfx.effects.ssao.params import HBAOParams
@@ -46,8 +45,8 @@ def hbao(
     Example: ``v = hbao(gbuffer, cam, directions=8, steps=6)``.
     """
     fn = "hbao"
-    nd = _checks.check_positive_int(fn, "directions", directions)
-    ns = _checks.check_positive_int(fn, "steps", steps)
+    nd = _core.check_count(fn, "directions", directions, 1024)
+    ns = _core.check_count(fn, "steps", steps, 1024)
     setup = _core.setup(fn, inputs, camera, params, HBAOParams, noise, key, softness)
     p, noise_planes = setup.params, setup.noise
     sin_bias = jnp.sin(p.angle_bias)

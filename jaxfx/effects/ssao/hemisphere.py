@@ -12,7 +12,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxfx import _checks
 from jaxfx.camera import Camera
 from jaxfx.effects.ssao import _core, _math
 from jaxfx.effects.ssao.params import HemisphereParams
@@ -70,7 +69,7 @@ def hemisphere(
     Example: ``v = hemisphere(gbuffer, cam, HemisphereParams(radius=0.3))``.
     """
     fn = "hemisphere"
-    n = _checks.check_positive_int(fn, "samples", samples)
+    n = _core.check_count(fn, "samples", samples, 4096)
     setup = _core.setup(fn, inputs, camera, params, HemisphereParams, noise, key, softness)
     p, noise_planes = setup.params, setup.noise
     kernel = _hemisphere_kernel(n)

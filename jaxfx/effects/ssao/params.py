@@ -11,8 +11,10 @@ import math
 
 import equinox as eqx
 import jax
+import numpy as np
 
 from jaxfx import _checks
+from jaxfx._numerics import concrete
 from jaxfx.effects.ssao._core import check_finite_fields, param_field
 from jaxfx.effects.ssao.falloff import AbstractFalloff, LinearFalloff, PolynomialFalloff, SmoothstepFalloff
 
@@ -76,6 +78,10 @@ class SAOParams(_Params):
     falloff: AbstractFalloff = eqx.field(default_factory=lambda: PolynomialFalloff(power=2.0, exponent=3.0))
     power: jax.Array = param_field(1.0)
 
+    def __check_init__(self):
+        # epsilon 0 makes the receiving pixel's own tap 0/0
+        _checks.check_positive("SAOParams", "epsilon", self.epsilon)
+
 
 class HBAOParams(_Params):
     """Parameters of :func:`~jaxfx.effects.ssao.hbao` (defaults: NVIDIA SDK 10 HBAO sample).
@@ -90,6 +96,12 @@ class HBAOParams(_Params):
     angle_bias: jax.Array = param_field(math.radians(30.0))
     strength: jax.Array = param_field(1.25)
     falloff: AbstractFalloff = eqx.field(default_factory=lambda: PolynomialFalloff(power=2.0, exponent=1.0))
+
+    def __check_init__(self):
+        # the strength is divided by 1 - sin(angle_bias)
+        bias = concrete(self.angle_bias)
+        if bias is not None and not np.all((bias >= 0) & (bias < 0.5 * math.pi)):
+            raise ValueError(f"HBAOParams: angle_bias must be in [0, pi/2) radians, got {bias}")
 
 
 class GTAOParams(_Params):

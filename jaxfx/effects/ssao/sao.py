@@ -12,7 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxfx import _checks, _numerics
+from jaxfx import _numerics
 from jaxfx.camera import Camera
 from jaxfx.effects.ssao import _core, _math
 from jaxfx.effects.ssao.params import SAOParams
@@ -50,7 +50,7 @@ def sao(
     Example: ``v = sao(gbuffer, cam, samples=16)``.
     """
     fn = "sao"
-    n = _checks.check_positive_int(fn, "samples", samples)
+    n = _core.check_count(fn, "samples", samples, 4096)
     setup = _core.setup(fn, inputs, camera, params, SAOParams, noise, key, softness)
     p, noise_planes = setup.params, setup.noise
     turns = _spiral_turns(n)
