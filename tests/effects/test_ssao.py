@@ -83,6 +83,17 @@ def run(estimator, gb, cam, params=None, *, batched=False, key=None, **options):
     return _JIT[cache](gb, cam, S.default_params(estimator) if params is None else params, key)
 
 
+def run_constant(estimator, gb, cam):
+    """``ssao`` with the default params closed over (constants while tracing: the specialised
+    program, e.g. integer falloff exponents as multiplications), camera traced; jitted once
+    per estimator."""
+    cache = ("constant", estimator)
+    if cache not in _JIT:
+        p = S.default_params(estimator)
+        _JIT[cache] = jax.jit(lambda g, c: S.ssao(g, c, p, estimator=estimator, **OPTS[estimator]))
+    return _JIT[cache](gb, cam)
+
+
 # ---------------------------------------------------------------------------------------
 # flat surfaces
 
@@ -282,6 +293,9 @@ def test_extreme_depth_over_radius(estimator):
     for k in (1e10, 1e25, 1e-30):
         v = np.asarray(run(estimator, GBuffer(gb.depth * k, gb.normal), cam))
         assert np.all(np.isfinite(v)), k
+        if estimator in ("sao", "hbao"):  # the specialised program (hbao's squares overflowed there)
+            c = np.asarray(run_constant(estimator, GBuffer(gb.depth * k, gb.normal), cam))
+            np.testing.assert_allclose(c, 1.0, atol=2e-5, err_msg=str(k))
         if estimator == "crytek":
             assert abs(v.mean() - 0.75) < 0.01 and np.all(np.abs(v - 0.75) < 0.05), k
         else:
@@ -567,7 +581,7 @@ def test_constant_params_specialise_without_changing_the_result(estimator):
     assert isinstance(p.falloff.power, np.ndarray) and p.falloff.power.dtype == np.float32
     traced = run(estimator, gb, cam, p)
     constant_fn = lambda g: S.ssao(g, cam, p, estimator=estimator, **OPTS[estimator])  # noqa: E731
-    constant = jax.jit(constant_fn)(gb)
+    constant = run_constant(estimator, gb, cam)
     # the specialisation happened: no exp/log left in the constant program, some in the traced
     traced_jaxpr = str(jax.make_jaxpr(lambda g, q: S.ssao(g, cam, q, estimator=estimator, **OPTS[estimator]))(gb, p))
     constant_jaxpr = str(jax.make_jaxpr(constant_fn)(gb))
