@@ -116,8 +116,28 @@ def ssao(
     upsample with :func:`jaxfx.effects.bilateral.joint_upsample` guided by the full-resolution
     depth and normals (about 4x cheaper, softer contact shadows).
 
-    ``inputs``: GBuffer, depth (H, W) or packed normal+depth (H, W, 3); ``camera``: its camera.
     Example: ``v = ssao(gbuffer, cam, estimator="hbao", directions=4, steps=4)``.
+
+    Args:
+        inputs: a :class:`~jaxfx.gbuffer.GBuffer` (depth + unit view-space normals), depth
+            ``(H, W)`` alone (view-space units; normals reconstructed), or packed normal+depth
+            ``(H, W, 3)``; any float dtype (half precision is computed in float32).
+        camera: the :class:`~jaxfx.camera.Camera` that rendered it (same ``(H, W)``).
+        params: the estimator's params Module, or None for its defaults.
+        estimator: one of :data:`ESTIMATORS`, or None (from ``params``' class; gtao).
+        half_resolution: run at half resolution and upsample (H and W even).
+        **options: the estimator's keyword options.
+
+    Returns:
+        Visibility ``(H, W)`` in [0, 1] (1 = unoccluded, sky exactly 1), in the depth's dtype.
+
+    Raises:
+        TypeError: wrong input, camera or params types, non-integer counts, options the
+            estimator does not take.
+        ValueError: shapes that do not match the camera, counts out of range, odd (H, W) with
+            ``half_resolution``, unknown noise, a key without ``noise="random"``, or a params
+            field that is not finite or out of range (traced fields: ``eqx.error_if`` when the
+            program runs, docs/ssao.md#conventions).
     """
     fn = "ssao"
     if estimator is None:
