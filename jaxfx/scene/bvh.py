@@ -171,7 +171,8 @@ def build_bvh(lo: Any, hi: Any, *, leaf_size: int = 2) -> dict[str, np.ndarray]:
     c = 0.5 * (lo + hi)
     node = np.zeros(n, np.int64)
     leaf_of = np.full(n, -1, np.int64)
-    left_c, right_c, depth = [-1], [-1], [0]
+    left_parts, right_parts, depth_parts = [np.array([-1])], [np.array([-1])], [np.array([0])]
+    total = 1
     pa = np.arange(n)
     while len(pa):
         uniq, loc = np.unique(node[pa], return_inverse=True)
@@ -186,34 +187,28 @@ def build_bvh(lo: Any, hi: Any, *, leaf_size: int = 2) -> dict[str, np.ndarray]:
         cmin = _segment_reduce(np.minimum, np.inf, loc, c[pa], len(uniq))
         cmax = _segment_reduce(np.maximum, -np.inf, loc, c[pa], len(uniq))
         s, go_right = _sah_split(lo, hi, c, pa, loc, cmin, cmax, split, _BINS)
-        base = len(left_c)
         parents = uniq[split]
-        kids = base + 2 * np.arange(len(split))
-        for j, g in enumerate(parents.tolist()):
-            left_c[g], right_c[g] = int(kids[j]), int(kids[j]) + 1
-        left_c += [-1] * (2 * len(split))
-        right_c += [-1] * (2 * len(split))
-        dp = np.asarray(depth)[parents] + 1
-        depth += np.repeat(dp, 2).tolist()
+        kids = total + 2 * np.arange(len(split))
+        left_a, right_a = np.concatenate(left_parts), np.concatenate(right_parts)
+        depth_a = np.concatenate(depth_parts)
+        left_a[parents], right_a[parents] = kids, kids + 1
+        left_parts, right_parts = [left_a, np.full(2 * len(split), -1)], [right_a, np.full(2 * len(split), -1)]
+        depth_parts = [depth_a, np.repeat(depth_a[parents] + 1, 2)]
+        total += 2 * len(split)
         node[pa] = kids[s] + go_right
-    total = len(left_c)
-    left_a, right_a, depth_a = np.asarray(left_c), np.asarray(right_c), np.asarray(depth)
-    # depth-first preorder (left first)
-    pre = np.empty(total, np.int64)
+    left_a, right_a = np.concatenate(left_parts), np.concatenate(right_parts)
+    depth_a = np.concatenate(depth_parts)
+    inner = left_a >= 0
+    # depth-first preorder (left first), level by level: subtree sizes bottom-up, then
+    # pre(left) = pre(k) + 1 and pre(right) = pre(k) + 1 + size(left) top-down
     size = np.ones(total, np.int64)
-    order_nodes = []
-    stack = [0]
-    while stack:
-        k = stack.pop()
-        order_nodes.append(k)
-        if left_a[k] >= 0:
-            stack.append(int(right_a[k]))
-            stack.append(int(left_a[k]))
-    order_nodes = np.asarray(order_nodes)
-    pre[order_nodes] = np.arange(total)
-    for k in order_nodes[::-1]:  # children come after their parent in preorder
-        if left_a[k] >= 0:
-            size[k] = 1 + size[left_a[k]] + size[right_a[k]]
+    by_level = [np.flatnonzero(inner & (depth_a == lv)) for lv in range(int(depth_a.max()) + 1)]
+    for ks in by_level[::-1]:
+        size[ks] = 1 + size[left_a[ks]] + size[right_a[ks]]
+    pre = np.zeros(total, np.int64)
+    for ks in by_level:
+        pre[left_a[ks]] = pre[ks] + 1
+        pre[right_a[ks]] = pre[ks] + 1 + size[left_a[ks]]
     leaf_count = np.bincount(leaf_of, minlength=total)
     count = np.zeros(total, np.int64)
     count[pre] = leaf_count
