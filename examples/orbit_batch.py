@@ -1,6 +1,6 @@
-"""A camera orbit evaluated as one batch: ``jaxfx.pipeline.render_batch`` vmaps the frame
-pipeline over the frames (chunked with ``lax.map`` so memory stays bounded), one compilation
-for the whole orbit; frames per second printed.
+"""A camera orbit evaluated as one batch: ``jaxfx.pipeline.render_batch`` runs the frame
+pipeline over the frames (one compiled program, chunk by chunk, so memory stays bounded);
+frames per second printed for single-frame chunks and for vmapped chunks of 4.
 
     python examples/orbit_batch.py                   # 16 frames of 96 x 96
     JAXFX_EXAMPLE_SIZE=24 JAXFX_EXAMPLE_FRAMES=4 python examples/orbit_batch.py
@@ -33,11 +33,10 @@ orbit = pipeline.stack_frames(frames)  # every array (N, ...), the cameras too
 
 config = pipeline.PipelineConfig(estimator="gtao", outputs=("color", "ao"))
 params = pipeline.default_params(config, radius=0.5)
-chunk = min(4, n)
-out = pipeline.render_batch(orbit, config, params, chunk_size=chunk)  # compiles
-jax.block_until_ready(out)
-t0 = time.perf_counter()
-out = jax.block_until_ready(pipeline.render_batch(orbit, config, params, chunk_size=chunk))
-dt = time.perf_counter() - t0
-print(f"{n} frames of {size}x{size} in {dt:.3f} s: {n / dt:.1f} frames/s (chunks of {chunk})")
+for chunk in (1, min(4, n)):  # the single-frame program per frame; vmapped chunks of 4
+    out = jax.block_until_ready(pipeline.render_batch(orbit, config, params, chunk_size=chunk))  # compiles
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(pipeline.render_batch(orbit, config, params, chunk_size=chunk))
+    dt = time.perf_counter() - t0
+    print(f"{n} frames of {size}x{size} in {dt:.3f} s: {n / dt:.1f} frames/s (chunks of {chunk})")
 print("color", out["color"].shape, "mean AO per frame", np.round(np.asarray(out["ao"]).mean(axis=(1, 2)), 3))

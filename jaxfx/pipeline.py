@@ -833,14 +833,22 @@ def render_batch(
     batch_params: bool = False,
     batch_frames: bool = True,
     chunk_size: int | None = None,
+    loop: str = "host",
     mesh: jax.sharding.Mesh | None = None,
 ) -> dict[str, jax.Array]:
     """:func:`render_frame` over a batch: ``jax.vmap`` over frames and/or parameter sets, one
     compilation for the batch (docs/performance.md#batches).
 
-    The batch is cut into chunks of ``chunk_size`` items, each chunk vmapped and the chunks run
-    one after another with ``lax.map`` (memory bounded by one chunk; cache-sized chunks can be
-    faster per frame than one wide vmap). With a ``mesh`` the batch axis is sharded over the
+    The batch is cut into chunks of ``chunk_size`` items (the last one padded), each chunk
+    vmapped (a chunk of 1 is the single-frame program itself), and the chunks run one after
+    another: ``loop="host"`` (default) calls the one compiled chunk program from Python per
+    chunk; ``loop="device"`` runs them inside one program with ``lax.map`` (usable inside your
+    own ``jit``). Memory is bounded by one chunk's temporaries either way. The default chunk
+    with the host loop is ``max(1, 16384 // (H W))`` frames: measured on CPU, a vmapped SSAO
+    frame of 96 x 96 costs about 3x a single frame (its gathers become batched gathers, and
+    ``lax.map`` adds to that), so frames of that size and up run one by one through the
+    single-frame program, while small frames, where the per-call overhead dominates, are
+    vmapped (docs/performance.md#batches). With a ``mesh`` the batch axis is sharded over the
     mesh's devices (its first axis): each device renders its share; results equal the unsharded
     run. Under ``jax.distributed`` (several processes, each with its devices) pass a mesh over
     ``jax.devices()`` and the same inputs on every process; the result is a global array, each
@@ -857,7 +865,9 @@ def render_batch(
       batch_params: params leaves carry the batch axis (N parameter sets).
       batch_frames: frames carry the batch axis (default). With both, item i pairs frame i with
         parameter set i.
-      chunk_size: items per vmapped chunk (default: the whole batch, or per device with a mesh).
+      chunk_size: items per vmapped chunk (default ``max(1, 16384 // (H W))`` with
+        ``loop="host"``; the whole batch with ``loop="device"``, per device with a mesh).
+      loop: ``"host"`` or ``"device"`` (a mesh always uses ``"device"``).
       mesh: a ``jax.sharding.Mesh`` to shard the batch over (its first axis name).
 
     Returns:
@@ -886,16 +896,61 @@ def render_batch(
     if len(set(sizes)) != 1:
         raise ValueError(f"{fn}: frames hold {sizes[0]} items but params {sizes[1]}: batch sizes must match")
     n = sizes[0]
+    _checks.check_choice(fn, "loop", loop, ("host", "device"))
     n_dev = 1 if mesh is None else int(mesh.devices.shape[0])
+    if mesh is not None:
+        loop = "device"
     if chunk_size is None:
-        chunk_size = -(-n // n_dev)
+        h, w = frames.shape
+        chunk_size = max(1, 16384 // (h * w)) if loop == "host" else -(-n // n_dev)
     chunk = _checks.check_positive_int(fn, "chunk_size", chunk_size)
+    if loop == "host":
+        return _host_loop(frames, config, params, materials, batch_frames, batch_params, min(chunk, n), n)
     per = chunk * n_dev
     total = -(-n // per) * per
     run = _batch_program(config, batch_frames, batch_params, chunk, n_dev, total, n, mesh)
     if mesh is not None and not all(d.process_index == jax.process_index() for d in mesh.devices.flat):
         frames, params, materials = _global_inputs(mesh, (frames, params, materials))
     return run(frames, params, materials)
+
+
+def _host_loop(frames, config, params, materials, batch_frames, batch_params, chunk, n):
+    """The chunks one after another from Python, each through one compiled chunk program."""
+    key = ("host", config, batch_frames, batch_params, chunk)
+    if key not in _PROGRAMS:
+
+        def chunk_fn(frames, params, materials):
+            if batch_frames:
+                batched, shared = eqx.partition(frames, _frame_split(frames)[0])
+            else:
+                batched, shared = None, frames
+            p_b = params if batch_params else None
+
+            def item(fb, pb):
+                f = eqx.combine(fb, shared) if batch_frames else frames
+                return render_frame(f, config, pb if batch_params else params, materials)
+
+            if chunk == 1:
+                take = jax.tree_util.tree_map(lambda x: x[0], (batched, p_b))
+                return jax.tree_util.tree_map(lambda v: v[None], item(*take))
+            return jax.vmap(item)(batched, p_b)
+
+        _PROGRAMS[key] = jax.jit(chunk_fn)
+    run = _PROGRAMS[key]
+    if batch_frames:
+        f_batched, f_shared = eqx.partition(frames, _frame_split(frames)[0])
+    total = -(-n // chunk) * chunk
+    outs = []
+    for start in range(0, total, chunk):
+
+        def piece(x, start=start):
+            x = x[start : start + chunk]
+            return x if x.shape[0] == chunk else _pad(x, x.shape[0], chunk)
+
+        f = eqx.combine(jax.tree_util.tree_map(piece, f_batched), f_shared) if batch_frames else frames
+        p = jax.tree_util.tree_map(piece, params) if batch_params else params
+        outs.append(run(f, p, materials))
+    return {k: jnp.concatenate([o[k] for o in outs])[:n] for k in outs[0]}
 
 
 def _global_inputs(mesh, trees):

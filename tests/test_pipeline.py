@@ -199,14 +199,15 @@ def test_batch_equals_a_loop_chunked_and_over_params():
     frames = [jax.tree_util.tree_map(lambda x, i=i: x[i], stacked) for i in range(6)]
     params = pl.default_params(config)
     loop = np.stack([np.asarray(render(f, config, params)["ao"]) for f in frames])
-    out = pl.render_batch(stacked, config, params, chunk_size=4)  # lax.map over 2 chunks, the last padded
-    assert out["ao"].shape == (6, 8, 8)
-    np.testing.assert_allclose(out["ao"], loop, atol=1e-6)
+    for loop_kind in ("host", "device"):  # vmapped chunks of 4 (the last one padded) from Python / lax.map
+        out = pl.render_batch(stacked, config, params, chunk_size=4, loop=loop_kind)
+        assert out["ao"].shape == (6, 8, 8)
+        np.testing.assert_allclose(out["ao"], loop, atol=1e-6)
     # three parameter sets on one frame
     radii = jnp.asarray([0.3, 0.6, 0.9])
     sets = jax.tree_util.tree_map(lambda x: jnp.stack([jnp.asarray(x)] * 3), params)
     sets = dataclasses.replace(sets, ssao=dataclasses.replace(sets.ssao, radius=radii))
-    out = pl.render_batch(frames[0], config, sets, batch_params=True, batch_frames=False)
+    out = pl.render_batch(frames[0], config, sets, batch_params=True, batch_frames=False)  # host loop, chunks of 1
     for i, r in enumerate(radii):
         p = dataclasses.replace(params, ssao=dataclasses.replace(params.ssao, radius=r))
         np.testing.assert_allclose(out["ao"][i], render(frames[0], config, p)["ao"], atol=1e-6)
