@@ -66,6 +66,11 @@ def main(argv=None) -> int:
     ap.add_argument("--grid-points", type=int, default=4)
     ap.add_argument("--no-denoise", action="store_true")
     ap.add_argument("--denoise-samples", type=int, default=4)
+    ap.add_argument(
+        "--oracle",
+        action="store_true",
+        help="instead: fit each estimator on the held-out scenes themselves (what its params family can reach there)",
+    )
     ap.add_argument("--out", default=str(ROOT / "out" / "fit"))
     ap.add_argument("--write", action="store_true", help="write jaxfx/data/fitted/ (the shipped params)")
     a = ap.parse_args(argv)
@@ -77,6 +82,21 @@ def main(argv=None) -> int:
     print(f"scenes ready in {time.perf_counter() - t0:.1f} s: fit {a.scenes}, held out {a.holdout}", flush=True)
     for s in fit_sc + held:
         print(f"  {s.name}: reach {float(s.frame.reach):.4g}, {s.pixels} fitted pixels", flush=True)
+
+    if a.oracle:
+        rows = [
+            "| estimator | held-out RMSE, defaults | fitted on the held-out scenes (oracle) | cut |",
+            "|---|---|---|---|",
+        ]
+        for e in a.estimators:
+            res = fit_ssao(held, estimator=e, max_steps=a.max_steps, progress=lambda s: print(s, flush=True))
+            cut = (1 - res.loss_after / res.loss_before) * 100
+            rows.append(f"| {e} | {res.loss_before:.4f} | {res.loss_after:.4f} | {cut:.1f}% |")
+            print(rows[-1], flush=True)
+        text = "\n".join(["# Oracle fits (held-out scenes fitted directly)", "", f"`{cmd.strip()}`", "", *rows]) + "\n"
+        (out / "ORACLE.md").write_text(text)
+        print(text)
+        return 0
 
     md = [
         "# Fitted SSAO params (reach units)",

@@ -162,7 +162,7 @@ def write_report(result: FitResult, path: Path, *, command: str = "", extra: Seq
     for i, st in enumerate(result.stages):
         lines.append(f"| {i + 1} | {st['softness']:g} | {st['steps']} | {st['result']} | {st['rmse_hard']:.5f} |")
     for k, (b, a, _) in result.searched.items():
-        lines.append(f"\n1-D search of `{k}`: {b:.4g} -> {a:.4g}")
+        lines.append(f"\n{'Coarse scan' if 'scan' in k else '1-D search'} of `{k}`: {b:.4g} -> {a:.4g}")
     lines += [
         "",
         "| scene | split | pixels | NaN | RMSE before | RMSE after | change |",

@@ -359,7 +359,11 @@ def _fit(
                 ys.append(yc)
             losses = problem.losses(np.stack(ys), hard0)
             j = int(np.argmin(losses))
-            y = ys[j]
+            here = int(np.argmin(np.abs(cand - v)))
+            if losses[j] < losses[here]:  # else the fitted vector stays exactly as it was
+                y = ys[j]
+            else:
+                j = here
             searched[f.path] = (
                 float(v),
                 float(cand[j]),
@@ -375,7 +379,7 @@ def _fit(
             f"{message}; the fit did not lower the hard loss ({loss_before:.5f} -> {after:.5f}): start params kept"
         )
         y, ok = y0, False
-    searched.update({k: (v[0][0], float(np.exp(y[ir])), v) for k, v in scan.items()})
+    searched.update({f"{k} (scan, then fitted)": (v[0][0], float(np.exp(y[ir])), v) for k, v in scan.items()})
     say(f"{fn}: rmse {loss_before:.5f} -> {min(after, loss_before):.5f}, {steps} steps, {result}")
     return finish(y, steps, result, message, ok, stages, history, frozen, influence, searched)
 
