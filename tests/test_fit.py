@@ -1,7 +1,7 @@
 """jaxfx.fit and jaxfx.effects.paramfile: synthetic recovery, the stiff cases, params files,
 the influence check, a small real fit, the grid baseline, float32 against float64.
 
-Every fit here is one structure (hemisphere, 8 samples, one 32x32 frame of sphere_on_plane,
+Every fit here is one structure (hemisphere, 4 samples, one 32x32 frame of sphere_on_plane,
 float32; plus its float64 twin): the compiled programs are built once and reused (the
 arrays - ground truth, start, held fields, softness - are arguments)."""
 
@@ -30,8 +30,8 @@ from jaxfx.fit import (
 from jaxfx.fit.command import add_fit_parser, cmd_fit
 
 H = ssao.HemisphereParams
-SPEC = RenderSpec("hemisphere", (("samples", 8),))
-OPTS = {"samples": 8}
+SPEC = RenderSpec("hemisphere", (("samples", 4),))
+OPTS = {"samples": 4}
 # the synthetic truth (reach units): smooth fields fitted, radius and bias held at these
 TRUTH = H(radius=0.7, bias=0.08, falloff=ssao.SmoothstepFalloff(start=0.8, end=2.5), power=1.5)
 HOLD = ("ssao.radius", "ssao.bias")
