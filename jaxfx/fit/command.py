@@ -79,8 +79,18 @@ def _size(text: str) -> tuple[int, int]:
 
 
 def write_images(result: FitResult, scenes: Sequence[FitScene], out: Path) -> list[str]:
-    """Per scene: ``<name>_gt.png``, ``_before.png``, ``_after.png`` and ``_error.png``
-    (``|after - truth|`` x 4, masked pixels black). Returns the file names written."""
+    """Write the images of a fit.
+
+    Args:
+      result: the :class:`FitResult`. scenes: the scenes to draw (H, W each). out: a directory.
+
+    Returns:
+      The file names written: per scene ``<name>_gt.png``, ``_before.png``, ``_after.png`` and
+      ``_error.png`` (``|after - truth|`` x 4, masked pixels black).
+
+    Raises:
+      OSError: the files cannot be written.
+    """
     names = []
     fn = jax.jit(lambda fr, p: render(result.spec, fr, p))
     for s in scenes:
@@ -96,7 +106,17 @@ def write_images(result: FitResult, scenes: Sequence[FitScene], out: Path) -> li
 
 
 def loss_curve(result: FitResult, path: Path) -> bool:
-    """Plot the per-step RMSE (accepted and trial) to ``path``; False when matplotlib is missing."""
+    """Plot the per-step RMSE (accepted and trial) of a fit.
+
+    Args:
+      result: the :class:`FitResult`. path: the PNG to write.
+
+    Returns:
+      True when written, False when matplotlib is missing (nothing written).
+
+    Raises:
+      OSError: the file cannot be written.
+    """
     try:
         import matplotlib
 
@@ -143,7 +163,18 @@ def _fmt_params(params: dict[str, Any]) -> list[str]:
 
 
 def write_report(result: FitResult, path: Path, *, command: str = "", extra: Sequence[str] = ()) -> None:
-    """Write ``report.md`` of a fit: settings, result, params before/after, per-scene table."""
+    """Write the Markdown report of a fit.
+
+    Args:
+      result: the :class:`FitResult`. path: the file. command: the command line shown.
+      extra: more Markdown lines appended.
+
+    Returns:
+      None.
+
+    Raises:
+      OSError: the file cannot be written.
+    """
     lines = [
         f"# Fit of `{result.estimator}`",
         "",
@@ -196,8 +227,18 @@ def write_report(result: FitResult, path: Path, *, command: str = "", extra: Seq
 
 
 def cmd_fit(args: argparse.Namespace) -> int:
-    """Run ``jaxfx fit`` (prints progress to stdout, errors to stderr). Returns the exit code:
-    0 on a successful fit, 1 when the fit failed or had nothing to fit, 2 on bad arguments."""
+    """Run ``jaxfx fit`` (progress to stdout, errors to stderr).
+
+    Args:
+      args: the parsed arguments of :func:`add_fit_parser`'s parser.
+
+    Returns:
+      The exit code: 0 on a successful fit, 1 when the fit failed or had nothing to fit, 2 on
+      bad arguments (the message on stderr).
+
+    Raises:
+      OSError: the output directory cannot be written.
+    """
     from jaxfx.effects import ssao
 
     if args.estimator not in ssao.ESTIMATORS:

@@ -47,7 +47,17 @@ _RESULT_NAMES = {int(item._value): name for name, item in optx.RESULTS._name_to_
 
 
 def result_name(result: Any) -> str:
-    """The name (``"successful"``, ``"max_steps_reached"``, ...) of an optimistix result code."""
+    """The name of an optimistix result code.
+
+    Args:
+      result: an ``optx.RESULTS`` item (e.g. ``Solution.result``).
+
+    Returns:
+      ``"successful"``, ``"max_steps_reached"``, ``"nonlinear_max_steps_reached"``, ...
+
+    Raises:
+      KeyError: not a result code of this optimistix.
+    """
     return _RESULT_NAMES[int(np.asarray(result._value))]
 
 
@@ -237,7 +247,17 @@ def prepare_scene(
 
 
 def prepare_scenes(scenes: Sequence[Any], **kwargs: Any) -> list[FitScene]:
-    """:func:`prepare_scene` of each of ``scenes`` with the same keyword options."""
+    """:func:`prepare_scene` of each of ``scenes`` with the same keyword options.
+
+    Args:
+      scenes: names, paths or Scenes. kwargs: the options of :func:`prepare_scene`.
+
+    Returns:
+      The :class:`FitScene` s, in order.
+
+    Raises:
+      ValueError: as :func:`prepare_scene`.
+    """
     return [prepare_scene(s, **kwargs) for s in scenes]
 
 
@@ -263,7 +283,7 @@ def _full_kernel(half: jax.Array) -> jax.Array:
     return full / jnp.sum(full)
 
 
-def render(spec: RenderSpec, frame: FitFrame, params: dict[str, Any], softness: Any = 0.0) -> jax.Array:
+def render(spec: RenderSpec, frame: FitFrame, params: dict[str, Any], *, softness: Any = 0.0) -> jax.Array:
     """The AO image (H, W) of ``frame`` for params in reach units: the passes of
     :func:`jaxfx.pipeline.render_frame` (``"ao"`` output; ``"ao_raw"`` when ``spec.denoise``
     is ``"none"``) with the estimator's softness as a traced argument, so the annealed stages
@@ -278,6 +298,9 @@ def render(spec: RenderSpec, frame: FitFrame, params: dict[str, Any], softness: 
 
     Returns:
       Visibility (H, W) in the frame's dtype.
+
+    Raises:
+      ValueError, TypeError: from the effects (e.g. params of another estimator).
     """
     gb = GBuffer(frame.depth, frame.normal)
     world = to_world(params["ssao"], frame.reach)
@@ -473,7 +496,7 @@ def _residuals(spec: RenderSpec, space: sp.Space, y: jax.Array, a: _Args) -> tup
     out = []
     n = len(a.frames)
     for fr in a.frames:
-        ao = render(spec, fr, params, a.softness)
+        ao = render(spec, fr, params, softness=a.softness)
         w = fr.weight * (a.inv_scale * a.residual_scale * jax.lax.rsqrt(_count(fr) * n))
         out.append(jnp.where(fr.weight > 0, (ao - fr.gt) * w, 0.0))
     return tuple(out)
@@ -484,7 +507,7 @@ def _frame_rmse(spec: RenderSpec, space: sp.Space, y: jax.Array, a: _Args) -> ja
     params = sp.apply(a.base, space.decode(y_full))
     out = []
     for fr in a.frames:
-        ao = render(spec, fr, params, a.softness)
+        ao = render(spec, fr, params, softness=a.softness)
         e = jnp.where(fr.weight > 0, jnp.square(ao - fr.gt) * fr.weight, 0.0)
         out.append(jnp.sqrt(jnp.sum(e) / _count(fr)))
     return jnp.stack(out)
@@ -541,7 +564,17 @@ def _solve_program(key: tuple, problem: Problem) -> Any:
 
 
 def timed(fn: Callable[[], Any]) -> tuple[Any, float]:
-    """``(fn(), seconds)`` with the result blocked on."""
+    """Run ``fn`` and time it.
+
+    Args:
+      fn: a function of no arguments.
+
+    Returns:
+      ``(fn(), seconds)``, the result blocked on (``jax.block_until_ready``).
+
+    Raises:
+      Whatever ``fn`` raises.
+    """
     t0 = time.perf_counter()
     out = jax.block_until_ready(fn())
     return out, time.perf_counter() - t0

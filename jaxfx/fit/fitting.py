@@ -135,13 +135,16 @@ def _check_scenes(fn: str, scenes: Any, what: str) -> list[FitScene]:
 
 
 def evaluate(spec: RenderSpec, params: dict[str, Any], scenes: Sequence[FitScene]) -> dict[str, float]:
-    """Masked RMSE (hard estimator) of ``params`` (reach units) on each scene: ``{name: rmse}``.
+    """Masked RMSE (hard estimator) of ``params`` (reach units) on each scene.
 
     Args:
       spec: what is rendered; params: the params dict; scenes: :class:`FitScene` s.
 
     Returns:
       ``{name: rmse}`` (weighted when the scenes were prepared with ``weighting="stderr"``).
+
+    Raises:
+      TypeError: scenes that are not FitScene s.
     """
     out = {}
     for s in _check_scenes("evaluate", scenes, "scenes"):
@@ -463,8 +466,17 @@ def fit_ssao(
 
 
 def gaussian_half_kernel(radius: int, sigma: float | None = None) -> np.ndarray:
-    """Half-kernel ``(radius + 1,)`` (centre first, centre 1) of a sampled Gaussian; ``sigma``
-    defaults to ``(radius + 1) / 2`` (HBAO's blur)."""
+    """Half-kernel of a sampled Gaussian.
+
+    Args:
+      radius: taps each side. sigma: standard deviation in pixels (default ``(radius + 1) / 2``).
+
+    Returns:
+      ``(radius + 1,)`` weights, centre first, centre 1.
+
+    Raises:
+      Nothing beyond numpy's errors.
+    """
     s = (radius + 1) / 2 if sigma is None else sigma
     return np.exp(-0.5 * np.square(np.arange(radius + 1) / s))
 
@@ -612,10 +624,19 @@ class GridResult:
     compile_time: float
 
 
-def default_grid(space: sp.Space, start: dict[str, Any], points: int = 4) -> dict[str, list[float]]:
-    """Grid axes around ``start`` for the non-search fields of ``space``: ``points`` values per
-    field, log fields over ``start x 2^[-1.5, 1]``, bounded fields over their interior, ``below``
-    fields as fractions ``0.1 .. 0.9`` of their upper field (values are fractions then)."""
+def default_grid(space: sp.Space, start: dict[str, Any], *, points: int = 4) -> dict[str, list[float]]:
+    """Grid axes around ``start`` for the non-search fields of ``space``.
+
+    Args:
+      space: the fitted fields. start: the params dict. points: values per field.
+
+    Returns:
+      ``{path: values}``: log fields over ``start x 2^[-1.5, 1]``, bounded fields over their
+      interior, ``below`` fields as fractions ``0.1 .. 0.9`` of their upper field.
+
+    Raises:
+      KeyError: a field of ``space`` missing from ``start``.
+    """
     vals = sp.values_of(space, start)
     axes = {}
     for f in space.fields:
@@ -654,7 +675,7 @@ def grid_search(
       ValueError: a path of ``axes`` not in ``space``.
     """
     scenes = _check_scenes("grid_search", scenes, "scenes")
-    axes = default_grid(space, base, points) if axes is None else {k: list(v) for k, v in axes.items()}
+    axes = default_grid(space, base, points=points) if axes is None else {k: list(v) for k, v in axes.items()}
     unknown = sorted(set(axes) - set(space.names))
     if unknown:
         raise ValueError(f"grid_search: axes {unknown} are not fields of the space {list(space.names)}")

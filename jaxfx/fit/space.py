@@ -99,13 +99,32 @@ def _get(tree: Any, path: str) -> Any:
 
 
 def values_of(space: Space, params: dict[str, Any]) -> dict[str, float]:
-    """``{path: float}`` of the fields of ``space`` read from a params dict (``{"ssao": Module, ...}``)."""
+    """The values of the fields of ``space`` in a params dict.
+
+    Args:
+      space: the fields. params: ``{"ssao": Module, ...}``.
+
+    Returns:
+      ``{path: float}``.
+
+    Raises:
+      KeyError, AttributeError: a path not in ``params``.
+    """
     return {f.path: float(np.asarray(_get(params, f.path))) for f in space.fields}
 
 
 def apply(params: dict[str, Any], values: dict[str, Any]) -> dict[str, Any]:
-    """A copy of the params dict with the fields ``values`` ``{path: value}`` replaced (works
-    under tracing: values may be tracers)."""
+    """A copy of the params dict with fields replaced (works under tracing).
+
+    Args:
+      params: ``{"ssao": Module, ...}``. values: ``{path: value}`` (numbers, arrays or tracers).
+
+    Returns:
+      The new params dict (the input is unchanged).
+
+    Raises:
+      KeyError, AttributeError: a path not in ``params``.
+    """
     out = dict(params)
     by_top: dict[str, dict[str, Any]] = {}
     for path, v in values.items():
@@ -193,13 +212,30 @@ def ssao_space(estimator: str, params: Any = None) -> Space:
 
 
 def bilateral_space() -> Space:
-    """The bilateral denoiser's fields: ``sigma_space``, ``depth_sigma``, ``normal_power`` (log)."""
+    """The bilateral denoiser's fitted fields.
+
+    Returns:
+      ``bilateral.sigma_space``, ``bilateral.depth_sigma``, ``bilateral.normal_power`` (log).
+
+    Raises:
+      Nothing.
+    """
     return Space(tuple(Field(f"bilateral.{k}", "log") for k in ("sigma_space", "depth_sigma", "normal_power")))
 
 
 def kernel_space(radius: int) -> Space:
-    """A symmetric separable kernel of ``2 radius + 1`` taps: half-kernel ``ao_kernel[1..radius]``
-    relative to the centre weight (held at 1; the pass normalises, so only ratios matter), log."""
+    """The fitted fields of a symmetric separable kernel of ``2 radius + 1`` taps.
+
+    Args:
+      radius: taps each side (>= 1).
+
+    Returns:
+      ``ao_kernel.1 .. ao_kernel.radius`` (log), relative to the centre weight, held at 1
+      (the pass normalises, so only ratios matter).
+
+    Raises:
+      Nothing.
+    """
     return Space(tuple(Field(f"ao_kernel.{i}", "log") for i in range(1, radius + 1)))
 
 
