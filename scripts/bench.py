@@ -62,8 +62,8 @@ def run(names: list[str], *, quick: bool, repeats: int, bandwidth: float) -> lis
     for name in names:
         try:
             cases = _section_cases(name, quick)
-        except ImportError as exc:  # a section whose layer this checkout lacks (e.g. pipeline)
-            print(f"  ! section {name} skipped: {exc}", file=sys.stderr)
+        except Exception as exc:  # a section that cannot be built (e.g. no pipeline layer) must not hide the rest
+            print(f"  ! section {name} skipped: {type(exc).__name__}: {exc}", file=sys.stderr)
             continue
         ref_time: dict[str, float] = {}
         timed = []

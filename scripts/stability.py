@@ -101,7 +101,7 @@ class Result:
         return self.finite_outputs and self.finite_grads is not False and dev_ok
 
 
-def _all_finite(xs: list[Any]) -> bool:
+def all_finite(xs: list[Any]) -> bool:
     return all(bool(np.all(np.isfinite(np.asarray(x, dtype=np.float64)))) for x in xs)
 
 
@@ -124,13 +124,13 @@ def evaluate(case: Case, size: int) -> Result:
             time.perf_counter() - t0,
             error=f"{type(exc).__name__}: {str(exc).splitlines()[0][:160]}",
         )
-    fin = _all_finite(o.outputs)
+    fin = all_finite(o.outputs)
     return Result(
         case.group,
         case.name,
         case.range,
         fin if o.finite_expected else not fin,
-        _all_finite(o.grads) if o.grads else None,
+        all_finite(o.grads) if o.grads else None,
         o.deviation,
         o.tol,
         o.expected,
@@ -408,7 +408,7 @@ _DEFAULT_RADIUS_PROGRAM = (
 )
 
 
-def _blur_sigma_huge_default(size: int, *, limit_s: float = 20.0) -> Outcome:
+def blur_sigma_huge_default(size: int, *, limit_s: float = 20.0) -> Outcome:
     """``blur.gaussian(ones((4, 4)), 1e6)`` in a subprocess: it must finish within ``limit_s``
     (an unbounded default radius builds a kernel of 8 million taps and runs for minutes)."""
     import os
@@ -719,7 +719,7 @@ def cases() -> list[Case]:
         Case("frames", "Nx1 frame", _tiny_frames(7, 1), "7x1"),
         Case("blur", "sigma -> 0", _blur_sigma_small, "sigma 0, 1e-30, 1e-8"),
         Case("blur", "sigma 1e6, radius 7", _blur_sigma_huge_given, "sigma 1e6"),
-        Case("blur", "sigma 1e6, default radius", _blur_sigma_huge_default, "sigma 1e6"),
+        Case("blur", "sigma 1e6, default radius", blur_sigma_huge_default, "sigma 1e6"),
         Case("bilateral", "all weights underflow", _bilateral_underflow, "depth_sigma 1e-20, sigma_space 1e-3"),
         Case("bilateral", "depth step 1e6", _bilateral_depth_step, "depth 1 | 1e6"),
         Case("normals", "zero-length normals", _normals("zero"), "|n| = 0"),

@@ -35,7 +35,6 @@ SUITE = (
     "near/far 1e7 (1e-3..1e4)",
     "sky beside geometry",
     "1x1 frame",
-    "1xN frame",
     "sigma -> 0",
     "sigma 1e6, radius 7",
     "sigma 1e6, default radius",
@@ -70,12 +69,12 @@ def test_case(name):
     case = CASES[name]
     if name == "sigma 1e6, default radius":
         # a fixed default radius finishes in well under this (imports included)
-        out = stability._blur_sigma_huge_default(SIZE, limit_s=10.0)
+        out = stability.blur_sigma_huge_default(SIZE, limit_s=8.0)
         r = stability.Result(
             case.group,
             name,
             "",
-            stability._all_finite(out.outputs),
+            stability.all_finite(out.outputs),
             None,
             out.deviation,
             out.tol,
