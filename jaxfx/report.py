@@ -489,28 +489,41 @@ def _time_points(
 
 
 def _truth_curve(scene, name: str, spp_list: Sequence[int], ref_spp: int, progress: _Progress) -> list[dict[str, Any]]:
+    """The ground truth's cost: every count is a mean of independent traces of the smallest
+    count (other keys), so one compiled tracer serves them all; the time is the sum of those
+    traces; the standard error of a mean of k traces is ``sqrt(sum se_i^2) / k``."""
     from jaxfx.scene import ambient_occlusion, gbuffer
 
     gb = gbuffer(scene)
     ao = scene.ao
-    ref, _ = ambient_occlusion(jax.random.key(ao.seed + 1), scene, gb, samples=ref_spp, max_distance=ao.max_distance)
-    progress.step(f"reference {ref_spp} spp")
+    base = int(min(spp_list))
+    m = np.asarray(gb.mask)
+
+    def trace(i: int) -> tuple[np.ndarray, np.ndarray, float]:
+        key = jax.random.fold_in(jax.random.key(ao.seed), i)
+        t0 = time.perf_counter()
+        v, err = jax.block_until_ready(ambient_occlusion(key, scene, gb, samples=base, max_distance=ao.max_distance))
+        return np.asarray(v, np.float64), np.asarray(err, np.float64), time.perf_counter() - t0
+
+    trace(0)  # compile
+    n_ref = max(1, -(-int(ref_spp) // base))
+    ref = np.mean([trace(10_000 + i)[0] for i in range(n_ref)], axis=0)  # other keys than the curve's
+    progress.step(f"reference {n_ref * base} spp")
     out = []
     for spp in spp_list:
-        key = jax.random.key(ao.seed)
-        jax.block_until_ready(ambient_occlusion(key, scene, gb, samples=spp, max_distance=ao.max_distance))
-        t0 = time.perf_counter()
-        v, err = jax.block_until_ready(ambient_occlusion(key, scene, gb, samples=spp, max_distance=ao.max_distance))
-        ms = (time.perf_counter() - t0) * 1e3
-        m = gb.mask
+        k = max(1, round(spp / base))
+        runs = [trace(i) for i in range(k)]
+        v = np.mean([r[0] for r in runs], axis=0)
+        se = np.sqrt(np.sum([r[1] ** 2 for r in runs], axis=0)) / k
+        d = (v - ref)[m]
         out.append(
             {
                 "scene": name,
-                "spp": int(spp),
-                "stderr": float(np.asarray(err)[np.asarray(m)].mean()),
-                "rmse_vs_reference": float(metrics.rmse(v, ref, m)),
-                "reference_spp": int(ref_spp),
-                "trace_ms": ms,
+                "spp": int(k * base),
+                "stderr": float(se[m].mean()) if m.any() else float("nan"),
+                "rmse_vs_reference": float(np.sqrt(np.mean(d * d))) if d.size else float("nan"),
+                "reference_spp": int(n_ref * base),
+                "trace_ms": 1e3 * sum(r[2] for r in runs),
                 "shape": list(scene.camera.shape),
             }
         )
@@ -545,7 +558,7 @@ def run_report(
       truth_samples: ground-truth rays per pixel (default the scene's, 64 with ``quick``).
       rounds: interleaved timing rounds (default 7, 3 with ``quick``).
       truth_spp: rays per pixel of the ground truth's own curve (default 4..1024 against
-        4096; ``quick``: 4, 16, 64 against 256).
+        4096; ``quick``: 4, 16, 64 against 256); each a mean of traces of the smallest count.
       progress: draw a progress bar on stderr.
 
     Returns:

@@ -20,7 +20,7 @@ from jaxfx.effects import paramfile
 from jaxfx.scene import ambient_occlusion, builtin_scene, gbuffer, scene_from_dict, scene_to_dict
 
 SIZE = 16
-TRUTH_SPP = 8
+TRUTH_SPP = 4  # = the curve's smallest count: one compiled tracer for the whole test
 POINTS = (R.SweepPoint("hemisphere", 4, False, "none", "fitted"), R.SweepPoint("gtao", 4, True, "bilateral"))
 
 
@@ -33,7 +33,7 @@ def rep():
         time_shape=(SIZE, SIZE),
         truth_samples=TRUTH_SPP,
         rounds=1,
-        truth_spp=(2, 4),
+        truth_spp=(4, 8),
         progress=False,
     )
 
@@ -126,7 +126,7 @@ def test_writes_every_file(rep, tmp_path):
     doc = json.loads((tmp_path / "out" / "report.json").read_text())
     assert {"cpu_model", "cores", "jax", "jaxlib", "allocator", "xla_flags", "avx512"} <= set(doc["meta"]["machine"])
     assert doc["meta"]["batch_size"] == 1 and "smaller than the report's 960x540" in doc["meta"]["time_note"]
-    assert [c["spp"] for c in doc["truth_curve"]] == [2, 4]
+    assert [c["spp"] for c in doc["truth_curve"]] == [4, 8] and doc["truth_curve"][0]["reference_spp"] == 32
     md = (tmp_path / "out" / "report.md").read_text()
     front = [s["label"] for s in rep.summary if s["pareto"]]
     assert md.count("| * |") == len(front)
