@@ -29,7 +29,7 @@ import math
 import subprocess
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -703,6 +703,7 @@ def _effect(effect: str, depth, normal, cam):
 
 
 def cases() -> list[Case]:
+    """Every case, the cheap ones (no SSAO compilation) first."""
     out: list[Case] = []
     for s in (1e-4, 1e-2, 1e2, 1e4, 1e6):
         out.append(
@@ -735,10 +736,13 @@ def cases() -> list[Case]:
     ]
     for e in (*S.ESTIMATORS, "normals_from_depth", "blur", "bilateral", "texture", "sdf"):
         out.append(Case("float32 vs float64", e, _f32_vs_f64(e), "built-in scenes"))
-    return out
+    cheap = ("camera", "blur", "bilateral", "texture", "sdf")
+    f32 = [c for c in out if c.group == "float32 vs float64"]
+    first = [c for c in out if c.group in cheap] + [c for c in f32 if c.name not in S.ESTIMATORS]
+    return first + [c for c in out if c not in first]
 
 
-def table(results: list[Result], size: int) -> str:
+def table(results: list[Result], size: int, pending: Sequence[str] = ()) -> str:
     lines = [
         f"Frames {size}x{size} unless the case says otherwise. Pass = finite outputs, finite gradients and "
         "deviation within tolerance.",
@@ -757,6 +761,8 @@ def table(results: list[Result], size: int) -> str:
         )
     failed = [r for r in results if not r.passed]
     lines += ["", f"{len(results) - len(failed)} of {len(results)} cases pass."]
+    if pending:
+        lines += ["", f"Not run yet (the run stopped before them): {', '.join(pending)}."]
     return "\n".join(lines)
 
 
@@ -775,19 +781,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-write", action="store_true", help="print only")
     ap.add_argument("--only", nargs="*", default=None, help="groups to run")
     args = ap.parse_args(argv)
-    results = []
-    for case in cases():
-        if args.only and case.group not in args.only:
-            continue
+    todo = [c for c in cases() if not args.only or c.group in args.only]
+    results: list[Result] = []
+    write = not args.no_write and not args.only
+    for i, case in enumerate(todo):
         r = evaluate(case, args.size)
         print(
             f"{'pass' if r.passed else 'FAIL'} {r.group} / {r.name}  dev={r.deviation} {r.error} ({r.seconds:.1f} s)",
             file=sys.stderr,
+            flush=True,
         )
         results.append(r)
+        if write:  # after every case: a stopped run still leaves the cases it finished
+            write_doc(table(results, args.size, pending=[c.name for c in todo[i + 1 :]]))
     md = table(results, args.size)
     print(md)
-    if not args.no_write and not args.only:
+    if write:
         write_doc(md)
         print(f"wrote {DOC.relative_to(ROOT)}")
     return 0
