@@ -290,7 +290,7 @@ def _near_far(size: int) -> Outcome:
     uv = texture.uv_grid(size, size)
     pts = C.unproject(cam, uv, depth)
     uv2, z2 = C.project(cam, pts)
-    ao, g = _ssao_fn("gtao")(depth, C.normals_from_depth(cam, depth), cam, S.default_params("gtao"))
+    ao, g, _ = _ssao_fn("gtao")(depth, C.normals_from_depth(cam, depth), cam, S.default_params("gtao"))
     dev = max(_maxabs(uv2, uv), _maxabs(z2 / depth, 1.0))
     return Outcome([pts, uv2, z2, ao], [g], dev, 1e-4, "project(unproject(uv, d)) = (uv, d), relative in d")
 
