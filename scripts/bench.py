@@ -128,8 +128,10 @@ def markdown(result: dict) -> str:
         f"Machine: {machine_line(m)}.",
         "",
         f"Copy bandwidth measured in the same run: {result['bandwidth_gbs']:.1f} GB/s "
-        f"(fastest numpy copy of 64 MiB, read + write). Run {result['date']}, "
-        f"{'--quick' if result['quick'] else 'full sizes'}, {result['repeats']} interleaved rounds.",
+        f"({result.get('bandwidth_method', 'median of 7 numpy copies of 64 MiB, read + write')}). "
+        f"Run {result['date']}, "
+        f"{'--quick' if result['quick'] else 'full sizes'}, {result['repeats']} interleaved rounds, "
+        f"sections: {', '.join(result.get('sections') or sorted({r['section'] for r in result['rows']}))}.",
         "",
         "| group | impl | median ms | first ms | ratio to peer | bound ms | % of bound | throughput | note |",
         "|---|---|---|---|---|---|---|---|---|",
@@ -198,6 +200,8 @@ def main(argv: list[str] | None = None) -> int:
         repeats=args.repeats,
         machine=machine,
         bandwidth_gbs=bandwidth / 1e9,
+        bandwidth_method="fastest of 7 numpy copies of 64 MiB, read + write",
+        sections=args.only or sections(),
         rows=rows,
     )
     if args.csv:
