@@ -29,7 +29,7 @@ import math
 import subprocess
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -101,7 +101,7 @@ class Result:
         return self.finite_outputs and self.finite_grads is not False and dev_ok
 
 
-def _all_finite(xs: list[Any]) -> bool:
+def all_finite(xs: list[Any]) -> bool:
     return all(bool(np.all(np.isfinite(np.asarray(x, dtype=np.float64)))) for x in xs)
 
 
@@ -124,13 +124,13 @@ def evaluate(case: Case, size: int) -> Result:
             time.perf_counter() - t0,
             error=f"{type(exc).__name__}: {str(exc).splitlines()[0][:160]}",
         )
-    fin = _all_finite(o.outputs)
+    fin = all_finite(o.outputs)
     return Result(
         case.group,
         case.name,
         case.range,
         fin if o.finite_expected else not fin,
-        _all_finite(o.grads) if o.grads else None,
+        all_finite(o.grads) if o.grads else None,
         o.deviation,
         o.tol,
         o.expected,
@@ -290,7 +290,7 @@ def _near_far(size: int) -> Outcome:
     uv = texture.uv_grid(size, size)
     pts = C.unproject(cam, uv, depth)
     uv2, z2 = C.project(cam, pts)
-    ao, g = _ssao_fn("gtao")(depth, C.normals_from_depth(cam, depth), cam, S.default_params("gtao"))
+    ao, g, _ = _ssao_fn("gtao")(depth, C.normals_from_depth(cam, depth), cam, S.default_params("gtao"))
     dev = max(_maxabs(uv2, uv), _maxabs(z2 / depth, 1.0))
     return Outcome([pts, uv2, z2, ao], [g], dev, 1e-4, "project(unproject(uv, d)) = (uv, d), relative in d")
 
@@ -408,7 +408,7 @@ _DEFAULT_RADIUS_PROGRAM = (
 )
 
 
-def _blur_sigma_huge_default(size: int, *, limit_s: float = 20.0) -> Outcome:
+def blur_sigma_huge_default(size: int, *, limit_s: float = 20.0) -> Outcome:
     """``blur.gaussian(ones((4, 4)), 1e6)`` in a subprocess: it must finish within ``limit_s``
     (an unbounded default radius builds a kernel of 8 million taps and runs for minutes)."""
     import os
@@ -703,6 +703,7 @@ def _effect(effect: str, depth, normal, cam):
 
 
 def cases() -> list[Case]:
+    """Every case, the cheap ones (no SSAO compilation) first."""
     out: list[Case] = []
     for s in (1e-4, 1e-2, 1e2, 1e4, 1e6):
         out.append(
@@ -719,7 +720,7 @@ def cases() -> list[Case]:
         Case("frames", "Nx1 frame", _tiny_frames(7, 1), "7x1"),
         Case("blur", "sigma -> 0", _blur_sigma_small, "sigma 0, 1e-30, 1e-8"),
         Case("blur", "sigma 1e6, radius 7", _blur_sigma_huge_given, "sigma 1e6"),
-        Case("blur", "sigma 1e6, default radius", _blur_sigma_huge_default, "sigma 1e6"),
+        Case("blur", "sigma 1e6, default radius", blur_sigma_huge_default, "sigma 1e6"),
         Case("bilateral", "all weights underflow", _bilateral_underflow, "depth_sigma 1e-20, sigma_space 1e-3"),
         Case("bilateral", "depth step 1e6", _bilateral_depth_step, "depth 1 | 1e6"),
         Case("normals", "zero-length normals", _normals("zero"), "|n| = 0"),
@@ -735,10 +736,13 @@ def cases() -> list[Case]:
     ]
     for e in (*S.ESTIMATORS, "normals_from_depth", "blur", "bilateral", "texture", "sdf"):
         out.append(Case("float32 vs float64", e, _f32_vs_f64(e), "built-in scenes"))
-    return out
+    cheap = ("camera", "blur", "bilateral", "texture", "sdf")
+    f32 = [c for c in out if c.group == "float32 vs float64"]
+    first = [c for c in out if c.group in cheap] + [c for c in f32 if c.name not in S.ESTIMATORS]
+    return first + [c for c in out if c not in first]
 
 
-def table(results: list[Result], size: int) -> str:
+def table(results: list[Result], size: int, pending: Sequence[str] = ()) -> str:
     lines = [
         f"Frames {size}x{size} unless the case says otherwise. Pass = finite outputs, finite gradients and "
         "deviation within tolerance.",
@@ -757,6 +761,8 @@ def table(results: list[Result], size: int) -> str:
         )
     failed = [r for r in results if not r.passed]
     lines += ["", f"{len(results) - len(failed)} of {len(results)} cases pass."]
+    if pending:
+        lines += ["", f"Not run yet (the run stopped before them): {', '.join(pending)}."]
     return "\n".join(lines)
 
 
@@ -775,19 +781,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-write", action="store_true", help="print only")
     ap.add_argument("--only", nargs="*", default=None, help="groups to run")
     args = ap.parse_args(argv)
-    results = []
-    for case in cases():
-        if args.only and case.group not in args.only:
-            continue
+    todo = [c for c in cases() if not args.only or c.group in args.only]
+    results: list[Result] = []
+    write = not args.no_write and not args.only
+    for i, case in enumerate(todo):
         r = evaluate(case, args.size)
         print(
             f"{'pass' if r.passed else 'FAIL'} {r.group} / {r.name}  dev={r.deviation} {r.error} ({r.seconds:.1f} s)",
             file=sys.stderr,
+            flush=True,
         )
         results.append(r)
+        if write:  # after every case: a stopped run still leaves the cases it finished
+            write_doc(table(results, args.size, pending=[c.name for c in todo[i + 1 :]]))
     md = table(results, args.size)
     print(md)
-    if not args.no_write and not args.only:
+    if write:
         write_doc(md)
         print(f"wrote {DOC.relative_to(ROOT)}")
     return 0
