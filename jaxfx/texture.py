@@ -15,9 +15,9 @@ Conventions, stated once:
   ``catmull_rom`` (interpolating cubic, 4x4 taps).
 * Non-finite ``uv`` (NaN or +-inf in either component) is defined: the result is the
   ``border`` value (default 0) in every wrap mode, with zero gradient.
-* Any finite uv is safe and right: ``repeat`` and ``mirror`` first reduce uv modulo their
-  period (1 and 2), which is exact in floating point, and ``clamp``/``border`` coordinates
-  are clipped to +-2^22 texels (far outside, where the answer no longer changes).
+* Any finite uv is safe and right: ``repeat`` and ``mirror`` reduce the texel coordinate
+  ``u W`` modulo their period (``W``, ``2W``) with the exact ``fmod``, and ``clamp``/``border``
+  coordinates are clipped to +-2^22 texels (far outside, where the answer no longer changes).
 
 Every function keeps the texture's dtype and is differentiable in texture values and uv.
 float16 and bfloat16 textures are sampled in float32 and the result rounded to the input
@@ -155,15 +155,18 @@ class _Plane:
 
 
 def _scaled(s, n, dtype, wrap="clamp"):
-    """``s n`` (texel units); non-finite -> 0 with a flag. ``repeat``/``mirror`` reduce ``s``
-    modulo their period first (exact: the result of ``s - p floor(s / p)`` is representable),
-    the others clip to +-2^22 texels, so every finite ``s`` gives the right texel."""
+    """``s n`` (texel units, in the input's precision, as a GPU computes it); non-finite -> 0
+    with a flag. ``repeat``/``mirror`` then reduce it modulo their period (``n``, ``2n``) with
+    ``fmod``, which is exact, so the texel and its fraction are those of ``s n`` for every
+    finite ``s``; the others clip to +-2^22 texels, far past where the answer changes."""
     finite = jnp.isfinite(s)
     s = jnp.where(finite, s, 0.0).astype(dtype)
-    if wrap in ("repeat", "mirror"):
-        period = 1.0 if wrap == "repeat" else 2.0
-        s = s - period * jnp.floor(s / period)
     x = s * jnp.asarray(n, dtype)
+    if wrap in ("repeat", "mirror"):
+        # |s| >= 2^(mantissa + 1) is an even integer: s n is a whole number of periods (and
+        # s n itself may overflow), so it reads texel coordinate 0
+        whole = jnp.abs(s) >= float(2 ** (jnp.finfo(dtype).nmant + 1))
+        x = jnp.fmod(jnp.where(whole, 0.0, x), jnp.asarray(n if wrap == "repeat" else 2 * n, dtype))
     return jnp.clip(x, -_COORD_LIMIT, _COORD_LIMIT), finite
 
 
