@@ -178,3 +178,29 @@ def test_bad_input_messages(call, exc, words):
         call()
     for word in words:
         assert word in str(info.value), (word, str(info.value))
+
+
+@pytest.mark.parametrize("dtype", [jnp.float16, jnp.bfloat16])
+def test_half_precision_octahedral_round_trip(dtype, rng):
+    # computed in float32: the round trip is off only by the half-precision rounding of the
+    # stored coordinates and of the result (a few ulps of the dtype)
+    v = rng.normal(size=(64, 3))
+    n = jnp.asarray(v / np.linalg.norm(v, axis=-1, keepdims=True), dtype)
+    e = G.octahedral_encode(n)
+    back = G.octahedral_decode(e)
+    assert e.dtype == dtype and back.dtype == dtype
+    np.testing.assert_allclose(
+        np.asarray(back, np.float32), np.asarray(n, np.float32), atol=8 * float(jnp.finfo(dtype).eps)
+    )
+    packed = G.pack_normal_depth(n, jnp.ones(64, dtype))
+    nn, d = G.unpack_normal_depth(packed)
+    assert packed.dtype == dtype and nn.dtype == dtype and d.dtype == dtype
+
+
+def test_huge_and_subnormal_vectors_encode_like_unit_ones(rng):
+    v = rng.normal(size=(16, 3)).astype(np.float32)
+    unit = G.octahedral_encode(jnp.asarray(v / np.linalg.norm(v, axis=-1, keepdims=True)))
+    # |x| + |y| + |z| would overflow without the rescale; (XLA:CPU reads subnormal inputs as 0,
+    # so a subnormal vector is the zero vector, which encodes as (0, 0))
+    for s in (1e38, 1e-30):
+        np.testing.assert_allclose(G.octahedral_encode(jnp.asarray(v * np.float32(s))), unit, atol=2e-6)

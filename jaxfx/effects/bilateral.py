@@ -24,10 +24,11 @@ The SSAO denoiser of the frame pipeline. Conventions, stated once:
   ``sigma_space`` -> 0 and huge depth differences (``rel`` is clipped to ``+-1e6``, sigmas
   are floored at tiny values that change no weight, and a weight sum below ``sqrt(tiny)``
   (1e-18 in float32) counts as underflowed). Depth is divided by its largest surface value
-  first (``rel`` does not change), so every finite depth works, from subnormal to the
-  dtype's largest number.
-* Normals are renormalised (after dividing by their largest component, so subnormal and
-  huge ones too); zero-length or non-finite normals count as ``(0, 0, 1)``, facing the camera.
+  first (``rel`` does not change), so every finite depth works, from the smallest normal
+  number to the largest (XLA:CPU reads subnormal numbers as 0, i.e. as sky).
+* Normals are renormalised (after dividing by their largest component, so tiny and huge
+  ones too); zero-length (subnormal ones included: XLA:CPU reads them as 0) or non-finite
+  normals count as ``(0, 0, 1)``, facing the camera.
 * float16 and bfloat16 inputs are filtered in float32 and the result rounded to their dtype.
 * ``separable=True`` filters along X then along Y with the same guides (the classic SSAO
   blur; 2(2r+1) taps); it approximates the ``(2r+1)^2`` 2D filter and leaks around corners
