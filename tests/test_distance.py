@@ -81,18 +81,10 @@ def test_edt_no_background_is_inf_and_no_foreground_is_zero():
     assert np.all(np.isneginf(np.asarray(distance.signed_distance(jnp.zeros((64, 64), bool)))))
 
 
-def test_edt_long_distances_float32_correctly_rounded():
-    # squared distances above 2^24 are not exact in float32: the int32 path must still give
-    # scipy's float64 value rounded to float32 (a 1 x 5000 strip and a 2-row strip)
-    m = np.ones((2, 5000), bool)
-    m[1, 0] = False
-    out = np.asarray(distance.distance_transform(jnp.asarray(m)))
-    np.testing.assert_array_equal(out, scipy_edt(m).astype(np.float32))
-    assert out.max() > 4096
-
-
 def test_edt_long_distances_through_the_correctly_rounded_root(rng):
-    # squared distances of 2^24 .. 2^27 (one background pixel in a corner, a few random ones):
+    # squared distances above 2^24 are not exact in float32: the int32 path must still give
+    # scipy's float64 value rounded to float32. Squared distances up to 2^26 (one background
+    # pixel in a corner, then a few random ones):
     # scipy's float64 value rounded to float32 (innocuous double rounding)
     m = np.ones((48, 8192), bool)
     m[0, 0] = False
