@@ -162,6 +162,7 @@ def main(argv=None) -> int:
         spec = RenderSpec(e, results[e].spec.options)
         grid = grid_search(fit_sc, spec=spec, space=spc, base={"ssao": start}, points=a.grid_points)
         warm = fit_ssao(fit_sc, estimator=e, max_steps=a.max_steps)  # compiled programs reused: run time only
+        pol = fit_ssao(fit_sc, estimator=e, max_steps=a.max_steps, polish=True)  # + a hard 1-D polish
         ratio = warm.wall_time / max(grid.wall_time - grid.compile_time, 1e-9)
         md += [
             "",
@@ -173,12 +174,17 @@ def main(argv=None) -> int:
             f"{grid.wall_time - grid.compile_time:.2f} | {grid.wall_time:.2f} |",
             f"| Levenberg-Marquardt | {warm.steps} | {warm.loss_after:.5f} | {warm.wall_time:.2f} | "
             f"{results[e].wall_time:.2f} |",
+            f"| Levenberg-Marquardt + hard 1-D polish | {pol.steps} + {16 * len(pol.fields)} | {pol.loss_after:.5f} | "
+            f"{pol.wall_time:.2f} | - |",
+            "",
+            f"With the polish: {pol.wall_time / max(grid.wall_time - grid.compile_time, 1e-9):.3f} of the grid's run "
+            f"time, loss {'<=' if pol.loss_after <= grid.loss else '>'} the grid's best.",
             "",
             f"Gradient fit / grid run time: {ratio:.3f} (target <= 0.1); loss "
             f"{'<=' if warm.loss_after <= grid.loss else '>'} the grid's best. Grid axes: "
             + "; ".join(f"`{k}` {[round(v, 4) for v in vs]}" for k, vs in grid.axes.items()),
         ]
-        print(md[-4], md[-3], md[-1], sep="\n", flush=True)
+        print("\n".join(md[-9:]), flush=True)
 
     if not a.no_denoise:
         e = "hemisphere" if "hemisphere" in results else next(iter(results))

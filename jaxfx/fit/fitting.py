@@ -171,6 +171,7 @@ def _fit(
     progress: Callable[[str], None] | None,
     hold: Sequence[str] = (),
     radius_scan: bool = False,
+    polish: bool = False,
 ) -> FitResult:
     t0 = time.perf_counter()
     scenes = _check_scenes(fn, scenes, "scenes")
@@ -376,6 +377,18 @@ def _fit(
                 f"{fn}: 1-D search of {f.path}: {v:.4g} -> {cand[j]:.4g} (hard rmse {math.sqrt(max(losses[j], 0)):.5f})"
             )
 
+    if polish and np.any(free):
+        # the soft surrogate's minimum is not the hard one's: one sweep of bounded 1-D searches
+        # of every gradient-fitted field on the hard loss (16 values each, one batch program call)
+        for i in np.flatnonzero(free):
+            f = space.fields[i]
+            ys = np.repeat(y[None], 16, axis=0)
+            ys[1:, i] = y[i] + np.linspace(-1.5, 1.5, 15) * (0.35 if f.kind == "log" else 1.0)
+            losses = problem.losses(ys, hard0)
+            j = int(np.argmin(losses))
+            if j > 0 and losses[j] < losses[0]:
+                y = ys[j].copy()
+        say(f"{fn}: hard 1-D polish: rmse {_rms(rmse_all(y)):.5f}")
     after = _rms(rmse_all(y))
     if not after < loss_before:
         message = (
@@ -402,6 +415,7 @@ def fit_ssao(
     search: bool = True,
     hold: Sequence[str] = (),
     radius_scan: bool = True,
+    polish: bool = False,
     residual_scale: float = 1.0,
     progress: Callable[[str], None] | None = None,
 ) -> FitResult:
@@ -426,6 +440,9 @@ def fit_ssao(
       search: 1-D search the ``search`` fields (else they are held).
       hold: paths of fields held at the start value (e.g. ``("ssao.radius",)``); the
         compiled programs are the same as without.
+      polish: after the fit, one sweep of bounded 1-D searches of every gradient-fitted field
+        on the hard loss (16 values each, in the unconstrained space: log fields over
+        ``x e^[-0.53, 0.53]``).
       radius_scan: before the gradient fit, scan the radius over factors ``2^-7 .. 2^7`` of
         the start (hard loss) and start from the best (a radius far off has no gradient).
       residual_scale: a factor on every residual (normalised away; for tests).
@@ -462,6 +479,7 @@ def fit_ssao(
         progress=progress,
         hold=tuple(hold),
         radius_scan=radius_scan,
+        polish=polish,
     )
 
 
