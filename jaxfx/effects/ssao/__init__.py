@@ -67,6 +67,7 @@ __all__ = [
     "gtao",
     "ssao",
     "default_params",
+    "fitted_params",
 ]
 
 _ESTIMATORS = {
@@ -77,6 +78,30 @@ _ESTIMATORS = {
     "gtao": (gtao, GTAOParams),
 }
 ESTIMATORS = tuple(_ESTIMATORS)
+
+
+def fitted_params(estimator: str, *, reach: Any = None) -> eqx.Module:
+    """The params Module of ``estimator`` fitted to ray-traced ground truth (shipped with jaxfx).
+
+    The fits (``scripts/fit_ssao.py``, docs/design.md#fitting) store the radius as a fraction
+    of the ground truth's reach ``D``; the other lengths are relative to the radius already.
+
+    Args:
+        estimator: one of :data:`ESTIMATORS`.
+        reach: the reach ``D`` of the scene it is applied to, in world units (> 0); ``None``
+            returns the params in reach units (radius as a fraction of ``D``).
+
+    Returns:
+        The estimator's params Module (e.g. :class:`HemisphereParams`), radius in world units
+        when ``reach`` is given.
+
+    Raises:
+        ValueError: unknown estimator, no shipped fit for it, or ``reach`` not a positive number.
+    """
+    from jaxfx.effects import paramfile  # paramfile builds on this package
+
+    d = paramfile.fitted_params(estimator)
+    return d["ssao"] if reach is None else paramfile.to_world(d["ssao"], reach)
 
 
 def default_params(estimator: str) -> eqx.Module:
