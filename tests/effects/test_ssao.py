@@ -589,3 +589,18 @@ def test_constant_params_specialise_without_changing_the_result(estimator):
     assert " exp " not in constant_jaxpr and " log " not in constant_jaxpr
     assert np.asarray(traced).min() < 0.9  # there is occlusion
     np.testing.assert_allclose(np.asarray(constant), np.asarray(traced), atol=2e-6)
+
+
+def test_fitted_params_are_the_shipped_files_scaled_by_the_reach():
+    # reference: the shipped JSON read with the json module, radius times the reach
+    import json
+    from importlib import resources
+
+    for name in ("hemisphere", "sao"):
+        raw = json.loads((resources.files("jaxfx") / "data" / "fitted" / f"{name}.json").read_text())
+        p = S.fitted_params(name, reach=3.0)
+        assert type(p) is type(S.default_params(name))
+        np.testing.assert_allclose(float(p.radius), 3.0 * raw["ssao"]["radius"], rtol=1e-6)
+        np.testing.assert_allclose(float(S.fitted_params(name).radius), raw["ssao"]["radius"], rtol=1e-6)
+    with pytest.raises(ValueError, match="estimator"):
+        S.fitted_params("nope")
