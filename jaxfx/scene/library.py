@@ -52,7 +52,7 @@ def builtin_scene(name: str, *, dtype: Any = None) -> Scene:
     return load_scene(name, dtype=dtype)
 
 
-def sphere_mesh(resolution: int = 92, *, radius: float = 1.0, amplitude: float = 0.0, center: Any = (0.0, 0.0, 0.0)):
+def sphere_mesh(resolution: int, *, radius: float = 1.0, amplitude: float = 0.0, center: Any = (0.0, 0.0, 0.0)):
     """A closed triangle mesh of a sphere, optionally with a bumpy surface, made in code.
 
     The six faces of a cube, each an ``resolution x resolution`` grid of quads split into two
@@ -112,7 +112,7 @@ def sphere_mesh(resolution: int = 92, *, radius: float = 1.0, amplitude: float =
     return verts, faces.astype(np.int64)
 
 
-def mesh_scene(resolution: int = 92, *, size: int = 128, amplitude: float = 0.08, dtype: Any = None) -> Scene:
+def mesh_scene(*, resolution: int = 92, size: int = 128, amplitude: float = 0.08, dtype: Any = None) -> Scene:
     """A built-in scene made in code: a bumpy sphere mesh (:func:`sphere_mesh`, radius 1, centre
     ``(0, 0, 1.05)``, ``12 resolution²`` triangles; 101,568 by default) over the floor ``z = 0``,
     seen from ``(2.6, -3.4, 2.4)`` looking at ``(0, 0, 0.8)`` with a 45° field of view.
