@@ -229,17 +229,21 @@ def _unit_normals(n: jax.Array) -> jax.Array:
 
 
 def _scaled_depth(*depths: jax.Array) -> tuple[jax.Array, ...]:
-    """Depths divided by their common largest surface value, floored at tiny: ``rel`` is
-    unchanged, and every finite depth stays far below the ``_FAR`` sentinel. Invalid depth
-    (sky) stays invalid."""
+    """Depths scaled by the power of two at or above their common largest surface value:
+    exact (so ``rel`` is bit for bit unchanged), and every finite depth lands in (0, 1], far
+    below the ``_FAR`` sentinel. Invalid depth (sky) stays invalid."""
     oks = [jnp.isfinite(d) & (d > 0) for d in depths]
     big = jnp.max(
         jnp.stack([jnp.max(jnp.where(ok, d, jnp.zeros((), d.dtype))) for d, ok in zip(depths, oks, strict=True)])
     )
     big = lax.stop_gradient(jnp.where(big > 0, big, jnp.ones((), big.dtype)))  # rel does not depend on it
-    tiny = jnp.asarray(jnp.finfo(big.dtype).tiny, big.dtype)
+    _, e = jnp.frexp(big)  # big = m 2^e, m in [0.5, 1)
+    half = e // 2  # two factors 2^-half, 2^-(e - half): each a normal number
+    f1 = jnp.ldexp(jnp.ones((), big.dtype), -half)
+    f2 = jnp.ldexp(jnp.ones((), big.dtype), half - e)
+    tiny = jnp.asarray(jnp.finfo(big.dtype).tiny, big.dtype)  # a depth 1e-38 of the largest: kept positive
     return tuple(
-        jnp.where(ok, jnp.maximum(safe_divide_wide(d, big), tiny), jnp.asarray(jnp.inf, d.dtype))
+        jnp.where(ok, jnp.maximum(d * f1 * f2, tiny), jnp.asarray(jnp.inf, d.dtype))
         for d, ok in zip(depths, oks, strict=True)
     )
 
