@@ -610,12 +610,18 @@ def _sdf_empty_full(kind: str) -> Callable[[int], Outcome]:
         )
         expect = 0.0 if kind == "empty" else 1.0
         dev = _maxabs(np.asarray(img)[..., 3], expect)
+        outs = [enc, img]
+        if kind == "full":  # no background texel: the soft DT's sum is empty, +inf like the exact DT (documented)
+            dev = max(dev, 0.0 if bool(jnp.all(jnp.isposinf(soft))) else math.inf)
+        else:
+            outs.append(soft)
         return Outcome(
-            [enc, img, soft, jnp.where(jnp.isfinite(sd), 0.0, 0.0)],
+            outs,
             [g],
             dev,
             1e-6,
-            f"{kind} mask: decal alpha {expect:g} everywhere; encode, render, soft DT finite",
+            f"{kind} mask: decal alpha {expect:g} everywhere; encode, render finite"
+            + ("; soft DT +inf (no background, as the exact DT)" if kind == "full" else "; soft DT finite"),
             note=f"signed_distance: {'finite' if bool(jnp.all(jnp.isfinite(sd))) else 'inf (documented)'}",
         )
 
@@ -632,6 +638,8 @@ def _f32_vs_f64(effect: str) -> Callable[[int], Outcome]:
 
         worst, where = 0.0, ""
         outs = []
+        over, count = 0, 0
+        tol = _F32_TOL.get(effect, 1e-3)
         with jax.enable_x64(True):
             for name in BUILTIN_SCENES:
                 sc = builtin_scene(name, dtype=jnp.float64)
@@ -657,6 +665,9 @@ def _f32_vs_f64(effect: str) -> Callable[[int], Outcome]:
                     diff,
                     np.inf if not np.array_equal(np.isfinite(np.asarray(y32)), np.isfinite(np.asarray(y64))) else 0.0,
                 )
+                per_px = diff.reshape(diff.shape[:2] + (-1,)).max(axis=-1) if diff.ndim > 2 else diff
+                over += int(np.sum(per_px > tol))
+                count += per_px.size
                 if diff.size and float(diff.max()) >= worst:
                     worst = float(diff.max())
                     idx = np.unravel_index(int(np.argmax(diff)), diff.shape)
@@ -666,9 +677,9 @@ def _f32_vs_f64(effect: str) -> Callable[[int], Outcome]:
             outs,
             [],
             worst,
-            _F32_TOL.get(effect, 1e-3),
+            tol,
             "float32 = float64 result (input in float64)",
-            note=f"largest at {where}",
+            note=f"largest at {where}; {100.0 * over / max(count, 1):.2g} % of pixels over tolerance",
         )
 
     return run
