@@ -704,7 +704,7 @@ def _effect(effect: str, depth, normal, cam):
         uv = jnp.stack([v * 7.3, normal[..., 0] * 0.5 + 0.5], axis=-1)
         return texture.sample(jnp.asarray(np.random.default_rng(5).random((16, 16)), dt), uv, wrap="repeat")
     if effect == "sdf":
-        tex = sdf.encode(jnp.asarray(np.asarray(v) > 0.25), (32, 32), spread=4.0, bits=None).astype(dt)
+        tex = sdf.encode(jnp.asarray(np.asarray(v) > 0.25), depth.shape, spread=4.0, bits=None).astype(dt)
         uv = texture.uv_grid(*depth.shape, dtype=dt)
         return sdf.render(tex, uv, spread=4.0)
     raise ValueError(effect)
