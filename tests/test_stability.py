@@ -23,6 +23,10 @@ SIZE = 8
 stability.SSAO_ESTIMATORS = ("crytek", "gtao")
 
 KNOWN = {
+    "non-unit normals": (
+        "core (jaxfx/effects/bilateral.py): cross_bilateral does not normalise the guide normals, so "
+        "dot(n_p, n_q) ** normal_power overflows float32 for |n| = 1e3 (1e6 ** 8) and the weights turn NaN"
+    ),
     "sigma 1e6, default radius": (
         "core (jaxfx/effects/blur.py): the default radius of a huge sigma is unbounded "
         "(4 sigma = 4e6 taps each side), so blur.gaussian(ones((4, 4)), 1e6) runs for minutes"
