@@ -247,8 +247,8 @@ def pareto_mask(cost: Sequence[float], error: Sequence[float]) -> list[bool]:
     best = math.inf
     i = 0
     while i < len(order):
-        j = i
-        while j < len(order) and c[order[j]] == c[order[i]]:  # a run of equal cost
+        j = i + 1  # a run of equal cost (a NaN cost is a run of its own)
+        while j < len(order) and c[order[j]] == c[order[i]]:
             j += 1
         run = [k for k in order[i:j] if ok[k]]
         if run:
