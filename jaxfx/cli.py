@@ -4,7 +4,8 @@
     jaxfx demo [SCENE] [--out DIR] [--estimator E] [--params FILE] [--ground-truth FILE.npz]
                [--gt-samples N] [--width W --height H]
     jaxfx render SCENE --out DIR [--samples N] [--max-distance D] [--seed S]
-    jaxfx fit ...   (jaxfx.fit.command)
+    jaxfx fit ...      (jaxfx.fit.command)
+    jaxfx report ...   (jaxfx.report)
 
 ``cli`` only parses, prints and writes files: the frame is :mod:`jaxfx.pipeline`'s
 (:func:`jaxfx.pipeline.evaluate_scene`). Bad input is one line on stderr and exit status 2,
@@ -450,9 +451,11 @@ def build_parser() -> argparse.ArgumentParser:
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     _add_demo(subparsers)
     _add_render(subparsers)
-    from jaxfx.fit.command import add_fit_parser
+    from jaxfx.fit.command import add_fit_parser  # optimistix: imported when the parser is built
+    from jaxfx.report import add_report_parser
 
     add_fit_parser(subparsers)
+    add_report_parser(subparsers)
     return parser
 
 
