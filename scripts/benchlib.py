@@ -5,8 +5,9 @@ collects them, times every case in one process and prints one table with ratios 
 section's reference peer. Times are medians of repeats after a warm-up (compile) call;
 compile time is reported apart.
 
-:func:`machine_info` describes the machine every run prints and writes beside its rows (CPU
-model, cores, vector extensions, jax/jaxlib versions, allocator, XLA flags), and
+:func:`machine_info` / :func:`machine_line` (the package's :mod:`jaxfx.report.machine`, so
+bench and report describe machines alike) give the machine every run prints and writes beside
+its rows (CPU model, cores, vector extensions, jax/jaxlib versions, allocator, XLA flags), and
 :func:`copy_bandwidth` measures the memory bandwidth that ``Case.bytes`` rows are bounded by
 (docs/performance.md#bounds).
 """
@@ -14,15 +15,30 @@ model, cores, vector extensions, jax/jaxlib versions, allocator, XLA flags), and
 from __future__ import annotations
 
 import dataclasses
-import os
-import platform
 import statistics
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import jax
 import numpy as np
+
+from jaxfx.io import atomic_write
+from jaxfx.report import machine_info, machine_line
+
+__all__ = [
+    "Case",
+    "block",
+    "copy_bandwidth",
+    "machine_info",
+    "machine_line",
+    "pass_shares",
+    "pipeline_cases",
+    "time_call",
+    "time_interleaved",
+    "write_between_markers",
+]
 
 
 @dataclasses.dataclass
@@ -98,83 +114,6 @@ def time_interleaved(
                 times[i].append(time.perf_counter() - t0)
         done += 1
     return [f if isinstance(f, BaseException) else (f, statistics.median(times[i])) for i, f in enumerate(firsts)]
-
-
-_VECTOR_FLAGS = ("sse4_2", "avx", "avx2", "fma", "avx512f", "avx512bw", "avx512vl", "avx512_bf16", "amx_tile", "neon")
-
-
-def _cpuinfo() -> dict[str, Any]:
-    """CPU model, logical cores and the vector extensions from ``/proc/cpuinfo`` (Linux);
-    ``platform`` values elsewhere."""
-    model, flags = platform.processor() or platform.machine(), set()
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                key, _, value = line.partition(":")
-                key = key.strip()
-                if key in ("model name", "Model", "cpu model") and model in ("", platform.machine()):
-                    model = value.strip()
-                elif key in ("flags", "Features") and not flags:
-                    flags = set(value.split())
-    except OSError:  # not Linux: the model from platform, no flags
-        pass
-    return {
-        "cpu_model": model,
-        "cores": os.cpu_count(),
-        "cores_usable": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
-        "vector_flags": [f for f in _VECTOR_FLAGS if f in flags],
-        "avx512": "avx512f" in flags,
-    }
-
-
-def machine_info() -> dict[str, Any]:
-    """The machine a run measured: CPU (``jaxfx.xla.cpu_info()`` where that exists, else
-    ``/proc/cpuinfo``), jax and jaxlib versions, backend and devices, allocator (from
-    ``LD_PRELOAD``), ``XLA_FLAGS``, Python and OS. The same as ``jaxfx.report.machine_info``
-    where this checkout has the report layer (so bench and report describe machines alike)."""
-    try:
-        from jaxfx.report import machine_info as report_machine_info
-
-        return report_machine_info()
-    except ImportError:  # a checkout without jaxfx.report: the same fields from here
-        pass
-    import jaxlib
-
-    try:  # the core layer's own detection, where this checkout has it
-        from jaxfx.xla import cpu_info  # type: ignore[attr-defined]
-
-        cpu = dict(cpu_info()) if callable(cpu_info) else _cpuinfo()
-        cpu = {**_cpuinfo(), **cpu}
-    except ImportError:
-        cpu = _cpuinfo()
-    preload = os.environ.get("LD_PRELOAD", "")
-    if "tcmalloc" in preload:
-        alloc = "tcmalloc"
-    elif "jemalloc" in preload:
-        alloc = "jemalloc"
-    else:
-        alloc = "glibc malloc" if not preload else f"LD_PRELOAD={preload}"
-    return {
-        **cpu,
-        "jax": jax.__version__,
-        "jaxlib": jaxlib.__version__,
-        "backend": jax.default_backend(),
-        "devices": [str(d.device_kind) for d in jax.devices()],
-        "allocator": alloc,
-        "xla_flags": os.environ.get("XLA_FLAGS", ""),
-        "python": platform.python_version(),
-        "os": f"{platform.system()} {platform.release()}",
-    }
-
-
-def machine_line(m: dict[str, Any]) -> str:
-    """One printable line for :func:`machine_info`'s dict."""
-    flags = ",".join(m.get("vector_flags", [])) or "none found"
-    return (
-        f"{m['cpu_model']}, {m['cores']} logical cores ({m.get('cores_usable', m['cores'])} usable), "
-        f"AVX-512 {'yes' if m.get('avx512') else 'no'} (flags: {flags}); jax {m['jax']} / jaxlib {m['jaxlib']}, "
-        f"backend {m['backend']}; allocator {m['allocator']}; XLA_FLAGS={m['xla_flags'] or '(none)'}"
-    )
 
 
 def copy_bandwidth(nbytes: int = 64 << 20, *, repeats: int = 7) -> float:
@@ -270,3 +209,16 @@ def pass_shares(rows: list[dict[str, Any]]) -> None:
             delta = r["median_ms"] - prev
             r["note"] = f"pass {delta:+.2f} ms = {100 * delta / total:.0f} % of the full frame"
             prev = r["median_ms"]
+
+
+def write_between_markers(doc: Path, start: str, end: str, body: str, *, title: str) -> None:
+    """Replace the text between the ``start`` and ``end`` marker lines of ``doc`` with ``body``
+    (atomically). A missing file is created as ``# title`` with the markers; a file without
+    the markers gets them appended. The generated tables of docs/*.md live between such markers."""
+    text = doc.read_text() if doc.exists() else f"# {title}\n\n{start}\n{end}\n"
+    if start not in text or end not in text:
+        text = text.rstrip("\n") + f"\n\n{start}\n{end}\n"
+    head, rest = text.split(start, 1)
+    _, tail = rest.split(end, 1)
+    out = head + f"{start}\n{body}\n{end}" + tail
+    atomic_write(doc, lambda f: f.write(out.encode()))

@@ -36,6 +36,9 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "scripts"))
+
+from benchlib import write_between_markers  # noqa: E402
 
 from jaxfx import pipeline  # noqa: E402
 from jaxfx.camera import with_resolution  # noqa: E402
@@ -155,13 +158,7 @@ def grid_png(results) -> bytes:
 
 
 def write_doc(md: str) -> None:
-    text = DOC.read_text() if DOC.exists() else f"# SSAO\n\n{START}\n{END}\n"
-    if START not in text or END not in text:
-        text = text.rstrip("\n") + f"\n\n{START}\n{END}\n"
-    head, rest = text.split(START, 1)
-    _, tail = rest.split(END, 1)
-    body = f"{START}\n{md}\n{END}"
-    atomic_write(DOC, lambda f: f.write((head + body + tail).encode()))
+    write_between_markers(DOC, START, END, md, title="SSAO")
 
 
 def main(argv: list[str] | None = None) -> int:

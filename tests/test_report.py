@@ -130,6 +130,8 @@ def test_writes_every_file(rep, tmp_path):
     md = (tmp_path / "out" / "report.md").read_text()
     front = [s["label"] for s in rep.summary if s["pareto"]]
     assert md.count("| * |") == len(front)
+    if all(R.fitted_denoiser(e) is None for e in ("hemisphere", "gtao")):  # the shipped files carry none today
+        assert "No fitted denoiser was shipped" in md
     assert (tmp_path / "out" / "pareto.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
@@ -161,3 +163,16 @@ def test_cli_parser():
     R.add_report_parser(sub)
     args = ap.parse_args(["report", "--quick", "--scenes", "corner", "--out", "x"])
     assert args.func is R.cmd_report and args.quick and args.scenes == ["corner"] and args.out == "x"
+
+
+def test_fitted_denoiser_from_a_params_file(monkeypatch):
+    # a fitted file carrying ao_kernel: the "fitted" denoiser is the pipeline's "kernel" denoiser of
+    # radius len(ao_kernel) - 1, and the sweep offers it only for that estimator
+    shipped = paramfile.fitted_params("hemisphere")
+    with_kernel = {**shipped, "ao_kernel": np.array([1.0, 0.5])}
+    monkeypatch.setattr(paramfile, "fitted_params", lambda e: with_kernel if e == "hemisphere" else shipped)
+    assert R.fitted_denoiser("hemisphere") == ("kernel", 1)
+    cfg = R.SweepPoint("hemisphere", 4, False, "fitted").config()
+    assert (cfg.denoise, cfg.denoise_radius) == ("kernel", 1)
+    pts = R.sweep(quick=True, estimators=("hemisphere", "sao"), denoisers=("none", "fitted"))
+    assert {p.estimator for p in pts if p.denoise == "fitted"} == {"hemisphere"}

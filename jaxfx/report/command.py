@@ -1,0 +1,345 @@
+"""Running the report: the sweep on every scene, the timing, the ground truth's own curve, and the CLI.
+
+:func:`run_report` renders every configuration of the sweep through
+:func:`jaxfx.pipeline.render_frame` on every scene and measures it against the scene's
+ray-traced ground-truth AO (:func:`jaxfx.scene.ambient_occlusion`, the scene's own ``"ao"``
+settings) over the hit pixels. Each configuration is timed per frame at 960x540 (``--quick``:
+a smaller frame, stated in the report): the median of interleaved repeats after compilation
+(all configurations take turns, so a slow phase of a shared machine slows them all), compile
+time apart, batch size 1. ``jaxfx report`` is :func:`add_report_parser` / :func:`cmd_report`
+(docs/design.md#reports).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+
+from jaxfx import pipeline
+from jaxfx.report.machine import machine_info
+from jaxfx.report.pareto import pareto_mask
+from jaxfx.report.sweep import SweepPoint, evaluate_point, fitted_denoiser, point_params, render_fn, sweep
+from jaxfx.report.write import Report, write_report
+
+__all__ = ["run_report", "add_report_parser", "cmd_report"]
+
+TIME_SHAPE = (540, 960)
+QUICK_TIME_SHAPE = (64, 64)
+
+
+class _Progress:
+    """A one-line progress bar on stderr (silent when disabled)."""
+
+    def __init__(self, total: int, enabled: bool, label: str = "report") -> None:
+        self.total, self.done, self.enabled, self.label = max(total, 1), 0, enabled, label
+        self.t0 = time.perf_counter()
+
+    def step(self, what: str = "") -> None:
+        self.done += 1
+        if not self.enabled:
+            return
+        frac = self.done / self.total
+        bar = "#" * int(30 * frac)
+        el = time.perf_counter() - self.t0
+        sys.stderr.write(f"\r{self.label} [{bar:<30}] {self.done}/{self.total} {el:5.0f} s {what[:40]:<40}")
+        if self.done >= self.total:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+
+def _scene_at(name: str, width: int | None = None, height: int | None = None):
+    """The scene ``name`` (built-in or JSON path) with its camera at ``width x height``
+    (same eye, basis and vertical field of view; ``height`` defaults to keeping the aspect)."""
+    from jaxfx.camera import camera_from_dict
+    from jaxfx.scene import builtin_scene, load_scene, scene_from_dict, scene_to_dict
+
+    from_file = os.path.exists(name) or name.endswith(".json")
+    scene = load_scene(name) if from_file else builtin_scene(name)
+    if not width:
+        return scene
+    if height is None:
+        height = max(2, round(width * scene.camera.height / scene.camera.width / 2) * 2)
+    d = scene_to_dict(scene)
+    d["camera"]["width"], d["camera"]["height"] = int(width), int(height)
+    return scene_from_dict({**d, "camera": camera_from_dict(d["camera"], dtype=scene.dtype)})
+
+
+def _time_points(
+    points, frame, *, rounds: int, progress: _Progress, known: dict[str, float], max_distance: float | None
+) -> tuple[list[float], list[float]]:
+    """Per point: (compile s, median ms per frame), interleaved rounds after compilation.
+    The first call at the timing shape compiles, unless the evaluation already compiled
+    that shape: then ``known`` (label -> that first call's seconds) gives the compile time."""
+    fns, compile_s = [], []
+    for p in points:
+        cfg = p.config()
+        params = point_params(p, cfg, frame, max_distance)
+        f = render_fn(cfg)
+        t0 = time.perf_counter()
+        jax.block_until_ready(f(frame, params))
+        compile_s.append(known.get(p.label, time.perf_counter() - t0))
+        fns.append(lambda f=f, pr=params: f(frame, pr))
+        progress.step(f"warm-up {p.label}")
+    times: list[list[float]] = [[] for _ in points]
+    for _ in range(rounds):
+        for i, fn in enumerate(fns):
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn())
+            times[i].append(time.perf_counter() - t0)
+        progress.step("timing round")
+    return compile_s, [statistics.median(t) * 1e3 for t in times]
+
+
+def _truth_curve(scene, name: str, spp_list: Sequence[int], ref_spp: int, progress: _Progress) -> list[dict[str, Any]]:
+    """The ground truth's cost: every count is a mean of independent traces of the smallest
+    count (other keys), so one compiled tracer serves them all; the time is the sum of those
+    traces; the standard error of a mean of k traces is ``sqrt(sum se_i^2) / k``."""
+    from jaxfx.scene import ambient_occlusion, gbuffer
+
+    gb = gbuffer(scene)
+    ao = scene.ao
+    base = int(min(spp_list))
+    m = np.asarray(gb.mask)
+
+    def trace(i: int) -> tuple[np.ndarray, np.ndarray, float]:
+        key = jax.random.fold_in(jax.random.key(ao.seed), i)
+        t0 = time.perf_counter()
+        v, err = jax.block_until_ready(ambient_occlusion(key, scene, gb, samples=base, max_distance=ao.max_distance))
+        return np.asarray(v, np.float64), np.asarray(err, np.float64), time.perf_counter() - t0
+
+    trace(0)  # compile
+    n_ref = max(1, -(-int(ref_spp) // base))
+    ref = np.mean([trace(10_000 + i)[0] for i in range(n_ref)], axis=0)  # other keys than the curve's
+    progress.step(f"reference {n_ref * base} spp")
+    out = []
+    for spp in spp_list:
+        k = max(1, round(spp / base))
+        runs = [trace(i) for i in range(k)]
+        v = np.mean([r[0] for r in runs], axis=0)
+        se = np.sqrt(np.sum([r[1] ** 2 for r in runs], axis=0)) / k
+        d = (v - ref)[m]
+        out.append(
+            {
+                "scene": name,
+                "spp": int(k * base),
+                "stderr": float(se[m].mean()) if m.any() else float("nan"),
+                "rmse_vs_reference": float(np.sqrt(np.mean(d * d))) if d.size else float("nan"),
+                "reference_spp": int(n_ref * base),
+                "trace_ms": 1e3 * sum(r[2] for r in runs),
+                "shape": list(scene.camera.shape),
+            }
+        )
+        progress.step(f"truth {spp} spp")
+    return out
+
+
+def run_report(
+    scenes: Sequence[str] | None = None,
+    *,
+    quick: bool = False,
+    points: Sequence[SweepPoint] | None = None,
+    size: int | None = None,
+    time_shape: tuple[int, int] | None = None,
+    truth_samples: int | None = None,
+    rounds: int | None = None,
+    truth_spp: Sequence[int] | None = None,
+    progress: bool = True,
+) -> Report:
+    """Run the sweep on ``scenes`` and time it.
+
+    Args:
+      scenes: built-in scene names or scene JSON paths (default: every built-in scene;
+        ``quick``: ``sphere_on_plane`` and ``corner``).
+      quick: the small sweep (:func:`sweep`), scenes at 64 px wide, ground truth of 64
+        rays, timing at 64x64, 3 rounds: about a minute on 2 idle cores.
+      points: the configurations (default :func:`sweep` of ``quick``).
+      size: render every scene this many pixels wide (keeping its aspect; default the
+        scene's own resolution, 64 with ``quick``).
+      time_shape: ``(H, W)`` of the timing frame (default 540x960; 64x64 with ``quick``, the
+        error frames, so nothing compiles twice).
+      truth_samples: ground-truth rays per pixel (default the scene's, 64 with ``quick``).
+      rounds: interleaved timing rounds (default 7, 3 with ``quick``).
+      truth_spp: rays per pixel of the ground truth's own curve (default 4..1024 against
+        4096; ``quick``: 4, 16, 64 against 256); each a mean of traces of the smallest count.
+      progress: draw a progress bar on stderr.
+
+    Returns:
+      Report: rows, summary (Pareto marked), the ground truth's curve and metadata.
+
+    Raises:
+      ValueError: an unknown scene name (from :func:`jaxfx.scene.builtin_scene`).
+    """
+    from jaxfx.scene import BUILTIN_SCENES, ambient_occlusion, gbuffer
+
+    names = list(scenes or (("sphere_on_plane", "corner") if quick else BUILTIN_SCENES))
+    pts = list(points if points is not None else sweep(quick=quick))
+    size = size if size is not None else (64 if quick else None)
+    tshape = tuple(time_shape or (QUICK_TIME_SHAPE if quick else TIME_SHAPE))
+    rounds = rounds or (3 if quick else 7)
+    spp_list = tuple(truth_spp or ((4, 16, 64) if quick else (4, 16, 64, 256, 1024)))
+    ref_spp = 4 * max(spp_list)
+    total = len(names) * (1 + len(pts)) + len(pts) + rounds + len(spp_list) + 1
+    bar = _Progress(total, progress)
+    frames = {}
+    rows = []
+    first_call: dict[str, float] = {}
+    for name in names:
+        scene = _scene_at(name, size)
+        gb = gbuffer(scene)
+        ao_set = scene.ao
+        spp = truth_samples or (64 if quick else ao_set.samples)
+        truth, err = ambient_occlusion(
+            jax.random.key(ao_set.seed), scene, gb, samples=spp, max_distance=ao_set.max_distance
+        )
+        frame = pipeline.frame_from_gbuffer(gb, scene.camera)
+        frames[name] = (scene, frame)
+        bar.step(f"truth {name}")
+        for p in pts:
+            t0 = time.perf_counter()
+            errs = evaluate_point(p, frame, truth, max_distance=ao_set.max_distance)
+            first_call.setdefault(p.label, time.perf_counter() - t0)
+            row = {
+                "label": p.label,
+                "estimator": p.estimator,
+                "samples": p.samples,
+                "half_resolution": p.half_resolution,
+                "denoise": p.denoise,
+                "params": p.params,
+                "scene": Path(name).stem,
+                "width": scene.camera.width,
+                "height": scene.camera.height,
+                "truth_spp": spp,
+                "truth_stderr": float(np.asarray(err)[np.asarray(gb.mask)].mean()),
+                **errs,
+            }
+            rows.append(row)
+            bar.step(f"{name} {p.label}")
+    # timing: one frame at the timing size (the first scene re-rendered), all points interleaved
+    first_scene, first_frame = frames[names[0]]
+    known: dict[str, float] = {}
+    if tuple(first_scene.camera.shape) == tshape:
+        tframe, known = first_frame, first_call
+    else:
+        tscene = _scene_at(names[0], tshape[1], tshape[0])
+        tframe = pipeline.frame_from_gbuffer(gbuffer(tscene), tscene.camera)
+    compile_s, ms = _time_points(
+        pts, tframe, rounds=rounds, progress=bar, known=known, max_distance=first_scene.ao.max_distance
+    )
+    per = {p.label: (c, t) for p, c, t in zip(pts, compile_s, ms, strict=True)}
+    for row in rows:
+        row["compile_s"], row["ms"] = per[row["label"]]
+    summary = []
+    for p in pts:
+        mine = [r for r in rows if r["label"] == p.label]
+        summary.append(
+            {
+                **{k: mine[0][k] for k in ("label", "estimator", "samples", "half_resolution", "denoise", "params")},
+                "rmse": float(np.mean([r["rmse"] for r in mine])),
+                "mae": float(np.mean([r["mae"] for r in mine])),
+                "bias": float(np.mean([r["bias"] for r in mine])),
+                "ms": per[p.label][1],
+                "compile_s": per[p.label][0],
+            }
+        )
+    front = pareto_mask([s["ms"] for s in summary], [s["rmse"] for s in summary])
+    for s, f in zip(summary, front, strict=True):
+        s["pareto"] = bool(f)
+    for row in rows:
+        row["pareto"] = next(s["pareto"] for s in summary if s["label"] == row["label"])
+    cscene, _ = frames[names[0]]
+    curve = _truth_curve(cscene, Path(names[0]).stem, spp_list, ref_spp, bar)
+    meta = {
+        "scenes": [Path(n).stem for n in names],
+        "quick": quick,
+        "error_size": "scene's own" if size is None else f"{size} px wide",
+        "time_shape": list(tshape),
+        "time_note": (
+            f"time per frame at {tshape[1]}x{tshape[0]}"
+            + (" (--quick: smaller than the report's 960x540)" if tshape != TIME_SHAPE else "")
+            + f", batch size 1, median of {rounds} interleaved rounds after compilation (compile apart), "
+            "AO output only (ssao + denoise passes) on the first scene's G-buffer"
+        ),
+        "fitted_note": (
+            "fitted params: jaxfx/data/fitted/<estimator>.json (reach units) scaled by each scene's reach D "
+            "(ao.max_distance, else 0.15 x median hit depth), as the fit defines it; the fit's target is the truth "
+            "bounded at D, the report's is the scene's own ground truth"
+        ),
+        "denoiser_note": _denoiser_note(pts),
+        "batch_size": 1,
+        "rounds": rounds,
+        "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+        "machine": machine_info(),
+    }
+    return Report(rows, summary, curve, meta)
+
+
+# ---------------------------------------------------------------------------- writing
+
+
+def add_report_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Declare ``jaxfx report [--scenes ...] [--quick] [--out DIR]`` on ``subparsers``.
+
+    Args:
+      subparsers: the ``jaxfx`` command's ``add_subparsers()`` object.
+
+    Returns:
+      argparse.ArgumentParser: the ``report`` subparser (its ``func`` is :func:`cmd_report`).
+    """
+    p = subparsers.add_parser(
+        "report",
+        help="AO error against time per frame over a sweep of pipeline configurations",
+        description=(
+            "Sweep estimator, samples per pixel (4-64), full/half resolution, denoiser and default/fitted params "
+            "through the pipeline on every scene; write DIR/report.csv, report.json, report.md (Pareto-optimal "
+            "configurations marked) and pareto.png. --quick: a small sweep at small sizes (about a minute on 2 cores)."
+        ),
+    )
+    p.add_argument("--scenes", nargs="*", default=None, metavar="SCENE", help="built-in names or JSON paths")
+    p.add_argument("--quick", action="store_true", help="small sweep, small sizes, timing at 64x64")
+    p.add_argument("--out", default="report", metavar="DIR", help="output folder (default ./report)")
+    p.add_argument("--size", type=int, default=None, metavar="W", help="render scenes W pixels wide for the errors")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_report)
+    return p
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    """Run ``jaxfx report`` from parsed arguments; prints the files written.
+
+    Args:
+      args: from :func:`add_report_parser`'s parser.
+
+    Returns:
+      int: exit status 0.
+    """
+    report = run_report(args.scenes, quick=args.quick, size=args.size, progress=not args.quiet)
+    written = write_report(report, args.out)
+    for name, path in written.items():
+        print(f"{name}: {path if path is not None else 'skipped (matplotlib not installed)'}")
+    best = [s for s in report.summary if s["pareto"]]
+    print(f"{len(report.summary)} configurations, {len(best)} Pareto-optimal: " + ", ".join(s["label"] for s in best))
+    return 0
+
+
+def _denoiser_note(points: Sequence[SweepPoint]) -> str:
+    """What the ``"fitted"`` denoiser of the sweep stands for, or that none was shipped."""
+    used = sorted({p.estimator for p in points if p.denoise == "fitted"})
+    if used:
+        kinds = ", ".join(f"{e}: {fitted_denoiser(e)[0]}" for e in used)
+        return f"fitted denoiser: the ao_kernel / bilateral params of jaxfx/data/fitted/<estimator>.json ({kinds})"
+    ests = sorted({p.estimator for p in points})
+    if any(fitted_denoiser(e) is not None for e in ests):
+        return ""
+    return (
+        "no fitted denoiser was shipped: no fitted params file of these estimators carries ao_kernel or bilateral "
+        "params, so the denoiser axis has no 'fitted' entry"
+    )

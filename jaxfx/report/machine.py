@@ -1,0 +1,82 @@
+"""The machine a measurement ran on, as a record and as one printable line.
+
+The CPU comes from :func:`jaxfx.xla.cpu_info` (``/proc/cpuinfo`` read once, there); the rest
+from jax, the environment (``LD_PRELOAD``, ``XLA_FLAGS``) and :mod:`platform`.
+``scripts/benchlib.py`` prints and records the same (docs/design.md#reports).
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+from typing import Any
+
+import jax
+
+from jaxfx import xla
+
+__all__ = ["machine_info", "machine_line"]
+
+
+def machine_info() -> dict[str, Any]:
+    """The machine a measurement ran on.
+
+    Returns:
+      dict: ``cpu_model``, ``cores`` (logical), ``cores_usable`` (this process's affinity),
+      ``vector_flags`` (the SIMD extensions found, :func:`jaxfx.xla.cpu_info`'s ``flags``),
+      ``vector_width`` (bits), ``avx512`` (bool); ``jax``, ``jaxlib``, ``backend``,
+      ``devices``, ``allocator`` (from ``LD_PRELOAD``: tcmalloc, jemalloc or glibc malloc),
+      ``xla_flags`` (``XLA_FLAGS``), ``python`` and ``os``.
+
+    Raises:
+      Nothing of its own (an unreadable ``/proc/cpuinfo`` gives the :mod:`platform` model
+      and no flags).
+    """
+    import jaxlib
+
+    cpu = xla.cpu_info()
+    preload = os.environ.get("LD_PRELOAD", "")
+    if "tcmalloc" in preload:
+        alloc = "tcmalloc"
+    elif "jemalloc" in preload:
+        alloc = "jemalloc"
+    else:
+        alloc = f"LD_PRELOAD={preload}" if preload else "glibc malloc"
+    return {
+        "cpu_model": cpu["model"],
+        "cores": cpu["cores"],
+        "cores_usable": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else cpu["cores"],
+        "vector_flags": list(cpu["flags"]),
+        "vector_width": cpu["vector_width"],
+        "avx512": "avx512f" in cpu["flags"],
+        "jax": jax.__version__,
+        "jaxlib": jaxlib.__version__,
+        "backend": jax.default_backend(),
+        "devices": [str(d.device_kind) for d in jax.devices()],
+        "allocator": alloc,
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
+        "python": platform.python_version(),
+        "os": f"{platform.system()} {platform.release()}",
+    }
+
+
+def machine_line(m: dict[str, Any]) -> str:
+    """One printable line describing a machine record (reports and benchmarks print it).
+
+    Args:
+      m: a dict from :func:`machine_info` (or one read back from a ``report.json`` /
+        ``bench.json``; ``cores_usable``, ``vector_flags``, ``avx512`` may be missing).
+
+    Returns:
+      str: CPU model, cores, AVX-512 and SIMD flags, jax / jaxlib, backend, allocator, XLA_FLAGS.
+
+    Raises:
+      KeyError: ``m`` lacks ``cpu_model``, ``cores``, ``jax``, ``jaxlib``, ``backend``,
+        ``allocator`` or ``xla_flags``.
+    """
+    flags = ",".join(m.get("vector_flags", [])) or "none found"
+    return (
+        f"{m['cpu_model']}, {m['cores']} logical cores ({m.get('cores_usable', m['cores'])} usable), "
+        f"AVX-512 {'yes' if m.get('avx512') else 'no'} (flags: {flags}); jax {m['jax']} / jaxlib {m['jaxlib']}, "
+        f"backend {m['backend']}; allocator {m['allocator']}; XLA_FLAGS={m['xla_flags'] or '(none)'}"
+    )

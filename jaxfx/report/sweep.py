@@ -1,0 +1,310 @@
+"""The report's sweep: its configurations, their pipeline configs and params, and their errors.
+
+A :class:`SweepPoint` is one configuration (estimator, samples per pixel, resolution,
+denoiser, default or fitted params); :func:`sweep` lists the report's points,
+:func:`evaluate_point` renders one through :func:`jaxfx.pipeline.render_frame` and measures it
+against ground truth (masked RMSE, MAE, bias). Fitted params come from the estimator's
+shipped params file (:func:`jaxfx.effects.paramfile.fitted_params`, reach units, scaled by
+:func:`reach`); the ``"fitted"`` denoiser is the file's ``ao_kernel`` (the ``"kernel"``
+denoiser) or ``bilateral`` params, offered only where the file has them
+(docs/design.md#reports).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxfx import metrics, pipeline
+from jaxfx.effects import ssao as ssao_mod
+
+__all__ = [
+    "SweepPoint",
+    "sweep",
+    "ssao_options",
+    "reach",
+    "evaluate_point",
+    "fitted_denoiser",
+    "point_params",
+    "render_fn",
+]
+
+SAMPLE_COUNTS = (4, 8, 16, 32, 64)
+QUICK_SAMPLE_COUNTS = (4, 16)
+REPORT_DENOISERS = ("none", "gaussian", "bilateral", "bilateral_2d", "fitted")
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepPoint:
+    """One configuration of the sweep.
+
+    Attributes:
+      estimator: SSAO estimator name (:data:`jaxfx.effects.ssao.ESTIMATORS`).
+      samples: depth samples per pixel (4 to 64; :func:`ssao_options` maps it to the
+        estimator's own options).
+      half_resolution: SSAO at half resolution, jointly upsampled.
+      denoise: the pipeline's denoiser (``"none"``, ``"gaussian"``, ``"bilateral"``,
+        ``"bilateral_2d"``, ``"kernel"``) or ``"fitted"`` (the fitted params file's denoiser,
+        :func:`fitted_denoiser`).
+      params: ``"default"`` or ``"fitted"`` (the fitted params file of the estimator).
+    """
+
+    estimator: str
+    samples: int
+    half_resolution: bool = False
+    denoise: str = "bilateral"
+    params: str = "default"
+
+    @property
+    def label(self) -> str:
+        """A short unique name, e.g. ``gtao-16-full-bilateral-default``."""
+        res = "half" if self.half_resolution else "full"
+        return f"{self.estimator}-{self.samples}-{res}-{self.denoise}-{self.params}"
+
+    def config(self, outputs: Sequence[str] = ("ao",)) -> pipeline.PipelineConfig:
+        """The :class:`jaxfx.pipeline.PipelineConfig` of this point (AO output only by default)."""
+        denoise, radius = self.denoise, {}
+        if denoise == "fitted":
+            denoise, r = fitted_denoiser(self.estimator) or ("none", None)
+            radius = {} if r is None else {"denoise_radius": r}
+        return pipeline.PipelineConfig(
+            estimator=self.estimator,
+            ssao_options=ssao_options(self.estimator, self.samples),
+            half_resolution=self.half_resolution,
+            denoise=denoise,
+            outputs=tuple(outputs),
+            **radius,
+        )
+
+
+def ssao_options(estimator: str, samples: int) -> tuple[tuple[str, Any], ...]:
+    """The estimator's keyword options for about ``samples`` depth samples per pixel.
+
+    crytek, hemisphere and sao take ``samples`` as it is; hbao ``directions x steps`` and
+    gtao ``2 sides x slices x steps`` are the nearest factorisations (4 -> hbao 2x2, gtao
+    1x2; 16 -> 4x4, 2x4; 64 -> 8x8, 4x8).
+
+    Args:
+      estimator: one of :data:`jaxfx.effects.ssao.ESTIMATORS`.
+      samples: samples per pixel (>= 1).
+
+    Returns:
+      tuple: ``((name, value), ...)`` for :class:`jaxfx.pipeline.PipelineConfig`.
+
+    Raises:
+      ValueError: an unknown estimator or ``samples < 1``.
+    """
+    if estimator not in ssao_mod.ESTIMATORS:
+        raise ValueError(f"ssao_options: estimator must be one of {ssao_mod.ESTIMATORS}, got {estimator!r}")
+    if int(samples) < 1:
+        raise ValueError(f"ssao_options: samples must be >= 1, got {samples!r}")
+    n = int(samples)
+    if estimator == "hbao":
+        d = max(1, round(math.sqrt(n)))
+        return (("directions", d), ("steps", max(1, round(n / d))))
+    if estimator == "gtao":
+        per_side = max(1, n // 2)
+        slices = max(1, round(math.sqrt(per_side / 2)))
+        return (("slices", slices), ("steps", max(1, round(per_side / slices))))
+    return (("samples", n),)
+
+
+def _fitted_file(estimator: str) -> dict[str, Any] | None:
+    """The shipped fitted params of ``estimator`` (``jaxfx.effects.paramfile.fitted_params``,
+    reach units), or None where this installation has none."""
+    try:
+        from jaxfx.effects import paramfile  # the fit layer's params files, where present
+    except ImportError:
+        return None
+    try:
+        path = paramfile.fitted_path(estimator)
+        return paramfile.fitted_params(estimator) if path.exists() else None
+    except (FileNotFoundError, ValueError, OSError):
+        return None
+
+
+def fitted_denoiser(estimator: str) -> tuple[str, int | None] | None:
+    """The pipeline denoiser the ``"fitted"`` denoiser of ``estimator`` stands for.
+
+    Args:
+      estimator: one of :data:`jaxfx.effects.ssao.ESTIMATORS`.
+
+    Returns:
+      ``("kernel", radius)`` where the shipped fitted params file carries ``ao_kernel``
+      (``radius = len(ao_kernel) - 1``), else ``("bilateral", None)`` (the config's own
+      radius) where it carries ``bilateral``, else None: no fitted denoiser was shipped.
+
+    Raises:
+      Nothing of its own: an unknown estimator or an unreadable file gives None.
+    """
+    fitted = _fitted_file(estimator)
+    if fitted is None:
+        return None
+    if fitted.get("ao_kernel") is not None:
+        return "kernel", len(fitted["ao_kernel"]) - 1
+    if fitted.get("bilateral") is not None:
+        return "bilateral", None
+    return None
+
+
+def reach(frame: pipeline.Frame, max_distance: float | None) -> float:
+    """The reach ``D`` fitted params are scaled by (the fit's definition): the scene's
+    ``ao.max_distance``, else 0.15 x the median depth of the hit pixels.
+
+    Args:
+      frame: the frame (depth and mask).
+      max_distance: the scene's AO ray length, or None (unbounded).
+
+    Returns:
+      float: D in world units.
+    """
+    if max_distance is not None:
+        return float(max_distance)
+    d = np.asarray(frame.depth, np.float64)[np.asarray(frame.mask)]
+    return 0.15 * float(np.median(d)) if d.size else 1.0
+
+
+def sweep(
+    *,
+    quick: bool = False,
+    estimators: Sequence[str] | None = None,
+    samples: Sequence[int] | None = None,
+    denoisers: Sequence[str] | None = None,
+    fitted: bool = True,
+) -> list[SweepPoint]:
+    """The configurations of the report.
+
+    Full: every estimator x samples (4, 8, 16, 32, 64) x full / half resolution x denoiser
+    (none, gaussian, bilateral, bilateral_2d, and fitted where the estimator's fitted params file
+    carries a denoiser), and the fitted params at 16 samples with the
+    bilateral denoiser where a fitted params file exists. Quick: samples 4 and 16, full
+    resolution for all and half resolution at 16 samples with the bilateral denoiser,
+    denoisers none and bilateral.
+
+    Args:
+      quick: the small sweep.
+      estimators, samples, denoisers: replace the sweep's own lists. The ``"fitted"``
+        denoiser is kept only for estimators whose fitted params file carries one
+        (:func:`fitted_denoiser`).
+      fitted: add the fitted-params points where fit results exist.
+
+    Returns:
+      list[SweepPoint]: in a stable order (estimator, samples, resolution, denoiser).
+
+    Raises:
+      ValueError: an unknown estimator or denoiser.
+    """
+    ests = tuple(estimators or ssao_mod.ESTIMATORS)
+    for e in ests:
+        if e not in ssao_mod.ESTIMATORS:
+            raise ValueError(f"sweep: estimators must be from {ssao_mod.ESTIMATORS}, got {e!r}")
+    dens = tuple(denoisers or (("none", "bilateral") if quick else REPORT_DENOISERS))
+    for d in dens:
+        if d not in (*pipeline.DENOISERS, "fitted"):
+            raise ValueError(f"sweep: denoisers must be from {(*pipeline.DENOISERS, 'fitted')}, got {d!r}")
+    counts = tuple(samples or (QUICK_SAMPLE_COUNTS if quick else SAMPLE_COUNTS))
+    out = []
+    for e in ests:
+        mine = tuple(d for d in dens if d != "fitted" or (fitted and fitted_denoiser(e) is not None))
+        for n in counts:
+            for half in (False, True):
+                for d in mine:
+                    if half and quick and (n != max(counts) or d != mine[-1]):
+                        continue
+                    out.append(SweepPoint(e, n, half, d))
+        if fitted and _fitted_file(e) is not None:
+            for d in dict.fromkeys(("bilateral", *mine[:1])):
+                out.append(SweepPoint(e, 16 if 16 in counts else max(counts), False, d, "fitted"))
+    return out
+
+
+def point_params(
+    point: SweepPoint, config: pipeline.PipelineConfig, frame: pipeline.Frame, max_distance: float | None
+) -> pipeline.PipelineParams:
+    """The pipeline params of one sweep point on one frame.
+
+    Args:
+      point: the configuration.
+      config: ``point.config()`` (passed in so callers build it once).
+      frame: the frame its fitted radius is scaled to (:func:`reach`).
+      max_distance: the scene's AO ray length, or None (unbounded).
+
+    Returns:
+      :class:`jaxfx.pipeline.PipelineParams`: the defaults; for ``params="fitted"`` the
+      fitted SSAO (and bilateral) params of the estimator scaled to the frame's reach; for
+      the ``"fitted"`` denoiser the file's ``ao_kernel`` or ``bilateral`` params.
+
+    Raises:
+      ValueError: from :func:`jaxfx.pipeline.default_params` for an invalid ``config``.
+    """
+    import equinox as eqx
+
+    params = pipeline.default_params(config)
+    fitted = _fitted_file(point.estimator) if "fitted" in (point.params, point.denoise) else None
+    if fitted is None:
+        return params
+    if point.params == "fitted":
+        from jaxfx.effects import paramfile
+
+        params = eqx.tree_at(lambda p: p.ssao, params, paramfile.to_world(fitted["ssao"], reach(frame, max_distance)))
+    if fitted.get("bilateral") is not None:
+        params = eqx.tree_at(lambda p: p.bilateral, params, fitted["bilateral"])
+    if point.denoise == "fitted" and fitted.get("ao_kernel") is not None:
+        params = eqx.tree_at(lambda p: p.ao_kernel, params, jnp.asarray(fitted["ao_kernel"], jnp.float32))
+    return params
+
+
+def _errors(ao: Any, truth: Any, mask: Any) -> dict[str, float]:
+    ao, truth, mask = jnp.asarray(ao), jnp.asarray(truth), jnp.asarray(mask)
+    d = np.asarray(ao, np.float64)[np.asarray(mask)] - np.asarray(truth, np.float64)[np.asarray(mask)]
+    return {
+        "rmse": float(metrics.rmse(ao, truth, mask)),
+        "mae": float(metrics.mae(ao, truth, mask)),
+        "bias": float(d.mean()) if d.size else float("nan"),
+    }
+
+
+def evaluate_point(
+    point: SweepPoint, frame: pipeline.Frame, truth: Any, *, max_distance: float | None = None
+) -> dict[str, float]:
+    """Masked RMSE, MAE and bias of one configuration's AO on one frame, against ``truth``.
+
+    Args:
+      point: the configuration.
+      frame: the :class:`jaxfx.pipeline.Frame` (its mask selects the measured pixels).
+      truth: ``(H, W)`` ground-truth visibility.
+      max_distance: the scene's AO ray length (None: unbounded); fitted params are scaled
+        to the reach it gives (:func:`reach`).
+
+    Returns:
+      dict: ``rmse``, ``mae``, ``bias`` (floats).
+    """
+    config = point.config()
+    ao = render_fn(config)(frame, point_params(point, config, frame, max_distance))["ao"]
+    return _errors(ao, truth, frame.mask)
+
+
+_RENDER_CACHE: dict[pipeline.PipelineConfig, Callable] = {}
+
+
+def render_fn(config: pipeline.PipelineConfig) -> Callable:
+    """The jitted :func:`jaxfx.pipeline.render_frame` of ``config`` (one per config, cached).
+
+    Args:
+      config: the pipeline config (hashable).
+
+    Returns:
+      Callable: ``(frame, params) -> dict`` of the config's outputs.
+
+    Raises:
+      Nothing when built; the call raises what :func:`jaxfx.pipeline.render_frame` raises.
+    """
+    if config not in _RENDER_CACHE:
+        _RENDER_CACHE[config] = jax.jit(lambda f, p, c=config: pipeline.render_frame(f, c, p))
+    return _RENDER_CACHE[config]
