@@ -9,6 +9,11 @@
 Parameters are stored and fitted in units of the reach ``D`` of the ground truth (the radius
 as a fraction of it; :mod:`jaxfx.effects.paramfile`), in an unconstrained space that keeps each
 in its meaningful range (:mod:`jaxfx.fit.space`). :func:`grid_search` is the exhaustive baseline.
+
+Modules: :mod:`~jaxfx.fit.core` (scenes, rendering, the solve), :mod:`~jaxfx.fit.space`,
+:mod:`~jaxfx.fit.fitting` (:func:`fit_ssao`, :func:`fit_joint`, :func:`evaluate`),
+:mod:`~jaxfx.fit.denoiser` (:func:`fit_denoiser`), :mod:`~jaxfx.fit.grid` (:func:`grid_search`),
+:mod:`~jaxfx.fit.result` (:class:`FitResult`), :mod:`~jaxfx.fit.command` (``jaxfx fit``).
 """
 
 from jaxfx.fit import space
@@ -25,19 +30,10 @@ from jaxfx.fit.core import (
     render,
     with_ground_truth,
 )
-from jaxfx.fit.fitting import (
-    DEFAULT_ANNEAL,
-    DEFAULT_OPTIONS,
-    FitResult,
-    GridResult,
-    default_grid,
-    evaluate,
-    fit_denoiser,
-    fit_joint,
-    fit_ssao,
-    gaussian_half_kernel,
-    grid_search,
-)
+from jaxfx.fit.denoiser import fit_denoiser, gaussian_half_kernel
+from jaxfx.fit.fitting import DEFAULT_ANNEAL, DEFAULT_OPTIONS, evaluate, fit_joint, fit_ssao
+from jaxfx.fit.grid import GridResult, default_grid, grid_search
+from jaxfx.fit.result import FitResult
 
 __all__ = [
     "space",

@@ -15,7 +15,8 @@ import jax
 import numpy as np
 
 from jaxfx.fit.core import FitScene, prepare_scene, render
-from jaxfx.fit.fitting import FitResult, fit_ssao
+from jaxfx.fit.fitting import fit_ssao
+from jaxfx.fit.result import FitResult
 from jaxfx.io import atomic_write, write_png
 
 __all__ = ["FIT_SCENES", "HOLDOUT_SCENES", "add_fit_parser", "cmd_fit", "write_images", "write_report", "loss_curve"]
