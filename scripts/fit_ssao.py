@@ -200,25 +200,18 @@ def main(argv=None) -> int:
                 RenderSpec(e, o, "bilateral", r), {"ssao": p, "bilateral": BilateralParams()}, held
             ),
         }
-        fk = fit_denoiser(
-            fit_sc,
-            estimator=e,
-            ssao_params=p,
-            denoiser="kernel",
-            radius=r,
-            options=opts,
-            holdout=held,
-            progress=lambda s: print(s, flush=True),
-        )
-        fb = fit_denoiser(
-            fit_sc,
-            estimator=e,
-            ssao_params=p,
-            denoiser="bilateral",
-            radius=r,
-            options=opts,
-            holdout=held,
-            progress=lambda s: print(s, flush=True),
+        fk, fb = (
+            fit_denoiser(
+                fit_sc,
+                estimator=e,
+                ssao_params=p,
+                denoiser=d,
+                radius=r,
+                options=opts,
+                holdout=held,
+                progress=lambda s: print(s, flush=True),
+            )
+            for d in ("kernel", "bilateral")
         )
         rows = {k: _rms(list(v.values())) for k, v in base.items()}
         rows["fitted kernel"] = fk.holdout_rmse("after")

@@ -178,33 +178,21 @@ def ssao_space(estimator: str, params: Any = None) -> Space:
     fo = _falloff_fields("ssao.falloff", p.falloff, fixed_end=estimator == "gtao")
     if estimator == "gtao" and not isinstance(p.falloff, ssao.PolynomialFalloff):
         fo = [Field("ssao.falloff.start", "sigmoid", 0.0, 1.0)]
+
+    def log(*names: str) -> list[Field]:
+        return [Field(f"ssao.{n}", "log") for n in names]
+
+    bias = Field("ssao.bias", "sigmoid", 0.0, 0.5)
     table = {
-        "crytek": [Field("ssao.radius", "sigmoid", 0.1, 4.0, search=True), *fo, Field("ssao.contrast", "log")],
-        "hemisphere": [
-            Field("ssao.radius", "log"),
-            Field("ssao.bias", "sigmoid", 0.0, 0.5),
-            *fo,
-            Field("ssao.power", "log"),
-        ],
-        "sao": [
-            Field("ssao.radius", "log"),
-            Field("ssao.bias", "sigmoid", 0.0, 0.5),
-            Field("ssao.epsilon", "log"),
-            Field("ssao.intensity", "log"),
-            *fo,
-            Field("ssao.power", "log"),
-        ],
-        "hbao": [
-            Field("ssao.radius", "log"),
-            Field("ssao.angle_bias", "sigmoid", 0.0, 1.2),
-            Field("ssao.strength", "log"),
-            *fo,
-        ],
+        "crytek": [Field("ssao.radius", "sigmoid", 0.1, 4.0, search=True), *fo, *log("contrast")],
+        "hemisphere": [*log("radius"), bias, *fo, *log("power")],
+        "sao": [*log("radius"), bias, *log("epsilon", "intensity"), *fo, *log("power")],
+        "hbao": [*log("radius"), Field("ssao.angle_bias", "sigmoid", 0.0, 1.2), *log("strength"), *fo],
         "gtao": [
-            Field("ssao.radius", "log"),
+            *log("radius"),
             *fo,
             Field("ssao.thin_occluder_compensation", "sigmoid", 0.0, 4.0),
-            Field("ssao.final_power", "log"),
+            *log("final_power"),
             Field("ssao.sample_distribution_power", "sigmoid", 0.5, 4.0, search=True),
         ],
     }
