@@ -272,6 +272,20 @@ def test_half_precision_computes_in_float32(estimator, dtype):
     np.testing.assert_allclose(v[1], 0.75 if estimator == "crytek" else 1.0, atol=float(jnp.finfo(dtype).eps))
 
 
+@pytest.mark.parametrize("estimator", S.ESTIMATORS)
+def test_float32_input_with_x64_enabled_stays_float32(estimator):
+    # numpy float64 constants (slice turns, polynomial coefficients) are not weakly typed: under
+    # x64 they widened float32 frames, and gtao's loop carry raised a TypeError. Reference: the
+    # same estimator without x64 (the same float32 arithmetic).
+    cam, gb = planes_gbuffer(VIEWS[0], [FLOOR, WALL])
+    f = jax.jit(lambda g, c: S.ssao(g, c, estimator=estimator, **OPTS[estimator]))
+    ref = np.asarray(f(gb, cam))
+    with jax.enable_x64(True):  # the same jitted function retraces with x64 on
+        got = f(gb, cam)
+    assert got.dtype == jnp.float32
+    np.testing.assert_allclose(np.asarray(got), ref, atol=1e-5)
+
+
 def test_half_precision_half_resolution():
     # gtao with half_resolution (the downsample and joint upsample too) in float16; bfloat16
     # takes the same casts (test_half_precision_computes_in_float32)

@@ -45,7 +45,8 @@ _ATAN32 = _atan_coefficients(7)
 
 def _atan_poly(t: jax.Array) -> jax.Array:
     """``atan(t)`` for ``t`` in [0, 1] (coefficients by dtype: float32 needs fewer)."""
-    coef = _ATAN32 if t.dtype == jnp.float32 else _ATAN
+    # numpy float64 scalars are not weakly typed: in t's dtype, or float32 widens under x64
+    coef = (_ATAN32 if t.dtype == jnp.float32 else _ATAN).astype(t.dtype)
     t2 = t * t
     poly = jnp.zeros_like(t) + coef[-1]
     for c in coef[-2::-1]:

@@ -88,7 +88,8 @@ def gtao(
     p, noise_planes, tan = setup.params, setup.noise, setup.tan_half_fov
     weight = _falloff_weight(p)
     angle = math.pi * np.arange(n_slices) / n_slices
-    turn = np.stack([np.cos(angle), np.sin(angle)], -1)
+    # in the compute dtype: numpy float64 scalars are not weakly typed and would widen float32 under x64
+    turn = np.stack([np.cos(angle), np.sin(angle)], -1).astype(tan.dtype)
     step_distances = _gtao_step_distances(noise_planes, p.sample_distribution_power, n_slices, n_steps, tan.dtype)
 
     def tile(frame, c0, s0, jitter):
