@@ -1,0 +1,167 @@
+"""Gaussian taps, kernel and sigma checks, and kernel folding for short axes
+(package-private; docs/references.md#gaussian-blur).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+from jax.scipy.special import erf, erfc
+
+from jaxfx import _checks
+
+__all__ = [
+    "GAUSSIAN_METHODS",
+    "SIGMA_FLOOR",
+    "check_kernel",
+    "check_sigma",
+    "fold",
+    "sigma_array",
+    "gaussian_taps",
+    "folded_gaussian",
+]
+
+GAUSSIAN_METHODS = ("sampled", "integrated")
+# Below this sigma every off-centre weight of a kernel is exactly 0 in float32 and float64
+# (sampled: exp(-1 / (2 * 0.01**2)) = exp(-5000); integrated: erfc(0.5 / (0.01 * sqrt 2)) =
+# erfc(35.4), below the smallest float64), so flooring sigma here keeps 1/sigma**2 and
+# d/dsigma finite for any positive sigma without changing a single weight.
+SIGMA_FLOOR = 0.01
+# Above this radius a folded Gaussian's tails are summed in closed form, not tap by tap.
+_DIRECT_RADIUS = 2**22
+
+
+def check_kernel(fn: str, name: str, kernel: Any, dtype: Any) -> jax.Array:
+    """``kernel`` checked (1D, odd length 2r+1, real) and cast to ``dtype``; errors name ``fn`` and ``name``."""
+    kernel = _checks.as_array(fn, name, kernel)
+    shape = tuple(np.shape(kernel))
+    if len(shape) != 1:
+        raise ValueError(f"{fn}: {name} must be a 1D array of odd length 2r+1, got shape {shape}")
+    if shape[0] % 2 == 0:
+        raise ValueError(f"{fn}: {name} must have odd length 2r+1, got length {shape[0]}")
+    kd = jnp.result_type(kernel)
+    if not (jnp.issubdtype(kd, jnp.floating) or jnp.issubdtype(kd, jnp.integer)):
+        raise TypeError(f"{fn}: {name} must be real (floating or integer), got {kd}")
+    return jnp.asarray(kernel).astype(dtype)
+
+
+def check_sigma(fn: str, sigma: Any) -> float | None:
+    """Validate ``sigma`` (a positive real scalar); return it as a float when it is concrete."""
+    s = _checks.real_scalar(fn, "sigma", sigma)
+    if s is None:
+        return None
+    if not (np.isfinite(s) and s > 0):
+        raise ValueError(f"{fn}: sigma must be a finite number > 0, got {s}")
+    return s
+
+
+# ---------------------------------------------------------------------------- folding
+
+
+def _fold_radius(n: int, mode: str) -> int:
+    """The most taps each side a kernel needs on an axis of ``n`` pixels with ``mode``:
+    the extension repeats with period ``P`` (``reflect`` 2n, ``mirror`` 2n - 2, ``wrap`` n)
+    or is constant beyond the edge pixel (``nearest``: n - 1; ``constant``: n, where every
+    tap is ``cval``), so longer kernels fold onto this many taps without changing a value."""
+    if mode == "reflect":
+        return n
+    if mode == "mirror":
+        return max(n - 1, 0)
+    if mode == "wrap":
+        return n // 2
+    return n - 1 if mode == "nearest" else n
+
+
+def fold(w: jax.Array, n: int, mode: str) -> jax.Array:
+    """Kernel ``w`` (length 2r+1) folded onto ``2R + 1`` taps, ``R = _fold_radius(n, mode)``,
+    with the same result on an axis of ``n`` pixels (a symmetric kernel stays symmetric).
+
+    Periodic modes sum the weights of taps ``k`` that are equal modulo the period (for an
+    even period the tap half a period away is split between ``-R`` and ``R``); ``nearest``
+    and ``constant`` add every weight beyond ``R`` onto the outermost tap. Static slices and
+    reshapes only: the program does not grow with ``r``."""
+    r = (w.shape[0] - 1) // 2
+    big_r = _fold_radius(n, mode)
+    if r <= big_r:
+        return w
+    if mode in ("nearest", "constant"):
+        lo = jnp.sum(w[: r - big_r + 1], keepdims=True)
+        hi = jnp.sum(w[r + big_r :], keepdims=True)
+        return jnp.concatenate([lo, w[r - big_r + 1 : r + big_r], hi])
+    period = {"reflect": 2 * n, "mirror": 2 * n - 2, "wrap": n}[mode]
+    if period <= 1:  # one pixel: every tap reads it
+        return jnp.sum(w, keepdims=True)
+    left = (-r) % period  # zeros in front so that position 0 is an offset = 0 mod period
+    total = -(-(left + 2 * r + 1) // period) * period
+    f = jnp.pad(w, (left, total - left - 2 * r - 1)).reshape(-1, period).sum(axis=0)  # f[q]: offsets = q
+    folded = jnp.concatenate([f[period - big_r :], f[: big_r + 1]])  # offsets -R..R
+    if period % 2 == 0:  # offset R = -R (mod period): half the weight at each end
+        half = jnp.asarray(0.5, w.dtype)
+        folded = folded.at[0].multiply(half).at[-1].multiply(half)
+    return folded
+
+
+def sigma_array(fn: str, sigma: Any, s_val: float | None, dtype: Any) -> jax.Array:
+    """``sigma`` as an array of ``dtype``, checked (traced: ``eqx.error_if``) and floored."""
+    s = jnp.asarray(sigma).astype(dtype)
+    if s_val is None:
+        s = eqx.error_if(s, ~(s > 0), f"{fn}: sigma must be > 0")
+    return jnp.maximum(s, jnp.asarray(SIGMA_FLOOR, dtype))
+
+
+def gaussian_taps(s: jax.Array, r: int, method: str, start: int | None = None, count: int | None = None) -> jax.Array:
+    """Unnormalised weights of offsets ``start .. start + count - 1`` (default ``-r..r``);
+    the offsets come from an ``iota``, so no constant of the kernel's size enters the program."""
+    start = -r if start is None else start
+    count = 2 * r + 1 if count is None else count
+    k = (lax.iota(jnp.int32, count) + start).astype(s.dtype)
+    if method == "sampled":
+        return jnp.exp(-0.5 * jnp.square(k / s))
+    scale = s * math.sqrt(2.0)
+    a = jnp.abs(k)
+    hi = (a + 0.5) / scale
+    lo = (a - 0.5) / scale
+    return jnp.where(a == 0, erf(hi), 0.5 * (erfc(lo) - erfc(hi)))
+
+
+def folded_gaussian(s: jax.Array, s_val: float | None, r: int, n: int, mode: str, method: str) -> jax.Array:
+    """The normalised Gaussian kernel of radius ``r`` folded for an axis of ``n`` pixels
+    (:func:`fold`): equal in effect to :func:`gaussian_kernel`, with at most
+    ``2 _fold_radius(n, mode) + 1`` taps.
+
+    Sums over the folded tails take O(r) time in one vectorised op up to ``_DIRECT_RADIUS``;
+    beyond it the periodic modes are uniform once ``sigma >= 2 P`` (by Poisson summation the
+    folded weights differ from ``1 / P`` by ``exp(-2 pi^2 sigma^2 / P^2) < 1e-34``: a huge
+    sigma gives the mean), and the ``nearest``/``constant`` tails are summed in closed form
+    (the normal CDF; the trapezoid rule for ``sampled``, exact to ``O(1 / sigma^2)``).
+    """
+    big_r = _fold_radius(n, mode)
+    if r <= big_r:
+        w = gaussian_taps(s, r, method)
+        return w / jnp.sum(w)
+    period = {"reflect": 2 * n, "mirror": 2 * n - 2, "wrap": n}.get(mode)
+    if big_r == 0:
+        return jnp.ones((1,), s.dtype)
+    if period is not None and s_val is not None and s_val >= 2 * period:
+        w = jnp.full((2 * big_r + 1,), 1.0 / period, s.dtype)
+        if period % 2 == 0:
+            w = w.at[0].set(0.5 / period).at[-1].set(0.5 / period)
+        return w
+    if r <= _DIRECT_RADIUS or period is not None:
+        w = fold(gaussian_taps(s, r, method), n, mode)
+        return w / jnp.sum(w)
+    inner = gaussian_taps(s, r, method, start=-(big_r - 1), count=2 * big_r - 1)
+    scale = s * math.sqrt(2.0)
+    if method == "sampled":  # sum_{j=R}^{r} exp(-j^2 / 2 s^2) by the trapezoid rule
+        g = jnp.exp(-0.5 * jnp.square(float(big_r) / s)) + jnp.exp(-0.5 * jnp.square(float(r) / s))
+        tail = s * math.sqrt(math.pi / 2) * (erf(float(r) / scale) - erf(float(big_r) / scale)) + 0.5 * g
+    else:  # the masses of pixels R..r telescope
+        tail = 0.5 * (erfc((big_r - 0.5) / scale) - erfc((float(r) + 0.5) / scale))
+    w = jnp.concatenate([tail[None], inner, tail[None]])
+    return w / jnp.sum(w)

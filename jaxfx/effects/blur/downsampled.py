@@ -1,0 +1,132 @@
+"""Gaussian blur at reduced resolution: :func:`gaussian_downsampled` (docs/references.md#gaussian-blur)."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+from jaxfx import _checks, texture
+from jaxfx._numerics import compute_dtype
+from jaxfx.effects.blur._kernels import GAUSSIAN_METHODS, SIGMA_FLOOR, check_sigma
+from jaxfx.effects.blur._passes import gaussian_passes
+from jaxfx.effects.blur._stencil import border_index, border_mode, check_cval, pixel_mask
+from jaxfx.effects.blur.filters import gaussian
+from jaxfx.effects.blur.kernels import default_radius
+
+__all__ = ["gaussian_downsampled"]
+
+
+def _upsample_variance(factor: int) -> float:
+    """Mean variance (pixels^2) that bilinear upsampling by ``factor`` adds: output phase
+    ``p`` lies ``a_p = frac((p + 0.5) / f - 0.5)`` of a low-res pixel past a sample, and
+    a 2-tap lerp there has variance ``f^2 a_p (1 - a_p)``."""
+    a = np.mod((np.arange(factor) + 0.5) / factor - 0.5, 1.0)
+    return float(factor**2 * np.mean(a * (1 - a)))
+
+
+def _reduced_sigma_floor(factor: int) -> float:
+    """Smallest sigma the reduced path can reach: box + upsampling variance alone."""
+    return math.sqrt((factor**2 - 1) / 12 + _upsample_variance(factor))
+
+
+_RESIZE_WRAP = {"reflect": "mirror", "wrap": "repeat"}  # others upsample with clamp
+
+
+def gaussian_downsampled(
+    image: jax.Array,
+    sigma: Any,
+    *,
+    factor: int = 2,
+    radius: int | None = None,
+    border: str = "reflect",
+    method: str = "sampled",
+    cval: Any = 0.0,
+) -> jax.Array:
+    """Approximate :func:`gaussian` for large ``sigma`` at reduced resolution: box-average
+    ``factor x factor`` blocks, blur the small image, upsample bilinearly.
+
+    The low-resolution blur has ``sigma_low = sqrt(sigma^2 - v_box - v_up) / factor`` (low-res
+    pixels), where ``v_box = (f^2 - 1) / 12`` and ``v_up`` (0.75 for ``f = 2``) are the
+    variances (full-res pixels^2) that the box and the bilinear upsampling add, so the total
+    matches ``sigma``; ``sigma`` must exceed ``sqrt(v_box + v_up)`` (1.0 for ``f = 2``).
+    ``radius`` counts *low-res* taps (default :func:`default_radius` of ``sigma_low``). Work
+    drops by about ``factor^3`` (``factor^2`` fewer pixels, ``factor`` x fewer taps).
+    Block ``k`` covers full-res pixels ``[k f, k f + f)`` (its centre maps to full-res index
+    ``k f + (f - 1)/2``, docs/design.md#conventions); a size that ``f`` does not divide is first extended with
+    ``border``. Upsampling (:func:`jaxfx.texture.resize` to the padded size, then cropped)
+    wraps with ``mirror``/``repeat`` for ``reflect``/``wrap`` and clamps otherwise.
+
+    Error against ``gaussian(image, sigma)`` (float64, 128 x 128, ``factor=2``, default
+    radii, ``reflect``), as a fraction of the input's range: uniform white noise
+    ``sigma=2``: max 0.044, RMS 0.011; ``sigma=4``: max 0.010, RMS 0.0028; ``sigma=8``: max
+    0.0020, RMS 0.0006. A unit step edge: max 0.015 / 0.0037 / 0.0009 for ``sigma`` 2 / 4 / 8.
+    Smooth content (wavelength 8 sigma): max 0.0071 / 0.0009 / 0.0001. So it pays from
+    ``sigma`` about 4 on. Sizes that ``factor`` does not divide are off by up to 0.03 within
+    ``2 sigma`` of the bottom/right border (37 x 51 noise, ``sigma=8``): the extension there
+    reflects about the padded edge, not the image's.
+
+    Args:
+      image: ``(H, W)`` or ``(H, W, C)`` floating image.
+      sigma: real scalar > the floor above; traced is allowed with ``radius`` (a traced sigma
+        at or below the floor fails through :func:`equinox.error_if`, see
+        :func:`gaussian_kernel`).
+      factor: block size, a Python int >= 1 (1 is :func:`gaussian`); radius, border,
+        method, cval: as :func:`gaussian` (radius in low-res taps).
+    Returns:
+      The image's shape and dtype (half precision computed in float32).
+    Raises:
+      ValueError: sigma at or below the floor, factor < 1, and :func:`gaussian`'s errors.
+      TypeError: as :func:`gaussian`.
+    """
+    fn = "gaussian_downsampled"
+    image = _checks.check_image(fn, image)
+    mode = border_mode(fn, border)
+    _checks.check_choice(fn, "method", method, GAUSSIAN_METHODS)
+    check_cval(fn, cval)
+    f = _checks.check_positive_int(fn, "factor", factor)
+    s_val = check_sigma(fn, sigma)
+    if f == 1:
+        return gaussian(image, sigma, radius=radius, border=border, method=method, cval=cval)
+    floor = _reduced_sigma_floor(f)
+    if s_val is not None and s_val <= floor:
+        raise ValueError(f"{fn}: sigma must be > {floor:.4g} for factor {f}, got {s_val}")
+    out_dtype = image.dtype
+    dtype = compute_dtype(out_dtype)
+    image = image.astype(dtype)
+    s = jnp.asarray(sigma).astype(dtype)
+    if s_val is None:
+        s = eqx.error_if(s, ~(s > floor), f"{fn}: sigma must be > {floor:.4g} for factor {f}")
+    extra = jnp.asarray(floor**2, dtype)
+    s_low = jnp.sqrt(jnp.maximum(jnp.square(s) - extra, jnp.asarray(SIGMA_FLOOR**2, dtype))) / f
+    if radius is None:
+        if s_val is None:
+            raise ValueError(f"{fn}: radius must be given when sigma is traced, got radius=None")
+        radius = default_radius(math.sqrt(s_val**2 - floor**2) / f)
+    radius = _checks.check_positive_int(fn, "radius", radius)
+    h, w = image.shape[:2]
+    hl, wl = -(-h // f), -(-w // f)
+    x = image
+    for axis, n, n_pad in ((0, h, hl * f), (1, w, wl * f)):
+        if n_pad > n:  # extend with the border mode up to a multiple of f
+            idx, inside = border_index(np.arange(n, n_pad), n, mode)
+            ext = jnp.take(x, jnp.asarray(idx, jnp.int32), axis=axis, mode="clip")
+            if not inside.all():
+                keep = jnp.asarray(pixel_mask(inside, 1, axis, x.ndim))
+                ext = jnp.where(keep, ext, jnp.asarray(cval).astype(dtype))
+            x = jnp.concatenate([x, ext], axis=axis)
+    # box average: strided slices (no reduction over a small inner axis)
+    tail = x.shape[2:]
+    x = sum(lax.slice_in_dim(x, p, hl * f, stride=f, axis=0) for p in range(f))
+    x = x.reshape((hl, wl, f) + tail)
+    x = sum(lax.index_in_dim(x, p, axis=2, keepdims=False) for p in range(f))
+    low = x * jnp.asarray(1.0 / f**2, dtype)
+    s_low_val = None if s_val is None else math.sqrt(s_val**2 - floor**2) / f
+    low = gaussian_passes(fn, low, s_low, s_low_val, radius, mode, method, cval, positive=True)
+    up = texture.resize(low, (hl * f, wl * f), filter="linear", wrap=_RESIZE_WRAP.get(mode, "clamp"))
+    return up[:h, :w].astype(out_dtype)
