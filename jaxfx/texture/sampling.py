@@ -1,0 +1,85 @@
+"""Texel fetches and filtered samples of one texture: :func:`fetch`, :func:`sample`
+(docs/references.md#texture-sampling).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+from jaxfx import _checks
+from jaxfx._numerics import compute_dtype
+from jaxfx.texture._taps import Plane, border_value, check_wrap, filtered, flat_texels
+
+__all__ = ["FILTERS", "fetch", "sample"]
+
+FILTERS = ("nearest", "linear", "bspline", "catmull_rom")
+
+
+def fetch(texture: jax.Array, ij: jax.Array, *, wrap: str = "clamp", border: Any = 0.0) -> jax.Array:
+    """Integer texel fetch (GL ``texelFetch`` with a wrap mode).
+
+    Args:
+      texture: (H, W) or (H, W, C) float.
+      ij: (..., 2) integer ``(row, column)`` indices.
+      wrap: how out-of-range indices are mapped (see the :mod:`jaxfx.texture` docstring).
+      border: value for ``wrap="border"`` taps outside the texture (scalar or (C,)).
+    Returns:
+      (...) or (..., C) in the texture's dtype.
+    Raises:
+      ValueError: bad shapes, unknown wrap, border of the wrong size.
+      TypeError: non-floating texture, non-integer ij.
+    """
+    fn = "fetch"
+    texture = _checks.check_image(fn, texture, "texture")
+    ij = _checks.as_array(fn, "ij", ij)
+    _checks.check_trailing(fn, "ij", ij, 2)
+    ij = jnp.asarray(ij)
+    if not jnp.issubdtype(ij.dtype, jnp.integer):
+        raise TypeError(f"{fn}: ij must be an integer array, got {ij.dtype}")
+    check_wrap(fn, wrap)
+    h, w = texture.shape[:2]
+    plane = Plane(flat_texels(texture), h, w, 0, wrap, border_value(fn, border, texture, texture.dtype))
+    ij = ij.astype(jnp.int32)
+    return plane.tap(ij[..., 0], ij[..., 1], jnp.ones(ij.shape[:-1], texture.dtype))
+
+
+def sample(
+    texture: jax.Array,
+    uv: jax.Array,
+    *,
+    filter: str = "linear",
+    wrap: str = "clamp",
+    border: Any = 0.0,
+) -> jax.Array:
+    """Sample ``texture`` at normalised coordinates ``uv`` (GL/Vulkan ``texture()``).
+
+    Args:
+      texture: (H, W) or (H, W, C) float texture.
+      uv: (..., 2) float; ``u`` along columns, ``v`` along rows, texel centres at
+        ``(j + 0.5)/W``.
+      filter: ``"nearest"``, ``"linear"`` (default), ``"bspline"`` or ``"catmull_rom"``.
+      wrap: ``"clamp"`` (default), ``"repeat"``, ``"mirror"`` or ``"border"``.
+      border: value of taps outside the texture with ``wrap="border"`` and of non-finite uv
+        (scalar or (C,)).
+    Returns:
+      (...) for a (H, W) texture, (..., C) for (H, W, C); the texture's dtype.
+    Raises:
+      ValueError: bad shapes, unknown filter or wrap, border of the wrong size.
+      TypeError: non-floating texture or uv, non-real border.
+
+    Example::
+
+        img = sample(tex, jnp.array([[0.5, 0.5]]), filter="linear", wrap="repeat")
+    """
+    fn = "sample"
+    texture = _checks.check_image(fn, texture, "texture")
+    uv = _checks.check_uv(fn, uv)
+    _checks.check_choice(fn, "filter", filter, FILTERS)
+    check_wrap(fn, wrap)
+    h, w = texture.shape[:2]
+    cd = compute_dtype(texture.dtype)
+    plane = Plane(flat_texels(texture).astype(cd), h, w, 0, wrap, border_value(fn, border, texture, cd))
+    return filtered(plane, uv[..., 0], uv[..., 1], filter, cd).astype(texture.dtype)
