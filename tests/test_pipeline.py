@@ -119,8 +119,9 @@ def test_gradients_reach_ssao_and_denoiser_params(frame, bilateral_run):
 
 def _scopes(text):
     """The jaxfx/<pass> scopes named in a lowered program's locations (``loc("jit(f)/jaxfx/ssao/mul")``;
-    file paths such as ``jaxfx/texture.py`` do not count)."""
-    return {"jaxfx/" + m for m in re.findall(r'loc\("[^"]*?jaxfx/(\w+)/', text)}
+    file locations such as ``loc("/.../jaxfx/texture/sampling.py":12:3)`` do not count: only a
+    name location, which is followed by its child location)."""
+    return {"jaxfx/" + m for m in re.findall(r'loc\("[^"]*?jaxfx/(\w+)/[^"]*"\(', text)}
 
 
 def _lowered(frame, config, params=None, materials=None):
