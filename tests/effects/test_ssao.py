@@ -345,6 +345,14 @@ def test_non_finite_normal_is_sanitised(estimator):
     for bad in (jnp.nan, jnp.inf):
         v = np.asarray(run(estimator, GBuffer(gb.depth, gb.normal.at[12, 20, 1].set(bad)), cam))
         np.testing.assert_array_equal(v, ref)
+    # a zero normal counts the same; scaled normals (x1e30, x1e-30) give the unit normals' AO
+    np.testing.assert_array_equal(
+        np.asarray(run(estimator, GBuffer(gb.depth, gb.normal.at[12, 20].set(0.0)), cam)), ref
+    )
+    unit = np.asarray(run(estimator, gb, cam))
+    for scale in (1e30, 1e-30):
+        v = np.asarray(run(estimator, GBuffer(gb.depth, gb.normal * jnp.float32(scale)), cam))
+        np.testing.assert_allclose(v, unit, atol=1e-5)
 
 
 def test_non_finite_params_are_errors():

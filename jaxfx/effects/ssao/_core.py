@@ -347,9 +347,15 @@ def geometry(fn: str, inputs: Any, camera: Camera, *, normals: bool = True) -> G
 
 
 def _sanitised_normal(normal: jax.Array, sky: jax.Array) -> jax.Array:
-    """``(0, 0, 1)`` at sky pixels and where a component is not finite."""
-    bad = sky | ~jnp.all(jnp.isfinite(normal), axis=-1)
-    return jnp.where(bad[..., None], jnp.asarray([0.0, 0.0, 1.0], normal.dtype), normal)
+    """Unit normals: each scaled by its largest component first (no overflow for huge ones),
+    then normalised; ``(0, 0, 1)`` at sky pixels, where a component is not finite, and for
+    the zero vector (subnormal components read as 0 on XLA:CPU)."""
+    finite = jnp.all(jnp.isfinite(normal), axis=-1)
+    big = jnp.max(jnp.abs(jnp.where(finite[..., None], normal, 0.0)), axis=-1)
+    bad = sky | ~finite | ~(big > 0)
+    scaled = jnp.where(bad[..., None], 0.0, normal) / jnp.where(bad, 1.0, big)[..., None]
+    inv, _ = _numerics.safe_rsqrt(jnp.sum(scaled * scaled, axis=-1))  # |scaled|^2 in [1, 3] where not bad
+    return jnp.where(bad[..., None], jnp.asarray([0.0, 0.0, 1.0], normal.dtype), scaled * inv[..., None])
 
 
 def _cast(params: eqx.Module, dtype: Any) -> Any:
