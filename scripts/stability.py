@@ -532,7 +532,10 @@ def _uv_far(size: int) -> Outcome:
     outs, grads, dev = [], [], 0.0
     for wrap in texture.WRAPS:
         for filt in texture.FILTERS:
-            ref = texture.sample(tex, uv, filter=filt, wrap=wrap)
+            # the reference is the uv that float32 can hold 1024 periods away: (uv + 1024) - 1024 is
+            # exact, so it is uv rounded to the 1.2e-4 grid of numbers near 1024 (a nearest tap at a
+            # texel boundary may change with that rounding; the sampler must not add any error)
+            ref = texture.sample(tex, (uv + 1024.0) - 1024.0, filter=filt, wrap=wrap)
             for off in (1024.0, 1e6, -1e6, 1e30, -1e30):
                 y = texture.sample(tex, uv + off, filter=filt, wrap=wrap)
                 outs.append(y)
@@ -541,7 +544,9 @@ def _uv_far(size: int) -> Outcome:
             grads.append(
                 jax.grad(lambda c, f=filt, w=wrap: jnp.sum(texture.sample(tex, c, filter=f, wrap=w)))(uv + 1e6)
             )
-    return Outcome(outs, grads, dev, 1e-2, "repeat/mirror at uv + 1024 = at uv (float32 uv: ~1e-4 texel)")
+    return Outcome(
+        outs, grads, dev, 1e-2, "repeat/mirror at uv + 1024 = at the same uv rounded as float32 holds it there"
+    )
 
 
 def _uv_nan(size: int) -> Outcome:

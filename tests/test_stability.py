@@ -3,9 +3,11 @@ and the deviation from each case's expected value (closed forms, unit-scale resu
 documented border value; see docs/stability.md).
 
 Cases failing today for a known cause are ``xfail(strict=True)`` with that cause, so the mark
-flips when the fix lands. The SSAO cases run two estimators (one compiled program each,
-shared by every case of the same frame size) to stay inside the suite's time budget; the
-script runs all five.
+flips when the fix lands. The SSAO cases run gtao alone (one compiled program, shared by every
+case of the same frame size) to stay inside the suite's time budget, and the bilateral's
+underflow and 1e6 depth-step cases are left to tests/effects/test_bilateral.py
+(``test_underflow_falls_back_to_the_centre``, ``test_huge_depth_differences_keep_the_edge``);
+the script runs every case with all five estimators.
 """
 
 from __future__ import annotations
@@ -20,18 +22,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "scripts"))
 import stability  # noqa: E402
 
 SIZE = 8
-stability.SSAO_ESTIMATORS = ("crytek", "gtao")
+stability.SSAO_ESTIMATORS = ("gtao",)  # the others' extremes: tests/effects/test_ssao.py
 
-KNOWN = {
-    "non-unit normals": (
-        "core (jaxfx/effects/bilateral.py): cross_bilateral does not normalise the guide normals, so "
-        "dot(n_p, n_q) ** normal_power overflows float32 for |n| = 1e3 (1e6 ** 8) and the weights turn NaN"
-    ),
-    "sigma 1e6, default radius": (
-        "core (jaxfx/effects/blur.py): the default radius of a huge sigma is unbounded "
-        "(4 sigma = 4e6 taps each side), so blur.gaussian(ones((4, 4)), 1e6) runs for minutes"
-    ),
-}
+KNOWN: dict[str, str] = {}  # case name -> the known cause, for cases that fail today (none)
 
 SUITE = (
     "depth x0.0001, radius x0.0001",
@@ -42,8 +35,6 @@ SUITE = (
     "sigma -> 0",
     "sigma 1e6, radius 7",
     "sigma 1e6, default radius",
-    "all weights underflow",
-    "depth step 1e6",
     "zero-length normals",
     "denormal normals",
     "non-unit normals",
