@@ -116,7 +116,7 @@ def test_doc_links_name_known_anchors_and_no_outside_documents():
         for doc, anchor in re.findall(r"(docs/[a-z_]+\.md)#([A-Za-z0-9_§-]+)", text):
             if doc in DOC_ANCHORS and anchor not in DOC_ANCHORS[doc]:
                 bad.append(f"{path.name}: {doc}#{anchor}")
-        # citations of the design notes outside the repository ("DESIGN §4", "STYLE")
+        # citations of design notes kept outside the repository (a name in capitals and a section sign)
         bad += [f"{path.name}: {m}" for m in re.findall(r"\b(?:DESIGN|REFERENCES|PERFORMANCE) ?§ ?\d+", text)]
     assert not bad, bad
 
