@@ -319,12 +319,15 @@ def _grazing(size: int) -> Outcome:
         ao, g, _ = _ssao_fn(e)(gb.depth, gb.normal, cam, S.default_params(e))
         outs.append(jnp.where(gb.mask, ao, 1.0))
         grads.append(jnp.where(gb.mask, g, 0.0))
-        dev = max(dev, float(np.max(np.where(gb.mask, 1.0 - np.asarray(ao), 0.0))))
+    # each estimator's open-plane value: 1, crytek's grey flat 3/4 (FLAT_AO)
     per = {
-        e: float(np.max(np.where(gb.mask, 1.0 - np.asarray(o), 0.0)))
+        e: float(np.max(np.where(gb.mask, np.abs(FLAT_AO.get(e, 1.0) - np.asarray(o)), 0.0)))
         for e, o in zip(SSAO_ESTIMATORS, outs[1:], strict=True)
     }
-    return Outcome(outs, grads, dev, 0.1, "AO of an open plane = 1 (worst estimator)", note=_per_estimator(per, 0.1))
+    dev = max(per.values())
+    return Outcome(
+        outs, grads, dev, 0.1, "AO of an open plane = 1, crytek 0.75 (worst estimator)", note=_per_estimator(per, 0.1)
+    )
 
 
 def _sky(size: int) -> Outcome:
