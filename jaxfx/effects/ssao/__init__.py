@@ -151,7 +151,11 @@ def ssao(
         params: the estimator's params Module, or None for its defaults.
         estimator: one of :data:`ESTIMATORS`, or None (from ``params``' class; gtao).
         half_resolution: run at half resolution and upsample (H and W even).
-        **options: the estimator's keyword options.
+        **options: the estimator's keyword options: its counts (see each estimator), and for
+            every estimator ``noise`` (``"tile4"``: 4x4 Bayer tile, ``"hilbert"``: R2 along a
+            64x64 Hilbert curve, or ``"random"``, which needs ``key``), ``key`` (a PRNG key, only
+            with ``noise="random"``) and ``softness`` (0: hard comparisons, or a finite number /
+            scalar array > 0: their smooth forms, for fitting).
 
     Returns:
         Visibility ``(H, W)`` in [0, 1] (1 = unoccluded, sky exactly 1), in the depth's dtype.

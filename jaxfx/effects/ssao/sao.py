@@ -48,26 +48,17 @@ def sao(
     Example: ``v = sao(gbuffer, cam, samples=16)``.
 
     Args:
-        inputs: a :class:`~jaxfx.gbuffer.GBuffer` (depth + unit view-space normals), depth
-            ``(H, W)`` alone (view-space units; normals reconstructed), or packed normal+depth
-            ``(H, W, 3)``; any float dtype (half precision is computed in float32).
-        camera: the :class:`~jaxfx.camera.Camera` that rendered it (same ``(H, W)``).
+        inputs, camera: the G-buffer and its camera, as for :func:`jaxfx.effects.ssao.ssao`.
         params: a :class:`~jaxfx.effects.ssao.SAOParams` (default: its defaults).
         samples: spiral taps (1..4096).
-        noise: ``"tile4"`` (4x4 Bayer tile), ``"hilbert"`` (R2 along a 64x64 Hilbert curve) or
-            ``"random"`` (needs ``key``).
-        key: a PRNG key, only with ``noise="random"``.
-        softness: 0 (hard comparisons) or a finite number / scalar array > 0 (smooth forms).
+        noise, key, softness: the noise pattern, its PRNG key and the smooth-comparison
+            temperature, as for :func:`jaxfx.effects.ssao.ssao`.
 
     Returns:
         Visibility ``(H, W)`` in [0, 1] (1 = unoccluded, sky exactly 1), in the depth's dtype.
 
     Raises:
-        TypeError: wrong input, camera or params types, non-integer counts.
-        ValueError: shapes that do not match the camera, counts out of range, unknown noise,
-            a key without ``noise="random"``, or a params field that is not finite or out
-            of range (traced fields: ``eqx.error_if`` when the program runs,
-            docs/ssao.md#conventions).
+        TypeError, ValueError: as for :func:`jaxfx.effects.ssao.ssao` (counts out of range included).
     """
     fn = "sao"
     n = _core.check_count(fn, "samples", samples, 4096)
