@@ -78,6 +78,18 @@ def _mean(x: jax.Array, w: jax.Array | None) -> jax.Array:
     return jnp.where(ok, jnp.sum(x * w) / jnp.where(ok, total, jnp.ones_like(total)), jnp.zeros_like(total))
 
 
+def _check_positive_scalar(fn: str, name: str, value: Any) -> None:
+    """Raise unless ``value`` is a real scalar that is finite and > 0 (when it is concrete)."""
+    if isinstance(value, (str, bytes, bool)) or np.ndim(value) != 0:
+        raise TypeError(f"{fn}: {name} must be a real scalar > 0, got {value!r}")
+    try:
+        c = _numerics.concrete(value, np.float64)
+    except (TypeError, ValueError):
+        raise TypeError(f"{fn}: {name} must be a real scalar > 0, got {value!r}") from None
+    if c is not None and not (np.isfinite(c) and c > 0):
+        raise ValueError(f"{fn}: {name} must be finite and > 0, got {value!r}")
+
+
 def rmse(pred: jax.Array, target: jax.Array, mask: jax.Array | None = None) -> jax.Array:
     """Root-mean-square error ``sqrt(sum w (pred - target)^2 / sum w)`` over ``mask``.
 
@@ -126,14 +138,7 @@ def psnr(pred: jax.Array, target: jax.Array, mask: jax.Array | None = None, *, d
     """
     fn = "psnr"
     pred, target, w, out = _prepare(fn, pred, target, mask)
-    if isinstance(data_range, (str, bytes, bool)) or np.ndim(data_range) != 0:
-        raise TypeError(f"{fn}: data_range must be a real scalar > 0, got {data_range!r}")
-    try:
-        r_c = _numerics.concrete(data_range, np.float64)
-    except (TypeError, ValueError):
-        raise TypeError(f"{fn}: data_range must be a real scalar > 0, got {data_range!r}") from None
-    if r_c is not None and not (np.isfinite(r_c) and r_c > 0):
-        raise ValueError(f"{fn}: data_range must be finite and > 0, got {data_range!r}")
+    _check_positive_scalar(fn, "data_range", data_range)
     e = pred - target
     mse = _mean(e * e, w)
     r = jnp.asarray(data_range, pred.dtype)
@@ -237,14 +242,7 @@ def edge_displacement_map(
     pred, ref = _check_masks(fn, pred, ref)
     if isinstance(max_distance, bool) or not isinstance(max_distance, (int, np.integer)) or max_distance < 1:
         raise ValueError(f"{fn}: max_distance must be an int >= 1, got {max_distance!r}")
-    if isinstance(scale, (str, bytes, bool)) or np.ndim(scale) != 0:
-        raise TypeError(f"{fn}: scale must be a real scalar > 0, got {scale!r}")
-    try:
-        s_c = _numerics.concrete(scale, np.float64)
-    except (TypeError, ValueError):
-        raise TypeError(f"{fn}: scale must be a real scalar > 0, got {scale!r}") from None
-    if s_c is not None and not (np.isfinite(s_c) and s_c > 0):
-        raise ValueError(f"{fn}: scale must be finite and > 0, got {scale!r}")
+    _check_positive_scalar(fn, "scale", scale)
     return _displacement_maps(pred, ref, jnp.asarray(scale, jnp.float32), jnp.float32(max_distance))
 
 
