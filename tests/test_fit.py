@@ -330,14 +330,19 @@ def test_fit_command_arguments(capsys, tmp_path):
     assert cmd_fit(bad) == 2 and "--size must be WxH" in capsys.readouterr().err
 
 
-def test_render_is_the_pipeline(real, ren):
-    # the fit's render (softness traced) is the pipeline's "ao" at softness 0
+def test_reported_rmse_is_the_pipelines(synthetic, recovered):
+    # the fit renders through jaxfx.pipeline.render_frame: its reported RMSE of the fitted params
+    # is the numpy RMSE (fitted pixels) of the demo's hard pipeline program called here by hand
     from jaxfx.pipeline import Frame, PipelineConfig, default_params, render_frame
 
-    fr = real[0].frame
+    r = recovered[0]
+    fr = synthetic.frame
     config = PipelineConfig(estimator="hemisphere", ssao_options=SPEC.options, denoise="none", outputs=("ao",))
-    world = paramfile.to_world(TRUTH, fr.reach)
-    params = eqx.tree_at(lambda p: p.ssao, default_params(config), world)
-    frame = Frame(fr.depth, fr.normal, jnp.isfinite(fr.depth) & (fr.depth > 0), camera=fr.camera)
-    want = np.asarray(jax.jit(render_frame, static_argnums=1)(frame, config, params)["ao"])
-    np.testing.assert_allclose(np.asarray(ren(fr, {"ssao": TRUTH})), want, atol=1e-6)
+    frame = Frame(fr.depth, fr.normal, camera=fr.camera)
+    run = jax.jit(render_frame, static_argnums=1)
+    valid = np.asarray(synthetic.valid)
+    for key, p in (("before", STARTS[0]), ("after", r.params["ssao"])):
+        params = eqx.tree_at(lambda q: q.ssao, default_params(config), paramfile.to_world(p, fr.reach))
+        ao = np.asarray(run(frame, config, params)["ao"], np.float64)
+        want = math.sqrt(np.mean(np.square(ao - np.asarray(fr.gt, np.float64))[valid]))
+        assert r.per_scene["sphere_on_plane"][key] == pytest.approx(want, rel=1e-4, abs=1e-7)

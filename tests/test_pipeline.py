@@ -100,6 +100,40 @@ def test_other_denoisers_equal_their_effects(frame, bilateral_run, denoise):
     np.testing.assert_allclose(got, ref, atol=2e-5)
 
 
+def test_traced_softness(frame, bilateral_run):
+    # config.smooth_ssao: the SSAO pass is ssao(..., softness=params.ssao_softness) called by hand,
+    # one program for every softness; the default config never reads the field (hard, bit for bit)
+    config, params, out = bilateral_run
+    assert float(params.ssao_softness) == 0.0
+    other = dataclasses.replace(params, ssao_softness=jnp.asarray(0.3, jnp.float32))
+    np.testing.assert_array_equal(render(frame, config, other)["ao_raw"], out["ao_raw"])
+    smooth = pl.PipelineConfig(estimator="crytek", ssao_options=CRYTEK, outputs=("ao_raw",), smooth_ssao=True)
+
+    def total(t):
+        img = pl.render_frame(frame, smooth, dataclasses.replace(params, ssao_softness=t))["ao_raw"]
+        return jnp.sum(img), img
+
+    run = jax.jit(jax.value_and_grad(total, has_aux=True))
+
+    gb = GBuffer(frame.depth, frame.normal, frame.mask)
+    by_hand = jax.jit(lambda t: ssao.ssao(gb, frame.camera, params.ssao, estimator="crytek", samples=8, softness=t))
+    hard = np.asarray(out["ao_raw"])
+    for t in (0.05, 0.0):
+        (_, got), g = run(jnp.asarray(t, jnp.float32))
+        np.testing.assert_allclose(got, by_hand(jnp.asarray(t, jnp.float32)), atol=1e-6)
+        assert np.isfinite(float(g))
+        if t == 0.0:
+            np.testing.assert_allclose(got, hard, atol=1e-6)  # softness 0: the hard values
+        else:
+            assert float(np.max(np.abs(got - hard))) > 1e-3 and float(g) != 0.0  # smooth comparisons
+    with pytest.raises(ValueError, match="smooth_ssao takes the softness from params.ssao_softness"):
+        pl.PipelineConfig(ssao_options=(("softness", 0.1),), smooth_ssao=True)
+    with pytest.raises(ValueError, match="smooth_ssao must be a bool"):
+        pl.PipelineConfig(smooth_ssao=1)
+    with pytest.raises(ValueError, match="render_frame: config.smooth_ssao needs params.ssao_softness"):
+        pl.render_frame(frame, smooth, dataclasses.replace(params, ssao_softness=None))
+
+
 def test_gradients_reach_ssao_and_denoiser_params(frame, bilateral_run):
     config, params, _ = bilateral_run
     target = jnp.full((H, W), 0.7)

@@ -19,12 +19,10 @@ import numpy as np
 import optimistix as optx
 
 from jaxfx.camera import Camera, with_resolution
-from jaxfx.effects import blur, ssao
-from jaxfx.effects.bilateral import cross_bilateral
 from jaxfx.effects.paramfile import to_world
 from jaxfx.fit import space as sp
-from jaxfx.gbuffer import GBuffer
 from jaxfx.io import read_npz, write_npz
+from jaxfx.pipeline import Frame, PipelineConfig, default_params, render_frame
 
 __all__ = [
     "FitFrame",
@@ -36,6 +34,8 @@ __all__ = [
     "prepare_scenes",
     "with_ground_truth",
     "render",
+    "pipeline_config",
+    "pipeline_inputs",
     "Problem",
     "SolveResult",
     "result_name",
@@ -277,44 +277,83 @@ class RenderSpec:
     denoise_radius: int = 4
 
 
-def _full_kernel(half: jax.Array) -> jax.Array:
-    h = jnp.abs(half)  # the fit's weights are positive (log space); abs keeps any start valid
-    full = jnp.concatenate([h[:0:-1], h])
-    return full / jnp.sum(full)
+@functools.cache
+def pipeline_config(spec: RenderSpec, *, smooth: bool = False) -> Any:
+    """The :class:`jaxfx.pipeline.PipelineConfig` that renders ``spec``.
+
+    Args:
+      spec: the :class:`RenderSpec`.
+      smooth: the smooth estimator with the traced ``params.ssao_softness``
+        (``smooth_ssao``), else the hard one (the demo's program).
+
+    Returns:
+      The config: the estimator and its options, the denoiser and its radius, output ``"ao"``.
+
+    Raises:
+      ValueError: from :class:`~jaxfx.pipeline.PipelineConfig` (e.g. an unknown estimator).
+    """
+    return PipelineConfig(
+        estimator=spec.estimator,
+        ssao_options=spec.options,
+        denoise=spec.denoise,
+        denoise_radius=spec.denoise_radius,
+        outputs=("ao",),
+        smooth_ssao=smooth,
+    )
+
+
+def pipeline_inputs(spec: RenderSpec, frame: FitFrame, params: dict[str, Any], *, softness: Any = 0.0):
+    """The pipeline's ``(Frame, PipelineConfig, PipelineParams)`` of a fit's frame and params.
+
+    Args:
+      spec: the :class:`RenderSpec`; frame: a :class:`FitFrame`; params: the params dict in
+        reach units (see :func:`render`); softness: 0 (the Python number: the hard program) or
+        the smooth estimator's softness (a number or scalar array: the smooth program).
+
+    Returns:
+      ``(frame, config, params)`` for :func:`jaxfx.pipeline.render_frame`: the SSAO params in
+      world units (``frame.reach``), the denoiser's entries of ``params`` where present, the
+      other fields :func:`jaxfx.pipeline.default_params`'.
+
+    Raises:
+      ValueError, TypeError: from the pipeline.
+    """
+    hard = isinstance(softness, (int, float)) and not isinstance(softness, bool) and softness == 0
+    config = pipeline_config(spec, smooth=not hard)
+    dt = frame.depth.dtype
+    pp = default_params(config)
+    changes: dict[str, Any] = {"ssao": to_world(params["ssao"], frame.reach)}
+    for k in ("bilateral", "ao_kernel", "ao_sigma"):
+        if k in params:
+            changes[k] = params[k]
+    if not hard:
+        changes["ssao_softness"] = jnp.asarray(softness, dt)
+    pp = dataclasses.replace(pp, **changes)
+    fr = Frame(frame.depth, frame.normal, camera=frame.camera)
+    return fr, config, pp
 
 
 def render(spec: RenderSpec, frame: FitFrame, params: dict[str, Any], *, softness: Any = 0.0) -> jax.Array:
-    """The AO image (H, W) of ``frame`` for params in reach units: the passes of
-    :func:`jaxfx.pipeline.render_frame` (``"ao"`` output; ``"ao_raw"`` when ``spec.denoise``
-    is ``"none"``) with the estimator's softness as a traced argument, so the annealed stages
-    of a fit share one compiled program (tests check it equals the pipeline at softness 0).
+    """The AO image (H, W) of ``frame`` for params in reach units, rendered by
+    :func:`jaxfx.pipeline.render_frame` itself (output ``"ao"``: the SSAO pass, then
+    ``spec.denoise``). A nonzero or traced ``softness`` runs the smooth estimator with it as
+    ``params.ssao_softness`` (``smooth_ssao``), so the annealed stages of a fit share one compiled
+    program; the Python number 0 runs the hard program the demo runs.
 
     Args:
       spec: the :class:`RenderSpec`.
       frame: a :class:`FitFrame` (its ``reach`` turns the radius into world units).
       params: ``{"ssao": Module}`` plus ``"bilateral"`` (BilateralParams), ``"ao_kernel"``
-        (half-kernel ``(r + 1,)``) or ``"ao_sigma"`` as the denoiser needs.
+        (half-kernel ``(r + 1,)``, positive) or ``"ao_sigma"`` as the denoiser needs.
       softness: the estimator's softness (0: hard), a number or scalar array.
 
     Returns:
       Visibility (H, W) in the frame's dtype.
 
     Raises:
-      ValueError, TypeError: from the effects (e.g. params of another estimator).
+      ValueError, TypeError: from the pipeline and the effects (e.g. params of another estimator).
     """
-    gb = GBuffer(frame.depth, frame.normal)
-    world = to_world(params["ssao"], frame.reach)
-    ao = ssao.ssao(gb, frame.camera, world, estimator=spec.estimator, softness=softness, **dict(spec.options))
-    r = spec.denoise_radius
-    hit = gb.mask
-    if spec.denoise == "gaussian":
-        ao = jnp.where(hit, blur.gaussian(ao, params["ao_sigma"], radius=r), jnp.ones((), ao.dtype))
-    elif spec.denoise == "kernel":
-        k = _full_kernel(jnp.asarray(params["ao_kernel"], ao.dtype))
-        ao = jnp.where(hit, blur.separable(ao, k, k), jnp.ones((), ao.dtype))
-    elif spec.denoise == "bilateral":
-        ao = cross_bilateral(ao, frame.depth, frame.normal, params["bilateral"], radius=r)
-    return ao
+    return render_frame(*pipeline_inputs(spec, frame, params, softness=softness))["ao"]
 
 
 # ---------------------------------------------------------------------------------------
@@ -471,7 +510,7 @@ class Problem:
         return np.asarray(_programs(self._key(), self)["jac"](jnp.asarray(y, self.dtype), args), np.float64)
 
     def losses(self, ys: Any, args: _Args) -> np.ndarray:
-        """Mean-square residual (normalised units) of each row of ``ys`` (k, n): one compiled
+        """Mean-square residual (normalised units, hard estimator) of each row of ``ys`` (k, n): one compiled
         program evaluates :data:`BATCH` parameter sets at once (vmapped), called per chunk."""
         ys = np.asarray(ys, np.float64)
         k = ys.shape[0]
@@ -490,13 +529,17 @@ def _count(fr: FitFrame) -> jax.Array:
     return jnp.maximum(jnp.sum(fr.weight > 0).astype(fr.weight.dtype), 1.0)
 
 
-def _residuals(spec: RenderSpec, space: sp.Space, y: jax.Array, a: _Args) -> tuple[jax.Array, ...]:
+def _residuals(
+    spec: RenderSpec, space: sp.Space, y: jax.Array, a: _Args, *, hard: bool = False
+) -> tuple[jax.Array, ...]:
+    """Weighted residuals per frame: the smooth estimator at ``a.softness`` (the solve, the
+    Jacobian), or with ``hard`` the hard program (the losses of scans, searches and the grid)."""
     y_full = jnp.where(a.free, y, a.y_fixed)
     params = sp.apply(a.base, space.decode(y_full))
     out = []
     n = len(a.frames)
     for fr in a.frames:
-        ao = render(spec, fr, params, softness=a.softness)
+        ao = render(spec, fr, params, softness=0.0 if hard else a.softness)
         w = fr.weight * (a.inv_scale * a.residual_scale * jax.lax.rsqrt(_count(fr) * n))
         out.append(jnp.where(fr.weight > 0, (ao - fr.gt) * w, 0.0))
     return tuple(out)
@@ -507,7 +550,7 @@ def _frame_rmse(spec: RenderSpec, space: sp.Space, y: jax.Array, a: _Args) -> ja
     params = sp.apply(a.base, space.decode(y_full))
     out = []
     for fr in a.frames:
-        ao = render(spec, fr, params, softness=a.softness)
+        ao = render(spec, fr, params)  # the hard program (the demo's)
         e = jnp.where(fr.weight > 0, jnp.square(ao - fr.gt) * fr.weight, 0.0)
         out.append(jnp.sqrt(jnp.sum(e) / _count(fr)))
     return jnp.stack(out)
@@ -530,8 +573,8 @@ def _programs(key: tuple, problem: Problem) -> dict[str, Any]:
         j = jax.jacfwd(residuals)(y, a)
         return jnp.sqrt(sum(jnp.sum(jnp.square(c), axis=(0, 1)) for c in j))
 
-    def loss(y, a):
-        return sum(jnp.sum(jnp.square(r)) for r in residuals(y, a))
+    def loss(y, a):  # hard: scans, searches, the grid and the normalisation score the demo's program
+        return sum(jnp.sum(jnp.square(r)) for r in _residuals(spec, space, y, a, hard=True))
 
     def batch(ys, a):
         return jax.vmap(loss, in_axes=(0, None))(ys, a)

@@ -46,16 +46,20 @@ def needs(config: PipelineConfig) -> set[str]:
 
 def ssao_pass(frame: Frame, config: PipelineConfig, params: PipelineParams) -> jax.Array:
     """The ``jaxfx/ssao`` pass: raw SSAO visibility ``(H, W)`` of the frame (the depth's dtype), with the
-    config's estimator, its ``ssao_options`` and ``half_resolution``."""
+    config's estimator, its ``ssao_options`` and ``half_resolution`` (and the traced
+    ``params.ssao_softness`` when ``config.smooth_ssao``)."""
     with jax.named_scope("jaxfx/ssao"):
         gb = GBuffer(frame.depth, frame.normal, frame.mask)
+        options = dict(config.ssao_options)
+        if config.smooth_ssao:
+            options["softness"] = params.ssao_softness
         return ssao.ssao(
             gb,
             frame.camera,
             params.ssao,
             estimator=config.estimator,
             half_resolution=config.half_resolution,
-            **dict(config.ssao_options),
+            **options,
         )
 
 

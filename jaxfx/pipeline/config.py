@@ -49,10 +49,17 @@ class PipelineConfig:
         :data:`jaxfx.texture.MIP_FILTERS`, default ``"trilinear"``); where it is magnified the
         texture's own filter (the scene's) samples level 0.
       outputs: names from :data:`OUTPUTS` to return (default ``("color",)``).
+      smooth_ssao: the SSAO pass runs the smooth estimator with the traced softness
+        ``params.ssao_softness`` (its smooth comparisons, ``softness`` of
+        :func:`jaxfx.effects.ssao.ssao`): one compiled program serves every softness, as a fit
+        that anneals it toward 0 needs. At softness 0 the values are the hard estimator's up to
+        rounding (a max taken as ``b + max(a - b, 0)``). Default False: the hard estimator, and
+        ``params.ssao_softness`` is not read.
 
     Raises:
       ValueError: an unknown estimator, denoiser or output name, a radius < 1, an empty
-        ``outputs`` or options that are not ``(str, hashable)`` pairs.
+        ``outputs``, options that are not ``(str, hashable)`` pairs, or ``smooth_ssao`` with a
+        ``softness`` in ``ssao_options``.
     """
 
     estimator: str | None = "gtao"
@@ -66,6 +73,7 @@ class PipelineConfig:
     post_radius: int = 2
     mip_filter: str = "trilinear"
     outputs: tuple[str, ...] = ("color",)
+    smooth_ssao: bool = False
 
     def __post_init__(self):
         fn = "PipelineConfig"
@@ -92,7 +100,11 @@ class PipelineConfig:
         _checks.check_choice(fn, "mip_filter", self.mip_filter, texture.MIP_FILTERS)
         for name in ("denoise_radius", "post_radius"):
             _checks.check_positive_int(fn, name, getattr(self, name))
-        for name in ("half_resolution", "texture", "decals", "post_blur"):
+        if self.smooth_ssao is True and "softness" in dict(opts):
+            raise ValueError(
+                f"{fn}: smooth_ssao takes the softness from params.ssao_softness; ssao_options must not set it"
+            )
+        for name in ("half_resolution", "texture", "decals", "post_blur", "smooth_ssao"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{fn}: {name} must be a bool, got {getattr(self, name)!r}")
         outputs = (self.outputs,) if isinstance(self.outputs, str) else tuple(self.outputs)

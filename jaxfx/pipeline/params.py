@@ -40,6 +40,9 @@ class PipelineParams(eqx.Module):
       sky: sky colour ``(3,)`` linear RGB.
       albedo: albedo ``(3,)`` where the frame has none.
       post_sigma: post blur standard deviation (pixels), scalar.
+      ssao_softness: the smooth estimator's softness (scalar >= 0, in the units of the
+        estimator's compared quantities), read only when ``config.smooth_ssao``; None where the
+        params were built without it (then ``smooth_ssao`` is an error).
     """
 
     ssao: Any
@@ -52,6 +55,7 @@ class PipelineParams(eqx.Module):
     sky: jax.Array
     albedo: jax.Array
     post_sigma: jax.Array
+    ssao_softness: jax.Array | None = None
 
 
 def default_params(config: PipelineConfig, *, radius: Any = None) -> PipelineParams:
@@ -65,7 +69,7 @@ def default_params(config: PipelineConfig, *, radius: Any = None) -> PipelinePar
       PipelineParams: the estimator's default params (float32 arrays), ``BilateralParams()``,
       ``ao_sigma = denoise_radius / 2``, ``ao_kernel`` the Gaussian half weights of that sigma,
       ``ambient = 0.6``, ``direct = 0.4``, headlight ``(0, 0, 1)``, sky ``(0.55, 0.7, 0.9)``,
-      albedo ``0.8`` grey, ``post_sigma = 1``.
+      albedo ``0.8`` grey, ``post_sigma = 1``, ``ssao_softness = 0``.
 
     Raises:
       TypeError: ``config`` is not a PipelineConfig.
@@ -91,4 +95,5 @@ def default_params(config: PipelineConfig, *, radius: Any = None) -> PipelinePar
         sky=f32(_SKY),
         albedo=f32(_ALBEDO),
         post_sigma=f32(1.0),
+        ssao_softness=f32(0.0),
     )

@@ -45,6 +45,8 @@ def _check_render_args(fn: str, frame: Any, config: Any, params: Any) -> None:
                 f"{fn}: params.ssao must be a {cls.__name__} for estimator {config.estimator!r}, "
                 f"got {type(params.ssao).__name__}"
             )
+    if config.smooth_ssao and params.ssao_softness is None:
+        raise ValueError(f"{fn}: config.smooth_ssao needs params.ssao_softness (a scalar >= 0), got None")
 
 
 def render_frame(
@@ -69,7 +71,8 @@ def render_frame(
     Raises:
       TypeError: arguments of the wrong types.
       ValueError: a pass the frame cannot feed (texture or decals without uv / prim_id /
-        materials), params of another estimator, an ``ao_kernel`` of the wrong length.
+        materials), params of another estimator, an ``ao_kernel`` of the wrong length,
+        ``config.smooth_ssao`` without ``params.ssao_softness``.
     """
     fn = "render_frame"
     if params is None:
