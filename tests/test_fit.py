@@ -14,12 +14,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import scipy.ndimage
 
 from jaxfx.effects import paramfile, ssao
 from jaxfx.effects.bilateral import BilateralParams
 from jaxfx.fit import (
     FitFrame,
     RenderSpec,
+    fit_denoiser,
+    fit_joint,
     fit_ssao,
     grid_search,
     prepare_scene,
@@ -346,3 +349,73 @@ def test_reported_rmse_is_the_pipelines(synthetic, recovered):
         ao = np.asarray(run(frame, config, params)["ao"], np.float64)
         want = math.sqrt(np.mean(np.square(ao - np.asarray(fr.gt, np.float64))[valid]))
         assert r.per_scene["sphere_on_plane"][key] == pytest.approx(want, rel=1e-4, abs=1e-7)
+
+
+# ---------------------------------------------------------------------------------------
+# denoiser and joint fits (one structure each: hemisphere 4 samples, 5 taps, 32x32)
+
+NOISY = space.default_reach_params("hemisphere")  # the published defaults: 4 samples leave tile noise
+
+
+@pytest.fixture(scope="module")
+def kernel_fit(real):
+    return fit_denoiser([real[0]], estimator="hemisphere", ssao_params=NOISY, radius=2, options=OPTS, holdout=[real[1]])
+
+
+def test_fit_denoiser_kernel(kernel_fit, real, ren):
+    r = kernel_fit
+    assert r.fields == ("ao_kernel.1", "ao_kernel.2") and r.frozen == ()
+    assert r.result in ("successful", "nonlinear_max_steps_reached") and r.steps == len(r.history) > 0
+    assert r.spec.denoise == "kernel" and r.spec.denoise_radius == 2
+    np.testing.assert_allclose(r.start["ao_kernel"], np.exp(-0.5 * (np.arange(3) / 1.5) ** 2), rtol=1e-6)
+    k = np.asarray(r.params["ao_kernel"], np.float64)
+    assert k.shape == (3,) and k[0] == 1.0 and np.all(k > 0)  # centre held at 1 (only ratios matter)
+    assert r.loss_after < r.loss_before
+    h = r.per_scene["corner"]
+    assert h["split"] == "holdout" and h["after"] < h["before"]  # better than its Gaussian start, held out
+    # the held-out RMSE again, from scipy: the fitted kernel (mirrored, normalised) over the raw
+    # SSAO of the hard pipeline, reflect borders, sky 1, RMSE over the fitted pixels
+    fr = real[1].frame
+    raw = np.asarray(ren(fr, {"ssao": NOISY}), np.float64)
+    full = np.concatenate([k[:0:-1], k])
+    full /= full.sum()
+    ao = scipy.ndimage.correlate1d(scipy.ndimage.correlate1d(raw, full, axis=1, mode="reflect"), full, axis=0)
+    ao = np.where(np.isfinite(np.asarray(fr.depth)), ao, 1.0)
+    valid = np.asarray(real[1].valid)
+    want = math.sqrt(np.mean(np.square(ao - np.asarray(fr.gt, np.float64))[valid]))
+    assert h["after"] == pytest.approx(want, rel=1e-4)
+
+
+def test_fit_joint_bilateral(real):
+    r = fit_joint([real[0]], estimator="hemisphere", denoiser="bilateral", radius=2, options=OPTS, holdout=[real[1]])
+    names = space.ssao_space("hemisphere").names + (
+        "bilateral.sigma_space",
+        "bilateral.depth_sigma",
+        "bilateral.normal_power",
+    )
+    assert r.fields == names and len(r.stages) == 3  # the default anneal, soft to hard
+    assert isinstance(r.params["ssao"], H) and isinstance(r.params["bilateral"], BilateralParams)
+    assert r.start["bilateral"].sigma_space == BilateralParams().sigma_space
+    assert r.loss_after < r.loss_before and r.per_scene["corner"]["after"] < r.per_scene["corner"]["before"]
+    b, p = r.params["bilateral"], r.params["ssao"]
+    assert float(b.sigma_space) > 0 and float(b.depth_sigma) > 0 and float(b.normal_power) > 0
+    assert float(p.falloff.start) < float(p.falloff.end) and 0 <= float(p.bias) <= 0.5
+
+
+def test_denoiser_fit_errors(real):
+    fr = [real[0]]
+    kw = {"estimator": "hemisphere", "ssao_params": NOISY}
+    with pytest.raises(ValueError, match="fit_denoiser: denoiser must be 'kernel' or 'bilateral', got 'median'"):
+        fit_denoiser(fr, denoiser="median", **kw)
+    with pytest.raises(ValueError, match="fit_denoiser: start must be 3 positive half-kernel weights"):
+        fit_denoiser(fr, radius=2, start=[1.0, 0.5], **kw)
+    with pytest.raises(TypeError, match="fit_denoiser: start must be a BilateralParams, got dict"):
+        fit_denoiser(fr, denoiser="bilateral", start={"sigma_space": 2.0}, **kw)
+    with pytest.raises(TypeError, match="fit_denoiser: scenes must be FitScene s"):
+        fit_denoiser([real[0].frame], **kw)
+    with pytest.raises(ValueError, match="fit_denoiser: scenes must hold at least one FitScene"):
+        fit_denoiser([], **kw)
+    with pytest.raises(ValueError, match="fit_denoiser: estimator must be one of"):
+        fit_denoiser(fr, estimator="ssdo", ssao_params=NOISY)
+    with pytest.raises(ValueError, match="fit_joint: denoiser must be 'kernel' or 'bilateral', got 'none'"):
+        fit_joint(fr, estimator="hemisphere", denoiser="none")

@@ -50,6 +50,7 @@ __all__ = [
     "to_reach_units",
     "fitted_params",
     "fitted_path",
+    "DENOISED_FITS",
 ]
 
 FORMAT = "jaxfx-params"
@@ -288,7 +289,8 @@ def load_params(path: str | os.PathLike, *, estimator: str | None = None) -> dic
     """Read a params file; ``"fitted:NAME"`` reads the shipped fit of estimator NAME.
 
     Args:
-      path: a JSON file path, or ``"fitted:<estimator>"``.
+      path: a JSON file path, ``"fitted:<estimator>"`` or ``"fitted:<estimator>_<denoiser>"``
+        (:func:`fitted_path`).
       estimator: if given, the estimator the file must be for.
 
     Returns:
@@ -366,28 +368,43 @@ def to_reach_units(params: Any, reach: Any) -> Any:
     return _scale_radius("to_reach_units", params, 1.0 / _check_reach("to_reach_units", reach))
 
 
+DENOISED_FITS = ("kernel", "bilateral")
+"""Denoisers with a shipped fit beside an estimator's: ``fitted:<estimator>_<denoiser>``."""
+
+
 def fitted_path(estimator: str) -> Path:
-    """Path of the shipped fitted params file of ``estimator`` (``jaxfx/data/fitted/<estimator>.json``).
+    """Path of a shipped fitted params file: ``jaxfx/data/fitted/<name>.json``.
 
     Args:
-      estimator: one of :data:`jaxfx.effects.ssao.ESTIMATORS`.
+      estimator: one of :data:`jaxfx.effects.ssao.ESTIMATORS` (the SSAO fit), or
+        ``"<estimator>_<denoiser>"`` with a denoiser of :data:`DENOISED_FITS` (the estimator's
+        params with that denoiser's fitted on its low-sample output, e.g. ``"hemisphere_kernel"``;
+        shipped for the estimators ``scripts/fit_blur.py`` was run for).
 
     Returns:
-      The path (it exists for every estimator in an installed package).
+      The path (for an estimator name it exists in every installed package).
 
     Raises:
-      ValueError: unknown estimator.
+      ValueError: an unknown name, or a denoiser fit that is not shipped.
     """
-    if estimator not in _PARAMS:
-        raise ValueError(f"fitted_params: estimator must be one of {tuple(_PARAMS)}, got {estimator!r}")
-    return Path(str(resources.files("jaxfx") / "data" / "fitted" / f"{estimator}.json"))
+    base, _, denoiser = str(estimator).partition("_")
+    if base not in _PARAMS or (denoiser and denoiser not in DENOISED_FITS):
+        raise ValueError(
+            f"fitted_params: name must be one of {tuple(_PARAMS)} or '<estimator>_<denoiser>' with a denoiser of "
+            f"{DENOISED_FITS}, got {estimator!r}"
+        )
+    path = Path(str(resources.files("jaxfx") / "data" / "fitted" / f"{estimator}.json"))
+    if denoiser and not path.exists():
+        raise ValueError(f"fitted_params: no shipped denoiser fit {estimator!r} ({path} does not exist)")
+    return path
 
 
 def fitted_params(estimator: str) -> dict[str, Any]:
     """The shipped fitted params of ``estimator`` (reach units): :func:`load_params` of :func:`fitted_path`.
 
     Args:
-      estimator: one of :data:`jaxfx.effects.ssao.ESTIMATORS`.
+      estimator: one of :data:`jaxfx.effects.ssao.ESTIMATORS`, or ``"<estimator>_<denoiser>"``
+        (:func:`fitted_path`).
 
     Returns:
       ``{"estimator", "ssao", ...}`` as :func:`load_params`; apply with :func:`to_world`.
@@ -395,4 +412,4 @@ def fitted_params(estimator: str) -> dict[str, Any]:
     Raises:
       ValueError: unknown estimator, or a missing / invalid shipped file.
     """
-    return load_params(fitted_path(estimator), estimator=estimator)
+    return load_params(fitted_path(estimator), estimator=str(estimator).partition("_")[0])

@@ -187,7 +187,7 @@ def run_fit(
         return finish(y0, 0, "no_influence", msg, False, [], [], frozen, influence, {})
 
     # normalise: the start's (hard) residuals have unit mean square in every stage
-    l0 = float(problem.losses(y[None], hard0)[0])
+    l0 = problem.loss(y, hard0)
     inv_scale = 1.0 / math.sqrt(l0) if l0 > 0 and math.isfinite(l0) else 1.0
 
     stages, history, steps, result, message, ok = [], [], 0, "successful", "converged", True

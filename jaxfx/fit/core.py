@@ -521,8 +521,13 @@ class Problem:
         return np.concatenate([np.asarray(o, np.float64) for o in out])[:k]
 
     def scene_rmse(self, y: Any, args: _Args) -> np.ndarray:
-        """Per frame: the (weighted) masked RMSE of the rendered AO against the truth."""
-        return np.asarray(_programs(self._key(), self)["rmse"](jnp.asarray(y, self.dtype), args), np.float64)
+        """Per frame: the (weighted) masked RMSE of the rendered AO (hard) against the truth."""
+        return np.asarray(_programs(self._key(), self)["rmse"](jnp.asarray(y, self.dtype), args)[0], np.float64)
+
+    def loss(self, y: Any, args: _Args) -> float:
+        """The hard loss of one vector ``y`` (as :meth:`losses`), from the same compiled program as
+        :meth:`scene_rmse` (so a fit without scans or searches never builds the batch program)."""
+        return float(_programs(self._key(), self)["rmse"](jnp.asarray(y, self.dtype), args)[1])
 
 
 def _count(fr: FitFrame) -> jax.Array:
@@ -545,15 +550,20 @@ def _residuals(
     return tuple(out)
 
 
-def _frame_rmse(spec: RenderSpec, space: sp.Space, y: jax.Array, a: _Args) -> jax.Array:
+def _frame_rmse(spec: RenderSpec, space: sp.Space, y: jax.Array, a: _Args) -> tuple[jax.Array, jax.Array]:
+    """Per frame the (weighted) masked RMSE ``(F,)``, and the loss (sum of squared residuals) of
+    the same hard render ``()``."""
     y_full = jnp.where(a.free, y, a.y_fixed)
     params = sp.apply(a.base, space.decode(y_full))
-    out = []
+    out, loss = [], 0.0
+    n = len(a.frames)
     for fr in a.frames:
         ao = render(spec, fr, params)  # the hard program (the demo's)
         e = jnp.where(fr.weight > 0, jnp.square(ao - fr.gt) * fr.weight, 0.0)
         out.append(jnp.sqrt(jnp.sum(e) / _count(fr)))
-    return jnp.stack(out)
+        w = fr.weight * (a.inv_scale * a.residual_scale * jax.lax.rsqrt(_count(fr) * n))
+        loss = loss + jnp.sum(jnp.square(jnp.where(fr.weight > 0, (ao - fr.gt) * w, 0.0)))
+    return jnp.stack(out), loss
 
 
 _PROGRAMS: dict[tuple, dict[str, Any]] = {}

@@ -1,0 +1,100 @@
+"""The gradient fit against the exhaustive grid (XeGTAO's way of tuning defaults), in one run.
+
+Both score the same fields of one estimator (default hemisphere: radius, bias, falloff end and
+start, power) on the same fit scenes with the same hard loss, rendered by
+:func:`jaxfx.pipeline.render_frame`. The grid (:func:`jaxfx.fit.grid_search`, ``--points``
+values per field, vmapped in chunks) is timed without its compile; each gradient configuration
+(:func:`jaxfx.fit.fit_ssao`) runs once to compile, then again, timed (the programs reused).
+Prints and writes ``OUT/README.md``: evaluations / steps, the best loss, run seconds, the ratio
+to the grid's run time and whether the loss reaches the grid's best.
+
+Usage::
+
+    PYTHONPATH=$PWD python scripts/fit_grid.py --size 128 --points 6
+
+Options: ``--estimator``, ``--size``, ``--points``, ``--gt-samples``, ``--scenes``, ``--max-steps``,
+``--configs`` (names of :data:`CONFIGS`). Timings taken on a loaded machine are ratios only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from jaxfx.fit import RenderSpec, fit_ssao, grid_search, prepare_scenes, space  # noqa: E402
+from jaxfx.fit._common import DEFAULT_OPTIONS  # noqa: E402
+from jaxfx.fit.command import FIT_SCENES  # noqa: E402
+
+CONFIGS = {
+    # name: (anneal, polish, label)
+    "default": ((0.1, 0.03, 0.01), False, "LM, 3 annealed stages (0.1, 0.03, 0.01)"),
+    "default+polish": ((0.1, 0.03, 0.01), True, "LM, 3 stages + hard 1-D polish"),
+    "fast": ((0.03,), True, "LM, 1 stage (softness 0.03) + hard 1-D polish"),
+    "fast2": ((0.05, 0.01), True, "LM, 2 stages (0.05, 0.01) + hard 1-D polish"),
+}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--estimator", default="hemisphere")
+    ap.add_argument("--size", type=int, default=128)
+    ap.add_argument("--points", type=int, default=6)
+    ap.add_argument("--gt-samples", type=int, default=256)
+    ap.add_argument("--scenes", nargs="+", default=list(FIT_SCENES))
+    ap.add_argument("--max-steps", type=int, default=20)
+    ap.add_argument("--configs", nargs="+", default=["default", "fast"], choices=list(CONFIGS))
+    ap.add_argument("--out", default=str(ROOT / "out" / "fit_grid"))
+    ap.add_argument("--cache", default=str(ROOT / "out" / "fit" / "cache"))
+    a = ap.parse_args(argv)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    cmd = "PYTHONPATH=$PWD python scripts/fit_grid.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    t0 = time.perf_counter()
+    scenes = prepare_scenes(a.scenes, size=(a.size, a.size), gt_samples=a.gt_samples, cache=a.cache)
+    e = a.estimator
+    start = space.default_reach_params(e)
+    spc = space.ssao_space(e, start)
+    spec = RenderSpec(e, DEFAULT_OPTIONS[e])
+    grid = grid_search(scenes, spec=spec, space=spc, base={"ssao": start}, points=a.points)
+    g_run = grid.wall_time - grid.compile_time
+    print(f"grid {a.points}^{len(grid.axes)}: {grid.evaluations} sets, best {grid.loss:.5f}, {g_run:.1f} s", flush=True)
+    rows = [
+        f"| grid, {a.points} values per field ({a.points}^{len(grid.axes)}) | {grid.evaluations} | {grid.loss:.5f} | "
+        f"{g_run:.1f} | 1 | - |"
+    ]
+    for name in a.configs:
+        anneal, polish, label = CONFIGS[name]
+        kw = {"anneal": anneal, "polish": polish, "max_steps": a.max_steps}
+        fit_ssao(scenes, estimator=e, **kw)  # compiles (and runs once)
+        r = fit_ssao(scenes, estimator=e, **kw)  # timed: the compiled programs reused
+        ratio = r.wall_time / g_run
+        ok = "yes" if r.loss_after <= grid.loss else "no"
+        rows.append(f"| {label} | {r.steps} steps | {r.loss_after:.5f} | {r.wall_time:.1f} | {ratio:.3f} | {ok} |")
+        print(rows[-1], flush=True)
+    md = [
+        f"# Gradient fit against the exhaustive grid ({e}, {a.size}x{a.size}, fit scenes {', '.join(a.scenes)})",
+        "",
+        f"Made by `{cmd.strip()}`. Run seconds exclude compiles (the grid's batch program built first, each "
+        "fit run once before the timed run).",
+        "",
+        "| method | evaluations / steps | best fit-scene RMSE | run s | / grid | reaches the grid's best |",
+        "|---|---|---|---|---|---|",
+        *rows,
+        "",
+        "Grid axes: " + "; ".join(f"`{k}` {[round(v, 4) for v in vs]}" for k, vs in grid.axes.items()),
+        "",
+        f"Total wall time {time.perf_counter() - t0:.0f} s (2 shared cores; timings under load are ratios only).",
+    ]
+    text = "\n".join(md) + "\n"
+    (out / f"README_{a.size}_{a.points}.md").write_text(text)
+    print("\n" + text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
