@@ -245,7 +245,12 @@ def main(argv=None) -> int:
     text = "\n".join(md) + "\n"
     (out / "README.md").write_text(text)
     if a.write:
-        (FITTED / "README.md").write_text(text)
+        readme = FITTED / "README.md"
+        old = readme.read_text() if readme.exists() else ""
+        begin, end = "<!-- denoisers: scripts/fit_blur.py -->", "<!-- /denoisers -->"
+        if begin in old and end in old:  # keep scripts/fit_blur.py's shipped-denoiser section
+            text = text.rstrip("\n") + "\n\n" + old[old.index(begin) : old.index(end) + len(end)] + "\n"
+        readme.write_text(text)
     print("\n" + text)
     return 0
 

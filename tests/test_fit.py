@@ -145,6 +145,20 @@ def test_shipped_fitted_params(estimator):
     assert paramfile.load_params(f"fitted:{estimator}")["estimator"] == estimator
 
 
+@pytest.mark.parametrize("denoiser", paramfile.DENOISED_FITS)
+def test_shipped_denoiser_fits(denoiser):
+    got = paramfile.load_params(f"fitted:hemisphere_{denoiser}")  # scripts/fit_blur.py --write
+    assert got["estimator"] == "hemisphere" and isinstance(got["ssao"], H)
+    if denoiser == "kernel":
+        assert got["ao_kernel"].shape == (5,) and got["ao_kernel"][0] == 1.0 and np.all(got["ao_kernel"] > 0)
+    else:
+        assert isinstance(got["bilateral"], BilateralParams) and float(got["bilateral"].sigma_space) > 0
+    with pytest.raises(ValueError, match="fitted_params: name must be one of"):
+        paramfile.fitted_path("hemisphere_median")
+    with pytest.raises(ValueError, match="fitted_params: no shipped denoiser fit 'crytek_kernel'"):
+        paramfile.fitted_params("crytek_kernel")
+
+
 def test_space_keeps_ranges():
     # random unconstrained vectors, also extreme ones, decode inside every field's range
     rng = np.random.default_rng(0)

@@ -40,10 +40,14 @@ def run_fit(
     hold: Sequence[str] = (),
     radius_scan: bool = False,
     polish: bool = False,
+    start_scan: Sequence[dict[str, float]] = (),
 ) -> FitResult:
     """Fit the fields of ``space`` (start ``base``, a params dict in reach units) to the scenes'
     ground truth; ``fn`` names the public caller in messages. The options are those of
     :func:`jaxfx.fit.fit_ssao`; the defaults are a single hard stage without searches.
+    ``start_scan``: other starts (``{path: value}`` for some fields, the rest the start's), scored
+    with the start on the hard loss before the fit (one batch program call of at most 16); the
+    fit starts from the best (local minima of the bilateral's edge-stopping weights).
 
     Returns:
       A :class:`~jaxfx.fit.result.FitResult`.
@@ -171,6 +175,19 @@ def run_fit(
             y = ys[j].copy()
             say(f"{fn}: radius scan: {math.exp(y0[ir]):.4g} -> {math.exp(y[ir]):.4g} (rmse {math.sqrt(losses[j]):.5f})")
 
+    if start_scan:
+        cands = [y] + [space.encode(start_vals | {k: float(v) for k, v in c.items()}) for c in start_scan]
+        losses = problem.losses(np.stack(cands), hard0)
+        j = int(np.argmin(losses))
+        chosen = dict(start_scan[j - 1]) if j > 0 else {}
+        for k in dict.fromkeys(k for c in start_scan for k in c):
+            pairs = zip([{}, *start_scan], losses, strict=True)
+            tried = [(float(c.get(k, start_vals[k])), math.sqrt(max(x, 0))) for c, x in pairs]
+            scan[f"{k} (start scan)"] = (float(start_vals[k]), float(chosen.get(k, start_vals[k])), tried)
+        if j > 0:
+            y = cands[j].copy()
+            say(f"{fn}: start scan: {dict(start_scan[j - 1])} (rmse {math.sqrt(losses[j]):.5f})")
+
     # influence check at the start, with the first (softest) stage's softness
     norms = problem.jacobian_norms(y, problem.args(y, all_free, anneal[0]))
     finite = np.isfinite(norms)
@@ -273,6 +290,9 @@ def run_fit(
             f"{message}; the fit did not lower the hard loss ({loss_before:.5f} -> {after:.5f}): start params kept"
         )
         y, ok = y0, False
-    searched.update({f"{k} (scan, then fitted)": (v[0][0], float(np.exp(y[ir])), v) for k, v in scan.items()})
+    if "ssao.radius" in scan:
+        v = scan["ssao.radius"]
+        searched["ssao.radius (scan, then fitted)"] = (v[0][0], float(np.exp(y[ir])), v)
+    searched.update({k: v for k, v in scan.items() if k.endswith("(start scan)")})
     say(f"{fn}: rmse {loss_before:.5f} -> {min(after, loss_before):.5f}, {steps} steps, {result}")
     return finish(y, steps, result, message, ok, stages, history, frozen, influence, searched)

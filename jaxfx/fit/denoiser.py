@@ -15,7 +15,10 @@ from jaxfx.fit._driver import run_fit
 from jaxfx.fit.core import FitScene
 from jaxfx.fit.result import FitResult
 
-__all__ = ["fit_denoiser", "denoiser_space", "gaussian_half_kernel"]
+__all__ = ["fit_denoiser", "denoiser_space", "gaussian_half_kernel", "BILATERAL_SCAN"]
+
+BILATERAL_SCAN = ((0.05, 0.2, 1.0, 5.0), (8.0, 2.0, 0.5, 0.1))
+"""``(depth_sigma values, normal_power values)`` of :func:`fit_denoiser`'s bilateral start scan."""
 
 
 def gaussian_half_kernel(radius: int, sigma: float | None = None) -> np.ndarray:
@@ -82,6 +85,7 @@ def fit_denoiser(
     start: Any = None,
     solver: str = "levenberg_marquardt",
     max_steps: int = 40,
+    start_scan: bool = True,
     progress: Callable[[str], None] | None = None,
 ) -> FitResult:
     """Fit the denoiser applied to (low-sample) SSAO so the denoised AO matches the truth.
@@ -95,6 +99,10 @@ def fit_denoiser(
       radius: taps each side. options: the estimator's options (e.g. ``{"samples": 4}``).
       start: start half-kernel ``(radius + 1,)`` or BilateralParams.
       solver, max_steps, progress: as :func:`fit_ssao`.
+      start_scan: for the bilateral, score 15 other starts first (``depth_sigma`` in
+        ``{0.05, 0.2, 1, 5}`` x ``normal_power`` in ``{8, 2, 0.5, 0.1}``, hard loss) and fit from
+        the best: the default's sharp edge-stopping is a local minimum that Levenberg-Marquardt
+        does not leave (weak weights make the bilateral a plain Gaussian of ``sigma_space``).
 
     Returns:
       A :class:`FitResult` (``params["ao_kernel"]`` or ``params["bilateral"]``).
@@ -105,6 +113,23 @@ def fit_denoiser(
     spec = render_spec("fit_denoiser", estimator, options, denoiser, radius)
     space, extra = denoiser_space(denoiser, radius, start, fn="fit_denoiser")
     base = {"ssao": ssao_params} | extra
+    starts = []
+    if denoiser == "bilateral" and start_scan:
+        b = extra["bilateral"]
+        for ds in BILATERAL_SCAN[0]:
+            for npow in BILATERAL_SCAN[1]:
+                if (ds, npow) != (float(b.depth_sigma), float(b.normal_power)):
+                    starts.append({"bilateral.depth_sigma": ds, "bilateral.normal_power": npow})
+        starts = starts[:15]
     return run_fit(
-        "fit_denoiser", spec, space, base, scenes, holdout, solver=solver, max_steps=max_steps, progress=progress
+        "fit_denoiser",
+        spec,
+        space,
+        base,
+        scenes,
+        holdout,
+        solver=solver,
+        max_steps=max_steps,
+        progress=progress,
+        start_scan=starts,
     )
