@@ -66,6 +66,13 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(ROOT / "out" / "fit_blur"))
     ap.add_argument("--cache", default=str(ROOT / "out" / "fit" / "cache"))
     ap.add_argument("--write", action="store_true", help="ship the fits in jaxfx/data/fitted/")
+    ap.add_argument(
+        "--other-radii",
+        nargs="*",
+        type=int,
+        default=[2, 6],
+        help="also fit the kernel at these radii against the fixed Gaussian of sigma r / 2 (not shipped)",
+    )
     a = ap.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -115,6 +122,29 @@ def main(argv=None) -> int:
         res.save(out / f"{e}_{d}.json", notes=notes)
         if a.write:
             res.save(FITTED / f"{e}_{d}.json", notes=notes)
+    sweep = []
+    for rr in a.other_radii:
+        sg = 0.5 * rr
+        gf = evaluate(RenderSpec(e, o, "gaussian", rr), {"ssao": p, "ao_sigma": sg}, fit_sc)
+        gh = evaluate(RenderSpec(e, o, "gaussian", rr), {"ssao": p, "ao_sigma": sg}, held)
+        res = fit_denoiser(
+            fit_sc,
+            estimator=e,
+            ssao_params=p,
+            denoiser="kernel",
+            radius=rr,
+            options=opts,
+            holdout=held,
+            start=gaussian_half_kernel(rr, sg),
+            max_steps=a.max_steps,
+        )
+        gh_ = _rms(gh.values())
+        sweep.append(
+            f"| {2 * rr + 1} | {_rms(gf.values()):.5f} -> {res.loss_after:.5f} | {gh_:.5f} -> "
+            f"{res.holdout_rmse('after'):.5f} | {100 * (1 - res.holdout_rmse('after') / gh_):+.1f}% | "
+            f"{[round(float(x), 3) for x in res.params['ao_kernel']]} |"
+        )
+        print(sweep[-1], flush=True)
     g = rows[f"fixed Gaussian (sigma {sigma:g})"][1]
     b = rows["default bilateral"][1]
     k = np.asarray(fits["kernel"].params["ao_kernel"], np.float64)
@@ -140,6 +170,22 @@ def main(argv=None) -> int:
         + f". Solver: kernel {fits['kernel'].result} ({fits['kernel'].steps} steps), bilateral "
         f"{fits['bilateral'].result} ({fits['bilateral'].steps} steps). Total wall time "
         f"{time.perf_counter() - t0:.0f} s on 2 shared cores (ratios only).",
+    ]
+    if sweep:
+        row = f"| {2 * r + 1} | {rows[f'fixed Gaussian (sigma {sigma:g})'][0]:.5f} -> {rows['fitted kernel'][0]:.5f} | "
+        row += f"{rows[f'fixed Gaussian (sigma {sigma:g})'][1]:.5f} -> {rows['fitted kernel'][1]:.5f} | "
+        row += f"{100 * (1 - rows['fitted kernel'][1] / rows[f'fixed Gaussian (sigma {sigma:g})'][1]):+.1f}% | "
+        row += f"{[round(float(x), 3) for x in k]} |"
+        md += [
+            "",
+            "The kernel at other tap counts, each against the pipeline's fixed Gaussian of sigma r / 2 at the "
+            "same taps (fit-scene and held-out RMSE, Gaussian -> fitted kernel):",
+            "",
+            "| taps | fit scenes | held out | held-out change | fitted half-kernel |",
+            "|---|---|---|---|---|",
+            *sorted([row, *sweep], key=lambda t: int(t.split("|")[1])),
+        ]
+    md += [
         END,
     ]
     text = "\n".join(md) + "\n"

@@ -50,6 +50,7 @@ def main(argv=None) -> int:
     ap.add_argument("--configs", nargs="+", default=["default", "fast"], choices=list(CONFIGS))
     ap.add_argument("--out", default=str(ROOT / "out" / "fit_grid"))
     ap.add_argument("--cache", default=str(ROOT / "out" / "fit" / "cache"))
+    ap.add_argument("--write", action="store_true", help="put the table into jaxfx/data/fitted/README.md")
     a = ap.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -92,6 +93,16 @@ def main(argv=None) -> int:
     ]
     text = "\n".join(md) + "\n"
     (out / f"README_{a.size}_{a.points}.md").write_text(text)
+    if a.write:
+        begin, end = "<!-- grid: scripts/fit_grid.py -->", "<!-- /grid -->"
+        block = begin + "\n" + text.replace("# Gradient fit", "## Gradient fit", 1) + end
+        readme = ROOT / "jaxfx" / "data" / "fitted" / "README.md"
+        old = readme.read_text()
+        if begin in old and end in old:
+            new = old[: old.index(begin)] + block + old[old.index(end) + len(end) :]
+        else:
+            new = old.rstrip("\n") + "\n\n" + block + "\n"
+        readme.write_text(new)
     print("\n" + text)
     return 0
 

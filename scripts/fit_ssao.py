@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 import sys
 import time
 from pathlib import Path
@@ -247,9 +248,11 @@ def main(argv=None) -> int:
     if a.write:
         readme = FITTED / "README.md"
         old = readme.read_text() if readme.exists() else ""
-        begin, end = "<!-- denoisers: scripts/fit_blur.py -->", "<!-- /denoisers -->"
-        if begin in old and end in old:  # keep scripts/fit_blur.py's shipped-denoiser section
-            text = text.rstrip("\n") + "\n\n" + old[old.index(begin) : old.index(end) + len(end)] + "\n"
+        # keep the sections other scripts write (scripts/fit_grid.py, scripts/fit_blur.py)
+        kept = re.findall(r"<!-- (\w+): scripts/\S+ -->.*?<!-- /\1 -->", old, flags=re.S)
+        for name in kept:
+            block = re.search(rf"<!-- {name}: scripts/\S+ -->.*?<!-- /{name} -->", old, flags=re.S).group(0)
+            text = text.rstrip("\n") + "\n\n" + block + "\n"
         readme.write_text(text)
     print("\n" + text)
     return 0

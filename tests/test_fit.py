@@ -345,6 +345,9 @@ def test_fit_command_arguments(capsys, tmp_path):
     assert cmd_fit(bad) == 2 and "--estimator must be one of" in capsys.readouterr().err
     bad = parser.parse_args(["fit", "--estimator", "sao", "--size", "big", "--out", str(tmp_path)])
     assert cmd_fit(bad) == 2 and "--size must be WxH" in capsys.readouterr().err
+    assert args.anneal is None and not args.polish
+    bad = parser.parse_args(["fit", "--estimator", "sao", "--anneal", "0.03", "-1", "--out", str(tmp_path)])
+    assert cmd_fit(bad) == 2 and "--anneal must be softness values >= 0" in capsys.readouterr().err
 
 
 def test_reported_rmse_is_the_pipelines(synthetic, recovered):

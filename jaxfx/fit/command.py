@@ -64,6 +64,14 @@ def add_fit_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--size", default="128x128", help="WxH to render every scene at (default 128x128)")
     p.add_argument("--max-steps", type=int, default=30, help="solver steps per anneal stage (default 30)")
     p.add_argument("--solver", default="levenberg_marquardt", help="levenberg_marquardt, dogleg or gauss_newton")
+    p.add_argument(
+        "--anneal",
+        nargs="+",
+        type=float,
+        default=None,
+        help="softness per solver stage, smooth to hard (default 0.1 0.03 0.01)",
+    )
+    p.add_argument("--polish", action="store_true", help="after the solve, a hard 1-D search of every fitted field")
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=cmd_fit)
     return p
@@ -249,6 +257,8 @@ def cmd_fit(args: argparse.Namespace) -> int:
         size = _size(args.size)
         if args.gt_samples < 1 or args.max_steps < 1:
             raise ValueError("jaxfx fit: --gt-samples and --max-steps must be >= 1")
+        if args.anneal is not None and not all(v >= 0 and math.isfinite(v) for v in args.anneal):
+            raise ValueError(f"jaxfx fit: --anneal must be softness values >= 0, got {args.anneal}")
         if args.reach is not None and not (args.reach > 0 and math.isfinite(args.reach)):
             raise ValueError(f"jaxfx fit: --reach must be > 0, got {args.reach}")
         t0 = time.perf_counter()
@@ -269,7 +279,10 @@ def cmd_fit(args: argparse.Namespace) -> int:
         max_steps=args.max_steps,
         solver=args.solver,
         progress=lambda line: print(line, flush=True),
+        **({} if args.anneal is None else {"anneal": tuple(args.anneal)}),
+        polish=args.polish,
     )
+    print(f"jaxfx fit: the fit took {res.wall_time:.1f} s (compiles included), {time.perf_counter() - t0:.1f} s in all")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     res.save(out / "params.json", notes={"command": " ".join(["jaxfx", *sys.argv[1:]])})
