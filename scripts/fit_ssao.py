@@ -55,6 +55,37 @@ def _rms(v):
     return math.sqrt(sum(x * x for x in v) / len(v)) if v else float("nan")
 
 
+def _merge_rows(text: str, old: str, estimators: list[str]) -> str:
+    """``text``'s tables with the rows of the estimators not in ``estimators`` taken from ``old``
+    (rows start ``| <estimator> |``), in :data:`jaxfx.effects.ssao.ESTIMATORS` order; the rows of
+    this run are marked with its command's options."""
+    old_lines, lines, out = old.splitlines(), text.splitlines(), []
+    i = 0
+    while i < len(lines):
+        line = lines[i]
+        if line.startswith("|---"):
+            out.append(line)
+            header = lines[i - 1] if i else ""
+            rows, j = {}, i + 1
+            while j < len(lines) and lines[j].startswith("| "):
+                rows[lines[j].split("|")[1].strip()] = lines[j]
+                j += 1
+            key = header.split("|")[:3]  # tables match by their first two column names
+            k = next((n + 2 for n, h in enumerate(old_lines) if h.startswith("| ") and h.split("|")[:3] == key), -1)
+            while k >= 0 and k < len(old_lines) and old_lines[k].startswith("| "):
+                name = old_lines[k].split("|")[1].strip()
+                if name.split(" ")[0] not in estimators:
+                    rows.setdefault(name, old_lines[k])
+                k += 1
+            order = {e: n for n, e in enumerate(ssao.ESTIMATORS)}
+            out += sorted(rows.values(), key=lambda r: order.get(r.split("|")[1].strip().split(" ")[0], 99))
+            i = j
+            continue
+        out.append(line)
+        i += 1
+    return "\n".join(out) + "\n"
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--size", type=int, default=128)
@@ -66,6 +97,8 @@ def main(argv=None) -> int:
     ap.add_argument("--grid", default="hemisphere")
     ap.add_argument("--grid-points", type=int, default=4)
     ap.add_argument("--no-denoise", action="store_true")
+    ap.add_argument("--anneal", nargs="+", type=float, default=None, help="softness per stage (default 0.1 0.03 0.01)")
+    ap.add_argument("--polish", action="store_true", help="a hard 1-D polish of every field after the solve")
     ap.add_argument("--denoise-samples", type=int, default=4)
     ap.add_argument(
         "--oracle",
@@ -116,7 +149,13 @@ def main(argv=None) -> int:
     for e in a.estimators:
         print(f"\n== {e}", flush=True)
         res = fit_ssao(
-            fit_sc, estimator=e, holdout=held, max_steps=a.max_steps, progress=lambda s: print(s, flush=True)
+            fit_sc,
+            estimator=e,
+            holdout=held,
+            max_steps=a.max_steps,
+            progress=lambda s: print(s, flush=True),
+            polish=a.polish,
+            **({} if a.anneal is None else {"anneal": tuple(a.anneal)}),
         )
         results[e] = res
         hb, ha = res.holdout_rmse("before"), res.holdout_rmse("after")
@@ -248,6 +287,9 @@ def main(argv=None) -> int:
     if a.write:
         readme = FITTED / "README.md"
         old = readme.read_text() if readme.exists() else ""
+        # a run over some estimators keeps the other estimators' rows (each row names its command)
+        if set(a.estimators) != set(ssao.ESTIMATORS) and old:
+            text = _merge_rows(text, old, a.estimators)
         # keep the sections other scripts write (scripts/fit_grid.py, scripts/fit_blur.py)
         kept = re.findall(r"<!-- (\w+): scripts/\S+ -->.*?<!-- /\1 -->", old, flags=re.S)
         for name in kept:
