@@ -534,6 +534,24 @@ def _count(fr: FitFrame) -> jax.Array:
     return jnp.maximum(jnp.sum(fr.weight > 0).astype(fr.weight.dtype), 1.0)
 
 
+def _render_all(spec: RenderSpec, frames: Sequence[FitFrame], params: dict[str, Any], softness: Any) -> list:
+    """The AO of every frame: frames of one size go through one ``render_frame`` vmapped over
+    them (the program's size and compile time do not grow with the frame count)."""
+    groups: dict[tuple, list[int]] = {}
+    for i, fr in enumerate(frames):
+        groups.setdefault((fr.camera.width, fr.camera.height, str(fr.depth.dtype)), []).append(i)
+    out: list = [None] * len(frames)
+    for idx in groups.values():
+        if len(idx) == 1:
+            out[idx[0]] = render(spec, frames[idx[0]], params, softness=softness)
+            continue
+        stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *(frames[i] for i in idx))
+        aos = jax.vmap(lambda fr: render(spec, fr, params, softness=softness))(stacked)
+        for k, i in enumerate(idx):
+            out[i] = aos[k]
+    return out
+
+
 def _residuals(
     spec: RenderSpec, space: sp.Space, y: jax.Array, a: _Args, *, hard: bool = False
 ) -> tuple[jax.Array, ...]:
@@ -543,8 +561,8 @@ def _residuals(
     params = sp.apply(a.base, space.decode(y_full))
     out = []
     n = len(a.frames)
-    for fr in a.frames:
-        ao = render(spec, fr, params, softness=0.0 if hard else a.softness)
+    aos = _render_all(spec, a.frames, params, 0.0 if hard else a.softness)
+    for fr, ao in zip(a.frames, aos, strict=True):
         w = fr.weight * (a.inv_scale * a.residual_scale * jax.lax.rsqrt(_count(fr) * n))
         out.append(jnp.where(fr.weight > 0, (ao - fr.gt) * w, 0.0))
     return tuple(out)
@@ -557,8 +575,8 @@ def _frame_rmse(spec: RenderSpec, space: sp.Space, y: jax.Array, a: _Args) -> tu
     params = sp.apply(a.base, space.decode(y_full))
     out, loss = [], 0.0
     n = len(a.frames)
-    for fr in a.frames:
-        ao = render(spec, fr, params)  # the hard program (the demo's)
+    aos = _render_all(spec, a.frames, params, 0.0)  # the hard program (the demo's)
+    for fr, ao in zip(a.frames, aos, strict=True):
         e = jnp.where(fr.weight > 0, jnp.square(ao - fr.gt) * fr.weight, 0.0)
         out.append(jnp.sqrt(jnp.sum(e) / _count(fr)))
         w = fr.weight * (a.inv_scale * a.residual_scale * jax.lax.rsqrt(_count(fr) * n))
