@@ -403,20 +403,28 @@ def test_fit_denoiser_kernel(kernel_fit, real, ren):
     assert h["after"] == pytest.approx(want, rel=1e-4)
 
 
-def test_fit_joint_bilateral(real):
-    r = fit_joint([real[0]], estimator="hemisphere", denoiser="bilateral", radius=2, options=OPTS, holdout=[real[1]])
-    names = space.ssao_space("hemisphere").names + (
-        "bilateral.sigma_space",
-        "bilateral.depth_sigma",
-        "bilateral.normal_power",
-    )
-    assert r.fields == names and len(r.stages) == 3  # the default anneal, soft to hard
-    assert isinstance(r.params["ssao"], H) and isinstance(r.params["bilateral"], BilateralParams)
-    assert r.start["bilateral"].sigma_space == BilateralParams().sigma_space
+def test_fit_joint(real):
+    # estimator and a 3-tap kernel together, scored on the denoised AO, default anneal
+    r = fit_joint([real[0]], estimator="hemisphere", denoiser="kernel", radius=1, options=OPTS, holdout=[real[1]])
+    assert r.fields == space.ssao_space("hemisphere").names + ("ao_kernel.1",)
+    assert len(r.stages) == 3 and r.spec.denoise == "kernel" and r.spec.denoise_radius == 1
+    assert isinstance(r.params["ssao"], H) and r.params["ao_kernel"].shape == (2,)
     assert r.loss_after < r.loss_before and r.per_scene["corner"]["after"] < r.per_scene["corner"]["before"]
-    b, p = r.params["bilateral"], r.params["ssao"]
-    assert float(b.sigma_space) > 0 and float(b.depth_sigma) > 0 and float(b.normal_power) > 0
-    assert float(p.falloff.start) < float(p.falloff.end) and 0 <= float(p.bias) <= 0.5
+    p = r.params["ssao"]
+    assert float(p.falloff.start) < float(p.falloff.end) and 0 <= float(p.bias) <= 0.5 and float(p.power) > 0
+
+
+def test_bilateral_denoiser_space():
+    # the bilateral's fitted fields and start (the fit itself: scripts/fit_blur.py, too slow here)
+    from jaxfx.fit import denoiser
+
+    sp_, base = denoiser.denoiser_space("bilateral", 4, BilateralParams(2.0, 0.1, 4.0))
+    assert sp_.names == ("bilateral.sigma_space", "bilateral.depth_sigma", "bilateral.normal_power")
+    assert all(f.kind == "log" for f in sp_.fields)
+    b = base["bilateral"]
+    assert (float(b.sigma_space), float(b.depth_sigma), float(b.normal_power)) == (2.0, np.float32(0.1), 4.0)
+    got = sp_.decode(jnp.asarray(sp_.encode(space.values_of(sp_, base)), jnp.float32))
+    assert float(got["bilateral.depth_sigma"]) == pytest.approx(0.1, rel=1e-6)
 
 
 def test_denoiser_fit_errors(real):
