@@ -123,7 +123,14 @@ def main(argv=None) -> int:
             "|---|---|---|---|",
         ]
         for e in a.estimators:
-            res = fit_ssao(held, estimator=e, max_steps=a.max_steps, progress=lambda s: print(s, flush=True))
+            res = fit_ssao(
+                held,
+                estimator=e,
+                max_steps=a.max_steps,
+                progress=lambda s: print(s, flush=True),
+                polish=a.polish,
+                **({} if a.anneal is None else {"anneal": tuple(a.anneal)}),
+            )
             cut = (1 - res.loss_after / res.loss_before) * 100
             rows.append(f"| {e} | {res.loss_before:.4f} | {res.loss_after:.4f} | {cut:.1f}% |")
             print(rows[-1], flush=True)
