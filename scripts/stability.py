@@ -639,6 +639,189 @@ def _sdf_empty_full(kind: str) -> Callable[[int], Outcome]:
     return run
 
 
+# ----------------------------------------------------------------------------- ill-conditioned fits
+
+FIT_SIZE_MAX = 32
+"""The fit cases' frame edge: ``min(size, FIT_SIZE_MAX)`` (a fit is many renders)."""
+_FIT_OPTS = {"samples": 4}
+_FIT_HOLD = ("ssao.radius", "ssao.bias")
+_FIT_CACHE: dict[tuple, Any] = {}
+
+
+def _fit_truth():
+    H = S.HemisphereParams
+    return H(radius=0.7, bias=0.08, falloff=S.SmoothstepFalloff(start=0.8, end=2.5), power=1.5)
+
+
+def _fit_start():
+    H = S.HemisphereParams
+    return H(radius=0.7, bias=0.08, falloff=S.SmoothstepFalloff(1.0, 3.0), power=1.0)
+
+
+def _fit_vals(p) -> np.ndarray:
+    return np.array([float(p.falloff.start), float(p.falloff.end), float(p.power)])
+
+
+def _fit_render():
+    from jaxfx.fit import RenderSpec, render
+
+    if "render" not in _FIT_CACHE:
+        spec = RenderSpec("hemisphere", tuple(_FIT_OPTS.items()))
+        _FIT_CACHE["render"] = jax.jit(lambda fr, p: render(spec, fr, p))
+    return _FIT_CACHE["render"]
+
+
+def _fit_scene(size: int, scale: float = 1.0, truth: Any = None):
+    """sphere_on_plane at ``size`` (scaled by ``scale``; its reach, prepare_scene's default of
+    0.15 x the median hit depth, scales alike),
+    with the ground truth rendered by hemisphere SSAO at ``truth`` (reach units): a known
+    answer, so a fit's worst deviation is its distance from it."""
+    from jaxfx.fit import prepare_scene, with_ground_truth
+    from jaxfx.scene import builtin_scene, scene_from_dict, scene_to_dict
+
+    size = min(size, FIT_SIZE_MAX)
+    key = (size, scale, None if truth is None else tuple(float(v) for v in jax.tree_util.tree_leaves(truth)))
+    if key in _FIT_CACHE:
+        return _FIT_CACHE[key]
+    d = scene_to_dict(builtin_scene("sphere_on_plane"))
+    for k in ("eye", "target"):
+        d["camera"][k] = [v * scale for v in d["camera"][k]]
+    d["camera"]["near"] *= scale
+    d["camera"]["far"] *= scale
+    for p in d["primitives"]:
+        for k in ("center", "point"):
+            if k in p:
+                p[k] = [v * scale for v in p[k]]
+        if "radius" in p:
+            p["radius"] *= scale
+    base = prepare_scene(scene_from_dict(d), size=(size, size), gt_samples=1, name="sphere_on_plane")
+    gt = np.asarray(_fit_render()(base.frame, {"ssao": _fit_truth() if truth is None else truth}))
+    _FIT_CACHE[key] = with_ground_truth(base, gt, border=2)
+    return _FIT_CACHE[key]
+
+
+def _fit_outcome(r, expected_vals: np.ndarray | None, tol: float, expected: str, *, note: str = "") -> Outcome:
+    """A fit case's outcome: finite params and losses always; then either converged (success and
+    the fitted values within ``tol`` of ``expected_vals``, relative) or a clear failure (not
+    successful, the result code and message say why, the params finite)."""
+    leaves = [np.asarray(v) for v in jax.tree_util.tree_leaves(r.params["ssao"])]
+    outs = [*leaves, np.asarray(r.loss_before), np.asarray(r.loss_after)]
+    got = _fit_vals(r.params["ssao"])
+    if r.success and expected_vals is not None:
+        dev = float(np.max(np.abs(got / expected_vals - 1.0)))
+        how = f"converged in {r.steps} steps, loss {r.loss_before:.3g} -> {r.loss_after:.3g}"
+    elif not r.success and r.result != "successful" and r.message:
+        dev = 0.0 if all_finite(outs) else math.inf
+        how = f"clear failure: {r.result} ({r.message.split(';')[0]})"
+    else:  # success claimed without the answer, or a failure without a reason
+        dev = math.inf
+        how = f"{r.result}: {r.message}"
+    return Outcome(outs, [], dev, tol, expected, note=f"{how}{'; ' + note if note else ''}")
+
+
+def _fit(scene, start, **kw):
+    from jaxfx.fit import fit_ssao
+
+    kw = {"options": _FIT_OPTS, "anneal": (0.0,), "hold": _FIT_HOLD, "max_steps": 60} | kw
+    return fit_ssao([scene], estimator="hemisphere", start=start, **kw)
+
+
+def _fit_scaled(scale: float) -> Callable[[int], Outcome]:
+    def run(size: int) -> Outcome:
+        r = _fit(_fit_scene(size, scale), _fit_start())
+        return _fit_outcome(
+            r,
+            _fit_vals(_fit_truth()),
+            2e-3,
+            f"known params recovered (reach units) with the scene and its reach x{scale:g}",
+        )
+
+    return run
+
+
+def _fit_residual_scale(scale: float) -> Callable[[int], Outcome]:
+    def run(size: int) -> Outcome:
+        r = _fit(_fit_scene(size), _fit_start(), residual_scale=scale)
+        return _fit_outcome(r, _fit_vals(_fit_truth()), 2e-3, f"known params recovered, residuals x{scale:g}")
+
+    return run
+
+
+def _fit_nan_truth(size: int) -> Outcome:
+    from jaxfx.fit import with_ground_truth
+
+    sc = _fit_scene(size)
+    gt = np.asarray(sc.frame.gt).copy()
+    hit = np.argwhere(np.asarray(sc.valid))
+    bad = hit[:: max(1, len(hit) // 20)][:20]
+    gt[bad[:, 0], bad[:, 1]] = np.nan
+    scene = with_ground_truth(sc, gt, border=2)
+    r = _fit(scene, _fit_start())
+    o = _fit_outcome(
+        r,
+        _fit_vals(_fit_truth()),
+        2e-3,
+        f"known params recovered; the {len(bad)} NaN pixels masked and counted",
+        note=f"NaN pixels counted: scene {scene.nan_pixels}, result {r.nan_pixels}",
+    )
+    if not (scene.nan_pixels == r.nan_pixels == len(bad)):
+        o.deviation = math.inf
+    return o
+
+
+def _fit_all_ones(size: int) -> Outcome:
+    from jaxfx.fit import with_ground_truth
+
+    sc = _fit_scene(size)
+    scene = with_ground_truth(sc, np.ones_like(np.asarray(sc.frame.gt)))
+    r = _fit(scene, _fit_start())
+    o = _fit_outcome(r, None, 0.0, "nothing to fit: a clear failure, the start params returned unchanged")
+    moved = float(np.max(np.abs(_fit_vals(r.params["ssao"]) - _fit_vals(_fit_start()))))
+    if r.success or r.result != "nothing_to_fit":
+        o.deviation = math.inf
+    else:
+        o.deviation = max(o.deviation, moved)
+    return o
+
+
+def _fit_one_influential(size: int) -> Outcome:
+    """The falloff ramp far beyond every occluder and the hard estimator: radius, bias and the
+    ramp have no gradient, only the power does; the fit must freeze the four and fit the power."""
+    import equinox as eqx
+
+    H = S.HemisphereParams
+    far = H(radius=0.7, bias=0.08, falloff=S.SmoothstepFalloff(50.0, 60.0), power=1.0)
+    truth = eqx.tree_at(lambda p: p.power, far, np.asarray(2.0, np.float32))
+    r = _fit(_fit_scene(size, truth=truth), far, hold=(), radius_scan=False)
+    frozen = {"ssao.radius", "ssao.bias", "ssao.falloff.start", "ssao.falloff.end"}
+    o = _fit_outcome(
+        r,
+        _fit_vals(truth),
+        1e-3,
+        "the four fields without influence frozen (unmoved), the power fitted to 2",
+        note=f"frozen: {', '.join(sorted(f.removeprefix('ssao.') for f in r.frozen)) or 'none'}",
+    )
+    if r.success and set(r.frozen) != frozen:
+        o.deviation = math.inf
+    return o
+
+
+def _fit_radius_off(factor: float) -> Callable[[int], Outcome]:
+    def run(size: int) -> Outcome:
+        import equinox as eqx
+
+        start = eqx.tree_at(lambda p: p.radius, _fit_truth(), np.asarray(0.7 * factor, np.float32))
+        hold = ("ssao.bias", "ssao.falloff.start", "ssao.falloff.end", "ssao.power")
+        r = _fit(_fit_scene(size), start, hold=hold)
+        o = _fit_outcome(r, None, 0.1, f"radius recovered (0.7) from a start {factor:g}x off")
+        if r.success:
+            o.deviation = abs(float(r.params["ssao"].radius) / 0.7 - 1.0)
+            o.note = f"converged, loss {r.loss_before:.3g} -> {r.loss_after:.3g}"
+        return o
+
+    return run
+
+
 # ----------------------------------------------------------------------------- float32 vs float64
 
 
@@ -755,6 +938,17 @@ def cases() -> list[Case]:
         Case("sdf", "1-texel shape", _sdf_one_texel, "one texel"),
         Case("sdf", "empty mask", _sdf_empty_full("empty"), "no inside texel"),
         Case("sdf", "full mask", _sdf_empty_full("full"), "no outside texel"),
+    ]
+    out += [
+        Case("fit", "fit: scene x1e-4", _fit_scaled(1e-4), "scene and reach x1e-4"),
+        Case("fit", "fit: scene x1e4", _fit_scaled(1e4), "scene and reach x1e4"),
+        Case("fit", "fit: residuals x1e-4", _fit_residual_scale(1e-4), "residuals x1e-4"),
+        Case("fit", "fit: residuals x1e4", _fit_residual_scale(1e4), "residuals x1e4"),
+        Case("fit", "fit: NaN pixels in the truth", _fit_nan_truth, "20 NaN truth pixels"),
+        Case("fit", "fit: truth all 1", _fit_all_ones, "truth = 1 everywhere"),
+        Case("fit", "fit: one field with influence", _fit_one_influential, "4 of 5 fields without gradient"),
+        Case("fit", "fit: radius start 100x too large", _fit_radius_off(100.0), "radius start x100"),
+        Case("fit", "fit: radius start 100x too small", _fit_radius_off(0.01), "radius start x0.01"),
     ]
     for e in (*S.ESTIMATORS, "normals_from_depth", "blur", "bilateral", "texture", "sdf"):
         out.append(Case("float32 vs float64", e, _f32_vs_f64(e), "built-in scenes"))

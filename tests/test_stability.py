@@ -7,7 +7,8 @@ flips when the fix lands. The SSAO cases run gtao alone (one compiled program, s
 case of the same frame size) to stay inside the suite's time budget, and the bilateral's
 underflow and 1e6 depth-step cases are left to tests/effects/test_bilateral.py
 (``test_underflow_falls_back_to_the_centre``, ``test_huge_depth_differences_keep_the_edge``);
-the script runs every case with all five estimators.
+the script runs every case with all five estimators. The ill-conditioned fits run four of the
+script's nine cases (the fit layer's own tests, tests/test_fit.py, cover the rest).
 """
 
 from __future__ import annotations
@@ -45,7 +46,14 @@ SUITE = (
     "1-texel shape",
     "empty mask",
     "full mask",
+    "fit: scene x1e4",
+    "fit: NaN pixels in the truth",
+    "fit: truth all 1",
+    "fit: one field with influence",
 )
+FIT_SIZE = 32
+"""The fit cases' frame: 32x32 as in tests/test_fit.py (the same fit structure - hemisphere,
+4 samples, one float32 frame - so the compiled programs are shared when both files run)."""
 
 CASES = {c.name: c for c in stability.cases()}
 
@@ -78,7 +86,7 @@ def test_case(name):
             0.0,
         )
     else:
-        r = stability.evaluate(case, SIZE)
+        r = stability.evaluate(case, FIT_SIZE if case.group == "fit" else SIZE)
     assert not r.error, r.error
     assert r.finite_outputs, f"{name}: non-finite outputs"
     assert r.finite_grads is not False, f"{name}: non-finite gradients"
