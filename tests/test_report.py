@@ -44,18 +44,20 @@ def _frame_and_truth():
     d["camera"]["width"] = d["camera"]["height"] = SIZE
     scene = scene_from_dict({**d, "camera": camera_from_dict(d["camera"])})
     gb = gbuffer(scene)
-    truth, _ = ambient_occlusion(
-        jax.random.key(scene.ao.seed), scene, gb, samples=TRUTH_SPP, max_distance=scene.ao.max_distance
-    )
-    return pipeline.frame_from_gbuffer(gb, scene.camera), np.asarray(truth, np.float64)
+    assert scene.ao.max_distance is None  # so the reach is the fit's fallback, 0.15 x the median hit depth
+    d = np.asarray(gb.depth, np.float64)
+    d_reach = 0.15 * float(np.median(d[np.isfinite(d) & (d > 0)]))
+    truth, _ = ambient_occlusion(jax.random.key(scene.ao.seed), scene, gb, samples=TRUTH_SPP, max_distance=d_reach)
+    return pipeline.frame_from_gbuffer(gb, scene.camera), np.asarray(truth, np.float64), d_reach
 
 
 def test_rows_equal_direct_pipeline_evaluations(rep):
-    frame, truth = _frame_and_truth()
+    frame, truth, d_reach = _frame_and_truth()
     m = np.asarray(frame.mask)
     assert len(rep.rows) == len(POINTS)
     for point, row in zip(POINTS, rep.rows, strict=True):
         assert row["label"] == point.label and row["scene"] == "sphere_on_plane"
+        assert row["reach"] == pytest.approx(d_reach, rel=1e-6)  # errors against the truth bounded at D
         config = pipeline.PipelineConfig(
             estimator=point.estimator,
             ssao_options=R.ssao_options(point.estimator, point.samples),
@@ -66,7 +68,6 @@ def test_rows_equal_direct_pipeline_evaluations(rep):
         params = pipeline.default_params(config)
         if point.params == "fitted":  # the shipped fit, radius scaled by the reach (0.15 x median hit depth)
             fitted = paramfile.fitted_params(point.estimator)
-            d_reach = 0.15 * float(np.median(np.asarray(frame.depth, np.float64)[m]))
             params = eqx.tree_at(lambda p: p.ssao, params, paramfile.to_world(fitted["ssao"], d_reach))
         ao = pipeline.render_frame(frame, config, params)["ao"]
         d = np.asarray(ao, np.float64)[m] - truth[m]
@@ -123,11 +124,13 @@ def test_writes_every_file(rep, tmp_path):
     with open(tmp_path / "out" / "report.csv") as f:
         rows = list(csv.DictReader(f))
     assert [r["label"] for r in rows] == [p.label for p in POINTS]
+    assert [float(r["reach"]) for r in rows] == pytest.approx([r["reach"] for r in rep.rows])
     doc = json.loads((tmp_path / "out" / "report.json").read_text())
     assert {"cpu_model", "cores", "jax", "jaxlib", "allocator", "xla_flags", "avx512"} <= set(doc["meta"]["machine"])
     assert doc["meta"]["batch_size"] == 1 and "smaller than the report's 960x540" in doc["meta"]["time_note"]
     assert [c["spp"] for c in doc["truth_curve"]] == [4, 8] and doc["truth_curve"][0]["reference_spp"] == 32
     md = (tmp_path / "out" / "report.md").read_text()
+    assert "bounded at each scene's reach D" in md
     front = [s["label"] for s in rep.summary if s["pareto"]]
     assert md.count("| * |") == len(front)
     if all(R.fitted_denoiser(e) is None for e in ("hemisphere", "gtao")):  # the shipped files carry none today

@@ -2,8 +2,10 @@
 
 :func:`run_report` renders every configuration of the sweep through
 :func:`jaxfx.pipeline.render_frame` on every scene and measures it against the scene's
-ray-traced ground-truth AO (:func:`jaxfx.scene.ambient_occlusion`, the scene's own ``"ao"``
-settings) over the hit pixels. Each configuration is timed per frame at 960x540 (``--quick``:
+ray-traced ground-truth AO (:func:`jaxfx.scene.ambient_occlusion`, the scene's ``"ao"`` seed
+and sample count) over the hit pixels, with its rays bounded at the scene's reach ``D``
+(:func:`jaxfx.report.sweep.reach`: ``ao.max_distance``, else 0.15 x the median hit depth), the
+same truth the fits are made against. Each configuration is timed per frame at 960x540 (``--quick``:
 a smaller frame, stated in the report): the median of interleaved repeats after compilation
 (all configurations take turns, so a slow phase of a shared machine slows them all), compile
 time apart, batch size 1. ``jaxfx report`` is :func:`add_report_parser` / :func:`cmd_report`
@@ -27,7 +29,7 @@ import numpy as np
 from jaxfx import pipeline
 from jaxfx.report.machine import machine_info
 from jaxfx.report.pareto import pareto_mask
-from jaxfx.report.sweep import SweepPoint, evaluate_point, fitted_denoiser, point_params, render_fn, sweep
+from jaxfx.report.sweep import SweepPoint, evaluate_point, fitted_denoiser, point_params, reach, render_fn, sweep
 from jaxfx.report.write import Report, write_report
 
 __all__ = ["run_report", "add_report_parser", "cmd_report"]
@@ -99,10 +101,13 @@ def _time_points(
     return compile_s, [statistics.median(t) * 1e3 for t in times]
 
 
-def _truth_curve(scene, name: str, spp_list: Sequence[int], ref_spp: int, progress: _Progress) -> list[dict[str, Any]]:
+def _truth_curve(
+    scene, name: str, spp_list: Sequence[int], ref_spp: int, progress: _Progress, *, max_distance: float
+) -> list[dict[str, Any]]:
     """The ground truth's cost: every count is a mean of independent traces of the smallest
     count (other keys), so one compiled tracer serves them all; the time is the sum of those
-    traces; the standard error of a mean of k traces is ``sqrt(sum se_i^2) / k``."""
+    traces; the standard error of a mean of k traces is ``sqrt(sum se_i^2) / k``. Rays are
+    bounded at ``max_distance`` (the reach D the report's errors use)."""
     from jaxfx.scene import ambient_occlusion, gbuffer
 
     gb = gbuffer(scene)
@@ -113,7 +118,7 @@ def _truth_curve(scene, name: str, spp_list: Sequence[int], ref_spp: int, progre
     def trace(i: int) -> tuple[np.ndarray, np.ndarray, float]:
         key = jax.random.fold_in(jax.random.key(ao.seed), i)
         t0 = time.perf_counter()
-        v, err = jax.block_until_ready(ambient_occlusion(key, scene, gb, samples=base, max_distance=ao.max_distance))
+        v, err = jax.block_until_ready(ambient_occlusion(key, scene, gb, samples=base, max_distance=max_distance))
         return np.asarray(v, np.float64), np.asarray(err, np.float64), time.perf_counter() - t0
 
     trace(0)  # compile
@@ -134,6 +139,7 @@ def _truth_curve(scene, name: str, spp_list: Sequence[int], ref_spp: int, progre
                 "stderr": float(se[m].mean()) if m.any() else float("nan"),
                 "rmse_vs_reference": float(np.sqrt(np.mean(d * d))) if d.size else float("nan"),
                 "reference_spp": int(n_ref * base),
+                "reach": float(max_distance),
                 "trace_ms": 1e3 * sum(r[2] for r in runs),
                 "shape": list(scene.camera.shape),
             }
@@ -197,15 +203,14 @@ def run_report(
         gb = gbuffer(scene)
         ao_set = scene.ao
         spp = truth_samples or (64 if quick else ao_set.samples)
-        truth, err = ambient_occlusion(
-            jax.random.key(ao_set.seed), scene, gb, samples=spp, max_distance=ao_set.max_distance
-        )
         frame = pipeline.frame_from_gbuffer(gb, scene.camera)
-        frames[name] = (scene, frame)
+        d_reach = reach(frame, ao_set.max_distance)  # the fit's reach D: ao.max_distance, else 0.15 x median depth
+        truth, err = ambient_occlusion(jax.random.key(ao_set.seed), scene, gb, samples=spp, max_distance=d_reach)
+        frames[name] = (scene, frame, d_reach)
         bar.step(f"truth {name}")
         for p in pts:
             t0 = time.perf_counter()
-            errs = evaluate_point(p, frame, truth, max_distance=ao_set.max_distance)
+            errs = evaluate_point(p, frame, truth, max_distance=d_reach)
             first_call.setdefault(p.label, time.perf_counter() - t0)
             row = {
                 "label": p.label,
@@ -218,22 +223,21 @@ def run_report(
                 "width": scene.camera.width,
                 "height": scene.camera.height,
                 "truth_spp": spp,
+                "reach": d_reach,
                 "truth_stderr": float(np.asarray(err)[np.asarray(gb.mask)].mean()),
                 **errs,
             }
             rows.append(row)
             bar.step(f"{name} {p.label}")
     # timing: one frame at the timing size (the first scene re-rendered), all points interleaved
-    first_scene, first_frame = frames[names[0]]
+    first_scene, first_frame, first_reach = frames[names[0]]
     known: dict[str, float] = {}
     if tuple(first_scene.camera.shape) == tshape:
         tframe, known = first_frame, first_call
     else:
         tscene = _scene_at(names[0], tshape[1], tshape[0])
         tframe = pipeline.frame_from_gbuffer(gbuffer(tscene), tscene.camera)
-    compile_s, ms = _time_points(
-        pts, tframe, rounds=rounds, progress=bar, known=known, max_distance=first_scene.ao.max_distance
-    )
+    compile_s, ms = _time_points(pts, tframe, rounds=rounds, progress=bar, known=known, max_distance=first_reach)
     per = {p.label: (c, t) for p, c, t in zip(pts, compile_s, ms, strict=True)}
     for row in rows:
         row["compile_s"], row["ms"] = per[row["label"]]
@@ -255,8 +259,8 @@ def run_report(
         s["pareto"] = bool(f)
     for row in rows:
         row["pareto"] = next(s["pareto"] for s in summary if s["label"] == row["label"])
-    cscene, _ = frames[names[0]]
-    curve = _truth_curve(cscene, Path(names[0]).stem, spp_list, ref_spp, bar)
+    cscene, _, creach = frames[names[0]]
+    curve = _truth_curve(cscene, Path(names[0]).stem, spp_list, ref_spp, bar, max_distance=creach)
     meta = {
         "scenes": [Path(n).stem for n in names],
         "quick": quick,
@@ -270,8 +274,11 @@ def run_report(
         ),
         "fitted_note": (
             "fitted params: jaxfx/data/fitted/<estimator>.json (reach units) scaled by each scene's reach D "
-            "(ao.max_distance, else 0.15 x median hit depth), as the fit defines it; the fit's target is the truth "
-            "bounded at D, the report's is the scene's own ground truth"
+            "(ao.max_distance, else 0.15 x median hit depth), as the fit defines it"
+        ),
+        "truth_note": (
+            "ground truth: ray-traced AO (jaxfx.scene.ambient_occlusion) with rays bounded at each scene's reach D "
+            "(ao.max_distance, else 0.15 x median hit depth; the 'reach' column), the target the fits use"
         ),
         "denoiser_note": _denoiser_note(pts),
         "batch_size": 1,

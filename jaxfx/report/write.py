@@ -43,7 +43,7 @@ class Report:
 
 CSV_FIELDS = (
     "label", "estimator", "samples", "half_resolution", "denoise", "params", "scene", "width", "height",
-    "rmse", "mae", "bias", "ms", "compile_s", "pareto", "truth_spp", "truth_stderr",
+    "rmse", "mae", "bias", "ms", "compile_s", "pareto", "truth_spp", "truth_stderr", "reach",
 )  # fmt: skip
 
 
@@ -59,6 +59,7 @@ def _markdown(report: Report, *, png_note: str = "") -> str:
         f"Scenes: {', '.join(m['scenes'])} (errors at {m['error_size']}; masked to hit pixels, against "
         f"ray-traced ground truth). Timing: {m['time_note']}. Run {m['date']}{', --quick' if m['quick'] else ''}.",
         "",
+        *([f"{m['truth_note'][0].upper()}{m['truth_note'][1:]}.", ""] if m.get("truth_note") else []),
         f"{m['fitted_note'][0].upper()}{m['fitted_note'][1:]}.",
         "",
         *([f"{m['denoiser_note'][0].upper()}{m['denoiser_note'][1:]}.", ""] if m.get("denoiser_note") else []),
@@ -82,13 +83,14 @@ def _markdown(report: Report, *, png_note: str = "") -> str:
         "",
         "## Per scene",
         "",
-        "| scene | configuration | RMSE | MAE | bias | truth stderr |",
-        "|---|---|---|---|---|---|",
+        "| scene | configuration | RMSE | MAE | bias | truth stderr | reach D |",
+        "|---|---|---|---|---|---|---|",
     ]
     for r in report.rows:
+        d = r.get("reach")
         lines.append(
             f"| {r['scene']} | {r['label']} | {r['rmse']:.4f} | {r['mae']:.4f} | {r['bias']:+.4f} | "
-            f"{r['truth_stderr']:.4f} |"
+            f"{r['truth_stderr']:.4f} | {'-' if d is None else f'{d:.4g}'} |"
         )
     lines += [
         "",
