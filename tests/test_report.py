@@ -166,6 +166,7 @@ def test_cli_parser():
     R.add_report_parser(sub)
     args = ap.parse_args(["report", "--quick", "--scenes", "corner", "--out", "x"])
     assert args.func is R.cmd_report and args.quick and args.scenes == ["corner"] and args.out == "x"
+    assert args.rounds is None and ap.parse_args(["report", "--rounds", "5"]).rounds == 5
 
 
 def test_fitted_denoiser_from_a_params_file(monkeypatch):

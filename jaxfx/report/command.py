@@ -314,6 +314,7 @@ def add_report_parser(subparsers: argparse._SubParsersAction) -> argparse.Argume
     p.add_argument("--quick", action="store_true", help="small sweep, small sizes, timing at 64x64")
     p.add_argument("--out", default="report", metavar="DIR", help="output folder (default ./report)")
     p.add_argument("--size", type=int, default=None, metavar="W", help="render scenes W pixels wide for the errors")
+    p.add_argument("--rounds", type=int, default=None, metavar="N", help="timing rounds (default 7, quick 3)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_report)
     return p
@@ -328,7 +329,10 @@ def cmd_report(args: argparse.Namespace) -> int:
     Returns:
       int: exit status 0.
     """
-    report = run_report(args.scenes, quick=args.quick, size=args.size, progress=not args.quiet)
+    rounds = getattr(args, "rounds", None)
+    if rounds is not None and rounds < 1:
+        raise ValueError(f"jaxfx report: --rounds must be >= 1, got {rounds}")
+    report = run_report(args.scenes, quick=args.quick, size=args.size, rounds=rounds, progress=not args.quiet)
     written = write_report(report, args.out)
     for name, path in written.items():
         print(f"{name}: {path if path is not None else 'skipped (matplotlib not installed)'}")
