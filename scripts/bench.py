@@ -1,6 +1,7 @@
 """jaxfx benchmarks against their peers (OpenCV, scipy, dm_pix, plain JAX), in one process.
 
-Usage: ``python scripts/bench.py [--quick] [--only SECTION ...] [--csv FILE] [--json FILE] [--md FILE]``
+Usage: ``python scripts/bench.py [--quick] [--only SECTION ...] [--csv FILE] [--json FILE] [--md FILE]``;
+``python scripts/bench.py --merge A.json B.json ... --json OUT`` merges runs (one per section).
 
 Every ``scripts/bench_<section>.py`` contributes ``cases(quick)`` (and ``pipeline``, built in
 here, the whole frame of :mod:`jaxfx.pipeline` where the checkout has it); all rows are timed
@@ -29,6 +30,7 @@ import csv
 import datetime
 import importlib
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -131,8 +133,24 @@ def markdown(result: dict) -> str:
         f"({result.get('bandwidth_method', 'median of 7 numpy copies of 64 MiB, read + write')}). "
         f"Run {result['date']}, "
         f"{'--quick' if result['quick'] else 'full sizes'}, {result['repeats']} interleaved rounds, "
-        f"sections: {', '.join(result.get('sections') or sorted({r['section'] for r in result['rows']}))}.",
+        f"sections: {', '.join(result.get('sections') or sorted({r['section'] for r in result['rows']}))}"
+        + (f"; {_load_text(result['load_average'])}" if result.get("load_average") else "")
+        + ".",
         "",
+        *(
+            [
+                "Runs (one per section): "
+                + "; ".join(
+                    f"{', '.join(r['sections'])}: {r['date']}, copy bandwidth {r['bandwidth_gbs']:.1f} GB/s, "
+                    f"{_load_text(r.get('load_average'))}"
+                    for r in result["runs"]
+                )
+                + ".",
+                "",
+            ]
+            if result.get("runs")
+            else []
+        ),
         "| group | impl | median ms | first ms | ratio to peer | bound ms | % of bound | throughput | note |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
@@ -152,6 +170,43 @@ def markdown(result: dict) -> str:
         "above 100 %: the data stayed in cache, which the DRAM copy rate does not bound).",
     ]
     return "\n".join(lines)
+
+
+def merge_results(paths: list[Path]) -> dict:
+    """One result from several ``--json`` results (e.g. one run per section, so a long run that
+    stops keeps its finished sections): the rows in order, the first run's machine, and per run
+    its sections, date, copy bandwidth and load (each row's bound used its own run's bandwidth)."""
+    docs = [json.loads(Path(p).read_text()) for p in paths]
+    if not docs:
+        raise ValueError("merge_results: no results given")
+    runs = [
+        {
+            "sections": d.get("sections") or sorted({r["section"] for r in d["rows"]}),
+            "date": d["date"],
+            "bandwidth_gbs": d["bandwidth_gbs"],
+            "load_average": d.get("load_average"),
+            "repeats": d["repeats"],
+            "quick": d["quick"],
+        }
+        for d in docs
+    ]
+    return dict(
+        date=f"{docs[0]['date']} .. {docs[-1]['date']}" if len(docs) > 1 else docs[0]["date"],
+        quick=any(d["quick"] for d in docs),
+        repeats=min(d["repeats"] for d in docs),
+        machine=docs[0]["machine"],
+        bandwidth_gbs=sorted(d["bandwidth_gbs"] for d in docs)[len(docs) // 2],
+        bandwidth_method=docs[0].get("bandwidth_method", "fastest of 7 numpy copies of 64 MiB, read + write"),
+        sections=[s for r in runs for s in r["sections"]],
+        runs=runs,
+        rows=[r for d in docs for r in d["rows"]],
+    )
+
+
+def _load_text(load: dict | None) -> str:
+    if not load:
+        return "load not recorded"
+    return f"load average {load['start'][0]:.1f} at the start, {load['end'][0]:.1f} at the end"
 
 
 def render_docs(json_path: Path, doc: Path = DOC) -> Path:
@@ -181,12 +236,29 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", type=Path, default=None, help="write rows + machine + bandwidth as JSON")
     ap.add_argument("--md", type=Path, default=None, help="write the table as Markdown")
     ap.add_argument(
+        "--merge",
+        nargs="+",
+        type=Path,
+        default=None,
+        metavar="JSON",
+        help="only merge --json results of runs (e.g. one per section) into --json OUT",
+    )
+    ap.add_argument(
         "--render-docs", type=Path, default=None, metavar="JSON", help=f"only rewrite {DOC.relative_to(ROOT)} from JSON"
     )
     args = ap.parse_args(argv)
     if args.render_docs:
         print(f"wrote {render_docs(args.render_docs)}")
         return 0
+    if args.merge:
+        if not args.json:
+            ap.error("--merge needs --json OUT")
+        merged = merge_results(args.merge)
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(merged, indent=1) + "\n")
+        print(f"wrote {args.json} ({len(merged['rows'])} rows from {len(args.merge)} runs)")
+        return 0
+    load_start = list(os.getloadavg())
     machine = machine_info()
     print(f"# {machine_line(machine)}")
     bandwidth = copy_bandwidth()
@@ -202,6 +274,7 @@ def main(argv: list[str] | None = None) -> int:
         bandwidth_gbs=bandwidth / 1e9,
         bandwidth_method="fastest of 7 numpy copies of 64 MiB, read + write",
         sections=args.only or sections(),
+        load_average={"start": load_start, "end": list(os.getloadavg())},
         rows=rows,
     )
     if args.csv:

@@ -16,9 +16,11 @@ underflow and depth steps of 1e6; zero-length, denormal and non-unit normals; uv
 [0, 1] and NaN uv in every wrap; SDF spread 1 and 64, 1-texel shapes, empty and full masks;
 float32 against float64 for every effect on the built-in scenes.
 
-Usage: ``python scripts/stability.py [--size N] [--no-write] [--only GROUP ...]`` writes the
-table between the markers of ``docs/stability.md`` (the rest of the file is kept) and prints
-it. ``tests/test_stability.py`` runs the same cases at small sizes.
+Usage: ``python scripts/stability.py [--size N] [--no-write] [--only GROUP ... [--merge]]``
+writes the table between the markers of ``docs/stability.md`` (the rest of the file is kept)
+and the raw results to ``docs/bench/stability.json``, and prints the table. ``--only G --merge``
+reruns the groups ``G`` and keeps the last run's other rows. ``tests/test_stability.py`` runs
+the same cases at small sizes.
 """
 
 from __future__ import annotations
@@ -50,6 +52,7 @@ from jaxfx.effects import ssao as S  # noqa: E402
 from jaxfx.gbuffer import GBuffer  # noqa: E402
 
 DOC = ROOT / "docs" / "stability.md"
+JSON = ROOT / "docs" / "bench" / "stability.json"
 SSAO_ESTIMATORS: tuple[str, ...] = S.ESTIMATORS
 """The estimators the SSAO cases run (the suite narrows it to keep compile time down)."""
 START, END = "<!-- stability-table:start -->", "<!-- stability-table:end -->"
@@ -927,7 +930,7 @@ def cases() -> list[Case]:
         Case("blur", "sigma 1e6, radius 7", _blur_sigma_huge_given, "sigma 1e6"),
         Case("blur", "sigma 1e6, default radius", blur_sigma_huge_default, "sigma 1e6"),
         Case("bilateral", "all weights underflow", _bilateral_underflow, "depth_sigma 1e-20, sigma_space 1e-3"),
-        Case("bilateral", "depth step 1e6", _bilateral_depth_step, "depth 1 | 1e6"),
+        Case("bilateral", "depth step 1e6", _bilateral_depth_step, "depth 1 next to 1e6"),
         Case("normals", "zero-length normals", _normals("zero"), "|n| = 0"),
         Case("normals", "denormal normals", _normals("denormal"), "|n| = 1e-40"),
         Case("normals", "non-unit normals", _normals("scaled"), "|n| = 1e3"),
@@ -988,15 +991,91 @@ def write_doc(md: str) -> None:
     )
 
 
+def write_json(results: list[Result], size: int, path: Path = JSON) -> None:
+    """The raw results (one dict per case, with the frame size, the date and the load) as JSON:
+    what ``scripts/update_readme.py`` summarises."""
+    import json
+    import os
+
+    doc = {
+        "size": size,
+        "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+        "load_average": list(os.getloadavg()),
+        "results": [dataclasses.asdict(r) | {"passed": r.passed} for r in results],
+    }
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(doc, indent=1) + "\n")
+
+
+def load_results(path: Path = JSON) -> tuple[list[Result], int | None]:
+    """The results of the last run: from ``docs/bench/stability.json``, else read back from the
+    table this script wrote into ``docs/stability.md`` (runs before the JSON existed)."""
+    import json
+
+    if path.exists():
+        doc = json.loads(path.read_text())
+        fields = {f.name for f in dataclasses.fields(Result)}
+        return [Result(**{k: v for k, v in r.items() if k in fields}) for r in doc["results"]], doc.get("size")
+    text = DOC.read_text()
+    body = text[text.index(START) : text.index(END)]
+    size = None
+    if "Frames " in body:
+        size = int(body.split("Frames ", 1)[1].split("x", 1)[0])
+    out = []
+    yn = {"yes": True, "**no**": False, "-": None}
+    for line in body.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split(" | ")]
+        if len(cells) == 11 and cells[2:4] == ["depth 1", "1e6"]:  # an old range text with a bar in it
+            cells[2:4] = ["depth 1 next to 1e6"]
+        if len(cells) != 10 or cells[0] in ("group", "---|---|---|---|---|---|---|---|---|---"):
+            continue
+        g, n, rng, verdict, fo, fg, dev, tol, exp, note = cells
+        r = Result(
+            g,
+            n,
+            rng,
+            bool(yn[fo]),
+            yn[fg],
+            None if dev == "-" else float(dev),
+            None if tol == "-" else float(tol),
+            exp,
+            note,
+            0.0,
+        )
+        if verdict != "pass" and r.passed:  # the case raised: its message is the note
+            r.error = note or "failed"
+        out.append(r)
+    return out, size
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--size", type=int, default=32, help="frame edge in pixels (default 32)")
     ap.add_argument("--no-write", action="store_true", help="print only")
     ap.add_argument("--only", nargs="*", default=None, help="groups to run")
+    ap.add_argument(
+        "--merge",
+        action="store_true",
+        help="with --only: replace those groups' rows in the last run's results (same --size) and write both files",
+    )
     args = ap.parse_args(argv)
-    todo = [c for c in cases() if not args.only or c.group in args.only]
+    every = cases()
+    todo = [c for c in every if not args.only or c.group in args.only]
+    kept: list[Result] = []
+    if args.merge:
+        if not args.only:
+            ap.error("--merge needs --only GROUP ...")
+        kept, old_size = load_results()
+        if old_size is not None and old_size != args.size:
+            ap.error(f"--merge: the last run was at --size {old_size}, not {args.size}")
+        kept = [r for r in kept if r.group not in args.only]
+    order = {c.name: i for i, c in enumerate(every)}
     results: list[Result] = []
-    write = not args.no_write and not args.only
+    write = not args.no_write and (not args.only or args.merge)
+
+    def merged() -> list[Result]:
+        return sorted(kept + results, key=lambda r: order.get(r.name, len(order)))
+
     for i, case in enumerate(todo):
         r = evaluate(case, args.size)
         print(
@@ -1006,12 +1085,13 @@ def main(argv: list[str] | None = None) -> int:
         )
         results.append(r)
         if write:  # after every case: a stopped run still leaves the cases it finished
-            write_doc(table(results, args.size, pending=[c.name for c in todo[i + 1 :]]))
-    md = table(results, args.size)
+            write_doc(table(merged(), args.size, pending=[c.name for c in todo[i + 1 :]]))
+    md = table(merged(), args.size)
     print(md)
     if write:
         write_doc(md)
-        print(f"wrote {DOC.relative_to(ROOT)}")
+        write_json(merged(), args.size)
+        print(f"wrote {DOC.relative_to(ROOT)} and {JSON.relative_to(ROOT)}")
     return 0
 
 

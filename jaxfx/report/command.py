@@ -314,6 +314,9 @@ def add_report_parser(subparsers: argparse._SubParsersAction) -> argparse.Argume
     p.add_argument("--quick", action="store_true", help="small sweep, small sizes, timing at 64x64")
     p.add_argument("--out", default="report", metavar="DIR", help="output folder (default ./report)")
     p.add_argument("--size", type=int, default=None, metavar="W", help="render scenes W pixels wide for the errors")
+    p.add_argument(
+        "--samples", type=int, nargs="+", default=None, metavar="N", help="sample counts (default 4 8 16 32 64)"
+    )
     p.add_argument("--rounds", type=int, default=None, metavar="N", help="timing rounds (default 7, quick 3)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_report)
@@ -332,7 +335,13 @@ def cmd_report(args: argparse.Namespace) -> int:
     rounds = getattr(args, "rounds", None)
     if rounds is not None and rounds < 1:
         raise ValueError(f"jaxfx report: --rounds must be >= 1, got {rounds}")
-    report = run_report(args.scenes, quick=args.quick, size=args.size, rounds=rounds, progress=not args.quiet)
+    samples = getattr(args, "samples", None)
+    if samples is not None and min(samples) < 1:
+        raise ValueError(f"jaxfx report: --samples must be >= 1, got {samples}")
+    points = sweep(quick=args.quick, samples=samples) if samples else None
+    report = run_report(
+        args.scenes, quick=args.quick, points=points, size=args.size, rounds=rounds, progress=not args.quiet
+    )
     written = write_report(report, args.out)
     for name, path in written.items():
         print(f"{name}: {path if path is not None else 'skipped (matplotlib not installed)'}")
