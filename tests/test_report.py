@@ -7,6 +7,7 @@ import argparse
 import csv
 import json
 import sys
+from pathlib import Path
 
 import equinox as eqx
 import jax
@@ -180,3 +181,13 @@ def test_fitted_denoiser_from_a_params_file(monkeypatch):
     assert (cfg.denoise, cfg.denoise_radius) == ("kernel", 1)
     pts = R.sweep(quick=True, estimators=("hemisphere", "sao"), denoisers=("none", "fitted"))
     assert {p.estimator for p in pts if p.denoise == "fitted"} == {"hemisphere"}
+
+
+def test_readme_section_is_what_update_readme_writes():
+    # the README's "Performance and accuracy" section is generated from the committed raw results
+    # (docs/bench/*.json, docs/bench/report/report.json, jaxfx/data/fitted/*.json): rerun
+    # `python scripts/update_readme.py` after changing any of them
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "scripts"))
+    import update_readme
+
+    assert update_readme.current() == update_readme.render()
