@@ -128,6 +128,7 @@ def test_writes_every_file(rep, tmp_path):
     assert [float(r["reach"]) for r in rows] == pytest.approx([r["reach"] for r in rep.rows])
     doc = json.loads((tmp_path / "out" / "report.json").read_text())
     assert {"cpu_model", "cores", "jax", "jaxlib", "allocator", "xla_flags", "avx512"} <= set(doc["meta"]["machine"])
+    assert len(doc["meta"]["load_average"]["start"]) == len(doc["meta"]["load_average"]["end"]) == 3
     assert doc["meta"]["batch_size"] == 1 and "smaller than the report's 960x540" in doc["meta"]["time_note"]
     assert [c["spp"] for c in doc["truth_curve"]] == [4, 8] and doc["truth_curve"][0]["reference_spp"] == 32
     md = (tmp_path / "out" / "report.md").read_text()

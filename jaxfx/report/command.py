@@ -166,7 +166,7 @@ def run_report(
       scenes: built-in scene names or scene JSON paths (default: every built-in scene;
         ``quick``: ``sphere_on_plane`` and ``corner``).
       quick: the small sweep (:func:`sweep`), scenes at 64 px wide, ground truth of 64
-        rays, timing at 64x64, 3 rounds: about a minute on 2 idle cores.
+        rays, timing at 64x64, 3 rounds (its measured run time: docs/bench/README.md).
       points: the configurations (default :func:`sweep` of ``quick``).
       size: render every scene this many pixels wide (keeping its aspect; default the
         scene's own resolution, 64 with ``quick``).
@@ -179,13 +179,15 @@ def run_report(
       progress: draw a progress bar on stderr.
 
     Returns:
-      Report: rows, summary (Pareto marked), the ground truth's curve and metadata.
+      Report: rows, summary (Pareto marked), the ground truth's curve and metadata (the machine
+      and its load average at the start and the end of the run among them).
 
     Raises:
       ValueError: an unknown scene name (from :func:`jaxfx.scene.builtin_scene`).
     """
     from jaxfx.scene import BUILTIN_SCENES, ambient_occlusion, gbuffer
 
+    load_start = list(os.getloadavg())  # the machine's load, recorded beside its timings
     names = list(scenes or (("sphere_on_plane", "corner") if quick else BUILTIN_SCENES))
     pts = list(points if points is not None else sweep(quick=quick))
     size = size if size is not None else (64 if quick else None)
@@ -285,6 +287,7 @@ def run_report(
         "rounds": rounds,
         "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
         "machine": machine_info(),
+        "load_average": {"start": load_start, "end": list(os.getloadavg())},
     }
     return Report(rows, summary, curve, meta)
 
@@ -307,7 +310,7 @@ def add_report_parser(subparsers: argparse._SubParsersAction) -> argparse.Argume
         description=(
             "Sweep estimator, samples per pixel (4-64), full/half resolution, denoiser and default/fitted params "
             "through the pipeline on every scene; write DIR/report.csv, report.json, report.md (Pareto-optimal "
-            "configurations marked) and pareto.png. --quick: a small sweep at small sizes (about a minute on 2 cores)."
+            "configurations marked) and pareto.png. --quick: a small sweep at small sizes."
         ),
     )
     p.add_argument("--scenes", nargs="*", default=None, metavar="SCENE", help="built-in names or JSON paths")

@@ -47,6 +47,15 @@ CSV_FIELDS = (
 )  # fmt: skip
 
 
+def _load_text(load: dict[str, Any] | None) -> str:
+    if not load:
+        return ""
+    return (
+        f" Load average (1 min) {load['start'][0]:.1f} at the start, {load['end'][0]:.1f} at the end: on a shared "
+        "machine the times are ratios between configurations."
+    )
+
+
 def _markdown(report: Report, *, png_note: str = "") -> str:
     """``report.md``: the machine, the timing method, the per-configuration summary (Pareto
     points in bold, marked ``*``), the per-scene table and the ground truth's curve."""
@@ -54,7 +63,7 @@ def _markdown(report: Report, *, png_note: str = "") -> str:
     lines = [
         "# jaxfx report: AO error against time per frame",
         "",
-        f"Machine: {machine_line(m['machine'])}.",
+        f"Machine: {machine_line(m['machine'])}." + _load_text(m.get("load_average")),
         "",
         f"Scenes: {', '.join(m['scenes'])} (errors at {m['error_size']}; masked to hit pixels, against "
         f"ray-traced ground truth). Timing: {m['time_note']}. Run {m['date']}{', --quick' if m['quick'] else ''}.",
