@@ -129,7 +129,12 @@ def markdown(result: dict) -> str:
     lines = [
         f"Machine: {machine_line(m)}.",
         "",
-        f"Copy bandwidth measured in the same run: {result['bandwidth_gbs']:.1f} GB/s "
+        (
+            "Copy bandwidth (median of the runs' own; each row's bound uses its run's): "
+            if result.get("runs")
+            else "Copy bandwidth measured in the same run: "
+        )
+        + f"{result['bandwidth_gbs']:.1f} GB/s "
         f"({result.get('bandwidth_method', 'median of 7 numpy copies of 64 MiB, read + write')}). "
         f"Run {result['date']}, "
         f"{'--quick' if result['quick'] else 'full sizes'}, {result['repeats']} interleaved rounds, "
