@@ -70,17 +70,24 @@ def report_part(doc: dict[str, Any], png: str) -> list[str]:
     m = doc["meta"]
     ts = m["time_shape"]
     kind = "`jaxfx report --quick`" if m["quick"] else "`jaxfx report`"
+    sizes = sorted({f"{r['width']}x{r['height']}" for r in doc["rows"]})
+    err_size = f"{', '.join(sizes)}" if sizes else m["error_size"]
     lines = [
         f"![AO error against time per frame: every configuration of the sweep, the Pareto front drawn]({png})",
         "",
         f"*{kind} ([docs/bench/report/report.md](docs/bench/report/report.md); raw: report.csv, report.json): "
         f"masked RMSE against ray-traced AO bounded at each scene's reach, mean over "
-        f"{', '.join(m['scenes'])} (errors at {m['error_size']}), against time per frame at {ts[1]}x{ts[0]} "
+        f"{', '.join(m['scenes'])} (errors at {err_size}), against time per frame at {ts[1]}x{ts[0]} "
         f"(batch {m['batch_size']}, median of {m['rounds']} interleaved rounds after compilation). "
-        f"{len(doc['summary'])} configurations, run {m['date']} on {machine_line(m['machine'])}; "
+        f"{len(doc['summary'])} configurations, finished {m['date']}, on {machine_line(m['machine'])}; "
         f"{_load(m.get('load_average'))}: a shared machine, so times are ratios between configurations.*",
         "",
     ]
+    lines[-2] = lines[-2].rstrip("*") + (
+        " Fitted params were fitted on some of these scenes; held-out figures are in the fits table below.*"
+        if any(s["params"] == "fitted" for s in doc["summary"])
+        else "*"
+    )
     front = sorted((s for s in doc["summary"] if s["pareto"]), key=lambda s: s["ms"])
     lines += [
         f"Pareto-optimal configurations (no other is both faster and more accurate), {len(front)} of "
