@@ -71,8 +71,10 @@ def test_suite_names_exist():
 def test_case(name):
     case = CASES[name]
     if name == "sigma 1e6, default radius":
-        # a fixed default radius finishes in well under this (imports included)
-        out = stability.blur_sigma_huge_default(SIZE, limit_s=8.0)
+        # a fixed default radius finishes in seconds (imports and compile included); the unbounded
+        # one ran for minutes: 60 s tells them apart even on a loaded 2-core machine, where 8 s
+        # (this guard's earlier value) timed out under a load average of ~10
+        out = stability.blur_sigma_huge_default(SIZE, limit_s=60.0)
         r = stability.Result(
             case.group,
             name,
