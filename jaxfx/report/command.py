@@ -2,8 +2,10 @@
 
 :func:`run_report` renders every configuration of the sweep through
 :func:`jaxfx.pipeline.render_frame` on every scene and measures it against the scene's
-ray-traced ground-truth AO (:func:`jaxfx.scene.ambient_occlusion`, the scene's own ``"ao"``
-settings) over the hit pixels. Each configuration is timed per frame at 960x540 (``--quick``:
+ray-traced ground-truth AO (:func:`jaxfx.scene.ambient_occlusion`, the scene's ``"ao"`` seed
+and sample count) over the hit pixels, with its rays bounded at the scene's reach ``D``
+(:func:`jaxfx.report.sweep.reach`: ``ao.max_distance``, else 0.15 x the median hit depth), the
+same truth the fits are made against. Each configuration is timed per frame at 960x540 (``--quick``:
 a smaller frame, stated in the report): the median of interleaved repeats after compilation
 (all configurations take turns, so a slow phase of a shared machine slows them all), compile
 time apart, batch size 1. ``jaxfx report`` is :func:`add_report_parser` / :func:`cmd_report`
@@ -27,7 +29,7 @@ import numpy as np
 from jaxfx import pipeline
 from jaxfx.report.machine import machine_info
 from jaxfx.report.pareto import pareto_mask
-from jaxfx.report.sweep import SweepPoint, evaluate_point, fitted_denoiser, point_params, render_fn, sweep
+from jaxfx.report.sweep import SweepPoint, evaluate_point, fitted_denoiser, point_params, reach, render_fn, sweep
 from jaxfx.report.write import Report, write_report
 
 __all__ = ["run_report", "add_report_parser", "cmd_report"]
@@ -99,10 +101,13 @@ def _time_points(
     return compile_s, [statistics.median(t) * 1e3 for t in times]
 
 
-def _truth_curve(scene, name: str, spp_list: Sequence[int], ref_spp: int, progress: _Progress) -> list[dict[str, Any]]:
+def _truth_curve(
+    scene, name: str, spp_list: Sequence[int], ref_spp: int, progress: _Progress, *, max_distance: float
+) -> list[dict[str, Any]]:
     """The ground truth's cost: every count is a mean of independent traces of the smallest
     count (other keys), so one compiled tracer serves them all; the time is the sum of those
-    traces; the standard error of a mean of k traces is ``sqrt(sum se_i^2) / k``."""
+    traces; the standard error of a mean of k traces is ``sqrt(sum se_i^2) / k``. Rays are
+    bounded at ``max_distance`` (the reach D the report's errors use)."""
     from jaxfx.scene import ambient_occlusion, gbuffer
 
     gb = gbuffer(scene)
@@ -113,7 +118,7 @@ def _truth_curve(scene, name: str, spp_list: Sequence[int], ref_spp: int, progre
     def trace(i: int) -> tuple[np.ndarray, np.ndarray, float]:
         key = jax.random.fold_in(jax.random.key(ao.seed), i)
         t0 = time.perf_counter()
-        v, err = jax.block_until_ready(ambient_occlusion(key, scene, gb, samples=base, max_distance=ao.max_distance))
+        v, err = jax.block_until_ready(ambient_occlusion(key, scene, gb, samples=base, max_distance=max_distance))
         return np.asarray(v, np.float64), np.asarray(err, np.float64), time.perf_counter() - t0
 
     trace(0)  # compile
@@ -134,6 +139,7 @@ def _truth_curve(scene, name: str, spp_list: Sequence[int], ref_spp: int, progre
                 "stderr": float(se[m].mean()) if m.any() else float("nan"),
                 "rmse_vs_reference": float(np.sqrt(np.mean(d * d))) if d.size else float("nan"),
                 "reference_spp": int(n_ref * base),
+                "reach": float(max_distance),
                 "trace_ms": 1e3 * sum(r[2] for r in runs),
                 "shape": list(scene.camera.shape),
             }
@@ -160,7 +166,7 @@ def run_report(
       scenes: built-in scene names or scene JSON paths (default: every built-in scene;
         ``quick``: ``sphere_on_plane`` and ``corner``).
       quick: the small sweep (:func:`sweep`), scenes at 64 px wide, ground truth of 64
-        rays, timing at 64x64, 3 rounds: about a minute on 2 idle cores.
+        rays, timing at 64x64, 3 rounds (its measured run time: docs/bench/README.md).
       points: the configurations (default :func:`sweep` of ``quick``).
       size: render every scene this many pixels wide (keeping its aspect; default the
         scene's own resolution, 64 with ``quick``).
@@ -173,13 +179,15 @@ def run_report(
       progress: draw a progress bar on stderr.
 
     Returns:
-      Report: rows, summary (Pareto marked), the ground truth's curve and metadata.
+      Report: rows, summary (Pareto marked), the ground truth's curve and metadata (the machine
+      and its load average at the start and the end of the run among them).
 
     Raises:
       ValueError: an unknown scene name (from :func:`jaxfx.scene.builtin_scene`).
     """
     from jaxfx.scene import BUILTIN_SCENES, ambient_occlusion, gbuffer
 
+    load_start = list(os.getloadavg())  # the machine's load, recorded beside its timings
     names = list(scenes or (("sphere_on_plane", "corner") if quick else BUILTIN_SCENES))
     pts = list(points if points is not None else sweep(quick=quick))
     size = size if size is not None else (64 if quick else None)
@@ -197,15 +205,14 @@ def run_report(
         gb = gbuffer(scene)
         ao_set = scene.ao
         spp = truth_samples or (64 if quick else ao_set.samples)
-        truth, err = ambient_occlusion(
-            jax.random.key(ao_set.seed), scene, gb, samples=spp, max_distance=ao_set.max_distance
-        )
         frame = pipeline.frame_from_gbuffer(gb, scene.camera)
-        frames[name] = (scene, frame)
+        d_reach = reach(frame, ao_set.max_distance)  # the fit's reach D: ao.max_distance, else 0.15 x median depth
+        truth, err = ambient_occlusion(jax.random.key(ao_set.seed), scene, gb, samples=spp, max_distance=d_reach)
+        frames[name] = (scene, frame, d_reach)
         bar.step(f"truth {name}")
         for p in pts:
             t0 = time.perf_counter()
-            errs = evaluate_point(p, frame, truth, max_distance=ao_set.max_distance)
+            errs = evaluate_point(p, frame, truth, max_distance=d_reach)
             first_call.setdefault(p.label, time.perf_counter() - t0)
             row = {
                 "label": p.label,
@@ -218,22 +225,21 @@ def run_report(
                 "width": scene.camera.width,
                 "height": scene.camera.height,
                 "truth_spp": spp,
+                "reach": d_reach,
                 "truth_stderr": float(np.asarray(err)[np.asarray(gb.mask)].mean()),
                 **errs,
             }
             rows.append(row)
             bar.step(f"{name} {p.label}")
     # timing: one frame at the timing size (the first scene re-rendered), all points interleaved
-    first_scene, first_frame = frames[names[0]]
+    first_scene, first_frame, first_reach = frames[names[0]]
     known: dict[str, float] = {}
     if tuple(first_scene.camera.shape) == tshape:
         tframe, known = first_frame, first_call
     else:
         tscene = _scene_at(names[0], tshape[1], tshape[0])
         tframe = pipeline.frame_from_gbuffer(gbuffer(tscene), tscene.camera)
-    compile_s, ms = _time_points(
-        pts, tframe, rounds=rounds, progress=bar, known=known, max_distance=first_scene.ao.max_distance
-    )
+    compile_s, ms = _time_points(pts, tframe, rounds=rounds, progress=bar, known=known, max_distance=first_reach)
     per = {p.label: (c, t) for p, c, t in zip(pts, compile_s, ms, strict=True)}
     for row in rows:
         row["compile_s"], row["ms"] = per[row["label"]]
@@ -255,8 +261,8 @@ def run_report(
         s["pareto"] = bool(f)
     for row in rows:
         row["pareto"] = next(s["pareto"] for s in summary if s["label"] == row["label"])
-    cscene, _ = frames[names[0]]
-    curve = _truth_curve(cscene, Path(names[0]).stem, spp_list, ref_spp, bar)
+    cscene, _, creach = frames[names[0]]
+    curve = _truth_curve(cscene, Path(names[0]).stem, spp_list, ref_spp, bar, max_distance=creach)
     meta = {
         "scenes": [Path(n).stem for n in names],
         "quick": quick,
@@ -270,14 +276,18 @@ def run_report(
         ),
         "fitted_note": (
             "fitted params: jaxfx/data/fitted/<estimator>.json (reach units) scaled by each scene's reach D "
-            "(ao.max_distance, else 0.15 x median hit depth), as the fit defines it; the fit's target is the truth "
-            "bounded at D, the report's is the scene's own ground truth"
+            "(ao.max_distance, else 0.15 x median hit depth), as the fit defines it"
+        ),
+        "truth_note": (
+            "ground truth: ray-traced AO (jaxfx.scene.ambient_occlusion) with rays bounded at each scene's reach D "
+            "(ao.max_distance, else 0.15 x median hit depth; the 'reach' column), the target the fits use"
         ),
         "denoiser_note": _denoiser_note(pts),
         "batch_size": 1,
         "rounds": rounds,
         "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
         "machine": machine_info(),
+        "load_average": {"start": load_start, "end": list(os.getloadavg())},
     }
     return Report(rows, summary, curve, meta)
 
@@ -300,13 +310,17 @@ def add_report_parser(subparsers: argparse._SubParsersAction) -> argparse.Argume
         description=(
             "Sweep estimator, samples per pixel (4-64), full/half resolution, denoiser and default/fitted params "
             "through the pipeline on every scene; write DIR/report.csv, report.json, report.md (Pareto-optimal "
-            "configurations marked) and pareto.png. --quick: a small sweep at small sizes (about a minute on 2 cores)."
+            "configurations marked) and pareto.png. --quick: a small sweep at small sizes."
         ),
     )
     p.add_argument("--scenes", nargs="*", default=None, metavar="SCENE", help="built-in names or JSON paths")
     p.add_argument("--quick", action="store_true", help="small sweep, small sizes, timing at 64x64")
     p.add_argument("--out", default="report", metavar="DIR", help="output folder (default ./report)")
     p.add_argument("--size", type=int, default=None, metavar="W", help="render scenes W pixels wide for the errors")
+    p.add_argument(
+        "--samples", type=int, nargs="+", default=None, metavar="N", help="sample counts (default 4 8 16 32 64)"
+    )
+    p.add_argument("--rounds", type=int, default=None, metavar="N", help="timing rounds (default 7, quick 3)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_report)
     return p
@@ -321,7 +335,16 @@ def cmd_report(args: argparse.Namespace) -> int:
     Returns:
       int: exit status 0.
     """
-    report = run_report(args.scenes, quick=args.quick, size=args.size, progress=not args.quiet)
+    rounds = getattr(args, "rounds", None)
+    if rounds is not None and rounds < 1:
+        raise ValueError(f"jaxfx report: --rounds must be >= 1, got {rounds}")
+    samples = getattr(args, "samples", None)
+    if samples is not None and min(samples) < 1:
+        raise ValueError(f"jaxfx report: --samples must be >= 1, got {samples}")
+    points = sweep(quick=args.quick, samples=samples) if samples else None
+    report = run_report(
+        args.scenes, quick=args.quick, points=points, size=args.size, rounds=rounds, progress=not args.quiet
+    )
     written = write_report(report, args.out)
     for name, path in written.items():
         print(f"{name}: {path if path is not None else 'skipped (matplotlib not installed)'}")
