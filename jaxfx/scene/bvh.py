@@ -39,16 +39,29 @@ are held too. The per-ray state is one int32 (the current node) beside the ray.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxfx.scene._intersect import HIT, KINDS, OCC, Geom, split_params, tiny_sqrt
+from jaxfx.scene._intersect import HIT, KINDS, OCC, Geom, tiny_sqrt
 
-__all__ = ["BVH", "build_bvh", "scene_bvh", "node_bounds", "closest_hit", "any_hit", "BVH_KINDS"]
+__all__ = [
+    "BVH",
+    "BVH_KINDS",
+    "LANES",
+    "Tables",
+    "any_hit",
+    "build_bvh",
+    "build_wide_bvh",
+    "closest_hit",
+    "node_bounds",
+    "scene_bvh",
+    "tables",
+    "tables_nbytes",
+]
 
 BVH_KINDS = ("sphere", "box", "tri")
 """The primitive kinds the hierarchy holds (planes are infinite and stay outside)."""
@@ -57,34 +70,39 @@ _BINS = 16
 
 
 class BVH(eqx.Module):
-    """The topology of a bounding-volume hierarchy as flat int32 arrays (see the module docstring).
+    """The topology of a wide bounding-volume hierarchy as flat int32 arrays (module docstring).
 
-    ``count``, ``first``, ``skip``, ``right`` (N,) per node in depth-first preorder; ``ref_kind``
-    (M,) the index in ``KINDS`` (``"sphere"``, ``"plane"``, ``"box"``, ``"tri"``) and ``ref_index``
-    (M,) the row within that kind of each leaf entry; ``ref_leaf`` (M,) the leaf holding it.
-    ``refit_nodes`` are the inner nodes, deepest level first, ``levels`` (static) the number of
-    them on each level; ``leaf_size`` (static) the most primitives in a leaf.
+    Per row (R rows, breadth first, root 0): ``child`` (an inner row's first child row, ``-1``
+    for a leaf row), ``count`` (an inner row's children, consecutive rows from ``child``; a leaf
+    row's primitives), ``first`` (a leaf row's first entry). Per leaf entry (M): ``ref_kind``
+    (the index in ``KINDS``: ``"sphere"``, ``"plane"``, ``"box"``, ``"tri"``), ``ref_index`` (the
+    row within that kind), ``ref_row`` (the leaf row holding it). ``refit_rows`` are the inner
+    rows, deepest level first, ``levels`` (static) the number of them on each level, ``depth``
+    (static) the deepest inner row's level; ``width`` and ``leaf_size`` (static) the most
+    children of a row and the most primitives in a leaf.
     """
 
+    child: jax.Array
     count: jax.Array
     first: jax.Array
-    skip: jax.Array
-    right: jax.Array
     ref_kind: jax.Array
     ref_index: jax.Array
-    ref_leaf: jax.Array
-    refit_nodes: jax.Array
+    ref_row: jax.Array
+    refit_rows: jax.Array
     levels: tuple[int, ...] = eqx.field(static=True)
+    depth: int = eqx.field(static=True)
+    width: int = eqx.field(static=True)
     leaf_size: int = eqx.field(static=True)
 
     @property
     def num_nodes(self) -> int:
-        """Number of nodes N."""
+        """Number of rows R (inner nodes and leaves)."""
         return int(self.count.shape[0])
 
     @property
     def nbytes(self) -> int:
-        """Bytes held by the arrays of the hierarchy."""
+        """Bytes held by the arrays of the hierarchy (the traversal's packed rows come on top:
+        :func:`tables_nbytes`)."""
         return sum(int(np.asarray(x).nbytes) for x in jax.tree_util.tree_leaves(self))
 
 
@@ -251,12 +269,106 @@ def _kind_boxes(kind: str, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return pts.min(axis=0), pts.max(axis=0)
 
 
-def scene_bvh(geom: Geom, *, leaf_size: int = 2) -> BVH | None:
+def _binary_boxes(t: dict[str, Any], lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Boxes of the nodes of a binary tree from :func:`build_bvh` (numpy, bottom-up by level)."""
+    n = len(t["count"])
+    blo = _segment_reduce(np.minimum, np.inf, t["ref_leaf"], lo[t["order"]], n)
+    bhi = _segment_reduce(np.maximum, -np.inf, t["ref_leaf"], hi[t["order"]], n)
+    start = 0
+    for width in t["levels"]:
+        ks = t["refit_nodes"][start : start + width]
+        start += width
+        a, b = ks + 1, t["right"][ks]
+        blo[ks], bhi[ks] = np.minimum(blo[a], blo[b]), np.maximum(bhi[a], bhi[b])
+    return blo, bhi
+
+
+def build_wide_bvh(lo: Any, hi: Any, *, width: int = 8, leaf_size: int = 4) -> dict[str, Any]:
+    """Build a ``width``-wide BVH over boxes ``lo``, ``hi`` (n, 3): binned SAH, then collapsed.
+
+    The binary tree of :func:`build_bvh` (leaves of at most ``leaf_size``) is collapsed top-down:
+    a wide node starts from a binary node's two children and repeatedly replaces its inner child
+    of largest surface area by that child's two children, until it has ``width`` children or
+    only leaves. Rows (wide inner nodes and leaves) are numbered breadth first, so the children
+    of a row are consecutive rows.
+
+    Args:
+        lo: (n, 3) lower corners of the primitives' bounding boxes.
+        hi: (n, 3) upper corners.
+        width: the most children of a wide node (2..8).
+        leaf_size: the most primitives in a leaf (>= 1).
+
+    Returns:
+        A dict of int32 numpy arrays ``child`` (R,) (an inner row's first child row, ``-1`` for a
+        leaf row), ``count`` (R,) (an inner row's children, a leaf row's primitives), ``first``
+        (R,) (a leaf row's first entry), ``order`` (n,) (the primitive of each entry),
+        ``ref_row`` (n,) (the leaf row of each entry), ``refit_rows`` (inner rows, deepest level
+        first), and ``levels`` (inner rows per level, deepest first) and ``depth`` (the deepest
+        inner row's level, root 0) as ints.
+
+    Raises:
+        ValueError: shapes are wrong, boxes are not finite, ``width`` is not in 2..8 or
+            ``leaf_size < 1``.
+    """
+    if isinstance(width, bool) or not isinstance(width, int) or not 2 <= width <= 8:
+        raise ValueError(f"build_wide_bvh: width must be an int in 2..8, got {width!r}")
+    t = build_bvh(lo, hi, leaf_size=leaf_size)
+    lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
+    blo, bhi = _binary_boxes(t, lo, hi)
+    e = np.maximum(bhi - blo, 0.0)
+    area = (e[:, 0] * e[:, 1] + e[:, 1] * e[:, 2] + e[:, 2] * e[:, 0]).tolist()
+    leaf = (t["count"] > 0).tolist()
+    right = t["right"].tolist()
+    row_bin, row_child, row_depth = [0], [-1], [0]
+    r = 0
+    while r < len(row_bin):  # breadth first: a row's children are appended together
+        b = row_bin[r]
+        if not leaf[b]:
+            kids = [b + 1, right[b]]
+            while len(kids) < width:
+                inner = [i for i, k in enumerate(kids) if not leaf[k]]
+                if not inner:
+                    break
+                i = max(inner, key=lambda i: area[kids[i]])
+                k = kids[i]
+                kids[i : i + 1] = [k + 1, right[k]]
+            row_child[r] = len(row_bin)
+            row_bin += kids
+            row_child += [-1] * len(kids)
+            row_depth += [row_depth[r] + 1] * len(kids)
+        r += 1
+    row_bin, child, depth = np.asarray(row_bin), np.asarray(row_child), np.asarray(row_depth)
+    is_leaf = child < 0
+    nxt = np.r_[child[~is_leaf][1:], len(row_bin)]  # children of consecutive inner rows are consecutive
+    count = np.where(is_leaf, t["count"][row_bin], 0)
+    count[~is_leaf] = nxt - child[~is_leaf]
+    first = np.where(is_leaf, t["first"][row_bin], 0)
+    row_of_bin = np.full(len(t["count"]), -1, np.int64)
+    row_of_bin[row_bin[is_leaf]] = np.flatnonzero(is_leaf)
+    inner_rows = np.flatnonzero(~is_leaf)
+    d_inner = depth[inner_rows]
+    refit = inner_rows[np.lexsort((inner_rows, -d_inner))]
+    levels = tuple(int(x) for x in np.bincount(d_inner.max() - d_inner)) if len(d_inner) else ()
+    i32 = lambda x: np.asarray(x, np.int32)  # noqa: E731
+    return {
+        "child": i32(child),
+        "count": i32(count),
+        "first": i32(first),
+        "order": t["order"],
+        "ref_row": i32(row_of_bin[t["ref_leaf"]]),
+        "refit_rows": i32(refit),
+        "levels": levels,
+        "depth": int(d_inner.max()) if len(d_inner) else 0,
+    }
+
+
+def scene_bvh(geom: Geom, *, width: int = 8, leaf_size: int = 4) -> BVH | None:
     """The BVH of a scene's bounded primitives, or ``None`` when it has none.
 
     Args:
         geom: the scene's primitive tables (:func:`jaxfx.scene._intersect.geometry`), concrete.
-        leaf_size: the most primitives in a leaf.
+        width: the most children of a node (2..8).
+        leaf_size: the most primitives in a leaf (>= 1).
 
     Returns:
         A :class:`BVH`, or ``None`` for a scene of planes only.
@@ -274,35 +386,27 @@ def scene_bvh(geom: Geom, *, leaf_size: int = 2) -> BVH | None:
         index.append(np.arange(len(rows), dtype=np.int32))
     if not los:
         return None
-    t = build_bvh(np.concatenate(los), np.concatenate(his), leaf_size=leaf_size)
+    t = build_wide_bvh(np.concatenate(los), np.concatenate(his), width=width, leaf_size=leaf_size)
     order = t["order"]
     return BVH(
+        child=jnp.asarray(t["child"]),
         count=jnp.asarray(t["count"]),
         first=jnp.asarray(t["first"]),
-        skip=jnp.asarray(t["skip"]),
-        right=jnp.asarray(t["right"]),
         ref_kind=jnp.asarray(np.concatenate(kinds)[order]),
         ref_index=jnp.asarray(np.concatenate(index)[order]),
-        ref_leaf=jnp.asarray(t["ref_leaf"]),
-        refit_nodes=jnp.asarray(t["refit_nodes"]),
+        ref_row=jnp.asarray(t["ref_row"]),
+        refit_rows=jnp.asarray(t["refit_rows"]),
         levels=t["levels"],
+        depth=t["depth"],
+        width=width,
         leaf_size=leaf_size,
     )
 
 
-def node_bounds(bvh: BVH, geom: Geom) -> tuple[jax.Array, jax.Array]:
-    """Refit the node boxes from the scene's current primitive tables (JAX).
-
-    Returns:
-        ``(lo, hi)``, each (N, 3) in the dtype of the tables, every primitive box widened as the
-        module docstring says.
-    """
-    geom = jax.lax.stop_gradient(geom)
-    lo_k, hi_k = [], []
-    for kind in BVH_KINDS:
-        g = getattr(geom, kind)
-        if g is None:
-            continue
+def _prim_boxes(bvh: BVH, geom: Geom) -> tuple[jax.Array, jax.Array]:
+    """(M, 3) widened boxes of the leaf entries, from the scene's current tables."""
+    ref_lo = ref_hi = None
+    for code, kind, g in _kinds_in(geom):
         if kind == "sphere":
             r = jnp.abs(g[:, 3:4])
             lo, hi = g[:, :3] - r, g[:, :3] + r
@@ -312,11 +416,6 @@ def node_bounds(bvh: BVH, geom: Geom) -> tuple[jax.Array, jax.Array]:
             v0 = g[:, 0:3]
             v1, v2 = v0 + g[:, 3:6], v0 + g[:, 6:9]
             lo, hi = jnp.minimum(jnp.minimum(v0, v1), v2), jnp.maximum(jnp.maximum(v0, v1), v2)
-        lo_k.append((kind, lo))
-        hi_k.append((kind, hi))
-    ref_lo = ref_hi = None
-    for (kind, lo), (_, hi) in zip(lo_k, hi_k, strict=True):
-        code = KINDS.index(kind)
         mine = (bvh.ref_kind == code)[:, None]
         idx = jnp.where(mine[:, 0], bvh.ref_index, 0)
         a, b = lo[idx], hi[idx]
@@ -325,18 +424,105 @@ def node_bounds(bvh: BVH, geom: Geom) -> tuple[jax.Array, jax.Array]:
     pad = 1e-4 * jnp.max(ref_hi - ref_lo, axis=1, keepdims=True) + 2e-6 * jnp.maximum(
         jnp.max(jnp.abs(ref_lo), axis=1, keepdims=True), jnp.max(jnp.abs(ref_hi), axis=1, keepdims=True)
     )
-    ref_lo, ref_hi = ref_lo - pad, ref_hi + pad
+    return ref_lo - pad, ref_hi + pad
+
+
+def node_bounds(bvh: BVH, geom: Geom) -> tuple[jax.Array, jax.Array]:
+    """Refit the row boxes from the scene's current primitive tables (JAX).
+
+    Args:
+        bvh: the hierarchy.
+        geom: the scene's primitive tables (may be traced).
+
+    Returns:
+        ``(lo, hi)``, each (R, 3) in the dtype of the tables: the box of each row's content,
+        every primitive box widened as the module docstring says.
+    """
+    geom = jax.lax.stop_gradient(geom)
+    ref_lo, ref_hi = _prim_boxes(bvh, geom)
     n = bvh.num_nodes
-    lo = jax.ops.segment_min(ref_lo, bvh.ref_leaf, num_segments=n, indices_are_sorted=True)
-    hi = jax.ops.segment_max(ref_hi, bvh.ref_leaf, num_segments=n, indices_are_sorted=True)
+    lo = jax.ops.segment_min(ref_lo, bvh.ref_row, num_segments=n)
+    hi = jax.ops.segment_max(ref_hi, bvh.ref_row, num_segments=n)
     start = 0
-    for width in bvh.levels:
-        nodes = bvh.refit_nodes[start : start + width]
-        start += width
-        a, b = nodes + 1, bvh.right[nodes]
-        lo = lo.at[nodes].set(jnp.minimum(lo[a], lo[b]))
-        hi = hi.at[nodes].set(jnp.maximum(hi[a], hi[b]))
+    for size in bvh.levels:
+        rows = bvh.refit_rows[start : start + size]
+        start += size
+        kid = bvh.child[rows][:, None] + jnp.arange(bvh.width)[None, :]
+        ok = (jnp.arange(bvh.width)[None, :] < bvh.count[rows][:, None])[..., None]
+        kid = jnp.where(ok[..., 0], kid, rows[:, None])  # absent children: the row itself (still empty)
+        lo = lo.at[rows].set(jnp.min(jnp.where(ok, lo[kid], jnp.inf), axis=1))
+        hi = hi.at[rows].set(jnp.max(jnp.where(ok, hi[kid], -jnp.inf), axis=1))
     return lo, hi
+
+
+def _kinds_in(geom: Geom):
+    for kind in BVH_KINDS:
+        g = getattr(geom, kind)
+        if g is not None:
+            yield KINDS.index(kind), kind, g
+
+
+_SLOT = 9  # floats per leaf slot: a triangle's v0, e1, e2 (a sphere or a box uses the first 4 or 6)
+
+
+class Tables(NamedTuple):
+    """The packed rows one traversal step gathers (see the module docstring): ``f`` (R, F)
+    floats (an inner row's child boxes as six planes of ``width``, or a leaf row's primitive
+    parameters, ``_SLOT`` per slot), ``i`` (R, 2 + 3 leaf_size) int32 (first child or ``-1``,
+    count, then kind code, primitive id and row within its kind per slot); the static layout
+    ``width``, ``leaf_size``, ``kinds`` (codes and names of the kinds present) and ``depth``."""
+
+    f: jax.Array
+    i: jax.Array
+    width: int
+    leaf_size: int
+    kinds: tuple[tuple[int, str], ...]
+    depth: int
+
+
+def tables(bvh: BVH, geom: Geom) -> Tables:
+    """Pack the traversal's rows from the hierarchy and the scene's current tables (JAX).
+
+    Args:
+        bvh: the hierarchy.
+        geom: the scene's primitive tables (may be traced; gradients are stopped).
+
+    Returns:
+        The :class:`Tables` of the traversal, refitted to ``geom``.
+    """
+    geom = jax.lax.stop_gradient(geom)
+    lo, hi = node_bounds(bvh, geom)
+    w, ls = bvh.width, bvh.leaf_size
+    inner = (bvh.child >= 0)[:, None]
+    kid = jnp.maximum(bvh.child, 0)[:, None] + jnp.arange(w)[None, :]
+    ok = jnp.arange(w)[None, :] < bvh.count[:, None]
+    kid = jnp.where(ok, kid, 0)
+    boxes = jnp.concatenate([lo, hi], axis=1)[kid]  # (R, W, 6)
+    boxes = jnp.where(ok[..., None], boxes, 0.0)
+    boxes = jnp.swapaxes(boxes, 1, 2).reshape(-1, 6 * w)  # planes: lo x (W), lo y, ..., hi z
+    m = bvh.ref_kind.shape[0]
+    ent = jnp.minimum(bvh.first[:, None] + jnp.arange(ls)[None, :], m - 1)  # (R, Ls)
+    slot_ok = (~inner) & (jnp.arange(ls)[None, :] < bvh.count[:, None])
+    params = kind = pid = row = None
+    present = []
+    for code, k, g in _kinds_in(geom):
+        present.append((code, k))
+        mine = bvh.ref_kind == code
+        idx = jnp.where(mine, bvh.ref_index, 0)
+        p = g[idx][:, : min(g.shape[1], _SLOT)]
+        p = jnp.pad(p, ((0, 0), (0, _SLOT - p.shape[1])))
+        i_ = geom.ids[code][idx]
+        params = p if params is None else jnp.where(mine[:, None], p, params)
+        pid = i_ if pid is None else jnp.where(mine, i_, pid)
+    kind, row = bvh.ref_kind, bvh.ref_index
+    leafs = jnp.where(slot_ok[..., None], params[ent], 0.0).reshape(-1, ls * _SLOT)
+    width_f = max(6 * w, ls * _SLOT)
+    pad = lambda x: jnp.pad(x, ((0, 0), (0, width_f - x.shape[1])))  # noqa: E731
+    f = jnp.where(inner, pad(boxes), pad(leafs))
+    per_slot = jnp.stack([jnp.where(slot_ok, kind[ent], -1), pid[ent], row[ent]], axis=2).reshape(-1, 3 * ls)
+    head = jnp.stack([bvh.child, bvh.count], axis=1)
+    i = jnp.concatenate([head, jnp.where(inner, 0, per_slot)], axis=1).astype(jnp.int32)
+    return Tables(f, i, w, ls, tuple(present), bvh.depth)
 
 
 def _inv_dir(d):
@@ -344,110 +530,244 @@ def _inv_dir(d):
     return tuple(1.0 / jnp.where(jnp.abs(x) > tiny, x, jnp.where(x >= 0, tiny, -tiny)) for x in d)
 
 
-class _Tables:
-    """What the traversal gathers, packed so that each step is a few row gathers: the node
-    boxes (N, 6), the node records ``count, first, skip`` (N, 3), and per kind in the hierarchy
-    its parameter rows in leaf-entry order (M, k), its primitive ids in that order (M,), and
-    (when several kinds share the hierarchy) ``ref_kind`` to tell them apart."""
-
-    def __init__(self, bvh: BVH, bounds, geom: Geom):
-        lo, hi = bounds
-        self.n = bvh.num_nodes
-        self.m = int(bvh.ref_kind.shape[0])
-        self.leaf_size = bvh.leaf_size
-        self.box = jnp.concatenate([lo, hi], axis=1)
-        self.rec = jnp.stack([bvh.count, bvh.first, bvh.skip], axis=1)
-        self.kinds = []
-        for code, kind, g in _kinds_in(bvh, geom):
-            mine = bvh.ref_kind == code
-            idx = jnp.where(mine, bvh.ref_index, 0)
-            cols = 9 if kind == "tri" else g.shape[1]  # the tests need no uv
-            self.kinds.append((code, kind, g[idx][:, :cols], geom.ids[code][idx], idx))
-        self.ref_kind = bvh.ref_kind if len(self.kinds) > 1 else None
-
-    def step(self, node, o, inv):
-        """Gather the current nodes: (t_enter, t_exit, count, first, skip)."""
-        k = jnp.minimum(node, self.n - 1)
-        b, r = self.box[k], self.rec[k]
+def _child_hits(tab: Tables, fr, ir, o, inv, near_ok):
+    """Slab tests of an inner row's children: per child (t_enter, hit) where ``near_ok(tn, tf)``."""
+    w = tab.width
+    inner = ir[:, 0] >= 0
+    cnt = ir[:, 1]
+    tns, hits = [], []
+    for j in range(w):
         tn = tf = None
         for ax in range(3):
-            ta, tb = (b[:, ax] - o[ax]) * inv[ax], (b[:, 3 + ax] - o[ax]) * inv[ax]
-            lo_k, hi_k = jnp.minimum(ta, tb), jnp.maximum(ta, tb)
-            tn = lo_k if tn is None else jnp.maximum(tn, lo_k)
-            tf = hi_k if tf is None else jnp.minimum(tf, hi_k)
-        return tn, tf, r[:, 0], r[:, 1], r[:, 2]
-
-    def slots(self, first, cnt, leaf):
-        """For each leaf slot j and kind: (mask, params, ids, row within kind)."""
-        for j in range(self.leaf_size):
-            e = jnp.minimum(first + j, self.m - 1)
-            slot = leaf & (j < cnt)
-            rk = None if self.ref_kind is None else self.ref_kind[e]
-            for code, kind, tab, ids, idx in self.kinds:
-                mine = slot if rk is None else slot & (rk == code)
-                yield mine, kind, tab[e], ids, idx, e
+            ta = (fr[:, ax * w + j] - o[ax]) * inv[ax]
+            tb = (fr[:, (3 + ax) * w + j] - o[ax]) * inv[ax]
+            a, b = jnp.minimum(ta, tb), jnp.maximum(ta, tb)
+            tn = a if tn is None else jnp.maximum(tn, a)
+            tf = b if tf is None else jnp.minimum(tf, b)
+        tns.append(tn)
+        hits.append(inner & (j < cnt) & (tn <= tf) & near_ok(tn, tf))
+    return tns, hits
 
 
-def _kinds_in(bvh: BVH, geom: Geom):
-    for kind in BVH_KINDS:
-        g = getattr(geom, kind)
-        if g is not None:
-            yield KINDS.index(kind), kind, g
+def _pack(hits, tns=None):
+    """The hit children as 4-bit ``slot + 1`` codes in visiting order (nearest first where ``tns``
+    is given, else by slot) in one uint32, and whether any was hit."""
+    w = len(hits)
+    packed = jnp.zeros(hits[0].shape, jnp.uint32)
+    for j in range(w):
+        rank = jnp.zeros(hits[0].shape, jnp.uint32)
+        for i in range(w):
+            if i == j:
+                continue
+            if tns is None:
+                before = hits[i] if i < j else None
+            else:
+                tie = (tns[i] == tns[j]) if i < j else False
+                before = hits[i] & ((tns[i] < tns[j]) | tie)
+            if before is not None:
+                rank = rank + before.astype(jnp.uint32)
+        packed = packed | jnp.where(hits[j], jnp.uint32(j + 1) << (4 * rank), jnp.uint32(0))
+    return packed
 
 
-def closest_hit(bvh: BVH, bounds, geom: Geom, o, d, tmin, tmax, state):
+def _push_pop(st, push, child, packed):
+    """Push the children ``packed`` of row ``child`` where ``push``, then pop the row to visit
+    next. ``st = (lvl, top, stack)``: ``lvl`` (L,) entries held below the top, ``top`` (2, L)
+    int32 the top entry (first child row, packed children still to visit as uint32 bits; 0 =
+    none: the ray is done), ``stack`` (2, D, L) the entries below. Returns (next row, whether
+    there is one, the new state)."""
+    lvl, top, stack = st
+    depth = stack.shape[1]
+    new = jnp.stack([child, jax.lax.bitcast_convert_type(packed, jnp.int32)])
+    keep = push & (top[1] != 0)  # the old top goes below the new one
+    at = jnp.arange(depth, dtype=jnp.int32)[:, None]
+    stack = jnp.where((keep[None, :] & (at == lvl[None, :]))[None], top[:, None, :], stack)
+    lvl = lvl + keep.astype(jnp.int32)
+    top = jnp.where(push[None, :], new, top)
+    code = jax.lax.bitcast_convert_type(top[1], jnp.uint32)
+    more = code != 0
+    nxt = top[0] + (code & jnp.uint32(15)).astype(jnp.int32) - 1
+    rest = jax.lax.bitcast_convert_type(code >> 4, jnp.int32)
+    down = more & (rest == 0) & (lvl > 0)  # the top is used up: the entry below becomes the top
+    below = jnp.sum(jnp.where((at == (lvl - 1)[None, :])[None], stack, 0), axis=1)  # (2, L)
+    top = jnp.where(down[None, :], below, jnp.stack([top[0], rest]))
+    lvl = jnp.where(down, lvl - 1, lvl)
+    return nxt, more, (lvl, top, stack)
+
+
+def _fenced(live, fn, *args):
+    """``fn(*args)`` computed into buffers of its own, behind a ``lax.cond`` on ``any(live)``
+    (true wherever it is used). Without it XLA:CPU fuses ``fn``'s elementwise work into each of
+    its consumers and so recomputes the box and primitive tests once per consumer (the stack's
+    selects, the refill); ``optimization_barrier`` does not stop that on CPU."""
+    shapes = jax.eval_shape(fn, *args)
+
+    def nothing(*_):
+        return jax.tree_util.tree_map(lambda x: jnp.zeros(x.shape, x.dtype), shapes)
+
+    return jax.lax.cond(jnp.any(live), fn, nothing, *args)
+
+
+LANES = 4096
+"""Rays traced side by side in one traversal loop; a lane whose ray is done takes the next ray."""
+
+
+def _traverse(tab: Tables, rays, rints, n_open, step, finish, init_out, lanes):
+    """The lane loop shared by :func:`closest_hit` and :func:`any_hit`.
+
+    ``rays`` (C, K) floats and ``rints`` (C, J) int32 per ray, in the order they are taken; rays
+    ``0 .. n_open - 1`` are traced, ``lanes`` at a time. ``step(row, rf, ri) -> (packed,
+    stop, rf, ri, aux)`` is one step of the lanes (rf (K, L), ri (J, L) their rays' state),
+    ``finish(out, k, done, rf, ri)`` writes the results of the rays ``k`` that are ``done``.
+    """
+    n = rays.shape[0]
+    L = n if lanes is None else max(1, min(n, lanes))
+    depth = max(tab.depth, 1)
+
+    def load(k):
+        kk = jnp.minimum(k, n - 1)
+        return rays[kk].T, rints[kk].T
+
+    def body(c):
+        k, live, nxt_ray, row, st, rf, ri, out = c
+        packed, stop, rf, ri, child = step(live, row, rf, ri)
+        nrow, more, st = _push_pop(st, packed != 0, child, packed)
+        done = live & (stop | ~more)
+        out = finish(out, k, done, rf, ri)
+        kn = nxt_ray + jnp.cumsum(done.astype(jnp.int32)) - 1
+        new_rf, new_ri = load(kn)
+        rf = jnp.where(done[None, :], new_rf, rf)
+        ri = jnp.where(done[None, :], new_ri, ri)
+        k = jnp.where(done, kn, k)
+        live = jnp.where(done, kn < n_open, live)
+        row = jnp.where(done, 0, nrow)
+        lvl, top, stack = st
+        st = (jnp.where(done, 0, lvl), jnp.where(done[None, :], 0, top), stack)
+        return k, live, nxt_ray + jnp.sum(done.astype(jnp.int32)), row, st, rf, ri, out
+
+    k0 = jnp.arange(L, dtype=jnp.int32)
+    rf0, ri0 = load(k0)
+    z = jnp.zeros((L,), jnp.int32)
+    st0 = (z, jnp.zeros((2, L), jnp.int32), jnp.zeros((2, depth, L), jnp.int32))
+    init = (k0, k0 < n_open, jnp.int32(L), z, st0, rf0, ri0, init_out)
+    return jax.lax.while_loop(lambda c: jnp.any(c[1]), body, init)[7]
+
+
+def closest_hit(tab: Tables, o, d, tmin, tmax, state, *, lanes: int | None = LANES):
     """Nearest hit of rays (tuples of (C,) planes) among the BVH's primitives, continuing ``state``.
 
     ``state`` is ``(best_t, best_id, best_i)`` (C,) from the primitives outside the hierarchy
     (planes); a primitive replaces the best when it is nearer, or as near with a lower primitive
-    id, exactly as in the flat loop. Returns the updated state.
+    id, exactly as in the flat loop. ``lanes`` rays are in flight at a time (``None``: all C).
+    Returns the updated state.
     """
-    geom = jax.lax.stop_gradient(geom)
-    tab = _Tables(bvh, bounds, geom)
-    n = tab.n
+    n = o[0].shape[0]
+    dt = o[0].dtype
     inv = _inv_dir(d)
+    tmin = jnp.broadcast_to(tmin, (n,)).astype(dt)
+    tmax = jnp.broadcast_to(tmax, (n,)).astype(dt)
+    rays = jnp.stack([*o, *d, *inv, tmin, tmax, state[0].astype(dt)], axis=1)  # (C, 12)
+    rints = jnp.stack([state[1], state[2]], axis=1).astype(jnp.int32)
 
-    def body(carry):
-        node, best_t, best_id, best_i = carry
-        alive = node < n
-        tn, tf, cnt, first, skip = tab.step(node, o, inv)
-        inside = alive & (tn <= tf) & (tf >= tmin) & (tn <= best_t) & (tn < tmax)
-        leaf = inside & (cnt > 0)
-        for mine, kind, params, ids, idx, e in tab.slots(first, cnt, leaf):
-            t, valid, _ = HIT[kind](split_params(params), o, d, tmin)
-            pid = ids[e]
-            take = mine & valid & (t < tmax) & ((t < best_t) | ((t == best_t) & (pid < best_id)))
+    def tests(row, rf):
+        """The expensive part of a step, into buffers of its own (``_fenced``): the packed
+        children to visit and each leaf slot's hit distance (``inf`` for none)."""
+        oo, dd, ii, tmin_, tmax_, best_t = rf[0:3], rf[3:6], rf[6:9], rf[9], rf[10], rf[11]
+        fr, ir = tab.f[row], tab.i[row]
+        near = lambda tn, tf: (tf >= tmin_) & (tn <= best_t) & (tn < tmax_)  # noqa: E731
+        tns, hits = _child_hits(tab, fr, ir, oo, ii, near)
+        leaf = ir[:, 0] < 0
+        ts = []
+        for s in range(tab.leaf_size):
+            sk = ir[:, 2 + 3 * s]
+            params = tuple(fr[:, _SLOT * s + q] for q in range(_SLOT))
+            t_s = None
+            for code, kind in tab.kinds:
+                t, valid, _ = HIT[kind](params, oo, dd, tmin_)
+                t = jnp.where(leaf & (sk == code) & valid & (t < tmax_), t, jnp.inf)
+                t_s = t if t_s is None else jnp.minimum(t_s, t)  # one kind per slot: at most one is finite
+            ts.append(t_s)
+        return _pack(hits, tns), jnp.stack(ts), ir
+
+    def step(live, row, rf, ri):
+        packed, ts, ir = _fenced(live, tests, row, tuple(rf))
+        best_t, bid, bi = rf[11], ri[0], ri[1]
+        for s in range(tab.leaf_size):
+            t, pid, idx = ts[s], ir[:, 3 + 3 * s], ir[:, 4 + 3 * s]
+            take = (t < best_t) | ((t == best_t) & (t < jnp.inf) & (pid < bid))
             best_t = jnp.where(take, t, best_t)
-            best_id = jnp.where(take, pid, best_id)
-            best_i = jnp.where(take, idx[e], best_i)
-        nxt = jnp.where(inside & (cnt == 0), node + 1, skip)
-        return jnp.where(alive, nxt, n), best_t, best_id, best_i
+            bid = jnp.where(take, pid, bid)
+            bi = jnp.where(take, idx, bi)
+        rf = rf.at[11].set(best_t)
+        return packed, jnp.zeros_like(live), rf, jnp.stack([bid, bi]), ir[:, 0]
 
-    start = jnp.zeros(o[0].shape, jnp.int32)
-    out = jax.lax.while_loop(lambda c: jnp.any(c[0] < n), body, (start,) + tuple(state))
-    return out[1:]
+    def finish(out, k, done, rf, ri):
+        slot = jnp.where(done, k, n)
+        return (
+            out[0].at[slot].set(rf[11], mode="drop"),
+            out[1].at[slot].set(ri[0], mode="drop"),
+            out[2].at[slot].set(ri[1], mode="drop"),
+        )
+
+    init = (state[0].astype(dt), state[1].astype(jnp.int32), state[2].astype(jnp.int32))
+    return _traverse(tab, rays, rints, jnp.int32(n), step, finish, init, lanes)
 
 
-def any_hit(bvh: BVH, bounds, geom: Geom, ray: dict[str, Any], occluded: jax.Array) -> jax.Array:
+def any_hit(tab: Tables, ray: dict[str, Any], occluded: jax.Array, *, lanes: int | None = LANES) -> jax.Array:
     """Whether rays hit a BVH primitive at ``0 < t < tmax``; rays already ``occluded`` are not traced.
 
     ``ray`` holds ``o``, ``d``, ``inv_d`` (tuples of (C,) planes) and ``tmax`` (C,), as for the
-    occlusion kernels of :mod:`jaxfx.scene._intersect`. A ray stops at its first occluder.
-    Returns (C,) bool.
+    occlusion kernels of :mod:`jaxfx.scene._intersect`. A ray stops at its first occluder; the
+    rays still open are traced ``lanes`` at a time (``None``: all C). Returns (C,) bool.
     """
-    tab = _Tables(bvh, bounds, jax.lax.stop_gradient(geom))
-    n = tab.n
-    o, inv, tmax = ray["o"], ray["inv_d"], ray["tmax"]
+    n = occluded.shape[0]
+    dt = ray["o"][0].dtype
+    tmax = jnp.broadcast_to(ray["tmax"], (n,)).astype(dt)
+    perm = jnp.argsort(occluded, stable=True).astype(jnp.int32)  # the open rays first
+    rays = jnp.stack([*ray["o"], *ray["d"], *ray["inv_d"], tmax], axis=1)[perm]  # (C, 10)
+    n_open = n - jnp.sum(occluded.astype(jnp.int32))
 
-    def body(carry):
-        node, occ = carry
-        tn, tf, cnt, first, skip = tab.step(node, o, inv)
-        inside = (node < n) & (tn <= tf) & (tf > 0) & (tn < tmax)
-        leaf = inside & (cnt > 0)
-        for mine, kind, params, _, _, _ in tab.slots(first, cnt, leaf):
-            occ = occ | (mine & OCC[kind](split_params(params), ray))
-        nxt = jnp.where(inside & (cnt == 0), node + 1, skip)
-        return jnp.where(occ | (node >= n), n, nxt), occ
+    # any hit needs no primitive ids: gather only the first child, the count and (with several
+    # kinds) each slot's kind
+    several = len(tab.kinds) > 1
+    cols = [0, 1] + ([2 + 3 * s for s in range(tab.leaf_size)] if several else [])
+    itab = tab.i[:, jnp.asarray(cols)]
 
-    start = jnp.where(occluded, n, 0).astype(jnp.int32)
-    return jax.lax.while_loop(lambda c: jnp.any(c[0] < n), body, (start, occluded))[1]
+    def tests(row, rf):
+        oo, dd, ii, tm = rf[0:3], rf[3:6], rf[6:9], rf[9]
+        fr, ir = tab.f[row], itab[row]
+        _, hits = _child_hits(tab, fr, ir, oo, ii, lambda tn, tf: (tf > 0) & (tn < tm))
+        leaf = ir[:, 0] < 0
+        lane_ray = {"o": oo, "d": dd, "inv_d": ii, "tmax": tm}
+        occ = jnp.zeros(leaf.shape, bool)
+        for s in range(tab.leaf_size):
+            live_slot = leaf & (s < ir[:, 1])
+            params = tuple(fr[:, _SLOT * s + q] for q in range(_SLOT))
+            for code, kind in tab.kinds:
+                mine = live_slot & (ir[:, 2 + s] == code) if several else live_slot
+                occ = occ | (mine & OCC[kind](params, lane_ray))
+        return _pack(hits), occ, ir[:, 0]
+
+    def step(live, row, rf, ri):
+        packed, occ, child = _fenced(live, tests, row, tuple(rf))
+        return packed, occ, rf, occ.astype(jnp.int32)[None, :], child  # ri: whether the ray stopped on a hit
+
+    def finish(out, k, done, rf, ri):
+        return out.at[jnp.where(done & (ri[0] != 0), perm[jnp.minimum(k, n - 1)], n)].set(True, mode="drop")
+
+    rints = jnp.zeros((n, 1), jnp.int32)
+    return _traverse(tab, rays, rints, n_open, step, finish, occluded, lanes)
+
+
+def tables_nbytes(bvh: BVH, dtype: Any = jnp.float32) -> int:
+    """Bytes of the packed rows (:func:`tables`) a trace of ``bvh`` holds, for scene ``dtype``.
+
+    Args:
+        bvh: the hierarchy.
+        dtype: the scene's float dtype.
+
+    Returns:
+        ``R * (F * itemsize + 4 * (2 + 3 leaf_size))`` with ``F = max(6 width, 9 leaf_size)``.
+    """
+    f = max(6 * bvh.width, _SLOT * bvh.leaf_size)
+    return bvh.num_nodes * (f * jnp.dtype(dtype).itemsize + 4 * (2 + 3 * bvh.leaf_size))

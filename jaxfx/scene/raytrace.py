@@ -50,7 +50,7 @@ from jaxfx._numerics import dot3, normalize3, orthonormal_basis, safe_sqrt
 from jaxfx.camera import Camera, ray_directions, world_to_view_direction
 from jaxfx.gbuffer import GBuffer
 from jaxfx.scene._intersect import Geom, any_hit_flat, closest_flat, geometry
-from jaxfx.scene.bvh import BVH, BVH_KINDS, any_hit, closest_hit, node_bounds
+from jaxfx.scene.bvh import BVH, BVH_KINDS, any_hit, closest_hit, tables
 from jaxfx.scene.primitives import MAX_SAMPLES, Scene
 from jaxfx.xla import compute_jit
 
@@ -150,10 +150,10 @@ def _pick_bvh(fn: str, scene: Scene, bvh: Any) -> BVH | None:
 def _accel_closest(bvh: BVH | None, geom: Geom):
     if bvh is None:
         return None, ()
-    bounds = node_bounds(bvh, geom)
+    tab = tables(bvh, geom)
 
     def accel(o, d, tmin, tmax, state):
-        return closest_hit(bvh, bounds, geom, o, d, tmin, tmax, state)
+        return closest_hit(tab, o, d, tmin, tmax, state)
 
     return accel, BVH_KINDS
 
@@ -161,8 +161,8 @@ def _accel_closest(bvh: BVH | None, geom: Geom):
 def _accel_any(bvh: BVH | None, geom: Geom):
     if bvh is None:
         return None, ()
-    bounds = node_bounds(bvh, geom)
-    return (lambda ray, occ: any_hit(bvh, bounds, geom, ray, occ)), BVH_KINDS
+    tab = tables(bvh, geom)
+    return (lambda ray, occ: any_hit(tab, ray, occ)), BVH_KINDS
 
 
 # --- G-buffer ---------------------------------------------------------------------------------
