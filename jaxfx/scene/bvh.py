@@ -589,7 +589,7 @@ def _push_pop(st, push, child, packed):
     nxt = top[0] + (code & jnp.uint32(15)).astype(jnp.int32) - 1
     rest = jax.lax.bitcast_convert_type(code >> 4, jnp.int32)
     down = more & (rest == 0) & (lvl > 0)  # the top is used up: the entry below becomes the top
-    below = jnp.sum(jnp.where((at == (lvl - 1)[None, :])[None], stack, 0), axis=1)  # (2, L)
+    below = jnp.sum(jnp.where((at == (lvl - 1)[None, :])[None], stack, 0), axis=1, dtype=jnp.int32)  # (2, L)
     top = jnp.where(down[None, :], below, jnp.stack([top[0], rest]))
     lvl = jnp.where(down, lvl - 1, lvl)
     return nxt, more, (lvl, top, stack)
@@ -634,7 +634,7 @@ def _traverse(tab: Tables, rays, rints, n_open, step, finish, init_out, lanes):
         nrow, more, st = _push_pop(st, packed != 0, child, packed)
         done = live & (stop | ~more)
         out = finish(out, k, done, rf, ri)
-        kn = nxt_ray + jnp.cumsum(done.astype(jnp.int32)) - 1
+        kn = nxt_ray + jnp.cumsum(done.astype(jnp.int32), dtype=jnp.int32) - 1
         new_rf, new_ri = load(kn)
         rf = jnp.where(done[None, :], new_rf, rf)
         ri = jnp.where(done[None, :], new_ri, ri)
@@ -643,7 +643,7 @@ def _traverse(tab: Tables, rays, rints, n_open, step, finish, init_out, lanes):
         row = jnp.where(done, 0, nrow)
         lvl, top, stack = st
         st = (jnp.where(done, 0, lvl), jnp.where(done[None, :], 0, top), stack)
-        return k, live, nxt_ray + jnp.sum(done.astype(jnp.int32)), row, st, rf, ri, out
+        return k, live, nxt_ray + jnp.sum(done.astype(jnp.int32), dtype=jnp.int32), row, st, rf, ri, out
 
     k0 = jnp.arange(L, dtype=jnp.int32)
     rf0, ri0 = load(k0)
@@ -718,14 +718,16 @@ def any_hit(tab: Tables, ray: dict[str, Any], occluded: jax.Array, *, lanes: int
 
     ``ray`` holds ``o``, ``d``, ``inv_d`` (tuples of (C,) planes) and ``tmax`` (C,), as for the
     occlusion kernels of :mod:`jaxfx.scene._intersect`. A ray stops at its first occluder; the
-    rays still open are traced ``lanes`` at a time (``None``: all C). Returns (C,) bool.
+    rays still open (not occluded, ``tmax > 0``) are traced ``lanes`` at a time (``None``: all
+    C). Returns (C,) bool.
     """
     n = occluded.shape[0]
     dt = ray["o"][0].dtype
     tmax = jnp.broadcast_to(ray["tmax"], (n,)).astype(dt)
-    perm = jnp.argsort(occluded, stable=True).astype(jnp.int32)  # the open rays first
+    closed = occluded | ~(tmax > 0)  # nothing to find: already occluded, or no t in (0, tmax)
+    perm = jnp.argsort(closed, stable=True).astype(jnp.int32)  # the open rays first
     rays = jnp.stack([*ray["o"], *ray["d"], *ray["inv_d"], tmax], axis=1)[perm]  # (C, 10)
-    n_open = n - jnp.sum(occluded.astype(jnp.int32))
+    n_open = n - jnp.sum(closed.astype(jnp.int32), dtype=jnp.int32)
 
     # any hit needs no primitive ids: gather only the first child, the count and (with several
     # kinds) each slot's kind
@@ -759,7 +761,7 @@ def any_hit(tab: Tables, ray: dict[str, Any], occluded: jax.Array, *, lanes: int
     return _traverse(tab, rays, rints, n_open, step, finish, occluded, lanes)
 
 
-def tables_nbytes(bvh: BVH, dtype: Any = jnp.float32) -> int:
+def tables_nbytes(bvh: BVH, *, dtype: Any = jnp.float32) -> int:
     """Bytes of the packed rows (:func:`tables`) a trace of ``bvh`` holds, for scene ``dtype``.
 
     Args:

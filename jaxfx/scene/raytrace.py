@@ -350,6 +350,7 @@ def _ao_impl(
     pix = _chunks(idx[None], chunk)[:, 0]
     n_chunks = pos.shape[0]
     a1, a2 = jnp.uint32(_R2[0]), jnp.uint32(_R2[1])
+    block = _sample_block(samples, chunk) if bvh is not None else 1
 
     def body(args):
         i, pc, nc, mc, ic = args
@@ -360,9 +361,9 @@ def _ao_impl(
         keys = jax.vmap(jax.random.fold_in, in_axes=(None, 0))(key, ic)
         if sampler == "r2":
             shift = jax.vmap(lambda k_: jax.random.bits(k_, (2,), jnp.uint32))(keys)
-        tm = jnp.broadcast_to(tmax, mc.shape)
+        tm = jnp.where(mc, tmax, 0.0)  # sky pixels trace nothing (no t in (0, 0))
 
-        def sample(s, count):
+        def direction(s):
             if sampler == "r2":
                 su = s.astype(jnp.uint32)
                 b1, b2 = shift[:, 0] + su * a1, shift[:, 1] + su * a2
@@ -373,12 +374,20 @@ def _ao_impl(
             r = jnp.sqrt(u1)
             cphi, sphi = _cos_sin_turns(u2)
             x, y, z = r * cphi, r * sphi, jnp.sqrt(1.0 - u1)
-            d = tuple(x * tv[k] + y * bv[k] + z * nv[k] for k in range(3))
-            return count + any_hit_flat(geom, o, d, tm, skip=skip, accel=accel).astype(jnp.int32)
+            return tuple(x * tv[k] + y * bv[k] + z * nv[k] for k in range(3))
+
+        def sample(j, count):
+            # ``block`` samples of every pixel of the chunk are traced as one batch of rays (the
+            # BVH's lanes stay busy over more rays); a ray's answer does not depend on its batch
+            ds = [direction(j * block + q) for q in range(block)]
+            d = tuple(jnp.concatenate([x[k] for x in ds]) for k in range(3))
+            rep = lambda x: jnp.concatenate([x] * block)  # noqa: E731
+            occ = any_hit_flat(geom, tuple(rep(x) for x in o), d, rep(tm), skip=skip, accel=accel)
+            return count + jnp.sum(occ.reshape(block, -1).astype(jnp.int32), axis=0, dtype=jnp.int32)
 
         zeros = jnp.zeros(mc.shape, jnp.int32)
         # a chunk of sky only traces nothing
-        count = jax.lax.cond(jnp.any(mc), lambda: jax.lax.fori_loop(0, samples, sample, zeros), lambda: zeros)
+        count = jax.lax.cond(jnp.any(mc), lambda: jax.lax.fori_loop(0, samples // block, sample, zeros), lambda: zeros)
         if progress:
             jax.debug.callback(functools.partial(_progress, "jaxfx ambient_occlusion", n_chunks), i)
         return count
@@ -388,6 +397,16 @@ def _ao_impl(
     vis = 1.0 - count.astype(dtype) / samples
     err = safe_sqrt(vis * (1.0 - vis) / samples)
     return jnp.where(mask, vis, 1.0), jnp.where(mask, err, 0.0)
+
+
+AO_BATCH = 65536
+"""With the BVH, AO traces up to this many rays at a time: whole blocks of samples of a chunk."""
+
+
+def _sample_block(samples: int, chunk: int) -> int:
+    """The largest divisor of ``samples`` whose block of ``chunk`` pixels is at most ``AO_BATCH`` rays."""
+    cap = max(1, AO_BATCH // chunk)
+    return max(b for b in range(1, min(samples, cap) + 1) if samples % b == 0)
 
 
 def _is_key(x: Any) -> bool:
@@ -526,7 +545,7 @@ def occluded(
     directions: jax.Array,
     *,
     max_distance: float | jax.Array | None = None,
-    chunk_size: int = 16384,
+    chunk_size: int = 65536,
     bvh: bool | None = None,
 ) -> jax.Array:
     """Any-hit queries for arbitrary rays: does the ray meet a primitive at ``0 < t < max_distance``?
