@@ -14,12 +14,17 @@ per CPU-second, the same run; plus BVH build time and memory. Rays: origins on t
 cosine distributed about the normal, unbounded, as AO rays are.
 
 Alone: ``LD_PRELOAD=/usr/lib/x86_64-linux-gnu/libtcmalloc_minimal.so.4 python scripts/bench_scene.py``
-``[--quick] [--embree]``
+``[--quick] [--embree] [--baseline DIR]``
+
+``--baseline DIR`` (with ``--embree``): DIR holds an earlier jaxfx (``git archive REV jaxfx | tar -x -C
+DIR``); each size then also times that version's ``occluded`` on the same triangles and rays, in a
+subprocess of the same run (the "before" row of a faster rewrite).
 """
 
 from __future__ import annotations
 
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import jax
@@ -43,6 +48,7 @@ from jaxfx.scene import (  # noqa: E402
     sphere,
     sphere_mesh,
 )
+from jaxfx.scene.bvh import tables_nbytes  # noqa: E402
 
 KEY = jax.random.key(0)
 
@@ -101,8 +107,56 @@ def ray_set(verts: np.ndarray, faces: np.ndarray, n: int, seed: int = 0) -> tupl
     return (p + 1e-4 * nrm).astype(np.float32), (d / np.linalg.norm(d, axis=1, keepdims=True)).astype(np.float32)
 
 
-def embree_cases(quick: bool) -> list[Case]:
-    """jaxfx occlusion rays against Embree on the same triangles and rays (see the docstring)."""
+_BASELINE = """
+import json, statistics, sys, time
+import jax, numpy as np
+import jaxfx
+from jaxfx.scene import make_scene, mesh, occluded
+z = np.load(sys.argv[1])
+cam = {"eye": [0, -4, 0], "target": [0, 0, 0], "fov_y_deg": 45, "width": 8, "height": 8}
+scene = make_scene(cam, [mesh(z["verts"], z["faces"])])
+o, d = z["o"], z["d"]
+f = jax.jit(lambda s, o, d: occluded(s, o, d, bvh=True))
+t0 = time.perf_counter()
+occ = np.asarray(f(scene, o, d))
+first = time.perf_counter() - t0
+wall, cpu = [], []
+for _ in range(3):
+    t0, c0 = time.perf_counter(), time.process_time()
+    jax.block_until_ready(f(scene, o, d))
+    wall.append(time.perf_counter() - t0)
+    cpu.append(time.process_time() - c0)
+print(json.dumps({"file": jaxfx.__file__, "first": first, "wall": statistics.median(wall),
+                  "cpu": statistics.median(cpu), "occluded": float(occ.mean())}))
+"""
+
+
+def baseline_row(src: str, verts: np.ndarray, faces: np.ndarray, o: np.ndarray, d: np.ndarray) -> dict:
+    """Time ``occluded(bvh=True)`` of the jaxfx checkout at ``src`` (an earlier version, e.g.
+    ``git archive 8f58cef jaxfx | tar -x -C DIR``) on the same triangles and rays, in a
+    subprocess (the same run, one size at a time between the current rows)."""
+    import json
+    import os
+    import subprocess
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "rays.npz")
+        np.savez(path, verts=verts, faces=faces, o=o, d=d)
+        env = {**os.environ, "PYTHONPATH": str(Path(src).resolve())}
+        cmd = [sys.executable, "-c", _BASELINE, path]
+        out = subprocess.run(cmd, env=env, cwd=tmp, capture_output=True, text=True, check=True)
+    row = json.loads(out.stdout.strip().splitlines()[-1])
+    if not row["file"].startswith(str(Path(src).resolve())):
+        raise RuntimeError(f"baseline imported jaxfx from {row['file']}, not from {src}")
+    return row
+
+
+def embree_cases(quick: bool, baseline: str | None = None) -> Iterator[Case]:
+    """jaxfx occlusion rays against Embree on the same triangles and rays (see the docstring).
+
+    With ``baseline`` (a directory holding an earlier jaxfx), each size first times that
+    version's ``occluded`` in a subprocess; its row is printed when the size's cases are made."""
     import time
 
     try:
@@ -121,10 +175,24 @@ def embree_cases(quick: bool) -> list[Case]:
         build_s = time.perf_counter() - t0
         o, d = ray_set(verts, faces, n_rays)
         group = f"scene occlusion {len(faces)} tris {n_rays} rays"
-        note = f"scene+BVH build {build_s:.1f}s, BVH {scene.bvh.nbytes / 2**20:.1f} MiB, {scene.bvh.num_nodes} nodes"
+        held = scene.bvh.nbytes + tables_nbytes(scene.bvh)
+        note = (
+            f"scene+BVH build {build_s:.1f}s, BVH {scene.bvh.nbytes / 2**20:.1f} MiB + packed rows while tracing "
+            f"{tables_nbytes(scene.bvh) / 2**20:.1f} MiB = {held / 2**20:.1f} MiB, {scene.bvh.num_nodes} rows"
+        )
+        if baseline is not None:
+            b = baseline_row(baseline, verts, faces, o, d)
+            print(
+                f"{group:45s} {'jaxfx before (baseline)':28s} first {b['first']:5.2f}s "
+                f"median {b['wall'] * 1e3:7.1f} ms "
+                f"{n_rays / 1e6 / b['wall']:7.3f} Mray/s wall {n_rays / 1e6 / b['cpu']:7.3f} Mray/cpu-s  "
+                f"occluded {100 * b['occluded']:.2f}%",
+                flush=True,
+            )
         f = jax.jit(lambda s, o, d: occluded(s, o, d, bvh=True))
+        ours = float(np.mean(np.asarray(f(scene, o, d))))
         out.append(Case(group, "jaxfx.scene.occluded bvh", lambda f=f, s=scene, o=o, d=d: f(s, o, d), work=n_rays / 1e6,
-                        unit="Mray", note=note))  # fmt: skip
+                        unit="Mray", note=f"occluded {100 * ours:.2f}%, {note}"))  # fmt: skip
         if len(faces) <= 12000:
             g = jax.jit(lambda s, o, d: occluded(s, o, d, bvh=False))
             out.append(Case(group, "jaxfx.scene.occluded flat", lambda g=g, s=scene, o=o, d=d: g(s, o, d),
@@ -135,7 +203,8 @@ def embree_cases(quick: bool) -> list[Case]:
             es.run(o[:1], d[:1], query="OCCLUDED")  # Embree builds its BVH on the first query
             out.append(Case(group, "embree4 (embreex) occluded", lambda es=es, o=o, d=d: es.run(o, d, query="OCCLUDED"),
                             reference=True, work=n_rays / 1e6, unit="Mray"))  # fmt: skip
-    return out
+        yield from out
+        out = []
 
 
 def check_embree_agrees(quick: bool = True) -> float:
@@ -192,7 +261,7 @@ def cases(quick: bool) -> list[Case]:
                 _many(kind, n, size),
                 samples,
             )
-    return out + embree_cases(quick)
+    return out + list(embree_cases(quick))
 
 
 if __name__ == "__main__":
@@ -202,11 +271,12 @@ if __name__ == "__main__":
     from benchlib import block, time_call
 
     quick = "--quick" in sys.argv
+    baseline = sys.argv[sys.argv.index("--baseline") + 1] if "--baseline" in sys.argv else None
     if "--embree" in sys.argv:
         disagree, frac = check_embree_agrees()
         print(f"jaxfx vs embree occlusion: {100 * frac:.1f}% of rays occluded, disagreement {100 * disagree:.3f}%")
-    todo = embree_cases(quick) if "--embree" in sys.argv else cases(quick)
-    for case in todo:
+    todo = embree_cases(quick, baseline) if "--embree" in sys.argv else cases(quick)
+    for case in todo:  # a generator: the Embree section times each size's rows as they are made
         first, med = time_call(case.fn, repeats=3)
         cpu = []  # process CPU seconds (all threads): a load-independent measure of the work
         for _ in range(3):
