@@ -570,6 +570,21 @@ def _pack(hits, tns=None):
     return packed
 
 
+def _morton(p, valid):
+    """30-bit Morton codes (uint32) of points ``p`` (3 planes) in the box of the ``valid`` ones."""
+    lo = [jnp.min(jnp.where(valid, x, jnp.inf)) for x in p]
+    hi = [jnp.max(jnp.where(valid, x, -jnp.inf)) for x in p]
+    code = jnp.zeros(p[0].shape, jnp.uint32)
+    for ax in range(3):
+        ext = hi[ax] - lo[ax]
+        scale = jnp.where(ext > 0, 1023.0 / jnp.where(ext > 0, ext, 1.0), 0.0)
+        q = jnp.clip(jnp.where(valid, (p[ax] - lo[ax]) * scale, 0.0), 0, 1023).astype(jnp.uint32)
+        for m, sh in ((0x030000FF, 16), (0x0300F00F, 8), (0x030C30C3, 4), (0x09249249, 2)):
+            q = (q | (q << sh)) & jnp.uint32(m)  # spread 10 bits to every third bit
+        code = code | (q << (2 - ax))
+    return code
+
+
 def _push_pop(st, push, child, packed):
     """Push the children ``packed`` of row ``child`` where ``push``, then pop the row to visit
     next. ``st = (lvl, top, stack)``: ``lvl`` (L,) entries held below the top, ``top`` (2, L)
@@ -628,29 +643,41 @@ def _traverse(tab: Tables, rays, rints, n_open, step, finish, init_out, lanes):
         kk = jnp.minimum(k, n - 1)
         return rays[kk].T, rints[kk].T
 
+    refill_at = max(1, L // 8)
+
+    def refill(args):
+        """Idle lanes take the next rays (in order): their state is loaded and their stack cleared."""
+        k, live, nxt_ray, row, st, rf, ri = args
+        idle = ~live
+        kn = nxt_ray + jnp.cumsum(idle.astype(jnp.int32), dtype=jnp.int32) - 1
+        new_rf, new_ri = load(kn)
+        rf = jnp.where(idle[None, :], new_rf, rf)
+        ri = jnp.where(idle[None, :], new_ri, ri)
+        lvl, top, stack = st
+        st = (jnp.where(idle, 0, lvl), jnp.where(idle[None, :], 0, top), stack)
+        nxt_ray = nxt_ray + jnp.sum(idle.astype(jnp.int32), dtype=jnp.int32)
+        return jnp.where(idle, kn, k), jnp.where(idle, kn < n_open, live), nxt_ray, jnp.where(idle, 0, row), st, rf, ri
+
     def body(c):
         k, live, nxt_ray, row, st, rf, ri, out = c
         packed, stop, rf, ri, child = step(live, row, rf, ri)
-        nrow, more, st = _push_pop(st, packed != 0, child, packed)
+        row, more, st = _push_pop(st, packed != 0, child, packed)
         done = live & (stop | ~more)
         out = finish(out, k, done, rf, ri)
-        kn = nxt_ray + jnp.cumsum(done.astype(jnp.int32), dtype=jnp.int32) - 1
-        new_rf, new_ri = load(kn)
-        rf = jnp.where(done[None, :], new_rf, rf)
-        ri = jnp.where(done[None, :], new_ri, ri)
-        k = jnp.where(done, kn, k)
-        live = jnp.where(done, kn < n_open, live)
-        row = jnp.where(done, 0, nrow)
-        lvl, top, stack = st
-        st = (jnp.where(done, 0, lvl), jnp.where(done[None, :], 0, top), stack)
-        return k, live, nxt_ray + jnp.sum(done.astype(jnp.int32), dtype=jnp.int32), row, st, rf, ri, out
+        live = live & ~done
+        # refill in batches (the refill's gathers and prefix sum cost as much as a step): once an
+        # eighth of the lanes is idle, or all are
+        n_idle = L - jnp.sum(live.astype(jnp.int32), dtype=jnp.int32)
+        want = ((n_idle >= refill_at) | (n_idle == L)) & (nxt_ray < n_open)
+        k, live, nxt_ray, row, st, rf, ri = jax.lax.cond(want, refill, lambda a: a, (k, live, nxt_ray, row, st, rf, ri))
+        return k, live, nxt_ray, row, st, rf, ri, out
 
     k0 = jnp.arange(L, dtype=jnp.int32)
     rf0, ri0 = load(k0)
     z = jnp.zeros((L,), jnp.int32)
     st0 = (z, jnp.zeros((2, L), jnp.int32), jnp.zeros((2, depth, L), jnp.int32))
     init = (k0, k0 < n_open, jnp.int32(L), z, st0, rf0, ri0, init_out)
-    return jax.lax.while_loop(lambda c: jnp.any(c[1]), body, init)[7]
+    return jax.lax.while_loop(lambda c: jnp.any(c[1]) | (c[2] < n_open), body, init)[7]
 
 
 def closest_hit(tab: Tables, o, d, tmin, tmax, state, *, lanes: int | None = LANES):
@@ -725,7 +752,10 @@ def any_hit(tab: Tables, ray: dict[str, Any], occluded: jax.Array, *, lanes: int
     dt = ray["o"][0].dtype
     tmax = jnp.broadcast_to(ray["tmax"], (n,)).astype(dt)
     closed = occluded | ~(tmax > 0)  # nothing to find: already occluded, or no t in (0, tmax)
-    perm = jnp.argsort(closed, stable=True).astype(jnp.int32)  # the open rays first
+    # the open rays first, in Morton order of their origins: the lanes, which take rays in this
+    # order, then hold rays from one region of the scene and share the rows they gather
+    key = jnp.where(closed, jnp.uint32(0xFFFFFFFF), _morton(ray["o"], ~closed))
+    perm = jnp.argsort(key, stable=True).astype(jnp.int32)
     rays = jnp.stack([*ray["o"], *ray["d"], *ray["inv_d"], tmax], axis=1)[perm]  # (C, 10)
     n_open = n - jnp.sum(closed.astype(jnp.int32), dtype=jnp.int32)
 
