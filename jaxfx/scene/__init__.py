@@ -26,7 +26,9 @@ from jaxfx.scene.primitives import (
     texture_image,
 )
 from jaxfx.scene.raytrace import (
+    AO_BATCH,
     BVH_CUTOVER,
+    BVH_CUTOVER_GBUFFER,
     SAMPLERS,
     ambient_occlusion,
     ao_ray_offset,
@@ -71,6 +73,8 @@ __all__ = [
     "gbuffer",
     "ambient_occlusion",
     "occluded",
+    "AO_BATCH",
     "BVH_CUTOVER",
+    "BVH_CUTOVER_GBUFFER",
     "ao_ray_offset",
 ]

@@ -1,40 +1,57 @@
-"""A bounding-volume hierarchy over a scene's bounded primitives: built in numpy, traversed in JAX.
+"""A wide bounding-volume hierarchy over a scene's bounded primitives: built in numpy, traversed in JAX.
 
-Layout and traversal are described in docs/references.md#ray-tracing; in short:
+Layout and traversal are described in docs/references.md#ray-tracing (measurements in
+docs/performance.md#ray-tracing); in short:
 
 * **What is in it.** Every triangle of every mesh, every sphere and every box (infinite planes
   stay outside and are always tested, by the flat loop of :mod:`jaxfx.scene._intersect`).
-* **Build** (:func:`build_bvh`, numpy, once per scene): binned SAH (16 bins per axis, all three
-  axes), level by level: every node of a level is split in one vectorised pass, so the build
-  costs O(n log n) numpy work with a Python loop over levels, not over nodes. A node of at most
-  ``leaf_size`` primitives is a leaf; a node whose centroids all coincide is split in half by
-  index (so every leaf has at most ``leaf_size`` primitives and the depth is bounded).
-* **Layout** (:class:`BVH`, flat int32 arrays, N nodes in depth-first preorder, M references):
-  ``count[k]`` (0 for an inner node, else the leaf's primitive count), ``first[k]`` (a leaf's
-  first entry in the reference arrays), ``skip[k]`` (the preorder index of the first node after
-  ``k``'s subtree; ``N`` = done), ``right[k]`` (an inner node's second child; the first is
-  ``k + 1``), ``ref_kind`` / ``ref_index`` (M,) (the kind and the row within its kind of each
-  leaf entry). Node *boxes* are not stored: :func:`node_bounds` refits them in JAX from the
-  scene's current arrays at every trace (leaves by ``segment_min``/``segment_max``, then inner
-  nodes level by level), so a scene whose geometry is replaced (``eqx.tree_at``, ``vmap`` over
+* **Build** (numpy, once per scene). :func:`build_bvh`: a binary tree by binned SAH (16 bins
+  per axis, all three axes), level by level: every node of a level is split in one vectorised
+  pass, so the build costs O(n log n) numpy work with a Python loop over levels. A node of at
+  most ``leaf_size`` primitives is a leaf; a node whose centroids all coincide is split in half
+  by index (every leaf has at most ``leaf_size`` primitives, the depth is bounded).
+  :func:`build_wide_bvh` collapses it into a tree of up to ``width = 8`` children per node: a
+  wide node takes a binary node's two children and keeps replacing its inner child of largest
+  surface area by that child's two children until it has 8 or only leaves.
+* **Layout** (:class:`BVH`, flat int32 arrays, R *rows* numbered breadth first, root 0; a row
+  is an inner node or a leaf of up to ``leaf_size = 4`` primitives; the children of a row are
+  consecutive rows): ``child`` (an inner row's first child, ``-1`` for a leaf), ``count`` (its
+  children / primitives), ``first`` (a leaf's first entry), and per leaf entry ``ref_kind`` /
+  ``ref_index`` / ``ref_row``. Boxes are not stored: :func:`node_bounds` refits them in JAX from
+  the scene's current arrays at every trace (leaves by ``segment_min``/``segment_max``, inner
+  rows level by level), so a scene whose geometry is replaced (``eqx.tree_at``, ``vmap`` over
   sphere centres) stays exact; only the tree's quality depends on the geometry it was built for.
   Each primitive's box is widened by ``1e-4`` of its extent plus ``2e-6`` of its largest
   coordinate, more than the triangle test's barycentric tolerance, so a hit the flat loop finds
-  is never culled.
-* **Traversal** (stackless, by skip pointers): each ray carries only its current node. A node
-  whose box the ray enters at ``t <= t_best`` (closest hit) or ``t < t_max`` (any hit) goes on to
-  ``k + 1`` (an inner node) or tests its primitives and goes on to ``skip[k]`` (a leaf); a missed
-  box also goes on to ``skip[k]``. So the per-ray state is O(1) (no stack to bound), and the loop
-  is one ``while_loop`` over a chunk of rays (the vectorised form of a per-ray loop ``vmap``-ed:
-  the chunk runs until its last ray is done). Closest hit keeps the strict "nearest, then lower
-  primitive index" rule of the flat loop with the same intersection kernels, so the hit, its
-  distance and its primitive are the flat loop's; any hit stops a ray at its first occluder.
+  is never culled. :func:`tables` then packs what one traversal step reads into one float row
+  and one int row per tree row, so a step is two row gathers: an inner row holds its children's
+  boxes as six planes of 8 (lo x of the 8 children, lo y, ..., hi z: one slab test of all 8
+  children is elementwise work on the gathered row), a leaf row its primitives' parameters (9
+  floats a slot: a triangle's ``v0, e1, e2``; a sphere or box uses 4 or 6); the int row holds
+  the first child, the count and per slot the kind, primitive id and row within its kind.
+* **Traversal** (a short stack per ray): a step tests the current row: an inner row's children
+  by slab tests (hit where the ray enters the box at ``t <= t_best``, closest hit, or
+  ``t < t_max``, any hit), and pushes the children hit as one stack entry: the first child row
+  and up to 8 four-bit child numbers packed in a uint32 in visiting order (nearest entry first
+  for closest hit; by slot for any hit); a leaf row's primitives by the intersection kernels of
+  the flat loop. Then the next row is popped from the top entry (an entry used up gives way to
+  the one below, so one pop per step suffices). The stack holds one entry per tree level
+  (``depth`` of them), so the per-ray state is bounded. Closest hit keeps the strict "nearest,
+  then lower primitive id" rule of the flat loop with the same kernels, so the hit, its distance
+  and its primitive are the flat loop's bit for bit; any hit stops a ray at its first occluder.
+* **Lanes** (:data:`LANES` = 4096 rays in flight): one ``while_loop`` steps all lanes at once;
+  a lane whose ray is done writes its result and becomes idle, and once an eighth of the lanes
+  (or all) is idle they take the next rays from a counter (lane refill), so no batch of rays
+  waits for its slowest ray. Any-hit rays are taken in Morton order of their origins (lanes
+  then work in one region of the scene at a time), rays already occluded or with ``tmax <= 0``
+  not at all. The expensive part of a step (the gathers, the slab and primitive tests) sits
+  behind a ``lax.cond``: without it XLA:CPU fuses that work into each of its consumers (the
+  stack updates, the refill) and computes it about ten times per step.
 
-Memory: 16 bytes per node (4 int32) and 12 per leaf entry (kind, row, leaf); with the default
-``leaf_size = 2`` (measured best of 1, 2, 4, 8, 16: the loop's cost is per step, so small
-leaves win) a mesh of T triangles has about ``1.2 T`` nodes. While a trace runs the refitted
-boxes (24 bytes per node in float32) and the leaf-ordered triangle table (36 bytes per triangle)
-are held too. The per-ray state is one int32 (the current node) beside the ray.
+Memory: the tree is 12 bytes per row and 12 per primitive (R is about T / 2.6 for T triangles);
+while a trace runs the packed rows (:func:`tables_nbytes`: ``max(6 width, 9 leaf_size)``
+floats and ``2 + 3 leaf_size`` int32 per row, 248 bytes in float32) are held too, and per lane
+the ray, its best hit and its stack (8 bytes a level).
 """
 
 from __future__ import annotations

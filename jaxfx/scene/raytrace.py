@@ -20,7 +20,8 @@ tests each primitive against all rays in one elementwise kernel (blocks of 4 pri
 unrolled, more in a ``fori_loop``), cost linear in the primitive count; the *BVH*
 (:mod:`jaxfx.scene.bvh`) holds spheres, boxes and triangles (planes are always flat-tested) and
 costs about log(primitives) steps per ray. ``bvh=None`` picks the BVH from
-:data:`BVH_CUTOVER` bounded primitives up (measured); ``True`` / ``False`` force it. Pixels are
+:data:`BVH_CUTOVER` bounded primitives up for any hit, :data:`BVH_CUTOVER_GBUFFER` for the
+G-buffer (measured); ``True`` / ``False`` force it. Pixels are
 processed in chunks (``lax.map``), AO samples are a ``fori_loop`` inside a chunk, so memory is
 bounded by the chunk and independent of the sample count. AO rays use division-free any-hit
 tests and a polynomial ``cos``/``sin``.
@@ -54,7 +55,17 @@ from jaxfx.scene.bvh import BVH, BVH_KINDS, any_hit, closest_hit, tables
 from jaxfx.scene.primitives import MAX_SAMPLES, Scene
 from jaxfx.xla import compute_jit
 
-__all__ = ["trace_gbuffer", "gbuffer", "ambient_occlusion", "occluded", "ao_ray_offset", "SAMPLERS", "BVH_CUTOVER"]
+__all__ = [
+    "trace_gbuffer",
+    "gbuffer",
+    "ambient_occlusion",
+    "occluded",
+    "ao_ray_offset",
+    "SAMPLERS",
+    "BVH_CUTOVER",
+    "BVH_CUTOVER_GBUFFER",
+    "AO_BATCH",
+]
 
 SAMPLERS = ("r2", "random")
 
@@ -128,23 +139,29 @@ def _check_scene(fn: str, scene: Any) -> Scene:
 
 # --- acceleration -----------------------------------------------------------------------------
 
-BVH_CUTOVER = 3000
-"""``bvh=None`` uses the BVH from this many bounded primitives (spheres, boxes, triangles) up.
+BVH_CUTOVER = 700
+"""Any-hit queries (AO, :func:`occluded`) with ``bvh=None`` use the BVH from this many bounded
+primitives (spheres, boxes, triangles) up.
 
-Measured with ``scripts/bench_scene.py --embree`` (occlusion rays on bumpy sphere meshes): the
-flat loop is faster at 1k and 2k triangles, the BVH from about 5k (docs/performance.md)."""
+Measured with occlusion rays on bumpy sphere meshes (docs/performance.md#ray-tracing): the flat
+loop is faster at 588 triangles, the BVH at 972."""
+
+BVH_CUTOVER_GBUFFER = 64
+"""The G-buffer (closest hit) with ``bvh=None`` uses the BVH from this many bounded primitives up
+(measured as :data:`BVH_CUTOVER`: the flat loop, one primitive per step, is faster at 48
+triangles, the BVH at 108)."""
 
 
 def _bounded(scene: Scene) -> int:
     return int(scene.sphere_radius.shape[0] + scene.box_min.shape[0] + scene.tri_faces.shape[0])
 
 
-def _pick_bvh(fn: str, scene: Scene, bvh: Any) -> BVH | None:
+def _pick_bvh(fn: str, scene: Scene, bvh: Any, *, cutover: int = BVH_CUTOVER) -> BVH | None:
     if bvh is not None and not isinstance(bvh, bool):
         raise TypeError(f"{fn}: bvh must be True, False or None (automatic), got {type(bvh).__name__} {bvh!r}")
     if scene.bvh is None or bvh is False:
         return None
-    return scene.bvh if bvh or _bounded(scene) >= BVH_CUTOVER else None
+    return scene.bvh if bvh or _bounded(scene) >= cutover else None
 
 
 def _accel_closest(bvh: BVH | None, geom: Geom):
@@ -228,7 +245,7 @@ def trace_gbuffer(scene: Scene, *, chunk_size: int = 65536, progress: bool = Fal
     ``chunk_size`` pixels are traced at a time (memory is O(chunk_size)); the result does
     not depend on it beyond float rounding (a few ulps where the compiled arithmetic differs);
     ``progress`` prints a progress line to stderr. ``bvh``: ``True`` / ``False`` force / forbid
-    the BVH, ``None`` (default) uses it from :data:`BVH_CUTOVER` bounded primitives up; the
+    the BVH, ``None`` (default) uses it from :data:`BVH_CUTOVER_GBUFFER` bounded primitives up; the
     G-buffer is the same either way (bit for bit in the tests).
 
     Raises: ``TypeError`` for a non-Scene or a non-bool ``bvh``; ``ValueError`` for a bad
@@ -285,7 +302,7 @@ def _trace_gbuffer(fn: str, scene: Any, chunk_size: Any, progress: Any, bvh: Any
     dtype = scene.camera.eye.dtype
     return _gbuffer_impl(
         geometry(scene, dtype),
-        _pick_bvh(fn, scene, bvh),
+        _pick_bvh(fn, scene, bvh, cutover=BVH_CUTOVER_GBUFFER),
         scene.camera,
         jnp.asarray(scene.albedo, dtype),
         chunk=chunk,

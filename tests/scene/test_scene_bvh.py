@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 from jaxfx.scene import ambient_occlusion, box, make_scene, mesh, plane, sphere, sphere_mesh, trace_gbuffer
-from jaxfx.scene.bvh import build_bvh
+from jaxfx.scene.bvh import build_bvh, build_wide_bvh
 
 KEY = jax.random.key(3)
 
 
-def random_scene(seed, n_tris=120, n_spheres=8, n_boxes=8, size=32):
+def random_scene(seed, n_tris=120, n_spheres=8, n_boxes=8, size=72):
     """A floor plane, a triangle soup, spheres and boxes scattered in [-2, 2]^2 x [0, 2]."""
     rng = np.random.default_rng(seed)
     centers = rng.uniform([-1.5, -1.5, 0.1], [1.5, 1.5, 1.5], (n_tris, 3))
@@ -30,6 +30,8 @@ def random_scene(seed, n_tris=120, n_spheres=8, n_boxes=8, size=32):
     return make_scene(cam, prims)
 
 
+# 72 x 72 = 5,184 primary rays and 4 x 5,184 AO rays: more rays than the traversal's 4,096 lanes,
+# so lanes whose ray is done take new ones (the refill) in both tests below
 @pytest.fixture(scope="module", params=[0])
 def traced(request):
     s = random_scene(request.param)
@@ -84,6 +86,48 @@ def test_tree_invariants():
     assert skip[0] == n
     with pytest.raises(ValueError, match="build_bvh: lo and hi must be finite"):
         build_bvh(np.full((2, 3), np.nan), np.ones((2, 3)))
+
+
+def test_wide_tree_invariants():
+    """The 8-wide tree from outside: every primitive in exactly one leaf of at most ``leaf_size``,
+    every row but the root the child of exactly one row, children consecutive and at most
+    ``width``, breadth-first levels (children one level down), and the refit order: inner rows
+    deepest level first, so every row comes after all of its inner descendants."""
+    rng = np.random.default_rng(7)
+    lo = rng.uniform(-1, 1, (700, 3))
+    hi = lo + rng.uniform(0, 0.1, (700, 3))
+    lo[:50], hi[:50] = lo[0], hi[0]  # a cluster of identical boxes
+    t = build_wide_bvh(lo, hi, width=8, leaf_size=4)
+    child, count, first = t["child"], t["count"], t["first"]
+    r = len(child)
+    leaf = child < 0
+    assert np.sort(t["order"]).tolist() == list(range(700))
+    assert count[leaf].max() <= 4 and count[leaf].min() >= 1 and count[leaf].sum() == 700
+    assert count[~leaf].max() <= 8 and count[~leaf].min() >= 2
+    parents = np.full(r, -1)
+    for k in np.flatnonzero(~leaf):
+        kids = np.arange(child[k], child[k] + count[k])
+        assert np.all(parents[kids] == -1)  # no row has two parents
+        parents[kids] = k
+    assert parents[0] == -1 and np.all(parents[1:] >= 0) and np.all(parents[1:] < np.arange(1, r))
+    entries = np.concatenate([np.arange(first[k], first[k] + count[k]) for k in np.flatnonzero(leaf)])
+    assert np.sort(entries).tolist() == list(range(700))  # leaves cover the entries once
+    for k in np.flatnonzero(leaf):
+        assert np.all(t["ref_row"][first[k] : first[k] + count[k]] == k)
+    depth = np.zeros(r, int)
+    for k in range(1, r):
+        depth[k] = depth[parents[k]] + 1
+    assert np.all(np.diff(depth) >= 0)  # breadth first
+    refit = t["refit_rows"]
+    assert sorted(refit.tolist()) == np.flatnonzero(~leaf).tolist()
+    position = np.empty(r, int)
+    position[refit] = np.arange(len(refit))
+    for k in refit:
+        p = parents[k]
+        assert p < 0 or position[p] > position[k]
+    assert t["depth"] == depth[~leaf].max() and sum(t["levels"]) == len(refit)
+    with pytest.raises(ValueError, match="build_wide_bvh: width must be an int in 2..8"):
+        build_wide_bvh(lo, hi, width=9)
 
 
 def test_tessellated_sphere_depth_and_ao_closed_form():
