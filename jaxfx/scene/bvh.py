@@ -1,7 +1,7 @@
 """A wide bounding-volume hierarchy over a scene's bounded primitives: built in numpy, traversed in JAX.
 
 Layout and traversal are described in docs/references.md#ray-tracing (measurements in
-docs/performance.md#ray-tracing); in short:
+docs/performance.md ("Ray tracing")); in short:
 
 * **What is in it.** Every triangle of every mesh, every sphere and every box (infinite planes
   stay outside and are always tested, by the flat loop of :mod:`jaxfx.scene._intersect`).

@@ -143,7 +143,7 @@ BVH_CUTOVER = 700
 """Any-hit queries (AO, :func:`occluded`) with ``bvh=None`` use the BVH from this many bounded
 primitives (spheres, boxes, triangles) up.
 
-Measured with occlusion rays on bumpy sphere meshes (docs/performance.md#ray-tracing): the flat
+Measured with occlusion rays on bumpy sphere meshes (docs/performance.md ("Ray tracing")): the flat
 loop is faster at 588 triangles, the BVH at 972."""
 
 BVH_CUTOVER_GBUFFER = 64
