@@ -381,24 +381,26 @@ def _ao_impl(
         tm = jnp.where(mc, tmax, 0.0)  # sky pixels trace nothing (no t in (0, 0))
 
         def direction(s):
+            """Directions of samples ``s`` ((B, 1) int) of every pixel of the chunk: (B, C) planes."""
             if sampler == "r2":
                 su = s.astype(jnp.uint32)
-                b1, b2 = shift[:, 0] + su * a1, shift[:, 1] + su * a2
+                b1, b2 = shift[None, :, 0] + su * a1, shift[None, :, 1] + su * a2
             else:
-                bits = jax.vmap(lambda k_: jax.random.bits(jax.random.fold_in(k_, s), (2,), jnp.uint32))(keys)
-                b1, b2 = bits[:, 0], bits[:, 1]
+                draw = jax.vmap(lambda k_, s_: jax.random.bits(jax.random.fold_in(k_, s_), (2,), jnp.uint32), (0, None))
+                bits = jax.vmap(lambda s_: draw(keys, s_))(s[:, 0])  # (B, C, 2)
+                b1, b2 = bits[..., 0], bits[..., 1]
             u1, u2 = _uniform(b1, dtype), _uniform(b2, dtype)
             r = jnp.sqrt(u1)
             cphi, sphi = _cos_sin_turns(u2)
             x, y, z = r * cphi, r * sphi, jnp.sqrt(1.0 - u1)
-            return tuple(x * tv[k] + y * bv[k] + z * nv[k] for k in range(3))
+            return tuple(x * tv[k][None, :] + y * bv[k][None, :] + z * nv[k][None, :] for k in range(3))
 
         def sample(j, count):
             # ``block`` samples of every pixel of the chunk are traced as one batch of rays (the
             # BVH's lanes stay busy over more rays); a ray's answer does not depend on its batch
-            ds = [direction(j * block + q) for q in range(block)]
-            d = tuple(jnp.concatenate([x[k] for x in ds]) for k in range(3))
-            rep = lambda x: jnp.concatenate([x] * block)  # noqa: E731
+            s = j * block + jnp.arange(block, dtype=jnp.int32)[:, None]
+            d = tuple(x.reshape(-1) for x in direction(s))
+            rep = lambda x: jnp.broadcast_to(x[None, :], (block,) + x.shape).reshape(-1)  # noqa: E731
             occ = any_hit_flat(geom, tuple(rep(x) for x in o), d, rep(tm), skip=skip, accel=accel)
             return count + jnp.sum(occ.reshape(block, -1).astype(jnp.int32), axis=0, dtype=jnp.int32)
 
