@@ -20,7 +20,8 @@ tests each primitive against all rays in one elementwise kernel (blocks of 4 pri
 unrolled, more in a ``fori_loop``), cost linear in the primitive count; the *BVH*
 (:mod:`jaxfx.scene.bvh`) holds spheres, boxes and triangles (planes are always flat-tested) and
 costs about log(primitives) steps per ray. ``bvh=None`` picks the BVH from
-:data:`BVH_CUTOVER` bounded primitives up (measured); ``True`` / ``False`` force it. Pixels are
+:data:`BVH_CUTOVER` bounded primitives up for any hit, :data:`BVH_CUTOVER_GBUFFER` for the
+G-buffer (measured); ``True`` / ``False`` force it. Pixels are
 processed in chunks (``lax.map``), AO samples are a ``fori_loop`` inside a chunk, so memory is
 bounded by the chunk and independent of the sample count. AO rays use division-free any-hit
 tests and a polynomial ``cos``/``sin``.
@@ -50,11 +51,21 @@ from jaxfx._numerics import dot3, normalize3, orthonormal_basis, safe_sqrt
 from jaxfx.camera import Camera, ray_directions, world_to_view_direction
 from jaxfx.gbuffer import GBuffer
 from jaxfx.scene._intersect import Geom, any_hit_flat, closest_flat, geometry
-from jaxfx.scene.bvh import BVH, BVH_KINDS, any_hit, closest_hit, node_bounds
+from jaxfx.scene.bvh import BVH, BVH_KINDS, any_hit, closest_hit, tables
 from jaxfx.scene.primitives import MAX_SAMPLES, Scene
 from jaxfx.xla import compute_jit
 
-__all__ = ["trace_gbuffer", "gbuffer", "ambient_occlusion", "occluded", "ao_ray_offset", "SAMPLERS", "BVH_CUTOVER"]
+__all__ = [
+    "trace_gbuffer",
+    "gbuffer",
+    "ambient_occlusion",
+    "occluded",
+    "ao_ray_offset",
+    "SAMPLERS",
+    "BVH_CUTOVER",
+    "BVH_CUTOVER_GBUFFER",
+    "AO_BATCH",
+]
 
 SAMPLERS = ("r2", "random")
 
@@ -128,32 +139,38 @@ def _check_scene(fn: str, scene: Any) -> Scene:
 
 # --- acceleration -----------------------------------------------------------------------------
 
-BVH_CUTOVER = 3000
-"""``bvh=None`` uses the BVH from this many bounded primitives (spheres, boxes, triangles) up.
+BVH_CUTOVER = 700
+"""Any-hit queries (AO, :func:`occluded`) with ``bvh=None`` use the BVH from this many bounded
+primitives (spheres, boxes, triangles) up.
 
-Measured with ``scripts/bench_scene.py --embree`` (occlusion rays on bumpy sphere meshes): the
-flat loop is faster at 1k and 2k triangles, the BVH from about 5k (docs/performance.md)."""
+Measured with occlusion rays on bumpy sphere meshes (docs/performance.md ("Ray tracing")): the flat
+loop is faster at 588 triangles, the BVH at 972."""
+
+BVH_CUTOVER_GBUFFER = 64
+"""The G-buffer (closest hit) with ``bvh=None`` uses the BVH from this many bounded primitives up
+(measured as :data:`BVH_CUTOVER`: the flat loop, one primitive per step, is faster at 48
+triangles, the BVH at 108)."""
 
 
 def _bounded(scene: Scene) -> int:
     return int(scene.sphere_radius.shape[0] + scene.box_min.shape[0] + scene.tri_faces.shape[0])
 
 
-def _pick_bvh(fn: str, scene: Scene, bvh: Any) -> BVH | None:
+def _pick_bvh(fn: str, scene: Scene, bvh: Any, *, cutover: int = BVH_CUTOVER) -> BVH | None:
     if bvh is not None and not isinstance(bvh, bool):
         raise TypeError(f"{fn}: bvh must be True, False or None (automatic), got {type(bvh).__name__} {bvh!r}")
     if scene.bvh is None or bvh is False:
         return None
-    return scene.bvh if bvh or _bounded(scene) >= BVH_CUTOVER else None
+    return scene.bvh if bvh or _bounded(scene) >= cutover else None
 
 
 def _accel_closest(bvh: BVH | None, geom: Geom):
     if bvh is None:
         return None, ()
-    bounds = node_bounds(bvh, geom)
+    tab = tables(bvh, geom)
 
     def accel(o, d, tmin, tmax, state):
-        return closest_hit(bvh, bounds, geom, o, d, tmin, tmax, state)
+        return closest_hit(tab, o, d, tmin, tmax, state)
 
     return accel, BVH_KINDS
 
@@ -161,8 +178,8 @@ def _accel_closest(bvh: BVH | None, geom: Geom):
 def _accel_any(bvh: BVH | None, geom: Geom):
     if bvh is None:
         return None, ()
-    bounds = node_bounds(bvh, geom)
-    return (lambda ray, occ: any_hit(bvh, bounds, geom, ray, occ)), BVH_KINDS
+    tab = tables(bvh, geom)
+    return (lambda ray, occ: any_hit(tab, ray, occ)), BVH_KINDS
 
 
 # --- G-buffer ---------------------------------------------------------------------------------
@@ -228,7 +245,7 @@ def trace_gbuffer(scene: Scene, *, chunk_size: int = 65536, progress: bool = Fal
     ``chunk_size`` pixels are traced at a time (memory is O(chunk_size)); the result does
     not depend on it beyond float rounding (a few ulps where the compiled arithmetic differs);
     ``progress`` prints a progress line to stderr. ``bvh``: ``True`` / ``False`` force / forbid
-    the BVH, ``None`` (default) uses it from :data:`BVH_CUTOVER` bounded primitives up; the
+    the BVH, ``None`` (default) uses it from :data:`BVH_CUTOVER_GBUFFER` bounded primitives up; the
     G-buffer is the same either way (bit for bit in the tests).
 
     Raises: ``TypeError`` for a non-Scene or a non-bool ``bvh``; ``ValueError`` for a bad
@@ -285,7 +302,7 @@ def _trace_gbuffer(fn: str, scene: Any, chunk_size: Any, progress: Any, bvh: Any
     dtype = scene.camera.eye.dtype
     return _gbuffer_impl(
         geometry(scene, dtype),
-        _pick_bvh(fn, scene, bvh),
+        _pick_bvh(fn, scene, bvh, cutover=BVH_CUTOVER_GBUFFER),
         scene.camera,
         jnp.asarray(scene.albedo, dtype),
         chunk=chunk,
@@ -350,6 +367,7 @@ def _ao_impl(
     pix = _chunks(idx[None], chunk)[:, 0]
     n_chunks = pos.shape[0]
     a1, a2 = jnp.uint32(_R2[0]), jnp.uint32(_R2[1])
+    block = _sample_block(samples, chunk) if bvh is not None else 1
 
     def body(args):
         i, pc, nc, mc, ic = args
@@ -360,25 +378,35 @@ def _ao_impl(
         keys = jax.vmap(jax.random.fold_in, in_axes=(None, 0))(key, ic)
         if sampler == "r2":
             shift = jax.vmap(lambda k_: jax.random.bits(k_, (2,), jnp.uint32))(keys)
-        tm = jnp.broadcast_to(tmax, mc.shape)
+        tm = jnp.where(mc, tmax, 0.0)  # sky pixels trace nothing (no t in (0, 0))
 
-        def sample(s, count):
+        def direction(s):
+            """Directions of samples ``s`` ((B, 1) int) of every pixel of the chunk: (B, C) planes."""
             if sampler == "r2":
                 su = s.astype(jnp.uint32)
-                b1, b2 = shift[:, 0] + su * a1, shift[:, 1] + su * a2
+                b1, b2 = shift[None, :, 0] + su * a1, shift[None, :, 1] + su * a2
             else:
-                bits = jax.vmap(lambda k_: jax.random.bits(jax.random.fold_in(k_, s), (2,), jnp.uint32))(keys)
-                b1, b2 = bits[:, 0], bits[:, 1]
+                draw = jax.vmap(lambda k_, s_: jax.random.bits(jax.random.fold_in(k_, s_), (2,), jnp.uint32), (0, None))
+                bits = jax.vmap(lambda s_: draw(keys, s_))(s[:, 0])  # (B, C, 2)
+                b1, b2 = bits[..., 0], bits[..., 1]
             u1, u2 = _uniform(b1, dtype), _uniform(b2, dtype)
             r = jnp.sqrt(u1)
             cphi, sphi = _cos_sin_turns(u2)
             x, y, z = r * cphi, r * sphi, jnp.sqrt(1.0 - u1)
-            d = tuple(x * tv[k] + y * bv[k] + z * nv[k] for k in range(3))
-            return count + any_hit_flat(geom, o, d, tm, skip=skip, accel=accel).astype(jnp.int32)
+            return tuple(x * tv[k][None, :] + y * bv[k][None, :] + z * nv[k][None, :] for k in range(3))
+
+        def sample(j, count):
+            # ``block`` samples of every pixel of the chunk are traced as one batch of rays (the
+            # BVH's lanes stay busy over more rays); a ray's answer does not depend on its batch
+            s = j * block + jnp.arange(block, dtype=jnp.int32)[:, None]
+            d = tuple(x.reshape(-1) for x in direction(s))
+            rep = lambda x: jnp.broadcast_to(x[None, :], (block,) + x.shape).reshape(-1)  # noqa: E731
+            occ = any_hit_flat(geom, tuple(rep(x) for x in o), d, rep(tm), skip=skip, accel=accel)
+            return count + jnp.sum(occ.reshape(block, -1).astype(jnp.int32), axis=0, dtype=jnp.int32)
 
         zeros = jnp.zeros(mc.shape, jnp.int32)
         # a chunk of sky only traces nothing
-        count = jax.lax.cond(jnp.any(mc), lambda: jax.lax.fori_loop(0, samples, sample, zeros), lambda: zeros)
+        count = jax.lax.cond(jnp.any(mc), lambda: jax.lax.fori_loop(0, samples // block, sample, zeros), lambda: zeros)
         if progress:
             jax.debug.callback(functools.partial(_progress, "jaxfx ambient_occlusion", n_chunks), i)
         return count
@@ -388,6 +416,16 @@ def _ao_impl(
     vis = 1.0 - count.astype(dtype) / samples
     err = safe_sqrt(vis * (1.0 - vis) / samples)
     return jnp.where(mask, vis, 1.0), jnp.where(mask, err, 0.0)
+
+
+AO_BATCH = 65536
+"""With the BVH, AO traces up to this many rays at a time: whole blocks of samples of a chunk."""
+
+
+def _sample_block(samples: int, chunk: int) -> int:
+    """The largest divisor of ``samples`` whose block of ``chunk`` pixels is at most ``AO_BATCH`` rays."""
+    cap = max(1, AO_BATCH // chunk)
+    return max(b for b in range(1, min(samples, cap) + 1) if samples % b == 0)
 
 
 def _is_key(x: Any) -> bool:
@@ -526,7 +564,7 @@ def occluded(
     directions: jax.Array,
     *,
     max_distance: float | jax.Array | None = None,
-    chunk_size: int = 16384,
+    chunk_size: int = 65536,
     bvh: bool | None = None,
 ) -> jax.Array:
     """Any-hit queries for arbitrary rays: does the ray meet a primitive at ``0 < t < max_distance``?
