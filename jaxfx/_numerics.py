@@ -19,6 +19,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax import lax
 
 Vec3 = tuple[jax.Array, jax.Array, jax.Array]
 
@@ -171,3 +172,19 @@ def check_mask(fn: str, mask: Any, name: str = "mask") -> jax.Array:
     if 0 in mask.shape:
         raise ValueError(f"{fn}: {name} must have non-zero sizes, got shape {mask.shape}")
     return mask
+
+
+def materialize(x: Any) -> Any:
+    """``x`` (an array or pytree) written to buffers of its own before its consumers read it.
+
+    XLA:CPU fuses a cheap producer (a padding, a stack of planes) into every consumer, and
+    into a gather's operand that means recomputing the producer per gathered element
+    (docs/performance.md#texture-sampling). An operand of a ``lax.cond`` whose predicate XLA
+    cannot prove (a constant ``True`` behind ``lax.optimization_barrier``) must exist as a
+    buffer, so passing ``x`` through one such ``cond`` (taken branch: identity) materialises it; fusion never
+    crosses into the branch. The same trick as ``jaxfx.effects._fusion.own_buffer``, for the
+    layers below effects. Differentiable; under ``vmap`` the predicate stays unbatched.
+    """
+    taken = lax.optimization_barrier(jnp.ones((), bool))
+    zeros = lambda y: jax.tree.map(jnp.zeros_like, y)  # noqa: E731  (identical branches would be folded away)
+    return lax.cond(taken, lambda y: y, zeros, x)

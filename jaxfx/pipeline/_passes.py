@@ -122,10 +122,17 @@ def _texture_layer(albedo: jax.Array, frame: Frame, layer: TextureLayer, mip_fil
     pyramid = tuple(jnp.asarray(t, dtype) for t in layer.pyramid)
     ddx, ddy = texture.uv_derivatives_quad(uv)
     lod = texture.lod_from_derivatives(ddx, ddy, pyramid[0].shape[:2])
+    # uv and lod in buffers of their own: fused into the samplers, the scaling, the quad
+    # differences and the log2 would be recomputed for every tap of every channel
+    uv, lod = _numerics.materialize((uv, lod))
+    on = (frame.prim_id == layer.prim)[..., None]
     minified = texture.sample_mip(pyramid, uv, lod, filter=mip_filter, wrap=layer.wrap)
+    if layer.filter == "linear" and mip_filter == "trilinear":
+        # at lod <= 0 the trilinear sample is level 0's bilinear one (weight 0 on level 1),
+        # the same taps and arithmetic as the magnified sample: one sampler, not two
+        return jnp.where(on, albedo * minified, albedo)
     magnified = texture.sample(pyramid[0], uv, filter=layer.filter, wrap=layer.wrap)
     tex = jnp.where((lod > 0)[..., None], minified, magnified)
-    on = (frame.prim_id == layer.prim)[..., None]
     return jnp.where(on, albedo * tex, albedo)
 
 

@@ -10,12 +10,16 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax import lax
 
-from jaxfx import _checks
+from jaxfx import _checks, _numerics
 from jaxfx.texture.addressing import WRAPS, wrap_index
 
 __all__ = [
     "Plane",
+    "Padded",
+    "padded_texture",
+    "padded_atlas",
     "bspline_weights",
     "catmull_rom_weights",
     "filtered",
@@ -32,22 +36,53 @@ def check_wrap(fn: str, wrap: str) -> None:
     _checks.check_choice(fn, "wrap", wrap, WRAPS)
 
 
+def _mod_small(i, n):
+    """``i mod n`` (in ``[0, n)``) for int32 ``|i| < 2^24`` and per-sample sizes ``n >= 1``,
+    without an integer division: XLA:CPU has no vector integer divide, so ``jnp.mod`` by a
+    traced ``n`` runs one scalar division per element (~10x the cost of this form,
+    docs/performance.md#texture-sampling). The float quotient of such integers is within one
+    of the true floor, and one correction each way makes the result exact."""
+    q = jnp.floor(i.astype(jnp.float32) / n.astype(jnp.float32)).astype(jnp.int32)
+    r = i - q * n
+    r = jnp.where(r < 0, r + n, r)
+    return jnp.where(r >= n, r - n, r)
+
+
+def _wrap_small(i, n, wrap):
+    """:func:`~jaxfx.texture.wrap_index` for a traced size ``n`` and ``|i| < 2^24`` (every tap
+    of a sample: coordinates are clipped to +-2^22 texels), the same indices exactly."""
+    if wrap == "repeat":
+        return _mod_small(i, n), None
+    if wrap == "mirror":
+        m = _mod_small(i, 2 * n) - n
+        return (n - 1) - jnp.where(m >= 0, m, -(1 + m)), None
+    inside = (i >= 0) & (i <= n - 1)
+    return jnp.clip(i, 0, n - 1), (inside if wrap == "border" else None)
+
+
 class Plane:
     """A texture (or one mip level inside a flat atlas) addressed by (row, col) taps.
 
     ``flat`` is (N,) or (N, C); the level starts at ``offset`` with size ``h`` x ``w``
-    (Python ints for a single texture, per-sample int arrays for a mip atlas).
+    (Python ints for a single texture, per-sample int arrays for a mip atlas). ``pow2``:
+    every size ``h``, ``w`` can take is a power of two (static; lets the atlas reduce
+    coordinates without a per-element ``fmod``).
     """
 
-    def __init__(self, flat, h, w, offset, wrap, border):
+    def __init__(self, flat, h, w, offset, wrap, border, pow2=False):
         self.flat, self.h, self.w, self.offset = flat, h, w, offset
-        self.wrap, self.border = wrap, border
+        self.wrap, self.border, self.pow2 = wrap, border, pow2
         self.channels = flat.ndim == 2
+        self.traced = not isinstance(h, int)
 
     def tap(self, iy, ix, weight):
         """weight * texel(iy, ix), wrapped; border taps give weight * border."""
-        iy, in_y = wrap_index(iy, self.h, wrap=self.wrap)
-        ix, in_x = wrap_index(ix, self.w, wrap=self.wrap)
+        if self.traced:  # taps of a sample: |index| <= 2^22 + 3
+            iy, in_y = _wrap_small(iy, self.h, self.wrap)
+            ix, in_x = _wrap_small(ix, self.w, self.wrap)
+        else:
+            iy, in_y = wrap_index(iy, self.h, wrap=self.wrap)
+            ix, in_x = wrap_index(ix, self.w, wrap=self.wrap)
         v = self.flat.at[self.offset + iy * self.w + ix].get(mode="promise_in_bounds")
         if self.wrap == "border":
             inside = in_y & in_x
@@ -55,11 +90,151 @@ class Plane:
         return (weight[..., None] if self.channels else weight) * v
 
 
-def _scaled(s, n, dtype, wrap="clamp"):
+def _fmod(x, period, pow2):
+    """``fmod(x, period)`` exactly. A power-of-two period (``pow2``, static) divides exactly, so
+    ``x - period trunc(x / period)`` is exact (the difference is a multiple of ``x``'s ulp below
+    ``|x|``); it vectorises, while ``fmod`` by a per-element (traced) period is one libm call
+    per element on XLA:CPU (~40 ns each, docs/performance.md#texture-sampling)."""
+    p = jnp.asarray(period, x.dtype)
+    if pow2 and not isinstance(period, int):
+        return x - p * jnp.trunc(x / p)
+    return jnp.fmod(x, p)
+
+
+RING = 2  # texels of wrap-mode ring around every padded level
+
+
+def _np_wrap(i, n, wrap):
+    """:func:`~jaxfx.texture.wrap_index`'s formulas in numpy (static ring indices, also under jit)."""
+    if wrap == "repeat":
+        return np.mod(i, n), np.ones(i.shape, bool)
+    if wrap == "mirror":
+        m = np.mod(i, 2 * n) - n
+        return (n - 1) - np.where(m >= 0, m, -(1 + m)), np.ones(i.shape, bool)
+    inside = (i >= 0) & (i <= n - 1)
+    return np.clip(i, 0, n - 1), (inside if wrap == "border" else np.ones(i.shape, bool))
+
+
+def padded_texture(texture, wrap, border):
+    """:func:`_padded` in a buffer of its own (:func:`jaxfx._numerics.materialize`): otherwise
+    XLA:CPU fuses the padding into the gathers and recomputes it per gathered texel."""
+    return _numerics.materialize(_padded(texture, wrap, border))
+
+
+def _padded(texture, wrap, border):
+    """``texture`` (h, w[, C]) with a ring of :data:`RING` texels on every side holding the
+    texels :func:`~jaxfx.texture.wrap_index` maps those indices to (the border value for
+    ``wrap="border"``): (h + 4, w + 4[, C]). A 2 x 2 block of taps is then one gather."""
+    h, w = texture.shape[:2]
+    ry, in_y = _np_wrap(np.arange(-RING, h + RING), h, wrap)
+    rx, in_x = _np_wrap(np.arange(-RING, w + RING), w, wrap)
+    out = jnp.take(jnp.take(texture, jnp.asarray(ry), axis=0), jnp.asarray(rx), axis=1)
+    if wrap == "border":
+        inside = jnp.asarray(in_y[:, None] & in_x[None, :])
+        out = jnp.where(inside[..., None] if texture.ndim == 3 else inside, out, border)
+    return out
+
+
+def padded_atlas(levels, wrap, border):
+    """The levels (each (h, w[, C])) padded (:func:`padded_texture`) and stacked along the rows
+    of one 2-D atlas, zero-filled to the widest level; returns ``(atlas, row0)`` with ``row0``
+    (n,) int32 the first atlas row of each padded level."""
+    width = max(t.shape[1] for t in levels) + 2 * RING
+    blocks, row0, r = [], [], 0
+    for t in levels:
+        p = _padded(t, wrap, border)
+        fill = [(0, 0), (0, width - p.shape[1])] + [(0, 0)] * (p.ndim - 2)
+        blocks.append(jnp.pad(p, fill))
+        row0.append(r)
+        r += p.shape[0]
+    return _numerics.materialize(jnp.concatenate(blocks, axis=0)), np.asarray(row0, np.int32)
+
+
+class Padded:
+    """A texture, or one level of a :func:`padded_atlas`, padded with its wrap-mode ring:
+    every bilinear 2 x 2 block of taps is one ``lax.gather`` of a (2, 2[, C]) slice, in place of
+    4 (x C) scalar gathers (docs/performance.md#texture-sampling). Same taps and arithmetic
+    as :class:`Plane`, so the same values bit for bit (``mirror`` reads a reflected pair
+    reversed and puts its texels back in order).
+
+    ``tex`` is the padded (rows, cols[, C]) array; the level has size ``h`` x ``w`` (Python
+    ints, or per-sample int arrays) and starts at atlas row ``row0``.
+    """
+
+    def __init__(self, tex, h, w, row0, wrap, border, pow2=False):
+        self.tex, self.h, self.w, self.row0 = tex, h, w, row0
+        self.wrap, self.border, self.pow2 = wrap, border, pow2
+        self.channels = tex.ndim == 3
+        self.traced = not isinstance(h, int)
+
+    def _mod(self, i, n):
+        return _mod_small(i, n) if self.traced else jnp.mod(i, n)
+
+    def _start(self, i, n):
+        """First padded index of the tap pair ``(i, i + 1)`` along an axis of size ``n``, and
+        whether the pair is stored reversed (``mirror``'s reflected periods; else None)."""
+        if self.wrap == "repeat":
+            return self._mod(i, n), None
+        if self.wrap == "mirror":
+            m = self._mod(i, 2 * n)
+            hi = m >= n  # reflected: texels 2n-1-m and 2n-2-m, stored in the other order
+            return jnp.where(hi, 2 * n - 2 - m, m), hi
+        return jnp.clip(i, -RING, n), None  # clamp / border: the ring repeats the edge / border
+
+    def _gather(self, sy, sx, size):
+        idx = jnp.stack([self.row0 + RING + sy, RING + sx], axis=-1)
+        nb = idx.ndim - 1
+        c = self.tex.shape[2:]
+        dn = lax.GatherDimensionNumbers(
+            offset_dims=tuple(range(nb, nb + 2 + len(c))), collapsed_slice_dims=(), start_index_map=(0, 1)
+        )
+        return lax.gather(self.tex, idx, dn, slice_sizes=(size, size) + c, mode="promise_in_bounds")
+
+    def block(self, iy, ix, w00, w01, w10, w11):
+        """``w00 t(iy, ix) + w01 t(iy, ix + 1) + w10 t(iy + 1, ix) + w11 t(iy + 1, ix + 1)``, wrapped."""
+        sy, fy = self._start(iy, self.h)
+        sx, fx = self._start(ix, self.w)
+        b = self._gather(sy, sx, 2)
+        v = [[b[..., a, c, :] if self.channels else b[..., a, c] for c in range(2)] for a in range(2)]
+
+        def flip(f, p, q):
+            if f is None:
+                return p, q
+            f = f[..., None] if self.channels else f
+            return jnp.where(f, q, p), jnp.where(f, p, q)
+
+        v[0][0], v[1][0] = flip(fy, v[0][0], v[1][0])
+        v[0][1], v[1][1] = flip(fy, v[0][1], v[1][1])
+        v[0][0], v[0][1] = flip(fx, v[0][0], v[0][1])
+        v[1][0], v[1][1] = flip(fx, v[1][0], v[1][1])
+        e = (lambda w: w[..., None]) if self.channels else (lambda w: w)
+        acc = e(w00) * v[0][0]
+        acc = acc + e(w01) * v[0][1]
+        acc = acc + e(w10) * v[1][0]
+        return acc + e(w11) * v[1][1]
+
+    def tap(self, iy, ix, weight):
+        """weight * texel(iy, ix), wrapped (one texel: the nearest filter)."""
+
+        def one(i, n):
+            if self.wrap == "repeat":
+                return self._mod(i, n)
+            if self.wrap == "mirror":
+                m = self._mod(i, 2 * n)
+                return jnp.where(m >= n, 2 * n - 1 - m, m)
+            return jnp.clip(i, -RING, n + RING - 1)
+
+        b = self._gather(one(iy, self.h), one(ix, self.w), 1)
+        v = b[..., 0, 0, :] if self.channels else b[..., 0, 0]
+        return (weight[..., None] if self.channels else weight) * v
+
+
+def _scaled(s, n, dtype, wrap="clamp", pow2=False):
     """``s n`` (texel units, in the input's precision, as a GPU computes it); non-finite -> 0
     with a flag. ``repeat``/``mirror`` then reduce it modulo their period (``n``, ``2n``) with
     ``fmod``, which is exact, so the texel and its fraction are those of ``s n`` for every
-    finite ``s``; the others clip to +-2^22 texels, far past where the answer changes."""
+    finite ``s``; the others clip to +-2^22 texels, far past where the answer changes.
+    ``pow2``: every ``n`` is a power of two (see :func:`_fmod`)."""
     finite = jnp.isfinite(s)
     s = jnp.where(finite, s, 0.0).astype(dtype)
     x = s * jnp.asarray(n, dtype)
@@ -67,7 +242,8 @@ def _scaled(s, n, dtype, wrap="clamp"):
         # |s| >= 2^(mantissa + 1) is an even integer: s n is a whole number of periods (and
         # s n itself may overflow), so it reads texel coordinate 0
         whole = jnp.abs(s) >= float(2 ** (jnp.finfo(dtype).nmant + 1))
-        x = jnp.fmod(jnp.where(whole, 0.0, x), jnp.asarray(n if wrap == "repeat" else 2 * n, dtype))
+        period = n if wrap == "repeat" else 2 * n
+        x = _fmod(jnp.where(whole, 0.0, x), period, pow2)
     return jnp.clip(x, -_COORD_LIMIT, _COORD_LIMIT), finite
 
 
@@ -81,6 +257,8 @@ def _bilinear(plane: Plane, x, y):
     ix, ax = _floor_frac(x)
     iy, ay = _floor_frac(y)
     one = jnp.asarray(1.0, x.dtype)
+    if isinstance(plane, Padded):
+        return plane.block(iy, ix, (one - ax) * (one - ay), ax * (one - ay), (one - ax) * ay, ax * ay)
     acc = plane.tap(iy, ix, (one - ax) * (one - ay))
     acc = acc + plane.tap(iy, ix + 1, ax * (one - ay))
     acc = acc + plane.tap(iy + 1, ix, (one - ax) * ay)
@@ -129,6 +307,19 @@ def _catmull_rom(plane: Plane, x, y):
     iy, fy = _floor_frac(y)
     wx, wy = catmull_rom_weights(fx), catmull_rom_weights(fy)
     acc = None
+    if isinstance(plane, Padded):  # four 2 x 2 blocks
+        for a in (0, 2):
+            for b in (0, 2):
+                term = plane.block(
+                    iy + (a - 1),
+                    ix + (b - 1),
+                    wy[a] * wx[b],
+                    wy[a] * wx[b + 1],
+                    wy[a + 1] * wx[b],
+                    wy[a + 1] * wx[b + 1],
+                )
+                acc = term if acc is None else acc + term
+        return acc
     for a, wya in enumerate(wy):
         for b, wxb in enumerate(wx):
             term = plane.tap(iy + (a - 1), ix + (b - 1), wya * wxb)
@@ -137,8 +328,8 @@ def _catmull_rom(plane: Plane, x, y):
 
 
 def filtered(plane: Plane, u, v, filter: str, dtype):
-    x, fin_x = _scaled(u, plane.w, dtype, plane.wrap)
-    y, fin_y = _scaled(v, plane.h, dtype, plane.wrap)
+    x, fin_x = _scaled(u, plane.w, dtype, plane.wrap, plane.pow2)
+    y, fin_y = _scaled(v, plane.h, dtype, plane.wrap, plane.pow2)
     if filter == "nearest":  # texel floor(u W), exactly
         out = plane.tap(jnp.floor(y).astype(jnp.int32), jnp.floor(x).astype(jnp.int32), jnp.ones(x.shape, dtype))
     else:

@@ -13,7 +13,7 @@ import numpy as np
 
 from jaxfx import _checks
 from jaxfx._numerics import compute_dtype, safe_divide_wide
-from jaxfx.texture._taps import Plane, border_value, check_wrap, filtered, flat_texels
+from jaxfx.texture._taps import Padded, border_value, check_wrap, filtered, padded_atlas
 
 __all__ = [
     "MIP_FILTERS",
@@ -156,8 +156,8 @@ def sample_mip(
         unknown filter or wrap, a border of the wrong size.
       TypeError: a pyramid that is not a sequence of floating levels, non-floating uv or lod.
 
-    Levels live in one flat buffer, so each sample costs 4 (or 8) gathers however many
-    levels there are.
+    Levels live in one padded atlas, so each sample costs 1 (or 2) gathers of a 2 x 2 block
+    however many levels there are (docs/performance.md#texture-sampling).
     """
     fn = "sample_mip"
     levels = _check_pyramid(fn, pyramid)
@@ -177,15 +177,15 @@ def sample_mip(
     dtype = compute_dtype(out_dtype)
     lod = jnp.broadcast_to(jnp.asarray(lod).astype(dtype), want)
     n = len(levels)
-    flat = jnp.concatenate([flat_texels(t).astype(dtype) for t in levels], axis=0)
-    sizes = np.array([t.shape[:2] for t in levels], dtype=np.int32)
-    offsets = np.concatenate([[0], np.cumsum(sizes[:, 0] * sizes[:, 1])[:-1]]).astype(np.int32)
-    hs, ws, offs = jnp.asarray(sizes[:, 0]), jnp.asarray(sizes[:, 1]), jnp.asarray(offsets)
-    lam = jnp.clip(jnp.where(jnp.isnan(lod), 0.0, lod), 0.0, float(n - 1))
     bvalue = border_value(fn, border, levels[0], dtype)
+    atlas, row0 = padded_atlas([t.astype(dtype) for t in levels], wrap, bvalue)
+    sizes = np.array([t.shape[:2] for t in levels], dtype=np.int32)
+    hs, ws, rows = jnp.asarray(sizes[:, 0]), jnp.asarray(sizes[:, 1]), jnp.asarray(row0)
+    lam = jnp.clip(jnp.where(jnp.isnan(lod), 0.0, lod), 0.0, float(n - 1))
+    pow2 = bool(np.all((sizes & (sizes - 1)) == 0))  # every level's sizes powers of two (static)
 
     def at_level(l):
-        plane = Plane(flat, hs[l], ws[l], offs[l], wrap, bvalue)
+        plane = Padded(atlas, hs[l], ws[l], rows[l], wrap, bvalue, pow2)
         return filtered(plane, uv[..., 0], uv[..., 1], "linear", dtype)
 
     if filter == "linear_mipmap_nearest":
@@ -295,10 +295,18 @@ def uv_derivatives_quad(uv: jax.Array) -> tuple[jax.Array, jax.Array]:
     h, w = uv.shape[:2]
     if h < 2 or w < 2:
         raise ValueError(f"{fn}: uv must be at least 2 x 2 pixels, got shape {uv.shape}")
-    cols = np.arange(w)
-    left = np.minimum(cols - cols % 2, w - 2)
-    rows = np.arange(h)
-    top = np.minimum(rows - rows % 2, h - 2)
-    ddx = uv[:, left + 1] - uv[:, left]
-    ddy = uv[top + 1] - uv[top]
-    return ddx[top], ddy[:, left]
+    # strided slices and a repeat, no gathers (XLA:CPU gathers even static index arrays
+    # element by element): the quads' differences, each copied to the quad's 2 x 2 pixels
+    he, we = h - h % 2, w - w % 2
+    q = uv[:he, :we]
+    ddx = jnp.repeat(jnp.repeat(q[0::2, 1::2] - q[0::2, 0::2], 2, axis=0), 2, axis=1)
+    ddy = jnp.repeat(jnp.repeat(q[1::2, 0::2] - q[0::2, 0::2], 2, axis=0), 2, axis=1)
+
+    def odd(d):  # an odd last row / column reuses its neighbour quad's difference
+        if h % 2:
+            d = jnp.concatenate([d, d[-1:]], axis=0)
+        if w % 2:
+            d = jnp.concatenate([d, d[:, -1:]], axis=1)
+        return d
+
+    return odd(ddx), odd(ddy)

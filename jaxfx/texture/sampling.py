@@ -11,7 +11,7 @@ import jax.numpy as jnp
 
 from jaxfx import _checks
 from jaxfx._numerics import compute_dtype
-from jaxfx.texture._taps import Plane, border_value, check_wrap, filtered, flat_texels
+from jaxfx.texture._taps import Padded, Plane, border_value, check_wrap, filtered, flat_texels, padded_texture
 
 __all__ = ["FILTERS", "fetch", "sample"]
 
@@ -81,5 +81,6 @@ def sample(
     check_wrap(fn, wrap)
     h, w = texture.shape[:2]
     cd = compute_dtype(texture.dtype)
-    plane = Plane(flat_texels(texture).astype(cd), h, w, 0, wrap, border_value(fn, border, texture, cd))
+    bvalue = border_value(fn, border, texture, cd)
+    plane = Padded(padded_texture(texture.astype(cd), wrap, bvalue), h, w, 0, wrap, bvalue)
     return filtered(plane, uv[..., 0], uv[..., 1], filter, cd).astype(texture.dtype)
