@@ -462,3 +462,59 @@ def test_array_likes_and_unactionable_inputs():
         with pytest.raises(exc, match=msg):
             call()
     np.testing.assert_array_equal(T.resize(t3, (8.0, 8.0)).shape, (8, 8, 3))  # integral floats are sizes
+
+
+def test_pipeline_texture_pass_samples_every_layer_as_sample_mip_and_sample():
+    """The pipeline's one-pass texture pass (every layer from one padded atlas, docs/performance.md)
+    against each layer sampled on its own with the public sample_mip / sample (tested above
+    against map_coordinates and the numpy GL formulas): four layers with every wrap mode, the
+    three magnification filters it takes, square, non-square and non-power-of-two textures,
+    minified and magnified pixels, an untextured primitive and non-finite uv."""
+    from jaxfx import pipeline as pl
+    from jaxfx.camera import look_at
+
+    h, w = 12, 20
+    rng = np.random.default_rng(3)
+    i, j = np.meshgrid(np.arange(h), np.arange(w), indexing="ij")
+    # uv stretched along the rows: magnified at the top, minified by up to ~3 levels below
+    uv = np.stack([j / w * (1 + i**2 / 6.0) - 0.3, i / h * (1 + i / 3.0) + 0.02 * j - 0.1], -1).astype(np.float32)
+    uv[0, 3] = np.nan
+    prim = (j // 4).astype(np.int32)  # 5 primitives; 4 has no texture
+    specs = [((8, 8), "linear", "repeat"), ((16, 8), "bspline", "mirror"), ((4, 4), "nearest", "clamp"),
+             ((6, 10), "linear", "border")]  # fmt: skip
+    layers = []
+    for p, (shape, filt, wrap) in enumerate(specs):
+        img = rng.uniform(0.2, 1.0, shape + (3,)).astype(np.float32)
+        scale = jnp.asarray([1.0 + 0.5 * p, 2.0 - 0.25 * p], jnp.float32)
+        layers.append(
+            pl.TextureLayer(prim=p, pyramid=T.mip_pyramid(jnp.asarray(img)), scale=scale, filter=filt, wrap=wrap)
+        )
+    cam = look_at((0, -3, 1), (0, 0, 0), width=w, height=h)
+    frame = pl.Frame(np.full((h, w), 2.0, np.float32), albedo=np.full((h, w, 3), 0.8, np.float32), uv=uv,
+                     prim_id=prim, camera=cam)  # fmt: skip
+    config = pl.PipelineConfig(estimator=None, texture=True, decals=False, outputs=("albedo",))
+    got = np.asarray(
+        jax.jit(lambda f: pl.render_frame(f, config, materials=pl.Materials(textures=tuple(layers))))(frame)["albedo"]
+    )
+
+    @jax.jit
+    def per_layer(uv):
+        ref, lods = jnp.full((h, w, 3), 0.8, jnp.float32), []
+        for layer in layers:
+            suv = uv * layer.scale.reshape(1, 1, 2)
+            lod = T.lod_from_derivatives(*T.uv_derivatives_quad(suv), layer.pyramid[0].shape)
+            mip = T.sample_mip(layer.pyramid, suv, lod, filter="trilinear", wrap=layer.wrap)
+            mag = T.sample(layer.pyramid[0], suv, filter=layer.filter, wrap=layer.wrap)
+            tex = jnp.where(lod[..., None] > 0, mip, mag)
+            ref = jnp.where(jnp.asarray(prim == layer.prim)[..., None], 0.8 * tex, ref)
+            lods.append(lod)
+        return ref, lods
+
+    ref, lod_planes = per_layer(jnp.asarray(uv))
+    ref = np.asarray(ref)
+    lods = [np.asarray(lod)[prim == layer.prim] for lod, layer in zip(lod_planes, layers, strict=True)]
+    lods = np.concatenate(lods)
+    assert np.nanmax(lods) > 2 and np.nanmin(lods) < 0  # both minified and magnified pixels
+    # the pass takes each pixel's lod from the unscaled quad differences times the scale:
+    # the same lod to float32 rounding, so the texels agree to ~1e-6
+    np.testing.assert_allclose(got, ref, atol=2e-5)

@@ -17,6 +17,7 @@ from jaxfx.pipeline.config import PipelineConfig
 from jaxfx.pipeline.frame import Frame
 from jaxfx.pipeline.materials import DecalLayer, TextureLayer
 from jaxfx.pipeline.params import PipelineParams
+from jaxfx.texture import _layers
 
 
 def needs(config: PipelineConfig) -> set[str]:
@@ -106,13 +107,49 @@ def albedo_pass(frame: Frame, config: PipelineConfig, params: PipelineParams, ma
         albedo = jnp.broadcast_to(jnp.asarray(params.albedo, dtype), frame.shape + (3,))
     if "texture" in need and materials.textures:
         with jax.named_scope("jaxfx/texture"):
-            for layer in materials.textures:
-                albedo = _texture_layer(albedo, frame, layer, config.mip_filter)
+            if _one_pass(materials.textures, config.mip_filter):
+                albedo = _texture_layers(albedo, frame, materials.textures)
+            else:
+                for layer in materials.textures:
+                    albedo = _texture_layer(albedo, frame, layer, config.mip_filter)
     if "sdf" in need and materials.decals:
         with jax.named_scope("jaxfx/sdf"):
             for layer in materials.decals:
                 albedo = _decal_layer(albedo, frame, layer)
     return albedo
+
+
+def _one_pass(layers, mip_filter: str) -> bool:
+    """Whether :func:`_texture_layers` can sample every layer in one pass: trilinear
+    minification, filters it has, one layer per primitive, RGB textures of one dtype."""
+    prims = [layer.prim for layer in layers]
+    return (
+        mip_filter == "trilinear"
+        and len(set(prims)) == len(prims)
+        and all(layer.filter in _layers.LAYER_FILTERS for layer in layers)
+        and len({(np.shape(layer.pyramid[0])[2:], jnp.result_type(layer.pyramid[0])) for layer in layers}) == 1
+        and all(np.ndim(layer.pyramid[0]) == 3 for layer in layers)
+    )
+
+
+def _texture_layers(albedo: jax.Array, frame: Frame, layers) -> jax.Array:
+    """``albedo`` times each pixel's own layer's texture, all layers in one pass
+    (:func:`jaxfx.texture._layers.sample_layers`): the per-layer result of :func:`_texture_layer`
+    to rounding, at the cost of one layer (docs/performance.md#the-whole-frame)."""
+    dtype = albedo.dtype
+    index = jnp.full(frame.prim_id.shape, -1, jnp.int32)
+    for i, layer in enumerate(layers):
+        index = jnp.where(frame.prim_id == layer.prim, jnp.int32(i), index)
+    tex = _layers.sample_layers(
+        [tuple(jnp.asarray(t) for t in layer.pyramid) for layer in layers],
+        [layer.scale for layer in layers],
+        [layer.filter for layer in layers],
+        [layer.wrap for layer in layers],
+        index,
+        frame.uv,
+        dtype=dtype,
+    )
+    return jnp.where((index >= 0)[..., None], albedo * tex, albedo)
 
 
 def _texture_layer(albedo: jax.Array, frame: Frame, layer: TextureLayer, mip_filter: str) -> jax.Array:

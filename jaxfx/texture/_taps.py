@@ -19,7 +19,12 @@ __all__ = [
     "Plane",
     "Padded",
     "padded_texture",
+    "padded_level",
     "padded_atlas",
+    "floor_frac",
+    "lod_planes",
+    "COORD_LIMIT",
+    "RING",
     "bspline_weights",
     "catmull_rom_weights",
     "filtered",
@@ -28,7 +33,7 @@ __all__ = [
     "check_wrap",
 ]
 
-_COORD_LIMIT = float(2**22)
+COORD_LIMIT = float(2**22)
 
 
 def check_wrap(fn: str, wrap: str) -> None:
@@ -116,12 +121,12 @@ def _np_wrap(i, n, wrap):
 
 
 def padded_texture(texture, wrap, border):
-    """:func:`_padded` in a buffer of its own (:func:`jaxfx._numerics.materialize`): otherwise
+    """:func:`padded_level` in a buffer of its own (:func:`jaxfx._numerics.materialize`): otherwise
     XLA:CPU fuses the padding into the gathers and recomputes it per gathered texel."""
-    return _numerics.materialize(_padded(texture, wrap, border))
+    return _numerics.materialize(padded_level(texture, wrap, border))
 
 
-def _padded(texture, wrap, border):
+def padded_level(texture, wrap, border):
     """``texture`` (h, w[, C]) with a ring of :data:`RING` texels on every side holding the
     texels :func:`~jaxfx.texture.wrap_index` maps those indices to (the border value for
     ``wrap="border"``): (h + 4, w + 4[, C]). A 2 x 2 block of taps is then one gather."""
@@ -142,7 +147,7 @@ def padded_atlas(levels, wrap, border):
     width = max(t.shape[1] for t in levels) + 2 * RING
     blocks, row0, r = [], [], 0
     for t in levels:
-        p = _padded(t, wrap, border)
+        p = padded_level(t, wrap, border)
         fill = [(0, 0), (0, width - p.shape[1])] + [(0, 0)] * (p.ndim - 2)
         blocks.append(jnp.pad(p, fill))
         row0.append(r)
@@ -244,18 +249,18 @@ def _scaled(s, n, dtype, wrap="clamp", pow2=False):
         whole = jnp.abs(s) >= float(2 ** (jnp.finfo(dtype).nmant + 1))
         period = n if wrap == "repeat" else 2 * n
         x = _fmod(jnp.where(whole, 0.0, x), period, pow2)
-    return jnp.clip(x, -_COORD_LIMIT, _COORD_LIMIT), finite
+    return jnp.clip(x, -COORD_LIMIT, COORD_LIMIT), finite
 
 
-def _floor_frac(x):
+def floor_frac(x):
     i0 = jnp.floor(x)
     return i0.astype(jnp.int32), x - i0
 
 
 def _bilinear(plane: Plane, x, y):
     """Bilinear at index coordinates (x along columns, y along rows)."""
-    ix, ax = _floor_frac(x)
-    iy, ay = _floor_frac(y)
+    ix, ax = floor_frac(x)
+    iy, ay = floor_frac(y)
     one = jnp.asarray(1.0, x.dtype)
     if isinstance(plane, Padded):
         return plane.block(iy, ix, (one - ax) * (one - ay), ax * (one - ay), (one - ax) * ay, ax * ay)
@@ -263,6 +268,28 @@ def _bilinear(plane: Plane, x, y):
     acc = acc + plane.tap(iy, ix + 1, ax * (one - ay))
     acc = acc + plane.tap(iy + 1, ix, (one - ax) * ay)
     return acc + plane.tap(iy + 1, ix + 1, ax * ay)
+
+
+def lod_planes(dx_u, dx_v, dy_u, dy_v, size_u, size_v):
+    """:func:`~jaxfx.texture.lod_from_derivatives` on planes: the uv derivatives along x and
+    y as four planes and the texture's width ``size_u`` and height ``size_v`` (arrays of the
+    planes' dtype, scalars or per pixel)."""
+    dtype = dx_u.dtype
+    comps = (dx_u, dx_v, dy_u, dy_v)
+    # rho = m * max(|dx / m * size|, |dy / m * size|) with m the largest |component|: no
+    # square overflows, and log2 rho = log2 m + log2 (the rest)
+    m = jnp.maximum(
+        jnp.maximum(jnp.abs(comps[0]), jnp.abs(comps[1])), jnp.maximum(jnp.abs(comps[2]), jnp.abs(comps[3]))
+    )
+    tiny = jnp.asarray(jnp.finfo(dtype).tiny, dtype)
+    ok = m >= tiny
+    m_safe = jnp.where(ok, m, jnp.ones((), dtype))
+    a = jnp.square(_numerics.safe_divide_wide(comps[0], m_safe) * size_u)
+    a = a + jnp.square(_numerics.safe_divide_wide(comps[1], m_safe) * size_v)
+    b = jnp.square(_numerics.safe_divide_wide(comps[2], m_safe) * size_u)
+    b = b + jnp.square(_numerics.safe_divide_wide(comps[3], m_safe) * size_v)
+    rest = jnp.maximum(jnp.maximum(a, b), tiny)
+    return jnp.where(ok, jnp.log2(m_safe) + 0.5 * jnp.log2(rest), 0.5 * jnp.log2(tiny))
 
 
 def bspline_weights(f):
@@ -303,8 +330,8 @@ def _bspline(plane: Plane, x, y):
 def _catmull_rom(plane: Plane, x, y):
     """Catmull-Rom with 4 x 4 direct taps (on a CPU a tap costs a gather whether or not
     it is merged into a bilinear fetch, and the 9-fetch GPU form costs 36 gathers)."""
-    ix, fx = _floor_frac(x)
-    iy, fy = _floor_frac(y)
+    ix, fx = floor_frac(x)
+    iy, fy = floor_frac(y)
     wx, wy = catmull_rom_weights(fx), catmull_rom_weights(fy)
     acc = None
     if isinstance(plane, Padded):  # four 2 x 2 blocks

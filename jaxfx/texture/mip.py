@@ -12,8 +12,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxfx import _checks
-from jaxfx._numerics import compute_dtype, safe_divide_wide
-from jaxfx.texture._taps import Padded, border_value, check_wrap, filtered, padded_atlas
+from jaxfx._numerics import compute_dtype
+from jaxfx.texture._taps import Padded, border_value, check_wrap, filtered, lod_planes, padded_atlas
 
 __all__ = [
     "MIP_FILTERS",
@@ -229,18 +229,10 @@ def lod_from_derivatives(duv_dx: jax.Array, duv_dy: jax.Array, tex_shape: Sequen
         raise ValueError(f"{fn}: duv_dx and duv_dy must have the same shape, got {duv_dx.shape} and {duv_dy.shape}")
     out_dtype = jnp.result_type(duv_dx, duv_dy)
     dtype = compute_dtype(out_dtype)
-    size = jnp.asarray([w, h], dtype).reshape((1,) * (duv_dx.ndim - 1) + (2,))
     dx, dy = duv_dx.astype(dtype), duv_dy.astype(dtype)
-    # rho = m * max(|dx / m * size|, |dy / m * size|) with m the largest |component|: no
-    # square overflows, and log2 rho = log2 m + log2 (the rest)
-    m = jnp.maximum(jnp.max(jnp.abs(dx), axis=-1), jnp.max(jnp.abs(dy), axis=-1))
-    tiny = jnp.asarray(jnp.finfo(dtype).tiny, dtype)
-    ok = m >= tiny
-    m_safe = jnp.where(ok, m, jnp.ones((), dtype))[..., None]
-    a = jnp.sum(jnp.square(safe_divide_wide(dx, m_safe) * size), axis=-1)
-    b = jnp.sum(jnp.square(safe_divide_wide(dy, m_safe) * size), axis=-1)
-    rest = jnp.maximum(jnp.maximum(a, b), tiny)
-    lod = jnp.where(ok, jnp.log2(m_safe[..., 0]) + 0.5 * jnp.log2(rest), 0.5 * jnp.log2(tiny))
+    # planes, not a size-2 axis: XLA:CPU hands reductions over a trailing axis of 2 to a
+    # library call that cost more than the rest of the lod (docs/performance.md#texture-sampling)
+    lod = lod_planes(dx[..., 0], dx[..., 1], dy[..., 0], dy[..., 1], jnp.asarray(w, dtype), jnp.asarray(h, dtype))
     return lod.astype(out_dtype)
 
 

@@ -1,0 +1,205 @@
+"""Several mipmapped textures sampled in one pass, each pixel from its own texture (package-
+private; the pipeline's texture pass, docs/performance.md#the-whole-frame).
+
+A frame's textured primitives each carry a texture (a mip pyramid), a uv scale, a
+magnification filter and a wrap mode. Sampling each texture over the whole frame and keeping
+its primitive's pixels costs one full pass per texture, and a minified and a magnified sample
+per pixel of each. :func:`sample_layers` instead puts every level of every texture, padded
+with its own wrap-mode ring, into one atlas and gives each pixel the few 2 x 2 block gathers
+its own texture needs: trilinear (2 blocks) where minified, the magnification filter (1 block
+for nearest or linear, 4 for the B-spline) where magnified. The taps, weights and their sums
+are those of :func:`jaxfx.texture.sample_mip` and :func:`jaxfx.texture.sample`, so the result
+is theirs to rounding (the level of detail is taken from the unscaled uv differences times
+the scale, not from the differences of scaled uv).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxfx import _numerics
+from jaxfx.texture import _taps
+from jaxfx.texture.mip import uv_derivatives_quad
+
+__all__ = ["LAYER_FILTERS", "sample_layers"]
+
+LAYER_FILTERS = ("nearest", "linear", "bspline")
+_WRAP_CODE = {"repeat": 0, "mirror": 1, "clamp": 2, "border": 3}
+
+
+class _Multi(_taps.Padded):
+    """:class:`~jaxfx.texture._taps.Padded` over an atlas of several textures: sizes, first
+    rows and the wrap mode are per-pixel arrays (``wraps``: the static set of modes present)."""
+
+    def __init__(self, atlas, h, w, row0, code, wraps, pow2):
+        super().__init__(atlas, h, w, row0, wraps[0], 0.0, pow2)
+        self.traced = True
+        self.code, self.wraps = code, wraps
+
+    def _start(self, i, n):
+        if len(self.wraps) == 1:
+            return super()._start(i, n)
+        start, flip = None, None
+        for wrap in self.wraps:
+            self.wrap = wrap
+            s, f = super()._start(i, n)
+            here = self.code == _WRAP_CODE[wrap]
+            start = s if start is None else jnp.where(here, s, start)
+            if f is not None:
+                f = f & here
+                flip = f if flip is None else flip | f
+        return start, flip
+
+
+def _scaled(s, n, code, wraps, dtype, pow2):
+    """:func:`~jaxfx.texture._taps._scaled` with a per-pixel wrap mode: ``s n`` reduced
+    modulo the period of ``repeat``/``mirror`` pixels, clipped to +-2^22 texels."""
+    finite = jnp.isfinite(s)
+    s = jnp.where(finite, s, 0.0).astype(dtype)
+    x = s * n.astype(dtype)
+    periodic = [w for w in wraps if w in ("repeat", "mirror")]
+    if periodic:
+        whole = jnp.abs(s) >= float(2 ** (jnp.finfo(dtype).nmant + 1))
+        period = n if periodic == ["repeat"] else jnp.where(code == _WRAP_CODE["mirror"], 2 * n, n)
+        p = period.astype(dtype)
+        r = jnp.where(whole, 0.0, x)
+        r = r - p * jnp.trunc(r / p) if pow2 else jnp.fmod(r, p)
+        if len(periodic) < len(wraps):  # clamp / border pixels keep s n
+            on = code == _WRAP_CODE[periodic[0]]
+            if len(periodic) == 2:
+                on = on | (code == _WRAP_CODE[periodic[1]])
+            r = jnp.where(on, r, x)
+        x = r
+    return jnp.clip(x, -_taps.COORD_LIMIT, _taps.COORD_LIMIT), finite
+
+
+def sample_layers(
+    pyramids: Sequence[Sequence[jax.Array]],
+    scales: Sequence[jax.Array],
+    filters: Sequence[str],
+    wraps: Sequence[str],
+    layer: jax.Array,
+    uv: jax.Array,
+    *,
+    dtype,
+) -> jax.Array:
+    """Each pixel's own texture, sampled as the pipeline's texture pass does.
+
+    Args:
+      pyramids: per texture its mip levels ``(h, w, C)`` (all with the same C).
+      scales: per texture its ``(2,)`` uv scale.
+      filters: per texture its magnification filter (:data:`LAYER_FILTERS`; static).
+      wraps: per texture its wrap mode (static); taps outside read 0 for ``"border"``.
+      layer: ``(H, W)`` int32 texture index per pixel (pixels with -1 get texture 0; mask them).
+      uv: ``(H, W, 2)`` surface uv (scaled per pixel by its texture's scale).
+      dtype: the compute dtype.
+
+    Returns:
+      ``(H, W, C)``: trilinear (``sample_mip``) where the pixel's level of detail is > 0, its
+      texture's filter (``sample``) elsewhere; 0 for non-finite uv.
+    """
+    K = len(pyramids)
+    k = jnp.clip(layer, 0, K - 1)
+    present = tuple(dict.fromkeys(wraps))
+    code = jnp.asarray(np.array([_WRAP_CODE[w] for w in wraps], np.int32))[k]
+    levels_n = np.array([len(p) for p in pyramids], np.int32)
+    blocks, row0, hs, ws, r = [], [], [], [], 0
+    width = max(int(t.shape[1]) for p in pyramids for t in p) + 2 * _taps.RING
+    for p, wrap in zip(pyramids, wraps, strict=True):
+        lmax = int(levels_n.max())
+        for l in range(lmax):
+            t = p[min(l, len(p) - 1)].astype(dtype)
+            if l < len(p):
+                q = _taps.padded_level(t, wrap, jnp.zeros((), dtype))
+                fill = [(0, 0), (0, width - q.shape[1])] + [(0, 0)] * (q.ndim - 2)
+                blocks.append(jnp.pad(q, fill))
+                row0.append(r)
+                r += q.shape[0]
+            else:  # beyond this texture's chain: never read (lambda is clipped to its levels)
+                row0.append(row0[-1])
+            hs.append(t.shape[0])
+            ws.append(t.shape[1])
+    atlas = _numerics.materialize(jnp.concatenate(blocks, axis=0))
+    lmax = int(levels_n.max())
+    sizes = np.array([hs, ws], np.int32)
+    pow2 = bool(np.all((sizes & (sizes - 1)) == 0))
+    table = lambda v: jnp.asarray(np.asarray(v, np.int32))  # noqa: E731
+
+    def level(l):  # per-pixel (h, w, row0) of level l of the pixel's texture
+        i = k * lmax + l
+        return table(hs)[i], table(ws)[i], table(row0)[i]
+
+    scale = jnp.stack([jnp.asarray(s, dtype).reshape(2) for s in scales])[k]  # (H, W, 2)
+    uv_s = uv.astype(dtype) * scale
+    # level of detail: quad differences of uv times the pixel's scale (a quad may straddle
+    # two primitives; each pixel takes its own texture's scale, as the per-texture pass does)
+    ddx, ddy = uv_derivatives_quad(uv.astype(dtype))
+    h0, w0, _ = level(0)
+    lod = _taps.lod_planes(
+        ddx[..., 0] * scale[..., 0],
+        ddx[..., 1] * scale[..., 1],
+        ddy[..., 0] * scale[..., 0],
+        ddy[..., 1] * scale[..., 1],
+        w0.astype(dtype),
+        h0.astype(dtype),
+    )
+    uv_s, lod = _numerics.materialize((uv_s, lod))
+    u, v = uv_s[..., 0], uv_s[..., 1]
+    one = jnp.asarray(1.0, dtype)
+
+    def plane(l):
+        h, w, r0 = level(l)
+        return _Multi(atlas, h, w, r0, code, present, pow2)
+
+    def coords(l, shift):
+        pl = plane(l)
+        x, fx = _scaled(u, pl.w, code, present, dtype, pow2)
+        y, fy = _scaled(v, pl.h, code, present, dtype, pow2)
+        return pl, x - shift, y - shift, fx & fy
+
+    def bilinear(pl, x, y):
+        ix, ax = _taps.floor_frac(x)
+        iy, ay = _taps.floor_frac(y)
+        return pl.block(iy, ix, (one - ax) * (one - ay), ax * (one - ay), (one - ax) * ay, ax * ay)
+
+    # minified: trilinear between the pixel's levels floor(lambda) and the next
+    n_k = jnp.asarray(levels_n)[k].astype(dtype)
+    lam = jnp.clip(jnp.where(jnp.isnan(lod), 0.0, lod), 0.0, n_k - 1)
+    l0 = jnp.floor(lam)
+    t = (lam - l0)[..., None]
+    l0i = l0.astype(jnp.int32)
+    l1i = jnp.minimum(l0i + 1, n_k.astype(jnp.int32) - 1)
+    pl, x, y, finite = coords(l0i, 0.5)
+    a = bilinear(pl, x, y)
+    pl1, x1, y1, _ = coords(l1i, 0.5)
+    b = bilinear(pl1, x1, y1)
+    out = a + t * (b - a)
+    mag_filters = tuple(dict.fromkeys(f for f in filters if f != "linear"))
+    if mag_filters:
+        magnified = ~(lod > 0)
+        fcode = jnp.asarray(np.array([LAYER_FILTERS.index(f) for f in filters], np.int32))[k]
+        pl0, x0, y0, _ = coords(jnp.zeros_like(l0i), 0.0)
+        if "nearest" in mag_filters:  # texel floor(s n): a block with zero fractions
+            near = bilinear(pl0, jnp.floor(x0), jnp.floor(y0))
+            on = magnified & (fcode == LAYER_FILTERS.index("nearest"))
+            out = jnp.where(on[..., None], near, out)
+        if "bspline" in mag_filters:  # 4 bilinear blocks (GPU Gems 2, ch. 20)
+
+            def axis(c):
+                i = jnp.floor(c)
+                w0_, w1_, w2_, w3_ = _taps.bspline_weights(c - i)
+                g0, g1 = w0_ + w1_, w2_ + w3_
+                return (g0, i - 1.0 + w1_ / g0), (g1, i + 1.0 + w3_ / g1)
+
+            acc = None
+            for gy, cy in axis(y0 - 0.5):
+                for gx, cx in axis(x0 - 0.5):
+                    term = bilinear(pl0, cx, cy) * (gx * gy)[..., None]
+                    acc = term if acc is None else acc + term
+            on = magnified & (fcode == LAYER_FILTERS.index("bspline"))
+            out = jnp.where(on[..., None], acc, out)
+    return jnp.where(finite[..., None], out, jnp.zeros((), dtype))
