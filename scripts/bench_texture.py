@@ -1,4 +1,14 @@
-"""Benchmark section: jaxfx.texture against cv2.remap / cv2.resize and map_coordinates.
+"""Benchmark section: jaxfx.texture against cv2.remap / cv2.resize and map_coordinates, and
+the pipeline's texture and decal passes.
+
+``before (8f58cef)`` rows run the same call with jaxfx as of commit 8f58cef (before the #15
+texture rewrite; :func:`baseline` exports that tree with ``git archive`` and imports it as the
+package ``jaxfx_8f58cef``), interleaved with today's rows, so "N x faster than before" is
+measured in one run. They are skipped outside a git checkout.
+
+``pipeline texture/decal passes <W>x<H>``: the ``textured`` scene's albedo through the texture
+pass (3 layers: linear/repeat, bspline/repeat, nearest/clamp, 256^2 pyramids) and through its
+2 SDF decals, at 960x540 (quick: 480x270), now and before.
 
 Every row declares the least bytes one call moves, so ``scripts/bench.py`` prints its
 memory-bandwidth bound beside it (random-uv sampling is gather-bound: the bound is the floor
@@ -7,6 +17,17 @@ it would reach if every texel fetch hit cache).
 
 from __future__ import annotations
 
+import dataclasses
+import functools
+import importlib
+import io
+import re
+import subprocess
+import sys
+import tarfile
+import tempfile
+from pathlib import Path
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -14,6 +35,71 @@ from benchlib import Case
 from jax.scipy.ndimage import map_coordinates
 
 from jaxfx import texture
+
+BASELINE = "8f58cef"
+
+
+@functools.cache
+def baseline(rev: str = BASELINE):
+    """jaxfx as of commit ``rev``, imported as the package ``jaxfx_<rev>`` (its own imports
+    renamed), or None where the tree cannot be exported (no git checkout)."""
+    root = Path(__file__).resolve().parent.parent
+    name = f"jaxfx_{rev}"
+    try:
+        tar = subprocess.run(["git", "-C", str(root), "archive", rev, "jaxfx"], capture_output=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    dest = Path(tempfile.mkdtemp(prefix="jaxfx-baseline-"))
+    with tarfile.open(fileobj=io.BytesIO(tar)) as tf:
+        tf.extractall(dest, filter="data")
+    (dest / "jaxfx").rename(dest / name)
+    for f in (dest / name).rglob("*.py"):
+        text = f.read_text()
+        text = re.sub(r"\bjaxfx\b(?=[.:])", name, text)
+        text = re.sub(r"from jaxfx import", f"from {name} import", text)
+        text = re.sub(r"^import jaxfx$", f"import {name}", text, flags=re.M)
+        f.write_text(text)
+    sys.path.insert(0, str(dest))
+    return importlib.import_module(name)
+
+
+def _scene_frame(pkg, w: int, h: int):
+    """The ``textured`` scene at ``w x h`` through ``pkg`` (jaxfx or a baseline): frame,
+    materials, the full config and its params."""
+    scene_mod = importlib.import_module(f"{pkg.__name__}.scene")
+    cam_mod = importlib.import_module(f"{pkg.__name__}.camera")
+    pl = importlib.import_module(f"{pkg.__name__}.pipeline")
+    d = scene_mod.scene_to_dict(scene_mod.builtin_scene("textured"))
+    d["camera"]["width"], d["camera"]["height"] = w, h
+    scene = scene_mod.scene_from_dict({**d, "camera": cam_mod.camera_from_dict(d["camera"])})
+    frame = pl.frame_from_gbuffer(scene_mod.gbuffer(scene), scene.camera)
+    materials = pl.materials_from_scene(scene)
+    config = pl.config_from_scene(scene, outputs=("albedo",), estimator=None)
+    return pl, frame, materials, config
+
+
+def pipeline_pass_cases(quick: bool) -> list[Case]:
+    """The texture and decal passes of the pipeline, now and before (:data:`BASELINE`)."""
+    import jaxfx
+
+    w, h = (480, 270) if quick else (960, 540)
+    out: list[Case] = []
+    pkgs = [("", jaxfx)]
+    old = baseline()
+    if old is not None:
+        pkgs.append((f" before ({BASELINE})", old))
+    for label, pkg in pkgs:
+        pl, frame, materials, config = _scene_frame(pkg, w, h)
+        for tag, change in (("texture", dict(decals=False)), ("decals", dict(texture=False))):
+            fields = {f.name: getattr(config, f.name) for f in dataclasses.fields(config)}
+            cfg = pl.PipelineConfig(**{**fields, **change})
+            f = jax.jit(lambda fr, c=cfg, m=materials, pl=pl: pl.render_frame(fr, c, None, m)["albedo"])
+            out.append(
+                Case(
+                    f"pipeline {tag} pass {w}x{h}", f"jaxfx{label}", lambda f=f, fr=frame: f(fr), work=1, unit="frames"
+                )
+            )
+    return out
 
 
 def cases(quick: bool) -> list[Case]:
@@ -35,6 +121,18 @@ def cases(quick: bool) -> list[Case]:
         group = f"sample linear random uv {h}p {'grey' if chans == 1 else 'RGB'}"
         f = jax.jit(lambda t, c: texture.sample(t, c, filter="linear", wrap="clamp"))
         out.append(Case(group, "jaxfx.sample", lambda f=f, t=tex: f(t, uv), work=h * w / 1e6, unit="Mpix"))
+        old = baseline()
+        if old is not None:
+            fo = jax.jit(lambda t, c, o=old: o.texture.sample(t, c, filter="linear", wrap="clamp"))
+            out.append(
+                Case(
+                    group,
+                    f"jaxfx.sample before ({BASELINE})",
+                    lambda f=fo, t=tex: f(t, uv),
+                    work=h * w / 1e6,
+                    unit="Mpix",
+                )
+            )
         if cv2 is not None:
             out.append(
                 Case(
@@ -78,4 +176,4 @@ def cases(quick: bool) -> list[Case]:
                 case.bytes = 4.0 * h * w * (2 + 2 * chans)
             elif case.bytes is None and case.group == group2:
                 case.bytes = 4.0 * h * w * chans * 1.25
-    return out
+    return out + pipeline_pass_cases(quick)

@@ -20,12 +20,13 @@ from collections.abc import Sequence
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax import lax
 
 from jaxfx import _numerics
 from jaxfx.texture import _taps
 from jaxfx.texture.mip import uv_derivatives_quad
 
-__all__ = ["LAYER_FILTERS", "sample_layers"]
+__all__ = ["LAYER_FILTERS", "sample_layers", "where_needed"]
 
 LAYER_FILTERS = ("nearest", "linear", "bspline")
 _WRAP_CODE = {"repeat": 0, "mirror": 1, "clamp": 2, "border": 3}
@@ -105,7 +106,7 @@ def sample_layers(
     K = len(pyramids)
     k = jnp.clip(layer, 0, K - 1)
     present = tuple(dict.fromkeys(wraps))
-    code = jnp.asarray(np.array([_WRAP_CODE[w] for w in wraps], np.int32))[k]
+    wrap_code = jnp.asarray(np.array([_WRAP_CODE[w] for w in wraps], np.int32))
     levels_n = np.array([len(p) for p in pyramids], np.int32)
     blocks, row0, hs, ws, r = [], [], [], [], 0
     width = max(int(t.shape[1]) for p in pyramids for t in p) + 2 * _taps.RING
@@ -129,7 +130,7 @@ def sample_layers(
     pow2 = bool(np.all((sizes & (sizes - 1)) == 0))
     table = lambda v: jnp.asarray(np.asarray(v, np.int32))  # noqa: E731
 
-    def level(l):  # per-pixel (h, w, row0) of level l of the pixel's texture
+    def level(l, k):  # per-pixel (h, w, row0) of level l of the pixel's texture k
         i = k * lmax + l
         return table(hs)[i], table(ws)[i], table(row0)[i]
 
@@ -138,7 +139,7 @@ def sample_layers(
     # level of detail: quad differences of uv times the pixel's scale (a quad may straddle
     # two primitives; each pixel takes its own texture's scale, as the per-texture pass does)
     ddx, ddy = uv_derivatives_quad(uv.astype(dtype))
-    h0, w0, _ = level(0)
+    h0, w0, _ = level(0, k)
     lod = _taps.lod_planes(
         ddx[..., 0] * scale[..., 0],
         ddx[..., 1] * scale[..., 1],
@@ -151,12 +152,10 @@ def sample_layers(
     u, v = uv_s[..., 0], uv_s[..., 1]
     one = jnp.asarray(1.0, dtype)
 
-    def plane(l):
-        h, w, r0 = level(l)
-        return _Multi(atlas, h, w, r0, code, present, pow2)
-
-    def coords(l, shift):
-        pl = plane(l)
+    def coords(l, shift, u, v, k):
+        h, w, r0 = level(l, k)
+        code = wrap_code[k]
+        pl = _Multi(atlas, h, w, r0, code, present, pow2)
         x, fx = _scaled(u, pl.w, code, present, dtype, pow2)
         y, fy = _scaled(v, pl.h, code, present, dtype, pow2)
         return pl, x - shift, y - shift, fx & fy
@@ -173,33 +172,62 @@ def sample_layers(
     t = (lam - l0)[..., None]
     l0i = l0.astype(jnp.int32)
     l1i = jnp.minimum(l0i + 1, n_k.astype(jnp.int32) - 1)
-    pl, x, y, finite = coords(l0i, 0.5)
+    pl, x, y, finite = coords(l0i, 0.5, u, v, k)
     a = bilinear(pl, x, y)
-    pl1, x1, y1, _ = coords(l1i, 0.5)
+    pl1, x1, y1, _ = coords(l1i, 0.5, u, v, k)
     b = bilinear(pl1, x1, y1)
     out = a + t * (b - a)
     mag_filters = tuple(dict.fromkeys(f for f in filters if f != "linear"))
-    if mag_filters:
-        magnified = ~(lod > 0)
-        fcode = jnp.asarray(np.array([LAYER_FILTERS.index(f) for f in filters], np.int32))[k]
-        pl0, x0, y0, _ = coords(jnp.zeros_like(l0i), 0.0)
-        if "nearest" in mag_filters:  # texel floor(s n): a block with zero fractions
-            near = bilinear(pl0, jnp.floor(x0), jnp.floor(y0))
-            on = magnified & (fcode == LAYER_FILTERS.index("nearest"))
-            out = jnp.where(on[..., None], near, out)
-        if "bspline" in mag_filters:  # 4 bilinear blocks (GPU Gems 2, ch. 20)
+    magnified = ~(lod > 0)
+    fcode = jnp.asarray(np.array([LAYER_FILTERS.index(f) for f in filters], np.int32))[k]
 
-            def axis(c):
-                i = jnp.floor(c)
-                w0_, w1_, w2_, w3_ = _taps.bspline_weights(c - i)
-                g0, g1 = w0_ + w1_, w2_ + w3_
-                return (g0, i - 1.0 + w1_ / g0), (g1, i + 1.0 + w3_ / g1)
+    def nearest(u, v, k):  # texel floor(s n): a block with zero fractions
+        pl0, x0, y0, _ = coords(jnp.zeros_like(k), 0.0, u, v, k)
+        return bilinear(pl0, jnp.floor(x0), jnp.floor(y0))
 
-            acc = None
-            for gy, cy in axis(y0 - 0.5):
-                for gx, cx in axis(x0 - 0.5):
-                    term = bilinear(pl0, cx, cy) * (gx * gy)[..., None]
-                    acc = term if acc is None else acc + term
-            on = magnified & (fcode == LAYER_FILTERS.index("bspline"))
-            out = jnp.where(on[..., None], acc, out)
+    def bspline(u, v, k):  # 4 bilinear blocks (GPU Gems 2, ch. 20)
+        pl0, x0, y0, _ = coords(jnp.zeros_like(k), 0.0, u, v, k)
+
+        def axis(c):
+            i = jnp.floor(c)
+            w0_, w1_, w2_, w3_ = _taps.bspline_weights(c - i)
+            g0, g1 = w0_ + w1_, w2_ + w3_
+            return (g0, i - 1.0 + w1_ / g0), (g1, i + 1.0 + w3_ / g1)
+
+        acc = None
+        for gy, cy in axis(y0 - 0.5):
+            for gx, cx in axis(x0 - 0.5):
+                term = bilinear(pl0, cx, cy) * (gx * gy)[..., None]
+                acc = term if acc is None else acc + term
+        return acc
+
+    for name, fn in (("nearest", nearest), ("bspline", bspline)):
+        if name in mag_filters:
+            on = magnified & (fcode == LAYER_FILTERS.index(name))
+            out = jnp.where(on[..., None], where_needed(on, fn, (u, v, k)), out)
     return jnp.where(finite[..., None], out, jnp.zeros((), dtype))
+
+
+def where_needed(need: jax.Array, fn, args: tuple, *, fraction: int = 16) -> jax.Array:
+    """``fn(*args)`` (per pixel: each output pixel depends on its own input pixels only) where
+    ``need``; any value elsewhere. When at most ``1 / fraction`` of the pixels need it, only those
+    are computed: their indices (``jnp.nonzero`` with a static size), their inputs gathered
+    into a short list, ``fn`` on the list, the results scattered back into zeros. Else (a
+    ``lax.cond``) ``fn`` runs on every pixel. A magnification filter that a few pixels of
+    one primitive need then costs those pixels, not the frame (docs/performance.md#the-whole-frame).
+    Under ``vmap`` the ``cond`` becomes a select and both branches run."""
+    n = need.size
+    cap = max(1, n // fraction)
+    flat = need.reshape(-1)
+
+    def sparse(args):
+        (idx,) = jnp.nonzero(flat, size=cap, fill_value=n)
+        sub = [a.reshape((n,) + a.shape[need.ndim :])[jnp.minimum(idx, n - 1)] for a in args]
+        val = fn(*sub)
+        full = jnp.zeros((n,) + val.shape[1:], val.dtype).at[idx].set(val, mode="drop")
+        return full.reshape(need.shape + val.shape[1:])
+
+    def dense(args):
+        return fn(*args)
+
+    return lax.cond(jnp.sum(flat, dtype=jnp.int32) <= cap, sparse, dense, args)
