@@ -6,6 +6,8 @@ texture rewrite; :func:`baseline` exports that tree with ``git archive`` and imp
 package ``jaxfx_8f58cef``), interleaved with today's rows, so "N x faster than before" is
 measured in one run. They are skipped outside a git checkout.
 
+``pipeline full frame <W>x<H>``: the whole frame (texture + decals + gtao + bilateral denoise +
+composite, colour out) of the ``textured`` scene, now and before.
 ``pipeline texture/decal passes <W>x<H>``: the ``textured`` scene's albedo through the texture
 pass (3 layers: linear/repeat, bspline/repeat, nearest/clamp, 256^2 pyramids) and through its
 2 SDF decals, at 960x540 (quick: 480x270), now and before.
@@ -75,6 +77,7 @@ def _scene_frame(pkg, w: int, h: int):
     frame = pl.frame_from_gbuffer(scene_mod.gbuffer(scene), scene.camera)
     materials = pl.materials_from_scene(scene)
     config = pl.config_from_scene(scene, outputs=("albedo",), estimator=None)
+    _scene_frame.scene = scene
     return pl, frame, materials, config
 
 
@@ -90,6 +93,11 @@ def pipeline_pass_cases(quick: bool) -> list[Case]:
         pkgs.append((f" before ({BASELINE})", old))
     for label, pkg in pkgs:
         pl, frame, materials, config = _scene_frame(pkg, w, h)
+        full = pl.config_from_scene(_scene_frame.scene, outputs=("color",), estimator="gtao", denoise="bilateral")
+        f = jax.jit(lambda fr, c=full, m=materials, pl=pl: pl.render_frame(fr, c, None, m)["color"])
+        out.append(
+            Case(f"pipeline full frame {w}x{h}", f"jaxfx{label}", lambda f=f, fr=frame: f(fr), work=1, unit="frames")
+        )
         for tag, change in (("texture", dict(decals=False)), ("decals", dict(texture=False))):
             fields = {f.name: getattr(config, f.name) for f in dataclasses.fields(config)}
             cfg = pl.PipelineConfig(**{**fields, **change})

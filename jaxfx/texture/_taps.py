@@ -131,6 +131,16 @@ def padded_level(texture, wrap, border):
     texels :func:`~jaxfx.texture.wrap_index` maps those indices to (the border value for
     ``wrap="border"``): (h + 4, w + 4[, C]). A 2 x 2 block of taps is then one gather."""
     h, w = texture.shape[:2]
+    if min(h, w) > RING:  # slices and concatenations (a static-index take is a gather on XLA:CPU)
+        mode = {"repeat": "wrap", "mirror": "symmetric", "clamp": "edge", "border": "constant"}[wrap]
+        pad = [(RING, RING), (RING, RING)] + [(0, 0)] * (texture.ndim - 2)
+        if wrap != "border":
+            return jnp.pad(texture, pad, mode=mode)
+        out = jnp.pad(texture, pad)
+        inside = np.zeros((h + 2 * RING, w + 2 * RING), bool)
+        inside[RING:-RING, RING:-RING] = True
+        inside = jnp.asarray(inside)
+        return jnp.where(inside[..., None] if texture.ndim == 3 else inside, out, border)
     ry, in_y = _np_wrap(np.arange(-RING, h + RING), h, wrap)
     rx, in_x = _np_wrap(np.arange(-RING, w + RING), w, wrap)
     out = jnp.take(jnp.take(texture, jnp.asarray(ry), axis=0), jnp.asarray(rx), axis=1)

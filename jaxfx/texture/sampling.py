@@ -82,5 +82,10 @@ def sample(
     h, w = texture.shape[:2]
     cd = compute_dtype(texture.dtype)
     bvalue = border_value(fn, border, texture, cd)
-    plane = Padded(padded_texture(texture.astype(cd), wrap, bvalue), h, w, 0, wrap, bvalue)
+    if (
+        texture.ndim == 2
+    ):  # one 2 x 2 block gather per bilinear footprint (docs/performance.md#gathers-convolutions-and-resize)
+        plane = Padded(padded_texture(texture.astype(cd), wrap, bvalue), h, w, 0, wrap, bvalue)
+    else:  # channels: per-texel row gathers measured faster than (2, 2, C) blocks
+        plane = Plane(flat_texels(texture).astype(cd), h, w, 0, wrap, bvalue)
     return filtered(plane, uv[..., 0], uv[..., 1], filter, cd).astype(texture.dtype)

@@ -552,3 +552,34 @@ def test_half_precision_computes_in_float32_and_keeps_the_dtype(dtype, glyph_tex
         np.testing.assert_array_equal(
             np.asarray(half, np.float32), np.asarray(ref.astype(dt), np.float32), err_msg=name
         )
+
+
+def test_pipeline_decal_pass_shades_only_where_the_decal_can_show():
+    """The pipeline's decal pass shades only the pixels inside the decal's widened rectangle
+    (docs/performance.md): against sdf.decal on the whole frame composited with sdf.over, for a
+    small decal (the sparse path: under a quarter of the pixels) with an outline, a glow and
+    a drop shadow, on a surface magnified on one side and minified ~8x on the other."""
+    from jaxfx import pipeline as pl
+    from jaxfx.camera import look_at
+
+    h, w = 24, 40
+    i, j = np.meshgrid(np.arange(h), np.arange(w), indexing="ij")
+    uv = np.stack([j / w * (0.2 + j / 5.0), i / h * (0.2 + j / 5.0)], -1).astype(np.float32)
+    prim = np.where(i < 20, 0, 1).astype(np.int32)
+    mask = np.zeros((48, 64), bool)
+    mask[12:36, 16:48] = True
+    tex = sdf.encode(mask, (12, 16), spread=6.0)
+    style = sdf.SDFStyle(color=(0.9, 0.1, 0.1, 1.0), outline_outer=1.0, glow_width=1.5,
+                         glow_color=(1.0, 0.8, 0.2, 1.0), shadow_offset=(0.05, 0.05), shadow_softness=1.0,
+                         shadow_color=(0.0, 0.0, 0.0, 0.8))  # fmt: skip
+    transform = sdf.decal_transform((0.5, 0.4), (0.5, 0.3), rotation=0.3)
+    layer = pl.DecalLayer(prim=0, texture=tex, transform=transform, style=style, spread=6.0)
+    frame = pl.Frame(np.full((h, w), 2.0, np.float32), albedo=np.full((h, w, 3), 0.8, np.float32), uv=uv,
+                     prim_id=prim, camera=look_at((0, -3, 1), (0, 0, 0), width=w, height=h))  # fmt: skip
+    config = pl.PipelineConfig(estimator=None, texture=False, decals=True, outputs=("albedo",))
+    got = jax.jit(lambda f: pl.render_frame(f, config, materials=pl.Materials(decals=(layer,))))(frame)["albedo"]
+    rgba = jax.jit(lambda uv: sdf.decal(tex, uv, transform, jnp.asarray(prim == 0), params=style, spread=6.0))(uv)
+    ref = sdf.over(rgba, jnp.full((h, w, 3), 0.8, jnp.float32))
+    visible = np.asarray(rgba[..., 3]) > 1e-3
+    assert 0 < visible.mean() < 0.2  # a small decal: the sparse path
+    np.testing.assert_allclose(np.asarray(got), np.asarray(ref), atol=1e-6)

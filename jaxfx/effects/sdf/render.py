@@ -210,9 +210,11 @@ def over(top: jax.Array, bottom: jax.Array) -> jax.Array:
 
 def _texel_scale(duv_dx: jax.Array, duv_dy: jax.Array, tex_hw: tuple[int, int]) -> jax.Array:
     """Texels per screen pixel ``max(|J e_x|, |J e_y|)`` (the mip-LOD footprint)."""
-    size = _lead(jnp.asarray([tex_hw[1], tex_hw[0]], duv_dx.dtype), duv_dx.ndim)
-    a = jnp.sum((duv_dx * size) ** 2, axis=-1)
-    b = jnp.sum((duv_dy * size) ** 2, axis=-1)
+    # planes, not a size-2 axis: XLA:CPU hands a reduction over a trailing axis of 2 to a
+    # library call that cost half the decal (docs/performance.md#the-whole-frame)
+    su, sv = jnp.asarray(tex_hw[1], duv_dx.dtype), jnp.asarray(tex_hw[0], duv_dx.dtype)
+    a = (duv_dx[..., 0] * su) ** 2 + (duv_dx[..., 1] * sv) ** 2
+    b = (duv_dy[..., 0] * su) ** 2 + (duv_dy[..., 1] * sv) ** 2
     r2 = jnp.maximum(a, b)
     ok = r2 > 0
     return jnp.where(ok, jnp.sqrt(jnp.where(ok, r2, jnp.ones_like(r2))), jnp.zeros_like(r2))
@@ -444,7 +446,7 @@ def _render_core(tex, uv, duv_dx, duv_dy, ppt, p, spread, *, combine, units, wra
     if runtime_check:
         style = SDFStyle(**{k: p[k] for k in _STYLE_FIELDS})
         reach = jnp.asarray(effect_reach(style), dt) * to_tex
-        valid = jnp.all((uv >= 0) & (uv <= 1), axis=-1)
+        valid = (uv[..., 0] >= 0) & (uv[..., 0] <= 1) & (uv[..., 1] >= 0) & (uv[..., 1] <= 1)  # planes
         bad = jnp.any((reach > spread * (1 + 1e-6)) & valid)
         out = eqx.error_if(
             out,
