@@ -6,8 +6,10 @@ texture rewrite; :func:`baseline` exports that tree with ``git archive`` and imp
 package ``jaxfx_8f58cef``), interleaved with today's rows, so "N x faster than before" is
 measured in one run. They are skipped outside a git checkout.
 
-``pipeline full frame <W>x<H>``: the whole frame (texture + decals + gtao + bilateral denoise +
-composite, colour out) of the ``textured`` scene, now and before.
+``pipeline frame <W>x<H>``: the ``textured`` scene's frame with the passes added one at a time
+(composite only, + texture, + decals, + gtao, + bilateral denoise = the full frame, colour out;
+successive differences are each pass's share), now and before, and the full frame at batch 16
+(quick: 4) through ``render_batch``.
 ``pipeline texture/decal passes <W>x<H>``: the ``textured`` scene's albedo through the texture
 pass (3 layers: linear/repeat, bspline/repeat, nearest/clamp, 256^2 pyramids) and through its
 2 SDF decals, at 960x540 (quick: 480x270), now and before.
@@ -81,6 +83,15 @@ def _scene_frame(pkg, w: int, h: int):
     return pl, frame, materials, config
 
 
+STEPS = (  # the passes added one at a time (as benchlib.pipeline_cases), the last the full frame
+    ("composite only", dict(estimator=None, texture=False, decals=False)),
+    ("+ texture", dict(estimator=None, decals=False)),
+    ("+ decals", dict(estimator=None)),
+    ("+ gtao", dict(denoise="none")),
+    ("+ bilateral denoise (= full)", dict()),
+)
+
+
 def pipeline_pass_cases(quick: bool) -> list[Case]:
     """The texture and decal passes of the pipeline, now and before (:data:`BASELINE`)."""
     import jaxfx
@@ -94,10 +105,26 @@ def pipeline_pass_cases(quick: bool) -> list[Case]:
     for label, pkg in pkgs:
         pl, frame, materials, config = _scene_frame(pkg, w, h)
         full = pl.config_from_scene(_scene_frame.scene, outputs=("color",), estimator="gtao", denoise="bilateral")
-        f = jax.jit(lambda fr, c=full, m=materials, pl=pl: pl.render_frame(fr, c, None, m)["color"])
-        out.append(
-            Case(f"pipeline full frame {w}x{h}", f"jaxfx{label}", lambda f=f, fr=frame: f(fr), work=1, unit="frames")
-        )
+        fields = {f.name: getattr(full, f.name) for f in dataclasses.fields(full)}
+        for step, change in STEPS:
+            cfg = pl.PipelineConfig(**{**fields, **change})
+            f = jax.jit(lambda fr, c=cfg, m=materials, pl=pl: pl.render_frame(fr, c, None, m)["color"])
+            out.append(
+                Case(f"pipeline frame {w}x{h}", f"{step}{label}", lambda f=f, fr=frame: f(fr), work=1, unit="frames")
+            )
+        if not label:
+            n = 4 if quick else 16
+            batch = pl.stack_frames([frame] * n)
+            fb = jax.jit(lambda fr, c=full, m=materials, pl=pl: pl.render_batch(fr, c, None, m)["color"])
+            out.append(
+                Case(
+                    f"pipeline frame {w}x{h}",
+                    f"full, batch {n} (per call = {n} frames)",
+                    lambda f=fb, b=batch: f(b),
+                    work=n,
+                    unit="frames",
+                )  # fmt: skip
+            )
         for tag, change in (("texture", dict(decals=False)), ("decals", dict(texture=False))):
             fields = {f.name: getattr(config, f.name) for f in dataclasses.fields(config)}
             cfg = pl.PipelineConfig(**{**fields, **change})
