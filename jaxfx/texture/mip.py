@@ -12,8 +12,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxfx import _checks
-from jaxfx._numerics import compute_dtype, safe_divide_wide
-from jaxfx.texture._taps import Plane, border_value, check_wrap, filtered, flat_texels
+from jaxfx._numerics import compute_dtype
+from jaxfx.texture._taps import Padded, border_value, check_wrap, filtered, lod_planes, padded_atlas
 
 __all__ = [
     "MIP_FILTERS",
@@ -156,8 +156,8 @@ def sample_mip(
         unknown filter or wrap, a border of the wrong size.
       TypeError: a pyramid that is not a sequence of floating levels, non-floating uv or lod.
 
-    Levels live in one flat buffer, so each sample costs 4 (or 8) gathers however many
-    levels there are.
+    Levels live in one padded atlas, so each sample costs 1 (or 2) gathers of a 2 x 2 block
+    however many levels there are (docs/performance.md#texture-sampling).
     """
     fn = "sample_mip"
     levels = _check_pyramid(fn, pyramid)
@@ -177,15 +177,15 @@ def sample_mip(
     dtype = compute_dtype(out_dtype)
     lod = jnp.broadcast_to(jnp.asarray(lod).astype(dtype), want)
     n = len(levels)
-    flat = jnp.concatenate([flat_texels(t).astype(dtype) for t in levels], axis=0)
-    sizes = np.array([t.shape[:2] for t in levels], dtype=np.int32)
-    offsets = np.concatenate([[0], np.cumsum(sizes[:, 0] * sizes[:, 1])[:-1]]).astype(np.int32)
-    hs, ws, offs = jnp.asarray(sizes[:, 0]), jnp.asarray(sizes[:, 1]), jnp.asarray(offsets)
-    lam = jnp.clip(jnp.where(jnp.isnan(lod), 0.0, lod), 0.0, float(n - 1))
     bvalue = border_value(fn, border, levels[0], dtype)
+    atlas, row0 = padded_atlas([t.astype(dtype) for t in levels], wrap, bvalue)
+    sizes = np.array([t.shape[:2] for t in levels], dtype=np.int32)
+    hs, ws, rows = jnp.asarray(sizes[:, 0]), jnp.asarray(sizes[:, 1]), jnp.asarray(row0)
+    lam = jnp.clip(jnp.where(jnp.isnan(lod), 0.0, lod), 0.0, float(n - 1))
+    pow2 = bool(np.all((sizes & (sizes - 1)) == 0))  # every level's sizes powers of two (static)
 
     def at_level(l):
-        plane = Plane(flat, hs[l], ws[l], offs[l], wrap, bvalue)
+        plane = Padded(atlas, hs[l], ws[l], rows[l], wrap, bvalue, pow2)
         return filtered(plane, uv[..., 0], uv[..., 1], "linear", dtype)
 
     if filter == "linear_mipmap_nearest":
@@ -229,18 +229,10 @@ def lod_from_derivatives(duv_dx: jax.Array, duv_dy: jax.Array, tex_shape: Sequen
         raise ValueError(f"{fn}: duv_dx and duv_dy must have the same shape, got {duv_dx.shape} and {duv_dy.shape}")
     out_dtype = jnp.result_type(duv_dx, duv_dy)
     dtype = compute_dtype(out_dtype)
-    size = jnp.asarray([w, h], dtype).reshape((1,) * (duv_dx.ndim - 1) + (2,))
     dx, dy = duv_dx.astype(dtype), duv_dy.astype(dtype)
-    # rho = m * max(|dx / m * size|, |dy / m * size|) with m the largest |component|: no
-    # square overflows, and log2 rho = log2 m + log2 (the rest)
-    m = jnp.maximum(jnp.max(jnp.abs(dx), axis=-1), jnp.max(jnp.abs(dy), axis=-1))
-    tiny = jnp.asarray(jnp.finfo(dtype).tiny, dtype)
-    ok = m >= tiny
-    m_safe = jnp.where(ok, m, jnp.ones((), dtype))[..., None]
-    a = jnp.sum(jnp.square(safe_divide_wide(dx, m_safe) * size), axis=-1)
-    b = jnp.sum(jnp.square(safe_divide_wide(dy, m_safe) * size), axis=-1)
-    rest = jnp.maximum(jnp.maximum(a, b), tiny)
-    lod = jnp.where(ok, jnp.log2(m_safe[..., 0]) + 0.5 * jnp.log2(rest), 0.5 * jnp.log2(tiny))
+    # planes, not a size-2 axis: XLA:CPU hands reductions over a trailing axis of 2 to a
+    # library call that cost more than the rest of the lod (docs/performance.md#texture-sampling)
+    lod = lod_planes(dx[..., 0], dx[..., 1], dy[..., 0], dy[..., 1], jnp.asarray(w, dtype), jnp.asarray(h, dtype))
     return lod.astype(out_dtype)
 
 
@@ -295,10 +287,18 @@ def uv_derivatives_quad(uv: jax.Array) -> tuple[jax.Array, jax.Array]:
     h, w = uv.shape[:2]
     if h < 2 or w < 2:
         raise ValueError(f"{fn}: uv must be at least 2 x 2 pixels, got shape {uv.shape}")
-    cols = np.arange(w)
-    left = np.minimum(cols - cols % 2, w - 2)
-    rows = np.arange(h)
-    top = np.minimum(rows - rows % 2, h - 2)
-    ddx = uv[:, left + 1] - uv[:, left]
-    ddy = uv[top + 1] - uv[top]
-    return ddx[top], ddy[:, left]
+    # strided slices and a repeat, no gathers (XLA:CPU gathers even static index arrays
+    # element by element): the quads' differences, each copied to the quad's 2 x 2 pixels
+    he, we = h - h % 2, w - w % 2
+    q = uv[:he, :we]
+    ddx = jnp.repeat(jnp.repeat(q[0::2, 1::2] - q[0::2, 0::2], 2, axis=0), 2, axis=1)
+    ddy = jnp.repeat(jnp.repeat(q[1::2, 0::2] - q[0::2, 0::2], 2, axis=0), 2, axis=1)
+
+    def odd(d):  # an odd last row / column reuses its neighbour quad's difference
+        if h % 2:
+            d = jnp.concatenate([d, d[-1:]], axis=0)
+        if w % 2:
+            d = jnp.concatenate([d, d[:, -1:]], axis=1)
+        return d
+
+    return odd(ddx), odd(ddy)
