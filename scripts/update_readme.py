@@ -172,10 +172,14 @@ def fits_part(files: list[Path]) -> list[str]:
         "| estimator | fit scenes before -> after | held-out before -> after | held-out cut | target | steps |",
         "|---|---|---|---|---|---|",
     ]
+    denoisers = []
     for f in files:
         d = json.loads(f.read_text())
         fit = d.get("fit") or {}
         e = d["estimator"]
+        if f.stem != e:  # a denoiser fit (fitted:<estimator>_<denoiser>): its own table below
+            denoisers.append((f.stem.removeprefix(e + "_"), e, fit))
+            continue
         hb, ha = fit.get("holdout_before"), fit.get("holdout_after")
         cut = None if not hb or ha is None else 100.0 * (1.0 - ha / hb)
         t = FIT_TARGETS.get(e)
@@ -192,6 +196,28 @@ def fits_part(files: list[Path]) -> list[str]:
             + ("- | - | " if cut is None else f"{hb:.4f} -> {ha:.4f} | {cut:.1f}% | ")
             + f"{verdict} | {fit.get('steps', '-')} |"
         )
+    if denoisers:
+        lines += [
+            "",
+            "Shipped denoiser fits (the denoiser's weights fitted on the estimator's low-sample output; before ="
+            " the denoiser's start: a Gaussian for the kernel, the default bilateral; the table against every"
+            " baseline at the same tap count is in the fitted README):",
+            "",
+            "| denoiser | estimator, samples | taps | fit scenes before -> after | held-out before -> after | steps |",
+            "|---|---|---|---|---|---|",
+        ]
+        for name, e, fit in denoisers:
+            hb, ha, before, after = (
+                fit.get(k) for k in ("holdout_before", "holdout_after", "loss_before", "loss_after")
+            )
+            taps = "-" if fit.get("radius") is None else 2 * int(fit["radius"]) + 1
+            lines.append(
+                f"| {name} | {e}, {fit.get('samples', '-')} | {taps} | "
+                + ("-" if before is None or after is None else f"{before:.4f} -> {after:.4f}")
+                + " | "
+                + ("-" if hb is None or ha is None else f"{hb:.4f} -> {ha:.4f}")
+                + f" | {fit.get('steps', '-')} |"
+            )
     return lines
 
 

@@ -104,6 +104,9 @@ DOC_ANCHORS = {
         "bounds",
         "compile-time",
         "cpu-features",
+        "texture-sampling",
+        "the-whole-frame",
+        "ray-tracing",
     },
 }
 _SOURCES = sorted(pathlib.Path(jaxfx.__file__).parent.rglob("*.py"))
