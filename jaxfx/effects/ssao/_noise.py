@@ -82,7 +82,7 @@ class Noise(NamedTuple):
     def rotation(self, scale: float) -> tuple[jax.Array, jax.Array]:
         """``(cos, sin)`` planes of the angle ``2 pi scale a``. For the tables they are
         tabulated in numpy and tiled (XLA:CPU evaluates sin/cos/atan2 as scalar library
-        calls, ~40x slower than an add); for key noise they are computed."""
+        calls: docs/performance.md#gathers-convolutions-and-resize); for key noise they are computed."""
         if self.table is None:
             angle = (2.0 * math.pi * scale) * self.a
             return jnp.cos(angle), jnp.sin(angle)
