@@ -177,34 +177,55 @@ def markdown(result: dict) -> str:
     return "\n".join(lines)
 
 
+def _runs_of(doc: dict) -> list[tuple[dict, list[dict]]]:
+    """``(run, rows)`` per run of a ``--json`` result: one for a single run, one per merged run
+    for an earlier merge (its rows told apart by section)."""
+    if "runs" in doc:
+        return [(run, [r for r in doc["rows"] if r["section"] in run["sections"]]) for run in doc["runs"]]
+    run = {
+        "sections": doc.get("sections") or sorted({r["section"] for r in doc["rows"]}),
+        "date": doc["date"],
+        "bandwidth_gbs": doc["bandwidth_gbs"],
+        "load_average": doc.get("load_average"),
+        "repeats": doc["repeats"],
+        "quick": doc["quick"],
+    }
+    return [(run, doc["rows"])]
+
+
 def merge_results(paths: list[Path]) -> dict:
     """One result from several ``--json`` results (e.g. one run per section, so a long run that
     stops keeps its finished sections): the rows in order, the first run's machine, and per run
-    its sections, date, copy bandwidth and load (each row's bound used its own run's bandwidth)."""
+    its sections, date, copy bandwidth and load (each row's bound used its own run's bandwidth).
+    An input may itself be a merge; a section measured again by a later input replaces the
+    earlier rows of that section (so one section can be rerun into a committed merge)."""
     docs = [json.loads(Path(p).read_text()) for p in paths]
     if not docs:
         raise ValueError("merge_results: no results given")
-    runs = [
-        {
-            "sections": d.get("sections") or sorted({r["section"] for r in d["rows"]}),
-            "date": d["date"],
-            "bandwidth_gbs": d["bandwidth_gbs"],
-            "load_average": d.get("load_average"),
-            "repeats": d["repeats"],
-            "quick": d["quick"],
-        }
-        for d in docs
-    ]
+    runs: list[tuple[dict, list[dict]]] = []
+    for d in docs:
+        for run, rows in _runs_of(d):
+            new = set(run["sections"])
+            runs = [
+                (
+                    {**r, "sections": [s for s in r["sections"] if s not in new]},
+                    [x for x in xs if x["section"] not in new],
+                )
+                for r, xs in runs
+            ]
+            runs = [(r, xs) for r, xs in runs if r["sections"]]
+            runs.append((run, rows))
+    metas = [r for r, _ in runs]
     return dict(
-        date=f"{docs[0]['date']} .. {docs[-1]['date']}" if len(docs) > 1 else docs[0]["date"],
-        quick=any(d["quick"] for d in docs),
-        repeats=min(d["repeats"] for d in docs),
+        date=f"{metas[0]['date']} .. {metas[-1]['date']}" if len(metas) > 1 else metas[0]["date"],
+        quick=any(r["quick"] for r in metas),
+        repeats=min(r["repeats"] for r in metas),
         machine=docs[0]["machine"],
-        bandwidth_gbs=sorted(d["bandwidth_gbs"] for d in docs)[len(docs) // 2],
+        bandwidth_gbs=sorted(r["bandwidth_gbs"] for r in metas)[len(metas) // 2],
         bandwidth_method=docs[0].get("bandwidth_method", "fastest of 7 numpy copies of 64 MiB, read + write"),
-        sections=[s for r in runs for s in r["sections"]],
-        runs=runs,
-        rows=[r for d in docs for r in d["rows"]],
+        sections=[s for r in metas for s in r["sections"]],
+        runs=metas,
+        rows=[x for _, xs in runs for x in xs],
     )
 
 

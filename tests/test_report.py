@@ -192,3 +192,35 @@ def test_readme_section_is_what_update_readme_writes():
     import update_readme
 
     assert update_readme.current() == update_readme.render()
+
+
+def test_bench_merge_keeps_runs_and_a_later_section_replaces_the_earlier_one(tmp_path, monkeypatch):
+    # hand-made --json results: a merge of two runs (a, b), then a rerun of section b alone
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parent.parent / "scripts"))
+    import bench
+
+    def run(sections, date, bw, rows):
+        return dict(
+            date=date,
+            quick=False,
+            repeats=3,
+            machine={"cpu": "x"},
+            bandwidth_gbs=bw,
+            sections=sections,
+            rows=[{"section": s, "name": n} for s, n in rows],
+        )
+
+    paths = []
+    for i, doc in enumerate(
+        [run(["a"], "d1", 10.0, [("a", "a1")]), run(["b"], "d2", 20.0, [("b", "b1"), ("b", "b2")])]
+    ):
+        paths.append(tmp_path / f"{i}.json")
+        paths[-1].write_text(json.dumps(doc))
+    first = tmp_path / "merged.json"
+    first.write_text(json.dumps(bench.merge_results(paths)))
+    rerun = tmp_path / "rerun.json"
+    rerun.write_text(json.dumps(run(["b"], "d3", 30.0, [("b", "b3")])))
+    out = bench.merge_results([first, rerun])
+    assert [r["name"] for r in out["rows"]] == ["a1", "b3"]
+    assert [(r["sections"], r["date"]) for r in out["runs"]] == [(["a"], "d1"), (["b"], "d3")]
+    assert out["sections"] == ["a", "b"] and out["date"] == "d1 .. d3"
