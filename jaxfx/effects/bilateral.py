@@ -53,7 +53,7 @@ import numpy as np
 from jax import lax
 
 from jaxfx import _checks
-from jaxfx._numerics import compute_dtype, safe_divide_wide
+from jaxfx._numerics import compute_dtype, dot3, safe_divide_wide
 from jaxfx.effects._fusion import own_buffer
 
 __all__ = ["BilateralParams", "cross_bilateral", "joint_upsample"]
@@ -217,13 +217,17 @@ def _check_guides(fn: str, values: Any, depth: Any, normals: Any):
 
 
 def _unit_normals(n: jax.Array) -> jax.Array:
-    """(..., 3) normals made unit length; zero-length or non-finite ones become (0, 0, 1)."""
-    finite = jnp.all(jnp.isfinite(n), axis=-1, keepdims=True)
+    """(..., 3) normals made unit length; zero-length or non-finite ones become (0, 0, 1).
+    The three components are combined as planes: reductions over a trailing axis of 3 compile
+    to slow library fusions on XLA:CPU (docs/performance.md#planes-not-channels)."""
+    x, y, z = n[..., 0:1], n[..., 1:2], n[..., 2:3]
+    finite = jnp.isfinite(x) & jnp.isfinite(y) & jnp.isfinite(z)
     n = jnp.where(finite, n, jnp.zeros((), n.dtype))
-    m = jnp.max(jnp.abs(n), axis=-1, keepdims=True)
+    a = jnp.abs(n)
+    m = jnp.maximum(jnp.maximum(a[..., 0:1], a[..., 1:2]), a[..., 2:3])
     ok = m > 0
     v = safe_divide_wide(n, m)  # components in [-1, 1]: the square cannot under- or overflow
-    len2 = jnp.sum(v * v, axis=-1, keepdims=True)
+    len2 = dot3((v[..., 0:1], v[..., 1:2], v[..., 2:3]), (v[..., 0:1], v[..., 1:2], v[..., 2:3]))
     v = v * lax.rsqrt(jnp.where(ok, len2, jnp.ones((), n.dtype)))
     return jnp.where(ok, v, jnp.asarray([0.0, 0.0, 1.0], n.dtype))
 
