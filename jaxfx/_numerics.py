@@ -112,16 +112,20 @@ def concrete(x: Any, dtype: Any = None) -> np.ndarray | None:
         return None
 
 
-def ao_ray_offset(position: jax.Array, *, axis: int = -1) -> jax.Array:
+def ao_ray_offset(position: jax.Array, eye: jax.Array, *, axis: int = -1) -> jax.Array:
     """How far an AO ray's origin is pushed along the normal to avoid self-hits.
 
-    ``max(1e-4, 2e-6 max_i |p_i|)`` for world positions with the components on ``axis``: an
-    absolute floor for scenes near the origin and a relative term for far ones (float32 keeps
-    about 7 digits, so 2e-6 of the largest coordinate clears its rounding).
+    ``max(2e-6 max_i |p_i|, 2e-5 |p - eye|)`` for world positions ``p`` with the components on
+    ``axis`` seen from the camera at ``eye`` (3,): the first term clears float32 rounding of large
+    coordinates (about 6e-8 relative), the second the error of a hit point found at distance
+    ``|p - eye|`` along a primary ray. Both scale with the scene, so ground truth is the same for a
+    scene of any size (a scene scaled by ``s`` with its reach gives the same AO).
     See docs/references.md#ambient-occlusion.
     """
-    p = jnp.asarray(position)
-    return jnp.maximum(jnp.asarray(1e-4, p.dtype), 2e-6 * jnp.max(jnp.abs(p), axis=axis))
+    p = jnp.moveaxis(jnp.asarray(position), axis, -1)
+    e = jnp.reshape(jnp.asarray(eye, p.dtype), (1,) * (p.ndim - 1) + (3,))
+    dist = safe_norm(p - e, axis=-1)
+    return jnp.maximum(2e-6 * jnp.max(jnp.abs(p), axis=-1), 2e-5 * dist)
 
 
 HALF_DTYPES = (jnp.float16, jnp.bfloat16)

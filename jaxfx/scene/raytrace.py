@@ -8,9 +8,10 @@ Conventions (docs/design.md#conventions, docs/references.md#ambient-occlusion), 
 * Every surface is two-sided. Normals (world and view space) face the camera. Ties between
   primitives at exactly the same distance go to the lower primitive index.
 * AO rays start at the hit point offset along the camera-facing normal by
-  ``max(1e-4, 2e-6 max_i |p_i|)`` (:func:`ao_ray_offset`), are cosine distributed about that
-  normal (``r = sqrt(u1)``, ``φ = 2π u2``, local ``(r cos φ, r sin φ, sqrt(1 - u1))``), and a
-  ray is occluded when it hits anything at a distance ``0 < t < max_distance`` from its origin.
+  ``max(2e-6 max_i |p_i|, 2e-5 |p - eye|)`` (:func:`ao_ray_offset`: it scales with the scene),
+  are cosine distributed about that normal (``r = sqrt(u1)``, ``φ = 2π u2``, local
+  ``(r cos φ, r sin φ, sqrt(1 - u1))``), and a ray is occluded when it hits anything at a
+  distance ``0 < t < max_distance`` from its origin.
   Visibility is ``1 - occluded / N`` with binomial standard error ``sqrt(V (1 - V) / N)``.
 
 Implementation (docs/references.md#ray-tracing): primitives are held as a structure of arrays;
@@ -313,25 +314,31 @@ def _trace_gbuffer(fn: str, scene: Any, chunk_size: Any, progress: Any, bvh: Any
 # --- ambient occlusion ------------------------------------------------------------------------
 
 
-def ao_ray_offset(position: jax.Array) -> jax.Array:
+def ao_ray_offset(position: jax.Array, eye: jax.Array) -> jax.Array:
     """Distance by which an AO ray origin is moved off the surface along its normal.
 
-    ``max(1e-4, 2e-6 max_i |p_i|)`` (docs/references.md#ambient-occlusion).
+    ``max(2e-6 max_i |p_i|, 2e-5 |p - eye|)``: relative to the largest coordinate (float32
+    rounding of far-off scenes) and to the distance from the camera (the hit point's own error),
+    so it scales with the scene and ground truth is the same at any scene scale
+    (docs/references.md#ambient-occlusion).
 
     Args:
-        position: world positions (..., 3), floating.
+        position: world positions (..., 3), floating (a G-buffer's ``position``).
+        eye: the camera position (3,) the positions were traced from (``scene.camera.eye``).
 
     Returns:
         (...) offsets in world units, in the dtype of ``position``.
 
     Raises:
         TypeError: ``position`` is not floating.
-        ValueError: its last axis is not 3.
+        ValueError: its last axis is not 3, or ``eye`` is not a 3-vector.
     """
     fn = "ao_ray_offset"
     _checks.check_floating(fn, "position", position)
     _checks.check_trailing(fn, "position", position, 3)
-    return _offset(jnp.asarray(position), axis=-1)
+    if jnp.shape(eye) != (3,):
+        raise ValueError(f"{fn}: eye must be a 3-vector (the camera position), got shape {jnp.shape(eye)}")
+    return _offset(jnp.asarray(position), eye, axis=-1)
 
 
 def _uniform(bits: jax.Array, dtype: Any) -> jax.Array:
@@ -346,6 +353,7 @@ def _ao_impl(
     key,
     geom: Geom,
     bvh: BVH | None,
+    eye,
     position,
     normal,
     mask,
@@ -372,7 +380,7 @@ def _ao_impl(
     def body(args):
         i, pc, nc, mc, ic = args
         nv = (nc[0], nc[1], nc[2])
-        eps = _offset(pc, axis=0)
+        eps = _offset(pc, eye, axis=0)
         o = tuple(pc[k] + eps * nv[k] for k in range(3))
         tv, bv = orthonormal_basis(nv)
         keys = jax.vmap(jax.random.fold_in, in_axes=(None, 0))(key, ic)
@@ -532,6 +540,7 @@ def ambient_occlusion(
         key,
         geometry(scene, dtype),
         _pick_bvh(fn, scene, bvh),
+        jnp.asarray(scene.camera.eye, dtype),
         position,
         normal,
         mask,

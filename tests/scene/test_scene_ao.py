@@ -93,8 +93,41 @@ def test_no_self_occlusion_at_large_coordinates():
     v, err = ambient_occlusion(KEY, s, gb, samples=N, max_distance=0.3)
     np.testing.assert_array_equal(np.asarray(v), 1.0)
     np.testing.assert_allclose(
-        np.asarray(ao_ray_offset(gb.position))[np.asarray(gb.mask)], 2e-6 * 1000.0 * 1.001, rtol=2e-3
+        np.asarray(ao_ray_offset(gb.position, s.camera.eye))[np.asarray(gb.mask)], 2e-6 * 1000.0 * 1.001, rtol=2e-3
     )
+
+
+def test_ray_offset_is_relative_to_coordinates_and_camera_distance():
+    # max(2e-6 max_i |p_i|, 2e-5 |p - eye|), written out in numpy
+    p = np.array([[0.0, 0.0, 0.0], [1e3, -2e3, 5.0], [1e-3, 0.0, 0.0], [3.0, 4.0, 0.0]], np.float32)
+    eye = np.array([0.0, 0.0, 1e-3], np.float32)
+    want = np.maximum(2e-6 * np.abs(p).max(-1), 2e-5 * np.linalg.norm(p - eye, axis=-1))
+    got = ao_ray_offset(jnp.asarray(p), jnp.asarray(eye))
+    assert got.dtype == jnp.float32
+    np.testing.assert_allclose(np.asarray(got), want, rtol=1e-6)
+    with pytest.raises(ValueError, match="ao_ray_offset: eye"):
+        ao_ray_offset(jnp.asarray(p), jnp.zeros(2))
+
+
+@pytest.mark.parametrize("scale", [1e-3, 1e3])
+def test_ground_truth_is_the_same_at_any_scene_scale(scale):
+    """The sphere over the floor scaled with its camera and reach: the same rays hit the same
+    things, so visibility agrees with the unit scene but for rays that graze an edge."""
+
+    def scene(k):
+        c = cam((0, -0.01 * k, 6 * k), (0, 0, 0), up=(0, 1, 0), size=24)
+        c["near"], c["far"] = 0.05 * k, 100.0 * k
+        return make_scene(c, [plane([0, 0, 0], [0, 0, 1]), sphere([0, 0, 1.5 * k], 0.5 * k)])
+
+    def trace(k):
+        s = scene(k)
+        gb = gbuffer(s)
+        return gb, ambient_occlusion(KEY, s, gb, samples=64, max_distance=2.0 * k)[0]
+
+    (gb1, v1), (gbs, vs) = trace(1.0), trace(scale)
+    np.testing.assert_array_equal(np.asarray(gbs.mask), np.asarray(gb1.mask))
+    diff = np.abs(np.asarray(vs) - np.asarray(v1))
+    assert np.mean(diff > 0) < 0.02 and diff.max() <= 2 / 64, (np.mean(diff > 0), diff.max())
 
 
 def test_sphere_above_floor():
