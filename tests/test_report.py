@@ -135,8 +135,7 @@ def test_writes_every_file(rep, tmp_path):
     assert "bounded at each scene's reach D" in md
     front = [s["label"] for s in rep.summary if s["pareto"]]
     assert md.count("| * |") == len(front)
-    if all(R.fitted_denoiser(e) is None for e in ("hemisphere", "gtao")):  # the shipped files carry none today
-        assert "No fitted denoiser was shipped" in md
+    assert "Fitted denoiser: a shipped denoiser fit" not in md  # POINTS use no fitted denoiser
     assert (tmp_path / "out" / "pareto.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
@@ -182,6 +181,30 @@ def test_fitted_denoiser_from_a_params_file(monkeypatch):
     assert (cfg.denoise, cfg.denoise_radius) == ("kernel", 1)
     pts = R.sweep(quick=True, estimators=("hemisphere", "sao"), denoisers=("none", "fitted"))
     assert {p.estimator for p in pts if p.denoise == "fitted"} == {"hemisphere"}
+
+
+def test_fitted_denoiser_is_the_shipped_denoiser_fit():
+    # hemisphere's SSAO fit carries no denoiser; its shipped denoiser fit fitted:hemisphere_kernel
+    # (scripts/fit_blur.py, 4 samples, 9 taps) is what the "fitted" denoiser applies
+    kernel = paramfile.fitted_params("hemisphere_kernel")
+    assert R.fitted_denoiser("hemisphere") == ("kernel", len(kernel["ao_kernel"]) - 1)
+    assert R.fitted_denoiser_source("hemisphere") == "fitted:hemisphere_kernel"
+    assert R.fitted_denoiser("sao") is None and R.fitted_denoiser_source("sao") is None
+    pts = R.sweep(estimators=("hemisphere", "sao"), samples=(4, 16))
+    labels = {p.label for p in pts}
+    want = {"hemisphere-4-full-fitted-default", "hemisphere-16-full-fitted-fitted", "hemisphere-4-full-fitted-fitted"}
+    assert want <= labels
+    assert not any(p.estimator == "sao" and p.denoise == "fitted" for p in pts)
+    point = R.SweepPoint("hemisphere", 4, False, "fitted", "fitted")
+    cfg = point.config()
+    assert (cfg.denoise, cfg.denoise_radius) == ("kernel", len(kernel["ao_kernel"]) - 1)
+    frame, _, d_reach = _frame_and_truth()
+    params = R.point_params(point, cfg, frame, None)
+    np.testing.assert_array_equal(np.asarray(params.ao_kernel), np.asarray(kernel["ao_kernel"], np.float32))
+    # the SSAO params are the estimator's shipped fit (the one the kernel was fitted on), at the reach
+    want = paramfile.to_world(paramfile.fitted_params("hemisphere")["ssao"], d_reach)
+    for got, ref in zip(jax.tree.leaves(params.ssao), jax.tree.leaves(want), strict=True):
+        np.testing.assert_array_equal(np.asarray(got), np.asarray(ref))
 
 
 def test_readme_section_is_what_update_readme_writes():

@@ -28,7 +28,16 @@ and the CLI).
 from jaxfx.report.command import add_report_parser, cmd_report, run_report
 from jaxfx.report.machine import machine_info, machine_line
 from jaxfx.report.pareto import pareto_mask
-from jaxfx.report.sweep import SweepPoint, evaluate_point, fitted_denoiser, reach, ssao_options, sweep
+from jaxfx.report.sweep import (
+    SweepPoint,
+    evaluate_point,
+    fitted_denoiser,
+    fitted_denoiser_source,
+    point_params,
+    reach,
+    ssao_options,
+    sweep,
+)
 from jaxfx.report.write import Report, write_report
 
 __all__ = [
@@ -40,6 +49,8 @@ __all__ = [
     "reach",
     "evaluate_point",
     "fitted_denoiser",
+    "fitted_denoiser_source",
+    "point_params",
     "machine_info",
     "machine_line",
     "run_report",

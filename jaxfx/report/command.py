@@ -29,7 +29,16 @@ import numpy as np
 from jaxfx import pipeline
 from jaxfx.report.machine import machine_info
 from jaxfx.report.pareto import pareto_mask
-from jaxfx.report.sweep import SweepPoint, evaluate_point, fitted_denoiser, point_params, reach, render_fn, sweep
+from jaxfx.report.sweep import (
+    SweepPoint,
+    evaluate_point,
+    fitted_denoiser,
+    fitted_denoiser_source,
+    point_params,
+    reach,
+    render_fn,
+    sweep,
+)
 from jaxfx.report.write import Report, write_report
 
 __all__ = ["run_report", "add_report_parser", "cmd_report"]
@@ -357,12 +366,13 @@ def _denoiser_note(points: Sequence[SweepPoint]) -> str:
     """What the ``"fitted"`` denoiser of the sweep stands for, or that none was shipped."""
     used = sorted({p.estimator for p in points if p.denoise == "fitted"})
     if used:
-        kinds = ", ".join(f"{e}: {fitted_denoiser(e)[0]}" for e in used)
-        return f"fitted denoiser: the ao_kernel / bilateral params of jaxfx/data/fitted/<estimator>.json ({kinds})"
+        kinds = "; ".join(f"{e}: the {fitted_denoiser(e)[0]} of {fitted_denoiser_source(e)}" for e in used)
+        return f"fitted denoiser: a shipped denoiser fit (jaxfx/data/fitted/) - {kinds}"
     ests = sorted({p.estimator for p in points})
     if any(fitted_denoiser(e) is not None for e in ests):
         return ""
     return (
         "no fitted denoiser was shipped: no fitted params file of these estimators carries ao_kernel or bilateral "
-        "params, so the denoiser axis has no 'fitted' entry"
+        "params and none has a denoiser fit (fitted:<estimator>_kernel / _bilateral), so the denoiser axis has no "
+        "'fitted' entry"
     )

@@ -5,9 +5,10 @@ denoiser, default or fitted params); :func:`sweep` lists the report's points,
 :func:`evaluate_point` renders one through :func:`jaxfx.pipeline.render_frame` and measures it
 against ground truth (masked RMSE, MAE, bias). Fitted params come from the estimator's
 shipped params file (:func:`jaxfx.effects.paramfile.fitted_params`, reach units, scaled by
-:func:`reach`); the ``"fitted"`` denoiser is the file's ``ao_kernel`` (the ``"kernel"``
-denoiser) or ``bilateral`` params, offered only where the file has them
-(docs/design.md#reports).
+:func:`reach`); the ``"fitted"`` denoiser is a shipped denoiser fit: the ``ao_kernel`` (the
+``"kernel"`` denoiser) or ``bilateral`` params of that file, else of the estimator's own
+denoiser fit (``fitted:<estimator>_kernel``, then ``fitted:<estimator>_bilateral``), offered
+only where one exists (docs/design.md#reports).
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ __all__ = [
     "reach",
     "evaluate_point",
     "fitted_denoiser",
+    "fitted_denoiser_source",
     "point_params",
     "render_fn",
 ]
@@ -129,6 +131,29 @@ def _fitted_file(estimator: str) -> dict[str, Any] | None:
         return None
 
 
+def _denoiser_file(estimator: str) -> tuple[str, dict[str, Any]] | None:
+    """``(name, params)`` of the shipped fit the ``"fitted"`` denoiser of ``estimator`` reads:
+    the estimator's own fitted params file where it carries ``ao_kernel`` or ``bilateral``, else
+    its first shipped denoiser fit (``<estimator>_kernel``, ``<estimator>_bilateral``), else None."""
+    carries = lambda d: d is not None and (d.get("ao_kernel") is not None or d.get("bilateral") is not None)  # noqa: E731
+    own = _fitted_file(estimator)
+    if carries(own):
+        return estimator, own
+    try:
+        from jaxfx.effects import paramfile
+    except ImportError:
+        return None
+    for kind in paramfile.DENOISED_FITS:
+        name = f"{estimator}_{kind}"
+        try:
+            d = paramfile.fitted_params(name)
+        except (FileNotFoundError, ValueError, OSError):
+            continue
+        if carries(d):
+            return name, d
+    return None
+
+
 def fitted_denoiser(estimator: str) -> tuple[str, int | None] | None:
     """The pipeline denoiser the ``"fitted"`` denoiser of ``estimator`` stands for.
 
@@ -136,21 +161,37 @@ def fitted_denoiser(estimator: str) -> tuple[str, int | None] | None:
       estimator: one of :data:`jaxfx.effects.ssao.ESTIMATORS`.
 
     Returns:
-      ``("kernel", radius)`` where the shipped fitted params file carries ``ao_kernel``
-      (``radius = len(ao_kernel) - 1``), else ``("bilateral", None)`` (the config's own
-      radius) where it carries ``bilateral``, else None: no fitted denoiser was shipped.
+      ``("kernel", radius)`` where the shipped fit it reads (the estimator's fitted params
+      file, else its shipped denoiser fit ``fitted:<estimator>_kernel`` or ``_bilateral``)
+      carries ``ao_kernel`` (``radius = len(ao_kernel) - 1``), ``("bilateral", None)`` (the
+      config's own radius) where it carries ``bilateral``, else None: no fitted denoiser was
+      shipped.
 
     Raises:
       Nothing of its own: an unknown estimator or an unreadable file gives None.
     """
-    fitted = _fitted_file(estimator)
-    if fitted is None:
+    found = _denoiser_file(estimator)
+    if found is None:
         return None
+    fitted = found[1]
     if fitted.get("ao_kernel") is not None:
         return "kernel", len(fitted["ao_kernel"]) - 1
-    if fitted.get("bilateral") is not None:
-        return "bilateral", None
-    return None
+    return "bilateral", None
+
+
+def fitted_denoiser_source(estimator: str) -> str | None:
+    """The shipped fit (``fitted:NAME``) that :func:`fitted_denoiser` reads, or None."""
+    found = _denoiser_file(estimator)
+    return None if found is None else f"fitted:{found[0]}"
+
+
+def _denoiser_samples(estimator: str) -> int | None:
+    """The samples per pixel a shipped denoiser fit of ``estimator`` was made at (its ``fit``
+    record), where that is known."""
+    found = _denoiser_file(estimator)
+    fit = {} if found is None else (found[1].get("fit") or {})
+    n = fit.get("samples")
+    return int(n) if isinstance(n, (int, float)) and n >= 1 else None
 
 
 def reach(frame: pipeline.Frame, max_distance: float | None) -> float:
@@ -219,8 +260,12 @@ def sweep(
                         continue
                     out.append(SweepPoint(e, n, half, d))
         if fitted and _fitted_file(e) is not None:
-            for d in dict.fromkeys(("bilateral", *mine[:1])):
-                out.append(SweepPoint(e, 16 if 16 in counts else max(counts), False, d, "fitted"))
+            n_fit = 16 if 16 in counts else max(counts)
+            for d in dict.fromkeys(("bilateral", *mine[:1], *(("fitted",) if "fitted" in mine else ()))):
+                out.append(SweepPoint(e, n_fit, False, d, "fitted"))
+            n_den = _denoiser_samples(e)
+            if "fitted" in mine and n_den is not None and n_den != n_fit:  # the denoiser fit's own setting
+                out.append(SweepPoint(e, n_den, False, "fitted", "fitted"))
     return out
 
 
@@ -238,7 +283,8 @@ def point_params(
     Returns:
       :class:`jaxfx.pipeline.PipelineParams`: the defaults; for ``params="fitted"`` the
       fitted SSAO (and bilateral) params of the estimator scaled to the frame's reach; for
-      the ``"fitted"`` denoiser the file's ``ao_kernel`` or ``bilateral`` params.
+      the ``"fitted"`` denoiser the ``ao_kernel`` or ``bilateral`` params of the shipped fit
+      :func:`fitted_denoiser_source` names.
 
     Raises:
       ValueError: from :func:`jaxfx.pipeline.default_params` for an invalid ``config``.
@@ -246,17 +292,18 @@ def point_params(
     import equinox as eqx
 
     params = pipeline.default_params(config)
-    fitted = _fitted_file(point.estimator) if "fitted" in (point.params, point.denoise) else None
-    if fitted is None:
-        return params
-    if point.params == "fitted":
+    if point.params == "fitted" and (fitted := _fitted_file(point.estimator)) is not None:
         from jaxfx.effects import paramfile
 
         params = eqx.tree_at(lambda p: p.ssao, params, paramfile.to_world(fitted["ssao"], reach(frame, max_distance)))
-    if fitted.get("bilateral") is not None:
-        params = eqx.tree_at(lambda p: p.bilateral, params, fitted["bilateral"])
-    if point.denoise == "fitted" and fitted.get("ao_kernel") is not None:
-        params = eqx.tree_at(lambda p: p.ao_kernel, params, jnp.asarray(fitted["ao_kernel"], jnp.float32))
+        if fitted.get("bilateral") is not None:
+            params = eqx.tree_at(lambda p: p.bilateral, params, fitted["bilateral"])
+    if point.denoise == "fitted" and (found := _denoiser_file(point.estimator)) is not None:
+        den = found[1]
+        if den.get("ao_kernel") is not None:
+            params = eqx.tree_at(lambda p: p.ao_kernel, params, jnp.asarray(den["ao_kernel"], jnp.float32))
+        elif den.get("bilateral") is not None:
+            params = eqx.tree_at(lambda p: p.bilateral, params, den["bilateral"])
     return params
 
 
