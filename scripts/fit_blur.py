@@ -9,7 +9,8 @@ scenes and the held-out scenes (never fitted):
 - the default bilateral (``BilateralParams()``);
 - the fitted kernel: a symmetric separable kernel, its half weights fitted
   (:func:`jaxfx.fit.fit_denoiser`, started from the fixed Gaussian);
-- the fitted bilateral: ``sigma_space``, ``depth_sigma`` and ``normal_power`` fitted.
+- the fitted bilateral: ``sigma_space``, ``depth_sigma`` and ``normal_power`` fitted (started at
+  the fixed Gaussian's sigma, then :func:`jaxfx.fit.fit_denoiser`'s scan of edge-stopping starts).
 
 Every image is rendered by :func:`jaxfx.pipeline.render_frame`. Writes ``OUT/README.md`` (the
 table), ``OUT/<estimator>_<denoiser>.json`` and, with ``--write``,
@@ -46,6 +47,13 @@ from jaxfx.fit.command import FIT_SCENES, HOLDOUT_SCENES  # noqa: E402
 
 FITTED = ROOT / "jaxfx" / "data" / "fitted"
 BEGIN, END = "<!-- denoisers: scripts/fit_blur.py -->", "<!-- /denoisers -->"
+
+
+def _load() -> str:
+    try:
+        return Path("/proc/loadavg").read_text().split()[0]
+    except OSError:
+        return "unknown"
 
 
 def _rms(v):
@@ -98,10 +106,16 @@ def main(argv=None) -> int:
         print(f"{name}: fit scenes {rows[name][0]:.5f}, held out {rows[name][1]:.5f}", flush=True)
 
     score("none", RenderSpec(e, o), {"ssao": p})
+    if opts:  # the same estimator with 16x the samples and no denoiser: what is left without the noise
+        many = tuple(sorted({**opts, "samples": 16 * a.samples}.items()))
+        score(f"none, {16 * a.samples} samples (little noise left)", RenderSpec(e, many), {"ssao": p})
     score(f"fixed Gaussian (sigma {sigma:g})", RenderSpec(e, o, "gaussian", r), {"ssao": p, "ao_sigma": sigma})
     score("default bilateral", RenderSpec(e, o, "bilateral", r), {"ssao": p, "bilateral": BilateralParams()})
     fits = {}
-    for d, start in (("kernel", gaussian_half_kernel(r, sigma)), ("bilateral", None)):
+    # both fitted denoisers start from the fixed Gaussian they are compared with: the kernel is
+    # its half weights, the bilateral its sigma (the start scan then tries weaker edge stopping)
+    starts = (("kernel", gaussian_half_kernel(r, sigma)), ("bilateral", BilateralParams(sigma_space=sigma)))
+    for d, start in starts:
         t1 = time.perf_counter()
         res = fit_denoiser(
             fit_sc,
@@ -169,7 +183,7 @@ def main(argv=None) -> int:
         + ", ".join(f"{n} {float(getattr(bp, n)):.4g}" for n in ("sigma_space", "depth_sigma", "normal_power"))
         + f". Solver: kernel {fits['kernel'].result} ({fits['kernel'].steps} steps), bilateral "
         f"{fits['bilateral'].result} ({fits['bilateral'].steps} steps). Total wall time "
-        f"{time.perf_counter() - t0:.0f} s on 2 shared cores (ratios only).",
+        f"{time.perf_counter() - t0:.0f} s; load average {_load()}.",
     ]
     if sweep:
         row = f"| {2 * r + 1} | {rows[f'fixed Gaussian (sigma {sigma:g})'][0]:.5f} -> {rows['fitted kernel'][0]:.5f} | "
