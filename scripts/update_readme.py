@@ -61,6 +61,17 @@ def _load(load: Any) -> str:
     return f"load average {load[0]:.1f}"
 
 
+def _load_meaning(load: Any, machine: dict[str, Any]) -> str:
+    """What a run's load says about its times (the rule of ``jaxfx.report.load_note``): within one
+    of the cores it used, the run had the machine to itself; above, the times are ratios."""
+    if not isinstance(load, dict):
+        return ""
+    cores = int(machine.get("cores_usable") or machine.get("cores") or 1)
+    if max(load["start"][0], load["end"][0]) <= cores + 1:
+        return ": the run's own threads on otherwise idle cores"
+    return ": a shared machine, so times are ratios between configurations"
+
+
 def _label(s: dict[str, Any]) -> str:
     res = "half res" if s["half_resolution"] else "full res"
     return f"{s['estimator']} {s['samples']} spp, {res}, {s['denoise']}, {s['params']} params"
@@ -80,7 +91,7 @@ def report_part(doc: dict[str, Any], png: str) -> list[str]:
         f"{', '.join(m['scenes'])} (errors at {err_size}), against time per frame at {ts[1]}x{ts[0]} "
         f"(batch {m['batch_size']}, median of {m['rounds']} interleaved rounds after compilation). "
         f"{len(doc['summary'])} configurations, finished {m['date']}, on {machine_line(m['machine'])}; "
-        f"{_load(m.get('load_average'))}: a shared machine, so times are ratios between configurations.*",
+        f"{_load(m.get('load_average'))}{_load_meaning(m.get('load_average'), m['machine'])}.*",
         "",
     ]
     lines[-2] = lines[-2].rstrip("*") + (

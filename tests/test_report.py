@@ -247,3 +247,12 @@ def test_bench_merge_keeps_runs_and_a_later_section_replaces_the_earlier_one(tmp
     assert [r["name"] for r in out["rows"]] == ["a1", "b3"]
     assert [(r["sections"], r["date"]) for r in out["runs"]] == [(["a"], "d1"), (["b"], "d3")]
     assert out["sections"] == ["a", "b"] and out["date"] == "d1 .. d3"
+
+
+def test_load_note_tells_an_idle_run_from_a_shared_one():
+    idle = {"start": [1.3, 1.0, 0.9], "end": [2.0, 1.5, 1.0]}  # a 2-core run's own two threads
+    shared = {"start": [12.6, 11.0, 9.0], "end": [10.2, 10.0, 9.5]}
+    want = "load average 1.3 at the start, 2.0 at the end: the run's own threads on otherwise idle cores"
+    assert R.load_note(idle, 2) == want
+    assert R.load_note(shared, 2).endswith("a shared machine, so the times are ratios between configurations")
+    assert R.load_note(None, 2) == ""

@@ -26,7 +26,7 @@ and the CLI).
 """
 
 from jaxfx.report.command import add_report_parser, cmd_report, run_report
-from jaxfx.report.machine import machine_info, machine_line
+from jaxfx.report.machine import load_note, machine_info, machine_line
 from jaxfx.report.pareto import pareto_mask
 from jaxfx.report.sweep import (
     SweepPoint,
@@ -52,6 +52,7 @@ __all__ = [
     "fitted_denoiser_source",
     "point_params",
     "machine_info",
+    "load_note",
     "machine_line",
     "run_report",
     "write_report",

@@ -275,7 +275,7 @@ def run_report(
     meta = {
         "scenes": [Path(n).stem for n in names],
         "quick": quick,
-        "error_size": "scene's own" if size is None else f"{size} px wide",
+        "error_size": "each scene's own size" if size is None else f"{size} px wide",
         "time_shape": list(tshape),
         "time_note": (
             f"time per frame at {tshape[1]}x{tshape[0]}"

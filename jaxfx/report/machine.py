@@ -15,7 +15,7 @@ import jax
 
 from jaxfx import xla
 
-__all__ = ["machine_info", "machine_line"]
+__all__ = ["machine_info", "machine_line", "load_note"]
 
 
 def machine_info() -> dict[str, Any]:
@@ -80,3 +80,22 @@ def machine_line(m: dict[str, Any]) -> str:
         f"AVX-512 {'yes' if m.get('avx512') else 'no'} (flags: {flags}); jax {m['jax']} / jaxlib {m['jaxlib']}, "
         f"backend {m['backend']}; allocator {m['allocator']}; XLA_FLAGS={m['xla_flags'] or '(none)'}"
     )
+
+
+def load_note(load: dict[str, Any] | None, cores: int) -> str:
+    """The 1-minute load averages of a run (``{"start": [...], "end": [...]}``, as
+    ``os.getloadavg``) and what they say about its times: a run whose load stayed within one of
+    the ``cores`` it used had the machine to itself (its own threads are the load); above that
+    other work shared the cores and its times are ratios between its own rows.
+
+    Returns:
+      ``""`` for no record, else e.g. ``"load average 1.3 at the start, 2.0 at the end: the run's
+      own threads on otherwise idle cores"``.
+    """
+    if not load:
+        return ""
+    start, end = float(load["start"][0]), float(load["end"][0])
+    text = f"load average {start:.1f} at the start, {end:.1f} at the end"
+    if max(start, end) <= cores + 1:
+        return text + ": the run's own threads on otherwise idle cores"
+    return text + ": a shared machine, so the times are ratios between configurations"

@@ -15,7 +15,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from jaxfx.report.machine import machine_line
+from jaxfx.report.machine import load_note, machine_line
 
 __all__ = ["Report", "write_report"]
 
@@ -47,13 +47,9 @@ CSV_FIELDS = (
 )  # fmt: skip
 
 
-def _load_text(load: dict[str, Any] | None) -> str:
-    if not load:
-        return ""
-    return (
-        f" Load average (1 min) {load['start'][0]:.1f} at the start, {load['end'][0]:.1f} at the end: on a shared "
-        "machine the times are ratios between configurations."
-    )
+def _load_text(load: dict[str, Any] | None, machine: dict[str, Any]) -> str:
+    note = load_note(load, int(machine.get("cores_usable") or machine.get("cores") or 1))
+    return f" {note[0].upper()}{note[1:]}." if note else ""
 
 
 def _markdown(report: Report, *, png_note: str = "") -> str:
@@ -63,7 +59,7 @@ def _markdown(report: Report, *, png_note: str = "") -> str:
     lines = [
         "# jaxfx report: AO error against time per frame",
         "",
-        f"Machine: {machine_line(m['machine'])}." + _load_text(m.get("load_average")),
+        f"Machine: {machine_line(m['machine'])}." + _load_text(m.get("load_average"), m["machine"]),
         "",
         f"Scenes: {', '.join(m['scenes'])} (errors at {m['error_size']}; masked to hit pixels, against "
         f"ray-traced ground truth). Timing: {m['time_note']}. Run {m['date']}{', --quick' if m['quick'] else ''}.",
