@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -44,16 +45,10 @@ from jaxfx.effects import paramfile  # noqa: E402
 from jaxfx.effects.bilateral import BilateralParams  # noqa: E402
 from jaxfx.fit import RenderSpec, evaluate, fit_denoiser, gaussian_half_kernel, prepare_scenes  # noqa: E402
 from jaxfx.fit.command import FIT_SCENES, HOLDOUT_SCENES  # noqa: E402
+from jaxfx.report import load_note  # noqa: E402
 
 FITTED = ROOT / "jaxfx" / "data" / "fitted"
 BEGIN, END = "<!-- denoisers: scripts/fit_blur.py -->", "<!-- /denoisers -->"
-
-
-def _load() -> str:
-    try:
-        return Path("/proc/loadavg").read_text().split()[0]
-    except OSError:
-        return "unknown"
 
 
 def _rms(v):
@@ -85,7 +80,7 @@ def main(argv=None) -> int:
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     cmd = "PYTHONPATH=$PWD python scripts/fit_blur.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    t0 = time.perf_counter()
+    t0, load0 = time.perf_counter(), os.getloadavg()
     kw = {"size": (a.size, a.size), "gt_samples": a.gt_samples, "cache": a.cache}
     fit_sc, held = prepare_scenes(a.scenes, **kw), prepare_scenes(a.holdout, **kw)
     print(f"scenes ready in {time.perf_counter() - t0:.1f} s", flush=True)
@@ -183,7 +178,9 @@ def main(argv=None) -> int:
         + ", ".join(f"{n} {float(getattr(bp, n)):.4g}" for n in ("sigma_space", "depth_sigma", "normal_power"))
         + f". Solver: kernel {fits['kernel'].result} ({fits['kernel'].steps} steps), bilateral "
         f"{fits['bilateral'].result} ({fits['bilateral'].steps} steps). Total wall time "
-        f"{time.perf_counter() - t0:.0f} s; load average {_load()}.",
+        f"{time.perf_counter() - t0:.0f} s; "
+        + load_note({"start": load0, "end": os.getloadavg()}, len(os.sched_getaffinity(0)))
+        + ".",
     ]
     if sweep:
         row = f"| {2 * r + 1} | {rows[f'fixed Gaussian (sigma {sigma:g})'][0]:.5f} -> {rows['fitted kernel'][0]:.5f} | "

@@ -19,6 +19,7 @@ Options: ``--estimator``, ``--size``, ``--points``, ``--gt-samples``, ``--scenes
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -26,9 +27,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from jaxfx.fit import RenderSpec, fit_ssao, grid_search, prepare_scenes, space  # noqa: E402
-from jaxfx.fit._common import DEFAULT_OPTIONS  # noqa: E402
+from jaxfx.fit import DEFAULT_OPTIONS, RenderSpec, fit_ssao, grid_search, prepare_scenes, space  # noqa: E402
 from jaxfx.fit.command import FIT_SCENES  # noqa: E402
+from jaxfx.report import load_note  # noqa: E402
 
 CONFIGS = {
     # name: (anneal, polish, label)
@@ -55,7 +56,7 @@ def main(argv=None) -> int:
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     cmd = "PYTHONPATH=$PWD python scripts/fit_grid.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    t0 = time.perf_counter()
+    t0, load0 = time.perf_counter(), os.getloadavg()
     scenes = prepare_scenes(a.scenes, size=(a.size, a.size), gt_samples=a.gt_samples, cache=a.cache)
     e = a.estimator
     start = space.default_reach_params(e)
@@ -89,7 +90,9 @@ def main(argv=None) -> int:
         "",
         "Grid axes: " + "; ".join(f"`{k}` {[round(v, 4) for v in vs]}" for k, vs in grid.axes.items()),
         "",
-        f"Total wall time {time.perf_counter() - t0:.0f} s (2 shared cores; timings under load are ratios only).",
+        f"Total wall time {time.perf_counter() - t0:.0f} s; "
+        + load_note({"start": load0, "end": os.getloadavg()}, len(os.sched_getaffinity(0)))
+        + ".",
     ]
     text = "\n".join(md) + "\n"
     (out / f"README_{a.size}_{a.points}.md").write_text(text)

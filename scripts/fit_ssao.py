@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import re
 import sys
 import time
@@ -46,6 +47,7 @@ from jaxfx.fit import (  # noqa: E402
     space,
 )
 from jaxfx.fit.command import FIT_SCENES, HOLDOUT_SCENES, loss_curve, write_images, write_report  # noqa: E402
+from jaxfx.report import load_note  # noqa: E402
 
 FITTED = ROOT / "jaxfx" / "data" / "fitted"
 TARGET = {"crytek": 0.0, "hemisphere": 25.0, "sao": 25.0, "hbao": 25.0, "gtao": 40.0}
@@ -110,7 +112,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     out = Path(a.out)
     cmd = "PYTHONPATH=$PWD python scripts/fit_ssao.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    t0 = time.perf_counter()
+    t0, load0 = time.perf_counter(), os.getloadavg()
     kw = {"size": (a.size, a.size), "gt_samples": a.gt_samples, "cache": out / "cache"}
     fit_sc, held = prepare_scenes(a.scenes, **kw), prepare_scenes(a.holdout, **kw)
     print(f"scenes ready in {time.perf_counter() - t0:.1f} s: fit {a.scenes}, held out {a.holdout}", flush=True)
@@ -287,7 +289,9 @@ def main(argv=None) -> int:
 
     md += [
         "",
-        f"Total wall time {time.perf_counter() - t0:.0f} s (2 shared cores; timings under load are ratios only).",
+        f"Total wall time {time.perf_counter() - t0:.0f} s; "
+        + load_note({"start": load0, "end": os.getloadavg()}, len(os.sched_getaffinity(0)))
+        + ".",
     ]
     text = "\n".join(md) + "\n"
     (out / "README.md").write_text(text)

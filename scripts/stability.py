@@ -869,7 +869,7 @@ def _f32_vs_f64(effect: str) -> Callable[[int], Outcome]:
                     worst = float(diff.max())
                     idx = np.unravel_index(int(np.argmax(diff)), diff.shape)
                     dd = float(np.asarray(d64)[idx[:2]])
-                    where = f"{name} px {idx[:2]}, depth {dd:.3g}"
+                    where = f"{name} px ({int(idx[0])}, {int(idx[1])}), depth {dd:.3g}"
         return Outcome(
             outs,
             [],

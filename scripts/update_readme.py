@@ -211,7 +211,8 @@ def fits_part(files: list[Path]) -> list[str]:
         lines += [
             "",
             "Shipped denoiser fits (the denoiser's weights fitted on the estimator's low-sample output; before ="
-            " the denoiser's start: a Gaussian for the kernel, the default bilateral; the table against every"
+            " the denoiser's start: the fixed Gaussian's weights for the kernel, its sigma with the default edge"
+            " stopping for the bilateral; the table against every"
             " baseline at the same tap count is in the fitted README):",
             "",
             "| denoiser | estimator, samples | taps | fit scenes before -> after | held-out before -> after | steps |",
