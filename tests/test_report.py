@@ -256,3 +256,23 @@ def test_load_note_tells_an_idle_run_from_a_shared_one():
     assert R.load_note(idle, 2) == want
     assert R.load_note(shared, 2).endswith("a shared machine, so the times are ratios between configurations")
     assert R.load_note(None, 2) == ""
+
+
+def test_chunked_sweep_gives_the_same_rows(monkeypatch):
+    # PROGRAM_CHUNK bounds the compiled programs alive at once (each holds ~160 memory mappings,
+    # Linux allows 65,530): one configuration per chunk, its programs released after it, gives
+    # the rows of direct evaluations, in the sweep's order
+    from jaxfx.report import command
+
+    monkeypatch.setattr(command, "PROGRAM_CHUNK", 1)
+    pts = (R.SweepPoint("crytek", 4, False, "none"), R.SweepPoint("crytek", 4, False, "gaussian"))
+    frame, truth, d_reach = _frame_and_truth()
+    want = [R.evaluate_point(p, frame, truth, max_distance=None) for p in pts]
+    got = R.run_report(
+        ["sphere_on_plane"], points=pts, size=SIZE, time_shape=(SIZE, SIZE), truth_samples=TRUTH_SPP,
+        rounds=1, truth_spp=(4,), progress=False,
+    )  # fmt: skip
+    assert [r["label"] for r in got.rows] == [p.label for p in pts]
+    for row, w in zip(got.rows, want, strict=True):
+        assert (row["rmse"], row["mae"], row["bias"]) == (w["rmse"], w["mae"], w["bias"])
+        assert row["ms"] > 0

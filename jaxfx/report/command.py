@@ -36,6 +36,7 @@ from jaxfx.report.sweep import (
     fitted_denoiser_source,
     point_params,
     reach,
+    release_render_fns,
     render_fn,
     sweep,
 )
@@ -84,30 +85,49 @@ def _scene_at(name: str, width: int | None = None, height: int | None = None):
     return scene_from_dict({**d, "camera": camera_from_dict(d["camera"], dtype=scene.dtype)})
 
 
+PROGRAM_CHUNK = 96
+"""At most this many configurations' compiled programs are alive at once. Each compiled
+pipeline program holds about 160 memory mappings of its own, and Linux's default limit is
+65,530 per process (``vm.max_map_count``): a full sweep (226 configurations, two frame sizes)
+holding all of them made LLVM fail with "Cannot allocate memory" and the process crash. So the
+sweep is evaluated, and timed, chunk by chunk, releasing each chunk's compiled programs
+(:func:`jaxfx.report.sweep.release_render_fns`) when it is done."""
+
+
+def _chunks(seq: Sequence[Any], n: int) -> list[Sequence[Any]]:
+    return [seq[i : i + n] for i in range(0, len(seq), n)] or [seq]
+
+
 def _time_points(
     points, frame, *, rounds: int, progress: _Progress, known: dict[str, float], max_distance: float | None
 ) -> tuple[list[float], list[float]]:
-    """Per point: (compile s, median ms per frame), interleaved rounds after compilation.
+    """Per point: (compile s, median ms per frame), interleaved rounds after compilation, chunk
+    by chunk (:data:`PROGRAM_CHUNK` points take turns; the programs are dropped after each chunk).
     The first call at the timing shape compiles, unless the evaluation already compiled
     that shape: then ``known`` (label -> that first call's seconds) gives the compile time."""
-    fns, compile_s = [], []
-    for p in points:
-        cfg = p.config()
-        params = point_params(p, cfg, frame, max_distance)
-        f = render_fn(cfg)
-        t0 = time.perf_counter()
-        jax.block_until_ready(f(frame, params))
-        compile_s.append(known.get(p.label, time.perf_counter() - t0))
-        fns.append(lambda f=f, pr=params: f(frame, pr))
-        progress.step(f"warm-up {p.label}")
-    times: list[list[float]] = [[] for _ in points]
-    for _ in range(rounds):
-        for i, fn in enumerate(fns):
+    compile_s, ms = [], []
+    for chunk in _chunks(list(points), PROGRAM_CHUNK):
+        fns = []
+        for p in chunk:
+            cfg = p.config()
+            params = point_params(p, cfg, frame, max_distance)
+            f = render_fn(cfg)
             t0 = time.perf_counter()
-            jax.block_until_ready(fn())
-            times[i].append(time.perf_counter() - t0)
-        progress.step("timing round")
-    return compile_s, [statistics.median(t) * 1e3 for t in times]
+            jax.block_until_ready(f(frame, params))
+            compile_s.append(known.get(p.label, time.perf_counter() - t0))
+            fns.append(lambda f=f, pr=params: f(frame, pr))
+            progress.step(f"warm-up {p.label}")
+        times: list[list[float]] = [[] for _ in chunk]
+        for _ in range(rounds):
+            for i, fn in enumerate(fns):
+                t0 = time.perf_counter()
+                jax.block_until_ready(fn())
+                times[i].append(time.perf_counter() - t0)
+            progress.step("timing round")
+        ms += [statistics.median(t) * 1e3 for t in times]
+        del fns
+        release_render_fns([p.config() for p in chunk])
+    return compile_s, ms
 
 
 def _truth_curve(
@@ -204,10 +224,11 @@ def run_report(
     rounds = rounds or (3 if quick else 7)
     spp_list = tuple(truth_spp or ((4, 16, 64) if quick else (4, 16, 64, 256, 1024)))
     ref_spp = 4 * max(spp_list)
-    total = len(names) * (1 + len(pts)) + len(pts) + rounds + len(spp_list) + 1
+    n_chunks = len(_chunks(pts, PROGRAM_CHUNK))
+    total = len(names) * (1 + len(pts)) + len(pts) + rounds * n_chunks + len(spp_list) + 1
     bar = _Progress(total, progress)
     frames = {}
-    rows = []
+    truths = {}
     first_call: dict[str, float] = {}
     for name in names:
         scene = _scene_at(name, size)
@@ -218,28 +239,35 @@ def run_report(
         d_reach = reach(frame, ao_set.max_distance)  # the fit's reach D: ao.max_distance, else 0.15 x median depth
         truth, err = ambient_occlusion(jax.random.key(ao_set.seed), scene, gb, samples=spp, max_distance=d_reach)
         frames[name] = (scene, frame, d_reach)
+        truths[name] = (truth, float(np.asarray(err)[np.asarray(gb.mask)].mean()), spp)
         bar.step(f"truth {name}")
-        for p in pts:
-            t0 = time.perf_counter()
-            errs = evaluate_point(p, frame, truth, max_distance=d_reach)
-            first_call.setdefault(p.label, time.perf_counter() - t0)
-            row = {
-                "label": p.label,
-                "estimator": p.estimator,
-                "samples": p.samples,
-                "half_resolution": p.half_resolution,
-                "denoise": p.denoise,
-                "params": p.params,
-                "scene": Path(name).stem,
-                "width": scene.camera.width,
-                "height": scene.camera.height,
-                "truth_spp": spp,
-                "reach": d_reach,
-                "truth_stderr": float(np.asarray(err)[np.asarray(gb.mask)].mean()),
-                **errs,
-            }
-            rows.append(row)
-            bar.step(f"{name} {p.label}")
+    by_key: dict[tuple[str, str], dict[str, Any]] = {}
+    for chunk in _chunks(pts, PROGRAM_CHUNK):  # a chunk's programs serve every scene, then go
+        for name in names:
+            scene, frame, d_reach = frames[name]
+            truth, stderr, spp = truths[name]
+            for p in chunk:
+                t0 = time.perf_counter()
+                errs = evaluate_point(p, frame, truth, max_distance=d_reach)
+                first_call.setdefault(p.label, time.perf_counter() - t0)
+                by_key[(name, p.label)] = {
+                    "label": p.label,
+                    "estimator": p.estimator,
+                    "samples": p.samples,
+                    "half_resolution": p.half_resolution,
+                    "denoise": p.denoise,
+                    "params": p.params,
+                    "scene": Path(name).stem,
+                    "width": scene.camera.width,
+                    "height": scene.camera.height,
+                    "truth_spp": spp,
+                    "reach": d_reach,
+                    "truth_stderr": stderr,
+                    **errs,
+                }
+                bar.step(f"{name} {p.label}")
+        release_render_fns([p.config() for p in chunk])
+    rows = [by_key[(name, p.label)] for name in names for p in pts]
     # timing: one frame at the timing size (the first scene re-rendered), all points interleaved
     first_scene, first_frame, first_reach = frames[names[0]]
     known: dict[str, float] = {}

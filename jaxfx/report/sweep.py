@@ -35,6 +35,7 @@ __all__ = [
     "fitted_denoiser_source",
     "point_params",
     "render_fn",
+    "release_render_fns",
 ]
 
 SAMPLE_COUNTS = (4, 8, 16, 32, 64)
@@ -355,3 +356,18 @@ def render_fn(config: pipeline.PipelineConfig) -> Callable:
     if config not in _RENDER_CACHE:
         _RENDER_CACHE[config] = jax.jit(lambda f, p, c=config: pipeline.render_frame(f, c, p))
     return _RENDER_CACHE[config]
+
+
+def release_render_fns(configs: Sequence[pipeline.PipelineConfig]) -> None:
+    """Drop the compiled programs of :func:`render_fn` for ``configs`` (they recompile if used
+    again). Each compiled pipeline program holds memory mappings of its own (about 160), and a
+    process may have 65,530 (Linux's default ``vm.max_map_count``), so a long sweep releases
+    what it has finished with.
+
+    Args:
+      configs: pipeline configs; those without a cached program are skipped.
+    """
+    for c in configs:
+        f = _RENDER_CACHE.pop(c, None)
+        if f is not None:
+            f.clear_cache()
