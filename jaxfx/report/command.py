@@ -88,7 +88,7 @@ def _scene_at(name: str, width: int | None = None, height: int | None = None):
 PROGRAM_CHUNK = 96
 """At most this many configurations' compiled programs are alive at once. Each compiled
 pipeline program holds about 160 memory mappings of its own, and Linux's default limit is
-65,530 per process (``vm.max_map_count``): a full sweep (226 configurations, two frame sizes)
+65,530 per process (``vm.max_map_count``): the default sweep (222 configurations, two frame sizes)
 holding all of them made LLVM fail with "Cannot allocate memory" and the process crash. So the
 sweep is evaluated, and timed, chunk by chunk, releasing each chunk's compiled programs
 (:func:`jaxfx.report.sweep.release_render_fns`) when it is done."""
