@@ -266,7 +266,8 @@ def run_report(
                     **errs,
                 }
                 bar.step(f"{name} {p.label}")
-        release_render_fns([p.config() for p in chunk])
+        if n_chunks > 1:  # one chunk: the timing reuses these programs where its frame has their shape
+            release_render_fns([p.config() for p in chunk])
     rows = [by_key[(name, p.label)] for name in names for p in pts]
     # timing: one frame at the timing size (the first scene re-rendered), all points interleaved
     first_scene, first_frame, first_reach = frames[names[0]]
