@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import re
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -23,6 +24,7 @@ from jaxfx.effects.paramfile import to_world
 from jaxfx.fit import space as sp
 from jaxfx.io import read_npz, write_npz
 from jaxfx.pipeline import Frame, PipelineConfig, default_params, render_frame
+from jaxfx.scene.procedural import expand_scene_names
 
 __all__ = [
     "FitFrame",
@@ -102,6 +104,15 @@ class FitScene:
     def pixels(self) -> int:
         """Number of fitted (valid) pixels."""
         return int(np.sum(np.asarray(self.valid)))
+
+    @property
+    def stem(self) -> str:
+        """The name made safe for a file name (``random:3`` -> ``random_3``)."""
+        return _file_stem(self.name)
+
+
+def _file_stem(name: str) -> str:
+    return re.sub(r"[^A-Za-z0-9._-]", "_", name) or "scene"
 
 
 def _weights(valid: np.ndarray, stderr: np.ndarray, weighting: str) -> np.ndarray:
@@ -220,9 +231,8 @@ def prepare_scene(
     cached = None
     if cache is not None:
         h, w = sc.camera.shape
-        cached = (
-            Path(cache) / f"{label}_{w}x{h}_D{float(reach):.6g}_n{gt_samples}_s{seed}_{np.dtype(sc.dtype).name}.npz"
-        )
+        key = f"{_file_stem(label)}_{w}x{h}_D{float(reach):.6g}_n{gt_samples}_s{seed}_{np.dtype(sc.dtype).name}"
+        cached = Path(cache) / f"{key}.npz"
     if cached is not None and cached.exists():
         z = read_npz(cached)
         gt, se = z["gt"], z["stderr"]
@@ -250,15 +260,17 @@ def prepare_scenes(scenes: Sequence[Any], **kwargs: Any) -> list[FitScene]:
     """:func:`prepare_scene` of each of ``scenes`` with the same keyword options.
 
     Args:
-      scenes: names, paths or Scenes. kwargs: the options of :func:`prepare_scene`.
+      scenes: names, paths or Scenes; ``random:A-B`` stands for the procedural scenes
+        ``random:A`` .. ``random:B`` (:func:`jaxfx.scene.expand_scene_names`).
+      kwargs: the options of :func:`prepare_scene`.
 
     Returns:
       The :class:`FitScene` s, in order.
 
     Raises:
-      ValueError: as :func:`prepare_scene`.
+      ValueError: as :func:`prepare_scene`, or a bad ``random:A-B`` range.
     """
-    return [prepare_scene(s, **kwargs) for s in scenes]
+    return [prepare_scene(s, **kwargs) for s in expand_scene_names(scenes)]
 
 
 # ---------------------------------------------------------------------------------------

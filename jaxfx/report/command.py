@@ -69,13 +69,12 @@ class _Progress:
 
 
 def _scene_at(name: str, width: int | None = None, height: int | None = None):
-    """The scene ``name`` (built-in or JSON path) with its camera at ``width x height``
+    """The scene ``name`` (built-in, ``random:N`` or JSON path) with its camera at ``width x height``
     (same eye, basis and vertical field of view; ``height`` defaults to keeping the aspect)."""
     from jaxfx.camera import camera_from_dict
-    from jaxfx.scene import builtin_scene, load_scene, scene_from_dict, scene_to_dict
+    from jaxfx.scene import load_scene, scene_from_dict, scene_to_dict
 
-    from_file = os.path.exists(name) or name.endswith(".json")
-    scene = load_scene(name) if from_file else builtin_scene(name)
+    scene = load_scene(name)
     if not width:
         return scene
     if height is None:
@@ -192,8 +191,8 @@ def run_report(
     """Run the sweep on ``scenes`` and time it.
 
     Args:
-      scenes: built-in scene names or scene JSON paths (default: every built-in scene;
-        ``quick``: ``sphere_on_plane`` and ``corner``).
+      scenes: built-in scene names, ``random:N`` (``random:A-B`` a range) or scene JSON paths
+        (default: every built-in scene; ``quick``: ``sphere_on_plane`` and ``corner``).
       quick: the small sweep (:func:`sweep`), scenes at 64 px wide, ground truth of 64
         rays, timing at 64x64, 3 rounds (its measured run time: docs/bench/README.md).
       points: the configurations (default :func:`sweep` of ``quick``).
@@ -212,12 +211,12 @@ def run_report(
       and its load average at the start and the end of the run among them).
 
     Raises:
-      ValueError: an unknown scene name (from :func:`jaxfx.scene.builtin_scene`).
+      ValueError: an unknown scene name (:class:`jaxfx.scene.SceneError`, from ``load_scene``).
     """
-    from jaxfx.scene import BUILTIN_SCENES, ambient_occlusion, gbuffer
+    from jaxfx.scene import BUILTIN_SCENES, ambient_occlusion, expand_scene_names, gbuffer
 
     load_start = list(os.getloadavg())  # the machine's load, recorded beside its timings
-    names = list(scenes or (("sphere_on_plane", "corner") if quick else BUILTIN_SCENES))
+    names = expand_scene_names(scenes or (("sphere_on_plane", "corner") if quick else BUILTIN_SCENES))
     pts = list(points if points is not None else sweep(quick=quick))
     size = size if size is not None else (64 if quick else None)
     tshape = tuple(time_shape or (QUICK_TIME_SHAPE if quick else TIME_SHAPE))
@@ -351,7 +350,7 @@ def add_report_parser(subparsers: argparse._SubParsersAction) -> argparse.Argume
             "configurations marked) and pareto.png. --quick: a small sweep at small sizes."
         ),
     )
-    p.add_argument("--scenes", nargs="*", default=None, metavar="SCENE", help="built-in names or JSON paths")
+    p.add_argument("--scenes", nargs="*", default=None, metavar="SCENE", help="built-in names, random:N (random:A-B) or JSON paths")
     p.add_argument("--quick", action="store_true", help="small sweep, small sizes, timing at 64x64")
     p.add_argument("--out", default="report", metavar="DIR", help="output folder (default ./report)")
     p.add_argument("--size", type=int, default=None, metavar="W", help="render scenes W pixels wide for the errors")

@@ -7,7 +7,7 @@ docs/references.md#ray-tracing).
     ao, err = ambient_occlusion(jax.random.key(0), scene, gb, samples=256)
 """
 
-from jaxfx.scene.library import BUILTIN_SCENES, builtin_scene, builtin_scene_path, mesh_scene, sphere_mesh
+from jaxfx.scene.library import BUILTIN_SCENES, builtin_scene, builtin_scene_path, mesh_scene, random_scene, sphere_mesh
 from jaxfx.scene.meshio import MESH_SUFFIXES, MeshFileError, mesh_file, read_mesh
 from jaxfx.scene.primitives import (
     PRIMITIVE_TYPES,
@@ -25,6 +25,7 @@ from jaxfx.scene.primitives import (
     sphere,
     texture_image,
 )
+from jaxfx.scene.procedural import RANDOM_PREFIX, expand_scene_names, random_scene_dict
 from jaxfx.scene.raytrace import (
     AO_BATCH,
     BVH_CUTOVER,
@@ -69,6 +70,10 @@ __all__ = [
     "builtin_scene_path",
     "sphere_mesh",
     "mesh_scene",
+    "random_scene",
+    "random_scene_dict",
+    "expand_scene_names",
+    "RANDOM_PREFIX",
     "trace_gbuffer",
     "gbuffer",
     "ambient_occlusion",

@@ -18,6 +18,9 @@ independent renderer reads exactly the same geometry):
 * ``textured``: a checker floor with a glyph decal (outline), a striped sphere, a grid box and
   a sign (a mesh quad with uv) carrying a glyph decal with glow and drop shadow.
 
+Procedural (:mod:`jaxfx.scene.procedural`): ``random:N``, one fixed random scene of floors,
+walls, boxes, slabs and spheres per seed ``N`` (:func:`random_scene`), the fit's varied scenes.
+
 Made in code (no file, no download): :func:`sphere_mesh` (a tessellated, optionally bumpy
 sphere of ``12 n²`` triangles) and :func:`mesh_scene` (that mesh, 101,568 triangles by default,
 over a floor), for the BVH's tests and benchmark.
@@ -30,9 +33,10 @@ from typing import Any
 import numpy as np
 
 from jaxfx.scene.primitives import Scene
-from jaxfx.scene.schema import BUILTIN_SCENES, builtin_scene_path, load_scene, make_scene
+from jaxfx.scene.procedural import random_scene_dict
+from jaxfx.scene.schema import BUILTIN_SCENES, builtin_scene_path, load_scene, make_scene, scene_from_dict
 
-__all__ = ["BUILTIN_SCENES", "builtin_scene", "builtin_scene_path", "sphere_mesh", "mesh_scene"]
+__all__ = ["BUILTIN_SCENES", "builtin_scene", "builtin_scene_path", "random_scene", "sphere_mesh", "mesh_scene"]
 
 
 def builtin_scene(name: str, *, dtype: Any = None) -> Scene:
@@ -50,6 +54,24 @@ def builtin_scene(name: str, *, dtype: Any = None) -> Scene:
     """
     builtin_scene_path(name)  # validates the name with this function's message
     return load_scene(name, dtype=dtype)
+
+
+def random_scene(seed: int, *, size: int = 256, dtype: Any = None) -> Scene:
+    """The procedural scene ``random:<seed>`` (see
+    :func:`jaxfx.scene.procedural.random_scene_dict`) as a :class:`Scene`.
+
+    Args:
+        seed: the scene's number (int >= 0); the same seed gives the same scene.
+        size: image width and height (pixels).
+        dtype: floating dtype of the scene's arrays (default float32).
+
+    Returns:
+        The scene; ``load_scene(f"random:{seed}")`` gives the same one at size 256.
+
+    Raises:
+        ValueError: ``seed`` or ``size`` out of range.
+    """
+    return scene_from_dict(random_scene_dict(seed, size=size), dtype=dtype)
 
 
 def sphere_mesh(resolution: int, *, radius: float = 1.0, amplitude: float = 0.0, center: Any = (0.0, 0.0, 0.0)):

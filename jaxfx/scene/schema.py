@@ -64,6 +64,7 @@ from jaxfx.scene._validate import (
 )
 from jaxfx.scene.bvh import scene_bvh
 from jaxfx.scene.primitives import AOSettings, DecalEffect, Scene
+from jaxfx.scene.procedural import RANDOM_PREFIX, random_scene_dict, random_seed
 
 __all__ = [
     "SceneError",
@@ -282,10 +283,11 @@ def scene_to_dict(scene: Scene) -> dict[str, Any]:
 
 
 def load_scene(path_or_name: str | os.PathLike, *, dtype: Any = None) -> Scene:
-    """Load a scene from a JSON file, or a built-in scene by name (``BUILTIN_SCENES``).
+    """Load a scene from a JSON file, a built-in scene by name (``BUILTIN_SCENES``), or a
+    procedural scene ``random:N`` (:func:`jaxfx.scene.procedural.random_scene_dict`).
 
     A string that names an existing file is read as a file; otherwise it must be a built-in
-    name. Relative image paths in the file are resolved against the file's folder and must
+    or a ``random:N`` name. Relative image paths in the file are resolved against the file's folder and must
     exist. Any fault (bad JSON, unknown key, wrong type, missing field, degenerate primitive)
     raises :class:`SceneError` naming the file and the JSON path; nothing is half-loaded.
     """
@@ -298,9 +300,12 @@ def load_scene(path_or_name: str | os.PathLike, *, dtype: Any = None) -> Scene:
     if not path.is_file():
         if isinstance(path_or_name, str) and path_or_name in BUILTIN_SCENES:
             return _load_file(builtin_scene_path(path_or_name), dtype=dtype, fn=fn, source=f"{path_or_name} (built-in)")
+        seed = random_seed(path_or_name)
+        if seed is not None:
+            return scene_from_dict(random_scene_dict(seed), dtype=dtype)
         raise SceneError(
             f"{fn}: {str(path_or_name)!r} is neither a scene file nor a built-in scene; "
-            f"built-ins are {list(BUILTIN_SCENES)}"
+            f"built-ins are {list(BUILTIN_SCENES)}, procedural ones {RANDOM_PREFIX}N (N = 0, 1, ...)"
         )
     return _load_file(path, dtype=dtype, fn=fn)
 
