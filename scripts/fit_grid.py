@@ -28,14 +28,13 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from jaxfx.fit import DEFAULT_OPTIONS, RenderSpec, fit_ssao, grid_search, prepare_scenes, space  # noqa: E402
-from jaxfx.fit.command import FIT_SCENES  # noqa: E402
 from jaxfx.report import load_note  # noqa: E402
 
 CONFIGS = {
     # name: (anneal, polish, label)
-    "default": ((0.1, 0.03, 0.01), False, "LM, 3 annealed stages (0.1, 0.03, 0.01)"),
-    "default+polish": ((0.1, 0.03, 0.01), True, "LM, 3 stages + hard 1-D polish"),
-    "fast": ((0.03,), True, "LM, 1 stage (softness 0.03) + hard 1-D polish"),
+    "three": ((0.1, 0.03, 0.01), False, "LM, 3 annealed stages (0.1, 0.03, 0.01)"),
+    "three+polish": ((0.1, 0.03, 0.01), True, "LM, 3 stages + hard 1-D polish"),
+    "fast": ((0.03,), True, "LM, 1 stage (softness 0.03) + hard 1-D polish (fit_ssao's default)"),
     "fast2": ((0.05, 0.01), True, "LM, 2 stages (0.05, 0.01) + hard 1-D polish"),
 }
 
@@ -46,9 +45,11 @@ def main(argv=None) -> int:
     ap.add_argument("--size", type=int, default=128)
     ap.add_argument("--points", type=int, default=6)
     ap.add_argument("--gt-samples", type=int, default=256)
-    ap.add_argument("--scenes", nargs="+", default=list(FIT_SCENES))
+    # the optimisers are compared on the three built-in fit scenes (the grid's cost grows with
+    # every scene; the shipped fits' procedural scenes are not needed to rank two optimisers)
+    ap.add_argument("--scenes", nargs="+", default=["sphere_on_plane", "cornell_box", "stress"])
     ap.add_argument("--max-steps", type=int, default=20)
-    ap.add_argument("--configs", nargs="+", default=["default", "fast"], choices=list(CONFIGS))
+    ap.add_argument("--configs", nargs="+", default=["three", "fast"], choices=list(CONFIGS))
     ap.add_argument("--out", default=str(ROOT / "out" / "fit_grid"))
     ap.add_argument("--cache", default=str(ROOT / "out" / "fit" / "cache"))
     ap.add_argument("--write", action="store_true", help="put the table into jaxfx/data/fitted/README.md")

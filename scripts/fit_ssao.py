@@ -60,7 +60,8 @@ def _rms(v):
 def _merge_rows(text: str, old: str, estimators: list[str]) -> str:
     """``text``'s tables with the rows of the estimators not in ``estimators`` taken from ``old``
     (rows start ``| <estimator> |``), in :data:`jaxfx.effects.ssao.ESTIMATORS` order; the rows of
-    this run are marked with its command's options."""
+    this run are marked with its command's options. The per-scene table (a column per
+    estimator) keeps this run's columns only."""
     old_lines, lines, out = old.splitlines(), text.splitlines(), []
     i = 0
     while i < len(lines):
@@ -74,6 +75,8 @@ def _merge_rows(text: str, old: str, estimators: list[str]) -> str:
                 j += 1
             key = header.split("|")[:3]  # tables match by their first two column names
             k = next((n + 2 for n, h in enumerate(old_lines) if h.startswith("| ") and h.split("|")[:3] == key), -1)
+            if key[1:2] == [" scene "]:
+                k = -1  # the per-scene table has a column per estimator: this run's estimators only
             while k >= 0 and k < len(old_lines) and old_lines[k].startswith("| "):
                 name = old_lines[k].split("|")[1].strip()
                 if name.split(" ")[0] not in estimators:
@@ -88,6 +91,15 @@ def _merge_rows(text: str, old: str, estimators: list[str]) -> str:
     return "\n".join(out) + "\n"
 
 
+def per_scene_table(results: dict, scenes: list, held: set) -> list[str]:
+    """Markdown rows: one per scene (its split beside it), one column per estimator of ``results``."""
+    rows = ["| scene | split | " + " | ".join(results) + " |", "|---|---" + "|---" * len(results) + "|"]
+    for s in scenes:
+        cells = [f"{r.per_scene[s.name]['before']:.4f} -> {r.per_scene[s.name]['after']:.4f}" for r in results.values()]
+        rows.append(f"| {s.name} | {'held out' if s.name in held else 'fit'} | " + " | ".join(cells) + " |")
+    return rows
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--size", type=int, default=128)
@@ -99,8 +111,13 @@ def main(argv=None) -> int:
     ap.add_argument("--grid", default="hemisphere")
     ap.add_argument("--grid-points", type=int, default=4)
     ap.add_argument("--no-denoise", action="store_true")
-    ap.add_argument("--anneal", nargs="+", type=float, default=None, help="softness per stage (default 0.1 0.03 0.01)")
-    ap.add_argument("--polish", action="store_true", help="a hard 1-D polish of every field after the solve")
+    ap.add_argument("--anneal", nargs="+", type=float, default=None, help="softness per stage (default 0.03)")
+    ap.add_argument(
+        "--polish",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="a hard 1-D polish of every field after the solve (default on)",
+    )
     ap.add_argument("--denoise-samples", type=int, default=4)
     ap.add_argument(
         "--oracle",
@@ -185,23 +202,8 @@ def main(argv=None) -> int:
         write_report(res, d / "report.md", command=cmd.strip())
         print(f"{e}: held-out {hb:.4f} -> {ha:.4f} ({cut:.1f}%), {res.result}", flush=True)
 
-    md += [
-        "",
-        "Per scene (RMSE before -> after):",
-        "",
-        "| estimator | "
-        + " | ".join(f"{s.name} ({'fit' if s in fit_sc else 'held out'})" for s in fit_sc + held)
-        + " |",
-        "|---" * (len(fit_sc) + len(held) + 1) + "|",
-    ]
-    for e, res in results.items():
-        md.append(
-            f"| {e} | "
-            + " | ".join(
-                f"{res.per_scene[s.name]['before']:.4f} -> {res.per_scene[s.name]['after']:.4f}" for s in fit_sc + held
-            )
-            + " |"
-        )
+    held_names = {s.name for s in held}
+    md += ["", "Per scene (RMSE before -> after):", "", *per_scene_table(results, fit_sc + held, held_names)]
 
     if a.grid != "none" and a.grid in results:
         e = a.grid
@@ -210,9 +212,11 @@ def main(argv=None) -> int:
         spc = space.ssao_space(e, start)
         spec = RenderSpec(e, results[e].spec.options)
         grid = grid_search(fit_sc, spec=spec, space=spc, base={"ssao": start}, points=a.grid_points)
-        warm = fit_ssao(fit_sc, estimator=e, max_steps=a.max_steps)  # compiled programs reused: run time only
-        pol = fit_ssao(fit_sc, estimator=e, max_steps=a.max_steps, polish=True)  # + a hard 1-D polish
-        ratio = warm.wall_time / max(grid.wall_time - grid.compile_time, 1e-9)
+        # compiled programs reused: run time only; the three-stage anneal, then the default
+        # (one stage at softness 0.03 and the hard 1-D polish)
+        warm = fit_ssao(fit_sc, estimator=e, max_steps=a.max_steps, anneal=(0.1, 0.03, 0.01), polish=False)
+        pol = fit_ssao(fit_sc, estimator=e, max_steps=a.max_steps)
+        ratio = pol.wall_time / max(grid.wall_time - grid.compile_time, 1e-9)
         md += [
             "",
             f"## Gradient fit against the exhaustive grid ({e}, same fields, same fit scenes)",
@@ -221,19 +225,18 @@ def main(argv=None) -> int:
             "|---|---|---|---|---|",
             f"| grid {a.grid_points}^{len(grid.axes)} | {grid.evaluations} | {grid.loss:.5f} | "
             f"{grid.wall_time - grid.compile_time:.2f} | {grid.wall_time:.2f} |",
-            f"| Levenberg-Marquardt | {warm.steps} | {warm.loss_after:.5f} | {warm.wall_time:.2f} | "
-            f"{results[e].wall_time:.2f} |",
-            f"| Levenberg-Marquardt + hard 1-D polish | {pol.steps} + {16 * len(pol.fields)} | {pol.loss_after:.5f} | "
-            f"{pol.wall_time:.2f} | - |",
+            f"| Levenberg-Marquardt, 3 annealed stages | {warm.steps} | {warm.loss_after:.5f} | "
+            f"{warm.wall_time:.2f} | - |",
+            f"| Levenberg-Marquardt, 1 stage + hard 1-D polish (default) | {pol.steps} + {16 * len(pol.fields)} | "
+            f"{pol.loss_after:.5f} | {pol.wall_time:.2f} | - |",
             "",
-            f"With the polish: {pol.wall_time / max(grid.wall_time - grid.compile_time, 1e-9):.3f} of the grid's run "
-            f"time, loss {'<=' if pol.loss_after <= grid.loss else '>'} the grid's best.",
-            "",
-            f"Gradient fit / grid run time: {ratio:.3f} (target <= 0.1); loss "
-            f"{'<=' if warm.loss_after <= grid.loss else '>'} the grid's best. Grid axes: "
+            f"Default fit / grid run time: {ratio:.3f} (target <= 0.1); loss "
+            f"{'<=' if pol.loss_after <= grid.loss else '>'} the grid's best (three stages: "
+            f"{warm.wall_time / max(grid.wall_time - grid.compile_time, 1e-9):.3f}, loss "
+            f"{'<=' if warm.loss_after <= grid.loss else '>'} the grid's best). Grid axes: "
             + "; ".join(f"`{k}` {[round(v, 4) for v in vs]}" for k, vs in grid.axes.items()),
         ]
-        print("\n".join(md[-9:]), flush=True)
+        print("\n".join(md[-8:]), flush=True)
 
     if not a.no_denoise:
         e = "hemisphere" if "hemisphere" in results else next(iter(results))

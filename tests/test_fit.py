@@ -194,7 +194,8 @@ STARTS = [
 
 
 def _fit(scene, start, **kw):
-    kw = {"options": OPTS, "anneal": (0.0,), "hold": HOLD, "max_steps": 60} | kw
+    # the hard estimator throughout (anneal 0): the hard polish after it has nothing to add
+    kw = {"options": OPTS, "anneal": (0.0,), "hold": HOLD, "max_steps": 60, "polish": False} | kw
     return fit_ssao([scene], estimator="hemisphere", start=start, **kw)
 
 
@@ -272,7 +273,14 @@ def test_influence_all_but_one(real, ren):
     truth = eqx.tree_at(lambda p: p.power, far, np.asarray(2.0, np.float32))
     scene = with_ground_truth(real[0], np.asarray(ren(real[0].frame, {"ssao": truth})), border=2)
     r = fit_ssao(
-        [scene], estimator="hemisphere", start=far, options=OPTS, anneal=(0.0,), max_steps=60, radius_scan=False
+        [scene],
+        estimator="hemisphere",
+        start=far,
+        options=OPTS,
+        anneal=(0.0,),
+        max_steps=60,
+        radius_scan=False,
+        polish=False,
     )
     assert set(r.frozen) == {"ssao.radius", "ssao.bias", "ssao.falloff.start", "ssao.falloff.end"}
     assert r.influence["ssao.power"] == 1.0
@@ -283,10 +291,15 @@ def test_influence_all_but_one(real, ren):
 
 
 def test_real_fit_lowers_holdout(real):
-    # ray-traced truth, default anneal (soft -> hard), held-out corner never fitted
-    r = fit_ssao([real[0]], estimator="hemisphere", holdout=[real[1]], options=OPTS, max_steps=60)
+    # ray-traced truth, the default (one stage at softness 0.03, then the hard polish), held-out
+    # corner never fitted; the polish only ever lowers the hard loss of the solve's end
+    lines = []
+    kw = {"holdout": [real[1]], "options": OPTS, "max_steps": 60, "progress": lines.append}
+    r = fit_ssao([real[0]], estimator="hemisphere", **kw)
     assert np.isfinite(r.loss_after) and r.loss_after < r.loss_before
-    assert len(r.stages) == 3 and [s["softness"] for s in r.stages] == [0.1, 0.03, 0.01]
+    assert [s["softness"] for s in r.stages] == [0.03]
+    polished = float(next(x for x in lines if "hard 1-D polish" in x).rsplit(" ", 1)[1])
+    assert polished == pytest.approx(r.loss_after, rel=1e-6) and polished <= r.stages[0]["rmse_hard"] + 1e-9
     h = r.per_scene["corner"]
     assert h["split"] == "holdout" and h["after"] < h["before"]
     p = r.params["ssao"]
@@ -339,13 +352,14 @@ def test_fit_command_arguments(capsys, tmp_path):
     parser = argparse.ArgumentParser(prog="jaxfx")
     add_fit_parser(parser.add_subparsers())
     args = parser.parse_args(["fit", "--estimator", "gtao", "--size", "64x48", "--out", str(tmp_path)])
-    assert args.func is cmd_fit and args.scenes == ["sphere_on_plane", "cornell_box", "stress"]
+    assert args.func is cmd_fit and args.scenes == ["sphere_on_plane", "cornell_box", "stress", "random:0-23"]
     assert args.holdout == ["corner", "textured"] and args.max_steps == 30
     bad = parser.parse_args(["fit", "--estimator", "nope", "--out", str(tmp_path)])
     assert cmd_fit(bad) == 2 and "--estimator must be one of" in capsys.readouterr().err
     bad = parser.parse_args(["fit", "--estimator", "sao", "--size", "big", "--out", str(tmp_path)])
     assert cmd_fit(bad) == 2 and "--size must be WxH" in capsys.readouterr().err
-    assert args.anneal is None and not args.polish
+    assert args.anneal is None and args.polish
+    assert not parser.parse_args(["fit", "--estimator", "sao", "--no-polish", "--out", "x"]).polish
     bad = parser.parse_args(["fit", "--estimator", "sao", "--anneal", "0.03", "-1", "--out", str(tmp_path)])
     assert cmd_fit(bad) == 2 and "--anneal must be softness values >= 0" in capsys.readouterr().err
 
@@ -444,3 +458,30 @@ def test_denoiser_fit_errors(real):
         fit_denoiser(fr, estimator="ssdo", ssao_params=NOISY)
     with pytest.raises(ValueError, match="fit_joint: denoiser must be 'kernel' or 'bilateral', got 'none'"):
         fit_joint(fr, estimator="hemisphere", denoiser="none")
+
+
+def test_fit_command_writes_its_files(tmp_path, capsys, real):
+    # end to end at the size and samples of the ``real`` scenes (their traced programs shared)
+    import dataclasses
+    import json
+
+    from jaxfx.cli import main
+
+    out = tmp_path / "fit"
+    args = ["fit", "--estimator", "hemisphere", "--scenes", "sphere_on_plane", "--holdout", "corner"]
+    args += ["--size", "32x32", "--gt-samples", "32", "--max-steps", "2", "--anneal", "0.03"]
+    code = main([*args, "--out", str(out)])
+    printed = capsys.readouterr().out
+    assert code in (0, 1) and "jaxfx fit: 1 fit + 1 held-out scenes at 32x32" in printed
+    assert "stage 1/1 softness 0.03 step   1" in printed  # a progress line per step
+    p = paramfile.load_params(out / "params.json")
+    assert p["estimator"] == "hemisphere" and isinstance(p["ssao"], H)
+    per = json.loads((out / "params.json").read_text())["fit"]["per_scene"]
+    assert {k: v["split"] for k, v in per.items()} == {"sphere_on_plane": "fit", "corner": "holdout"}
+    for stem in ("sphere_on_plane", "corner"):
+        for tag in ("gt", "before", "after", "error"):
+            assert (out / f"{stem}_{tag}.png").stat().st_size > 0
+    report = (out / "report.md").read_text()
+    assert "| sphere_on_plane | fit |" in report and "| corner | holdout |" in report
+    # a procedural scene's name is made safe for its file names
+    assert dataclasses.replace(real[0], name="random:12").stem == "random_12"

@@ -14,16 +14,18 @@ from typing import Any
 import jax
 import numpy as np
 
-from jaxfx.fit.core import FitScene, prepare_scene, render
+from jaxfx.fit.core import FitScene, prepare_scenes, render
 from jaxfx.fit.fitting import fit_ssao
 from jaxfx.fit.result import FitResult
 from jaxfx.io import atomic_write, write_png
 
 __all__ = ["FIT_SCENES", "HOLDOUT_SCENES", "add_fit_parser", "cmd_fit", "write_images", "write_report", "loss_curve"]
 
-# the fit set spans open (sphere_on_plane), enclosed (cornell_box) and cluttered (stress)
-# geometry; corner (a crease) and textured (boxes on a plane) are never fitted
-FIT_SCENES = ("sphere_on_plane", "cornell_box", "stress")
+# the fit set: open (sphere_on_plane), enclosed (cornell_box) and cluttered (stress) built-in
+# geometry, and 24 procedural scenes of floors, walls, boxes, slabs and spheres (the variety
+# that makes fitted params transfer; docs/design.md#fitting); the built-ins corner (a crease)
+# and textured (boxes on a plane) are never fitted
+FIT_SCENES = ("sphere_on_plane", "cornell_box", "stress", "random:0-23")
 HOLDOUT_SCENES = ("corner", "textured")
 
 
@@ -69,9 +71,14 @@ def add_fit_parser(subparsers: Any) -> argparse.ArgumentParser:
         nargs="+",
         type=float,
         default=None,
-        help="softness per solver stage, smooth to hard (default 0.1 0.03 0.01)",
+        help="softness per solver stage, smooth to hard (default 0.03: one stage)",
     )
-    p.add_argument("--polish", action="store_true", help="after the solve, a hard 1-D search of every fitted field")
+    p.add_argument(
+        "--polish",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="after the solve, a hard 1-D search of every fitted field (default on)",
+    )
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=cmd_fit)
     return p
@@ -109,8 +116,8 @@ def write_images(result: FitResult, scenes: Sequence[FitScene], out: Path) -> li
         after = np.asarray(fn(s.frame, result.params))
         err = np.where(valid, np.abs(after - np.asarray(s.frame.gt)) * 4.0, 0.0)
         for tag, img in (("gt", np.nan_to_num(gt, nan=0.0)), ("before", before), ("after", after), ("error", err)):
-            write_png(out / f"{s.name}_{tag}.png", np.clip(img, 0.0, 1.0))
-            names.append(f"{s.name}_{tag}.png")
+            write_png(out / f"{s.stem}_{tag}.png", np.clip(img, 0.0, 1.0))
+            names.append(f"{s.stem}_{tag}.png")
     return names
 
 
@@ -263,8 +270,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
             raise ValueError(f"jaxfx fit: --reach must be > 0, got {args.reach}")
         t0 = time.perf_counter()
         kw = {"size": size, "reach": args.reach, "gt_samples": args.gt_samples}
-        fit_sc = [prepare_scene(s, **kw) for s in args.scenes]
-        held = [prepare_scene(s, **kw) for s in args.holdout]
+        fit_sc, held = prepare_scenes(args.scenes, **kw), prepare_scenes(args.holdout, **kw)
     except ValueError as e:
         print(str(e) if str(e).startswith("jaxfx") else f"jaxfx fit: {e}", file=sys.stderr)
         return 2

@@ -12,13 +12,13 @@ from typing import Any
 import numpy as np
 
 from jaxfx.fit import space as sp
-from jaxfx.fit._common import DEFAULT_ANNEAL, DEFAULT_OPTIONS, check_scenes, render_spec
+from jaxfx.fit._common import DEFAULT_ANNEAL, DEFAULT_OPTIONS, JOINT_ANNEAL, check_scenes, render_spec
 from jaxfx.fit._driver import run_fit
 from jaxfx.fit.core import FitScene, Problem, RenderSpec
 from jaxfx.fit.denoiser import denoiser_space
 from jaxfx.fit.result import FitResult
 
-__all__ = ["FitResult", "DEFAULT_ANNEAL", "DEFAULT_OPTIONS", "fit_ssao", "fit_joint", "evaluate"]
+__all__ = ["FitResult", "DEFAULT_ANNEAL", "JOINT_ANNEAL", "DEFAULT_OPTIONS", "fit_ssao", "fit_joint", "evaluate"]
 
 
 def evaluate(spec: RenderSpec, params: dict[str, Any], scenes: Sequence[FitScene]) -> dict[str, float]:
@@ -55,7 +55,7 @@ def fit_ssao(
     search: bool = True,
     hold: Sequence[str] = (),
     radius_scan: bool = True,
-    polish: bool = False,
+    polish: bool = True,
     residual_scale: float = 1.0,
     progress: Callable[[str], None] | None = None,
 ) -> FitResult:
@@ -74,13 +74,15 @@ def fit_ssao(
       start: start params Module (reach units); default the published defaults at the reach
         (:func:`jaxfx.fit.space.default_reach_params`, gtao with final power 1).
       options: the estimator's keyword options (default :data:`DEFAULT_OPTIONS`), a dict or pairs.
-      anneal: softness per stage (0 = the hard estimator).
+      anneal: softness per stage (0 = the hard estimator); default :data:`DEFAULT_ANNEAL`,
+        one stage at 0.03 (with the polish: lower or equal fit loss than the three stages
+        0.1, 0.03, 0.01 for every estimator, in less time).
       solver: ``"levenberg_marquardt"``, ``"dogleg"`` or ``"gauss_newton"``.
       max_steps: steps per stage; rtol, atol: the solver's tolerances.
       search: 1-D search the ``search`` fields (else they are held).
       hold: paths of fields held at the start value (e.g. ``("ssao.radius",)``); the
         compiled programs are the same as without.
-      polish: after the fit, one sweep of bounded 1-D searches of every gradient-fitted field
+      polish: (default on) after the fit, one sweep of bounded 1-D searches of every gradient-fitted field
         on the hard loss (16 values each, in the unconstrained space: log fields over
         ``x e^[-0.53, 0.53]``).
       radius_scan: before the gradient fit, scan the radius over factors ``2^-7 .. 2^7`` of
@@ -128,7 +130,7 @@ def fit_joint(
     holdout: Sequence[FitScene] = (),
     start: Any = None,
     denoiser_start: Any = None,
-    anneal: Sequence[float] = DEFAULT_ANNEAL,
+    anneal: Sequence[float] = JOINT_ANNEAL,
     solver: str = "levenberg_marquardt",
     max_steps: int = 30,
     search: bool = True,
@@ -139,7 +141,8 @@ def fit_joint(
 
     Args:
       As :func:`fit_ssao` and :func:`fit_denoiser` (``start``: SSAO params, ``denoiser_start``:
-      the denoiser's).
+      the denoiser's); ``anneal`` defaults to :data:`JOINT_ANNEAL`, three stages 0.1, 0.03,
+      0.01, and there is no polish.
 
     Returns:
       A :class:`FitResult` with ``params["ssao"]`` and the denoiser's entry.
