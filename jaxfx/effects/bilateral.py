@@ -73,7 +73,9 @@ class BilateralParams(eqx.Module):
                     default 2.5 (HBAO's ``(radius + 1) / 2`` for the default radius 4).
       depth_sigma:  standard deviation of the relative depth difference ``|dz| / z``,
                     default 0.05 (5% of the depth weighs ``exp(-1/2)``).
-      normal_power: exponent ``k`` of ``max(0, n_p . n_q)^k``, default 8 (0 disables).
+      normal_power: exponent ``k`` of ``max(0, n_p . n_q)^k``, default 8 (0 disables the
+                    normal test: ``0^0 = 1``; any ``k > 0`` drops the neighbours that face
+                    away, ``n_p . n_q <= 0``, however small ``k`` is).
     Concrete values are checked (> 0; ``normal_power`` >= 0) when the Module is built.
     """
 
@@ -145,11 +147,13 @@ def _weight(wts: _Weights, dist2: Any, z_q, inv_p, offset, n_p, n_q, *, two_side
 
 
 def _normal_factor(wts: _Weights, n_p, n_q, log_w) -> jax.Array:
-    """``exp(log_w) max(0, n_p . n_q)^k``; 0 for neighbours that do not face alike."""
+    """``exp(log_w) max(0, n_p . n_q)^k``: 0 for neighbours that do not face alike when
+    ``k > 0``; ``k = 0`` is ``0^0 = 1``, the normal test off (every neighbour kept)."""
     c = _dot3(n_p, n_q)
     front = c > 0
     log_c = jnp.log(jnp.where(front, c, jnp.ones((), c.dtype)))
-    return jnp.where(front, jnp.exp(log_w + wts.power * log_c), jnp.zeros((), c.dtype))
+    keep = front | (wts.power == 0)
+    return jnp.where(keep, jnp.exp(log_w + wts.power * log_c), jnp.zeros((), c.dtype))
 
 
 def _finish(num, den, v_p, valid_p):

@@ -60,7 +60,7 @@ def bilateral_ref(v, z, n, ss, sd, k, r, separable, slope=False):
                     wt = np.exp(-(dx * dx + dy * dy) / (2 * ss * ss) - rel * rel / (2 * sd * sd))
                     if n is not None:
                         c = float(np.dot(n[i, j], n[a, b]))
-                        wt = wt * c**k if c > 0 else 0.0
+                        wt = wt * max(c, 0.0) ** k  # 0 ** 0 = 1: k = 0 keeps every tap
                     num, den = num + wt * src[a, b], den + wt
                 if den > 0:
                     out[i, j] = num / den
@@ -109,7 +109,7 @@ def upsample_ref(vl, zl, zh, nh, ss, sd, k, radius):
                     wt = np.exp(-d2 / (2 * ss * ss) - rel * rel / (2 * sd * sd))
                     if nh is not None:
                         c = float(np.dot(nh[i, j], nl[a, b]))
-                        wt = wt * c**k if c > 0 else 0.0
+                        wt = wt * max(c, 0.0) ** k  # 0 ** 0 = 1: k = 0 keeps every tap
                     num, den = num + wt * vv[a, b], den + wt
             out[i, j] = num / den if den > 0 else near
     return out[..., 0] if vl.ndim == 2 else out
@@ -218,6 +218,21 @@ def test_depth_step_edge_is_kept_unlike_a_gaussian(x64):
     np.testing.assert_allclose(out, v, atol=1e-12)  # rel = 1 at the edge: weight exp(-200)
     g = np.asarray(g)
     assert g[:, 11].min() > 0.2 and g[:, 12].max() < 0.8  # the plain blur bleeds across
+
+
+def test_normal_power_zero_turns_the_normal_test_off(x64, rng):
+    # opposing normals in a checkerboard: k = 0 keeps them (0^0 = 1), so with flat depth the
+    # filter is the plain Gaussian away from the image border; any k > 0 drops them all
+    v = rng.random((20, 20))
+    z = np.full((20, 20), 2.0)
+    n = np.zeros((20, 20, 3))
+    n[..., 2] = np.where(np.indices((20, 20)).sum(0) % 2 == 0, 1.0, -1.0)
+    off = B.cross_bilateral(v, z, n, B.BilateralParams(2.0, 1e3, 0.0), radius=4)
+    np.testing.assert_allclose(off[4:-4, 4:-4], np.asarray(blur.gaussian(v, 2.0, radius=4))[4:-4, 4:-4], atol=1e-12)
+    on = B.cross_bilateral(v, z, n, B.BilateralParams(2.0, 1e3, 1e-6), radius=4)
+    ref = bilateral_ref(v, z, n, 2.0, 1e3, 1e-6, 4, True)
+    np.testing.assert_allclose(on, ref, atol=1e-10)
+    assert np.abs(np.asarray(on) - np.asarray(off))[4:-4, 4:-4].max() > 0.05
 
 
 def test_sky_neither_contributes_nor_receives(rng):
