@@ -56,6 +56,15 @@ def _rms(v):
     return math.sqrt(sum(x * x for x in v) / len(v)) if v else float("nan")
 
 
+def _tap_row(radius, g_fit, k_fit, g_held, k_held, b_held, kernel) -> str:
+    """A row of the tap-count table: Gaussian -> fitted kernel, and the default bilateral."""
+    return (
+        f"| {2 * radius + 1} | {g_fit:.5f} -> {k_fit:.5f} | {g_held:.5f} -> {k_held:.5f} | "
+        f"{100 * (1 - k_held / g_held):+.1f}% | {b_held:.5f} | {100 * (1 - k_held / b_held):+.1f}% | "
+        f"{[round(float(x), 3) for x in np.asarray(kernel)]} |"
+    )
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--size", type=int, default=128)
@@ -106,6 +115,14 @@ def main(argv=None) -> int:
         score(f"none, {16 * a.samples} samples (little noise left)", RenderSpec(e, many), {"ssao": p})
     score(f"fixed Gaussian (sigma {sigma:g})", RenderSpec(e, o, "gaussian", r), {"ssao": p, "ao_sigma": sigma})
     score("default bilateral", RenderSpec(e, o, "bilateral", r), {"ssao": p, "bilateral": BilateralParams()})
+    # the bilateral family's edge of reach: no depth stopping, the normal test's exponent -> 0+
+    # (any positive exponent still drops the neighbours that face away: the family never
+    # becomes the plain Gaussian, which blends across creases such as an object on the floor)
+    score(
+        "bilateral, depth stop off (depth_sigma 1e3), normal_power 1e-6",
+        RenderSpec(e, o, "bilateral", r),
+        {"ssao": p, "bilateral": BilateralParams(sigma, 1e3, 1e-6)},
+    )
     fits = {}
     # both fitted denoisers start from the fixed Gaussian they are compared with: the kernel is
     # its half weights, the bilateral its sigma (the start scan then tries weaker edge stopping)
@@ -147,11 +164,19 @@ def main(argv=None) -> int:
             start=gaussian_half_kernel(rr, sg),
             max_steps=a.max_steps,
         )
-        gh_ = _rms(gh.values())
+        bh = _rms(
+            evaluate(RenderSpec(e, o, "bilateral", rr), {"ssao": p, "bilateral": BilateralParams()}, held).values()
+        )
         sweep.append(
-            f"| {2 * rr + 1} | {_rms(gf.values()):.5f} -> {res.loss_after:.5f} | {gh_:.5f} -> "
-            f"{res.holdout_rmse('after'):.5f} | {100 * (1 - res.holdout_rmse('after') / gh_):+.1f}% | "
-            f"{[round(float(x), 3) for x in res.params['ao_kernel']]} |"
+            _tap_row(
+                rr,
+                _rms(gf.values()),
+                res.loss_after,
+                _rms(gh.values()),
+                res.holdout_rmse("after"),
+                bh,
+                res.params["ao_kernel"],
+            )
         )
         print(sweep[-1], flush=True)
     g = rows[f"fixed Gaussian (sigma {sigma:g})"][1]
@@ -183,17 +208,17 @@ def main(argv=None) -> int:
         + ".",
     ]
     if sweep:
-        row = f"| {2 * r + 1} | {rows[f'fixed Gaussian (sigma {sigma:g})'][0]:.5f} -> {rows['fitted kernel'][0]:.5f} | "
-        row += f"{rows[f'fixed Gaussian (sigma {sigma:g})'][1]:.5f} -> {rows['fitted kernel'][1]:.5f} | "
-        row += f"{100 * (1 - rows['fitted kernel'][1] / rows[f'fixed Gaussian (sigma {sigma:g})'][1]):+.1f}% | "
-        row += f"{[round(float(x), 3) for x in k]} |"
+        gs = rows[f"fixed Gaussian (sigma {sigma:g})"]
+        row = _tap_row(r, gs[0], rows["fitted kernel"][0], gs[1], rows["fitted kernel"][1], b, k)
         md += [
             "",
-            "The kernel at other tap counts, each against the pipeline's fixed Gaussian of sigma r / 2 at the "
-            "same taps (fit-scene and held-out RMSE, Gaussian -> fitted kernel):",
+            "The kernel at other tap counts, each against the pipeline's fixed Gaussian of sigma r / 2 and the "
+            "default bilateral at the same taps (fit-scene and held-out RMSE, Gaussian -> fitted kernel; "
+            "change: the fitted kernel's held-out RMSE against theirs, + = lower):",
             "",
-            "| taps | fit scenes | held out | held-out change | fitted half-kernel |",
-            "|---|---|---|---|---|",
+            "| taps | fit scenes | held out | vs Gaussian | default bilateral, held out | vs default bilateral | "
+            "fitted half-kernel |",
+            "|---|---|---|---|---|---|---|",
             *sorted([row, *sweep], key=lambda t: int(t.split("|")[1])),
         ]
     md += [

@@ -350,7 +350,9 @@ def add_report_parser(subparsers: argparse._SubParsersAction) -> argparse.Argume
             "configurations marked) and pareto.png. --quick: a small sweep at small sizes."
         ),
     )
-    p.add_argument("--scenes", nargs="*", default=None, metavar="SCENE", help="built-in names, random:N (random:A-B) or JSON paths")
+    p.add_argument(
+        "--scenes", nargs="*", default=None, metavar="SCENE", help="built-in names, random:N (random:A-B) or JSON paths"
+    )
     p.add_argument("--quick", action="store_true", help="small sweep, small sizes, timing at 64x64")
     p.add_argument("--out", default="report", metavar="DIR", help="output folder (default ./report)")
     p.add_argument("--size", type=int, default=None, metavar="W", help="render scenes W pixels wide for the errors")
