@@ -36,7 +36,7 @@ def _add_render(subparsers: argparse._SubParsersAction) -> None:
         "render",
         help="ray-trace a scene's G-buffer and ground-truth AO",
         description=(
-            "Ray-trace SCENE (a JSON scene file or a built-in name) and write DIR/gbuffer.npz "
+            "Ray-trace SCENE (a JSON scene file, a built-in name or random:N) and write DIR/gbuffer.npz "
             "with arrays depth (linear view depth, +inf = sky), normal (view space, facing the "
             "camera), world_normal, position (world), uv, prim_id (-1 = sky), mask, ao "
             "(visibility, 1 = unoccluded) and ao_stderr, plus ao.png, depth.png (near = white, "
@@ -44,7 +44,7 @@ def _add_render(subparsers: argparse._SubParsersAction) -> None:
             'Defaults for --samples, --max-distance and --seed come from the scene\'s "ao" block.'
         ),
     )
-    p.add_argument("scene", metavar="SCENE", help="scene JSON path or built-in name")
+    p.add_argument("scene", metavar="SCENE", help="scene JSON path, built-in name or random:N")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (created)")
     p.add_argument("--samples", type=int, default=None, metavar="N", help="AO rays per pixel")
     p.add_argument("--max-distance", type=float, default=None, metavar="D", help="AO ray length (world units)")
@@ -193,9 +193,10 @@ def _add_demo(subparsers: argparse._SubParsersAction) -> None:
         help="the main job: G-buffer -> SSAO -> denoise -> composite through the pipeline, against ground-truth AO",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         description=(
-            "Ray-trace SCENE's G-buffer (a built-in name or a JSON path; default cornell_box), render the frame\n"
-            "through jaxfx.pipeline (textures and decals when the scene has them, SSAO, the bilateral denoiser,\n"
-            "the composite) and measure the AO against ground truth: ray-traced, or --ground-truth FILE.npz.\n"
+            "Ray-trace SCENE's G-buffer (a built-in name, random:N or a JSON path; default cornell_box),\n"
+            "render the frame through jaxfx.pipeline (textures and decals when the scene has them, SSAO,\n"
+            "the bilateral denoiser, the composite) and measure the AO against ground truth: ray-traced,\n"
+            "or --ground-truth FILE.npz.\n"
             "Prints each pass's compile time and median run time and the masked RMSE / MAE / bias of raw and\n"
             "denoised AO; writes DIR/color.png, ao_raw.png, ao.png, ao_gt.png, ao_error.png (signed error of\n"
             "the denoised AO, blue = too dark, red = too bright, with a legend), panel.png and summary.json.\n"
@@ -212,7 +213,7 @@ def _add_demo(subparsers: argparse._SubParsersAction) -> None:
         metavar="SCENE",
         nargs="?",
         default="cornell_box",
-        help="built-in name or JSON path (default cornell_box)",
+        help="built-in name, random:N or JSON path (default cornell_box)",
     )
     p.add_argument("--out", default="out/demo", metavar="DIR", help="output folder (default out/demo)")
     p.add_argument(

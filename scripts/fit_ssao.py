@@ -59,9 +59,8 @@ def _rms(v):
 
 def _merge_rows(text: str, old: str, estimators: list[str]) -> str:
     """``text``'s tables with the rows of the estimators not in ``estimators`` taken from ``old``
-    (rows start ``| <estimator> |``), in :data:`jaxfx.effects.ssao.ESTIMATORS` order; the rows of
-    this run are marked with its command's options. The per-scene table (a column per
-    estimator) keeps this run's columns only."""
+    (rows start ``| <estimator> |``), in :data:`jaxfx.effects.ssao.ESTIMATORS` order; the
+    per-scene table (a column per estimator) is merged by column (:func:`_merge_columns`)."""
     old_lines, lines, out = old.splitlines(), text.splitlines(), []
     i = 0
     while i < len(lines):
@@ -75,8 +74,12 @@ def _merge_rows(text: str, old: str, estimators: list[str]) -> str:
                 j += 1
             key = header.split("|")[:3]  # tables match by their first two column names
             k = next((n + 2 for n, h in enumerate(old_lines) if h.startswith("| ") and h.split("|")[:3] == key), -1)
-            if key[1:2] == [" scene "]:
-                k = -1  # the per-scene table has a column per estimator: this run's estimators only
+            if key[1:2] == [" scene "]:  # the per-scene table: a column per estimator, merged by column
+                out.pop()
+                old_head = old_lines[k - 2 : k] if k >= 0 else []
+                out[-1:] = _merge_columns(header, lines[i + 1 : j], old_head, old_lines, k)
+                i = j
+                continue
             while k >= 0 and k < len(old_lines) and old_lines[k].startswith("| "):
                 name = old_lines[k].split("|")[1].strip()
                 if name.split(" ")[0] not in estimators:
@@ -89,6 +92,31 @@ def _merge_rows(text: str, old: str, estimators: list[str]) -> str:
         out.append(line)
         i += 1
     return "\n".join(out) + "\n"
+
+
+def _merge_columns(header: str, rows: list[str], old_head: list[str], old_lines: list[str], k: int) -> list[str]:
+    """The per-scene table (``header`` and ``rows`` of this run) with the other estimators'
+    columns taken from the old table (its header ``old_head[0]``, rows from ``old_lines[k]``)."""
+    cols = lambda line: [c.strip() for c in line.strip().strip("|").split("|")]  # noqa: E731
+    cells: dict[str, dict[str, str]] = {}
+    split: dict[str, str] = {}
+    if old_head:
+        names = cols(old_head[0])[2:]
+        while 0 <= k < len(old_lines) and old_lines[k].startswith("| "):
+            c = cols(old_lines[k])
+            split[c[0]] = c[1]
+            cells.setdefault(c[0], {}).update(zip(names, c[2:], strict=False))
+            k += 1
+    mine = cols(header)[2:]
+    for line in rows:
+        c = cols(line)
+        split[c[0]] = c[1]
+        cells.setdefault(c[0], {}).update(zip(mine, c[2:], strict=False))
+    ests = [e for e in ssao.ESTIMATORS if any(e in v for v in cells.values())]
+    order = [cols(r)[0] for r in rows] + [n for n in cells if n not in {cols(r)[0] for r in rows}]
+    out = ["| scene | split | " + " | ".join(ests) + " |", "|---|---" + "|---" * len(ests) + "|"]
+    out += [f"| {n} | {split[n]} | " + " | ".join(cells[n].get(e, "-") for e in ests) + " |" for n in order]
+    return out
 
 
 def per_scene_table(results: dict, scenes: list, held: set) -> list[str]:
@@ -304,10 +332,12 @@ def main(argv=None) -> int:
         # a run over some estimators keeps the other estimators' rows (each row names its command)
         if set(a.estimators) != set(ssao.ESTIMATORS) and old:
             text = _merge_rows(text, old, a.estimators)
-        # keep the sections other scripts write (scripts/fit_grid.py, scripts/fit_blur.py)
-        kept = re.findall(r"<!-- (\w+): scripts/\S+ -->.*?<!-- /\1 -->", old, flags=re.S)
+        # keep the marked sections: what other scripts write (scripts/fit_grid.py,
+        # scripts/fit_blur.py) and measurements assembled by hand from runs of a script (their
+        # marker says so); a section goes stale unless its script or its author remakes it
+        kept = re.findall(r"<!-- (\w+): scripts/[^>]*-->.*?<!-- /\1 -->", old, flags=re.S)
         for name in kept:
-            block = re.search(rf"<!-- {name}: scripts/\S+ -->.*?<!-- /{name} -->", old, flags=re.S).group(0)
+            block = re.search(rf"<!-- {name}: scripts/[^>]*-->.*?<!-- /{name} -->", old, flags=re.S).group(0)
             text = text.rstrip("\n") + "\n\n" + block + "\n"
         readme.write_text(text)
     print("\n" + text)

@@ -725,7 +725,8 @@ def _fit_outcome(r, expected_vals: np.ndarray | None, tol: float, expected: str,
 def _fit(scene, start, **kw):
     from jaxfx.fit import fit_ssao
 
-    # the hard estimator throughout (anneal 0): the hard polish after it has nothing to add
+    # the hard estimator throughout (anneal 0) and no polish: the cases test the solver itself,
+    # as they did before the polish became fit_ssao's default (stability.json stays comparable)
     kw = {"options": _FIT_OPTS, "anneal": (0.0,), "hold": _FIT_HOLD, "max_steps": 60, "polish": False} | kw
     return fit_ssao([scene], estimator="hemisphere", start=start, **kw)
 

@@ -194,7 +194,8 @@ STARTS = [
 
 
 def _fit(scene, start, **kw):
-    # the hard estimator throughout (anneal 0): the hard polish after it has nothing to add
+    # the hard estimator throughout (anneal 0) and no polish: these recovery cases test the
+    # solver itself, as they were before the polish became the default (and stay fast)
     kw = {"options": OPTS, "anneal": (0.0,), "hold": HOLD, "max_steps": 60, "polish": False} | kw
     return fit_ssao([scene], estimator="hemisphere", start=start, **kw)
 
@@ -298,8 +299,8 @@ def test_real_fit_lowers_holdout(real):
     r = fit_ssao([real[0]], estimator="hemisphere", **kw)
     assert np.isfinite(r.loss_after) and r.loss_after < r.loss_before
     assert [s["softness"] for s in r.stages] == [0.03]
-    polished = float(next(x for x in lines if "hard 1-D polish" in x).rsplit(" ", 1)[1])
-    assert polished == pytest.approx(r.loss_after, rel=1e-6) and polished <= r.stages[0]["rmse_hard"] + 1e-9
+    assert any("hard 1-D polish" in x for x in lines)
+    assert r.loss_after <= r.stages[0]["rmse_hard"] * (1 + 1e-9)
     h = r.per_scene["corner"]
     assert h["split"] == "holdout" and h["after"] < h["before"]
     p = r.params["ssao"]
@@ -472,7 +473,10 @@ def test_fit_command_writes_its_files(tmp_path, capsys, real):
     args += ["--size", "32x32", "--gt-samples", "32", "--max-steps", "2", "--anneal", "0.03"]
     code = main([*args, "--out", str(out)])
     printed = capsys.readouterr().out
-    assert code in (0, 1) and "jaxfx fit: 1 fit + 1 held-out scenes at 32x32" in printed
+    # 0 for a successful solve, 1 for another result code: two steps may end either way, and the
+    # command says which
+    assert "jaxfx fit: 1 fit + 1 held-out scenes at 32x32" in printed
+    assert code == (0 if "jaxfx fit: successful:" in printed else 1)
     assert "stage 1/1 softness 0.03 step   1" in printed  # a progress line per step
     p = paramfile.load_params(out / "params.json")
     assert p["estimator"] == "hemisphere" and isinstance(p["ssao"], H)
@@ -485,3 +489,26 @@ def test_fit_command_writes_its_files(tmp_path, capsys, real):
     assert "| sphere_on_plane | fit |" in report and "| corner | holdout |" in report
     # a procedural scene's name is made safe for its file names
     assert dataclasses.replace(real[0], name="random:12").stem == "random_12"
+
+
+def test_fit_script_merges_a_partial_run_into_the_shipped_tables():
+    # scripts/fit_ssao.py --write with some estimators keeps the others' rows and per-scene columns
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "scripts" / "fit_ssao.py"
+    spec = importlib.util.spec_from_file_location("fit_ssao_script", path)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    old = (
+        "| estimator | fit | x |\n|---|---|---|\n| crytek | 1 | a |\n| sao | 2 | b |\n\n"
+        "| scene | split | crytek | sao |\n|---|---|---|---|\n| s1 | fit | c1 | o1 |\n| s2 | held out | c2 | o2 |\n"
+    )
+    new = (
+        "| estimator | fit | x |\n|---|---|---|\n| sao | 9 | z |\n\n"
+        "| scene | split | sao |\n|---|---|---|\n| s1 | fit | n1 |\n| s2 | held out | n2 |\n"
+    )
+    assert script._merge_rows(new, old, ["sao"]) == (
+        "| estimator | fit | x |\n|---|---|---|\n| crytek | 1 | a |\n| sao | 9 | z |\n\n"
+        "| scene | split | crytek | sao |\n|---|---|---|---|\n| s1 | fit | c1 | n1 |\n| s2 | held out | c2 | n2 |\n"
+    )

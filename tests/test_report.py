@@ -170,6 +170,20 @@ def test_cli_parser():
     assert args.rounds is None and ap.parse_args(["report", "--rounds", "5"]).rounds == 5
 
 
+def test_cli_bad_arguments_are_one_line_and_exit_2(tmp_path, capsys):
+    from jaxfx.cli import main
+
+    for argv, msg in (
+        (["--rounds", "0"], "--rounds must be >= 1"),
+        (["--scenes", "random:5-2"], "random:A-B with A <= B"),
+        (["--scenes", "no_such_scene"], "neither a scene file nor a built-in"),
+    ):
+        assert main(["report", *argv, "--out", str(tmp_path / "r")]) == 2
+        err = capsys.readouterr().err
+        assert msg in err and err.count("\n") == 1
+    assert not (tmp_path / "r").exists()
+
+
 def test_fitted_denoiser_from_a_params_file(monkeypatch):
     # a fitted file carrying ao_kernel: the "fitted" denoiser is the pipeline's "kernel" denoiser of
     # radius len(ao_kernel) - 1, and the sweep offers it only for that estimator

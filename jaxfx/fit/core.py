@@ -193,7 +193,8 @@ def prepare_scene(
     """Trace a scene's G-buffer and its ground truth bounded at the reach ``D``.
 
     Args:
-      scene: a built-in scene name, a JSON path or a :class:`jaxfx.scene.Scene`.
+      scene: a built-in scene name, a procedural ``random:N``, a JSON path or a
+        :class:`jaxfx.scene.Scene`.
       size: ``(width, height)`` to render at (None: the scene's own).
       reach: ``D`` in world units; default the scene's ``ao.max_distance``, else 0.15 x the
         median hit depth.

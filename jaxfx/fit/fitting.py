@@ -75,8 +75,9 @@ def fit_ssao(
         (:func:`jaxfx.fit.space.default_reach_params`, gtao with final power 1).
       options: the estimator's keyword options (default :data:`DEFAULT_OPTIONS`), a dict or pairs.
       anneal: softness per stage (0 = the hard estimator); default :data:`DEFAULT_ANNEAL`,
-        one stage at 0.03 (with the polish: lower or equal fit loss than the three stages
-        0.1, 0.03, 0.01 for every estimator, in less time).
+        one stage at 0.03 (with the polish, on the 27 default fit scenes: a lower fit loss
+        than the three stages 0.1, 0.03, 0.01 for hemisphere and sao, the same within 1e-4
+        for the others, in less time).
       solver: ``"levenberg_marquardt"``, ``"dogleg"`` or ``"gauss_newton"``.
       max_steps: steps per stage; rtol, atol: the solver's tolerances.
       search: 1-D search the ``search`` fields (else they are held).

@@ -372,14 +372,22 @@ def cmd_report(args: argparse.Namespace) -> int:
       args: from :func:`add_report_parser`'s parser.
 
     Returns:
-      int: exit status 0.
+      int: exit status 0, or 2 on bad arguments or scenes (one line on stderr, nothing written).
     """
     rounds = getattr(args, "rounds", None)
-    if rounds is not None and rounds < 1:
-        raise ValueError(f"jaxfx report: --rounds must be >= 1, got {rounds}")
     samples = getattr(args, "samples", None)
-    if samples is not None and min(samples) < 1:
-        raise ValueError(f"jaxfx report: --samples must be >= 1, got {samples}")
+    try:
+        if rounds is not None and rounds < 1:
+            raise ValueError(f"jaxfx report: --rounds must be >= 1, got {rounds}")
+        if samples is not None and min(samples) < 1:
+            raise ValueError(f"jaxfx report: --samples must be >= 1, got {samples}")
+        from jaxfx.scene import expand_scene_names, load_scene
+
+        for name in expand_scene_names(args.scenes or ()):
+            load_scene(name)  # every scene checked before the sweep starts
+    except ValueError as e:
+        print(str(e) if str(e).startswith("jaxfx") else f"jaxfx report: {e}", file=sys.stderr)
+        return 2
     points = sweep(quick=args.quick, samples=samples) if samples else None
     report = run_report(
         args.scenes, quick=args.quick, points=points, size=args.size, rounds=rounds, progress=not args.quiet

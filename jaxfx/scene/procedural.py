@@ -4,7 +4,8 @@ A fit of SSAO parameters learns what its scenes show. Three hand-made fit scenes
 kind of geometry each, so parameters fitted on them transfer poorly to other kinds; a family
 of random scenes of the same primitives (a floor, walls meeting in a corner, boxes, raised
 slabs, spheres resting on or floating above the floor, seen from varied heights, distances
-and fields of view) is the fit set's variety, and the built-in scenes can stay held out.
+and fields of view) gives the fit set its variety, and other built-in scenes can stay held
+out.
 
 Every name ``random:N`` (``N`` a non-negative int) is one fixed scene, made from the seed
 ``N`` with numpy's PCG64 generator; :func:`jaxfx.scene.load_scene` and every command that
@@ -31,13 +32,17 @@ __all__ = ["RANDOM_PREFIX", "random_scene_dict", "random_seed", "expand_scene_na
 RANDOM_PREFIX = "random:"
 """Scene names ``random:N`` are :func:`random_scene_dict` ``(N)``."""
 
-_NAME = re.compile(r"random:(\d+)")
-_RANGE = re.compile(r"random:(\d+)-(\d+)")
+# canonical decimal seeds only (no leading zeros, ASCII digits): one name per scene
+_SEED = r"(0|[1-9][0-9]*)"
+_NAME = re.compile(rf"random:{_SEED}", re.ASCII)
+_RANGE = re.compile(rf"random:{_SEED}-{_SEED}", re.ASCII)
+_CAMERA_TRIES = 1000
 _MAX_RANGE = 10_000
 
 
 def random_seed(name: Any) -> int | None:
-    """The seed ``N`` of a scene name ``random:N``, else None (any other name or object)."""
+    """The seed ``N`` of a scene name ``random:N`` (``N`` written without leading zeros), else
+    None (any other name or object)."""
     m = _NAME.fullmatch(name) if isinstance(name, str) else None
     return int(m.group(1)) if m else None
 
@@ -72,14 +77,17 @@ def random_scene_dict(seed: int, *, size: int = 256) -> dict[str, Any]:
     """The scene document (JSON scene format) of the random scene ``random:<seed>``.
 
     Made in world units of about a metre: the floor ``z = 0``; with probability 0.6 a wall
-    (0.05-0.2 thick, 1-3 high) along ``x = 0``, and then with probability 0.7 a second along
-    ``y = 0`` (a corner); 1-4 boxes (sides 0.2-1.2, on the floor or raised by up to 0.5), each
-    with probability 0.3 carrying a 5 cm slab overhanging by 0.2 (a table top: a thin
-    occluder); 1-3 spheres (radius 0.15-0.8, resting or floating up to 0.3 above the floor),
-    all in ``[0.1, 4.2]²``. The camera looks from the open side (azimuth 9°-81° about the
-    target, 3.5-7 away, 0.8-4 high, fov 40-60°), redrawn until it is at least 0.3 from every
-    object. Albedos are random; the ``"ao"`` block is 256 samples with ``seed`` as its seed
-    and no ``max_distance`` (the reach is then 0.15 x the median depth).
+    (0.05-0.2 thick, 1-3 high, 6 long) along ``x = 0``, and then with probability 0.7 a second
+    along ``y = 0`` (a corner); 1-4 boxes (sides 0.2-1.2, their low corner in ``[0.1, 3]²``, on
+    the floor or raised by up to 0.5), each with probability 0.3 carrying a 5 cm slab that
+    overhangs it by 0.2 (a table top: a thin occluder); 1-3 spheres (radius 0.15-0.8, centre
+    in ``[0.3, 3.2]²``, resting on the floor or floating up to 0.3 above it; a large one may
+    pass through a wall, which a union of solids allows). The camera looks from the open side
+    (azimuth 9°-81° about a target in ``[0.8, 2]² x [0.2, 0.8]``, 3.5-7 away, 0.8-4 high,
+    fov 40-60°), redrawn until it is at least 0.3 from every solid (with these ranges over
+    half the draws pass; after 1000 failures it raises). Albedos are random; the ``"ao"``
+    block is 256 samples with ``seed`` as its seed and no ``max_distance`` (the reach is then
+    0.15 x the median depth).
 
     Args:
         seed: the scene's number (a non-negative int).
@@ -91,6 +99,8 @@ def random_scene_dict(seed: int, *, size: int = 256) -> dict[str, Any]:
 
     Raises:
         ValueError: ``seed`` or ``size`` is not a non-negative / positive int.
+        RuntimeError: no camera position clear of the solids was drawn (not reachable with
+            the ranges above).
     """
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"random_scene_dict: seed must be an int >= 0, got {seed!r}")
@@ -126,7 +136,7 @@ def random_scene_dict(seed: int, *, size: int = 256) -> dict[str, Any]:
         lo.append(np.array([x, y, z]) - rad)
         hi.append(np.array([x, y, z]) + rad)
     lo_a, hi_a = np.array(lo), np.array(hi)
-    while True:
+    for _ in range(_CAMERA_TRIES):
         az = r.uniform(0.05, 0.45) * np.pi
         dist, height = r.uniform(3.5, 7.0), r.uniform(0.8, 4.0)
         target = np.array([r.uniform(0.8, 2.0), r.uniform(0.8, 2.0), r.uniform(0.2, 0.8)])
@@ -135,6 +145,8 @@ def random_scene_dict(seed: int, *, size: int = 256) -> dict[str, Any]:
         gap = np.linalg.norm(np.maximum(np.maximum(lo_a - eye, eye - hi_a), 0.0), axis=1)
         if gap.min() >= 0.3:
             break
+    else:
+        raise RuntimeError(f"random_scene_dict: no camera 0.3 clear of the solids in {_CAMERA_TRIES} draws")
     camera = {
         "eye": eye.tolist(),
         "target": target.tolist(),

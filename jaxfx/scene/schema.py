@@ -294,7 +294,7 @@ def load_scene(path_or_name: str | os.PathLike, *, dtype: Any = None) -> Scene:
     fn = "load_scene"
     if not isinstance(path_or_name, (str, os.PathLike)):
         raise TypeError(
-            f"{fn}: path_or_name must be a path or a built-in scene name, got {type(path_or_name).__name__}"
+            f"{fn}: path_or_name must be a path, a built-in scene name or random:N, got {type(path_or_name).__name__}"
         )
     path = Path(path_or_name)
     if not path.is_file():

@@ -1,13 +1,15 @@
 """Procedural scenes ``random:N``: deterministic from the seed, inside the documented bounds, the
 camera clear of every solid, reachable by name everywhere a scene is loaded, ranges expanded."""
 
+import hashlib
+import json
+
 import numpy as np
 import pytest
 
 from jaxfx.scene import (
     SceneError,
     expand_scene_names,
-    gbuffer,
     load_scene,
     random_scene,
     random_scene_dict,
@@ -39,22 +41,57 @@ def test_same_seed_same_scene_other_seed_other_scene():
 
 @pytest.mark.parametrize("seed", SEEDS)
 def test_documented_bounds_and_camera_clearance(seed):
+    # every range random_scene_dict's docstring states, checked on the document alone
     d = random_scene_dict(seed, size=32)
-    kinds = [q["type"] for q in d["primitives"]]
-    assert kinds[0] == "plane" and d["primitives"][0]["normal"] == [0.0, 0.0, 1.0]
-    assert 1 <= kinds.count("sphere") <= 3
-    assert 1 <= kinds.count("box") <= 2 + 4 * 2  # two walls, four boxes each with a slab
+    prims = d["primitives"]
+    assert prims[0]["type"] == "plane" and prims[0]["normal"] == [0.0, 0.0, 1.0]
+    walls = [q for q in prims[1:3] if q["type"] == "box" and q["min"][2] == 0.0 and q["max"][0] - q["min"][0] > 5]
+    walls += [q for q in prims[1:3] if q["type"] == "box" and q["max"][1] - q["min"][1] > 5 and q not in walls]
+    boxes = [q for q in prims if q["type"] == "box" and q not in walls]
+    spheres = [q for q in prims if q["type"] == "sphere"]
+    assert len(walls) <= 2 and 1 <= len(spheres) <= 3
+    for q in walls:
+        lo, hi = np.array(q["min"]), np.array(q["max"])
+        assert 1.0 <= hi[2] <= 3.0 and np.sort(hi[:2] - lo[:2])[0] <= 0.2 + 1e-12
+    slabs = [q for q in boxes if abs(q["max"][2] - q["min"][2] - 0.05) < 1e-9]
+    solid = [q for q in boxes if q not in slabs]
+    assert 1 <= len(solid) <= 4 and len(slabs) <= len(solid)
+    for q in solid:
+        lo, hi = np.array(q["min"]), np.array(q["max"])
+        assert np.all((0.2 - 1e-12 <= hi - lo) & (hi - lo <= 1.2 + 1e-12))
+        assert np.all((0.1 <= lo[:2]) & (lo[:2] <= 3.0)) and 0.0 <= lo[2] <= 0.5
+    for q in slabs:  # each overhangs one of the boxes by 0.2 on every side, on its top
+        lo, hi = np.array(q["min"]), np.array(q["max"])
+        assert any(
+            np.allclose(lo[:2], np.array(b["min"][:2]) - 0.2)
+            and np.allclose(hi[:2], np.array(b["max"][:2]) + 0.2)
+            and np.isclose(lo[2], b["max"][2])
+            for b in solid
+        )
+    for q in spheres:
+        c, rad = np.array(q["center"]), q["radius"]
+        assert 0.15 <= rad <= 0.8 and np.all((0.3 <= c[:2]) & (c[:2] <= 3.2))
+        assert rad - 1e-12 <= c[2] <= rad + 0.3 + 1e-12  # resting or floating up to 0.3
     eye = np.array(d["camera"]["eye"])
+    target = np.array(d["camera"]["target"])
     for lo, hi in _solids(d):
-        assert np.all(lo < hi) and lo[2] >= -1e-12  # nothing below the floor
         gap = np.linalg.norm(np.maximum(np.maximum(lo - eye, eye - hi), 0.0))
         assert gap >= 0.3 - 1e-12
-    for q in d["primitives"][1:]:
-        if q["type"] == "sphere":
-            assert 0.15 <= q["radius"] <= 0.8 and q["center"][2] >= q["radius"] - 1e-12
+    assert np.all((0.8 <= target[:2]) & (target[:2] <= 2.0)) and 0.2 <= target[2] <= 0.8
+    assert 0.8 <= eye[2] <= 4.0 and 3.5 - 1e-9 <= np.linalg.norm((eye - target)[:2]) <= 7.0 + 1e-9
+    azimuth = np.degrees(np.arctan2(*(eye - target)[1::-1]))
+    assert 9.0 - 1e-9 <= azimuth <= 81.0 + 1e-9
     assert 40.0 <= d["camera"]["fov_y_deg"] <= 60.0
     assert d["camera"]["width"] == d["camera"]["height"] == 32
     assert d["ao"] == {"samples": 256, "seed": seed}
+
+
+def test_the_fit_scenes_are_pinned():
+    # the shipped fits were made on random:0-23 (jaxfx/data/fitted/): a change of the generator
+    # or of numpy's PCG64 stream would change them, so their documents are pinned by a hash
+    docs = [random_scene_dict(s) for s in range(24)]
+    digest = hashlib.sha256(json.dumps(docs, sort_keys=True).encode()).hexdigest()
+    assert digest == "4dd2ad3aef13c1be5feccf26fdae701ea8e7950f8b2bb38e7c603153d247848a"
 
 
 def test_reachable_by_name_and_round_trips():
@@ -66,14 +103,14 @@ def test_reachable_by_name_and_round_trips():
     assert random_scene(3, size=24).camera.shape == (24, 24)
 
 
-def test_scenes_are_fit_material():
-    # every scene shows both floor and objects, and leaves some sky or some far floor
-    for seed in range(6):
-        gb = gbuffer(random_scene(seed, size=32))
-        ids = np.asarray(gb.prim_id)
+def test_every_fit_scene_shows_floor_and_objects(reference_trace):
+    # the numpy reference caster (tests/scene/conftest.py, no jaxfx code) at 16x16: each of the
+    # 24 fit scenes is mostly surface, shows the floor and at least one object
+    for seed in range(24):
+        ids = reference_trace(random_scene_dict(seed, size=16))["prim_id"]
         hit = ids >= 0
-        assert hit.mean() > 0.5
-        assert np.any(ids == 0) and len(np.unique(ids[hit])) >= 2
+        assert hit.mean() > 0.5, seed
+        assert np.any(ids == 0) and len(np.unique(ids[hit])) >= 2, seed
 
 
 def test_expand_scene_names_and_errors():
@@ -95,3 +132,5 @@ def test_expand_scene_names_and_errors():
         random_scene_dict(0, size=0)
     with pytest.raises(SceneError, match=r"random:N"):
         load_scene("random:x")
+    with pytest.raises(SceneError, match=r"random:N"):
+        load_scene("random:007")  # one name per scene: no leading zeros
