@@ -363,6 +363,9 @@ def test_fit_command_arguments(capsys, tmp_path):
     assert not parser.parse_args(["fit", "--estimator", "sao", "--no-polish", "--out", "x"]).polish
     bad = parser.parse_args(["fit", "--estimator", "sao", "--anneal", "0.03", "-1", "--out", str(tmp_path)])
     assert cmd_fit(bad) == 2 and "--anneal must be softness values >= 0" in capsys.readouterr().err
+    for opt in ("slices=3", "samples=0", "samples"):
+        bad = parser.parse_args(["fit", "--estimator", "sao", "--options", opt, "--out", str(tmp_path)])
+        assert cmd_fit(bad) == 2 and "--options must be KEY=N with KEY one of ['samples']" in capsys.readouterr().err
 
 
 def test_reported_rmse_is_the_pipelines(synthetic, recovered):
@@ -462,7 +465,8 @@ def test_denoiser_fit_errors(real):
 
 
 def test_fit_command_writes_its_files(tmp_path, capsys, real):
-    # end to end at the size and samples of the ``real`` scenes (their traced programs shared)
+    # end to end at the size, samples and options of the ``real`` scenes and test_real_fit (their
+    # traced and compiled programs shared)
     import dataclasses
     import json
 
@@ -470,11 +474,10 @@ def test_fit_command_writes_its_files(tmp_path, capsys, real):
 
     out = tmp_path / "fit"
     args = ["fit", "--estimator", "hemisphere", "--scenes", "sphere_on_plane", "--holdout", "corner"]
-    args += ["--size", "32x32", "--gt-samples", "32", "--max-steps", "2", "--anneal", "0.03"]
+    args += ["--size", "32x32", "--gt-samples", "32", "--max-steps", "60", "--options", "samples=4"]
     code = main([*args, "--out", str(out)])
     printed = capsys.readouterr().out
-    # 0 for a successful solve, 1 for another result code: two steps may end either way, and the
-    # command says which
+    # 0 for a successful solve, 1 for another result code; the command says which
     assert "jaxfx fit: 1 fit + 1 held-out scenes at 32x32" in printed
     assert code == (0 if "jaxfx fit: successful:" in printed else 1)
     assert "stage 1/1 softness 0.03 step   1" in printed  # a progress line per step

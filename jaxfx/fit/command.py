@@ -79,9 +79,35 @@ def add_fit_parser(subparsers: Any) -> argparse.ArgumentParser:
         default=True,
         help="after the solve, a hard 1-D search of every fitted field (default on)",
     )
+    p.add_argument(
+        "--options",
+        nargs="+",
+        default=None,
+        metavar="KEY=N",
+        help="the estimator's count options, e.g. samples=8 (default the fit's DEFAULT_OPTIONS: hemisphere 16 samples)",
+    )
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=cmd_fit)
     return p
+
+
+def _options(estimator: str, items: Sequence[str] | None) -> dict[str, int] | None:
+    """``KEY=N`` items as the estimator's keyword options; keys must be its int keywords."""
+    if items is None:
+        return None
+    import inspect
+
+    from jaxfx.effects import ssao
+
+    sig = inspect.signature(getattr(ssao, estimator)).parameters
+    known = sorted(k for k, p in sig.items() if type(p.default) is int)
+    out = {}
+    for item in items:
+        key, _, value = item.partition("=")
+        if key not in known or not value.isdigit() or int(value) < 1:
+            raise ValueError(f"jaxfx fit: --options must be KEY=N with KEY one of {known} and N >= 1, got {item!r}")
+        out[key] = int(value)
+    return out
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -268,6 +294,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
             raise ValueError(f"jaxfx fit: --anneal must be softness values >= 0, got {args.anneal}")
         if args.reach is not None and not (args.reach > 0 and math.isfinite(args.reach)):
             raise ValueError(f"jaxfx fit: --reach must be > 0, got {args.reach}")
+        options = _options(args.estimator, args.options)
         t0 = time.perf_counter()
         kw = {"size": size, "reach": args.reach, "gt_samples": args.gt_samples}
         fit_sc, held = prepare_scenes(args.scenes, **kw), prepare_scenes(args.holdout, **kw)
@@ -278,16 +305,21 @@ def cmd_fit(args: argparse.Namespace) -> int:
         f"jaxfx fit: {len(fit_sc)} fit + {len(held)} held-out scenes at {size[0]}x{size[1]}, ground truth "
         f"{args.gt_samples} rays in {time.perf_counter() - t0:.1f} s"
     )
-    res = fit_ssao(
-        fit_sc,
-        estimator=args.estimator,
-        holdout=held,
-        max_steps=args.max_steps,
-        solver=args.solver,
-        progress=lambda line: print(line, flush=True),
-        **({} if args.anneal is None else {"anneal": tuple(args.anneal)}),
-        polish=args.polish,
-    )
+    try:
+        res = fit_ssao(
+            fit_sc,
+            estimator=args.estimator,
+            holdout=held,
+            options=options,
+            max_steps=args.max_steps,
+            solver=args.solver,
+            progress=lambda line: print(line, flush=True),
+            **({} if args.anneal is None else {"anneal": tuple(args.anneal)}),
+            polish=args.polish,
+        )
+    except ValueError as e:  # the estimator's own checks of its options (e.g. samples > 4096)
+        print(str(e) if str(e).startswith("jaxfx") else f"jaxfx fit: {e}", file=sys.stderr)
+        return 2
     print(f"jaxfx fit: the fit took {res.wall_time:.1f} s (compiles included), {time.perf_counter() - t0:.1f} s in all")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

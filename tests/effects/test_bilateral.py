@@ -223,15 +223,14 @@ def test_depth_step_edge_is_kept_unlike_a_gaussian(x64):
 def test_normal_power_zero_turns_the_normal_test_off(x64, rng):
     # opposing normals in a checkerboard: k = 0 keeps them (0^0 = 1), so with flat depth the
     # filter is the plain Gaussian away from the image border; any k > 0 drops them all
-    v = rng.random((20, 20))
-    z = np.full((20, 20), 2.0)
-    n = np.zeros((20, 20, 3))
-    n[..., 2] = np.where(np.indices((20, 20)).sum(0) % 2 == 0, 1.0, -1.0)
-    off = B.cross_bilateral(v, z, n, B.BilateralParams(2.0, 1e3, 0.0), radius=4)
+    v = rng.random((14, 14))
+    z = np.full((14, 14), 2.0)
+    n = np.zeros((14, 14, 3))
+    n[..., 2] = np.where(np.indices((14, 14)).sum(0) % 2 == 0, 1.0, -1.0)
+    filt = jax.jit(lambda k: B.cross_bilateral(v, z, n, B.BilateralParams(2.0, 1e3, k), radius=4))
+    off, on = filt(0.0), filt(1e-6)
     np.testing.assert_allclose(off[4:-4, 4:-4], np.asarray(blur.gaussian(v, 2.0, radius=4))[4:-4, 4:-4], atol=1e-12)
-    on = B.cross_bilateral(v, z, n, B.BilateralParams(2.0, 1e3, 1e-6), radius=4)
-    ref = bilateral_ref(v, z, n, 2.0, 1e3, 1e-6, 4, True)
-    np.testing.assert_allclose(on, ref, atol=1e-10)
+    np.testing.assert_allclose(on, bilateral_ref(v, z, n, 2.0, 1e3, 1e-6, 4, True), atol=1e-10)
     assert np.abs(np.asarray(on) - np.asarray(off))[4:-4, 4:-4].max() > 0.05
 
 
