@@ -27,14 +27,23 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from jaxfx.fit import DEFAULT_OPTIONS, RenderSpec, fit_ssao, grid_search, prepare_scenes, space  # noqa: E402
+from jaxfx.fit import (  # noqa: E402
+    DEFAULT_ANNEAL,
+    DEFAULT_OPTIONS,
+    STAGED_ANNEAL,
+    RenderSpec,
+    fit_ssao,
+    grid_search,
+    prepare_scenes,
+    space,
+)
 from jaxfx.report import load_note  # noqa: E402
 
 CONFIGS = {
     # name: (anneal, polish, label)
-    "three": ((0.1, 0.03, 0.01), False, "LM, 3 annealed stages (0.1, 0.03, 0.01)"),
-    "three+polish": ((0.1, 0.03, 0.01), True, "LM, 3 stages + hard 1-D polish"),
-    "fast": ((0.03,), True, "LM, 1 stage (softness 0.03) + hard 1-D polish (fit_ssao's default)"),
+    "three": (STAGED_ANNEAL, False, "LM, 3 annealed stages (0.1, 0.03, 0.01)"),
+    "three+polish": (STAGED_ANNEAL, True, "LM, 3 stages + hard 1-D polish"),
+    "fast": (DEFAULT_ANNEAL, True, "LM, 1 stage (softness 0.03) + hard 1-D polish (fit_ssao's default)"),
     "fast2": ((0.05, 0.01), True, "LM, 2 stages (0.05, 0.01) + hard 1-D polish"),
 }
 

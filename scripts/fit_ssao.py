@@ -37,6 +37,7 @@ sys.path.insert(0, str(ROOT))
 from jaxfx.effects import ssao  # noqa: E402
 from jaxfx.effects.bilateral import BilateralParams  # noqa: E402
 from jaxfx.fit import (  # noqa: E402
+    STAGED_ANNEAL,
     RenderSpec,
     evaluate,
     fit_denoiser,
@@ -242,7 +243,7 @@ def main(argv=None) -> int:
         grid = grid_search(fit_sc, spec=spec, space=spc, base={"ssao": start}, points=a.grid_points)
         # compiled programs reused: run time only; the three-stage anneal, then the default
         # (one stage at softness 0.03 and the hard 1-D polish)
-        warm = fit_ssao(fit_sc, estimator=e, max_steps=a.max_steps, anneal=(0.1, 0.03, 0.01), polish=False)
+        warm = fit_ssao(fit_sc, estimator=e, max_steps=a.max_steps, anneal=STAGED_ANNEAL, polish=False)
         pol = fit_ssao(fit_sc, estimator=e, max_steps=a.max_steps)
         ratio = pol.wall_time / max(grid.wall_time - grid.compile_time, 1e-9)
         md += [

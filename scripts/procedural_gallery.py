@@ -1,7 +1,7 @@
 """A contact sheet of the procedural fit scenes: ray-traced AO of ``random:A`` .. ``random:B``.
 
-Each tile is the ground truth the fit scores against (:func:`jaxfx.scene.ambient_occlusion`,
-bounded at the scene's reach: 0.15 x its median depth), sky grey, the scene's name in its
+Each tile is the ground truth the fit scores against (:func:`jaxfx.fit.prepare_scenes`: ray-traced
+AO bounded at the scene's reach, 0.15 x its median depth), sky grey, the scene's name in its
 corner when Pillow is installed. Writes ``docs/images/procedural_scenes.png`` by default.
 
 Usage::
@@ -22,13 +22,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-import equinox as eqx  # noqa: E402
-import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from jaxfx.camera import with_resolution  # noqa: E402
+from jaxfx.fit import prepare_scenes  # noqa: E402
 from jaxfx.io import write_png  # noqa: E402
-from jaxfx.scene import ambient_occlusion, expand_scene_names, gbuffer, load_scene  # noqa: E402
 
 
 def _label(tile: np.ndarray, text: str) -> np.ndarray:
@@ -51,18 +48,10 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(ROOT / "docs" / "images" / "procedural_scenes.png"))
     a = ap.parse_args(argv)
     t0 = time.perf_counter()
-    tiles = []
-    names = expand_scene_names(a.scenes)
-    for k, name in enumerate(names):
-        sc = load_scene(name)
-        sc = eqx.tree_at(lambda s: s.camera, sc, with_resolution(sc.camera, a.size, a.size))
-        gb = gbuffer(sc)
-        d = np.asarray(gb.depth)
-        hit = np.isfinite(d) & (d > 0)
-        reach = 0.15 * float(np.median(d[hit])) if hit.any() else 1.0
-        ao, _ = ambient_occlusion(jax.random.key(k), sc, gb, samples=a.samples, max_distance=reach)
-        tiles.append(_label(np.where(hit, np.asarray(ao, np.float64), 0.35), name))
-        print(f"{name}: {time.perf_counter() - t0:.1f} s", flush=True)
+    # the fit's own preparation: its reach rule, its ground truth, no border band left out
+    scenes = prepare_scenes(a.scenes, size=(a.size, a.size), gt_samples=a.samples, border=0)
+    tiles = [_label(np.where(s.valid, np.asarray(s.frame.gt, np.float64), 0.35), s.name) for s in scenes]
+    names = [s.name for s in scenes]
     rows = -(-len(tiles) // a.columns)
     blank = np.ones((a.size, a.size))
     tiles += [blank] * (rows * a.columns - len(tiles))

@@ -31,7 +31,7 @@ from jaxfx.fit.core import (
     with_ground_truth,
 )
 from jaxfx.fit.denoiser import fit_denoiser, gaussian_half_kernel
-from jaxfx.fit.fitting import DEFAULT_ANNEAL, DEFAULT_OPTIONS, JOINT_ANNEAL, evaluate, fit_joint, fit_ssao
+from jaxfx.fit.fitting import DEFAULT_ANNEAL, DEFAULT_OPTIONS, STAGED_ANNEAL, evaluate, fit_joint, fit_ssao
 from jaxfx.fit.grid import GridResult, default_grid, grid_search
 from jaxfx.fit.result import FitResult
 
@@ -40,7 +40,7 @@ __all__ = [
     "DENOISERS",
     "SOLVERS",
     "DEFAULT_ANNEAL",
-    "JOINT_ANNEAL",
+    "STAGED_ANNEAL",
     "DEFAULT_OPTIONS",
     "FitFrame",
     "FitScene",

@@ -16,10 +16,11 @@ from jaxfx.fit.core import FitScene, RenderSpec
 # fit_ssao: one stage at softness 0.03, then the hard 1-D polish. On the 27 default fit scenes
 # it reached a lower fit-scene loss than the three-stage anneal for hemisphere and sao and the
 # same within 1e-4 for the others, in less wall time (jaxfx/data/fitted/README.md), and it is
-# the configuration that beats the exhaustive grid; fit_joint keeps the three stages (its
-# denoiser weights were not compared)
+# the configuration that beats the exhaustive grid. STAGED_ANNEAL, the three stages, was
+# fit_ssao's default before; fit_joint keeps it (its denoiser weights were not compared), and
+# the scripts that compare the two configurations name it
 DEFAULT_ANNEAL = (0.03,)
-JOINT_ANNEAL = (0.1, 0.03, 0.01)
+STAGED_ANNEAL = (0.1, 0.03, 0.01)
 # sample counts of the fits (the estimators' own defaults, hbao and gtao a little lighter)
 DEFAULT_OPTIONS = {
     "crytek": (("samples", 16),),

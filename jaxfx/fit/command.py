@@ -110,6 +110,12 @@ def _options(estimator: str, items: Sequence[str] | None) -> dict[str, int] | No
     return out
 
 
+def _usage_error(e: ValueError) -> int:
+    """Print ``e`` as one ``jaxfx fit:`` line on stderr; the exit status 2."""
+    print(str(e) if str(e).startswith("jaxfx") else f"jaxfx fit: {e}", file=sys.stderr)
+    return 2
+
+
 def _size(text: str) -> tuple[int, int]:
     try:
         w, h = (int(v) for v in text.lower().split("x"))
@@ -299,8 +305,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
         kw = {"size": size, "reach": args.reach, "gt_samples": args.gt_samples}
         fit_sc, held = prepare_scenes(args.scenes, **kw), prepare_scenes(args.holdout, **kw)
     except ValueError as e:
-        print(str(e) if str(e).startswith("jaxfx") else f"jaxfx fit: {e}", file=sys.stderr)
-        return 2
+        return _usage_error(e)
     print(
         f"jaxfx fit: {len(fit_sc)} fit + {len(held)} held-out scenes at {size[0]}x{size[1]}, ground truth "
         f"{args.gt_samples} rays in {time.perf_counter() - t0:.1f} s"
@@ -318,8 +323,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
             polish=args.polish,
         )
     except ValueError as e:  # the estimator's own checks of its options (e.g. samples > 4096)
-        print(str(e) if str(e).startswith("jaxfx") else f"jaxfx fit: {e}", file=sys.stderr)
-        return 2
+        return _usage_error(e)
     print(f"jaxfx fit: the fit took {res.wall_time:.1f} s (compiles included), {time.perf_counter() - t0:.1f} s in all")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

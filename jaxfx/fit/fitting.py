@@ -12,13 +12,13 @@ from typing import Any
 import numpy as np
 
 from jaxfx.fit import space as sp
-from jaxfx.fit._common import DEFAULT_ANNEAL, DEFAULT_OPTIONS, JOINT_ANNEAL, check_scenes, render_spec
+from jaxfx.fit._common import DEFAULT_ANNEAL, DEFAULT_OPTIONS, STAGED_ANNEAL, check_scenes, render_spec
 from jaxfx.fit._driver import run_fit
 from jaxfx.fit.core import FitScene, Problem, RenderSpec
 from jaxfx.fit.denoiser import denoiser_space
 from jaxfx.fit.result import FitResult
 
-__all__ = ["FitResult", "DEFAULT_ANNEAL", "JOINT_ANNEAL", "DEFAULT_OPTIONS", "fit_ssao", "fit_joint", "evaluate"]
+__all__ = ["FitResult", "DEFAULT_ANNEAL", "STAGED_ANNEAL", "DEFAULT_OPTIONS", "fit_ssao", "fit_joint", "evaluate"]
 
 
 def evaluate(spec: RenderSpec, params: dict[str, Any], scenes: Sequence[FitScene]) -> dict[str, float]:
@@ -131,7 +131,7 @@ def fit_joint(
     holdout: Sequence[FitScene] = (),
     start: Any = None,
     denoiser_start: Any = None,
-    anneal: Sequence[float] = JOINT_ANNEAL,
+    anneal: Sequence[float] = STAGED_ANNEAL,
     solver: str = "levenberg_marquardt",
     max_steps: int = 30,
     search: bool = True,
@@ -142,7 +142,7 @@ def fit_joint(
 
     Args:
       As :func:`fit_ssao` and :func:`fit_denoiser` (``start``: SSAO params, ``denoiser_start``:
-      the denoiser's); ``anneal`` defaults to :data:`JOINT_ANNEAL`, three stages 0.1, 0.03,
+      the denoiser's); ``anneal`` defaults to :data:`STAGED_ANNEAL`, three stages 0.1, 0.03,
       0.01, and there is no polish.
 
     Returns:

@@ -229,8 +229,9 @@ def run_report(
     frames = {}
     truths = {}
     first_call: dict[str, float] = {}
+    loaded = {name: _scene_at(name, size) for name in names}  # every scene checked before any work
     for name in names:
-        scene = _scene_at(name, size)
+        scene = loaded[name]
         gb = gbuffer(scene)
         ao_set = scene.ao
         spp = truth_samples or (64 if quick else ao_set.samples)
@@ -365,6 +366,12 @@ def add_report_parser(subparsers: argparse._SubParsersAction) -> argparse.Argume
     return p
 
 
+def _usage_error(e: ValueError) -> int:
+    """Print ``e`` as one ``jaxfx report:`` line on stderr; the exit status 2."""
+    print(str(e) if str(e).startswith("jaxfx") else f"jaxfx report: {e}", file=sys.stderr)
+    return 2
+
+
 def cmd_report(args: argparse.Namespace) -> int:
     """Run ``jaxfx report`` from parsed arguments; prints the files written.
 
@@ -376,22 +383,23 @@ def cmd_report(args: argparse.Namespace) -> int:
     """
     rounds = getattr(args, "rounds", None)
     samples = getattr(args, "samples", None)
+    from jaxfx.scene import SceneError, expand_scene_names
+
     try:
         if rounds is not None and rounds < 1:
             raise ValueError(f"jaxfx report: --rounds must be >= 1, got {rounds}")
         if samples is not None and min(samples) < 1:
             raise ValueError(f"jaxfx report: --samples must be >= 1, got {samples}")
-        from jaxfx.scene import expand_scene_names, load_scene
-
-        for name in expand_scene_names(args.scenes or ()):
-            load_scene(name)  # every scene checked before the sweep starts
+        scenes = expand_scene_names(args.scenes) if args.scenes else None
+        points = sweep(quick=args.quick, samples=samples) if samples else None
     except ValueError as e:
-        print(str(e) if str(e).startswith("jaxfx") else f"jaxfx report: {e}", file=sys.stderr)
-        return 2
-    points = sweep(quick=args.quick, samples=samples) if samples else None
-    report = run_report(
-        args.scenes, quick=args.quick, points=points, size=args.size, rounds=rounds, progress=not args.quiet
-    )
+        return _usage_error(e)
+    try:  # run_report loads every scene before it traces one: a bad scene fails before any work
+        report = run_report(
+            scenes, quick=args.quick, points=points, size=args.size, rounds=rounds, progress=not args.quiet
+        )
+    except SceneError as e:
+        return _usage_error(e)
     written = write_report(report, args.out)
     for name, path in written.items():
         print(f"{name}: {path if path is not None else 'skipped (matplotlib not installed)'}")
