@@ -9,7 +9,8 @@ Rows (float32, a G-buffer of a floor, a sphere and a wall traced analytically in
   written from their documented formulas as a vectorised numpy loop over samples, run in
   float32 here) - the reference row.
 * ``ssao <estimator> 960x540``: every estimator at its default counts (gtao 3 slices x 3
-  steps per side: target <= 40 ms).
+  steps per side), and ``<estimator> before (5dd3fc5)``: the same call with jaxfx as of
+  :data:`BASELINE` (:func:`benchlib.baseline`; skipped outside a git checkout), interleaved.
 
 Every jaxfx row is compiled with :data:`jaxfx.xla.COMPUTE_OPTIONS` (512-bit vectors), as
 jaxfx's compute-bound entry points are; the ``XLA default`` rows show the same programs with
@@ -26,6 +27,7 @@ Alone: ``LD_PRELOAD=/usr/lib/x86_64-linux-gnu/libtcmalloc_minimal.so.4 python sc
 
 from __future__ import annotations
 
+import importlib
 import sys
 from pathlib import Path
 
@@ -37,7 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 
-from benchlib import Case  # noqa: E402
+from benchlib import Case, baseline  # noqa: E402
 from references.ssao import hemisphere as hemisphere_numpy  # noqa: E402
 
 from jaxfx.camera import look_at, ray_directions, world_to_view_direction  # noqa: E402
@@ -45,13 +47,25 @@ from jaxfx.effects import ssao as S  # noqa: E402
 from jaxfx.gbuffer import GBuffer  # noqa: E402
 from jaxfx.xla import COMPUTE_OPTIONS  # noqa: E402
 
+BASELINE = "5dd3fc5"
+"""The ``before`` rows' jaxfx: the tree before the sample index got a buffer of its own
+(docs/performance.md#sample-loops), timed beside today's in one run."""
+
+# the test scene's camera
+LOOK = {"eye": (3.0, -4.0, 2.5), "target": (0.0, 0.5, 0.6), "fov_y_deg": 55}
+
 # samples per pixel of each estimator at its default options
 SPP = {"crytek": 16, "hemisphere": 16, "sao": 11, "hbao": 8 * 6, "gtao": 2 * 3 * 3}
 
 
-def test_gbuffer(width: int, height: int, dtype=np.float32):
-    """(camera, GBuffer) of a floor z=0, a unit sphere on it and a wall x=-2, traced in numpy."""
-    cam = look_at((3.0, -4.0, 2.5), (0.0, 0.5, 0.6), fov_y_deg=55, width=width, height=height)
+def test_gbuffer(width: int, height: int, dtype=np.float32, pkg=None):
+    """(camera, GBuffer) of a floor z=0, a unit sphere on it and a wall x=-2, traced in numpy
+    (``pkg``: a :func:`benchlib.baseline` package to build them with instead of jaxfx)."""
+    if pkg is not None:
+        cam, gb = test_gbuffer(width, height, dtype)
+        old_cam = importlib.import_module(f"{pkg.__name__}.camera").look_at(**LOOK, width=width, height=height)
+        return old_cam, importlib.import_module(f"{pkg.__name__}.gbuffer").GBuffer(gb.depth, gb.normal)
+    cam = look_at(**LOOK, width=width, height=height)
     d = np.asarray(ray_directions(cam), np.float64)
     eye = np.asarray(cam.eye, np.float64)
     t = np.full(d.shape[:2], np.inf)
@@ -77,16 +91,18 @@ def test_gbuffer(width: int, height: int, dtype=np.float32):
     return cam, GBuffer(jnp.asarray(depth, dtype), jnp.asarray(nv, dtype))
 
 
-def _jit(estimator: str, camera, batched: bool = False, compute: bool = True, **options):
+def _jit(estimator: str, camera, batched: bool = False, compute: bool = True, pkg=None, **options):
+    ssao = S if pkg is None else importlib.import_module(f"{pkg.__name__}.effects.ssao")
+
     def one(gb):
-        return S.ssao(gb, camera, estimator=estimator, **options)
+        return ssao.ssao(gb, camera, estimator=estimator, **options)
 
     # compute=True: jaxfx.xla's options (512-bit vectors), as jaxfx's own entry points use
     return jax.jit(jax.vmap(one) if batched else one, compiler_options=COMPUTE_OPTIONS if compute else None)
 
 
-def _case(group, name, estimator, camera, gb, spp, *, batch=1, reference=False, compute=True, **options):
-    f = _jit(estimator, camera, batched=batch > 1, compute=compute, **options)
+def _case(group, name, estimator, camera, gb, spp, *, batch=1, reference=False, compute=True, pkg=None, **options):
+    f = _jit(estimator, camera, batched=batch > 1, compute=compute, pkg=pkg, **options)
     if batch > 1:
         gb = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (batch,) + x.shape), gb)
     pixels = camera.width * camera.height * batch
@@ -120,9 +136,14 @@ def cases(quick: bool) -> list[Case]:
             note="16 spp",
         ),
     ]
+    old = baseline(BASELINE)
+    old_cam, old_gb = test_gbuffer(w, h, pkg=old) if old is not None else (None, None)
     for est in S.ESTIMATORS:
-        out.append(_case(f"ssao estimators {w}x{h}", est, est, cam, gb, SPP[est]))
-        out.append(_case(f"ssao estimators {w}x{h}", f"{est}, XLA default", est, cam, gb, SPP[est], compute=False))
+        g = f"ssao estimators {w}x{h}"
+        out.append(_case(g, est, est, cam, gb, SPP[est]))
+        out.append(_case(g, f"{est}, XLA default", est, cam, gb, SPP[est], compute=False))
+        if old is not None:
+            out.append(_case(g, f"{est} before ({BASELINE})", est, old_cam, old_gb, SPP[est], pkg=old))
     if not quick:
         for n in (4, 8, 16, 32):
             out.append(

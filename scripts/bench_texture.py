@@ -2,7 +2,7 @@
 the pipeline's texture and decal passes.
 
 ``before (8f58cef)`` rows run the same call with jaxfx as of commit 8f58cef (before the #15
-texture rewrite; :func:`baseline` exports that tree with ``git archive`` and imports it as the
+texture rewrite; :func:`benchlib.baseline` exports that tree with ``git archive`` and imports it as the
 package ``jaxfx_8f58cef``), interleaved with today's rows, so "N x faster than before" is
 measured in one run. They are skipped outside a git checkout.
 
@@ -22,20 +22,13 @@ it would reach if every texel fetch hit cache).
 from __future__ import annotations
 
 import dataclasses
-import functools
 import importlib
-import io
-import re
-import subprocess
-import sys
-import tarfile
-import tempfile
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from benchlib import Case
+from benchlib import baseline as _baseline
 from jax.scipy.ndimage import map_coordinates
 
 from jaxfx import texture
@@ -43,28 +36,9 @@ from jaxfx import texture
 BASELINE = "8f58cef"
 
 
-@functools.cache
-def baseline(rev: str = BASELINE):
-    """jaxfx as of commit ``rev``, imported as the package ``jaxfx_<rev>`` (its own imports
-    renamed), or None where the tree cannot be exported (no git checkout)."""
-    root = Path(__file__).resolve().parent.parent
-    name = f"jaxfx_{rev}"
-    try:
-        tar = subprocess.run(["git", "-C", str(root), "archive", rev, "jaxfx"], capture_output=True, check=True).stdout
-    except (OSError, subprocess.CalledProcessError):
-        return None
-    dest = Path(tempfile.mkdtemp(prefix="jaxfx-baseline-"))
-    with tarfile.open(fileobj=io.BytesIO(tar)) as tf:
-        tf.extractall(dest, filter="data")
-    (dest / "jaxfx").rename(dest / name)
-    for f in (dest / name).rglob("*.py"):
-        text = f.read_text()
-        text = re.sub(r"\bjaxfx\b(?=[.:])", name, text)
-        text = re.sub(r"from jaxfx import", f"from {name} import", text)
-        text = re.sub(r"^import jaxfx$", f"import {name}", text, flags=re.M)
-        f.write_text(text)
-    sys.path.insert(0, str(dest))
-    return importlib.import_module(name)
+def baseline():
+    """jaxfx as of :data:`BASELINE` (:func:`benchlib.baseline`), or None outside a git checkout."""
+    return _baseline(BASELINE)
 
 
 def _scene_frame(pkg, w: int, h: int):

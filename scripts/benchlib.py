@@ -15,7 +15,15 @@ its rows (CPU model, cores, vector extensions, jax/jaxlib versions, allocator, X
 from __future__ import annotations
 
 import dataclasses
+import functools
+import importlib
+import io
+import re
 import statistics
+import subprocess
+import sys
+import tarfile
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -60,6 +68,31 @@ class Case:
     unit: str = ""
     note: str = ""
     bytes: float | None = None
+
+
+@functools.cache
+def baseline(rev: str):
+    """jaxfx as of commit ``rev``, imported as the package ``jaxfx_<rev>`` (its own imports
+    renamed), or None where the tree cannot be exported (no git checkout). The benchmark
+    sections time it beside today's jaxfx in one run (their ``before (<rev>)`` rows)."""
+    root = Path(__file__).resolve().parent.parent
+    name = f"jaxfx_{rev}"
+    try:
+        tar = subprocess.run(["git", "-C", str(root), "archive", rev, "jaxfx"], capture_output=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    dest = Path(tempfile.mkdtemp(prefix="jaxfx-baseline-"))
+    with tarfile.open(fileobj=io.BytesIO(tar)) as tf:
+        tf.extractall(dest, filter="data")
+    (dest / "jaxfx").rename(dest / name)
+    for f in (dest / name).rglob("*.py"):
+        text = f.read_text()
+        text = re.sub(r"\bjaxfx\b(?=[.:])", name, text)
+        text = re.sub(r"from jaxfx import", f"from {name} import", text)
+        text = re.sub(r"^import jaxfx$", f"import {name}", text, flags=re.M)
+        f.write_text(text)
+    sys.path.insert(0, str(dest))
+    return importlib.import_module(name)
 
 
 def block(x: Any) -> Any:

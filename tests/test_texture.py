@@ -285,13 +285,13 @@ def test_jit_vmap_dtype_and_gradients(rng):
 
         batched = jax.jit(jax.vmap(f))(tex, uv)
         assert batched.dtype == jnp.float32 and batched.shape == (2, 10, 3)
-        np.testing.assert_allclose(batched[1], f(tex[1], uv[1]), atol=1e-6)
-        gt, gu = jax.grad(lambda t, c: f(t, c).sum(), argnums=(0, 1))(tex[0], uv[0])  # noqa: B023
+        np.testing.assert_allclose(batched[1], jax.jit(f)(tex[1], uv[1]), atol=1e-6)
+        gt, gu = jax.jit(jax.grad(lambda t, c: f(t, c).sum(), argnums=(0, 1)))(tex[0], uv[0])  # noqa: B023
         assert bool(jnp.all(jnp.isfinite(gt))) and bool(jnp.all(jnp.isfinite(gu)))
     pyr = jax.jit(T.mip_pyramid)(tex[0])
     out = jax.jit(jax.vmap(lambda c: T.sample_mip(pyr, c, jnp.asarray(1.3, jnp.float32))))(uv)
     assert out.shape == (2, 10, 3) and out.dtype == jnp.float32
-    g = jax.grad(lambda p, c: T.sample_mip(p, c, jnp.full(10, 0.7, jnp.float32)).sum())(pyr, uv[0])
+    g = jax.jit(jax.grad(lambda p, c: T.sample_mip(p, c, jnp.full(10, 0.7, jnp.float32)).sum()))(pyr, uv[0])
     assert all(bool(jnp.all(jnp.isfinite(x))) for x in g)
     r = jax.jit(jax.vmap(lambda t: T.resize(t, (12, 5), filter="catmull_rom")))(tex)
     assert r.shape == (2, 12, 5, 3) and r.dtype == jnp.float32
@@ -302,9 +302,9 @@ def test_check_grads_float64(filt, rng, x64):
     tex = jnp.asarray(rng.random((5, 6)))
     # keep away from texel boundaries, where bilinear has kinks
     uv = jnp.asarray((np.array([[1.3, 2.2], [3.6, 0.4], [4.45, 3.3]]) + 0.5) / np.array([6, 5]))
-    check_grads(
-        lambda t, c: T.sample(t, c, filter=filt, wrap="mirror"), (tex, uv), order=2, modes=("fwd", "rev"), eps=1e-4
-    )
+    # jitted: the checks' many evaluations run one compiled program, not op-by-op dispatch
+    f = jax.jit(lambda t, c: T.sample(t, c, filter=filt, wrap="mirror"))
+    check_grads(f, (tex, uv), order=2, modes=("fwd", "rev"), eps=1e-4)
 
 
 def test_float64_kept_everywhere(rng, x64):

@@ -12,6 +12,7 @@ frames in float32 under ``vmap`` and single frames, float64 single frames.
 from __future__ import annotations
 
 import math
+import re
 
 import equinox as eqx
 import jax
@@ -426,6 +427,45 @@ def test_half_resolution():
             estimator="hemisphere",
             half_resolution=True,
         )
+
+
+def _gather_index_types(hlo: str) -> list[set[str]]:
+    """For every gather in the fused computations of compiled ``hlo``: the element types of
+    the ops its index is computed from inside that fusion (walking back to its parameters)."""
+    out = []
+    for comp in re.split(r"\n(?=%|ENTRY)", hlo):
+        defs = {}
+        for line in comp.splitlines():
+            m = re.match(r"\s*(?:ROOT )?(%[\w.-]+) = (\w+)\[[^]]*\]\S* (\w[\w-]*)\((.*)", line)
+            if m:
+                defs[m.group(1)] = (m.group(2), m.group(3), re.findall(r"%[\w.-]+", m.group(4).split("),")[0]))
+        for _, op, args in defs.values():
+            if op != "gather":
+                continue
+            types, todo, seen = set(), [args[1]], set()
+            while todo:
+                a = todo.pop()
+                if a in seen or a not in defs:
+                    continue
+                seen.add(a)
+                t, op_a, args_a = defs[a]
+                if op_a != "parameter":
+                    types.add(t)
+                    todo += args_a
+            out.append(types)
+    return out
+
+
+def test_compiled_fetch_index_is_computed_apart_from_its_gather():
+    # the sample's pixel index comes from a buffer of its own (_core.gather_depth): inside the
+    # gather's fusion it is only integer bookkeeping, no float projection (which LLVM would
+    # scalarise with the gather on CPUs without vector gathers); both fetch helpers
+    cam, gb = planes_gbuffer(VIEWS[0], [FLOOR, WALL])
+    for est in ("hemisphere", "gtao"):
+        fn = jax.jit(lambda g, c, est=est: S.ssao(g, c, estimator=est, **OPTS[est]))
+        found = _gather_index_types(fn.lower(gb, cam).compile().as_text())
+        assert len(found) >= 2, est
+        assert all(types <= {"s32", "u32", "pred"} for types in found), (est, found)
 
 
 # ---------------------------------------------------------------------------------------

@@ -31,6 +31,7 @@ import numpy as np
 
 from jaxfx import _checks, _numerics
 from jaxfx.camera import Camera, normals_from_depth
+from jaxfx.effects._fusion import own_buffer
 from jaxfx.effects.ssao import _math, _noise
 from jaxfx.gbuffer import GBuffer, unpack_normal_depth
 
@@ -225,14 +226,35 @@ class Fetch(NamedTuple):
     dz: jax.Array
 
 
+def gather_depth(fr: Frame, index: Any, *planes: jax.Array) -> jax.Array:
+    """``fr.zflat`` at the flat pixel indices ``index(*planes)`` (int32, in bounds).
+
+    The index is computed in a buffer of its own (:func:`jaxfx.effects._fusion.own_buffer`)
+    before the gather reads it. Fused into the gather, its whole chain (projection, clamps,
+    conversion) was scalarised by LLVM on CPUs where it does not emit vector gathers (AVX2
+    without fast gathers: AMD Zen, Intel before Skylake): every sample's arithmetic ran one
+    lane at a time. Apart, the index and everything after the gather are vector code and only
+    the loads are scalar: hemisphere 16 spp at 960x540 went 69 -> 23 ms on an AVX2 AMD EPYC
+    (docs/performance.md#sample-loops). The values are the same, bit for bit."""
+    idx = own_buffer(lambda *ps: index(*ps).astype(jnp.int32), *planes)
+    return fr.zflat.at[idx].get(mode="promise_in_bounds")
+
+
+def _clamped(fr: Frame, row: jax.Array, col: jax.Array) -> tuple[jax.Array, jax.Array]:
+    return jnp.clip(row, 0.0, fr.height - 1.0), jnp.clip(col, 0.0, fr.width - 1.0)
+
+
 def fetch(fr: Frame, row: jax.Array, col: jax.Array) -> Fetch:
     """Nearest fetch at integer-valued float pixel indices, clamped to the image (the
     off-screen policy), the point reconstructed at that pixel's centre."""
     h, w = fr.height, fr.width
-    row = jnp.clip(row, 0.0, h - 1.0)
-    col = jnp.clip(col, 0.0, w - 1.0)
-    idx = row.astype(jnp.int32) * w + col.astype(jnp.int32)
-    zs = fr.zflat.at[idx].get(mode="promise_in_bounds")
+
+    def index(r, c):
+        r, c = _clamped(fr, r, c)
+        return r.astype(jnp.int32) * w + c.astype(jnp.int32)
+
+    zs = gather_depth(fr, index, row, col)
+    row, col = _clamped(fr, row, col)
     inv_f = 1.0 / fr.f
     qx = (col * inv_f + (0.5 - 0.5 * w) * inv_f) * zs
     qy = ((0.5 * h - 0.5) * inv_f - row * inv_f) * zs
@@ -245,12 +267,18 @@ def fetch_projected(fr: Frame, sx: jax.Array, sy: jax.Array, ds: jax.Array) -> t
     clamped). Points at or behind the camera are pushed to depth 1e-6 (radius units): they
     project off-screen and lie in front of every fetched surface, so they never occlude."""
     h, w = fr.height, fr.width
-    inv = 1.0 / jnp.maximum(ds, 1e-6)
-    col = jnp.clip(sx * inv + 0.5 * w, 0.0, w - 1.0)
-    row = jnp.clip(0.5 * h - sy * inv, 0.0, h - 1.0)
-    ci, ri = col.astype(jnp.int32), row.astype(jnp.int32)
-    zs = fr.zflat.at[ri * w + ci].get(mode="promise_in_bounds")
-    return zs, ri.astype(ds.dtype), ci.astype(ds.dtype)
+
+    def pixel(sx, sy, ds):
+        inv = 1.0 / jnp.maximum(ds, 1e-6)
+        return _clamped(fr, 0.5 * h - sy * inv, sx * inv + 0.5 * w)
+
+    def index(sx, sy, ds):
+        row, col = pixel(sx, sy, ds)
+        return row.astype(jnp.int32) * w + col.astype(jnp.int32)
+
+    zs = gather_depth(fr, index, sx, sy, ds)
+    row, col = pixel(sx, sy, ds)
+    return zs, jnp.floor(row), jnp.floor(col)
 
 
 def offset_fetch(fr: Frame, ox: jax.Array, oy: jax.Array) -> Fetch:
