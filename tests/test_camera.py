@@ -130,7 +130,7 @@ def test_normals_gradients_float64(x64):
     cam = make(6, 5, dtype=jnp.float64)
     depth, _ = plane_depth(cam, (0.1, 0.2, 1.0), (0.0, 0.0, -0.5))
     depth = jnp.asarray(depth) + 0.01 * jnp.sin(jnp.arange(30.0).reshape(5, 6))
-    check_grads(lambda d: C.normals_from_depth(cam, d), (depth,), order=1, modes=("fwd", "rev"), eps=1e-6)
+    check_grads(jax.jit(lambda d: C.normals_from_depth(cam, d)), (depth,), order=1, modes=("fwd", "rev"), eps=1e-6)
 
 
 def test_pixels_per_unit_matches_projection(x64):

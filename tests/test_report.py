@@ -70,7 +70,7 @@ def test_rows_equal_direct_pipeline_evaluations(rep):
         if point.params == "fitted":  # the shipped fit, radius scaled by the reach (0.15 x median hit depth)
             fitted = paramfile.fitted_params(point.estimator)
             params = eqx.tree_at(lambda p: p.ssao, params, paramfile.to_world(fitted["ssao"], d_reach))
-        ao = pipeline.render_frame(frame, config, params)["ao"]
+        ao = jax.jit(pipeline.render_frame, static_argnums=1)(frame, config, params)["ao"]
         d = np.asarray(ao, np.float64)[m] - truth[m]
         # errors written from their definitions over the hit pixels (numpy, float64)
         np.testing.assert_allclose(row["rmse"], np.sqrt(np.mean(d * d)), rtol=1e-5, atol=1e-7)
