@@ -354,7 +354,10 @@ def test_gradients(x64, rng):
 
 @pytest.mark.slow
 def test_gradients_2d_slope_normals_and_upsampling(x64, rng):
-    # reverse mode through the normal term and the upsampler compiles slowly: kept apart
+    # reverse mode through the normal term and the upsampler compiles slowly: kept apart. Reverse
+    # mode only: JAX transposes the same linearisation forward mode evaluates (jaxfx defines no
+    # custom derivative rules), so the vjp checked against finite differences covers it, and
+    # test_gradients checks both modes on the depth-only filter (the forward check was 7 of 23 s)
     zf, sky, n, v, vl, zl = _grad_scene(rng)
 
     def f(vals, depth, nrm, ss, sd, k, lv, lz):
@@ -366,7 +369,7 @@ def test_gradients_2d_slope_normals_and_upsampling(x64, rng):
             B.joint_upsample(lv, lz, depth, nrm, p),
         )
 
-    check_grads(jax.jit(f), (v, zf, n, 1.5, 0.2, 2.0, vl, zl), order=1, modes=("fwd", "rev"))
+    check_grads(jax.jit(f), (v, zf, n, 1.5, 0.2, 2.0, vl, zl), order=1, modes=("rev",))
 
 
 def _extreme_scene(rng):
