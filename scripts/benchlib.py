@@ -165,6 +165,28 @@ def copy_bandwidth(nbytes: int = 64 << 20, *, repeats: int = 7) -> float:
     return 2.0 * src.nbytes / min(times)
 
 
+PIPELINE_BASELINE = "5dd3fc5"
+"""The pipeline section's ``before`` rows: jaxfx before the SSAO sample index got a buffer of
+its own (docs/performance.md#sample-loops), timed beside today's in one run."""
+
+
+def _pipeline_frame(pkg: Any, w: int, h: int, n: int) -> tuple[Any, ...]:
+    """(pipeline module, frame, materials, full config, pruned config, batch of ``n`` frames)
+    of the ``textured`` scene at ``w x h`` through ``pkg`` (a :func:`baseline`; None: jaxfx)."""
+    name = "jaxfx" if pkg is None else pkg.__name__
+    pipeline = importlib.import_module(f"{name}.pipeline")
+    camera_from_dict = importlib.import_module(f"{name}.camera").camera_from_dict
+    sc = importlib.import_module(f"{name}.scene")
+    d = sc.scene_to_dict(sc.builtin_scene("textured"))
+    d["camera"]["width"], d["camera"]["height"] = w, h
+    scene = sc.scene_from_dict({**d, "camera": camera_from_dict(d["camera"])})
+    frame = pipeline.frame_from_gbuffer(sc.gbuffer(scene), scene.camera)
+    materials = pipeline.materials_from_scene(scene)
+    full = pipeline.config_from_scene(scene, outputs=("color",), estimator="gtao", denoise="bilateral")
+    pruned = pipeline.PipelineConfig(estimator="gtao", denoise="bilateral", outputs=("ao",))
+    return pipeline, frame, materials, full, pruned, pipeline.stack_frames([frame] * n)
+
+
 def pipeline_cases(quick: bool) -> list[Case]:
     """The ``pipeline`` section: whole frames of :mod:`jaxfx.pipeline` on the ``textured``
     scene at 960x540 (``quick``: 480x270).
@@ -174,26 +196,23 @@ def pipeline_cases(quick: bool) -> list[Case]:
     (gtao + bilateral, AO out only); and the passes added one at a time (composite alone,
     + texture, + decals, + gtao, + bilateral denoise = full), whose successive differences
     are each pass's share of the full frame (``bench.py`` writes the shares into the notes).
+    The two frame groups hold a ``batch 1 before (<rev>)`` row: the same frame through jaxfx at
+    :data:`PIPELINE_BASELINE` (skipped outside a git checkout).
     Raises ImportError where this checkout has no pipeline.
     """
-    from jaxfx import pipeline
-    from jaxfx.camera import camera_from_dict
-    from jaxfx.scene import builtin_scene, gbuffer, scene_from_dict, scene_to_dict
-
     h, w = (270, 480) if quick else (540, 960)
-    d = scene_to_dict(builtin_scene("textured"))
-    d["camera"]["width"], d["camera"]["height"] = w, h
-    scene = scene_from_dict({**d, "camera": camera_from_dict(d["camera"])})
-    frame = pipeline.frame_from_gbuffer(gbuffer(scene), scene.camera)
-    materials = pipeline.materials_from_scene(scene)
-    full = pipeline.config_from_scene(scene, outputs=("color",), estimator="gtao", denoise="bilateral")
-    pruned = pipeline.PipelineConfig(estimator="gtao", denoise="bilateral", outputs=("ao",))
     n = 4 if quick else 16
-    batch = pipeline.stack_frames([frame] * n)
+    pipeline, frame, materials, full, pruned, batch = _pipeline_frame(None, w, h, n)
+    old = baseline(PIPELINE_BASELINE)
+    before = _pipeline_frame(old, w, h, n) if old is not None else None
     out: list[Case] = []
     px = 4.0 * h * w
     g_in = px * (1 + 3 + 1 + 2 + 1)  # depth, normal, mask, uv, prim_id (float32 / int32 each)
-    for tag, cfg, out_bytes in (("full", full, 3 * px), ("pruned (gtao + bilateral, AO only)", pruned, px)):
+    if before is not None:
+        o_pl, o_frame, o_mat, *o_cfgs, _ = before
+    for k, (tag, cfg, out_bytes) in enumerate(
+        (("full", full, 3 * px), ("pruned (gtao + bilateral, AO only)", pruned, px))
+    ):
         params = pipeline.default_params(cfg)
         f1 = jax.jit(lambda fr, pr, c=cfg: pipeline.render_frame(fr, c, pr, materials))
         fb = jax.jit(lambda fr, pr, c=cfg: pipeline.render_batch(fr, c, pr, materials))
@@ -201,6 +220,18 @@ def pipeline_cases(quick: bool) -> list[Case]:
         out.append(
             Case(group, "batch 1", lambda f=f1, p=params: f(frame, p), work=1, unit="frames", bytes=g_in + out_bytes)
         )
+        if before is not None:
+            o_f = jax.jit(lambda fr, pr, c=o_cfgs[k]: o_pl.render_frame(fr, c, pr, o_mat))
+            out.append(
+                Case(
+                    group,
+                    f"batch 1 before ({PIPELINE_BASELINE})",
+                    lambda f=o_f, p=o_pl.default_params(o_cfgs[k]), fr=o_frame: f(fr, p),
+                    work=1,
+                    unit="frames",
+                    bytes=g_in + out_bytes,
+                )
+            )
         out.append(
             Case(
                 group,
