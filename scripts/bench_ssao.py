@@ -39,7 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 
-from benchlib import Case, baseline  # noqa: E402
+from benchlib import INDEX_SPLIT_BASELINE, Case, baseline  # noqa: E402
 from references.ssao import hemisphere as hemisphere_numpy  # noqa: E402
 
 from jaxfx.camera import look_at, ray_directions, world_to_view_direction  # noqa: E402
@@ -47,9 +47,7 @@ from jaxfx.effects import ssao as S  # noqa: E402
 from jaxfx.gbuffer import GBuffer  # noqa: E402
 from jaxfx.xla import COMPUTE_OPTIONS  # noqa: E402
 
-BASELINE = "5dd3fc5"
-"""The ``before`` rows' jaxfx: the tree before the sample index got a buffer of its own
-(docs/performance.md#sample-loops), timed beside today's in one run."""
+BASELINE = INDEX_SPLIT_BASELINE  # the ``before`` rows' jaxfx
 
 # the test scene's camera
 LOOK = {"eye": (3.0, -4.0, 2.5), "target": (0.0, 0.5, 0.6), "fov_y_deg": 55}
@@ -62,7 +60,7 @@ def test_gbuffer(width: int, height: int, dtype=np.float32, pkg=None):
     """(camera, GBuffer) of a floor z=0, a unit sphere on it and a wall x=-2, traced in numpy
     (``pkg``: a :func:`benchlib.baseline` package to build them with instead of jaxfx)."""
     if pkg is not None:
-        cam, gb = test_gbuffer(width, height, dtype)
+        _, gb = test_gbuffer(width, height, dtype)
         old_cam = importlib.import_module(f"{pkg.__name__}.camera").look_at(**LOOK, width=width, height=height)
         return old_cam, importlib.import_module(f"{pkg.__name__}.gbuffer").GBuffer(gb.depth, gb.normal)
     cam = look_at(**LOOK, width=width, height=height)

@@ -165,9 +165,9 @@ def copy_bandwidth(nbytes: int = 64 << 20, *, repeats: int = 7) -> float:
     return 2.0 * src.nbytes / min(times)
 
 
-PIPELINE_BASELINE = "5dd3fc5"
-"""The pipeline section's ``before`` rows: jaxfx before the SSAO sample index got a buffer of
-its own (docs/performance.md#sample-loops), timed beside today's in one run."""
+INDEX_SPLIT_BASELINE = "5dd3fc5"
+"""The ssao and pipeline sections' ``before`` rows: jaxfx before the SSAO sample index got a
+buffer of its own (docs/performance.md#sample-loops), timed beside today's in one run."""
 
 
 def _pipeline_frame(pkg: Any, w: int, h: int, n: int) -> tuple[Any, ...]:
@@ -197,13 +197,13 @@ def pipeline_cases(quick: bool) -> list[Case]:
     + texture, + decals, + gtao, + bilateral denoise = full), whose successive differences
     are each pass's share of the full frame (``bench.py`` writes the shares into the notes).
     The two frame groups hold a ``batch 1 before (<rev>)`` row: the same frame through jaxfx at
-    :data:`PIPELINE_BASELINE` (skipped outside a git checkout).
+    :data:`INDEX_SPLIT_BASELINE` (skipped outside a git checkout).
     Raises ImportError where this checkout has no pipeline.
     """
     h, w = (270, 480) if quick else (540, 960)
     n = 4 if quick else 16
     pipeline, frame, materials, full, pruned, batch = _pipeline_frame(None, w, h, n)
-    old = baseline(PIPELINE_BASELINE)
+    old = baseline(INDEX_SPLIT_BASELINE)
     before = _pipeline_frame(old, w, h, n) if old is not None else None
     out: list[Case] = []
     px = 4.0 * h * w
@@ -225,7 +225,7 @@ def pipeline_cases(quick: bool) -> list[Case]:
             out.append(
                 Case(
                     group,
-                    f"batch 1 before ({PIPELINE_BASELINE})",
+                    f"batch 1 before ({INDEX_SPLIT_BASELINE})",
                     lambda f=o_f, p=o_pl.default_params(o_cfgs[k]), fr=o_frame: f(fr, p),
                     work=1,
                     unit="frames",

@@ -1,5 +1,12 @@
-"""Every example runs as is (at a small size set through its environment variables)."""
+"""Every example runs as is (at a small size set through its environment variables).
 
+The examples run one after another in one fresh subprocess, each as ``__main__`` with its own
+``sys.argv`` (``runpy``), so they share one import of jax and the programs they have in common
+(against one process each, two back-to-back pairs: 80 -> 55 s, 86 -> 79 s); each example's output and
+error are kept apart.
+"""
+
+import json
 import os
 import subprocess
 import sys
@@ -9,26 +16,47 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = {"JAXFX_EXAMPLE_SIZE": "16", "JAXFX_EXAMPLE_FRAMES": "3", "JAXFX_EXAMPLE_STEPS": "2"}
+EXAMPLES = [
+    ("pipeline_gradients.py", "final loss"),
+    ("orbit_batch.py", "frames/s"),
+    ("quickstart.py", "pipeline:"),
+    ("mipmap_plane.py --width 32 --out {tmp}/plane.png", "wrote"),
+]
+
+_DRIVER = """
+import contextlib, io, json, runpy, sys, traceback
+results = {}
+for line in json.loads(sys.argv[1]):
+    path, *args = line
+    out = io.StringIO()
+    sys.argv = [path, *args]
+    try:
+        with contextlib.redirect_stdout(out):
+            runpy.run_path(path, run_name="__main__")
+        error = None
+    except BaseException:  # SystemExit included: an example that exits is a failure
+        error = traceback.format_exc()
+    results[path] = {"stdout": out.getvalue(), "error": error}
+print(json.dumps(results))
+"""
+
+
+@pytest.fixture(scope="module")
+def ran(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("examples")
+    lines = [name.format(tmp=tmp).split() for name, _ in EXAMPLES]
+    lines = [[str(ROOT / "examples" / words[0]), *words[1:]] for words in lines]
+    env = {**os.environ, **SMALL, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    proc = subprocess.run(
+        [sys.executable, "-c", _DRIVER, json.dumps(lines)], env=env, capture_output=True, text=True, timeout=900
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(
-    "name, expect",
-    [
-        ("pipeline_gradients.py", "final loss"),
-        ("orbit_batch.py", "frames/s"),
-        ("quickstart.py", "pipeline:"),
-        ("mipmap_plane.py --width 32 --out {tmp}/plane.png", "wrote"),
-    ],
-)
-def test_example_runs(name, expect, tmp_path):
-    env = {**os.environ, **SMALL, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    proc = subprocess.run(
-        [sys.executable, str(ROOT / "examples" / name.split()[0]), *name.format(tmp=tmp_path).split()[1:]],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    assert expect in proc.stdout
+@pytest.mark.parametrize("name, expect", EXAMPLES)
+def test_example_runs(name, expect, ran):
+    result = ran[str(ROOT / "examples" / name.split()[0])]
+    assert result["error"] is None, result["error"][-2000:]
+    assert expect in result["stdout"]

@@ -254,7 +254,7 @@ def fetch(fr: Frame, row: jax.Array, col: jax.Array) -> Fetch:
         return r.astype(jnp.int32) * w + c.astype(jnp.int32)
 
     zs = gather_depth(fr, index, row, col)
-    row, col = _clamped(fr, row, col)
+    row, col = _clamped(fr, row, col)  # again, as vector code: the index fusion keeps only the index
     inv_f = 1.0 / fr.f
     qx = (col * inv_f + (0.5 - 0.5 * w) * inv_f) * zs
     qy = ((0.5 * h - 0.5) * inv_f - row * inv_f) * zs
@@ -277,7 +277,7 @@ def fetch_projected(fr: Frame, sx: jax.Array, sy: jax.Array, ds: jax.Array) -> t
         return row.astype(jnp.int32) * w + col.astype(jnp.int32)
 
     zs = gather_depth(fr, index, sx, sy, ds)
-    row, col = pixel(sx, sy, ds)
+    row, col = pixel(sx, sy, ds)  # again, as vector code: the index fusion keeps only the index
     return zs, jnp.floor(row), jnp.floor(col)
 
 
