@@ -515,3 +515,11 @@ def test_fit_script_merges_a_partial_run_into_the_shipped_tables():
         "| estimator | fit | x |\n|---|---|---|\n| crytek | 1 | a |\n| sao | 9 | z |\n\n"
         "| scene | split | crytek | sao |\n|---|---|---|---|\n| s1 | fit | c1 | n1 |\n| s2 | held out | c2 | n2 |\n"
     )
+
+
+def test_default_reach_is_the_documented_rule():
+    # the reach D both the fit and the report scale fitted params by, against hand-computed values
+    assert paramfile.default_reach(np.array([[1.0, 10.0], [2.0, 3.0]])) == pytest.approx(0.15 * 2.5)
+    assert paramfile.default_reach(np.array([4.0, 1.0, 2.0], np.float32)) == pytest.approx(0.3)
+    assert paramfile.default_reach(np.array([1.0, 2.0]), 0.7) == 0.7
+    assert paramfile.default_reach(np.zeros((0,))) == 1.0

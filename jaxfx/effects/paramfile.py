@@ -48,6 +48,7 @@ __all__ = [
     "load_params",
     "to_world",
     "to_reach_units",
+    "default_reach",
     "fitted_params",
     "fitted_path",
     "DENOISED_FITS",
@@ -334,6 +335,25 @@ def _scale_radius(fn: str, params: Any, factor: Any) -> Any:
             f"{fn}: params must be an SSAO params Module or a load_params dict, got {type(params).__name__}"
         )
     return eqx.tree_at(lambda p: p.radius, params, params.radius * factor)
+
+
+def default_reach(hit_depths: Any, max_distance: float | None = None) -> float:
+    """The reach ``D`` a scene's fitted params are scaled by (the fit's definition): the
+    scene's AO ray length ``max_distance`` when it has one, else 0.15 x the median depth of
+    its hit pixels (1.0 when there are none). :func:`jaxfx.fit.prepare_scene` and the report
+    both use it, so fitted params and the errors reported for them agree on ``D``.
+
+    Args:
+      hit_depths: the linear view depths of the hit pixels (any shape, world units).
+      max_distance: the scene's ``ao.max_distance``, or None (unbounded rays).
+
+    Returns:
+      float: ``D`` in world units.
+    """
+    if max_distance is not None:
+        return float(max_distance)
+    d = np.asarray(hit_depths, np.float64).reshape(-1)
+    return 0.15 * float(np.median(d)) if d.size else 1.0
 
 
 def to_world(params: Any, reach: Any) -> Any:

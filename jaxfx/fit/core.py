@@ -20,7 +20,7 @@ import numpy as np
 import optimistix as optx
 
 from jaxfx.camera import Camera, with_resolution
-from jaxfx.effects.paramfile import to_world
+from jaxfx.effects.paramfile import default_reach, to_world
 from jaxfx.fit import space as sp
 from jaxfx.io import read_npz, write_npz
 from jaxfx.pipeline import Frame, PipelineConfig, default_params, render_frame
@@ -225,9 +225,7 @@ def prepare_scene(
     d = np.asarray(gb.depth)
     hit = np.isfinite(d) & (d > 0)
     if reach is None:
-        reach = sc.ao.max_distance
-    if reach is None:
-        reach = 0.15 * float(np.median(d[hit])) if hit.any() else 1.0
+        reach = default_reach(d[hit], sc.ao.max_distance)
     seed = sc.ao.seed if seed is None else seed
     cached = None
     if cache is not None:

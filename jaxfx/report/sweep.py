@@ -206,10 +206,9 @@ def reach(frame: pipeline.Frame, max_distance: float | None) -> float:
     Returns:
       float: D in world units.
     """
-    if max_distance is not None:
-        return float(max_distance)
-    d = np.asarray(frame.depth, np.float64)[np.asarray(frame.mask)]
-    return 0.15 * float(np.median(d)) if d.size else 1.0
+    from jaxfx.effects.paramfile import default_reach
+
+    return default_reach(np.asarray(frame.depth)[np.asarray(frame.mask)], max_distance)
 
 
 def sweep(
