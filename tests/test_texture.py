@@ -304,7 +304,10 @@ def test_check_grads_float64(filt, rng, x64):
     uv = jnp.asarray((np.array([[1.3, 2.2], [3.6, 0.4], [4.45, 3.3]]) + 0.5) / np.array([6, 5]))
     # jitted: the checks' many evaluations run one compiled program, not op-by-op dispatch
     f = jax.jit(lambda t, c: T.sample(t, c, filter=filt, wrap="mirror"))
-    check_grads(f, (tex, uv), order=2, modes=("fwd", "rev"), eps=1e-4)
+    # second order in reverse mode (vjp of vjp), forward mode to first order: jaxfx has no
+    # custom derivative rules, so forward-over-forward adds no code path (18.7 -> 9.2 s)
+    check_grads(f, (tex, uv), order=2, modes=("rev",), eps=1e-4)
+    check_grads(f, (tex, uv), order=1, modes=("fwd",), eps=1e-4)
 
 
 def test_float64_kept_everywhere(rng, x64):
