@@ -63,6 +63,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxfx import _numerics
 from jaxfx.scene._intersect import HIT, KINDS, OCC, Geom, tiny_sqrt
 
 __all__ = [
@@ -438,9 +439,10 @@ def _prim_boxes(bvh: BVH, geom: Geom) -> tuple[jax.Array, jax.Array]:
         a, b = lo[idx], hi[idx]
         ref_lo = a if ref_lo is None else jnp.where(mine, a, ref_lo)
         ref_hi = b if ref_hi is None else jnp.where(mine, b, ref_hi)
-    pad = 1e-4 * jnp.max(ref_hi - ref_lo, axis=1, keepdims=True) + 2e-6 * jnp.maximum(
-        jnp.max(jnp.abs(ref_lo), axis=1, keepdims=True), jnp.max(jnp.abs(ref_hi), axis=1, keepdims=True)
-    )
+    # maxima over the 3 columns as elementwise maxima: a reduction over a minor axis of 3 ran
+    # as a library call an order of magnitude slower (60 ms of a 1M-triangle refit)
+    max3 = lambda x: jnp.maximum(jnp.maximum(x[:, 0:1], x[:, 1:2]), x[:, 2:3])  # noqa: E731
+    pad = 1e-4 * max3(ref_hi - ref_lo) + 2e-6 * jnp.maximum(max3(jnp.abs(ref_lo)), max3(jnp.abs(ref_hi)))
     return ref_lo - pad, ref_hi + pad
 
 
@@ -508,7 +510,7 @@ def tables(bvh: BVH, geom: Geom) -> Tables:
         The :class:`Tables` of the traversal, refitted to ``geom``.
     """
     geom = jax.lax.stop_gradient(geom)
-    lo, hi = node_bounds(bvh, geom)
+    lo, hi = _numerics.materialize(node_bounds(bvh, geom))
     w, ls = bvh.width, bvh.leaf_size
     inner = (bvh.child >= 0)[:, None]
     kid = jnp.maximum(bvh.child, 0)[:, None] + jnp.arange(w)[None, :]
@@ -532,6 +534,7 @@ def tables(bvh: BVH, geom: Geom) -> Tables:
         params = p if params is None else jnp.where(mine[:, None], p, params)
         pid = i_ if pid is None else jnp.where(mine, i_, pid)
     kind, row = bvh.ref_kind, bvh.ref_index
+    params = _numerics.materialize(params)
     leafs = jnp.where(slot_ok[..., None], params[ent], 0.0).reshape(-1, ls * _SLOT)
     width_f = max(6 * w, ls * _SLOT)
     pad = lambda x: jnp.pad(x, ((0, 0), (0, width_f - x.shape[1])))  # noqa: E731
@@ -602,27 +605,51 @@ def _morton(p, valid):
     return code
 
 
+def _morton_order(p, closed):
+    """The order rays are taken in: the open ones first, in Morton order of their origins ``p``
+    (3 planes), then the ``closed`` ones; ties in ray order. One sort of single uint32 keys:
+    the ray index in the low bits, above it as many top bits of the Morton code as fit, and the
+    top bit for closed rays. An ``argsort`` (a sort of two operands with a comparator) was a third
+    of an any-hit trace: 27 of 80 ms for 65,536 rays on 4,800 triangles; this sort, 3 ms. With
+    up to 2^16 rays (as :func:`jaxfx.scene.occluded` and AO pass them) 15 Morton bits remain: 32
+    cells along each axis of the origins' box, far more than the 16 lane batches of such a call."""
+    n = closed.shape[0]
+    ib = max(1, (n - 1).bit_length())  # bits of the ray index
+    mb = min(30, 31 - ib)  # Morton bits kept
+    code = _morton(p, ~closed) >> jnp.uint32(30 - mb)
+    key = (closed.astype(jnp.uint32) << jnp.uint32(31)) | (code << jnp.uint32(ib)) | jnp.arange(n, dtype=jnp.uint32)
+    return (jnp.sort(key) & jnp.uint32((1 << ib) - 1)).astype(jnp.int32)
+
+
 def _push_pop(st, push, child, packed):
     """Push the children ``packed`` of row ``child`` where ``push``, then pop the row to visit
-    next. ``st = (lvl, top, stack)``: ``lvl`` (L,) entries held below the top, ``top`` (2, L)
-    int32 the top entry (first child row, packed children still to visit as uint32 bits; 0 =
-    none: the ray is done), ``stack`` (2, D, L) the entries below. Returns (next row, whether
-    there is one, the new state)."""
-    lvl, top, stack = st
-    depth = stack.shape[1]
-    new = jnp.stack([child, jax.lax.bitcast_convert_type(packed, jnp.int32)])
-    keep = push & (top[1] != 0)  # the old top goes below the new one
-    at = jnp.arange(depth, dtype=jnp.int32)[:, None]
-    stack = jnp.where((keep[None, :] & (at == lvl[None, :]))[None], top[:, None, :], stack)
+    next. ``st = (lvl, top, stack)``: ``lvl`` (L,) entries held below the top, ``top`` a pair
+    of (L,) int32 planes, the top entry (first child row, packed children still to visit as
+    uint32 bits; 0 = none: the ray is done), ``stack`` one such pair per level for the entries
+    below. Separate planes, not one (2, D, L) array: the read of entry ``lvl - 1`` is then a
+    chain of selects, vector code, where a reduction over the level axis ran one lane at a
+    time (a fifth of a step). Returns (next row, whether there is one, the new state)."""
+    lvl, (top_c, top_p), stack = st
+    new_p = jax.lax.bitcast_convert_type(packed, jnp.int32)
+    keep = push & (top_p != 0)  # the old top goes below the new one
+    stack = tuple(
+        (jnp.where(keep & (lvl == d), top_c, sc), jnp.where(keep & (lvl == d), top_p, sp))
+        for d, (sc, sp) in enumerate(stack)
+    )
     lvl = lvl + keep.astype(jnp.int32)
-    top = jnp.where(push[None, :], new, top)
-    code = jax.lax.bitcast_convert_type(top[1], jnp.uint32)
+    top_c = jnp.where(push, child, top_c)
+    top_p = jnp.where(push, new_p, top_p)
+    code = jax.lax.bitcast_convert_type(top_p, jnp.uint32)
     more = code != 0
-    nxt = top[0] + (code & jnp.uint32(15)).astype(jnp.int32) - 1
+    nxt = top_c + (code & jnp.uint32(15)).astype(jnp.int32) - 1
     rest = jax.lax.bitcast_convert_type(code >> 4, jnp.int32)
     down = more & (rest == 0) & (lvl > 0)  # the top is used up: the entry below becomes the top
-    below = jnp.sum(jnp.where((at == (lvl - 1)[None, :])[None], stack, 0), axis=1, dtype=jnp.int32)  # (2, L)
-    top = jnp.where(down[None, :], below, jnp.stack([top[0], rest]))
+    below_c = below_p = jnp.zeros_like(lvl)
+    for d, (sc, sp) in enumerate(stack):
+        at = lvl == d + 1
+        below_c = jnp.where(at, sc, below_c)
+        below_p = jnp.where(at, sp, below_p)
+    top = (jnp.where(down, below_c, top_c), jnp.where(down, below_p, rest))
     lvl = jnp.where(down, lvl - 1, lvl)
     return nxt, more, (lvl, top, stack)
 
@@ -671,7 +698,7 @@ def _traverse(tab: Tables, rays, rints, n_open, step, finish, init_out, lanes):
         rf = jnp.where(idle[None, :], new_rf, rf)
         ri = jnp.where(idle[None, :], new_ri, ri)
         lvl, top, stack = st
-        st = (jnp.where(idle, 0, lvl), jnp.where(idle[None, :], 0, top), stack)
+        st = (jnp.where(idle, 0, lvl), tuple(jnp.where(idle, 0, x) for x in top), stack)
         nxt_ray = nxt_ray + jnp.sum(idle.astype(jnp.int32), dtype=jnp.int32)
         return jnp.where(idle, kn, k), jnp.where(idle, kn < n_open, live), nxt_ray, jnp.where(idle, 0, row), st, rf, ri
 
@@ -692,7 +719,7 @@ def _traverse(tab: Tables, rays, rints, n_open, step, finish, init_out, lanes):
     k0 = jnp.arange(L, dtype=jnp.int32)
     rf0, ri0 = load(k0)
     z = jnp.zeros((L,), jnp.int32)
-    st0 = (z, jnp.zeros((2, L), jnp.int32), jnp.zeros((2, depth, L), jnp.int32))
+    st0 = (z, (z, z), ((z, z),) * depth)
     init = (k0, k0 < n_open, jnp.int32(L), z, st0, rf0, ri0, init_out)
     return jax.lax.while_loop(lambda c: jnp.any(c[1]) | (c[2] < n_open), body, init)[7]
 
@@ -771,8 +798,7 @@ def any_hit(tab: Tables, ray: dict[str, Any], occluded: jax.Array, *, lanes: int
     closed = occluded | ~(tmax > 0)  # nothing to find: already occluded, or no t in (0, tmax)
     # the open rays first, in Morton order of their origins: the lanes, which take rays in this
     # order, then hold rays from one region of the scene and share the rows they gather
-    key = jnp.where(closed, jnp.uint32(0xFFFFFFFF), _morton(ray["o"], ~closed))
-    perm = jnp.argsort(key, stable=True).astype(jnp.int32)
+    perm = _morton_order(ray["o"], closed)
     rays = jnp.stack([*ray["o"], *ray["d"], *ray["inv_d"], tmax], axis=1)[perm]  # (C, 10)
     n_open = n - jnp.sum(closed.astype(jnp.int32), dtype=jnp.int32)
 
