@@ -168,10 +168,10 @@ def _slope(xs, ys):
 def main(argv: list[str] | None = None) -> int:
     import os
 
-    from benchlib import time_interleaved
+    from benchlib import machine_info, time_interleaved
 
     quick = "--quick" in (argv if argv is not None else sys.argv[1:])
-    alloc = "tcmalloc" if "tcmalloc" in os.environ.get("LD_PRELOAD", "") else "glibc malloc"
+    alloc = machine_info()["allocator"]
     print(f"# jax {jax.__version__}, {os.cpu_count()} cpus, allocator: {alloc}")
     rows, ref, groups = [], {}, {}
     for case in cases(quick):

@@ -1,7 +1,7 @@
 """The machine a measurement ran on, as a record and as one printable line.
 
 The CPU comes from :func:`jaxfx.xla.cpu_info` (``/proc/cpuinfo`` read once, there); the rest
-from jax, the environment (``LD_PRELOAD``, ``XLA_FLAGS``) and :mod:`platform`.
+from jax, the process (its loaded allocator, ``XLA_FLAGS``) and :mod:`platform`.
 ``scripts/benchlib.py`` prints and records the same (docs/design.md#reports).
 """
 
@@ -18,6 +18,21 @@ from jaxfx import xla
 __all__ = ["machine_info", "machine_line", "load_note"]
 
 
+def _allocator() -> str:
+    """The malloc this process runs on: tcmalloc or jemalloc where its library is mapped (an
+    ``LD_PRELOAD`` the loader could not open does not count), else glibc malloc; from
+    ``LD_PRELOAD`` alone where ``/proc/self/maps`` cannot be read."""
+    try:
+        with open("/proc/self/maps") as f:
+            loaded = f.read()
+    except OSError:
+        loaded = os.environ.get("LD_PRELOAD", "")
+    for name in ("tcmalloc", "jemalloc"):
+        if name in loaded:
+            return name
+    return "glibc malloc"
+
+
 def machine_info() -> dict[str, Any]:
     """The machine a measurement ran on.
 
@@ -25,7 +40,7 @@ def machine_info() -> dict[str, Any]:
       dict: ``cpu_model``, ``cores`` (logical), ``cores_usable`` (this process's affinity),
       ``vector_flags`` (the SIMD extensions found, :func:`jaxfx.xla.cpu_info`'s ``flags``),
       ``vector_width`` (bits), ``avx512`` (bool); ``jax``, ``jaxlib``, ``backend``,
-      ``devices``, ``allocator`` (from ``LD_PRELOAD``: tcmalloc, jemalloc or glibc malloc),
+      ``devices``, ``allocator`` (the one loaded: tcmalloc, jemalloc or glibc malloc),
       ``xla_flags`` (``XLA_FLAGS``), ``python`` and ``os``.
 
     Raises:
@@ -35,13 +50,7 @@ def machine_info() -> dict[str, Any]:
     import jaxlib
 
     cpu = xla.cpu_info()
-    preload = os.environ.get("LD_PRELOAD", "")
-    if "tcmalloc" in preload:
-        alloc = "tcmalloc"
-    elif "jemalloc" in preload:
-        alloc = "jemalloc"
-    else:
-        alloc = f"LD_PRELOAD={preload}" if preload else "glibc malloc"
+    alloc = _allocator()
     return {
         "cpu_model": cpu["model"],
         "cores": cpu["cores"],
