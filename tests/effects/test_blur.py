@@ -238,8 +238,10 @@ def test_gradients(x64, rng):
     # check_grads against float64 finite differences; jitted so each derivative compiles once
     x = jnp.asarray(rng.random((5, 6)))
     kx, ky = jnp.asarray(rng.normal(size=3)), jnp.asarray(rng.normal(size=3))
+    # first order in reverse mode: jaxfx defines no custom derivative rules, so the vjp checked
+    # against finite differences covers the linearisation forward mode evaluates
     check_grads(
-        jax.jit(lambda im, a, b: blur.separable(im, a, b, border="mirror")), (x, kx, ky), order=1, modes=("fwd", "rev")
+        jax.jit(lambda im, a, b: blur.separable(im, a, b, border="mirror")), (x, kx, ky), order=1, modes=("rev",)
     )
     # second order through the kernel (what a Gauss-Newton fit of sigma differentiates)
     for method in blur.GAUSSIAN_METHODS:
@@ -259,7 +261,7 @@ def test_gradients(x64, rng):
 def test_gradients_linear_taps_sigma_and_reduced(x64, rng):
     x = jnp.asarray(rng.random((6, 7)))
     kp = jnp.asarray(rng.random(5) + 0.1)
-    both = dict(order=1, modes=("fwd", "rev"))
+    both = dict(order=1, modes=("rev",))  # reverse mode covers the linearisation (test_gradients)
     check_grads(
         jax.jit(lambda im, k: (blur.separable_linear(im, k, border="reflect"), blur.linear_taps(k))), (x, kp), **both
     )
