@@ -170,3 +170,23 @@ def test_rejects_bad_bvh_option():
     with pytest.raises(TypeError, match="trace_gbuffer: bvh must be True, False or None"):
         trace_gbuffer(s, bvh="yes")
     assert jnp.isfinite(trace_gbuffer(s, bvh=True).depth).any()
+
+
+def test_any_hit_takes_open_rays_in_morton_order_then_closed_ones():
+    # the order only steers speed (which rays share the lanes): checked here against a Morton
+    # code written in numpy, since every answer is the same in any order
+    from jaxfx.scene import bvh
+
+    rng = np.random.default_rng(0)
+    n = 1000  # 10 bits of ray index: 21 bits of Morton code are kept, 7 per axis
+    p = rng.uniform(-1.0, 3.0, (3, n)).astype(np.float32)
+    closed = rng.random(n) < 0.3
+    perm = np.asarray(bvh._morton_order(tuple(jnp.asarray(x) for x in p), jnp.asarray(closed)))
+    assert np.array_equal(np.sort(perm), np.arange(n))
+    k = int((~closed).sum())
+    assert not closed[perm[:k]].any() and np.array_equal(perm[k:], np.flatnonzero(closed))
+    lo, hi = p[:, ~closed].min(axis=1), p[:, ~closed].max(axis=1)
+    q = np.clip((p - lo[:, None]) * (np.float32(1023.0) / (hi - lo))[:, None], 0, 1023).astype(np.int64) >> 3
+    code = sum(((q[ax] >> b) & 1) << (3 * b + 2 - ax) for ax in range(3) for b in range(7))
+    keys = code[perm[:k]] * n + perm[:k]  # by cell, then by ray
+    assert np.all(np.diff(keys) > 0)
