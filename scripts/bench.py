@@ -50,7 +50,7 @@ def sections() -> list[str]:
     return found + ["pipeline"]
 
 
-def _section_cases(name: str, quick: bool) -> list:
+def section_cases(name: str, quick: bool) -> list:
     if name == "pipeline":
         from benchlib import pipeline_cases
 
@@ -63,7 +63,7 @@ def run(names: list[str], *, quick: bool, repeats: int, bandwidth: float) -> lis
     rows = []
     for name in names:
         try:
-            cases = _section_cases(name, quick)
+            cases = section_cases(name, quick)
         except Exception as exc:  # a section that cannot be built (e.g. no pipeline layer) must not hide the rest
             print(f"  ! section {name} skipped: {type(exc).__name__}: {exc}", file=sys.stderr)
             continue

@@ -21,13 +21,10 @@ it would reach if every texel fetch hit cache).
 
 from __future__ import annotations
 
-import dataclasses
-import importlib
-
 import jax
 import jax.numpy as jnp
 import numpy as np
-from benchlib import Case
+from benchlib import PASS_STEPS, Case, full_and_pruned, textured_frame
 from benchlib import baseline as _baseline
 from jax.scipy.ndimage import map_coordinates
 
@@ -41,31 +38,6 @@ def baseline():
     return _baseline(BASELINE)
 
 
-def _scene_frame(pkg, w: int, h: int):
-    """The ``textured`` scene at ``w x h`` through ``pkg`` (jaxfx or a baseline): frame,
-    materials, the full config and its params."""
-    scene_mod = importlib.import_module(f"{pkg.__name__}.scene")
-    cam_mod = importlib.import_module(f"{pkg.__name__}.camera")
-    pl = importlib.import_module(f"{pkg.__name__}.pipeline")
-    d = scene_mod.scene_to_dict(scene_mod.builtin_scene("textured"))
-    d["camera"]["width"], d["camera"]["height"] = w, h
-    scene = scene_mod.scene_from_dict({**d, "camera": cam_mod.camera_from_dict(d["camera"])})
-    frame = pl.frame_from_gbuffer(scene_mod.gbuffer(scene), scene.camera)
-    materials = pl.materials_from_scene(scene)
-    config = pl.config_from_scene(scene, outputs=("albedo",), estimator=None)
-    _scene_frame.scene = scene
-    return pl, frame, materials, config
-
-
-STEPS = (  # the passes added one at a time (as benchlib.pipeline_cases), the last the full frame
-    ("composite only", dict(estimator=None, texture=False, decals=False)),
-    ("+ texture", dict(estimator=None, decals=False)),
-    ("+ decals", dict(estimator=None)),
-    ("+ gtao", dict(denoise="none")),
-    ("+ bilateral denoise (= full)", dict()),
-)
-
-
 def pipeline_pass_cases(quick: bool) -> list[Case]:
     """The texture and decal passes of the pipeline, now and before (:data:`BASELINE`)."""
     import jaxfx
@@ -77,11 +49,10 @@ def pipeline_pass_cases(quick: bool) -> list[Case]:
     if old is not None:
         pkgs.append((f" before ({BASELINE})", old))
     for label, pkg in pkgs:
-        pl, frame, materials, config = _scene_frame(pkg, w, h)
-        full = pl.config_from_scene(_scene_frame.scene, outputs=("color",), estimator="gtao", denoise="bilateral")
-        fields = {f.name: getattr(full, f.name) for f in dataclasses.fields(full)}
-        for step, change in STEPS:
-            cfg = pl.PipelineConfig(**{**fields, **change})
+        pl, scene, frame, materials = textured_frame(pkg, w, h)
+        full, _ = full_and_pruned(pl, scene)
+        for step, change in PASS_STEPS:
+            cfg = full.replace(**change)
             f = jax.jit(lambda fr, c=cfg, m=materials, pl=pl: pl.render_frame(fr, c, None, m)["color"])
             out.append(
                 Case(f"pipeline frame {w}x{h}", f"{step}{label}", lambda f=f, fr=frame: f(fr), work=1, unit="frames")
@@ -99,9 +70,9 @@ def pipeline_pass_cases(quick: bool) -> list[Case]:
                     unit="frames",
                 )  # fmt: skip
             )
+        albedo_only = pl.config_from_scene(scene, outputs=("albedo",), estimator=None)
         for tag, change in (("texture", dict(decals=False)), ("decals", dict(texture=False))):
-            fields = {f.name: getattr(config, f.name) for f in dataclasses.fields(config)}
-            cfg = pl.PipelineConfig(**{**fields, **change})
+            cfg = albedo_only.replace(**change)
             f = jax.jit(lambda fr, c=cfg, m=materials, pl=pl: pl.render_frame(fr, c, None, m)["albedo"])
             out.append(
                 Case(

@@ -170,9 +170,10 @@ INDEX_SPLIT_BASELINE = "5dd3fc5"
 buffer of its own (docs/performance.md#sample-loops), timed beside today's in one run."""
 
 
-def _pipeline_frame(pkg: Any, w: int, h: int, n: int) -> tuple[Any, ...]:
-    """(pipeline module, frame, materials, full config, pruned config, batch of ``n`` frames)
-    of the ``textured`` scene at ``w x h`` through ``pkg`` (a :func:`baseline`; None: jaxfx)."""
+def textured_frame(pkg: Any, w: int, h: int) -> tuple[Any, Any, Any, Any]:
+    """``(pipeline module, scene, frame, materials)`` of the built-in ``textured`` scene at
+    ``w x h`` through ``pkg`` (a :func:`baseline` package, or None / jaxfx itself), for the
+    whole-frame rows of the ``pipeline`` section and of ``bench_texture``."""
     name = "jaxfx" if pkg is None else pkg.__name__
     pipeline = importlib.import_module(f"{name}.pipeline")
     camera_from_dict = importlib.import_module(f"{name}.camera").camera_from_dict
@@ -181,10 +182,25 @@ def _pipeline_frame(pkg: Any, w: int, h: int, n: int) -> tuple[Any, ...]:
     d["camera"]["width"], d["camera"]["height"] = w, h
     scene = sc.scene_from_dict({**d, "camera": camera_from_dict(d["camera"])})
     frame = pipeline.frame_from_gbuffer(sc.gbuffer(scene), scene.camera)
-    materials = pipeline.materials_from_scene(scene)
+    return pipeline, scene, frame, pipeline.materials_from_scene(scene)
+
+
+def full_and_pruned(pipeline: Any, scene: Any) -> tuple[Any, Any]:
+    """The whole-frame configurations timed: full (texture + decals + gtao + bilateral, colour
+    out) and pruned (gtao + bilateral, AO out only)."""
     full = pipeline.config_from_scene(scene, outputs=("color",), estimator="gtao", denoise="bilateral")
-    pruned = pipeline.PipelineConfig(estimator="gtao", denoise="bilateral", outputs=("ao",))
-    return pipeline, frame, materials, full, pruned, pipeline.stack_frames([frame] * n)
+    return full, pipeline.PipelineConfig(estimator="gtao", denoise="bilateral", outputs=("ao",))
+
+
+PASS_STEPS = (
+    ("composite only", dict(estimator=None, texture=False, decals=False)),
+    ("+ texture", dict(estimator=None, decals=False)),
+    ("+ decals", dict(estimator=None)),
+    ("+ gtao", dict(denoise="none")),
+    ("+ bilateral denoise (= full)", dict()),
+)
+"""The passes added one at a time to the full configuration (``full.replace(**change)``): the
+successive differences are each pass's share of the full frame."""
 
 
 def pipeline_cases(quick: bool) -> list[Case]:
@@ -202,14 +218,16 @@ def pipeline_cases(quick: bool) -> list[Case]:
     """
     h, w = (270, 480) if quick else (540, 960)
     n = 4 if quick else 16
-    pipeline, frame, materials, full, pruned, batch = _pipeline_frame(None, w, h, n)
+    pipeline, scene, frame, materials = textured_frame(None, w, h)
+    full, pruned = full_and_pruned(pipeline, scene)
+    batch = pipeline.stack_frames([frame] * n)
     old = baseline(INDEX_SPLIT_BASELINE)
-    before = _pipeline_frame(old, w, h, n) if old is not None else None
+    if old is not None:
+        o_pl, o_scene, o_frame, o_mat = textured_frame(old, w, h)
+        o_cfgs = full_and_pruned(o_pl, o_scene)
     out: list[Case] = []
     px = 4.0 * h * w
     g_in = px * (1 + 3 + 1 + 2 + 1)  # depth, normal, mask, uv, prim_id (float32 / int32 each)
-    if before is not None:
-        o_pl, o_frame, o_mat, *o_cfgs, _ = before
     for k, (tag, cfg, out_bytes) in enumerate(
         (("full", full, 3 * px), ("pruned (gtao + bilateral, AO only)", pruned, px))
     ):
@@ -220,7 +238,7 @@ def pipeline_cases(quick: bool) -> list[Case]:
         out.append(
             Case(group, "batch 1", lambda f=f1, p=params: f(frame, p), work=1, unit="frames", bytes=g_in + out_bytes)
         )
-        if before is not None:
+        if old is not None:
             o_f = jax.jit(lambda fr, pr, c=o_cfgs[k]: o_pl.render_frame(fr, c, pr, o_mat))
             out.append(
                 Case(
@@ -242,17 +260,9 @@ def pipeline_cases(quick: bool) -> list[Case]:
                 bytes=n * (g_in + out_bytes),
             )
         )
-    steps = (
-        ("composite only", dict(estimator=None, texture=False, decals=False)),
-        ("+ texture", dict(estimator=None, decals=False)),
-        ("+ decals", dict(estimator=None)),
-        ("+ gtao", dict(denoise="none")),
-        ("+ bilateral denoise (= full)", dict()),
-    )
     group = f"pipeline passes {w}x{h}"
-    for name, change in steps:
-        fields = {f.name: getattr(full, f.name) for f in dataclasses.fields(full)}
-        cfg = pipeline.PipelineConfig(**{**fields, **change})
+    for name, change in PASS_STEPS:
+        cfg = full.replace(**change)
         params = pipeline.default_params(cfg)
         f = jax.jit(lambda fr, pr, c=cfg: pipeline.render_frame(fr, c, pr, materials))
         out.append(Case(group, name, lambda f=f, p=params: f(frame, p), work=1, unit="frames"))

@@ -24,7 +24,7 @@ import jax
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench import _section_cases, sections  # noqa: E402
+from bench import section_cases, sections  # noqa: E402
 from benchlib import block  # noqa: E402
 
 
@@ -62,7 +62,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--top", type=int, default=25)
     ap.add_argument("--calls", type=int, default=3)
     args = ap.parse_args(argv)
-    picked = [c for c in _section_cases(args.section, args.quick) if args.match in f"{c.group} {c.name}"]
+    picked = [c for c in section_cases(args.section, args.quick) if args.match in f"{c.group} {c.name}"]
     if not picked:
         print(f"no row of section {args.section} matches {args.match!r}", file=sys.stderr)
         return 2

@@ -24,6 +24,7 @@ import numpy as np
 
 from jaxfx import metrics, pipeline
 from jaxfx.effects import ssao as ssao_mod
+from jaxfx.effects.paramfile import default_reach
 
 __all__ = [
     "SweepPoint",
@@ -206,8 +207,6 @@ def reach(frame: pipeline.Frame, max_distance: float | None) -> float:
     Returns:
       float: D in world units.
     """
-    from jaxfx.effects.paramfile import default_reach
-
     return default_reach(np.asarray(frame.depth)[np.asarray(frame.mask)], max_distance)
 
 
