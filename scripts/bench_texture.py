@@ -135,6 +135,18 @@ def cases(quick: bool) -> list[Case]:
         group2 = f"resize 2x up to {h}p {'grey' if chans == 1 else 'RGB'}"
         r = jax.jit(lambda t: texture.resize(t, (h, w), filter="linear"))
         out.append(Case(group2, "jaxfx.resize", lambda t=small, r=r: r(t), work=h * w / 1e6, unit="Mpix"))
+        old = baseline()
+        if old is not None:  # one axis after the other (the phases of both interleaved at once since)
+            ro = jax.jit(lambda t, o=old: o.texture.resize(t, (h, w), filter="linear"))
+            out.append(
+                Case(
+                    group2,
+                    f"jaxfx.resize before ({BASELINE})",
+                    lambda t=small, r=ro: r(t),
+                    work=h * w / 1e6,
+                    unit="Mpix",
+                )
+            )
         if cv2 is not None:
             out.append(
                 Case(

@@ -239,7 +239,8 @@ def test_resize_linear_equals_jax_image_resize(shape_in, shape_out, rng, x64):
 @pytest.mark.parametrize("wrap", ["clamp", "repeat", "mirror"])
 def test_resize_equals_sampling_at_output_centres(filt, wrap, rng, x64):
     img = jnp.asarray(rng.random((7, 10)))
-    for shape in [(14, 20), (3, 5), (9, 31)]:
+    # both axes phased (one interleave), one phased and one gathered, both gathered
+    for shape in [(14, 20), (3, 5), (21, 4), (14, 31), (9, 31)]:
         got = T.resize(img, shape, filter=filt, wrap=wrap)
         ref = (
             np_cubic(

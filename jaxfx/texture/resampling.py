@@ -37,51 +37,103 @@ def _axis_taps(n_in: int, n_out: int, filter: str) -> tuple[np.ndarray, list[np.
     return i0 - 1, [np.asarray(wk) for wk in wfn(f)]
 
 
-def _resize_axis(x: jax.Array, axis: int, n_out: int, filter: str, wrap: str) -> jax.Array:
-    """Resample ``x`` along ``axis`` to ``n_out`` pixels with static taps and weights.
+_Plan = tuple[tuple[int, int], list[tuple[int, list[float]]], int]
 
-    When ``n_out / n_in = a / b`` with a small period ``a`` (2x up, 2x down, 3/2, ...),
-    output phase ``p`` (outputs ``p, p + a, ...``) has constant weights and its taps are
-    strided slices of the wrap-padded input; the phases are interleaved by a reshape.
-    This avoids a gather across the axis, which is much slower
-    (docs/performance.md#gathers-convolutions-and-resize).
-    Other ratios gather whole rows/columns with static indices.
-    """
-    n_in = x.shape[axis]
-    dtype = x.dtype
+
+def _phase_plan(n_in: int, n_out: int, filter: str) -> _Plan | None:
+    """How a 1D resampling from ``n_in`` to ``n_out`` pixels splits into output phases:
+    ``((lo, hi), [(start, weights) per phase], b)``. With ``n_out / n_in = a / b``, phase
+    ``p`` holds outputs ``p, p + a, ...`` (``m = ceil(n_out / a)`` of them, zero weights
+    past ``n_out``); its taps ``t`` are the strided slices ``start + t + b k`` of the input
+    padded by ``lo`` before and ``hi`` after, with constant weights. ``None`` when the
+    period ``a`` exceeds 8 (no phase structure worth using)."""
     first, weights = _axis_taps(n_in, n_out, filter)
     ntap = len(weights)
     g = math.gcd(n_in, n_out)
     a, b = n_out // g, n_in // g
     if a > 8:
+        return None
+    m = -(-n_out // a)
+    lo = max(0, -int(first.min()))
+    hi = max(0, max(int(first[p]) + (m - 1) * b + ntap for p in range(min(a, n_out))) - n_in)
+    plan = []
+    for p in range(a):
+        if p < n_out:
+            plan.append((int(first[p]) + lo, [float(w[p]) for w in weights]))
+        else:
+            plan.append((lo, [0.0] * ntap))
+    return (lo, hi), plan, b
+
+
+def _phases(xp: jax.Array, axis: int, plan: list[tuple[int, list[float]]], b: int, m: int) -> list[jax.Array]:
+    """The phases of a :func:`_phase_plan` from the padded input ``xp``, not yet
+    interleaved: each a weighted sum of strided slices along ``axis`` (no gather across
+    the axis, which is much slower: docs/performance.md#gathers-convolutions-and-resize)."""
+    phases = []
+    for start, weights in plan:
         acc = None
         for t, wgt in enumerate(weights):
-            i, _ = wrap_index(jnp.asarray(first + t, jnp.int32), n_in, wrap=wrap)
-            shape = [1] * x.ndim
-            shape[axis] = n_out
-            term = jnp.take(x, i, axis=axis) * jnp.asarray(wgt.reshape(shape), dtype)
-            acc = term if acc is None else acc + term
-        return acc
-    m = -(-n_out // a)  # outputs per phase (after padding n_out up to m * a)
-    lo = max(0, -int(first.min()))
-    need = [int(first[p]) + (m - 1) * b + ntap for p in range(a) if p < n_out]
-    hi = max(0, max(need) - n_in)
-    pad = [(0, 0)] * x.ndim
-    pad[axis] = (lo, hi)
-    xp = jnp.pad(x, pad, mode=_NUMPY_PAD[wrap])
-    phases = []
-    for p in range(a):
-        start = int(first[p]) + lo if p < n_out else lo
-        acc = None
-        for t in range(ntap):
-            wgt = float(weights[t][p]) if p < n_out else 0.0
             s = jax.lax.slice_in_dim(xp, start + t, start + t + (m - 1) * b + 1, stride=b, axis=axis)
-            term = s * jnp.asarray(wgt, dtype)
+            term = s * jnp.asarray(wgt, xp.dtype)
             acc = term if acc is None else acc + term
         phases.append(acc)
+    return phases
+
+
+def _pad(x: jax.Array, pads: dict[int, tuple[int, int]], wrap: str) -> jax.Array:
+    width = [pads.get(axis, (0, 0)) for axis in range(x.ndim)]
+    return jnp.pad(x, width, mode=_NUMPY_PAD[wrap])
+
+
+def _gather_axis(x: jax.Array, axis: int, n_out: int, filter: str, wrap: str) -> jax.Array:
+    """Resample ``x`` along ``axis`` by gathering whole rows/columns with static indices
+    (ratios without a small period)."""
+    first, weights = _axis_taps(x.shape[axis], n_out, filter)
+    acc = None
+    for t, wgt in enumerate(weights):
+        i, _ = wrap_index(jnp.asarray(first + t, jnp.int32), x.shape[axis], wrap=wrap)
+        shape = [1] * x.ndim
+        shape[axis] = n_out
+        term = jnp.take(x, i, axis=axis) * jnp.asarray(wgt.reshape(shape), x.dtype)
+        acc = term if acc is None else acc + term
+    return acc
+
+
+def _interleave(phases: list[jax.Array], axis: int, n_out: int) -> jax.Array:
+    """Phases (each ``m`` long along ``axis``) into one axis of ``n_out``: output ``k`` is
+    phase ``k % a`` at ``k // a``."""
     out = jnp.stack(phases, axis=axis + 1)
-    out = out.reshape(x.shape[:axis] + (m * a,) + x.shape[axis + 1 :])
+    shape = phases[0].shape
+    out = out.reshape(shape[:axis] + (shape[axis] * len(phases),) + shape[axis + 1 :])
     return jax.lax.slice_in_dim(out, 0, n_out, axis=axis)
+
+
+def _resize_2d(image: jax.Array, h2: int, w2: int, filter: str, wrap: str) -> jax.Array:
+    """Both axes resampled. When both ratios have a small period, the input is padded once
+    and every (row phase, column phase) pair is computed from it and all are interleaved in
+    one step: one pass over the output, no intermediate image (2x up, grey 1080p: 1.7x
+    faster than one axis after the other, docs/performance.md#gathers-convolutions-and-resize)."""
+    sizes = (h2, w2)
+    plans = [_phase_plan(image.shape[axis], sizes[axis], filter) for axis in (0, 1)]
+    if plans[0] is not None and plans[1] is not None:
+        xp = _pad(image, {0: plans[0][0], 1: plans[1][0]}, wrap)
+        m = [-(-sizes[axis] // len(plans[axis][1])) for axis in (0, 1)]
+        rows = _phases(xp, 0, plans[0][1], plans[0][2], m[0])
+        grid = jnp.stack([jnp.stack(_phases(r, 1, plans[1][1], plans[1][2], m[1]), axis=2) for r in rows], axis=1)
+        s = grid.shape  # (m_r, a_r, m_c, a_c, ...)
+        return grid.reshape((s[0] * s[1], s[2] * s[3]) + s[4:])[:h2, :w2]
+    # one axis at a time; columns first when upsampling: the interleave along W is the
+    # dearer one, done on fewer rows (rows last: interleaving whole rows is a cheap copy)
+    out = image
+    for axis in (1, 0) if h2 >= image.shape[0] else (0, 1):
+        n = sizes[axis]
+        plan = _phase_plan(out.shape[axis], n, filter)
+        if plan is None:
+            out = _gather_axis(out, axis, n, filter, wrap)
+        else:
+            xp = _pad(out, {axis: plan[0]}, wrap)
+            out = _interleave(_phases(xp, axis, plan[1], plan[2], -(-n // len(plan[1]))), axis, n)
+    return out
 
 
 def resize(image: jax.Array, shape: Sequence[int], *, filter: str = "linear", wrap: str = "clamp") -> jax.Array:
@@ -115,12 +167,6 @@ def resize(image: jax.Array, shape: Sequence[int], *, filter: str = "linear", wr
     w2 = _checks.check_size(fn, "shape[1]", dims[1])
     _checks.check_choice(fn, "filter", filter, FILTERS)
     _checks.check_choice(fn, "wrap", wrap, ("repeat", "mirror", "clamp"))
-    # columns first: the interleave along W is the dearer one, do it on fewer rows when
-    # upsampling (rows last: interleaving whole rows is a cheap copy)
     out_dtype = image.dtype
-    image = image.astype(compute_dtype(out_dtype))
-    if h2 >= image.shape[0]:
-        out = _resize_axis(_resize_axis(image, 1, w2, filter, wrap), 0, h2, filter, wrap)
-    else:
-        out = _resize_axis(_resize_axis(image, 0, h2, filter, wrap), 1, w2, filter, wrap)
+    out = _resize_2d(image.astype(compute_dtype(out_dtype)), h2, w2, filter, wrap)
     return out.astype(out_dtype)
