@@ -74,6 +74,18 @@ def safe_atan2(y: jax.Array, x: jax.Array) -> jax.Array:
     return jnp.where(ok, jnp.arctan2(jnp.where(ok, y, 0.0), jnp.where(ok, x, 1.0)), jnp.zeros_like(x))
 
 
+def clamp(x: jax.Array, lo: Any, hi: Any) -> jax.Array:
+    """``x`` clipped to ``[lo, hi]`` (Python or 0-d bounds), as :func:`jax.lax.clamp`.
+
+    The value is ``jnp.clip``'s; the derivative is one select (1 strictly inside, 0 outside
+    and at the bounds), where ``jnp.clip``'s minimum/maximum share a tie 0.5/0.5 with a
+    compare, two selects and a divide per bound. Under ``jvp``/``linearize`` XLA:CPU wrote
+    those as planes of their own: four full-frame fusions in an anti-aliased SDF decal
+    (docs/performance.md#the-whole-frame)."""
+    x = jnp.asarray(x)
+    return lax.clamp(jnp.asarray(lo, x.dtype), x, jnp.asarray(hi, x.dtype))
+
+
 def dot3(a: Vec3, b: Vec3) -> jax.Array:
     """Dot product of two vectors given as tuples of planes."""
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]

@@ -75,7 +75,7 @@ def _scaled(s, n, code, wraps, dtype, pow2):
                 on = on | (code == _WRAP_CODE[periodic[1]])
             r = jnp.where(on, r, x)
         x = r
-    return jnp.clip(x, -_taps.COORD_LIMIT, _taps.COORD_LIMIT), finite
+    return _numerics.clamp(x, -_taps.COORD_LIMIT, _taps.COORD_LIMIT), finite
 
 
 def sample_layers(

@@ -157,13 +157,13 @@ def _ramp(d: jax.Array, width: jax.Array) -> jax.Array:
     """Coverage of an edge at signed distance ``d`` by a ramp of ``width`` (0: a step)."""
     ok = width > 0
     safe = jnp.where(ok, width, jnp.ones_like(width))
-    return jnp.where(ok, jnp.clip(d / safe + 0.5, 0.0, 1.0), (d >= 0).astype(d.dtype))
+    return jnp.where(ok, _numerics.clamp(d / safe + 0.5, 0.0, 1.0), (d >= 0).astype(d.dtype))
 
 
 def _smoothstep(e0: jax.Array, e1: jax.Array, x: jax.Array) -> jax.Array:
     span = e1 - e0
     ok = span > 0
-    t = jnp.clip((x - e0) / jnp.where(ok, span, jnp.ones_like(span)), 0.0, 1.0)
+    t = _numerics.clamp((x - e0) / jnp.where(ok, span, jnp.ones_like(span)), 0.0, 1.0)
     return jnp.where(ok, t * t * (3 - 2 * t), (x >= e1).astype(x.dtype))
 
 
