@@ -40,7 +40,7 @@ def np_tap(tex, iy, ix, wrap, border=0.0):
 @pytest.mark.parametrize("dtype", ["float32", "float64"])
 def test_linear_equals_map_coordinates(wrap, dtype, rng):
     with jax.enable_x64(dtype == "float64"):
-        for shape in [(7, 9), (6, 5, 3)]:
+        for shape in [(7, 9), (6, 5, 3), (5, 6, 5)]:  # grey, channel planes, (C,) rows per texel
             tex = jnp.asarray(rng.random(shape), dtype)
             uv = jnp.asarray(rng.uniform(-1.5, 2.5, (300, 2)), dtype)
             got = T.sample(tex, uv, filter="linear", wrap=wrap)

@@ -17,6 +17,18 @@ __all__ = ["FILTERS", "fetch", "sample"]
 
 FILTERS = ("nearest", "linear", "bspline", "catmull_rom")
 
+PLANE_CHANNELS = 4
+"""Textures of up to this many channels may be sampled one channel plane at a time (:func:`_by_plane`)."""
+
+
+def _by_plane(channels: int, filter: str, wrap: str) -> bool:
+    """Whether :func:`sample` reads a multi-channel texture one padded channel plane at a time
+    (block gathers, the wrap in the ring) rather than one (C,) row per texel (the wrap per tap).
+    Measured at 1080p, random uv, RGB, interleaved against the per-texel rows: repeat and mirror
+    1.4-1.9x faster for linear and nearest, bspline 1.15-1.5x, linear clamp 0.8-1.3x (even);
+    nearest clamp 0.9x and catmull-rom clamp 0.5-1.6x stay on rows."""
+    return channels <= PLANE_CHANNELS and (filter in ("linear", "bspline") or wrap in ("repeat", "mirror"))
+
 
 def fetch(texture: jax.Array, ij: jax.Array, *, wrap: str = "clamp", border: Any = 0.0) -> jax.Array:
     """Integer texel fetch (GL ``texelFetch`` with a wrap mode).
@@ -82,10 +94,17 @@ def sample(
     h, w = texture.shape[:2]
     cd = compute_dtype(texture.dtype)
     bvalue = border_value(fn, border, texture, cd)
-    if (
-        texture.ndim == 2
-    ):  # one 2 x 2 block gather per bilinear footprint (docs/performance.md#gathers-convolutions-and-resize)
-        plane = Padded(padded_texture(texture.astype(cd), wrap, bvalue), h, w, 0, wrap, bvalue)
-    else:  # channels: per-texel row gathers measured faster than (2, 2, C) blocks
-        plane = Plane(flat_texels(texture).astype(cd), h, w, 0, wrap, bvalue)
-    return filtered(plane, uv[..., 0], uv[..., 1], filter, cd).astype(texture.dtype)
+    u, v = uv[..., 0], uv[..., 1]
+    if texture.ndim == 2 or _by_plane(texture.shape[2], filter, wrap):
+        # one 2 x 2 block gather per bilinear footprint and channel, each channel a padded plane
+        # of its own (docs/performance.md#gathers-convolutions-and-resize)
+        chans = [texture] if texture.ndim == 2 else [texture[..., c] for c in range(texture.shape[2])]
+        outs = []
+        for c, t in enumerate(chans):
+            b = bvalue if bvalue.ndim == 0 else bvalue[c]
+            plane = Padded(padded_texture(t.astype(cd), wrap, b), h, w, 0, wrap, b)
+            outs.append(filtered(plane, u, v, filter, cd))
+        out = outs[0] if texture.ndim == 2 else jnp.stack(outs, axis=-1)
+    else:  # many channels: one gather of each texel's (C,) row
+        out = filtered(Plane(flat_texels(texture).astype(cd), h, w, 0, wrap, bvalue), u, v, filter, cd)
+    return out.astype(texture.dtype)
