@@ -109,13 +109,14 @@ def _interleave(phases: list[jax.Array], axis: int, n_out: int) -> jax.Array:
 
 
 def _resize_2d(image: jax.Array, h2: int, w2: int, filter: str, wrap: str) -> jax.Array:
-    """Both axes resampled. When both ratios have a small period, the input is padded once
-    and every (row phase, column phase) pair is computed from it and all are interleaved in
-    one step: one pass over the output, no intermediate image (2x up, grey 1080p: 1.7x
-    faster than one axis after the other, docs/performance.md#gathers-convolutions-and-resize)."""
+    """Both axes resampled. When both ratios have a small period and the image has no channel
+    axis, the input is padded once and every (row phase, column phase) pair is computed from it
+    and all are interleaved in one step: one pass over the output, no intermediate image (2x up
+    to 1080p, grey: 1.6-1.8x faster than one axis after the other; with 3 or 4 channels it
+    measured 0.8-1.3x, so those keep the two passes; docs/performance.md#gathers-convolutions-and-resize)."""
     sizes = (h2, w2)
     plans = [_phase_plan(image.shape[axis], sizes[axis], filter) for axis in (0, 1)]
-    if plans[0] is not None and plans[1] is not None:
+    if image.ndim == 2 and plans[0] is not None and plans[1] is not None:
         xp = _pad(image, {0: plans[0][0], 1: plans[1][0]}, wrap)
         m = [-(-sizes[axis] // len(plans[axis][1])) for axis in (0, 1)]
         rows = _phases(xp, 0, plans[0][1], plans[0][2], m[0])
