@@ -216,8 +216,9 @@ def merge_results(paths: list[Path]) -> dict:
             runs = [(r, xs) for r, xs in runs if r["sections"]]
             runs.append((run, rows))
     metas = [r for r, _ in runs]
+    dates = sorted(r["date"] for r in metas)  # "YYYY-MM-DD HH:MM UTC": text order is time order
     return dict(
-        date=f"{metas[0]['date']} .. {metas[-1]['date']}" if len(metas) > 1 else metas[0]["date"],
+        date=f"{dates[0]} .. {dates[-1]}" if len(dates) > 1 else dates[0],
         quick=any(r["quick"] for r in metas),
         repeats=min(r["repeats"] for r in metas),
         machine=docs[0]["machine"],
