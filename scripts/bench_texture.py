@@ -136,7 +136,7 @@ def cases(quick: bool) -> list[Case]:
         r = jax.jit(lambda t: texture.resize(t, (h, w), filter="linear"))
         out.append(Case(group2, "jaxfx.resize", lambda t=small, r=r: r(t), work=h * w / 1e6, unit="Mpix"))
         old = baseline()
-        if old is not None:  # one axis after the other (the phases of both interleaved at once since)
+        if old is not None:  # one axis after the other (grey: both axes' phases interleaved at once since)
             ro = jax.jit(lambda t, o=old: o.texture.resize(t, (h, w), filter="linear"))
             out.append(
                 Case(

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -37,16 +38,21 @@ def _axis_taps(n_in: int, n_out: int, filter: str) -> tuple[np.ndarray, list[np.
     return i0 - 1, [np.asarray(wk) for wk in wfn(f)]
 
 
-_Plan = tuple[tuple[int, int], list[tuple[int, list[float]]], int]
+class _Plan(NamedTuple):
+    """How a 1D resampling splits into output phases (:func:`_phase_plan`)."""
+
+    pad: tuple[int, int]  # input texels added before and after (wrap-mode padding)
+    phases: list[tuple[int, list[float]]]  # per phase: first padded tap index, weight per tap
+    stride: int  # b: input texels between a phase's consecutive outputs
+    length: int  # m = ceil(n_out / a): outputs per phase
 
 
 def _phase_plan(n_in: int, n_out: int, filter: str) -> _Plan | None:
-    """How a 1D resampling from ``n_in`` to ``n_out`` pixels splits into output phases:
-    ``((lo, hi), [(start, weights) per phase], b)``. With ``n_out / n_in = a / b``, phase
-    ``p`` holds outputs ``p, p + a, ...`` (``m = ceil(n_out / a)`` of them, zero weights
-    past ``n_out``); its taps ``t`` are the strided slices ``start + t + b k`` of the input
-    padded by ``lo`` before and ``hi`` after, with constant weights. ``None`` when the
-    period ``a`` exceeds 8 (no phase structure worth using)."""
+    """How a 1D resampling from ``n_in`` to ``n_out`` pixels splits into output phases. With
+    ``n_out / n_in = a / b``, phase ``p`` holds outputs ``p, p + a, ...`` (``m = ceil(n_out /
+    a)`` of them, zero weights past ``n_out``); its taps ``t`` are the strided slices ``start +
+    t + b k`` of the padded input, with constant weights. ``None`` when the period ``a``
+    exceeds 8 (no phase structure worth using)."""
     first, weights = _axis_taps(n_in, n_out, filter)
     ntap = len(weights)
     g = math.gcd(n_in, n_out)
@@ -56,28 +62,29 @@ def _phase_plan(n_in: int, n_out: int, filter: str) -> _Plan | None:
     m = -(-n_out // a)
     lo = max(0, -int(first.min()))
     hi = max(0, max(int(first[p]) + (m - 1) * b + ntap for p in range(min(a, n_out))) - n_in)
-    plan = []
+    phases = []
     for p in range(a):
         if p < n_out:
-            plan.append((int(first[p]) + lo, [float(w[p]) for w in weights]))
+            phases.append((int(first[p]) + lo, [float(w[p]) for w in weights]))
         else:
-            plan.append((lo, [0.0] * ntap))
-    return (lo, hi), plan, b
+            phases.append((lo, [0.0] * ntap))
+    return _Plan((lo, hi), phases, b, m)
 
 
-def _phases(xp: jax.Array, axis: int, plan: list[tuple[int, list[float]]], b: int, m: int) -> list[jax.Array]:
-    """The phases of a :func:`_phase_plan` from the padded input ``xp``, not yet
-    interleaved: each a weighted sum of strided slices along ``axis`` (no gather across
-    the axis, which is much slower: docs/performance.md#gathers-convolutions-and-resize)."""
-    phases = []
-    for start, weights in plan:
+def _phases(xp: jax.Array, axis: int, plan: _Plan) -> list[jax.Array]:
+    """The phases of ``plan`` from the padded input ``xp``, not yet interleaved: each a
+    weighted sum of strided slices along ``axis`` (no gather across the axis, which is much
+    slower: docs/performance.md#gathers-convolutions-and-resize)."""
+    span = (plan.length - 1) * plan.stride + 1
+    out = []
+    for start, weights in plan.phases:
         acc = None
         for t, wgt in enumerate(weights):
-            s = jax.lax.slice_in_dim(xp, start + t, start + t + (m - 1) * b + 1, stride=b, axis=axis)
+            s = jax.lax.slice_in_dim(xp, start + t, start + t + span, stride=plan.stride, axis=axis)
             term = s * jnp.asarray(wgt, xp.dtype)
             acc = term if acc is None else acc + term
-        phases.append(acc)
-    return phases
+        out.append(acc)
+    return out
 
 
 def _pad(x: jax.Array, pads: dict[int, tuple[int, int]], wrap: str) -> jax.Array:
@@ -117,23 +124,20 @@ def _resize_2d(image: jax.Array, h2: int, w2: int, filter: str, wrap: str) -> ja
     sizes = (h2, w2)
     plans = [_phase_plan(image.shape[axis], sizes[axis], filter) for axis in (0, 1)]
     if image.ndim == 2 and plans[0] is not None and plans[1] is not None:
-        xp = _pad(image, {0: plans[0][0], 1: plans[1][0]}, wrap)
-        m = [-(-sizes[axis] // len(plans[axis][1])) for axis in (0, 1)]
-        rows = _phases(xp, 0, plans[0][1], plans[0][2], m[0])
-        grid = jnp.stack([jnp.stack(_phases(r, 1, plans[1][1], plans[1][2], m[1]), axis=2) for r in rows], axis=1)
-        s = grid.shape  # (m_r, a_r, m_c, a_c, ...)
-        return grid.reshape((s[0] * s[1], s[2] * s[3]) + s[4:])[:h2, :w2]
-    # one axis at a time; columns first when upsampling: the interleave along W is the
-    # dearer one, done on fewer rows (rows last: interleaving whole rows is a cheap copy)
+        xp = _pad(image, {0: plans[0].pad, 1: plans[1].pad}, wrap)
+        grid = jnp.stack([jnp.stack(_phases(r, 1, plans[1]), axis=2) for r in _phases(xp, 0, plans[0])], axis=1)
+        s = grid.shape  # (m_r, a_r, m_c, a_c)
+        return grid.reshape(s[0] * s[1], s[2] * s[3])[:h2, :w2]
+    # one axis at a time (the other axis keeps its input size, so its plan holds); columns
+    # first when upsampling: the interleave along W is the dearer one, done on fewer rows
+    # (rows last: interleaving whole rows is a cheap copy)
     out = image
     for axis in (1, 0) if h2 >= image.shape[0] else (0, 1):
-        n = sizes[axis]
-        plan = _phase_plan(out.shape[axis], n, filter)
+        plan = plans[axis]
         if plan is None:
-            out = _gather_axis(out, axis, n, filter, wrap)
+            out = _gather_axis(out, axis, sizes[axis], filter, wrap)
         else:
-            xp = _pad(out, {axis: plan[0]}, wrap)
-            out = _interleave(_phases(xp, axis, plan[1], plan[2], -(-n // len(plan[1]))), axis, n)
+            out = _interleave(_phases(_pad(out, {axis: plan.pad}, wrap), axis, plan), axis, sizes[axis])
     return out
 
 

@@ -17,8 +17,7 @@ __all__ = ["FILTERS", "fetch", "sample"]
 
 FILTERS = ("nearest", "linear", "bspline", "catmull_rom")
 
-PLANE_CHANNELS = 4
-"""Textures of up to this many channels may be sampled one channel plane at a time (:func:`_by_plane`)."""
+_PLANE_CHANNELS = 4  # textures of up to this many channels may be sampled by channel plane (_by_plane)
 
 
 def _by_plane(channels: int, filter: str, wrap: str) -> bool:
@@ -27,7 +26,7 @@ def _by_plane(channels: int, filter: str, wrap: str) -> bool:
     Measured at 1080p, random uv, RGB, interleaved against the per-texel rows: repeat and mirror
     1.4-1.9x faster for linear and nearest, bspline 1.15-1.5x, linear clamp 0.8-1.3x (even);
     nearest clamp 0.9x and catmull-rom clamp 0.5-1.6x stay on rows."""
-    return channels <= PLANE_CHANNELS and (filter in ("linear", "bspline") or wrap in ("repeat", "mirror"))
+    return channels <= _PLANE_CHANNELS and (filter in ("linear", "bspline") or wrap in ("repeat", "mirror"))
 
 
 def fetch(texture: jax.Array, ij: jax.Array, *, wrap: str = "clamp", border: Any = 0.0) -> jax.Array:
