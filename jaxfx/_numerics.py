@@ -124,6 +124,34 @@ def concrete(x: Any, dtype: Any = None) -> np.ndarray | None:
         return None
 
 
+def static_scalar(p: Any) -> float | None:
+    """``p`` as a float when it is a concrete (not traced) numeric scalar, else None."""
+    if isinstance(p, jax.core.Tracer):
+        return None
+    v = np.asarray(p)
+    if v.ndim != 0 or not np.issubdtype(v.dtype, np.number):
+        return None
+    return float(v)
+
+
+def static_int(p: Any, lo: int, hi: int) -> int | None:
+    """``p`` as an int when it is a concrete (not traced) scalar equal to one of ``lo .. hi``.
+
+    Exponents known while tracing (defaults, closed-over constants) can then compile to
+    multiplications instead of ``exp(p log x)`` (:func:`int_power`)."""
+    k = static_scalar(p)
+    return int(k) if k is not None and k == round(k) and lo <= k <= hi else None
+
+
+def int_power(x: jax.Array, k: int) -> jax.Array:
+    """``x ** k`` for a Python int ``k >= 1`` as ``k - 1`` multiplications (no ``exp``/``log``:
+    a tenth of their cost per element on XLA:CPU; finite gradients everywhere)."""
+    out = x
+    for _ in range(k - 1):
+        out = out * x
+    return out
+
+
 def ao_ray_offset(position: jax.Array, eye: jax.Array, *, axis: int = -1) -> jax.Array:
     """How far an AO ray's origin is pushed along the normal to avoid self-hits.
 

@@ -225,6 +225,20 @@ def test_bad_config_and_inputs_are_named():
         pl.render_frame({"depth": 1}, pl.PipelineConfig())
 
 
+def test_default_params_are_constants_while_tracing():
+    # built inside a jit, the defaults stay numpy constants, so integer exponents specialise
+    # (the SSAO falloffs, the bilateral's normal power); jnp.asarray would stage tracers
+    kinds = []
+
+    def trace():
+        p = pl.default_params(pl.PipelineConfig(estimator="sao"))
+        kinds.extend((type(x).__name__, str(x.dtype)) for x in jax.tree_util.tree_leaves(p))
+        return 0
+
+    jax.jit(trace)()
+    assert kinds and set(kinds) == {("ndarray", "float32")}
+
+
 # ---------------------------------------------------------------------------- batches
 
 
@@ -238,6 +252,10 @@ def test_batch_equals_a_loop_chunked_and_over_params():
         out = pl.render_batch(stacked, config, params, chunk_size=4, loop=loop_kind)
         assert out["ao"].shape == (6, 8, 8)
         np.testing.assert_allclose(out["ao"], loop, atol=1e-6)
+    # params=None: the defaults are built inside the program, as constants (the bilateral's
+    # integer normal power by multiplications), with the values of the explicit defaults
+    out = pl.render_batch(stacked, config, None, chunk_size=4)
+    np.testing.assert_allclose(out["ao"], loop, atol=1e-6)
     # three parameter sets on one frame
     radii = jnp.asarray([0.3, 0.6, 0.9])
     sets = jax.tree_util.tree_map(lambda x: jnp.stack([jnp.asarray(x)] * 3), params)

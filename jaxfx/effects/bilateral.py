@@ -52,7 +52,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from jaxfx import _checks
+from jaxfx import _checks, _numerics
 from jaxfx._numerics import compute_dtype, dot3, safe_divide_wide
 from jaxfx.effects._fusion import own_buffer
 
@@ -107,7 +107,10 @@ class _Weights(eqx.Module):
 
         s = scalar("sigma_space", _SPACE_FLOOR)
         d = scalar("depth_sigma", _DEPTH_FLOOR)
-        return _Weights(0.5 / jnp.square(s), 0.5 / jnp.square(d), scalar("normal_power", None))
+        # a power known while tracing stays a numpy scalar, so _normal_factor can specialise on it
+        power = scalar("normal_power", None)
+        known = _numerics.static_scalar(params.normal_power)
+        return _Weights(0.5 / jnp.square(s), 0.5 / jnp.square(d), power if known is None else np.asarray(known, dtype))
 
 
 # ---------------------------------------------------------------------------- weights
@@ -148,9 +151,20 @@ def _weight(wts: _Weights, dist2: Any, z_q, inv_p, offset, n_p, n_q, *, two_side
 
 def _normal_factor(wts: _Weights, n_p, n_q, log_w) -> jax.Array:
     """``exp(log_w) max(0, n_p . n_q)^k``: 0 for neighbours that do not face alike when
-    ``k > 0``; ``k = 0`` is ``0^0 = 1``, the normal test off (every neighbour kept)."""
+    ``k > 0``; ``k = 0`` is ``0^0 = 1``, the normal test off (every neighbour kept).
+
+    A power known while tracing (the default 8, or any integer 0..8 not passed as a traced
+    argument) compiles to ``exp(log_w) c^k`` by multiplications: one ``log`` per tap fewer,
+    the separable 960x540 radius-4 filter 1.3-1.6x faster, the full 2-D window 3.5x
+    (docs/performance.md#the-whole-frame). Traced powers (a fit) keep ``exp(log_w + k log c)``
+    and its gradient in ``k``."""
+    k = _numerics.static_int(wts.power, 0, 8)
+    if k == 0:
+        return jnp.exp(log_w)
     c = _dot3(n_p, n_q)
     front = c > 0
+    if k is not None:
+        return jnp.where(front, jnp.exp(log_w) * _numerics.int_power(c, k), jnp.zeros((), c.dtype))
     log_c = jnp.log(jnp.where(front, c, jnp.ones((), c.dtype)))
     keep = front | (wts.power == 0)
     return jnp.where(keep, jnp.exp(log_w + wts.power * log_c), jnp.zeros((), c.dtype))

@@ -84,7 +84,9 @@ def render_batch(
         the camera batched too, e.g. an orbit, or shared), or one frame when ``batch_frames``
         is False.
       config: the :class:`PipelineConfig` (static).
-      params: :class:`PipelineParams`, batched on a leading axis when ``batch_params``.
+      params: :class:`PipelineParams`, batched on a leading axis when ``batch_params``; None:
+        :func:`default_params` of ``config``, built inside the compiled program (its constants
+        known while tracing, as in :func:`render_frame`).
       materials: as for :func:`render_frame` (shared by the batch).
       batch_params: params leaves carry the batch axis (N parameter sets).
       batch_frames: frames carry the batch axis (default). With both, item i pairs frame i with
@@ -102,6 +104,10 @@ def render_batch(
         nothing batched.
     """
     fn = "render_batch"
+    # Default params are built inside the program (render_frame's own defaults), not passed in:
+    # constants known while tracing let integer exponents compile to multiplications (SSAO
+    # falloffs, the bilateral's normal power; docs/performance.md#the-whole-frame).
+    defaults = params is None and not batch_params
     if params is None:
         params = default_params(config) if isinstance(config, PipelineConfig) else None
     if not isinstance(frames, Frame):
@@ -128,6 +134,8 @@ def render_batch(
         h, w = frames.shape
         chunk_size = max(1, 16384 // (h * w)) if loop == "host" else -(-n // n_dev)
     chunk = _checks.check_positive_int(fn, "chunk_size", chunk_size)
+    if defaults:
+        params = None
     if loop == "host":
         return _host_loop(frames, config, params, materials, batch_frames, batch_params, min(chunk, n), n)
     per = chunk * n_dev

@@ -220,6 +220,22 @@ def test_depth_step_edge_is_kept_unlike_a_gaussian(x64):
     assert g[:, 11].min() > 0.2 and g[:, 12].max() < 0.8  # the plain blur bleeds across
 
 
+def test_normal_power_known_or_traced_equals_numpy_loops(x64, rng):
+    # integer powers known while tracing compile to multiplications, traced or fractional ones
+    # to exp(k log c): every form against the numpy loops
+    z, n = _scene(rng)
+    v = rng.random(z.shape)
+
+    def filt(k):
+        return B.cross_bilateral(v, z, n, B.BilateralParams(1.7, 0.1, k), radius=3)
+
+    known = jax.jit(lambda: [filt(k) for k in (0.0, 3.0, 8.0, 2.5)])()
+    traced = jax.jit(lambda ks: [filt(k) for k in ks])(jnp.asarray([0.0, 3.0, 8.0]))
+    for k, got in zip((0.0, 3.0, 8.0, 2.5, 0.0, 3.0, 8.0), known + traced, strict=True):
+        ref = bilateral_ref(v, z, n, 1.7, 0.1, k, 3, True)
+        np.testing.assert_allclose(got, ref, atol=1e-12, rtol=0, err_msg=f"k={k}")
+
+
 def test_normal_power_zero_turns_the_normal_test_off(x64, rng):
     # opposing normals in a checkerboard: k = 0 keeps them (0^0 = 1), so with flat depth the
     # filter is the plain Gaussian away from the image border; any k > 0 drops them all

@@ -135,33 +135,14 @@ def both_positive(x: jax.Array, y: jax.Array, softness: Any) -> jax.Array:
 # powers
 
 
-def static_scalar(p: Any) -> float | None:
-    """``p`` as a float when it is a concrete (not traced) numeric scalar, else None."""
-    if isinstance(p, jax.core.Tracer):
-        return None
-    v = np.asarray(p)
-    if v.ndim != 0 or not np.issubdtype(v.dtype, np.number):
-        return None
-    return float(v)
-
-
-def static_small_int(p: Any) -> int | None:
-    """``p`` as an int when it is a concrete (not traced) scalar equal to 1, 2, ..., 8."""
-    k = static_scalar(p)
-    return int(k) if k is not None and k == round(k) and 1 <= k <= 8 else None
-
-
 def safe_pow(x: jax.Array, p: jax.Array) -> jax.Array:
     """``x ** p`` for ``x >= 0`` with finite gradients at ``x = 0`` (0 there).
 
     An exponent known when tracing (a constant, not a traced parameter) that is a small
     integer compiles to multiplications instead of ``exp(p log x)``: two of those per sample
     were most of sao's and hbao's time. Traced exponents (a fit) take the general form."""
-    k = static_small_int(p)
+    k = _numerics.static_int(p, 1, 8)
     if k is not None:
-        out = x
-        for _ in range(k - 1):
-            out = out * x
-        return out
+        return _numerics.int_power(x, k)
     ok = x > 0
     return jnp.where(ok, jnp.exp(jnp.asarray(p, x.dtype) * jnp.log(jnp.where(ok, x, 1.0))), 0.0)

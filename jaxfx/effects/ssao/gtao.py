@@ -152,7 +152,7 @@ def _falloff_weight(p: GTAOParams) -> Any:
     With a constant zero thin-occluder compensation (the default, not traced) ``|d'| = |d|``
     is ``d2 / |d|`` from the elevation's inverse root (no root per sample); otherwise
     ``|d'|^2 = d2 + ((1 + thin)^2 - 1) dz^2``."""
-    if _math.static_scalar(p.thin_occluder_compensation) == 0.0:
+    if _numerics.static_scalar(p.thin_occluder_compensation) == 0.0:
         return lambda q, d2, inv: p.falloff(d2 * inv)
     thick2 = jnp.square(1.0 + p.thin_occluder_compensation) - 1.0
     return lambda q, d2, inv: p.falloff(jnp.sqrt(jnp.maximum(d2 + thick2 * q.dz * q.dz, _math.FLOOR)))
