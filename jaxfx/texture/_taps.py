@@ -27,7 +27,9 @@ __all__ = [
     "RING",
     "bspline_weights",
     "catmull_rom_weights",
+    "coordinates",
     "filtered",
+    "filtered_at",
     "flat_texels",
     "border_value",
     "check_wrap",
@@ -364,21 +366,33 @@ def _catmull_rom(plane: Plane, x, y):
     return acc
 
 
-def filtered(plane: Plane, u, v, filter: str, dtype):
+def coordinates(plane: Plane, u, v, filter: str, dtype):
+    """``(x, y, finite)``: the texel coordinates of ``u``, ``v`` on ``plane`` (:func:`_scaled`;
+    index coordinates, i.e. minus 0.5, for every filter but ``nearest``) and whether both were
+    finite. Planes of one size and wrap share them (:func:`filtered_at`)."""
     x, fin_x = _scaled(u, plane.w, dtype, plane.wrap, plane.pow2)
     y, fin_y = _scaled(v, plane.h, dtype, plane.wrap, plane.pow2)
+    if filter != "nearest":
+        x, y = x - 0.5, y - 0.5
+    return x, y, fin_x & fin_y
+
+
+def filtered_at(plane: Plane, x, y, finite, filter: str, dtype):
+    """The filtered sample of ``plane`` at :func:`coordinates` ``(x, y, finite)``."""
     if filter == "nearest":  # texel floor(u W), exactly
         out = plane.tap(jnp.floor(y).astype(jnp.int32), jnp.floor(x).astype(jnp.int32), jnp.ones(x.shape, dtype))
-    else:
-        x, y = x - 0.5, y - 0.5  # index coordinates
-    if filter == "linear":
+    elif filter == "linear":
         out = _bilinear(plane, x, y)
     elif filter == "bspline":
         out = _bspline(plane, x, y)
     elif filter == "catmull_rom":
         out = _catmull_rom(plane, x, y)
-    finite = fin_x & fin_y
     return jnp.where(finite[..., None] if plane.channels else finite, out, plane.border)
+
+
+def filtered(plane: Plane, u, v, filter: str, dtype):
+    """``plane`` sampled at normalised ``u``, ``v`` with ``filter`` (border value where not finite)."""
+    return filtered_at(plane, *coordinates(plane, u, v, filter, dtype), filter, dtype)
 
 
 def flat_texels(texture):
