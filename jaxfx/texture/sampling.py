@@ -35,7 +35,7 @@ def _by_plane(channels: int, filter: str, wrap: str) -> bool:
     (block gathers, the wrap in the ring) rather than one (C,) row per texel (the wrap per tap).
     Measured at 1080p, random uv, RGB, interleaved against the per-texel rows: repeat and mirror
     1.4-1.9x faster for linear and nearest, bspline 1.15-1.5x, linear clamp 0.8-1.3x (even;
-    1.46-1.51x faster again since the planes share one coordinate buffer); nearest clamp 0.9x
+    1.09-1.51x faster again since the planes share one coordinate buffer); nearest clamp 0.9x
     and catmull-rom clamp 0.5-1.6x stay on rows."""
     return channels <= _PLANE_CHANNELS and (filter in ("linear", "bspline") or wrap in ("repeat", "mirror"))
 
