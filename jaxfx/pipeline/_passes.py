@@ -245,6 +245,9 @@ def composite_pass(albedo: jax.Array, ao: jax.Array, frame: Frame, params: Pipel
     the sky colour where the mask is off (compute dtype)."""
     with jax.named_scope("jaxfx/composite"):
         dtype = _numerics.compute_dtype(frame.depth.dtype)
+        # The passes' last steps in buffers of their own: fused into this (H, W, 3) loop, the
+        # denoiser's last pass and the albedo's gathers ran once per colour channel.
+        albedo, ao = _numerics.materialize((albedo, ao))
         n = frame.normal.astype(dtype)
         light, _ = _numerics.normalize3(tuple(jnp.asarray(params.light_dir, dtype)[i] for i in range(3)))
         lambert = jnp.clip(_numerics.dot3(tuple(n[..., i] for i in range(3)), light), 0.0, 1.0)
