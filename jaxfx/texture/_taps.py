@@ -175,7 +175,11 @@ class Padded:
     reversed and puts its texels back in order).
 
     ``tex`` is the padded (rows, cols[, C]) array; the level has size ``h`` x ``w`` (Python
-    ints, or per-sample int arrays) and starts at atlas row ``row0``.
+    ints, or per-sample int arrays) and starts at atlas row ``row0``. ``shared_index`` (off;
+    the pipeline's layers set it): the block's first row and column are written as two planes
+    before they are stacked into the gather's (..., 2) index; fused into the stack, each of its
+    two elements computed both chains (per-pixel level and wrap lookups: 10 ms a level at
+    960x540).
     """
 
     def __init__(self, tex, h, w, row0, wrap, border, pow2=False):
@@ -183,6 +187,7 @@ class Padded:
         self.wrap, self.border, self.pow2 = wrap, border, pow2
         self.channels = tex.ndim == 3
         self.traced = not isinstance(h, int)
+        self.shared_index = False
 
     def _mod(self, i, n):
         return _mod_small(i, n) if self.traced else jnp.mod(i, n)
@@ -199,7 +204,10 @@ class Padded:
         return jnp.clip(i, -RING, n), None  # clamp / border: the ring repeats the edge / border
 
     def _gather(self, sy, sx, size):
-        idx = jnp.stack([self.row0 + RING + sy, RING + sx], axis=-1)
+        rows, cols = self.row0 + RING + sy, RING + sx
+        if self.shared_index:
+            rows, cols = _numerics.materialize((rows, cols))
+        idx = jnp.stack([rows, cols], axis=-1)
         nb = idx.ndim - 1
         c = self.tex.shape[2:]
         dn = lax.GatherDimensionNumbers(
