@@ -39,7 +39,6 @@ class _Multi(_taps.Padded):
     def __init__(self, atlas, h, w, row0, code, wraps, pow2):
         super().__init__(atlas, h, w, row0, wraps[0], 0.0, pow2)
         self.traced = True
-        self.shared_index = True
         self.code, self.wraps = code, wraps
 
     def _start(self, i, n):

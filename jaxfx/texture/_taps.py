@@ -175,11 +175,13 @@ class Padded:
     reversed and puts its texels back in order).
 
     ``tex`` is the padded (rows, cols[, C]) array; the level has size ``h`` x ``w`` (Python
-    ints, or per-sample int arrays) and starts at atlas row ``row0``. ``shared_index`` (off;
-    the pipeline's layers set it): the block's first row and column are written as two planes
-    before they are stacked into the gather's (..., 2) index; fused into the stack, each of its
-    two elements computed both chains (per-pixel level and wrap lookups: 10 ms a level at
-    960x540).
+    ints, or per-sample int arrays) and starts at atlas row ``row0``. With per-sample sizes (a
+    mip atlas, the pipeline's layers) the block's first row and column are written as two planes
+    before they are stacked into the gather's (..., 2) index (``shared_index``): fused into the
+    stack, each of its two elements computed both chains with their per-sample level and wrap
+    lookups (10 ms a level at 960x540; ``sample_mip`` 1.13-1.18x, the pipeline's texture pass
+    1.09x faster apart). With Python-int sizes the chain is short and the extra planes cost
+    more (0.83-0.95x), so they stay fused.
     """
 
     def __init__(self, tex, h, w, row0, wrap, border, pow2=False):
@@ -187,7 +189,7 @@ class Padded:
         self.wrap, self.border, self.pow2 = wrap, border, pow2
         self.channels = tex.ndim == 3
         self.traced = not isinstance(h, int)
-        self.shared_index = False
+        self.shared_index = self.traced
 
     def _mod(self, i, n):
         return _mod_small(i, n) if self.traced else jnp.mod(i, n)
