@@ -378,12 +378,18 @@ def _sanitised_normal(normal: jax.Array, sky: jax.Array) -> jax.Array:
     """Unit normals: each scaled by its largest component first (no overflow for huge ones),
     then normalised; ``(0, 0, 1)`` at sky pixels, where a component is not finite, and for
     the zero vector (subnormal components read as 0 on XLA:CPU)."""
-    finite = jnp.all(jnp.isfinite(normal), axis=-1)
-    big = jnp.max(jnp.abs(jnp.where(finite[..., None], normal, 0.0)), axis=-1)
+    # as planes: reductions over the trailing axis of 3 compiled to library ("ynn") fusions,
+    # 5.6 ms of a 960x540 frame (docs/performance.md#planes-not-channels)
+    comps = tuple(normal[..., i] for i in range(3))
+    finite = jnp.isfinite(comps[0]) & jnp.isfinite(comps[1]) & jnp.isfinite(comps[2])
+    mags = [jnp.abs(jnp.where(finite, c, 0.0)) for c in comps]
+    big = jnp.maximum(jnp.maximum(mags[0], mags[1]), mags[2])
     bad = sky | ~finite | ~(big > 0)
-    scaled = jnp.where(bad[..., None], 0.0, normal) / jnp.where(bad, 1.0, big)[..., None]
-    inv, _ = _numerics.safe_rsqrt(jnp.sum(scaled * scaled, axis=-1))  # |scaled|^2 in [1, 3] where not bad
-    return jnp.where(bad[..., None], jnp.asarray([0.0, 0.0, 1.0], normal.dtype), scaled * inv[..., None])
+    den = jnp.where(bad, 1.0, big)
+    scaled = tuple(jnp.where(bad, 0.0, c) / den for c in comps)
+    inv, _ = _numerics.safe_rsqrt(_numerics.dot3(scaled, scaled))  # |scaled|^2 in [1, 3] where not bad
+    unit = [jnp.where(bad, e, c * inv) for c, e in zip(scaled, (0.0, 0.0, 1.0), strict=True)]
+    return jnp.stack(unit, axis=-1).astype(normal.dtype)
 
 
 def _cast(params: eqx.Module, dtype: Any) -> Any:
