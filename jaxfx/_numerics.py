@@ -144,8 +144,8 @@ def static_int(p: Any, lo: int, hi: int) -> int | None:
 
 
 def int_power(x: jax.Array, k: int) -> jax.Array:
-    """``x ** k`` for a Python int ``k >= 1`` as ``k - 1`` multiplications (no ``exp``/``log``:
-    a tenth of their cost per element on XLA:CPU; finite gradients everywhere)."""
+    """``x ** k`` for a Python int ``k >= 1`` as ``k - 1`` multiplications: no ``exp``/``log``
+    (each a polynomial evaluation per element on XLA:CPU), finite gradients everywhere."""
     out = x
     for _ in range(k - 1):
         out = out * x
