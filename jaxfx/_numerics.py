@@ -126,10 +126,8 @@ def concrete(x: Any, dtype: Any = None) -> np.ndarray | None:
 
 def static_scalar(p: Any) -> float | None:
     """``p`` as a float when it is a concrete (not traced) numeric scalar, else None."""
-    if isinstance(p, jax.core.Tracer):
-        return None
-    v = np.asarray(p)
-    if v.ndim != 0 or not np.issubdtype(v.dtype, np.number):
+    v = concrete(p)
+    if v is None or v.ndim != 0 or not np.issubdtype(v.dtype, np.number):
         return None
     return float(v)
 

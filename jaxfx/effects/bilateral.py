@@ -98,19 +98,19 @@ class _Weights(eqx.Module):
 
     @staticmethod
     def of(params: BilateralParams, dtype: Any) -> _Weights:
-        def scalar(name: str, floor: float | None) -> jax.Array:
+        def scalar(name: str, floor: float | None) -> Any:
+            """The field in ``dtype``; a value known while tracing stays a numpy scalar (so
+            :func:`_normal_factor` can specialise on the power)."""
             v = getattr(params, name)
             if np.ndim(v) != 0:
                 raise ValueError(f"BilateralParams: {name} must be a scalar, got shape {np.shape(v)}")
-            v = jnp.asarray(v).astype(dtype)
-            return v if floor is None else jnp.maximum(v, jnp.asarray(floor, dtype))
+            xp = jnp if _numerics.static_scalar(v) is None else np
+            v = xp.asarray(v).astype(dtype)
+            return v if floor is None else xp.maximum(v, xp.asarray(floor, dtype))
 
         s = scalar("sigma_space", _SPACE_FLOOR)
         d = scalar("depth_sigma", _DEPTH_FLOOR)
-        # a power known while tracing stays a numpy scalar, so _normal_factor can specialise on it
-        power = scalar("normal_power", None)
-        known = _numerics.static_scalar(params.normal_power)
-        return _Weights(0.5 / jnp.square(s), 0.5 / jnp.square(d), power if known is None else np.asarray(known, dtype))
+        return _Weights(0.5 / jnp.square(s), 0.5 / jnp.square(d), scalar("normal_power", None))
 
 
 # ---------------------------------------------------------------------------- weights

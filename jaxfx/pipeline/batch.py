@@ -104,11 +104,11 @@ def render_batch(
         nothing batched.
     """
     fn = "render_batch"
-    # Default params are built inside the program (render_frame's own defaults), not passed in:
-    # constants known while tracing let integer exponents compile to multiplications (SSAO
-    # falloffs, the bilateral's normal power; docs/performance.md#the-whole-frame).
-    defaults = params is None and not batch_params
-    if params is None:
+    # params=None stays None: render_frame builds the defaults inside the program, where their
+    # constants let integer exponents compile to multiplications (SSAO falloffs, the bilateral's
+    # normal power; docs/performance.md#the-whole-frame). Batched defaults have no batch axis
+    # (the check below says so).
+    if params is None and batch_params:
         params = default_params(config) if isinstance(config, PipelineConfig) else None
     if not isinstance(frames, Frame):
         raise TypeError(f"{fn}: frames must be a jaxfx.pipeline.Frame (stack_frames), got {type(frames).__name__}")
@@ -134,8 +134,6 @@ def render_batch(
         h, w = frames.shape
         chunk_size = max(1, 16384 // (h * w)) if loop == "host" else -(-n // n_dev)
     chunk = _checks.check_positive_int(fn, "chunk_size", chunk_size)
-    if defaults:
-        params = None
     if loop == "host":
         return _host_loop(frames, config, params, materials, batch_frames, batch_params, min(chunk, n), n)
     per = chunk * n_dev

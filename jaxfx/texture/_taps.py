@@ -176,8 +176,8 @@ class Padded:
 
     ``tex`` is the padded (rows, cols[, C]) array; the level has size ``h`` x ``w`` (Python
     ints, or per-sample int arrays) and starts at atlas row ``row0``. With per-sample sizes (a
-    mip atlas, the pipeline's layers) the block's first row and column are written as two planes
-    before they are stacked into the gather's (..., 2) index (``shared_index``): fused into the
+    mip atlas, the pipeline's layers: ``traced``) the block's first row and column are written
+    as two planes before they are stacked into the gather's (..., 2) index: fused into the
     stack, each of its two elements computed both chains with their per-sample level and wrap
     lookups (10 ms a level at 960x540; ``sample_mip`` 1.13-1.18x, the pipeline's texture pass
     1.09x faster apart). With Python-int sizes the chain is short and the extra planes cost
@@ -189,7 +189,6 @@ class Padded:
         self.wrap, self.border, self.pow2 = wrap, border, pow2
         self.channels = tex.ndim == 3
         self.traced = not isinstance(h, int)
-        self.shared_index = self.traced
 
     def _mod(self, i, n):
         return _mod_small(i, n) if self.traced else jnp.mod(i, n)
@@ -207,7 +206,7 @@ class Padded:
 
     def _gather(self, sy, sx, size):
         rows, cols = self.row0 + RING + sy, RING + sx
-        if self.shared_index:
+        if self.traced:  # the index chain has per-sample lookups: computed once, not per element
             rows, cols = _numerics.materialize((rows, cols))
         idx = jnp.stack([rows, cols], axis=-1)
         nb = idx.ndim - 1
