@@ -392,8 +392,11 @@ _MAX_RATIO = 2.0**40  # spacings' ratio: both squares stay normal in float32
 
 def _softmin(x: jax.Array, t: jax.Array, axis: int) -> jax.Array:
     """``-t^2 log sum exp(-x / t^2)`` over ``axis``, shifted by the minimum so that it is
-    finite (and equal to the minimum) however small ``t^2 / (x - min x)`` is."""
-    m = jnp.min(x, axis=axis, keepdims=True)
+    finite (and equal to the minimum) however small ``t^2 / (x - min x)`` is. The result does not
+    depend on the shift, so its gradient is stopped: the minimum's own gradient finds the
+    argmin by comparing ``x`` with the minimum and divides by the matches, and compiled at
+    XLA:CPU's optimisation level 0 it was 0 / 0 (``x`` rounded differently where recomputed)."""
+    m = lax.stop_gradient(jnp.min(x, axis=axis, keepdims=True))
     z = ((x - m) / t) / t
     s = jnp.sum(jnp.exp(-z), axis=axis, keepdims=True)  # >= 1: the minimum's own term
     return jnp.squeeze(m - (t * jnp.log(s)) * t, axis)
