@@ -1,9 +1,11 @@
 """Every example runs as is (at a small size set through its environment variables).
 
-The examples run one after another in one fresh subprocess, each as ``__main__`` with its own
-``sys.argv`` (``runpy``), so they share one import of jax and the programs they have in common
-(against one process each, two back-to-back pairs: 80 -> 55 s, 86 -> 79 s); each example's output and
-error are kept apart.
+They run at XLA's default optimisation level, as users run them (the rest of the suite compiles
+at level 0: tests/conftest.py), so the main paths - the pipeline forward, its gradients, a
+batch - are also checked as optimised code. The examples run one after another in one fresh
+subprocess, each as ``__main__`` with its own ``sys.argv`` (``runpy``), so they share one import
+of jax and the programs they have in common (against one process each, two back-to-back pairs:
+80 -> 55 s, 86 -> 79 s); each example's output and error are kept apart.
 """
 
 import json
@@ -47,6 +49,8 @@ def ran(tmp_path_factory):
     lines = [name.format(tmp=tmp).split() for name, _ in EXAMPLES]
     lines = [[str(ROOT / "examples" / words[0]), *words[1:]] for words in lines]
     env = {**os.environ, **SMALL, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    flags = [f for f in env.get("XLA_FLAGS", "").split() if f != "--xla_backend_optimization_level=0"]  # conftest's
+    env["XLA_FLAGS"] = " ".join(flags)
     proc = subprocess.run(
         [sys.executable, "-c", _DRIVER, json.dumps(lines)], env=env, capture_output=True, text=True, timeout=900
     )
