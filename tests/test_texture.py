@@ -522,3 +522,67 @@ def test_pipeline_texture_pass_samples_every_layer_as_sample_mip_and_sample():
     # the pass takes each pixel's lod from the unscaled quad differences times the scale:
     # the same lod to float32 rounding, so the texels agree to ~1e-6
     np.testing.assert_allclose(got, ref, atol=2e-5)
+
+
+def _two_layers(dtype=np.float32):
+    """Two RGB pyramids (repeat/linear, clamp/nearest), a layer map and uv with minified and
+    magnified pixels (shared by the sample_layers tests: one compiled program per dtype)."""
+    h, w = 8, 12
+    rng = np.random.default_rng(5)
+    pyr = [T.mip_pyramid(jnp.asarray(rng.uniform(0, 1, s + (3,)), dtype)) for s in ((8, 8), (4, 8))]
+    i, j = np.meshgrid(np.arange(h), np.arange(w), indexing="ij")
+    uv = np.stack([j / w * (0.2 + i**2 / 5.0), i / h * (0.2 + i / 3.0)], -1).astype(dtype)
+    layer = (j >= w // 2).astype(np.int32)
+    scales = [np.asarray([1.0, 1.5], dtype), np.asarray([2.0, 1.0], dtype)]
+    return pyr, scales, ["linear", "nearest"], ["repeat", "clamp"], layer, uv
+
+
+def test_sample_layers_equals_each_texture_sampled_alone_under_jit_and_vmap():
+    # reference: each layer's pixels from the public sample_mip (trilinear) where minified and
+    # sample (its filter) where magnified, at the scaled uv (both tested above against
+    # map_coordinates and the numpy GL formulas)
+    pyr, scales, filters, wraps, layer, uv = _two_layers()
+    f = jax.jit(lambda uv: T.sample_layers(pyr, scales, filters, wraps, layer, uv))
+    got = np.asarray(f(jnp.asarray(uv)))
+    ref = np.zeros_like(got)
+    lods = []
+    for k in range(2):
+        suv = jnp.asarray(uv) * scales[k].reshape(1, 1, 2)
+        lod = T.lod_from_derivatives(*T.uv_derivatives_quad(suv), pyr[k][0].shape)
+        mip = T.sample_mip(pyr[k], suv, lod, filter="trilinear", wrap=wraps[k])
+        mag = T.sample(pyr[k][0], suv, filter=filters[k], wrap=wraps[k])
+        ref = np.where((layer == k)[..., None], np.where(np.asarray(lod)[..., None] > 0, mip, mag), ref)
+        lods.append(np.asarray(lod)[layer == k])
+    assert np.max(np.concatenate(lods)) > 1 and np.min(np.concatenate(lods)) < 0  # both kinds of pixel
+    np.testing.assert_allclose(got, ref, atol=2e-5)
+    assert got.shape == (8, 12, 3) and got.dtype == np.float32
+    batch = jnp.stack([jnp.asarray(uv), jnp.asarray(uv) + 0.25])
+    vm = np.asarray(jax.vmap(f)(batch))
+    np.testing.assert_array_equal(vm[0], got)
+    np.testing.assert_allclose(vm[1], np.asarray(f(batch[1])), atol=1e-6)
+
+
+def test_sample_layers_keeps_half_precision_and_rejects_bad_input():
+    pyr, scales, filters, wraps, layer, uv = _two_layers()
+    half = [[t.astype(jnp.float16) for t in p] for p in pyr]
+    got = T.sample_layers(half, scales, filters, wraps, layer, uv)
+    assert got.dtype == jnp.float16  # computed in float32, rounded once
+    ref = T.sample_layers([[t.astype(jnp.float16).astype(jnp.float32) for t in p] for p in pyr], scales, filters,
+                          wraps, layer, uv)  # fmt: skip
+    np.testing.assert_array_equal(np.asarray(got), np.asarray(ref).astype(np.float16))
+    bad = {
+        "pyramids must be a non-empty list": dict(pyramids=[]),
+        "scales must be a list of one entry per pyramid": dict(scales=scales[:1]),
+        r"pyramids\[1\]\[0\] must be \(h, w, C\)": dict(pyramids=[pyr[0], [pyr[1][0][..., 0]]]),
+        r"every level must be \(h, w, 3\)": dict(pyramids=[pyr[0], [pyr[1][0][..., :2]]]),
+        r"scales\[0\] must have shape \(2,\)": dict(scales=[np.ones(3, np.float32), scales[1]]),
+        r"filters\[1\] must be one of": dict(filters=["linear", "catmull_rom"]),
+        r"wraps\[0\] must be one of": dict(wraps=["tile", "clamp"]),
+        "layer must be an integer array": dict(layer=layer.astype(np.float32)),
+        r"uv must have shape layer.shape \+ \(2,\)": dict(uv=uv[:4]),
+    }
+    args = dict(pyramids=pyr, scales=scales, filters=filters, wraps=wraps, layer=layer, uv=uv)
+    for message, change in bad.items():
+        kw = {**args, **change}
+        with pytest.raises((TypeError, ValueError), match="sample_layers: " + message):
+            T.sample_layers(kw["pyramids"], kw["scales"], kw["filters"], kw["wraps"], kw["layer"], kw["uv"])

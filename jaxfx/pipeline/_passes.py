@@ -17,7 +17,6 @@ from jaxfx.pipeline.config import PipelineConfig
 from jaxfx.pipeline.frame import Frame
 from jaxfx.pipeline.materials import DecalLayer, TextureLayer
 from jaxfx.pipeline.params import PipelineParams
-from jaxfx.texture import _layers
 
 
 def needs(config: PipelineConfig) -> set[str]:
@@ -130,7 +129,7 @@ def _one_pass(layers, mip_filter: str) -> bool:
     return (
         mip_filter == "trilinear"
         and len(set(prims)) == len(prims)
-        and all(layer.filter in _layers.LAYER_FILTERS for layer in layers)
+        and all(layer.filter in texture.LAYER_FILTERS for layer in layers)
         and len({(np.shape(layer.pyramid[0])[2:], jnp.result_type(layer.pyramid[0])) for layer in layers}) == 1
         and all(np.ndim(layer.pyramid[0]) == 3 for layer in layers)
     )
@@ -138,13 +137,13 @@ def _one_pass(layers, mip_filter: str) -> bool:
 
 def _texture_layers(albedo: jax.Array, frame: Frame, layers) -> jax.Array:
     """``albedo`` times each pixel's own layer's texture, all layers in one pass
-    (:func:`jaxfx.texture._layers.sample_layers`): the per-layer result of :func:`_texture_layer`
+    (:func:`jaxfx.texture.sample_layers`): the per-layer result of :func:`_texture_layer`
     to rounding, at the cost of one layer (docs/performance.md#the-whole-frame)."""
     dtype = albedo.dtype
     index = jnp.full(frame.prim_id.shape, -1, jnp.int32)
     for i, layer in enumerate(layers):
         index = jnp.where(frame.prim_id == layer.prim, jnp.int32(i), index)
-    tex = _layers.sample_layers(
+    tex = texture.sample_layers(
         [tuple(jnp.asarray(t) for t in layer.pyramid) for layer in layers],
         [layer.scale for layer in layers],
         [layer.filter for layer in layers],
@@ -202,7 +201,7 @@ def _decal_layer(albedo: jax.Array, frame: Frame, layer: DecalLayer) -> jax.Arra
         def flat(suv, ddx, ddy, on):  # (N, 2) lists as (N, 1, 2) images
             return shade(suv[:, None], ddx[:, None], ddy[:, None], on[:, None])[:, 0]
 
-        rgba = _layers.where_needed(need, flat, (suv, ddx, ddy, on), fraction=4)
+        rgba = _numerics.where_needed(need, flat, (suv, ddx, ddy, on), fraction=4)
         rgba = jnp.where(need[..., None], rgba, jnp.zeros((), rgba.dtype))
     return sdf.over(rgba.astype(dtype), albedo)
 

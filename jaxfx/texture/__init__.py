@@ -26,13 +26,15 @@ Taps are blended as they are gathered (no stacked tap arrays: docs/performance.m
 
 Modules: :mod:`~jaxfx.texture.addressing` (:func:`uv_grid`, :func:`wrap_index`),
 :mod:`~jaxfx.texture.sampling` (:func:`fetch`, :func:`sample`), :mod:`~jaxfx.texture.mip`
-(:func:`mip_pyramid`, :func:`sample_mip`, :func:`lod_from_derivatives`, uv derivatives) and
-:mod:`~jaxfx.texture.resampling` (:func:`resize`).
+(:func:`mip_pyramid`, :func:`sample_mip`, :func:`lod_from_derivatives`, uv derivatives),
+:mod:`~jaxfx.texture.layers` (:func:`sample_layers`: several textures in one pass, each pixel
+from its own) and :mod:`~jaxfx.texture.resampling` (:func:`resize`).
 """
 
 from __future__ import annotations
 
 from jaxfx.texture.addressing import WRAPS, uv_grid, wrap_index
+from jaxfx.texture.layers import LAYER_FILTERS, sample_layers
 from jaxfx.texture.mip import (
     MIP_FILTERS,
     lod_from_derivatives,
@@ -49,6 +51,7 @@ __all__ = [
     "WRAPS",
     "FILTERS",
     "MIP_FILTERS",
+    "LAYER_FILTERS",
     "uv_grid",
     "wrap_index",
     "fetch",
@@ -56,6 +59,7 @@ __all__ = [
     "mip_pyramid",
     "mip_levels",
     "sample_mip",
+    "sample_layers",
     "lod_from_derivatives",
     "uv_derivatives",
     "uv_derivatives_quad",

@@ -1,5 +1,6 @@
-"""Several mipmapped textures sampled in one pass, each pixel from its own texture (package-
-private; the pipeline's texture pass, docs/performance.md#the-whole-frame).
+"""Several mipmapped textures sampled in one pass, each pixel from its own texture: the
+pipeline's texture pass (docs/performance.md#the-whole-frame), for any frame whose pixels each
+name their texture (a material or primitive index).
 
 A frame's textured primitives each carry a texture (a mip pyramid), a uv scale, a
 magnification filter and a wrap mode. Sampling each texture over the whole frame and keeping
@@ -16,19 +17,21 @@ the scale, not from the differences of scaled uv).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax import lax
 
-from jaxfx import _numerics
+from jaxfx import _checks, _numerics
 from jaxfx.texture import _taps
+from jaxfx.texture.addressing import WRAPS
 from jaxfx.texture.mip import uv_derivatives_quad
 
-__all__ = ["LAYER_FILTERS", "sample_layers", "where_needed"]
+__all__ = ["LAYER_FILTERS", "sample_layers"]
 
 LAYER_FILTERS = ("nearest", "linear", "bspline")
+"""The magnification filters :func:`sample_layers` takes (minification is always trilinear)."""
 _WRAP_CODE = {"repeat": 0, "mirror": 1, "clamp": 2, "border": 3}
 
 
@@ -80,29 +83,95 @@ def _scaled(s, n, code, wraps, dtype, pow2):
 
 def sample_layers(
     pyramids: Sequence[Sequence[jax.Array]],
-    scales: Sequence[jax.Array],
+    scales: Sequence[Any],
     filters: Sequence[str],
     wraps: Sequence[str],
     layer: jax.Array,
     uv: jax.Array,
     *,
-    dtype,
+    dtype: Any = None,
 ) -> jax.Array:
-    """Each pixel's own texture, sampled as the pipeline's texture pass does.
+    """Each pixel's own texture, sampled as :func:`~jaxfx.texture.sample_mip` (trilinear) where
+    it is minified and as :func:`~jaxfx.texture.sample` with its texture's filter where it is
+    magnified, every texture in one pass (module docstring).
+
+    The level of detail is the one :func:`~jaxfx.texture.lod_from_derivatives` gives for the
+    quad differences (:func:`~jaxfx.texture.uv_derivatives_quad`) of ``uv`` times the pixel's
+    texture's scale; a quad that straddles two textures' pixels gives each pixel its own
+    texture's scale and size. The result is the per-texture ``sample_mip`` / ``sample`` pair's
+    to rounding.
 
     Args:
-      pyramids: per texture its mip levels ``(h, w, C)`` (all with the same C).
-      scales: per texture its ``(2,)`` uv scale.
-      filters: per texture its magnification filter (:data:`LAYER_FILTERS`; static).
-      wraps: per texture its wrap mode (static); taps outside read 0 for ``"border"``.
-      layer: ``(H, W)`` int32 texture index per pixel (pixels with -1 get texture 0; mask them).
-      uv: ``(H, W, 2)`` surface uv (scaled per pixel by its texture's scale).
-      dtype: the compute dtype.
+      pyramids: K mip pyramids, each a sequence of levels ``(h, w, C)`` (as
+        :func:`~jaxfx.texture.mip_pyramid` returns), all with the same C; float.
+      scales: K uv scales, each ``(2,)`` (the texture is sampled at ``uv * scale``).
+      filters: K magnification filters, each one of :data:`LAYER_FILTERS`.
+      wraps: K wrap modes, each one of :data:`~jaxfx.texture.WRAPS` (``border`` reads 0).
+      layer: ``(H, W)`` integer: each pixel's texture index in ``0 .. K - 1``; other values
+        read texture ``0`` or ``K - 1`` (clipped): mask such pixels yourself.
+      uv: ``(H, W, 2)`` float surface uv.
+      dtype: the dtype to compute and return in; default the textures' (half precision
+        computed in float32 and rounded once).
 
     Returns:
-      ``(H, W, C)``: trilinear (``sample_mip``) where the pixel's level of detail is > 0, its
-      texture's filter (``sample``) elsewhere; 0 for non-finite uv.
+      ``(H, W, C)`` in ``dtype``; 0 where ``uv`` is not finite.
+
+    Raises:
+      TypeError: pyramids that are not sequences of float arrays, a non-integer ``layer``, a
+        non-float ``uv``, a bad ``dtype``.
+      ValueError: sequences of different lengths, levels that are not ``(h, w, C)`` with one
+        C, a scale that is not ``(2,)``, an unknown filter or wrap mode, ``uv`` not
+        ``layer.shape + (2,)``.
     """
+    fn = "sample_layers"
+    if not isinstance(pyramids, (list, tuple)) or not pyramids:
+        raise TypeError(f"{fn}: pyramids must be a non-empty list of mip pyramids, got {type(pyramids).__name__}")
+    k = len(pyramids)
+    for name, seq in (("scales", scales), ("filters", filters), ("wraps", wraps)):
+        if not isinstance(seq, (list, tuple)) or len(seq) != k:
+            got = len(seq) if isinstance(seq, (list, tuple)) else type(seq).__name__
+            raise ValueError(f"{fn}: {name} must be a list of one entry per pyramid ({k}), got {got}")
+    levels, channels = [], None
+    for i, p in enumerate(pyramids):
+        if not isinstance(p, (list, tuple)) or not p:
+            raise TypeError(f"{fn}: pyramids[{i}] must be a non-empty sequence of levels, got {type(p).__name__}")
+        lv = []
+        for j, t in enumerate(p):
+            t = _checks.as_array(fn, f"pyramids[{i}][{j}]", t)
+            _checks.check_floating(fn, f"pyramids[{i}][{j}]", t)
+            _checks.check_ndim(fn, f"pyramids[{i}][{j}]", t, (3,), what="(h, w, C)")
+            channels = t.shape[2] if channels is None else channels
+            if t.shape[2] != channels or 0 in t.shape:
+                raise ValueError(f"{fn}: every level must be (h, w, {channels}) with h, w > 0, got pyramids[{i}][{j}] "
+                                 f"of shape {t.shape}")  # fmt: skip
+            lv.append(jnp.asarray(t))
+        levels.append(tuple(lv))
+    scale_arrays = []
+    for i, s in enumerate(scales):
+        s = _checks.as_array(fn, f"scales[{i}]", s)
+        _checks.check_shape(fn, f"scales[{i}]", s, (2,))
+        scale_arrays.append(jnp.asarray(s))
+    for i, f in enumerate(filters):
+        _checks.check_choice(fn, f"filters[{i}]", f, LAYER_FILTERS)
+    for i, w in enumerate(wraps):
+        _checks.check_choice(fn, f"wraps[{i}]", w, WRAPS)
+    layer = _checks.as_array(fn, "layer", layer)
+    if not jnp.issubdtype(layer.dtype, jnp.integer):
+        raise TypeError(f"{fn}: layer must be an integer array, got {layer.dtype}")
+    _checks.check_ndim(fn, "layer", layer, (2,), what="(H, W)")
+    uv = _checks.check_uv(fn, uv)
+    want = tuple(layer.shape) + (2,)
+    _checks.check_shape(fn, "uv", uv, want, what=f"layer.shape + (2,) = {want}")
+    out_dt = jnp.result_type(*[p[0] for p in levels]) if dtype is None else _numerics.output_dtype(fn, dtype)
+    dt = _numerics.compute_dtype(out_dt)
+    out = _sample_layers(
+        levels, scale_arrays, tuple(filters), tuple(wraps), jnp.asarray(layer).astype(jnp.int32), uv, dtype=dt
+    )
+    return out.astype(out_dt)
+
+
+def _sample_layers(pyramids, scales, filters, wraps, layer, uv, *, dtype):
+    """:func:`sample_layers` on checked inputs, in the compute dtype ``dtype``."""
     K = len(pyramids)
     k = jnp.clip(layer, 0, K - 1)
     present = tuple(dict.fromkeys(wraps))
@@ -204,33 +273,5 @@ def sample_layers(
     for name, fn in (("nearest", nearest), ("bspline", bspline)):
         if name in mag_filters:
             on = magnified & (fcode == LAYER_FILTERS.index(name))
-            out = jnp.where(on[..., None], where_needed(on, fn, (u, v, k)), out)
+            out = jnp.where(on[..., None], _numerics.where_needed(on, fn, (u, v, k)), out)
     return jnp.where(finite[..., None], out, jnp.zeros((), dtype))
-
-
-def where_needed(need: jax.Array, fn, args: tuple, *, fraction: int = 16) -> jax.Array:
-    """``fn(*args)`` (per pixel: each output pixel depends on its own input pixels only) where
-    ``need``; any value elsewhere. ``fn`` takes and returns pixel lists: ``args`` shaped like
-    ``need`` plus trailing axes arrive flattened to ``(N, ...)``. When at most ``1 / fraction``
-    of the pixels need it, only those are computed: their indices (``jnp.nonzero`` with a
-    static size), their inputs gathered into a short list, ``fn`` on the list, the results
-    scattered back into zeros. Else (a ``lax.cond``) ``fn`` runs on every pixel. A filter
-    that a few pixels of one primitive need then costs those pixels, not the frame
-    (docs/performance.md#the-whole-frame). Under ``vmap`` the ``cond`` becomes a select and
-    both branches run."""
-    n = need.size
-    cap = max(1, n // fraction)
-    flat = need.reshape(-1)
-
-    def sparse(args):
-        (idx,) = jnp.nonzero(flat, size=cap, fill_value=n)
-        sub = [a.reshape((n,) + a.shape[need.ndim :])[jnp.minimum(idx, n - 1)] for a in args]
-        val = fn(*sub)
-        full = jnp.zeros((n,) + val.shape[1:], val.dtype).at[idx].set(val, mode="drop")
-        return full.reshape(need.shape + val.shape[1:])
-
-    def dense(args):
-        val = fn(*[a.reshape((n,) + a.shape[need.ndim :]) for a in args])
-        return val.reshape(need.shape + val.shape[1:])
-
-    return lax.cond(jnp.sum(flat, dtype=jnp.int32) <= cap, sparse, dense, args)
