@@ -571,21 +571,21 @@ def _child_hits(tab: Tables, fr, ir, o, inv, near_ok):
 
 def _pack(hits, tns=None):
     """The hit children as 4-bit ``slot + 1`` codes in visiting order (nearest first where ``tns``
-    is given, else by slot) in one uint32, and whether any was hit."""
+    is given, else by slot) in one uint32 (0: none was hit)."""
     w = len(hits)
     packed = jnp.zeros(hits[0].shape, jnp.uint32)
-    for j in range(w):
+    if tns is None:  # by slot: child j's rank is the number of hits before it, a running count
+        rank = jnp.zeros(hits[0].shape, jnp.uint32)
+        for j in range(w):
+            packed = packed | jnp.where(hits[j], jnp.uint32(j + 1) << (4 * rank), jnp.uint32(0))
+            rank = rank + hits[j].astype(jnp.uint32)
+        return packed
+    for j in range(w):  # nearest first: child j's rank is the number of hits entered before it
         rank = jnp.zeros(hits[0].shape, jnp.uint32)
         for i in range(w):
-            if i == j:
-                continue
-            if tns is None:
-                before = hits[i] if i < j else None
-            else:
+            if i != j:
                 tie = (tns[i] == tns[j]) if i < j else False
-                before = hits[i] & ((tns[i] < tns[j]) | tie)
-            if before is not None:
-                rank = rank + before.astype(jnp.uint32)
+                rank = rank + (hits[i] & ((tns[i] < tns[j]) | tie)).astype(jnp.uint32)
         packed = packed | jnp.where(hits[j], jnp.uint32(j + 1) << (4 * rank), jnp.uint32(0))
     return packed
 
