@@ -218,7 +218,8 @@ def _slope(z: jax.Array, axis: int) -> jax.Array:
 
 
 def _check_guides(fn: str, values: Any, depth: Any, normals: Any):
-    """Checked values, depth and normals, all in the compute dtype of the values."""
+    """Checked values, depth and normals (unit planes (3, H, W)), all in the compute dtype of the
+    values."""
     values = _checks.check_image(fn, values, "values")
     hw = values.shape[:2]
     cd = compute_dtype(values.dtype)
@@ -235,19 +236,19 @@ def _check_guides(fn: str, values: Any, depth: Any, normals: Any):
 
 
 def _unit_normals(n: jax.Array) -> jax.Array:
-    """(..., 3) normals made unit length; zero-length or non-finite ones become (0, 0, 1).
-    The three components are combined as planes: reductions over a trailing axis of 3 compile
-    to slow library fusions on XLA:CPU (docs/performance.md#planes-not-channels)."""
-    x, y, z = n[..., 0:1], n[..., 1:2], n[..., 2:3]
+    """(H, W, 3) normals as unit-length planes (3, H, W); zero-length or non-finite ones become
+    (0, 0, 1). Combined and written as planes: reductions over a trailing axis of 3 compile to
+    slow library fusions on XLA:CPU, and an (H, W, 3) result was interleaved and then transposed
+    to planes again (docs/performance.md#planes-not-channels)."""
+    x, y, z = n[..., 0], n[..., 1], n[..., 2]
     finite = jnp.isfinite(x) & jnp.isfinite(y) & jnp.isfinite(z)
-    n = jnp.where(finite, n, jnp.zeros((), n.dtype))
-    a = jnp.abs(n)
-    m = jnp.maximum(jnp.maximum(a[..., 0:1], a[..., 1:2]), a[..., 2:3])
+    zero = jnp.zeros((), n.dtype)
+    x, y, z = (jnp.where(finite, c, zero) for c in (x, y, z))
+    m = jnp.maximum(jnp.maximum(jnp.abs(x), jnp.abs(y)), jnp.abs(z))
     ok = m > 0
-    v = safe_divide_wide(n, m)  # components in [-1, 1]: the square cannot under- or overflow
-    len2 = dot3((v[..., 0:1], v[..., 1:2], v[..., 2:3]), (v[..., 0:1], v[..., 1:2], v[..., 2:3]))
-    v = v * lax.rsqrt(jnp.where(ok, len2, jnp.ones((), n.dtype)))
-    return jnp.where(ok, v, jnp.asarray([0.0, 0.0, 1.0], n.dtype))
+    v = tuple(safe_divide_wide(c, m) for c in (x, y, z))  # components in [-1, 1]: the square cannot under- or overflow
+    inv = lax.rsqrt(jnp.where(ok, dot3(v, v), jnp.ones((), n.dtype)))
+    return jnp.stack([jnp.where(ok, c * inv, jnp.asarray(e, n.dtype)) for c, e in zip(v, (0.0, 0.0, 1.0), strict=True)])
 
 
 def _scaled_depth(*depths: jax.Array) -> tuple[jax.Array, ...]:
@@ -420,7 +421,7 @@ def cross_bilateral(
     wts = _Weights.of(params, values.dtype)
     v = _planes(values)
     z = _guide_depth(depth)[None]
-    n = None if normals is None else _planes(normals)
+    n = normals  # (3, H, W) planes, or None
     sky = z >= _FAR
     zero = jnp.zeros((), v.dtype)
     # sky values never reach a neighbour, not even as 0 * NaN; the sky keeps its own
@@ -532,7 +533,7 @@ def joint_upsample(
     z_h = _pad_to(_guide_depth(jnp.asarray(high_depth).astype(dtype))[None], 2 * hc, 2 * wc, _FAR)
     n_h = n_l = None
     if high_normals is not None:
-        n_h = _pad_to(_planes(jnp.asarray(high_normals).astype(dtype)), 2 * hc, 2 * wc, 0.0)
+        n_h = _pad_to(high_normals, 2 * hc, 2 * wc, 0.0)
         n_l = jnp.pad(_box_normals(n_h, z_h < _FAR), pad)
 
     def by_phase(a):  # (P, 2hc, 2wc) -> (4, P, hc, wc): one transpose, then contiguous reads
