@@ -230,31 +230,3 @@ def materialize(x: Any) -> Any:
     taken = lax.optimization_barrier(jnp.ones((), bool))
     zeros = lambda y: jax.tree.map(jnp.zeros_like, y)  # noqa: E731  (identical branches would be folded away)
     return lax.cond(taken, lambda y: y, zeros, x)
-
-
-def where_needed(need: jax.Array, fn, args: tuple, *, fraction: int = 16) -> jax.Array:
-    """``fn(*args)`` (per pixel: each output pixel depends on its own input pixels only) where
-    ``need``; any value elsewhere. ``fn`` takes and returns pixel lists: ``args`` shaped like
-    ``need`` plus trailing axes arrive flattened to ``(N, ...)``. When at most ``1 / fraction``
-    of the pixels need it, only those are computed: their indices (``jnp.nonzero`` with a
-    static size), their inputs gathered into a short list, ``fn`` on the list, the results
-    scattered back into zeros. Else (a ``lax.cond``) ``fn`` runs on every pixel. A filter
-    that a few pixels of one primitive need then costs those pixels, not the frame
-    (docs/performance.md#the-whole-frame). Under ``vmap`` the ``cond`` becomes a select and
-    both branches run."""
-    n = need.size
-    cap = max(1, n // fraction)
-    flat = need.reshape(-1)
-
-    def sparse(args):
-        (idx,) = jnp.nonzero(flat, size=cap, fill_value=n)
-        sub = [a.reshape((n,) + a.shape[need.ndim :])[jnp.minimum(idx, n - 1)] for a in args]
-        val = fn(*sub)
-        full = jnp.zeros((n,) + val.shape[1:], val.dtype).at[idx].set(val, mode="drop")
-        return full.reshape(need.shape + val.shape[1:])
-
-    def dense(args):
-        val = fn(*[a.reshape((n,) + a.shape[need.ndim :]) for a in args])
-        return val.reshape(need.shape + val.shape[1:])
-
-    return lax.cond(jnp.sum(flat, dtype=jnp.int32) <= cap, sparse, dense, args)

@@ -179,64 +179,18 @@ def _texture_layer(albedo: jax.Array, frame: Frame, layer: TextureLayer, mip_fil
 def _decal_layer(albedo: jax.Array, frame: Frame, layer: DecalLayer) -> jax.Array:
     """The layer's SDF decal composited ("over") onto ``albedo`` on its primitive's pixels.
 
-    Only the pixels that can show the decal are shaded (:func:`_decal_pixels`), where the
-    style is concrete: elsewhere :func:`jaxfx.effects.sdf.decal` gives exactly 0, and "over" 0
-    keeps the albedo."""
+    Every pixel is shaded (:func:`jaxfx.effects.sdf.decal` gives exactly 0 off the decal):
+    compacting the few pixels inside the decal's widened rectangle (a ``jnp.nonzero`` gather,
+    then a scatter back) cost more than shading the whole frame
+    (docs/performance.md#the-whole-frame)."""
     dtype = albedo.dtype
     suv = frame.uv.astype(dtype)
     a = jnp.asarray(layer.transform, dtype)
     tex = jnp.asarray(layer.texture, dtype)
     on = frame.prim_id == layer.prim
-    # the quad derivatives on the whole frame (a quad needs its neighbours), then per pixel
     ddx, ddy = texture.uv_derivatives_quad(suv)
-
-    def shade(suv, ddx, ddy, on):  # per pixel: any leading shape (H, W) or (N, 1)
-        return sdf.decal(tex, suv, a, on, ddx, ddy, params=layer.style, spread=layer.spread)
-
-    need = _decal_pixels(layer, tex.shape, suv, ddx, ddy, on, a)
-    if need is None:
-        rgba = shade(suv, ddx, ddy, on)
-    else:
-
-        def flat(suv, ddx, ddy, on):  # (N, 2) lists as (N, 1, 2) images
-            return shade(suv[:, None], ddx[:, None], ddy[:, None], on[:, None])[:, 0]
-
-        rgba = _numerics.where_needed(need, flat, (suv, ddx, ddy, on), fraction=4)
-        rgba = jnp.where(need[..., None], rgba, jnp.zeros((), rgba.dtype))
+    rgba = sdf.decal(tex, suv, a, on, ddx, ddy, params=layer.style, spread=layer.spread)
     return sdf.over(rgba.astype(dtype), albedo)
-
-
-def _decal_pixels(layer: DecalLayer, tex_shape, suv, ddx, ddy, on, a):
-    """The pixels where the decal can be non-zero, or None (all) when the style is not concrete.
-
-    Outside the decal's rectangle widened by a texel and the shadow offset, every tap of
-    both lookups reads the border (0): the distance is ``-spread`` with a zero gradient, so
-    the anti-aliasing width is its floor ``aa_width * 1e-3 * rho`` (``rho`` texels per pixel).
-    The fill, outline and shadow ramps and the glow's smoothstep are then exactly 0 while that
-    width is at most ``2 (spread - reach)`` (:func:`jaxfx.effects.sdf.effect_reach`; each ramp's
-    edge lies at least ``spread - reach`` texels outside, beyond half its width)."""
-    style = layer.style
-    reach = _numerics.concrete(sdf.effect_reach(style))
-    aa_width = _numerics.concrete(style.aa_width)
-    offset = _numerics.concrete(style.shadow_offset)
-    if reach is None or aa_width is None or offset is None or np.ndim(aa_width) != 0:
-        return None
-    margin = float(layer.spread) - float(reach)
-    th, tw = tex_shape[:2]
-    du = 1.5 / tw + abs(float(np.asarray(offset).reshape(-1)[0]))
-    dv = 1.5 / th + abs(float(np.asarray(offset).reshape(-1)[1]))
-    u = a[0, 0] * suv[..., 0] + a[0, 1] * suv[..., 1] + a[0, 2]
-    v = a[1, 0] * suv[..., 0] + a[1, 1] * suv[..., 1] + a[1, 2]
-    inside = (u >= -du) & (u <= 1 + du) & (v >= -dv) & (v <= 1 + dv)
-    # texels per pixel along x and y (the decal uv derivatives times the texture size)
-    gx_u, gx_v = a[0, 0] * ddx[..., 0] + a[0, 1] * ddx[..., 1], a[1, 0] * ddx[..., 0] + a[1, 1] * ddx[..., 1]
-    gy_u, gy_v = a[0, 0] * ddy[..., 0] + a[0, 1] * ddy[..., 1], a[1, 0] * ddy[..., 0] + a[1, 1] * ddy[..., 1]
-    rho2 = jnp.maximum((gx_u * tw) ** 2 + (gx_v * th) ** 2, (gy_u * tw) ** 2 + (gy_v * th) ** 2)
-    # rho2 is the squared floor's scale: 1.1 x covers its rounding
-    wide = (float(aa_width) * 1e-3) ** 2 * rho2 * 1.1 > (2 * margin) ** 2
-    if margin <= 0:
-        return None
-    return on & (inside | wide | ~jnp.isfinite(rho2))
 
 
 def composite_pass(albedo: jax.Array, ao: jax.Array, frame: Frame, params: PipelineParams) -> jax.Array:

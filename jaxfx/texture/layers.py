@@ -22,6 +22,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax import lax
 
 from jaxfx import _checks, _numerics
 from jaxfx.texture import _taps
@@ -273,5 +274,34 @@ def _sample_layers(pyramids, scales, filters, wraps, layer, uv, *, dtype):
     for name, fn in (("nearest", nearest), ("bspline", bspline)):
         if name in mag_filters:
             on = magnified & (fcode == LAYER_FILTERS.index(name))
-            out = jnp.where(on[..., None], _numerics.where_needed(on, fn, (u, v, k)), out)
+            out = jnp.where(on[..., None], _where_needed(on, fn, (u, v, k)), out)
     return jnp.where(finite[..., None], out, jnp.zeros((), dtype))
+
+
+def _where_needed(need: jax.Array, fn, args: tuple, *, fraction: int = 16) -> jax.Array:
+    """``fn(*args)`` (per pixel: each output pixel depends on its own input pixels only) where
+    ``need``; any value elsewhere. ``fn`` takes and returns pixel lists: ``args`` shaped like
+    ``need`` plus trailing axes arrive flattened to ``(N, ...)``. When at most ``1 / fraction``
+    of the pixels need it, only those are computed: their indices (``jnp.nonzero`` with a
+    static size), their inputs gathered into a short list, ``fn`` on the list, the results
+    scattered back into zeros. Else (a ``lax.cond``) ``fn`` runs on every pixel. A filter
+    that a few pixels of one primitive need then costs those pixels, not the frame
+    (docs/performance.md#the-whole-frame). Under ``vmap`` the ``cond`` becomes a select and
+    both branches run. The compaction costs about what a cheap ``fn`` costs on every pixel (the
+    pipeline's decals were faster dense): it pays for expensive, rare filters."""
+    n = need.size
+    cap = max(1, n // fraction)
+    flat = need.reshape(-1)
+
+    def sparse(args):
+        (idx,) = jnp.nonzero(flat, size=cap, fill_value=n)
+        sub = [a.reshape((n,) + a.shape[need.ndim :])[jnp.minimum(idx, n - 1)] for a in args]
+        val = fn(*sub)
+        full = jnp.zeros((n,) + val.shape[1:], val.dtype).at[idx].set(val, mode="drop")
+        return full.reshape(need.shape + val.shape[1:])
+
+    def dense(args):
+        val = fn(*[a.reshape((n,) + a.shape[need.ndim :]) for a in args])
+        return val.reshape(need.shape + val.shape[1:])
+
+    return lax.cond(jnp.sum(flat, dtype=jnp.int32) <= cap, sparse, dense, args)

@@ -554,11 +554,10 @@ def test_half_precision_computes_in_float32_and_keeps_the_dtype(dtype, glyph_tex
         )
 
 
-def test_pipeline_decal_pass_shades_only_where_the_decal_can_show():
-    """The pipeline's decal pass shades only the pixels inside the decal's widened rectangle
-    (docs/performance.md): against sdf.decal on the whole frame composited with sdf.over, for a
-    small decal (the sparse path: under a quarter of the pixels) with an outline, a glow and
-    a drop shadow, on a surface magnified on one side and minified ~8x on the other."""
+def test_pipeline_decal_pass_equals_the_decal_composited_over_the_albedo():
+    """The pipeline's decal pass against sdf.decal on the whole frame composited with sdf.over,
+    for a small decal (under a fifth of the pixels) with an outline, a glow and a drop shadow,
+    on a surface magnified on one side and minified ~8x on the other, on one primitive of two."""
     from jaxfx import pipeline as pl
     from jaxfx.camera import look_at
 
@@ -581,5 +580,5 @@ def test_pipeline_decal_pass_shades_only_where_the_decal_can_show():
     rgba = jax.jit(lambda uv: sdf.decal(tex, uv, transform, jnp.asarray(prim == 0), params=style, spread=6.0))(uv)
     ref = sdf.over(rgba, jnp.full((h, w, 3), 0.8, jnp.float32))
     visible = np.asarray(rgba[..., 3]) > 1e-3
-    assert 0 < visible.mean() < 0.2  # a small decal: the sparse path
+    assert 0 < visible.mean() < 0.2  # a small decal
     np.testing.assert_allclose(np.asarray(got), np.asarray(ref), atol=1e-6)
