@@ -60,8 +60,8 @@ def _decal_uv(suv, a, duv_dx, duv_dy):
     """Decal uv and its screen derivatives from surface uv (quad differences if None), as six
     planes stacked on a leading axis: ``u, v, du/dx, dv/dx, du/dy, dv/dy``, each shaped like
     ``suv[..., 0]``. One buffer written by one loop (which reads ``suv`` once): three
-    interleaved ``(..., 2)`` buffers, or six planes apart, took 1.07-1.09x as long per 1080p
-    decal."""
+    interleaved ``(..., 2)`` buffers took 1.07-1.09x as long per 1080p decal, six planes in
+    buffers apart 1.03-1.16x."""
     if duv_dx is None:
         duv_dx, duv_dy = _texture.uv_derivatives_quad(suv)
 
