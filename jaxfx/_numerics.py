@@ -102,6 +102,16 @@ def normalize3(v: Vec3, *, floor: float = 0.0) -> tuple[Vec3, jax.Array]:
     return (v[0] * inv, v[1] * inv, v[2] * inv), ok
 
 
+def unit3(v: Vec3) -> tuple[Vec3, jax.Array]:
+    """``(v / |v|, ok)`` for a tuple of planes of any scale, with ``ok`` where ``v != 0``; 0 where
+    not ``ok``. Each component is divided by the largest ``|component|`` first
+    (:func:`safe_divide_wide`), so every square stays in range (1e-30 and 1e38 give the same
+    direction; subnormal components read as 0 on XLA:CPU)."""
+    m = jnp.maximum(jnp.maximum(jnp.abs(v[0]), jnp.abs(v[1])), jnp.abs(v[2]))
+    u, _ = normalize3(tuple(safe_divide_wide(c, m) for c in v))  # |scaled|^2 in [1, 3] where m > 0
+    return u, m > 0
+
+
 def orthonormal_basis(n: Vec3) -> tuple[Vec3, Vec3]:
     """Tangent ``t`` and bitangent ``b`` with ``(t, b, n)`` right-handed and orthonormal.
 

@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxfx import _checks
-from jaxfx._numerics import compute_dtype, cross3, dot3, normalize3, safe_divide_wide
+from jaxfx._numerics import compute_dtype, cross3, dot3, normalize3, safe_divide_wide, unit3
 from jaxfx.texture import uv_grid
 
 __all__ = [
@@ -572,8 +572,4 @@ def _direction(d: jax.Array) -> tuple[tuple[jax.Array, jax.Array, jax.Array], ja
 
     Dividing by the largest component first keeps every square in range, whatever the
     scale (a difference of 1e-30 or 1e30 gives the same direction)."""
-    m = jnp.max(jnp.abs(d), axis=0)
-    ok = m > 0
-    v = tuple(safe_divide_wide(d[i], m) for i in range(3))  # components in [-1, 1]
-    u, _ = normalize3(v)
-    return u, ok
+    return unit3((d[0], d[1], d[2]))

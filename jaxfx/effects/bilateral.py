@@ -53,7 +53,7 @@ import numpy as np
 from jax import lax
 
 from jaxfx import _checks, _numerics
-from jaxfx._numerics import compute_dtype, dot3, safe_divide_wide
+from jaxfx._numerics import compute_dtype, unit3
 from jaxfx.effects._fusion import own_buffer
 
 __all__ = ["BilateralParams", "cross_bilateral", "joint_upsample"]
@@ -243,12 +243,8 @@ def _unit_normals(n: jax.Array) -> jax.Array:
     x, y, z = n[..., 0], n[..., 1], n[..., 2]
     finite = jnp.isfinite(x) & jnp.isfinite(y) & jnp.isfinite(z)
     zero = jnp.zeros((), n.dtype)
-    x, y, z = (jnp.where(finite, c, zero) for c in (x, y, z))
-    m = jnp.maximum(jnp.maximum(jnp.abs(x), jnp.abs(y)), jnp.abs(z))
-    ok = m > 0
-    v = tuple(safe_divide_wide(c, m) for c in (x, y, z))  # components in [-1, 1]: the square cannot under- or overflow
-    inv = lax.rsqrt(jnp.where(ok, dot3(v, v), jnp.ones((), n.dtype)))
-    return jnp.stack([jnp.where(ok, c * inv, jnp.asarray(e, n.dtype)) for c, e in zip(v, (0.0, 0.0, 1.0), strict=True)])
+    u, ok = unit3(tuple(jnp.where(finite, c, zero) for c in (x, y, z)))
+    return jnp.stack([jnp.where(ok, c, jnp.asarray(e, n.dtype)) for c, e in zip(u, (0.0, 0.0, 1.0), strict=True)])
 
 
 def _scaled_depth(*depths: jax.Array) -> tuple[jax.Array, ...]:

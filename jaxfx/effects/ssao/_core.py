@@ -382,13 +382,9 @@ def _sanitised_normal(normal: jax.Array, sky: jax.Array) -> jax.Array:
     # 5.6 ms of a 960x540 frame (docs/performance.md#planes-not-channels)
     comps = tuple(normal[..., i] for i in range(3))
     finite = jnp.isfinite(comps[0]) & jnp.isfinite(comps[1]) & jnp.isfinite(comps[2])
-    mags = [jnp.abs(jnp.where(finite, c, 0.0)) for c in comps]
-    big = jnp.maximum(jnp.maximum(mags[0], mags[1]), mags[2])
-    bad = sky | ~finite | ~(big > 0)
-    den = jnp.where(bad, 1.0, big)
-    scaled = tuple(jnp.where(bad, 0.0, c) / den for c in comps)
-    inv, _ = _numerics.safe_rsqrt(_numerics.dot3(scaled, scaled))  # |scaled|^2 in [1, 3] where not bad
-    unit = [jnp.where(bad, e, c * inv) for c, e in zip(scaled, (0.0, 0.0, 1.0), strict=True)]
+    u, ok = _numerics.unit3(tuple(jnp.where(finite, c, 0.0) for c in comps))
+    bad = sky | ~ok  # a non-finite component zeroed the whole vector
+    unit = [jnp.where(bad, e, c) for c, e in zip(u, (0.0, 0.0, 1.0), strict=True)]
     return jnp.stack(unit, axis=-1).astype(normal.dtype)
 
 
