@@ -187,9 +187,8 @@ def _decal_layer(albedo: jax.Array, frame: Frame, layer: DecalLayer) -> jax.Arra
     suv = frame.uv.astype(dtype)
     a = jnp.asarray(layer.transform, dtype)
     tex = jnp.asarray(layer.texture, dtype)
-    on = frame.prim_id == layer.prim
-    ddx, ddy = texture.uv_derivatives_quad(suv)
-    rgba = sdf.decal(tex, suv, a, on, ddx, ddy, params=layer.style, spread=layer.spread)
+    on = frame.prim_id == layer.prim  # the decal takes its uv derivatives from 2 x 2 quads
+    rgba = sdf.decal(tex, suv, a, on, params=layer.style, spread=layer.spread)
     return sdf.over(rgba.astype(dtype), albedo)
 
 
