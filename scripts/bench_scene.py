@@ -175,10 +175,10 @@ def embree_cases(quick: bool, baseline: str | None = None) -> Iterator[Case]:
         build_s = time.perf_counter() - t0
         o, d = ray_set(verts, faces, n_rays)
         group = f"scene occlusion {len(faces)} tris {n_rays} rays"
-        held = scene.bvh.nbytes + tables_nbytes(scene.bvh)
+        held = scene.bvh.nbytes  # the tree, its packed rows and the geometry they were packed for
         note = (
-            f"scene+BVH build {build_s:.1f}s, BVH {scene.bvh.nbytes / 2**20:.1f} MiB + packed rows while tracing "
-            f"{tables_nbytes(scene.bvh) / 2**20:.1f} MiB = {held / 2**20:.1f} MiB, {scene.bvh.num_nodes} rows"
+            f"scene+BVH build {build_s:.1f}s, BVH {held / 2**20:.1f} MiB (of it packed rows "
+            f"{tables_nbytes(scene.bvh) / 2**20:.1f} MiB), {scene.bvh.num_nodes} rows"
         )
         if baseline is not None:
             b = baseline_row(baseline, verts, faces, o, d)

@@ -17,18 +17,20 @@ docs/performance.md ("Ray tracing")); in short:
   is an inner node or a leaf of up to ``leaf_size = 4`` primitives; the children of a row are
   consecutive rows): ``child`` (an inner row's first child, ``-1`` for a leaf), ``count`` (its
   children / primitives), ``first`` (a leaf's first entry), and per leaf entry ``ref_kind`` /
-  ``ref_index`` / ``ref_row``. Boxes are not stored: :func:`node_bounds` refits them in JAX from
-  the scene's current arrays at every trace (leaves by ``segment_min``/``segment_max``, inner
-  rows level by level), so a scene whose geometry is replaced (``eqx.tree_at``, ``vmap`` over
-  sphere centres) stays exact; only the tree's quality depends on the geometry it was built for.
-  Each primitive's box is widened by ``1e-4`` of its extent plus ``2e-6`` of its largest
-  coordinate, more than the triangle test's barycentric tolerance, so a hit the flat loop finds
-  is never culled. :func:`tables` then packs what one traversal step reads into one float row
-  and one int row per tree row, so a step is two row gathers: an inner row holds its children's
-  boxes as six planes of 8 (lo x of the 8 children, lo y, ..., hi z: one slab test of all 8
-  children is elementwise work on the gathered row), a leaf row its primitives' parameters (9
-  floats a slot: a triangle's ``v0, e1, e2``; a sphere or box uses 4 or 6); the int row holds
-  the first child, the count and per slot the kind, primitive id and row within its kind.
+  ``ref_index`` / ``ref_row``. :func:`tables` packs what one traversal step reads into one
+  float row and one int row per tree row, so a step is two row gathers: an inner row holds its
+  children's boxes as six planes of 8 (lo x of the 8 children, lo y, ..., hi z: one slab test of
+  all 8 children is elementwise work on the gathered row), a leaf row its primitives' parameters
+  (9 floats a slot: a triangle's ``v0, e1, e2``; a sphere or box uses 4 or 6), the float row
+  stored as complex pairs of neighbouring floats (half the elements to gather); the int row holds
+  the first child, the count and per slot the kind, primitive id and row within its kind. The
+  scene's BVH keeps the rows packed for the geometry it was built with (``packed``, and that
+  geometry, ``built``); a trace whose geometry differs (``eqx.tree_at``, ``vmap`` over sphere
+  centres) refits them in JAX (:func:`node_bounds`: leaves by ``segment_min``/``segment_max``,
+  inner rows level by level) and packs them anew, so it stays exact; only the tree's quality
+  depends on the geometry it was built for. Each primitive's box is widened by ``1e-4`` of its
+  extent plus ``2e-6`` of its largest coordinate, more than the triangle test's barycentric
+  tolerance, so a hit the flat loop finds is never culled.
 * **Traversal** (a short stack per ray): a step tests the current row: an inner row's children
   by slab tests (hit where the ray enters the box at ``t <= t_best``, closest hit, or
   ``t < t_max``, any hit), and pushes the children hit as one stack entry: the first child row
@@ -38,9 +40,13 @@ docs/performance.md ("Ray tracing")); in short:
   the one below, so one pop per step suffices). The stack holds one entry per tree level
   (``depth`` of them), so the per-ray state is bounded. Closest hit keeps the strict "nearest,
   then lower primitive id" rule of the flat loop with the same kernels, so the hit, its distance
-  and its primitive are the flat loop's bit for bit; any hit stops a ray at its first occluder.
+  and its primitive are the flat loop's (bit for bit in the tests; the two are separate programs,
+  and where XLA contracts a kernel's multiply and add differently in them a distance can differ
+  in its last bit, or a ray grazing the edge between two triangles hit one in one program and
+  neither in the other: 3 of 65,536 primary rays at 99k triangles); any hit stops a ray at its
+  first occluder.
 * **Lanes** (:data:`LANES` = 4096 rays in flight): one ``while_loop`` steps all lanes at once;
-  a lane whose ray is done writes its result and becomes idle, and once an eighth of the lanes
+  a lane whose ray is done writes its result and becomes idle, and once a quarter of the lanes
   (or all) is idle they take the next rays from a counter (lane refill), so no batch of rays
   waits for its slowest ray. Any-hit rays are taken in Morton order of their origins (lanes
   then work in one region of the scene at a time), rays already occluded or with ``tmax <= 0``
@@ -48,10 +54,11 @@ docs/performance.md ("Ray tracing")); in short:
   behind a ``lax.cond``: without it XLA:CPU fuses that work into each of its consumers (the
   stack updates, the refill) and computes it about ten times per step.
 
-Memory: the tree is 12 bytes per row and 12 per primitive (R is about T / 2.6 for T triangles);
-while a trace runs the packed rows (:func:`tables_nbytes`: ``max(6 width, 9 leaf_size)``
-floats and ``2 + 3 leaf_size`` int32 per row, 248 bytes in float32) are held too, and per lane
-the ray, its best hit and its stack (8 bytes a level).
+Memory: the tree is 12 bytes per row and 12 per primitive (R is about T / 2.6 for T triangles),
+its packed rows (:func:`tables_nbytes`: ``max(6 width, 9 leaf_size)`` floats, rounded up to
+even, and ``2 + 3 leaf_size`` int32 per row, 248 bytes in float32) and the built geometry (9
+floats and an id per primitive); a trace of moved geometry holds a second set of packed rows,
+and per lane the ray, its best hit and its stack (8 bytes a level).
 """
 
 from __future__ import annotations
@@ -97,7 +104,11 @@ class BVH(eqx.Module):
     row within that kind), ``ref_row`` (the leaf row holding it). ``refit_rows`` are the inner
     rows, deepest level first, ``levels`` (static) the number of them on each level, ``depth``
     (static) the deepest inner row's level; ``width`` and ``leaf_size`` (static) the most
-    children of a row and the most primitives in a leaf.
+    children of a row and the most primitives in a leaf. ``packed`` are the traversal's rows
+    (:class:`Tables` ``f`` and ``i``) for the geometry the scene was built with, ``built`` that
+    geometry (per kind of :data:`BVH_KINDS` its table and its ids, ``None`` where absent): a
+    trace whose geometry equals it uses ``packed`` and skips the refit (:func:`tables`). Both
+    ``None`` in a hierarchy made without them.
     """
 
     child: jax.Array
@@ -107,6 +118,8 @@ class BVH(eqx.Module):
     ref_index: jax.Array
     ref_row: jax.Array
     refit_rows: jax.Array
+    packed: tuple[jax.Array, jax.Array] | None
+    built: tuple[jax.Array | None, ...] | None
     levels: tuple[int, ...] = eqx.field(static=True)
     depth: int = eqx.field(static=True)
     width: int = eqx.field(static=True)
@@ -119,8 +132,8 @@ class BVH(eqx.Module):
 
     @property
     def nbytes(self) -> int:
-        """Bytes held by the arrays of the hierarchy (the traversal's packed rows come on top:
-        :func:`tables_nbytes`)."""
+        """Bytes held by the arrays of the hierarchy: the tree, its packed rows
+        (:func:`tables_nbytes`) and the geometry they were packed for."""
         return sum(int(np.asarray(x).nbytes) for x in jax.tree_util.tree_leaves(self))
 
 
@@ -406,7 +419,7 @@ def scene_bvh(geom: Geom, *, width: int = 8, leaf_size: int = 4) -> BVH | None:
         return None
     t = build_wide_bvh(np.concatenate(los), np.concatenate(his), width=width, leaf_size=leaf_size)
     order = t["order"]
-    return BVH(
+    bvh = BVH(
         child=jnp.asarray(t["child"]),
         count=jnp.asarray(t["count"]),
         first=jnp.asarray(t["first"]),
@@ -414,11 +427,15 @@ def scene_bvh(geom: Geom, *, width: int = 8, leaf_size: int = 4) -> BVH | None:
         ref_index=jnp.asarray(np.concatenate(index)[order]),
         ref_row=jnp.asarray(t["ref_row"]),
         refit_rows=jnp.asarray(t["refit_rows"]),
+        packed=None,
+        built=None,
         levels=t["levels"],
         depth=t["depth"],
         width=width,
         leaf_size=leaf_size,
     )
+    packed = jax.jit(_pack_rows)(bvh, geom)
+    return eqx.tree_at(lambda b: (b.packed, b.built), bvh, (packed, _built_geometry(geom)), is_leaf=lambda x: x is None)
 
 
 def _prim_boxes(bvh: BVH, geom: Geom) -> tuple[jax.Array, jax.Array]:
@@ -466,8 +483,8 @@ def node_bounds(bvh: BVH, geom: Geom) -> tuple[jax.Array, jax.Array]:
     for size in bvh.levels:
         rows = bvh.refit_rows[start : start + size]
         start += size
-        kid = bvh.child[rows][:, None] + jnp.arange(bvh.width)[None, :]
-        ok = (jnp.arange(bvh.width)[None, :] < bvh.count[rows][:, None])[..., None]
+        kid = bvh.child[rows][:, None] + jnp.arange(bvh.width, dtype=jnp.int32)[None, :]
+        ok = (jnp.arange(bvh.width, dtype=jnp.int32)[None, :] < bvh.count[rows][:, None])[..., None]
         kid = jnp.where(ok[..., 0], kid, rows[:, None])  # absent children: the row itself (still empty)
         lo = lo.at[rows].set(jnp.min(jnp.where(ok, lo[kid], jnp.inf), axis=1))
         hi = hi.at[rows].set(jnp.max(jnp.where(ok, hi[kid], -jnp.inf), axis=1))
@@ -499,33 +516,73 @@ class Tables(NamedTuple):
     depth: int
 
 
+def _built_geometry(geom: Geom) -> tuple[jax.Array | None, ...]:
+    """What the packed rows are made from, as :func:`tables` compares it with :attr:`BVH.built`:
+    per kind of :data:`BVH_KINDS` the columns of its table the rows hold (a triangle's ``v0,
+    e1, e2``, not its uvs) and its primitive ids (``None`` where the kind is absent)."""
+    out = []
+    for kind in BVH_KINDS:
+        g = getattr(geom, kind)
+        out += [None if g is None else g[:, :_SLOT], geom.ids[KINDS.index(kind)]]
+    return tuple(out)
+
+
+def _same_geometry(built, now) -> jax.Array | None:
+    """A traced bool, ``built == now`` element for element, or ``None`` where their shapes or
+    dtypes differ (then they cannot be equal)."""
+    same = None
+    for a, b in zip(built, now, strict=True):
+        if (a is None) != (b is None):
+            return None
+        if a is None:
+            continue
+        if a.shape != b.shape or a.dtype != b.dtype:
+            return None
+        eq = jnp.all(a == b)
+        same = eq if same is None else same & eq
+    return same
+
+
 def tables(bvh: BVH, geom: Geom) -> Tables:
-    """Pack the traversal's rows from the hierarchy and the scene's current tables (JAX).
+    """The traversal's rows for the scene's current tables (JAX).
+
+    Where ``geom`` equals the geometry the hierarchy was built with (:attr:`BVH.built`, tested
+    element for element, one pass over the tables), the rows packed then (:attr:`BVH.packed`);
+    otherwise they are refitted and packed anew (:func:`node_bounds`), behind a ``lax.cond``:
+    at 100k triangles the refit and packing were 15% of an occlusion trace of 65,536 rays.
 
     Args:
         bvh: the hierarchy.
         geom: the scene's primitive tables (may be traced; gradients are stopped).
 
     Returns:
-        The :class:`Tables` of the traversal, refitted to ``geom``.
+        The :class:`Tables` of the traversal, fitted to ``geom``.
     """
     geom = jax.lax.stop_gradient(geom)
+    same = None if bvh.packed is None else _same_geometry(bvh.built, _built_geometry(geom))
+    if same is None:
+        f, i = _pack_rows(bvh, geom)
+    else:
+        f, i = jax.lax.cond(same, lambda: tuple(bvh.packed), lambda: _pack_rows(bvh, geom))
+    return Tables(f, i, bvh.width, bvh.leaf_size, tuple((c, k) for c, k, _ in _kinds_in(geom)), bvh.depth)
+
+
+def _pack_rows(bvh: BVH, geom: Geom) -> tuple[jax.Array, jax.Array]:
+    """The rows (:class:`Tables` ``f``, ``i``) of ``bvh`` refitted to ``geom``."""
     lo, hi = _numerics.materialize(node_bounds(bvh, geom))
     w, ls = bvh.width, bvh.leaf_size
     inner = (bvh.child >= 0)[:, None]
-    kid = jnp.maximum(bvh.child, 0)[:, None] + jnp.arange(w)[None, :]
-    ok = jnp.arange(w)[None, :] < bvh.count[:, None]
+    kid = jnp.maximum(bvh.child, 0)[:, None] + jnp.arange(w, dtype=jnp.int32)[None, :]
+    ok = jnp.arange(w, dtype=jnp.int32)[None, :] < bvh.count[:, None]
     kid = jnp.where(ok, kid, 0)
     boxes = jnp.concatenate([lo, hi], axis=1)[kid]  # (R, W, 6)
     boxes = jnp.where(ok[..., None], boxes, 0.0)
     boxes = jnp.swapaxes(boxes, 1, 2).reshape(-1, 6 * w)  # planes: lo x (W), lo y, ..., hi z
     m = bvh.ref_kind.shape[0]
-    ent = jnp.minimum(bvh.first[:, None] + jnp.arange(ls)[None, :], m - 1)  # (R, Ls)
-    slot_ok = (~inner) & (jnp.arange(ls)[None, :] < bvh.count[:, None])
+    ent = jnp.minimum(bvh.first[:, None] + jnp.arange(ls, dtype=jnp.int32)[None, :], m - 1)  # (R, Ls)
+    slot_ok = (~inner) & (jnp.arange(ls, dtype=jnp.int32)[None, :] < bvh.count[:, None])
     params = kind = pid = row = None
-    present = []
-    for code, k, g in _kinds_in(geom):
-        present.append((code, k))
+    for code, _, g in _kinds_in(geom):
         mine = bvh.ref_kind == code
         idx = jnp.where(mine, bvh.ref_index, 0)
         p = g[idx][:, : min(g.shape[1], _SLOT)]
@@ -536,13 +593,30 @@ def tables(bvh: BVH, geom: Geom) -> Tables:
     kind, row = bvh.ref_kind, bvh.ref_index
     params = _numerics.materialize(params)
     leafs = jnp.where(slot_ok[..., None], params[ent], 0.0).reshape(-1, ls * _SLOT)
-    width_f = max(6 * w, ls * _SLOT)
+    width_f = _row_floats(w, ls)
     pad = lambda x: jnp.pad(x, ((0, 0), (0, width_f - x.shape[1])))  # noqa: E731
     f = jnp.where(inner, pad(boxes), pad(leafs))
     per_slot = jnp.stack([jnp.where(slot_ok, kind[ent], -1), pid[ent], row[ent]], axis=2).reshape(-1, 3 * ls)
     head = jnp.stack([bvh.child, bvh.count], axis=1)
     i = jnp.concatenate([head, jnp.where(inner, 0, per_slot)], axis=1).astype(jnp.int32)
-    return Tables(f, i, w, ls, tuple(present), bvh.depth)
+    return _pairs(f), i
+
+
+def _row_floats(width: int, leaf_size: int) -> int:
+    """Floats in a packed row: an inner row's ``6 width`` or a leaf row's ``9 leaf_size``,
+    rounded up to even (the row is stored as pairs, :func:`_pairs`)."""
+    return 2 * (-(-max(6 * width, _SLOT * leaf_size) // 2))
+
+
+def _pairs(f):
+    """(R, F) floats as (R, F / 2) complex numbers, each holding two neighbours (F even): a
+    row gather then moves half as many elements (XLA:CPU gathers element by element)."""
+    return jax.lax.complex(f[:, 0::2], f[:, 1::2])
+
+
+def _col(fr, c):
+    """Column ``c`` of gathered rows of :func:`_pairs`."""
+    return jnp.real(fr[:, c // 2]) if c % 2 == 0 else jnp.imag(fr[:, c // 2])
 
 
 def _inv_dir(d):
@@ -559,8 +633,8 @@ def _child_hits(tab: Tables, fr, ir, o, inv, near_ok):
     for j in range(w):
         tn = tf = None
         for ax in range(3):
-            ta = (fr[:, ax * w + j] - o[ax]) * inv[ax]
-            tb = (fr[:, (3 + ax) * w + j] - o[ax]) * inv[ax]
+            ta = (_col(fr, ax * w + j) - o[ax]) * inv[ax]
+            tb = (_col(fr, (3 + ax) * w + j) - o[ax]) * inv[ax]
             a, b = jnp.minimum(ta, tb), jnp.maximum(ta, tb)
             tn = a if tn is None else jnp.maximum(tn, a)
             tf = b if tf is None else jnp.minimum(tf, b)
@@ -625,17 +699,21 @@ def _push_pop(st, push, child, packed):
     """Push the children ``packed`` of row ``child`` where ``push``, then pop the row to visit
     next. ``st = (lvl, top, stack)``: ``lvl`` (L,) entries held below the top, ``top`` a pair
     of (L,) int32 planes, the top entry (first child row, packed children still to visit as
-    uint32 bits; 0 = none: the ray is done), ``stack`` one such pair per level for the entries
-    below. Separate planes, not one (2, D, L) array: the read of entry ``lvl - 1`` is then a
-    chain of selects, vector code, where a reduction over the level axis ran one lane at a
-    time (a fifth of a step). Returns (next row, whether there is one, the new state)."""
+    uint32 bits; 0 = none: the ray is done), ``stack`` (2 D, L) int32 the entries below, first
+    rows then packed children, a row per level. The push is one select over the whole stack
+    against a level iota (one fusion, where a tuple of per-level planes was two fusions a
+    level); the read of entry ``lvl - 1`` a chain of selects over the stack's rows, vector code,
+    where a reduction over the level axis ran one lane at a time (a fifth of a step). Returns
+    (next row, whether there is one, the new state)."""
     lvl, (top_c, top_p), stack = st
+    depth = stack.shape[0] // 2
     new_p = jax.lax.bitcast_convert_type(packed, jnp.int32)
     keep = push & (top_p != 0)  # the old top goes below the new one
-    stack = tuple(
-        (jnp.where(keep & (lvl == d), top_c, sc), jnp.where(keep & (lvl == d), top_p, sp))
-        for d, (sc, sp) in enumerate(stack)
-    )
+    level = jnp.arange(2 * depth, dtype=jnp.int32)[:, None] % depth
+    write = keep[None, :] & (lvl[None, :] == level)
+    lanes = top_c.shape[0]
+    top_cp = jnp.concatenate([jnp.broadcast_to(top_c, (depth, lanes)), jnp.broadcast_to(top_p, (depth, lanes))])
+    stack = jnp.where(write, top_cp, stack)
     lvl = lvl + keep.astype(jnp.int32)
     top_c = jnp.where(push, child, top_c)
     top_p = jnp.where(push, new_p, top_p)
@@ -645,26 +723,26 @@ def _push_pop(st, push, child, packed):
     rest = jax.lax.bitcast_convert_type(code >> 4, jnp.int32)
     down = more & (rest == 0) & (lvl > 0)  # the top is used up: the entry below becomes the top
     below_c = below_p = jnp.zeros_like(lvl)
-    for d, (sc, sp) in enumerate(stack):
+    for d in range(depth):
         at = lvl == d + 1
-        below_c = jnp.where(at, sc, below_c)
-        below_p = jnp.where(at, sp, below_p)
+        below_c = jnp.where(at, stack[d], below_c)
+        below_p = jnp.where(at, stack[depth + d], below_p)
     top = (jnp.where(down, below_c, top_c), jnp.where(down, below_p, rest))
     lvl = jnp.where(down, lvl - 1, lvl)
     return nxt, more, (lvl, top, stack)
 
 
-def _fenced(live, fn, *args):
-    """``fn(*args)`` computed into buffers of its own, behind a ``lax.cond`` on ``any(live)``
-    (true wherever it is used). Without it XLA:CPU fuses ``fn``'s elementwise work into each of
-    its consumers and so recomputes the box and primitive tests once per consumer (the stack's
-    selects, the refill); ``optimization_barrier`` does not stop that on CPU."""
+def _fenced(busy, fn, *args):
+    """``fn(*args)`` computed into buffers of its own, behind a ``lax.cond`` on the scalar
+    ``busy`` (true wherever it is used). Without it XLA:CPU fuses ``fn``'s elementwise work into
+    each of its consumers and so recomputes the box and primitive tests once per consumer (the
+    stack's selects, the refill); ``optimization_barrier`` does not stop that on CPU."""
     shapes = jax.eval_shape(fn, *args)
 
     def nothing(*_):
         return jax.tree_util.tree_map(lambda x: jnp.zeros(x.shape, x.dtype), shapes)
 
-    return jax.lax.cond(jnp.any(live), fn, nothing, *args)
+    return jax.lax.cond(busy, fn, nothing, *args)
 
 
 LANES = 4096
@@ -675,9 +753,10 @@ def _traverse(tab: Tables, rays, rints, n_open, step, finish, init_out, lanes):
     """The lane loop shared by :func:`closest_hit` and :func:`any_hit`.
 
     ``rays`` (C, K) floats and ``rints`` (C, J) int32 per ray, in the order they are taken; rays
-    ``0 .. n_open - 1`` are traced, ``lanes`` at a time. ``step(row, rf, ri) -> (packed,
-    stop, rf, ri, aux)`` is one step of the lanes (rf (K, L), ri (J, L) their rays' state),
-    ``finish(out, k, done, rf, ri)`` writes the results of the rays ``k`` that are ``done``.
+    ``0 .. n_open - 1`` are traced, ``lanes`` at a time. ``step(busy, row, rf, ri) -> (packed,
+    stop, rf, ri, aux)`` is one step of the lanes (``busy`` a scalar, true: some lane is live;
+    rf (K, L), ri (J, L) their rays' state), ``finish(out, k, done, stop, rf, ri)`` writes the
+    results of the rays ``k`` that are ``done`` (``stop``: they stopped on a hit).
     """
     n = rays.shape[0]
     L = n if lanes is None else max(1, min(n, lanes))
@@ -687,11 +766,11 @@ def _traverse(tab: Tables, rays, rints, n_open, step, finish, init_out, lanes):
         kk = jnp.minimum(k, n - 1)
         return rays[kk].T, rints[kk].T
 
-    refill_at = max(1, L // 8)
+    refill_at = max(1, L // 4)
 
     def refill(args):
         """Idle lanes take the next rays (in order): their state is loaded and their stack cleared."""
-        k, live, nxt_ray, row, st, rf, ri = args
+        k, live, n_idle, nxt_ray, row, st, rf, ri = args
         idle = ~live
         kn = nxt_ray + jnp.cumsum(idle.astype(jnp.int32), dtype=jnp.int32) - 1
         new_rf, new_ri = load(kn)
@@ -699,29 +778,40 @@ def _traverse(tab: Tables, rays, rints, n_open, step, finish, init_out, lanes):
         ri = jnp.where(idle[None, :], new_ri, ri)
         lvl, top, stack = st
         st = (jnp.where(idle, 0, lvl), tuple(jnp.where(idle, 0, x) for x in top), stack)
-        nxt_ray = nxt_ray + jnp.sum(idle.astype(jnp.int32), dtype=jnp.int32)
-        return jnp.where(idle, kn, k), jnp.where(idle, kn < n_open, live), nxt_ray, jnp.where(idle, 0, row), st, rf, ri
+        taken = jnp.minimum(n_idle, n_open - nxt_ray)  # the idle lanes that found a ray
+        return (
+            jnp.where(idle, kn, k),
+            jnp.where(idle, kn < n_open, live),
+            n_idle - taken,
+            nxt_ray + n_idle,
+            jnp.where(idle, 0, row),
+            st,
+            rf,
+            ri,
+        )
 
     def body(c):
-        k, live, nxt_ray, row, st, rf, ri, out = c
-        packed, stop, rf, ri, child = step(live, row, rf, ri)
+        k, live, n_idle, nxt_ray, row, st, rf, ri, out = c
+        packed, stop, rf, ri, child = step(n_idle < L, row, rf, ri)
         row, more, st = _push_pop(st, packed != 0, child, packed)
         done = live & (stop | ~more)
-        out = finish(out, k, done, rf, ri)
+        out = finish(out, k, done, stop, rf, ri)
         live = live & ~done
-        # refill in batches (the refill's gathers and prefix sum cost as much as a step): once an
-        # eighth of the lanes is idle, or all are
+        # refill in batches (the refill's gathers and prefix sum cost as much as a step): once a
+        # quarter of the lanes is idle, or all are (an eighth: 1.03-1.10x slower)
         n_idle = L - jnp.sum(live.astype(jnp.int32), dtype=jnp.int32)
         want = ((n_idle >= refill_at) | (n_idle == L)) & (nxt_ray < n_open)
-        k, live, nxt_ray, row, st, rf, ri = jax.lax.cond(want, refill, lambda a: a, (k, live, nxt_ray, row, st, rf, ri))
-        return k, live, nxt_ray, row, st, rf, ri, out
+        args = (k, live, n_idle, nxt_ray, row, st, rf, ri)
+        return (*jax.lax.cond(want, refill, lambda a: a, args), out)
 
     k0 = jnp.arange(L, dtype=jnp.int32)
     rf0, ri0 = load(k0)
     z = jnp.zeros((L,), jnp.int32)
-    st0 = (z, (z, z), ((z, z),) * depth)
-    init = (k0, k0 < n_open, jnp.int32(L), z, st0, rf0, ri0, init_out)
-    return jax.lax.while_loop(lambda c: jnp.any(c[1]) | (c[2] < n_open), body, init)[7]
+    st0 = (z, (z, z), jnp.zeros((2 * depth, L), jnp.int32))
+    live0 = k0 < n_open
+    n_idle0 = L - jnp.minimum(n_open, L)
+    init = (k0, live0, n_idle0, jnp.int32(L), z, st0, rf0, ri0, init_out)
+    return jax.lax.while_loop(lambda c: (c[2] < L) | (c[3] < n_open), body, init)[8]
 
 
 def closest_hit(tab: Tables, o, d, tmin, tmax, state, *, lanes: int | None = LANES):
@@ -751,7 +841,7 @@ def closest_hit(tab: Tables, o, d, tmin, tmax, state, *, lanes: int | None = LAN
         ts = []
         for s in range(tab.leaf_size):
             sk = ir[:, 2 + 3 * s]
-            params = tuple(fr[:, _SLOT * s + q] for q in range(_SLOT))
+            params = tuple(_col(fr, _SLOT * s + q) for q in range(_SLOT))
             t_s = None
             for code, kind in tab.kinds:
                 t, valid, _ = HIT[kind](params, oo, dd, tmin_)
@@ -760,8 +850,8 @@ def closest_hit(tab: Tables, o, d, tmin, tmax, state, *, lanes: int | None = LAN
             ts.append(t_s)
         return _pack(hits, tns), jnp.stack(ts), ir
 
-    def step(live, row, rf, ri):
-        packed, ts, ir = _fenced(live, tests, row, tuple(rf))
+    def step(busy, row, rf, ri):
+        packed, ts, ir = _fenced(busy, tests, row, rf)
         best_t, bid, bi = rf[11], ri[0], ri[1]
         for s in range(tab.leaf_size):
             t, pid, idx = ts[s], ir[:, 3 + 3 * s], ir[:, 4 + 3 * s]
@@ -770,9 +860,9 @@ def closest_hit(tab: Tables, o, d, tmin, tmax, state, *, lanes: int | None = LAN
             bid = jnp.where(take, pid, bid)
             bi = jnp.where(take, idx, bi)
         rf = rf.at[11].set(best_t)
-        return packed, jnp.zeros_like(live), rf, jnp.stack([bid, bi]), ir[:, 0]
+        return packed, jnp.zeros(packed.shape, bool), rf, jnp.stack([bid, bi]), ir[:, 0]
 
-    def finish(out, k, done, rf, ri):
+    def finish(out, k, done, stop, rf, ri):
         slot = jnp.where(done, k, n)
         return (
             out[0].at[slot].set(rf[11], mode="drop"),
@@ -817,32 +907,38 @@ def any_hit(tab: Tables, ray: dict[str, Any], occluded: jax.Array, *, lanes: int
         occ = jnp.zeros(leaf.shape, bool)
         for s in range(tab.leaf_size):
             live_slot = leaf & (s < ir[:, 1])
-            params = tuple(fr[:, _SLOT * s + q] for q in range(_SLOT))
+            params = tuple(_col(fr, _SLOT * s + q) for q in range(_SLOT))
             for code, kind in tab.kinds:
                 mine = live_slot & (ir[:, 2 + s] == code) if several else live_slot
                 occ = occ | (mine & OCC[kind](params, lane_ray))
-        return _pack(hits), occ, ir[:, 0]
+        # one output (an inner row's packed children, 0 for a leaf row, or 15, no child code, on
+        # a hit): the box and primitive tests then run as one fusion, 1.10x a step's two
+        return jnp.where(occ, jnp.uint32(15), _pack(hits)), ir[:, 0]
 
-    def step(live, row, rf, ri):
-        packed, occ, child = _fenced(live, tests, row, tuple(rf))
-        return packed, occ, rf, occ.astype(jnp.int32)[None, :], child  # ri: whether the ray stopped on a hit
+    def step(busy, row, rf, ri):
+        code, child = _fenced(busy, tests, row, rf)
+        occ = code == 15
+        return jnp.where(occ, jnp.uint32(0), code), occ, rf, ri, child
 
-    def finish(out, k, done, rf, ri):
-        return out.at[jnp.where(done & (ri[0] != 0), perm[jnp.minimum(k, n - 1)], n)].set(True, mode="drop")
+    def finish(out, k, done, stop, rf, ri):  # ri[0]: the ray's index in the caller's order
+        return out.at[jnp.where(done & stop, ri[0], n)].set(True, mode="drop")
 
-    rints = jnp.zeros((n, 1), jnp.int32)
+    rints = perm[:, None]
     return _traverse(tab, rays, rints, n_open, step, finish, occluded, lanes)
 
 
 def tables_nbytes(bvh: BVH, *, dtype: Any = jnp.float32) -> int:
-    """Bytes of the packed rows (:func:`tables`) a trace of ``bvh`` holds, for scene ``dtype``.
+    """Bytes of one set of packed rows (:func:`tables`) of ``bvh``, for scene ``dtype``: the
+    scene's BVH holds one (:attr:`BVH.packed`, counted in :attr:`BVH.nbytes`), a trace of moved
+    geometry makes another.
 
     Args:
         bvh: the hierarchy.
         dtype: the scene's float dtype.
 
     Returns:
-        ``R * (F * itemsize + 4 * (2 + 3 leaf_size))`` with ``F = max(6 width, 9 leaf_size)``.
+        ``R * (F * itemsize + 4 * (2 + 3 leaf_size))`` with ``F = max(6 width, 9 leaf_size)``
+        rounded up to even.
     """
-    f = max(6 * bvh.width, _SLOT * bvh.leaf_size)
+    f = _row_floats(bvh.width, bvh.leaf_size)
     return bvh.num_nodes * (f * jnp.dtype(dtype).itemsize + 4 * (2 + 3 * bvh.leaf_size))

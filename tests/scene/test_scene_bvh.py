@@ -190,3 +190,45 @@ def test_any_hit_takes_open_rays_in_morton_order_then_closed_ones():
     code = sum(((q[ax] >> b) & 1) << (3 * b + 2 - ax) for ax in range(3) for b in range(7))
     keys = code[perm[:k]] * n + perm[:k]  # by cell, then by ray
     assert np.all(np.diff(keys) > 0)
+
+
+def test_packed_rows_are_the_refit_and_moved_geometry_is_refitted():
+    # the scene's BVH holds its rows packed for the geometry it was built with (a trace of that
+    # geometry skips the refit); geometry replaced afterwards must be refitted, not traced
+    # against the stale rows: checked against the flat loop on the moved scene, under jit and vmap
+    import equinox as eqx
+
+    from jaxfx.scene import bvh as bvh_mod
+    from jaxfx.scene import occluded
+    from jaxfx.scene._intersect import geometry
+
+    s = random_scene(1, n_tris=60, n_spheres=4, n_boxes=4, size=8)
+    assert s.bvh.packed is not None
+    geom = geometry(s, s.mesh_vertices.dtype)
+    assert bool(bvh_mod._same_geometry(s.bvh.built, bvh_mod._built_geometry(geom)))  # the packed rows are taken
+    cached = bvh_mod.tables(s.bvh, geom)
+    fresh = bvh_mod.tables(
+        eqx.tree_at(lambda b: (b.packed, b.built), s.bvh, (None, None), is_leaf=lambda x: x is None), geom
+    )
+    np.testing.assert_array_equal(np.asarray(cached.f), np.asarray(fresh.f))
+    np.testing.assert_array_equal(np.asarray(cached.i), np.asarray(fresh.i))
+
+    rng = np.random.default_rng(2)
+    o = jnp.asarray(rng.uniform([-2, -2, 0.1], [2, 2, 1.5], (2000, 3)), jnp.float32)
+    d = jnp.asarray(rng.normal(size=(2000, 3)), jnp.float32)
+    shifts = jnp.asarray([[0.0, 0.0, 0.0], [0.5, -0.4, 0.3]], jnp.float32)
+
+    def trace(shift, bvh):
+        moved = eqx.tree_at(
+            lambda q: (q.mesh_vertices, q.sphere_center),
+            s,
+            (s.mesh_vertices + shift[None], s.sphere_center + shift[None]),
+        )
+        return occluded(moved, o, d, max_distance=1.5, bvh=bvh)
+
+    fast = jax.jit(jax.vmap(lambda sh: trace(sh, True)))(shifts)
+    for k in range(2):
+        flat = np.asarray(jax.jit(lambda sh: trace(sh, False))(shifts[k]))
+        np.testing.assert_array_equal(np.asarray(fast[k]), flat)
+        np.testing.assert_array_equal(np.asarray(jax.jit(lambda sh: trace(sh, True))(shifts[k])), flat)
+    assert np.mean(np.asarray(fast[0]) != np.asarray(fast[1])) > 0.05  # the move does change the answers
