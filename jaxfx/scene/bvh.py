@@ -684,15 +684,31 @@ def _morton_order(p, closed):
     (3 planes), then the ``closed`` ones; ties in ray order. One sort of single uint32 keys:
     the ray index in the low bits, above it as many top bits of the Morton code as fit, and the
     top bit for closed rays. An ``argsort`` (a sort of two operands with a comparator) was a third
-    of an any-hit trace: 27 of 80 ms for 65,536 rays on 4,800 triangles; this sort, 3 ms. With
-    up to 2^16 rays (as :func:`jaxfx.scene.occluded` and AO pass them) 15 Morton bits remain: 32
-    cells along each axis of the origins' box, far more than the 16 lane batches of such a call."""
+    of an any-hit trace: 27 of 80 ms for 65,536 rays on 4,800 triangles; this sort, 3 ms (0.9 ms
+    on CPU by numpy, :func:`_sort_keys`). With up to 2^16 rays (as :func:`jaxfx.scene.occluded`
+    and AO pass them) 15 Morton bits remain: 32 cells along each axis of the origins' box, far
+    more than the 16 lane batches of such a call."""
     n = closed.shape[0]
     ib = max(1, (n - 1).bit_length())  # bits of the ray index
     mb = min(30, 31 - ib)  # Morton bits kept
     code = _morton(p, ~closed) >> jnp.uint32(30 - mb)
     key = (closed.astype(jnp.uint32) << jnp.uint32(31)) | (code << jnp.uint32(ib)) | jnp.arange(n, dtype=jnp.uint32)
-    return (jnp.sort(key) & jnp.uint32((1 << ib) - 1)).astype(jnp.int32)
+    return (_sort_keys(key) & jnp.uint32((1 << ib) - 1)).astype(jnp.int32)
+
+
+def _sort_keys(key):
+    """``jnp.sort`` of (..., n) uint32 keys along the last axis; on CPU by numpy through a
+    ``pure_callback`` (``lax.platform_dependent``): XLA:CPU's sort calls a comparator per
+    comparison, 2.9 ms for 65,536 keys against numpy's 0.9 ms (callback included), which was
+    15% of an any-hit trace at 2k triangles. Elsewhere XLA's own sort."""
+
+    def host(k):
+        return np.sort(np.asarray(k), axis=-1)
+
+    def on_cpu(k):
+        return jax.pure_callback(host, jax.ShapeDtypeStruct(k.shape, k.dtype), k, vmap_method="expand_dims")
+
+    return jax.lax.platform_dependent(key, cpu=on_cpu, default=jnp.sort)
 
 
 def _push_pop(st, push, child, packed):
@@ -762,9 +778,11 @@ def _traverse(tab: Tables, rays, rints, n_open, step, finish, init_out, lanes):
     L = n if lanes is None else max(1, min(n, lanes))
     depth = max(tab.depth, 1)
 
+    rays_t, rints_t = rays.T, rints.T  # planar: a lane's ray is one (K, 1) slice, no transpose
+
     def load(k):
         kk = jnp.minimum(k, n - 1)
-        return rays[kk].T, rints[kk].T
+        return rays_t[:, kk], rints_t[:, kk]
 
     refill_at = max(1, L // 4)
 
