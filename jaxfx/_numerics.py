@@ -226,6 +226,41 @@ def check_mask(fn: str, mask: Any, name: str = "mask") -> jax.Array:
     return mask
 
 
+def _varying_axes(x: Any) -> frozenset:
+    """The manual mesh axes (inside ``shard_map``) that the arrays of ``x`` vary over; empty
+    outside ``shard_map`` or where this JAX does not type them."""
+    axes: set = set()
+    for leaf in jax.tree.leaves(x):
+        aval = leaf if isinstance(leaf, jax.ShapeDtypeStruct) else jax.typeof(leaf)
+        axes |= set(getattr(getattr(aval, "manual_axis_type", None), "varying", ()))
+    return frozenset(axes)
+
+
+def varying_like(x: Any, ref: Any) -> Any:
+    """``x`` (an array or pytree) typed as varying over the manual mesh axes that ``ref`` (arrays
+    or ``jax.ShapeDtypeStruct``) varies over (``jax.lax.pcast``): inside ``shard_map`` a value
+    made from constants or by a callback is typed as replicated, and control flow (``lax.cond``,
+    ``lax.platform_dependent``, loop carries) needs its branches to agree with the ones computed
+    from the sharded inputs. A no-op outside ``shard_map``."""
+    want = _varying_axes(ref)
+    if not want:
+        return x
+
+    def cast(y):
+        missing = tuple(sorted(want - _varying_axes(y)))
+        return jax.lax.pcast(y, missing, to="varying") if missing else y
+
+    return jax.tree.map(cast, x)
+
+
+def loop_carry(body: Any, state: Any) -> Any:
+    """``state`` typed (:func:`varying_like`) as ``body(state)`` returns it, for a loop's initial
+    carry: inside ``shard_map`` a carry that starts from constants is replicated while the
+    body's result varies with the sharded inputs, and loops need the two types equal."""
+    out = jax.eval_shape(body, state)
+    return jax.tree.map(varying_like, state, out)
+
+
 def materialize(x: Any) -> Any:
     """``x`` (an array or pytree) written to buffers of its own before its consumers read it.
 

@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxfx import _numerics
 from jaxfx._numerics import cross3, dot3, normalize3, safe_atan2, safe_sqrt
 from jaxfx.scene.primitives import Scene
 
@@ -171,7 +172,7 @@ def foreach(g: jax.Array, step, state, block: int = BLOCK):
             st = step(split_params(jax.lax.dynamic_index_in_dim(gp, i, keepdims=False)), i, st)
         return st
 
-    return jax.lax.fori_loop(0, blocks, body, state)
+    return jax.lax.fori_loop(0, blocks, body, _numerics.loop_carry(lambda st: body(0, st), state))
 
 
 # Occlusion (any-hit) kernels for AO rays: same geometry as the _hit_* kernels, written

@@ -706,7 +706,8 @@ def _sort_keys(key):
         return np.sort(np.asarray(k), axis=-1)
 
     def on_cpu(k):
-        return jax.pure_callback(host, jax.ShapeDtypeStruct(k.shape, k.dtype), k, vmap_method="expand_dims")
+        out = jax.pure_callback(host, jax.ShapeDtypeStruct(k.shape, k.dtype), k, vmap_method="expand_dims")
+        return _numerics.varying_like(out, k)
 
     return jax.lax.platform_dependent(key, cpu=on_cpu, default=jnp.sort)
 
@@ -755,8 +756,8 @@ def _fenced(busy, fn, *args):
     stack's selects, the refill); ``optimization_barrier`` does not stop that on CPU."""
     shapes = jax.eval_shape(fn, *args)
 
-    def nothing(*_):
-        return jax.tree_util.tree_map(lambda x: jnp.zeros(x.shape, x.dtype), shapes)
+    def nothing(*_):  # inside shard_map each output typed as varying as fn's is
+        return jax.tree_util.tree_map(lambda x: _numerics.varying_like(jnp.zeros(x.shape, x.dtype), x), shapes)
 
     return jax.lax.cond(busy, fn, nothing, *args)
 
@@ -829,6 +830,7 @@ def _traverse(tab: Tables, rays, rints, n_open, step, finish, init_out, lanes):
     live0 = k0 < n_open
     n_idle0 = L - jnp.minimum(n_open, L)
     init = (k0, live0, n_idle0, jnp.int32(L), z, st0, rf0, ri0, init_out)
+    init = _numerics.varying_like(init, (rays, rints, n_open))  # inside shard_map: as the state becomes
     return jax.lax.while_loop(lambda c: (c[2] < L) | (c[3] < n_open), body, init)[8]
 
 

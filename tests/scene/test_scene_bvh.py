@@ -232,3 +232,51 @@ def test_packed_rows_are_the_refit_and_moved_geometry_is_refitted():
         np.testing.assert_array_equal(np.asarray(fast[k]), flat)
         np.testing.assert_array_equal(np.asarray(jax.jit(lambda sh: trace(sh, True))(shifts[k])), flat)
     assert np.mean(np.asarray(fast[0]) != np.asarray(fast[1])) > 0.05  # the move does change the answers
+
+
+SHARD_WORKER = r"""
+import sys
+import jax, jax.numpy as jnp, numpy as np
+from jax.sharding import NamedSharding, PartitionSpec as P
+from jaxfx.scene import make_scene, mesh, occluded, plane, sphere_mesh
+
+assert len(jax.devices()) == 2, jax.devices()
+v, f = sphere_mesh(12, amplitude=0.05)
+s = make_scene({"eye": [0, -4, 1], "target": [0, 0, 0], "fov_y_deg": 45, "width": 4, "height": 4},
+               [mesh(v, f), plane([0, 0, -1.2], [0, 0, 1])])
+rng = np.random.default_rng(0)
+o = jnp.asarray(rng.uniform(-1.5, 1.5, (512, 3)), jnp.float32)
+d = jnp.asarray(rng.normal(size=(512, 3)), jnp.float32)
+m = jax.make_mesh((2,), ("x",))
+sh = NamedSharding(m, P("x"))
+out = {}
+for bvh in (True, False):
+    f_ = jax.jit(jax.shard_map(lambda o, d: occluded(s, o, d, max_distance=2.0, bvh=bvh), mesh=m,
+                               in_specs=(P("x"), P("x")), out_specs=P("x")))
+    out[str(bvh)] = np.asarray(f_(jax.device_put(o, sh), jax.device_put(d, sh)))
+    out["ref" + str(bvh)] = np.asarray(occluded(s, o, d, max_distance=2.0, bvh=bvh))
+np.savez(sys.argv[1], **out)
+"""
+
+
+def test_occluded_under_shard_map(tmp_path):
+    # rays sharded over two devices with shard_map (its default check of varying manual axes):
+    # the BVH's lane loop, its fences and its sort, and the flat loop's carry, type-check and
+    # give the unsharded answers
+    import os
+    import subprocess
+    import sys
+
+    script = tmp_path / "worker.py"
+    script.write_text(SHARD_WORKER)
+    env = dict(os.environ)
+    env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2").strip()
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    env["PYTHONPATH"] = root + os.pathsep + env.get("PYTHONPATH", "")
+    out = tmp_path / "out.npz"
+    proc = subprocess.run([sys.executable, str(script), str(out)], env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    got = np.load(out)
+    for bvh in ("True", "False"):
+        np.testing.assert_array_equal(got[bvh], got["ref" + bvh])
+    assert 0.05 < float(np.mean(got["refTrue"])) < 0.95
