@@ -502,11 +502,12 @@ _SLOT = 9  # floats per leaf slot: a triangle's v0, e1, e2 (a sphere or a box us
 
 
 class Tables(NamedTuple):
-    """The packed rows one traversal step gathers (see the module docstring): ``f`` (R, F)
-    floats (an inner row's child boxes as six planes of ``width``, or a leaf row's primitive
-    parameters, ``_SLOT`` per slot), ``i`` (R, 2 + 3 leaf_size) int32 (first child or ``-1``,
-    count, then kind code, primitive id and row within its kind per slot); the static layout
-    ``width``, ``leaf_size``, ``kinds`` (codes and names of the kinds present) and ``depth``."""
+    """The packed rows one traversal step gathers (see the module docstring): ``f`` (R, F / 2)
+    complex, the row's F floats as pairs (:func:`_pairs`; an inner row's child boxes as six
+    planes of ``width``, or a leaf row's primitive parameters, ``_SLOT`` per slot), ``i``
+    (R, 2 + 3 leaf_size) int32 (first child or ``-1``, count, then kind code, primitive id and
+    row within its kind per slot); the static layout ``width``, ``leaf_size``, ``kinds`` (codes
+    and names of the kinds present) and ``depth``."""
 
     f: jax.Array
     i: jax.Array
@@ -932,7 +933,7 @@ def any_hit(tab: Tables, ray: dict[str, Any], occluded: jax.Array, *, lanes: int
                 mine = live_slot & (ir[:, 2 + s] == code) if several else live_slot
                 occ = occ | (mine & OCC[kind](params, lane_ray))
         # one output (an inner row's packed children, 0 for a leaf row, or 15, no child code, on
-        # a hit): the box and primitive tests then run as one fusion, 1.10x a step's two
+        # a hit): the box and primitive tests then run as one fusion (1.06-1.10x two outputs)
         return jnp.where(occ, jnp.uint32(15), _pack(hits)), ir[:, 0]
 
     def step(busy, row, rf, ri):
