@@ -48,7 +48,9 @@ docs/performance.md ("Ray tracing")); in short:
 * **Lanes** (:data:`LANES` = 4096 rays in flight): one ``while_loop`` steps all lanes at once;
   a lane whose ray is done writes its result and becomes idle, and once a quarter of the lanes
   (or all) is idle they take the next rays from a counter (lane refill), so no batch of rays
-  waits for its slowest ray. Any-hit rays are taken in Morton order of their origins (lanes
+  waits for its slowest ray; once every ray is taken and at most an eighth of the lanes is
+  live, those lanes move into a loop an eighth as wide (the drain), so the last, longest rays
+  no longer step all lanes. Any-hit rays are taken in Morton order of their origins (lanes
   then work in one region of the scene at a time), rays already occluded or with ``tmax <= 0``
   not at all. The expensive part of a step (the gathers, the slab and primitive tests) sits
   behind a ``lax.cond``: without it XLA:CPU fuses that work into each of its consumers (the
@@ -812,6 +814,7 @@ def _traverse(tab: Tables, rays, rints, n_open, step, finish, init_out, lanes):
 
     def body(c):
         k, live, n_idle, nxt_ray, row, st, rf, ri, out = c
+        L = live.shape[0]  # noqa: N806  (the lanes of this loop: all, or the drain's)
         packed, stop, rf, ri, child = step(n_idle < L, row, rf, ri)
         row, more, st = _push_pop(st, packed != 0, child, packed)
         done = live & (stop | ~more)
@@ -832,7 +835,28 @@ def _traverse(tab: Tables, rays, rints, n_open, step, finish, init_out, lanes):
     n_idle0 = L - jnp.minimum(n_open, L)
     init = (k0, live0, n_idle0, jnp.int32(L), z, st0, rf0, ri0, init_out)
     init = _numerics.varying_like(init, (rays, rints, n_open))  # inside shard_map: as the state becomes
-    return jax.lax.while_loop(lambda c: (c[2] < L) | (c[3] < n_open), body, init)[8]
+    # the drain: once every ray is taken and at most an eighth of the lanes is live, the live
+    # lanes move into a loop of that width, whose steps cost an eighth (the last rays of a
+    # call, the longest, no longer step the whole width): 1.03-1.06x at 2k triangles,
+    # 1.09-1.15x at 100k. A second loop to compile (about 1 s more), so only where there are
+    # more rays than lanes
+    drain = L // 8 if n > L and L >= 512 else 0
+    if not drain:
+        return jax.lax.while_loop(lambda c: (c[2] < L) | (c[3] < n_open), body, init)[8]
+    c = jax.lax.while_loop(lambda c: (c[3] < n_open) | (L - c[2] > drain), body, init)
+    return jax.lax.while_loop(lambda c: c[2] < drain, body, _compact(c, drain))[8]
+
+
+def _compact(c, m):
+    """The lane loop's state ``c`` with its live lanes (at most ``m``) moved to the first of
+    ``m`` lanes, the rest idle."""
+    k, live, n_idle, nxt_ray, row, (lvl, (top_c, top_p), stack), rf, ri, out = c
+    (idx,) = jnp.nonzero(live, size=m, fill_value=0)
+    n_live = live.shape[0] - n_idle
+    pick = lambda a: a[..., idx]  # noqa: E731  (every lane array has its lanes last)
+    live = pick(live) & (jnp.arange(m, dtype=jnp.int32) < n_live)
+    st = (pick(lvl), (pick(top_c), pick(top_p)), pick(stack))
+    return pick(k), live, (m - n_live).astype(jnp.int32), nxt_ray, pick(row), st, pick(rf), pick(ri), out
 
 
 def closest_hit(tab: Tables, o, d, tmin, tmax, state, *, lanes: int | None = LANES):
