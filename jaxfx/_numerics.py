@@ -112,6 +112,15 @@ def unit3(v: Vec3) -> tuple[Vec3, jax.Array]:
     return u, m > 0
 
 
+def unit3_or_up(v: Vec3, bad: jax.Array | None = None) -> Vec3:
+    """:func:`unit3` of ``v`` with ``(0, 0, 1)`` where ``v`` is zero, has a non-finite
+    component, or ``bad`` holds: the sanitised normals of the bilateral's guides and of SSAO."""
+    finite = jnp.isfinite(v[0]) & jnp.isfinite(v[1]) & jnp.isfinite(v[2])
+    u, ok = unit3(tuple(jnp.where(finite, c, 0.0) for c in v))  # a non-finite component zeroes v
+    keep = ok if bad is None else ok & ~bad
+    return tuple(jnp.where(keep, c, e) for c, e in zip(u, (0.0, 0.0, 1.0), strict=True))
+
+
 def orthonormal_basis(n: Vec3) -> tuple[Vec3, Vec3]:
     """Tangent ``t`` and bitangent ``b`` with ``(t, b, n)`` right-handed and orthonormal.
 
@@ -257,6 +266,9 @@ def loop_carry(body: Any, state: Any) -> Any:
     """``state`` typed (:func:`varying_like`) as ``body(state)`` returns it, for a loop's initial
     carry: inside ``shard_map`` a carry that starts from constants is replicated while the
     body's result varies with the sharded inputs, and loops need the two types equal."""
+    mesh = getattr(jax.sharding, "get_abstract_mesh", None)
+    if mesh is not None and not getattr(mesh(), "manual_axes", ()):
+        return state  # not inside shard_map: no second trace of the body
     out = jax.eval_shape(body, state)
     return jax.tree.map(varying_like, state, out)
 

@@ -53,7 +53,7 @@ import numpy as np
 from jax import lax
 
 from jaxfx import _checks, _numerics
-from jaxfx._numerics import compute_dtype, unit3
+from jaxfx._numerics import compute_dtype, unit3_or_up
 from jaxfx.effects._fusion import own_buffer
 
 __all__ = ["BilateralParams", "cross_bilateral", "joint_upsample"]
@@ -240,11 +240,7 @@ def _unit_normals(n: jax.Array) -> jax.Array:
     (0, 0, 1). Combined and written as planes: reductions over a trailing axis of 3 compile to
     slow library fusions on XLA:CPU, and an (H, W, 3) result was interleaved and then transposed
     to planes again (docs/performance.md#planes-not-channels)."""
-    x, y, z = n[..., 0], n[..., 1], n[..., 2]
-    finite = jnp.isfinite(x) & jnp.isfinite(y) & jnp.isfinite(z)
-    zero = jnp.zeros((), n.dtype)
-    u, ok = unit3(tuple(jnp.where(finite, c, zero) for c in (x, y, z)))
-    return jnp.stack([jnp.where(ok, c, jnp.asarray(e, n.dtype)) for c, e in zip(u, (0.0, 0.0, 1.0), strict=True)])
+    return jnp.stack(unit3_or_up((n[..., 0], n[..., 1], n[..., 2])))
 
 
 def _scaled_depth(*depths: jax.Array) -> tuple[jax.Array, ...]:

@@ -814,16 +814,16 @@ def _traverse(tab: Tables, rays, rints, n_open, step, finish, init_out, lanes):
 
     def body(c):
         k, live, n_idle, nxt_ray, row, st, rf, ri, out = c
-        L = live.shape[0]  # noqa: N806  (the lanes of this loop: all, or the drain's)
-        packed, stop, rf, ri, child = step(n_idle < L, row, rf, ri)
+        width = live.shape[0]  # the lanes of this loop: all L, or the drain's
+        packed, stop, rf, ri, child = step(n_idle < width, row, rf, ri)
         row, more, st = _push_pop(st, packed != 0, child, packed)
         done = live & (stop | ~more)
         out = finish(out, k, done, stop, rf, ri)
         live = live & ~done
         # refill in batches (the refill's gathers and prefix sum cost as much as a step): once a
         # quarter of the lanes is idle, or all are (an eighth: 1.03-1.10x slower)
-        n_idle = L - jnp.sum(live.astype(jnp.int32), dtype=jnp.int32)
-        want = ((n_idle >= refill_at) | (n_idle == L)) & (nxt_ray < n_open)
+        n_idle = width - jnp.sum(live.astype(jnp.int32), dtype=jnp.int32)
+        want = ((n_idle >= refill_at) | (n_idle == width)) & (nxt_ray < n_open)
         args = (k, live, n_idle, nxt_ray, row, st, rf, ri)
         return (*jax.lax.cond(want, refill, lambda a: a, args), out)
 

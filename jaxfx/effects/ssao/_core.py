@@ -380,11 +380,7 @@ def _sanitised_normal(normal: jax.Array, sky: jax.Array) -> jax.Array:
     the zero vector (subnormal components read as 0 on XLA:CPU)."""
     # as planes: reductions over the trailing axis of 3 compiled to library ("ynn") fusions,
     # 5.6 ms of a 960x540 frame (docs/performance.md#planes-not-channels)
-    comps = tuple(normal[..., i] for i in range(3))
-    finite = jnp.isfinite(comps[0]) & jnp.isfinite(comps[1]) & jnp.isfinite(comps[2])
-    u, ok = _numerics.unit3(tuple(jnp.where(finite, c, 0.0) for c in comps))
-    bad = sky | ~ok  # a non-finite component zeroed the whole vector
-    unit = [jnp.where(bad, e, c) for c, e in zip(u, (0.0, 0.0, 1.0), strict=True)]
+    unit = _numerics.unit3_or_up(tuple(normal[..., i] for i in range(3)), bad=sky)
     return jnp.stack(unit, axis=-1).astype(normal.dtype)
 
 
