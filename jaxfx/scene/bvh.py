@@ -630,8 +630,8 @@ def _inv_dir(d):
 def _child_hits(tab: Tables, fr, ir, o, inv, near_ok):
     """Slab tests of an inner row's children: per child (t_enter, hit) where ``near_ok(tn, tf)``."""
     w = tab.width
-    inner = ir[:, 0] >= 0
-    cnt = ir[:, 1]
+    inner = ir[0] >= 0
+    cnt = ir[1]
     tns, hits = [], []
     for j in range(w):
         tn = tf = None
@@ -715,6 +715,32 @@ def _sort_keys(key):
     return jax.lax.platform_dependent(key, cpu=on_cpu, default=jnp.sort)
 
 
+def _int_pair(a, b):
+    """Two int32 arrays as one complex64 array of their bits (moves and selects keep every bit:
+    no arithmetic touches them), so a select or gather moves one element where it moved two."""
+    f = lambda x: jax.lax.bitcast_convert_type(x, jnp.float32)  # noqa: E731
+    return jax.lax.complex(f(a), f(b))
+
+
+def _int_unpair(z):
+    """The two int32 arrays of :func:`_int_pair`."""
+    i = lambda x: jax.lax.bitcast_convert_type(x, jnp.int32)  # noqa: E731
+    return i(jnp.real(z)), i(jnp.imag(z))
+
+
+def _int_cols(i, cols):
+    """Columns ``cols`` of an int32 table as complex pairs (:func:`_int_pair`), the last
+    repeated where they are odd in number: a row gather then moves half the elements."""
+    cols = list(cols) + ([cols[-1]] if len(cols) % 2 else [])
+    return _int_pair(i[:, jnp.asarray(cols[0::2])], i[:, jnp.asarray(cols[1::2])])
+
+
+def _int_rows(z):
+    """Gathered rows of :func:`_int_cols` (L, Z) as a tuple of their 2 Z int32 columns (L,)."""
+    a, b = _int_unpair(z)
+    return tuple(x[:, j // 2] for j, x in enumerate([a, b] * z.shape[1]))
+
+
 def _push_pop(st, push, child, packed):
     """Push the children ``packed`` of row ``child`` where ``push``, then pop the row to visit
     next. ``st = (lvl, top, stack)``: ``lvl`` (L,) entries held below the top, ``top`` a pair
@@ -726,14 +752,12 @@ def _push_pop(st, push, child, packed):
     where a reduction over the level axis ran one lane at a time (a fifth of a step). Returns
     (next row, whether there is one, the new state)."""
     lvl, (top_c, top_p), stack = st
-    depth = stack.shape[0] // 2
+    depth = stack.shape[0]
     new_p = jax.lax.bitcast_convert_type(packed, jnp.int32)
     keep = push & (top_p != 0)  # the old top goes below the new one
-    level = jnp.arange(2 * depth, dtype=jnp.int32)[:, None] % depth
+    level = jnp.arange(depth, dtype=jnp.int32)[:, None]
     write = keep[None, :] & (lvl[None, :] == level)
-    lanes = top_c.shape[0]
-    top_cp = jnp.concatenate([jnp.broadcast_to(top_c, (depth, lanes)), jnp.broadcast_to(top_p, (depth, lanes))])
-    stack = jnp.where(write, top_cp, stack)
+    stack = jnp.where(write, _int_pair(top_c, top_p)[None, :], stack)
     lvl = lvl + keep.astype(jnp.int32)
     top_c = jnp.where(push, child, top_c)
     top_p = jnp.where(push, new_p, top_p)
@@ -742,11 +766,10 @@ def _push_pop(st, push, child, packed):
     nxt = top_c + (code & jnp.uint32(15)).astype(jnp.int32) - 1
     rest = jax.lax.bitcast_convert_type(code >> 4, jnp.int32)
     down = more & (rest == 0) & (lvl > 0)  # the top is used up: the entry below becomes the top
-    below_c = below_p = jnp.zeros_like(lvl)
-    for d in range(depth):
-        at = lvl == d + 1
-        below_c = jnp.where(at, stack[d], below_c)
-        below_p = jnp.where(at, stack[depth + d], below_p)
+    below = stack[0]
+    for d in range(1, depth):
+        below = jnp.where(lvl == d + 1, stack[d], below)
+    below_c, below_p = _int_unpair(below)
     top = (jnp.where(down, below_c, top_c), jnp.where(down, below_p, rest))
     lvl = jnp.where(down, lvl - 1, lvl)
     return nxt, more, (lvl, top, stack)
@@ -830,7 +853,7 @@ def _traverse(tab: Tables, rays, rints, n_open, step, finish, init_out, lanes):
     k0 = jnp.arange(L, dtype=jnp.int32)
     rf0, ri0 = load(k0)
     z = jnp.zeros((L,), jnp.int32)
-    st0 = (z, (z, z), jnp.zeros((2 * depth, L), jnp.int32))
+    st0 = (z, (z, z), jnp.zeros((depth, L), jnp.complex64))
     live0 = k0 < n_open
     n_idle0 = L - jnp.minimum(n_open, L)
     init = (k0, live0, n_idle0, jnp.int32(L), z, st0, rf0, ri0, init_out)
@@ -874,18 +897,19 @@ def closest_hit(tab: Tables, o, d, tmin, tmax, state, *, lanes: int | None = LAN
     tmax = jnp.broadcast_to(tmax, (n,)).astype(dt)
     rays = jnp.stack([*o, *d, *inv, tmin, tmax, state[0].astype(dt)], axis=1)  # (C, 12)
     rints = jnp.stack([state[1], state[2]], axis=1).astype(jnp.int32)
+    itab = _int_cols(tab.i, range(tab.i.shape[1]))
 
     def tests(row, rf):
         """The expensive part of a step, into buffers of its own (``_fenced``): the packed
         children to visit and each leaf slot's hit distance (``inf`` for none)."""
         oo, dd, ii, tmin_, tmax_, best_t = rf[0:3], rf[3:6], rf[6:9], rf[9], rf[10], rf[11]
-        fr, ir = tab.f[row], tab.i[row]
+        fr, ir = tab.f[row], _int_rows(itab[row])
         near = lambda tn, tf: (tf >= tmin_) & (tn <= best_t) & (tn < tmax_)  # noqa: E731
         tns, hits = _child_hits(tab, fr, ir, oo, ii, near)
-        leaf = ir[:, 0] < 0
+        leaf = ir[0] < 0
         ts = []
         for s in range(tab.leaf_size):
-            sk = ir[:, 2 + 3 * s]
+            sk = ir[2 + 3 * s]
             params = tuple(_col(fr, _SLOT * s + q) for q in range(_SLOT))
             t_s = None
             for code, kind in tab.kinds:
@@ -899,13 +923,13 @@ def closest_hit(tab: Tables, o, d, tmin, tmax, state, *, lanes: int | None = LAN
         packed, ts, ir = _fenced(busy, tests, row, rf)
         best_t, bid, bi = rf[11], ri[0], ri[1]
         for s in range(tab.leaf_size):
-            t, pid, idx = ts[s], ir[:, 3 + 3 * s], ir[:, 4 + 3 * s]
+            t, pid, idx = ts[s], ir[3 + 3 * s], ir[4 + 3 * s]
             take = (t < best_t) | ((t == best_t) & (t < jnp.inf) & (pid < bid))
             best_t = jnp.where(take, t, best_t)
             bid = jnp.where(take, pid, bid)
             bi = jnp.where(take, idx, bi)
         rf = rf.at[11].set(best_t)
-        return packed, jnp.zeros(packed.shape, bool), rf, jnp.stack([bid, bi]), ir[:, 0]
+        return packed, jnp.zeros(packed.shape, bool), rf, jnp.stack([bid, bi]), ir[0]
 
     def finish(out, k, done, stop, rf, ri):
         slot = jnp.where(done, k, n)
@@ -941,24 +965,24 @@ def any_hit(tab: Tables, ray: dict[str, Any], occluded: jax.Array, *, lanes: int
     # kinds) each slot's kind
     several = len(tab.kinds) > 1
     cols = [0, 1] + ([2 + 3 * s for s in range(tab.leaf_size)] if several else [])
-    itab = tab.i[:, jnp.asarray(cols)]
+    itab = _int_cols(tab.i, cols)
 
     def tests(row, rf):
         oo, dd, ii, tm = rf[0:3], rf[3:6], rf[6:9], rf[9]
-        fr, ir = tab.f[row], itab[row]
+        fr, ir = tab.f[row], _int_rows(itab[row])
         _, hits = _child_hits(tab, fr, ir, oo, ii, lambda tn, tf: (tf > 0) & (tn < tm))
-        leaf = ir[:, 0] < 0
+        leaf = ir[0] < 0
         lane_ray = {"o": oo, "d": dd, "inv_d": ii, "tmax": tm}
         occ = jnp.zeros(leaf.shape, bool)
         for s in range(tab.leaf_size):
-            live_slot = leaf & (s < ir[:, 1])
+            live_slot = leaf & (s < ir[1])
             params = tuple(_col(fr, _SLOT * s + q) for q in range(_SLOT))
             for code, kind in tab.kinds:
-                mine = live_slot & (ir[:, 2 + s] == code) if several else live_slot
+                mine = live_slot & (ir[2 + s] == code) if several else live_slot
                 occ = occ | (mine & OCC[kind](params, lane_ray))
         # one output (an inner row's packed children, 0 for a leaf row, or 15, no child code, on
         # a hit): the box and primitive tests then run as one fusion (1.06-1.10x two outputs)
-        return jnp.where(occ, jnp.uint32(15), _pack(hits)), ir[:, 0]
+        return jnp.where(occ, jnp.uint32(15), _pack(hits)), ir[0]
 
     def step(busy, row, rf, ri):
         code, child = _fenced(busy, tests, row, rf)
