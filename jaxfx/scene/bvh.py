@@ -46,7 +46,8 @@ docs/performance.md ("Ray tracing")); in short:
   neither in the other: 3 of 65,536 primary rays at 99k triangles); any hit stops a ray at its
   first occluder.
 * **Lanes** (:data:`LANES` = 4096 rays in flight): one ``while_loop`` steps all lanes at once;
-  a lane whose ray is done writes its result and becomes idle, and once a quarter of the lanes
+  a lane whose ray is done becomes idle (its result is written at the next refill, in one
+  scatter for all such lanes), and once a quarter of the lanes
   (or all) is idle they take the next rays from a counter (lane refill), so no batch of rays
   waits for its slowest ray; once every ray is taken and at most an eighth of the lanes is
   live, those lanes move into a loop an eighth as wide (the drain), so the last, longest rays
@@ -60,7 +61,7 @@ Memory: the tree is 12 bytes per row and 12 per primitive (R is about T / 2.6 fo
 its packed rows (:func:`tables_nbytes`: ``max(6 width, 9 leaf_size)`` floats, rounded up to
 even, and ``2 + 3 leaf_size`` int32 per row, 248 bytes in float32) and the built geometry (9
 floats and an id per primitive); a trace of moved geometry holds a second set of packed rows,
-and per lane the ray, its best hit and its stack (8 bytes a level).
+and per lane the ray, its best hit and its stack (8 bytes a level, an entry as one complex64).
 """
 
 from __future__ import annotations
@@ -745,12 +746,14 @@ def _push_pop(st, push, child, packed):
     """Push the children ``packed`` of row ``child`` where ``push``, then pop the row to visit
     next. ``st = (lvl, top, stack)``: ``lvl`` (L,) entries held below the top, ``top`` a pair
     of (L,) int32 planes, the top entry (first child row, packed children still to visit as
-    uint32 bits; 0 = none: the ray is done), ``stack`` (2 D, L) int32 the entries below, first
-    rows then packed children, a row per level. The push is one select over the whole stack
-    against a level iota (one fusion, where a tuple of per-level planes was two fusions a
-    level); the read of entry ``lvl - 1`` a chain of selects over the stack's rows, vector code,
-    where a reduction over the level axis ran one lane at a time (a fifth of a step). Returns
-    (next row, whether there is one, the new state)."""
+    uint32 bits; 0 = none: the ray is done), ``stack`` (D, L) complex64 the entries below, a row
+    per level, each entry's two int32 as one complex (:func:`_int_pair`). The push is one select
+    over the whole stack against a level iota (one fusion, where a tuple of per-level planes was
+    two fusions a level; as pairs it moves half the elements, and the pair needs no concatenation
+    of the two planes, which made the fusion 5x slower: 1.08-1.10x a trace at 100k); the read of
+    entry ``lvl - 1`` a chain of selects over the stack's rows, vector code, where a reduction
+    over the level axis ran one lane at a time (a fifth of a step). Returns (next row, whether
+    there is one, the new state)."""
     lvl, (top_c, top_p), stack = st
     depth = stack.shape[0]
     new_p = jax.lax.bitcast_convert_type(packed, jnp.int32)
@@ -792,15 +795,20 @@ LANES = 4096
 """Rays traced side by side in one traversal loop; a lane whose ray is done takes the next ray."""
 
 
-def _traverse(tab: Tables, rays, rints, n_open, step, finish, init_out, lanes):
+def _traverse(tab: Tables, rays, rints, n_open, step, finish, init_out, lanes, *, written=None):
     """The lane loop shared by :func:`closest_hit` and :func:`any_hit`.
 
     ``rays`` (C, K) floats and ``rints`` (C, J) int32 per ray, in the order they are taken; rays
     ``0 .. n_open - 1`` are traced, ``lanes`` at a time. ``step(busy, row, rf, ri) -> (packed,
     stop, rf, ri, aux)`` is one step of the lanes (``busy`` a scalar, true: some lane is live;
-    rf (K, L), ri (J, L) their rays' state), ``finish(out, k, done, stop, rf, ri)`` writes the
-    results of the rays ``k`` that are ``done`` (``stop``: they stopped on a hit).
+    rf (K, L), ri (J, L) their rays' state), ``finish(out, k, mask, rf, ri)`` writes the
+    results of the lanes in ``mask`` (their rays ``k``). A lane's ray done (``stop``: it stopped
+    on a hit) is written where ``written(done, stop)`` (default: every done ray), not at once:
+    a done lane keeps its ray's state until the next refill, which writes all of them in one
+    scatter (a scatter of all lanes each step cost 4% of it), and the loop's end the rest.
     """
+    if written is None:
+        written = lambda done, stop: done  # noqa: E731
     n = rays.shape[0]
     L = n if lanes is None else max(1, min(n, lanes))
     depth = max(tab.depth, 1)
@@ -815,7 +823,8 @@ def _traverse(tab: Tables, rays, rints, n_open, step, finish, init_out, lanes):
 
     def refill(args):
         """Idle lanes take the next rays (in order): their state is loaded and their stack cleared."""
-        k, live, n_idle, nxt_ray, row, st, rf, ri = args
+        k, live, n_idle, nxt_ray, row, st, rf, ri, pend, out = args
+        out = finish(out, k, pend, rf, ri)  # the done lanes' results, before their state goes
         idle = ~live
         kn = nxt_ray + jnp.cumsum(idle.astype(jnp.int32), dtype=jnp.int32) - 1
         new_rf, new_ri = load(kn)
@@ -833,22 +842,29 @@ def _traverse(tab: Tables, rays, rints, n_open, step, finish, init_out, lanes):
             st,
             rf,
             ri,
+            jnp.zeros_like(pend),
+            out,
         )
 
     def body(c):
-        k, live, n_idle, nxt_ray, row, st, rf, ri, out = c
+        k, live, n_idle, nxt_ray, row, st, rf, ri, pend, out = c
         width = live.shape[0]  # the lanes of this loop: all L, or the drain's
         packed, stop, rf, ri, child = step(n_idle < width, row, rf, ri)
         row, more, st = _push_pop(st, packed != 0, child, packed)
         done = live & (stop | ~more)
-        out = finish(out, k, done, stop, rf, ri)
+        pend = pend | written(done, stop)
         live = live & ~done
         # refill in batches (the refill's gathers and prefix sum cost as much as a step): once a
         # quarter of the lanes is idle, or all are (an eighth: 1.03-1.10x slower)
         n_idle = width - jnp.sum(live.astype(jnp.int32), dtype=jnp.int32)
         want = ((n_idle >= refill_at) | (n_idle == width)) & (nxt_ray < n_open)
-        args = (k, live, n_idle, nxt_ray, row, st, rf, ri)
-        return (*jax.lax.cond(want, refill, lambda a: a, args), out)
+        args = (k, live, n_idle, nxt_ray, row, st, rf, ri, pend, out)
+        return jax.lax.cond(want, refill, lambda a: a, args)
+
+    def flush(c):
+        """The state ``c`` with its pending results written."""
+        k, pend, rf, ri, out = c[0], c[8], c[6], c[7], c[9]
+        return (*c[:8], jnp.zeros_like(pend), finish(out, k, pend, rf, ri))
 
     k0 = jnp.arange(L, dtype=jnp.int32)
     rf0, ri0 = load(k0)
@@ -856,7 +872,7 @@ def _traverse(tab: Tables, rays, rints, n_open, step, finish, init_out, lanes):
     st0 = (z, (z, z), jnp.zeros((depth, L), jnp.complex64))
     live0 = k0 < n_open
     n_idle0 = L - jnp.minimum(n_open, L)
-    init = (k0, live0, n_idle0, jnp.int32(L), z, st0, rf0, ri0, init_out)
+    init = (k0, live0, n_idle0, jnp.int32(L), z, st0, rf0, ri0, jnp.zeros((L,), bool), init_out)
     init = _numerics.varying_like(init, (rays, rints, n_open))  # inside shard_map: as the state becomes
     # the drain: once every ray is taken and at most an eighth of the lanes is live, the live
     # lanes move into a loop of that width, whose steps cost an eighth (the last rays of a
@@ -865,21 +881,22 @@ def _traverse(tab: Tables, rays, rints, n_open, step, finish, init_out, lanes):
     # more rays than lanes
     drain = L // 8 if n > L and L >= 512 else 0
     if not drain:
-        return jax.lax.while_loop(lambda c: (c[2] < L) | (c[3] < n_open), body, init)[8]
-    c = jax.lax.while_loop(lambda c: (c[3] < n_open) | (L - c[2] > drain), body, init)
-    return jax.lax.while_loop(lambda c: c[2] < drain, body, _compact(c, drain))[8]
+        return flush(jax.lax.while_loop(lambda c: (c[2] < L) | (c[3] < n_open), body, init))[9]
+    c = flush(jax.lax.while_loop(lambda c: (c[3] < n_open) | (L - c[2] > drain), body, init))
+    return flush(jax.lax.while_loop(lambda c: c[2] < drain, body, _compact(c, drain)))[9]
 
 
 def _compact(c, m):
     """The lane loop's state ``c`` with its live lanes (at most ``m``) moved to the first of
     ``m`` lanes, the rest idle."""
-    k, live, n_idle, nxt_ray, row, (lvl, (top_c, top_p), stack), rf, ri, out = c
+    k, live, n_idle, nxt_ray, row, (lvl, (top_c, top_p), stack), rf, ri, pend, out = c
     (idx,) = jnp.nonzero(live, size=m, fill_value=0)
     n_live = live.shape[0] - n_idle
     pick = lambda a: a[..., idx]  # noqa: E731  (every lane array has its lanes last)
     live = pick(live) & (jnp.arange(m, dtype=jnp.int32) < n_live)
     st = (pick(lvl), (pick(top_c), pick(top_p)), pick(stack))
-    return pick(k), live, (m - n_live).astype(jnp.int32), nxt_ray, pick(row), st, pick(rf), pick(ri), out
+    pend = jnp.zeros((m,), bool)  # the caller flushed them
+    return pick(k), live, (m - n_live).astype(jnp.int32), nxt_ray, pick(row), st, pick(rf), pick(ri), pend, out
 
 
 def closest_hit(tab: Tables, o, d, tmin, tmax, state, *, lanes: int | None = LANES):
@@ -931,7 +948,7 @@ def closest_hit(tab: Tables, o, d, tmin, tmax, state, *, lanes: int | None = LAN
         rf = rf.at[11].set(best_t)
         return packed, jnp.zeros(packed.shape, bool), rf, jnp.stack([bid, bi]), ir[0]
 
-    def finish(out, k, done, stop, rf, ri):
+    def finish(out, k, done, rf, ri):
         slot = jnp.where(done, k, n)
         return (
             out[0].at[slot].set(rf[11], mode="drop"),
@@ -989,11 +1006,11 @@ def any_hit(tab: Tables, ray: dict[str, Any], occluded: jax.Array, *, lanes: int
         occ = code == 15
         return jnp.where(occ, jnp.uint32(0), code), occ, rf, ri, child
 
-    def finish(out, k, done, stop, rf, ri):  # ri[0]: the ray's index in the caller's order
-        return out.at[jnp.where(done & stop, ri[0], n)].set(True, mode="drop")
+    def finish(out, k, hit, rf, ri):  # ri[0]: the ray's index in the caller's order
+        return out.at[jnp.where(hit, ri[0], n)].set(True, mode="drop")
 
     rints = perm[:, None]
-    return _traverse(tab, rays, rints, n_open, step, finish, occluded, lanes)
+    return _traverse(tab, rays, rints, n_open, step, finish, occluded, lanes, written=lambda done, stop: done & stop)
 
 
 def tables_nbytes(bvh: BVH, *, dtype: Any = jnp.float32) -> int:
