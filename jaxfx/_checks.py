@@ -9,6 +9,7 @@ work unchanged under ``jit`` and ``vmap``.
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Iterable
 from typing import Any
 
@@ -204,3 +205,11 @@ def check_dtype(fn: str, dtype: Any) -> Any:
     if not jnp.issubdtype(dt, jnp.floating):
         raise TypeError(f"{fn}: dtype must be a floating dtype, got {dt}")
     return dt
+
+
+def usage_error(command: str, e: Exception) -> int:
+    """Print ``e`` as one line on stderr for the CLI subcommand ``command`` (e.g. ``"jaxfx fit"``),
+    prefixed with it unless the message already names a ``jaxfx`` command; returns the exit
+    status 2 (bad arguments or inputs)."""
+    print(str(e) if str(e).startswith("jaxfx") else f"{command}: {e}", file=sys.stderr)
+    return 2

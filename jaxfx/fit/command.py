@@ -14,6 +14,7 @@ from typing import Any
 import jax
 import numpy as np
 
+from jaxfx._checks import usage_error
 from jaxfx.fit.core import FitScene, prepare_scenes, render
 from jaxfx.fit.fitting import fit_ssao
 from jaxfx.fit.result import FitResult
@@ -108,12 +109,6 @@ def _options(estimator: str, items: Sequence[str] | None) -> dict[str, int] | No
             raise ValueError(f"jaxfx fit: --options must be KEY=N with KEY one of {known} and N >= 1, got {item!r}")
         out[key] = int(value)
     return out
-
-
-def _usage_error(e: ValueError) -> int:
-    """Print ``e`` as one ``jaxfx fit:`` line on stderr; the exit status 2."""
-    print(str(e) if str(e).startswith("jaxfx") else f"jaxfx fit: {e}", file=sys.stderr)
-    return 2
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -290,8 +285,8 @@ def cmd_fit(args: argparse.Namespace) -> int:
     from jaxfx.effects import ssao
 
     if args.estimator not in ssao.ESTIMATORS:
-        print(f"jaxfx fit: --estimator must be one of {ssao.ESTIMATORS}, got {args.estimator!r}", file=sys.stderr)
-        return 2
+        bad = ValueError(f"--estimator must be one of {ssao.ESTIMATORS}, got {args.estimator!r}")
+        return usage_error("jaxfx fit", bad)
     try:
         size = _size(args.size)
         if args.gt_samples < 1 or args.max_steps < 1:
@@ -305,7 +300,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
         kw = {"size": size, "reach": args.reach, "gt_samples": args.gt_samples}
         fit_sc, held = prepare_scenes(args.scenes, **kw), prepare_scenes(args.holdout, **kw)
     except ValueError as e:
-        return _usage_error(e)
+        return usage_error("jaxfx fit", e)
     print(
         f"jaxfx fit: {len(fit_sc)} fit + {len(held)} held-out scenes at {size[0]}x{size[1]}, ground truth "
         f"{args.gt_samples} rays in {time.perf_counter() - t0:.1f} s"
@@ -323,7 +318,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
             polish=args.polish,
         )
     except ValueError as e:  # the estimator's own checks of its options (e.g. samples > 4096)
-        return _usage_error(e)
+        return usage_error("jaxfx fit", e)
     print(f"jaxfx fit: the fit took {res.wall_time:.1f} s (compiles included), {time.perf_counter() - t0:.1f} s in all")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -27,6 +27,7 @@ import jax
 import numpy as np
 
 from jaxfx import pipeline
+from jaxfx._checks import usage_error
 from jaxfx.report.machine import machine_info
 from jaxfx.report.pareto import pareto_mask
 from jaxfx.report.sweep import (
@@ -366,12 +367,6 @@ def add_report_parser(subparsers: argparse._SubParsersAction) -> argparse.Argume
     return p
 
 
-def _usage_error(e: ValueError) -> int:
-    """Print ``e`` as one ``jaxfx report:`` line on stderr; the exit status 2."""
-    print(str(e) if str(e).startswith("jaxfx") else f"jaxfx report: {e}", file=sys.stderr)
-    return 2
-
-
 def cmd_report(args: argparse.Namespace) -> int:
     """Run ``jaxfx report`` from parsed arguments; prints the files written.
 
@@ -393,13 +388,13 @@ def cmd_report(args: argparse.Namespace) -> int:
         scenes = expand_scene_names(args.scenes) if args.scenes else None
         points = sweep(quick=args.quick, samples=samples) if samples else None
     except ValueError as e:
-        return _usage_error(e)
+        return usage_error("jaxfx report", e)
     try:  # run_report loads every scene before it traces one: a bad scene fails before any work
         report = run_report(
             scenes, quick=args.quick, points=points, size=args.size, rounds=rounds, progress=not args.quiet
         )
     except SceneError as e:
-        return _usage_error(e)
+        return usage_error("jaxfx report", e)
     written = write_report(report, args.out)
     for name, path in written.items():
         print(f"{name}: {path if path is not None else 'skipped (matplotlib not installed)'}")
