@@ -895,7 +895,7 @@ def _compact(c, m):
     pick = lambda a: a[..., idx]  # noqa: E731  (every lane array has its lanes last)
     live = pick(live) & (jnp.arange(m, dtype=jnp.int32) < n_live)
     st = (pick(lvl), (pick(top_c), pick(top_p)), pick(stack))
-    pend = jnp.zeros((m,), bool)  # the caller flushed them
+    pend = _numerics.varying_like(jnp.zeros((m,), bool), live)  # the caller flushed them
     return pick(k), live, (m - n_live).astype(jnp.int32), nxt_ray, pick(row), st, pick(rf), pick(ri), pend, out
 
 

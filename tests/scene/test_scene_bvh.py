@@ -245,8 +245,10 @@ v, f = sphere_mesh(12, amplitude=0.05)
 s = make_scene({"eye": [0, -4, 1], "target": [0, 0, 0], "fov_y_deg": 45, "width": 4, "height": 4},
                [mesh(v, f), plane([0, 0, -1.2], [0, 0, 1])])
 rng = np.random.default_rng(0)
-o = jnp.asarray(rng.uniform(-1.5, 1.5, (512, 3)), jnp.float32)
-d = jnp.asarray(rng.normal(size=(512, 3)), jnp.float32)
+# 2 x 4,500 rays: each device's share is more than the BVH's 4,096 lanes, so its refills and
+# its drain run under shard_map too
+o = jnp.asarray(rng.uniform(-1.5, 1.5, (9000, 3)), jnp.float32)
+d = jnp.asarray(rng.normal(size=(9000, 3)), jnp.float32)
 m = jax.make_mesh((2,), ("x",))
 sh = NamedSharding(m, P("x"))
 out = {}
@@ -261,8 +263,8 @@ np.savez(sys.argv[1], **out)
 
 def test_occluded_under_shard_map(tmp_path):
     # rays sharded over two devices with shard_map (its default check of varying manual axes):
-    # the BVH's lane loop, its fences and its sort, and the flat loop's carry, type-check and
-    # give the unsharded answers
+    # the BVH's lane loop (refills and drain included), its fences and its sort, and the flat
+    # loop's carry, type-check and give the unsharded answers
     import os
     import subprocess
     import sys
