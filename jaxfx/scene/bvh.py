@@ -658,14 +658,35 @@ def _pack(hits, tns=None):
             packed = packed | jnp.where(hits[j], jnp.uint32(j + 1) << (4 * rank), jnp.uint32(0))
             rank = rank + hits[j].astype(jnp.uint32)
         return packed
-    for j in range(w):  # nearest first: child j's rank is the number of hits entered before it
-        rank = jnp.zeros(hits[0].shape, jnp.uint32)
-        for i in range(w):
-            if i != j:
-                tie = (tns[i] == tns[j]) if i < j else False
-                rank = rank + (hits[i] & ((tns[i] < tns[j]) | tie)).astype(jnp.uint32)
-        packed = packed | jnp.where(hits[j], jnp.uint32(j + 1) << (4 * rank), jnp.uint32(0))
+    # nearest first: the (entry distance, code) pairs through a sorting network (misses at +inf
+    # with code 0 sort last), then packed in that order
+    keys = [jnp.where(hits[j], tns[j], jnp.inf) for j in range(w)]
+    codes = [jnp.where(hits[j], jnp.uint32(j + 1), jnp.uint32(0)) for j in range(w)]
+    for a, b in _network(w):
+        swap = keys[b] < keys[a]
+        keys[a], keys[b] = jnp.where(swap, keys[b], keys[a]), jnp.where(swap, keys[a], keys[b])
+        codes[a], codes[b] = jnp.where(swap, codes[b], codes[a]), jnp.where(swap, codes[a], codes[b])
+    for r in range(w):
+        packed = packed | (codes[r] << (4 * r))
     return packed
+
+
+def _network(n):
+    """Comparators ``(a, b)``, a < b, of Batcher's odd-even merge sort for ``n`` keys (19 for 8)."""
+    m = 1 << max(0, (n - 1).bit_length())
+    out = []
+    p = 1
+    while p < m:
+        k = p
+        while k >= 1:
+            for j in range(k % p, m - k, 2 * k):
+                for i in range(min(k, m - j - k)):
+                    a, b = i + j, i + j + k
+                    if a // (2 * p) == b // (2 * p) and b < n:
+                        out.append((a, b))
+            k //= 2
+        p *= 2
+    return out
 
 
 def _morton(p, valid):
