@@ -31,6 +31,7 @@ import datetime
 import importlib
 import json
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -236,8 +237,61 @@ def _load_text(load: dict | None) -> str:
     return f"load average {load['start'][0]:.1f} at the start, {load['end'][0]:.1f} at the end"
 
 
+SCENE_PLOT = ROOT / "docs" / "bench" / "scene_scaling.png"
+_SCENE_GROUP = re.compile(r"scene occlusion (\d+) tris (\d+) rays")
+
+
+def scene_series(result: dict) -> dict[str, list[tuple[int, float]]]:
+    """Occlusion rays per second (Mray/s, wall) against triangles, per row name, from the
+    ``scene occlusion <T> tris <N> rays`` groups of a ``--json`` result."""
+    out: dict[str, list[tuple[int, float]]] = {}
+    for r in result["rows"]:
+        m = _SCENE_GROUP.fullmatch(r.get("group", ""))
+        if m and r.get("median_ms"):
+            tris, rays = int(m.group(1)), int(m.group(2))
+            out.setdefault(r["name"], []).append((tris, rays / (r["median_ms"] * 1e3)))
+    return {k: sorted(v) for k, v in out.items()}
+
+
+def scene_plot(result: dict, png: Path = SCENE_PLOT) -> Path | None:
+    """Draw :func:`scene_series` (log-log: rays per second against triangles) into ``png``;
+    None where the result has no scene rows or matplotlib (the plot extra) is missing."""
+    series = scene_series(result)
+    if not series:
+        return None
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        import matplotlib.ticker
+    except ImportError:
+        return None
+    fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=120)
+    for name, pts in series.items():
+        t, r = zip(*pts, strict=True)
+        ax.plot(t, r, "o-", label=name)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    plain = matplotlib.ticker.FuncFormatter(lambda v, _: f"{v:g}")
+    ax.yaxis.set_major_formatter(plain)
+    ax.yaxis.set_minor_formatter(lambda v, _: f"{v:g}" if f"{v:.0e}"[0] in "25" else "")
+    ax.set_xlabel("triangles")
+    ax.set_ylabel("occlusion rays / s (millions, wall, 2 cores)")
+    run = next((x for x in result.get("runs", [result]) if "scene" in x.get("sections", [])), result)
+    ax.set_title(f"65,536 AO-like rays off a bumpy sphere mesh ({run.get('date', '')})", fontsize=9)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(png)
+    plt.close(fig)
+    return png
+
+
 def render_docs(json_path: Path, doc: Path = DOC) -> Path:
-    """Rewrite the table between the markers of ``doc`` from a ``--json`` result file."""
+    """Rewrite the table between the markers of ``doc`` from a ``--json`` result file (and the
+    ray tracing curve, :func:`scene_plot`, beside it)."""
     result = json.loads(Path(json_path).read_text())
     text = doc.read_text() if doc.exists() else f"# Benchmarks\n\n{START}\n{END}\n"
     if START not in text or END not in text:
@@ -249,6 +303,8 @@ def render_docs(json_path: Path, doc: Path = DOC) -> Path:
     body = f"{START}\n{note}\n{markdown(result)}\n{END}"
     doc.parent.mkdir(parents=True, exist_ok=True)
     doc.write_text(head + body + tail)
+    if doc == DOC:
+        scene_plot(result)
     return doc
 
 

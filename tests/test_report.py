@@ -263,6 +263,25 @@ def test_bench_merge_keeps_runs_and_a_later_section_replaces_the_earlier_one(tmp
     assert out["sections"] == ["a", "b"] and out["date"] == "d1 .. d3"
 
 
+def test_bench_scene_curve_reads_rays_per_second_from_the_scene_rows(tmp_path, monkeypatch):
+    # the docs' ray tracing curve (scripts/bench.py --render-docs): rays / (median time) per row
+    # name against the group's triangle count; other groups are not plotted
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parent.parent / "scripts"))
+    import bench
+
+    rows = [
+        {"group": "scene occlusion 2028 tris 65536 rays", "name": "bvh", "median_ms": 16.384},
+        {"group": "scene occlusion 972 tris 65536 rays", "name": "bvh", "median_ms": 32.768},
+        {"group": "scene occlusion 972 tris 65536 rays", "name": "embree", "median_ms": 8.192},
+        {"group": "scene AO scaling spheres 256x256 64spp", "name": "bvh", "median_ms": 1.0},
+    ]
+    got = bench.scene_series({"rows": rows})
+    assert got == {"bvh": [(972, 2.0), (2028, 4.0)], "embree": [(972, 8.0)]}
+    png = bench.scene_plot({"rows": rows, "date": "d"}, tmp_path / "curve.png")
+    assert png is not None and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert bench.scene_plot({"rows": rows[3:]}, tmp_path / "none.png") is None
+
+
 def test_load_note_tells_an_idle_run_from_a_shared_one():
     idle = {"start": [1.3, 1.0, 0.9], "end": [2.0, 1.5, 1.0]}  # a 2-core run's own two threads
     shared = {"start": [12.6, 11.0, 9.0], "end": [10.2, 10.0, 9.5]}
