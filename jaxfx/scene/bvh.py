@@ -760,7 +760,7 @@ def _int_cols(i, cols):
 def _int_rows(z):
     """Gathered rows of :func:`_int_cols` (L, Z) as a tuple of their 2 Z int32 columns (L,)."""
     a, b = _int_unpair(z)
-    return tuple(x[:, j // 2] for j, x in enumerate([a, b] * z.shape[1]))
+    return tuple(c for p in range(z.shape[1]) for c in (a[:, p], b[:, p]))
 
 
 def _push_pop(st, push, child, packed):
@@ -816,6 +816,25 @@ LANES = 4096
 """Rays traced side by side in one traversal loop; a lane whose ray is done takes the next ray."""
 
 
+class _Lanes(NamedTuple):
+    """The lane loop's state (:func:`_traverse`), per lane (last axis L) unless noted: ``k`` the
+    ray it holds, ``live`` whether it is still being traced, ``n_idle`` (scalar) the lanes not
+    live, ``nxt_ray`` (scalar) the next ray to take, ``row`` the row it visits next, ``st`` its
+    stack (:func:`_push_pop`), ``rf`` / ``ri`` its ray's float and int state, ``pend`` whether
+    its done ray's result is still to be written, ``out`` the results (C rays)."""
+
+    k: jax.Array
+    live: jax.Array
+    n_idle: jax.Array
+    nxt_ray: jax.Array
+    row: jax.Array
+    st: Any
+    rf: jax.Array
+    ri: jax.Array
+    pend: jax.Array
+    out: Any
+
+
 def _traverse(tab: Tables, rays, rints, n_open, step, finish, init_out, lanes, *, written=None):
     """The lane loop shared by :func:`closest_hit` and :func:`any_hit`.
 
@@ -842,50 +861,42 @@ def _traverse(tab: Tables, rays, rints, n_open, step, finish, init_out, lanes, *
 
     refill_at = max(1, L // 4)
 
-    def refill(args):
-        """Idle lanes take the next rays (in order): their state is loaded and their stack cleared."""
-        k, live, n_idle, nxt_ray, row, st, rf, ri, pend, out = args
-        out = finish(out, k, pend, rf, ri)  # the done lanes' results, before their state goes
-        idle = ~live
-        kn = nxt_ray + jnp.cumsum(idle.astype(jnp.int32), dtype=jnp.int32) - 1
+    def flush(c: _Lanes) -> _Lanes:
+        """``c`` with its pending results written."""
+        return c._replace(pend=jnp.zeros_like(c.pend), out=finish(c.out, c.k, c.pend, c.rf, c.ri))
+
+    def refill(c: _Lanes) -> _Lanes:
+        """Idle lanes take the next rays (in order), after their done rays' results are written:
+        their state is loaded and their stack cleared."""
+        c = flush(c)
+        idle = ~c.live
+        kn = c.nxt_ray + jnp.cumsum(idle.astype(jnp.int32), dtype=jnp.int32) - 1
         new_rf, new_ri = load(kn)
-        rf = jnp.where(idle[None, :], new_rf, rf)
-        ri = jnp.where(idle[None, :], new_ri, ri)
-        lvl, top, stack = st
-        st = (jnp.where(idle, 0, lvl), tuple(jnp.where(idle, 0, x) for x in top), stack)
-        taken = jnp.minimum(n_idle, n_open - nxt_ray)  # the idle lanes that found a ray
-        return (
-            jnp.where(idle, kn, k),
-            jnp.where(idle, kn < n_open, live),
-            n_idle - taken,
-            nxt_ray + n_idle,
-            jnp.where(idle, 0, row),
-            st,
-            rf,
-            ri,
-            jnp.zeros_like(pend),
-            out,
+        lvl, top, stack = c.st
+        taken = jnp.minimum(c.n_idle, n_open - c.nxt_ray)  # the idle lanes that found a ray
+        return c._replace(
+            k=jnp.where(idle, kn, c.k),
+            live=jnp.where(idle, kn < n_open, c.live),
+            n_idle=c.n_idle - taken,
+            nxt_ray=c.nxt_ray + c.n_idle,
+            row=jnp.where(idle, 0, c.row),
+            st=(jnp.where(idle, 0, lvl), tuple(jnp.where(idle, 0, x) for x in top), stack),
+            rf=jnp.where(idle[None, :], new_rf, c.rf),
+            ri=jnp.where(idle[None, :], new_ri, c.ri),
         )
 
-    def body(c):
-        k, live, n_idle, nxt_ray, row, st, rf, ri, pend, out = c
-        width = live.shape[0]  # the lanes of this loop: all L, or the drain's
-        packed, stop, rf, ri, child = step(n_idle < width, row, rf, ri)
-        row, more, st = _push_pop(st, packed != 0, child, packed)
-        done = live & (stop | ~more)
-        pend = pend | written(done, stop)
-        live = live & ~done
+    def body(c: _Lanes) -> _Lanes:
+        width = c.live.shape[0]  # the lanes of this loop: all L, or the drain's
+        packed, stop, rf, ri, child = step(c.n_idle < width, c.row, c.rf, c.ri)
+        row, more, st = _push_pop(c.st, packed != 0, child, packed)
+        done = c.live & (stop | ~more)
+        live = c.live & ~done
         # refill in batches (the refill's gathers and prefix sum cost as much as a step): once a
         # quarter of the lanes is idle, or all are (an eighth: 1.03-1.10x slower)
         n_idle = width - jnp.sum(live.astype(jnp.int32), dtype=jnp.int32)
-        want = ((n_idle >= refill_at) | (n_idle == width)) & (nxt_ray < n_open)
-        args = (k, live, n_idle, nxt_ray, row, st, rf, ri, pend, out)
-        return jax.lax.cond(want, refill, lambda a: a, args)
-
-    def flush(c):
-        """The state ``c`` with its pending results written."""
-        k, pend, rf, ri, out = c[0], c[8], c[6], c[7], c[9]
-        return (*c[:8], jnp.zeros_like(pend), finish(out, k, pend, rf, ri))
+        want = ((n_idle >= refill_at) | (n_idle == width)) & (c.nxt_ray < n_open)
+        c = c._replace(live=live, n_idle=n_idle, row=row, st=st, rf=rf, ri=ri, pend=c.pend | written(done, stop))
+        return jax.lax.cond(want, refill, lambda a: a, c)
 
     k0 = jnp.arange(L, dtype=jnp.int32)
     rf0, ri0 = load(k0)
@@ -893,7 +904,7 @@ def _traverse(tab: Tables, rays, rints, n_open, step, finish, init_out, lanes, *
     st0 = (z, (z, z), jnp.zeros((depth, L), jnp.complex64))
     live0 = k0 < n_open
     n_idle0 = L - jnp.minimum(n_open, L)
-    init = (k0, live0, n_idle0, jnp.int32(L), z, st0, rf0, ri0, jnp.zeros((L,), bool), init_out)
+    init = _Lanes(k0, live0, n_idle0, jnp.int32(L), z, st0, rf0, ri0, jnp.zeros((L,), bool), init_out)
     init = _numerics.varying_like(init, (rays, rints, n_open))  # inside shard_map: as the state becomes
     # the drain: once every ray is taken and at most an eighth of the lanes is live, the live
     # lanes move into a loop of that width, whose steps cost an eighth (the last rays of a
@@ -902,22 +913,28 @@ def _traverse(tab: Tables, rays, rints, n_open, step, finish, init_out, lanes, *
     # more rays than lanes
     drain = L // 8 if n > L and L >= 512 else 0
     if not drain:
-        return flush(jax.lax.while_loop(lambda c: (c[2] < L) | (c[3] < n_open), body, init))[9]
-    c = flush(jax.lax.while_loop(lambda c: (c[3] < n_open) | (L - c[2] > drain), body, init))
-    return flush(jax.lax.while_loop(lambda c: c[2] < drain, body, _compact(c, drain)))[9]
+        return flush(jax.lax.while_loop(lambda c: (c.n_idle < L) | (c.nxt_ray < n_open), body, init)).out
+    c = flush(jax.lax.while_loop(lambda c: (c.nxt_ray < n_open) | (L - c.n_idle > drain), body, init))
+    return flush(jax.lax.while_loop(lambda c: c.n_idle < drain, body, _compact(c, drain))).out
 
 
-def _compact(c, m):
-    """The lane loop's state ``c`` with its live lanes (at most ``m``) moved to the first of
-    ``m`` lanes, the rest idle."""
-    k, live, n_idle, nxt_ray, row, (lvl, (top_c, top_p), stack), rf, ri, pend, out = c
-    (idx,) = jnp.nonzero(live, size=m, fill_value=0)
-    n_live = live.shape[0] - n_idle
+def _compact(c: _Lanes, m: int) -> _Lanes:
+    """The lane loop's state ``c`` (its results written: no lane pending) with its live lanes
+    (at most ``m``) moved to the first of ``m`` lanes, the rest idle."""
+    (idx,) = jnp.nonzero(c.live, size=m, fill_value=0)
+    n_live = c.live.shape[0] - c.n_idle
     pick = lambda a: a[..., idx]  # noqa: E731  (every lane array has its lanes last)
-    live = pick(live) & (jnp.arange(m, dtype=jnp.int32) < n_live)
-    st = (pick(lvl), (pick(top_c), pick(top_p)), pick(stack))
-    pend = _numerics.varying_like(jnp.zeros((m,), bool), live)  # the caller flushed them
-    return pick(k), live, (m - n_live).astype(jnp.int32), nxt_ray, pick(row), st, pick(rf), pick(ri), pend, out
+    live = pick(c.live) & (jnp.arange(m, dtype=jnp.int32) < n_live)
+    return c._replace(
+        k=pick(c.k),
+        live=live,
+        n_idle=(m - n_live).astype(jnp.int32),
+        row=pick(c.row),
+        st=jax.tree.map(pick, c.st),
+        rf=pick(c.rf),
+        ri=pick(c.ri),
+        pend=_numerics.varying_like(jnp.zeros((m,), bool), live),
+    )
 
 
 def closest_hit(tab: Tables, o, d, tmin, tmax, state, *, lanes: int | None = LANES):

@@ -282,3 +282,23 @@ def test_occluded_under_shard_map(tmp_path):
     for bvh in ("True", "False"):
         np.testing.assert_array_equal(got[bvh], got["ref" + bvh])
     assert 0.05 < float(np.mean(got["refTrue"])) < 0.95
+
+
+def test_sorting_network_sorts_every_input():
+    # closest hit orders its children hit with _network: by the 0-1 principle a comparator
+    # network sorts every input iff it sorts every 0/1 input; checked against sorted() for each
+    # width up to the BVH's 8 (a wrong network would only cost speed, never a wrong hit)
+    import itertools
+
+    from jaxfx.scene.bvh import _network
+
+    for n in range(1, 9):
+        net = _network(n)
+        assert all(0 <= a < b < n for a, b in net)
+        for bits in itertools.product((0, 1), repeat=n):
+            v = list(bits)
+            for a, b in net:
+                if v[b] < v[a]:
+                    v[a], v[b] = v[b], v[a]
+            assert v == sorted(bits), (n, bits)
+    assert len(_network(8)) == 19  # Batcher's odd-even merge sort of 8 keys
