@@ -23,7 +23,8 @@ docs/performance.md ("Ray tracing")); in short:
   all 8 children is elementwise work on the gathered row), a leaf row its primitives' parameters
   (9 floats a slot: a triangle's ``v0, e1, e2``; a sphere or box uses 4 or 6), the float row
   stored as complex pairs of neighbouring floats (half the elements to gather); the int row holds
-  the first child, the count and per slot the kind, primitive id and row within its kind. The
+  the first child, the count, then the slots' kinds, primitive ids and rows within their kind,
+  stored as complex pairs of neighbouring int32 too (their bits). The
   scene's BVH keeps the rows packed for the geometry it was built with (``packed``, and that
   geometry, ``built``); a trace whose geometry differs (``eqx.tree_at``, ``vmap`` over sphere
   centres) refits them in JAX (:func:`node_bounds`: leaves by ``segment_min``/``segment_max``,
@@ -508,9 +509,10 @@ class Tables(NamedTuple):
     """The packed rows one traversal step gathers (see the module docstring): ``f`` (R, F / 2)
     complex, the row's F floats as pairs (:func:`_pairs`; an inner row's child boxes as six
     planes of ``width``, or a leaf row's primitive parameters, ``_SLOT`` per slot), ``i``
-    (R, 2 + 3 leaf_size) int32 (first child or ``-1``, count, then kind code, primitive id and
-    row within its kind per slot); the static layout ``width``, ``leaf_size``, ``kinds`` (codes
-    and names of the kinds present) and ``depth``."""
+    (R, ceil((2 + 3 leaf_size) / 2)) complex, the row's 2 + 3 leaf_size int32 as pairs of their
+    bits (:func:`_int_table`: first child or ``-1``, count, then the slots' kind codes, their
+    primitive ids and their rows within their kind); the static layout ``width``,
+    ``leaf_size``, ``kinds`` (codes and names of the kinds present) and ``depth``."""
 
     f: jax.Array
     i: jax.Array
@@ -600,10 +602,10 @@ def _pack_rows(bvh: BVH, geom: Geom) -> tuple[jax.Array, jax.Array]:
     width_f = _row_floats(w, ls)
     pad = lambda x: jnp.pad(x, ((0, 0), (0, width_f - x.shape[1])))  # noqa: E731
     f = jnp.where(inner, pad(boxes), pad(leafs))
-    per_slot = jnp.stack([jnp.where(slot_ok, kind[ent], -1), pid[ent], row[ent]], axis=2).reshape(-1, 3 * ls)
+    per_slot = jnp.concatenate([jnp.where(slot_ok, kind[ent], -1), pid[ent], row[ent]], axis=1)  # (R, 3 Ls)
     head = jnp.stack([bvh.child, bvh.count], axis=1)
     i = jnp.concatenate([head, jnp.where(inner, 0, per_slot)], axis=1).astype(jnp.int32)
-    return _pairs(f), i
+    return _pairs(f), _int_table(i)
 
 
 def _row_floats(width: int, leaf_size: int) -> int:
@@ -750,15 +752,17 @@ def _int_unpair(z):
     return i(jnp.real(z)), i(jnp.imag(z))
 
 
-def _int_cols(i, cols):
-    """Columns ``cols`` of an int32 table as complex pairs (:func:`_int_pair`), the last
-    repeated where they are odd in number: a row gather then moves half the elements."""
-    cols = list(cols) + ([cols[-1]] if len(cols) % 2 else [])
-    return _int_pair(i[:, jnp.asarray(cols[0::2])], i[:, jnp.asarray(cols[1::2])])
+def _int_table(i):
+    """An (R, J) int32 table as (R, ceil(J / 2)) complex pairs of neighbouring columns
+    (:func:`_int_pair`; the last column repeated where J is odd): a row gather then moves half
+    the elements."""
+    if i.shape[1] % 2:
+        i = jnp.concatenate([i, i[:, -1:]], axis=1)
+    return _int_pair(i[:, 0::2], i[:, 1::2])
 
 
 def _int_rows(z):
-    """Gathered rows of :func:`_int_cols` (L, Z) as a tuple of their 2 Z int32 columns (L,)."""
+    """Gathered rows of :func:`_int_table` (L, Z) as a tuple of their 2 Z int32 columns (L,)."""
     a, b = _int_unpair(z)
     return tuple(c for p in range(z.shape[1]) for c in (a[:, p], b[:, p]))
 
@@ -952,19 +956,18 @@ def closest_hit(tab: Tables, o, d, tmin, tmax, state, *, lanes: int | None = LAN
     tmax = jnp.broadcast_to(tmax, (n,)).astype(dt)
     rays = jnp.stack([*o, *d, *inv, tmin, tmax, state[0].astype(dt)], axis=1)  # (C, 12)
     rints = jnp.stack([state[1], state[2]], axis=1).astype(jnp.int32)
-    itab = _int_cols(tab.i, range(tab.i.shape[1]))
 
     def tests(row, rf):
         """The expensive part of a step, into buffers of its own (``_fenced``): the packed
         children to visit and each leaf slot's hit distance (``inf`` for none)."""
         oo, dd, ii, tmin_, tmax_, best_t = rf[0:3], rf[3:6], rf[6:9], rf[9], rf[10], rf[11]
-        fr, ir = tab.f[row], _int_rows(itab[row])
+        fr, ir = tab.f[row], _int_rows(tab.i[row])
         near = lambda tn, tf: (tf >= tmin_) & (tn <= best_t) & (tn < tmax_)  # noqa: E731
         tns, hits = _child_hits(tab, fr, ir, oo, ii, near)
         leaf = ir[0] < 0
         ts = []
         for s in range(tab.leaf_size):
-            sk = ir[2 + 3 * s]
+            sk = ir[2 + s]
             params = tuple(_col(fr, _SLOT * s + q) for q in range(_SLOT))
             t_s = None
             for code, kind in tab.kinds:
@@ -978,7 +981,7 @@ def closest_hit(tab: Tables, o, d, tmin, tmax, state, *, lanes: int | None = LAN
         packed, ts, ir = _fenced(busy, tests, row, rf)
         best_t, bid, bi = rf[11], ri[0], ri[1]
         for s in range(tab.leaf_size):
-            t, pid, idx = ts[s], ir[3 + 3 * s], ir[4 + 3 * s]
+            t, pid, idx = ts[s], ir[2 + tab.leaf_size + s], ir[2 + 2 * tab.leaf_size + s]
             take = (t < best_t) | ((t == best_t) & (t < jnp.inf) & (pid < bid))
             best_t = jnp.where(take, t, best_t)
             bid = jnp.where(take, pid, bid)
@@ -1016,15 +1019,14 @@ def any_hit(tab: Tables, ray: dict[str, Any], occluded: jax.Array, *, lanes: int
     rays = jnp.stack([*ray["o"], *ray["d"], *ray["inv_d"], tmax], axis=1)[perm]  # (C, 10)
     n_open = n - jnp.sum(closed.astype(jnp.int32), dtype=jnp.int32)
 
-    # any hit needs no primitive ids: gather only the first child, the count and (with several
-    # kinds) each slot's kind
+    # any hit needs no primitive ids: gather only the pairs of the first child and the count
+    # and (with several kinds) the slots' kinds, the first of the int row
     several = len(tab.kinds) > 1
-    cols = [0, 1] + ([2 + 3 * s for s in range(tab.leaf_size)] if several else [])
-    itab = _int_cols(tab.i, cols)
+    n_pairs = -(-(2 + (tab.leaf_size if several else 0)) // 2)
 
     def tests(row, rf):
         oo, dd, ii, tm = rf[0:3], rf[3:6], rf[6:9], rf[9]
-        fr, ir = tab.f[row], _int_rows(itab[row])
+        fr, ir = tab.f[row], _int_rows(tab.i[row, :n_pairs])
         _, hits = _child_hits(tab, fr, ir, oo, ii, lambda tn, tf: (tf > 0) & (tn < tm))
         leaf = ir[0] < 0
         lane_ray = {"o": oo, "d": dd, "inv_d": ii, "tmax": tm}
@@ -1061,8 +1063,9 @@ def tables_nbytes(bvh: BVH, *, dtype: Any = jnp.float32) -> int:
         dtype: the scene's float dtype.
 
     Returns:
-        ``R * (F * itemsize + 4 * (2 + 3 leaf_size))`` with ``F = max(6 width, 9 leaf_size)``
-        rounded up to even.
+        ``R * (F * itemsize + 4 J)`` with ``F = max(6 width, 9 leaf_size)`` and ``J = 2 + 3
+        leaf_size`` (the int row) each rounded up to even.
     """
     f = _row_floats(bvh.width, bvh.leaf_size)
-    return bvh.num_nodes * (f * jnp.dtype(dtype).itemsize + 4 * (2 + 3 * bvh.leaf_size))
+    j = 2 * -(-(2 + 3 * bvh.leaf_size) // 2)
+    return bvh.num_nodes * (f * jnp.dtype(dtype).itemsize + 4 * j)

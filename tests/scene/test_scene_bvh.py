@@ -211,7 +211,7 @@ def test_packed_rows_are_the_refit_and_moved_geometry_is_refitted():
         eqx.tree_at(lambda b: (b.packed, b.built), s.bvh, (None, None), is_leaf=lambda x: x is None), geom
     )
     np.testing.assert_array_equal(np.asarray(cached.f), np.asarray(fresh.f))
-    np.testing.assert_array_equal(np.asarray(cached.i), np.asarray(fresh.i))
+    np.testing.assert_array_equal(np.asarray(cached.i).view(np.int32), np.asarray(fresh.i).view(np.int32))  # bits
 
     rng = np.random.default_rng(2)
     o = jnp.asarray(rng.uniform([-2, -2, 0.1], [2, 2, 1.5], (2000, 3)), jnp.float32)
