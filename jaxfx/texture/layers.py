@@ -208,7 +208,10 @@ def _sample_layers(pyramids, scales, filters, wraps, layer, uv, *, dtype):
     uv_s = uv.astype(dtype) * scale
     # level of detail: quad differences of uv times the pixel's scale (a quad may straddle
     # two primitives; each pixel takes its own texture's scale, as the per-texture pass does)
-    ddx, ddy = uv_derivatives_quad(uv.astype(dtype))
+    # the quad differences in buffers of their own: fused with the per-pixel scale and sizes,
+    # XLA:CPU emitted the level of detail as a 6-7x slower loop (its quad broadcast and the
+    # per-pixel planes in one fusion); apart, the two fusions take 2 ms at 960x540
+    ddx, ddy = _numerics.materialize(uv_derivatives_quad(uv.astype(dtype)))
     h0, w0, _ = level(0, k)
     lod = _taps.lod_planes(
         ddx[..., 0] * scale[..., 0],
