@@ -240,7 +240,7 @@ def _unit_normals(n: jax.Array) -> jax.Array:
     (0, 0, 1). Combined and written as planes: reductions over a trailing axis of 3 compile to
     slow library fusions on XLA:CPU, and an (H, W, 3) result was interleaved and then transposed
     to planes again (docs/performance.md#planes-not-channels)."""
-    return jnp.stack(unit3_or_up((n[..., 0], n[..., 1], n[..., 2])))
+    return _numerics.materialize(jnp.stack(unit3_or_up((n[..., 0], n[..., 1], n[..., 2]))))
 
 
 def _scaled_depth(*depths: jax.Array) -> tuple[jax.Array, ...]:
