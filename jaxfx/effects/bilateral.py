@@ -256,6 +256,9 @@ def _scaled_depth(*depths: jax.Array) -> tuple[jax.Array, ...]:
     half = e // 2  # two factors 2^-half, 2^-(e - half): each a normal number
     f1 = jnp.ldexp(jnp.ones((), big.dtype), -half)
     f2 = jnp.ldexp(jnp.ones((), big.dtype), half - e)
+    # the two scalars in buffers: else XLA:CPU fuses frexp, the integer division and ldexp
+    # into every pixel's loop of the padding that reads them (8 ns a pixel at 960x540)
+    f1, f2 = _numerics.materialize((f1, f2))
     tiny = jnp.asarray(jnp.finfo(big.dtype).tiny, big.dtype)  # a depth 1e-38 of the largest: kept positive
     return tuple(
         jnp.where(ok, jnp.maximum(d * f1 * f2, tiny), jnp.asarray(jnp.inf, d.dtype))
