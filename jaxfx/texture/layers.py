@@ -16,6 +16,7 @@ the scale, not from the differences of scaled uv).
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from typing import Any
 
@@ -176,7 +177,6 @@ def _sample_layers(pyramids, scales, filters, wraps, layer, uv, *, dtype):
     K = len(pyramids)
     k = jnp.clip(layer, 0, K - 1)
     present = tuple(dict.fromkeys(wraps))
-    wrap_code = jnp.asarray(np.array([_WRAP_CODE[w] for w in wraps], np.int32))
     levels_n = np.array([len(p) for p in pyramids], np.int32)
     blocks, row0, hs, ws, r = [], [], [], [], 0
     width = max(int(t.shape[1]) for p in pyramids for t in p) + 2 * _taps.RING
@@ -198,11 +198,9 @@ def _sample_layers(pyramids, scales, filters, wraps, layer, uv, *, dtype):
     lmax = int(levels_n.max())
     sizes = np.array([hs, ws], np.int32)
     pow2 = bool(np.all((sizes & (sizes - 1)) == 0))
-    table = lambda v: jnp.asarray(np.asarray(v, np.int32))  # noqa: E731
-
     def level(l, k):  # per-pixel (h, w, row0) of level l of the pixel's texture k
         i = k * lmax + l
-        return table(hs)[i], table(ws)[i], table(row0)[i]
+        return _lookup(hs, i), _lookup(ws, i), _lookup(row0, i)
 
     scale = jnp.stack([jnp.asarray(s, dtype).reshape(2) for s in scales])[k]  # (H, W, 2)
     uv_s = uv.astype(dtype) * scale
@@ -227,7 +225,7 @@ def _sample_layers(pyramids, scales, filters, wraps, layer, uv, *, dtype):
 
     def coords(l, shift, u, v, k):
         h, w, r0 = level(l, k)
-        code = wrap_code[k]
+        code = _lookup([_WRAP_CODE[w] for w in wraps], k)
         pl = _Multi(atlas, h, w, r0, code, present, pow2)
         x, fx = _scaled(u, pl.w, code, present, dtype, pow2)
         y, fy = _scaled(v, pl.h, code, present, dtype, pow2)
@@ -239,7 +237,7 @@ def _sample_layers(pyramids, scales, filters, wraps, layer, uv, *, dtype):
         return pl.block(iy, ix, (one - ax) * (one - ay), ax * (one - ay), (one - ax) * ay, ax * ay)
 
     # minified: trilinear between the pixel's levels floor(lambda) and the next
-    n_k = jnp.asarray(levels_n)[k].astype(dtype)
+    n_k = _lookup(levels_n, k).astype(dtype)
     lam = jnp.clip(jnp.where(jnp.isnan(lod), 0.0, lod), 0.0, n_k - 1)
     l0 = jnp.floor(lam)
     t = (lam - l0)[..., None]
@@ -252,7 +250,7 @@ def _sample_layers(pyramids, scales, filters, wraps, layer, uv, *, dtype):
     out = a + t * (b - a)
     mag_filters = tuple(dict.fromkeys(f for f in filters if f != "linear"))
     magnified = ~(lod > 0)
-    fcode = jnp.asarray(np.array([LAYER_FILTERS.index(f) for f in filters], np.int32))[k]
+    fcode = _lookup([LAYER_FILTERS.index(f) for f in filters], k)
 
     def nearest(u, v, k):  # texel floor(s n): a block with zero fractions
         pl0, x0, y0, _ = coords(jnp.zeros_like(k), 0.0, u, v, k)
@@ -279,6 +277,21 @@ def _sample_layers(pyramids, scales, filters, wraps, layer, uv, *, dtype):
             on = magnified & (fcode == LAYER_FILTERS.index(name))
             out = jnp.where(on[..., None], _where_needed(on, fn, (u, v, k)), out)
     return jnp.where(finite[..., None], out, jnp.zeros((), dtype))
+
+
+def _lookup(values, i: jax.Array) -> jax.Array:
+    """``values[i]`` (int32) for a short static table: selects over its distinct values, not a
+    gather (XLA:CPU's gathers from small tables fused into the per-pixel index chains)."""
+    values = np.asarray(values, np.int32).reshape(-1)
+    if values.size > 64:
+        return jnp.asarray(values)[i]
+    out = jnp.full(i.shape, values[0], jnp.int32)
+    for v in dict.fromkeys(values[1:].tolist()):
+        if v == values[0]:
+            continue
+        hit = functools.reduce(jnp.logical_or, [i == j for j in np.flatnonzero(values == v)])
+        out = jnp.where(hit, jnp.int32(v), out)
+    return out
 
 
 def _where_needed(need: jax.Array, fn, args: tuple, *, fraction: int = 16) -> jax.Array:
