@@ -220,17 +220,23 @@ def _gtao_step_distances(noise_planes: _noise.Noise, power: jax.Array, n_slices:
     radius, before the minimum offset) of step ``j`` of slice ``k``,
     ``((j + frac(b + (k + j steps) golden)) / steps)^power`` with XeGTAO's step noise.
 
-    Tiled noise repeats every ``P`` pixels, so the ``slices x steps x P^2`` distances are
-    computed once per call (the power is a traced parameter) and each step gathers its value
-    from that small table; only key noise evaluates the power per pixel and step."""
+    Tiled noise repeats every ``P`` pixels: with a traced power (a fit) the ``slices x steps x
+    P^2`` distances are computed once per call and each step gathers its value from that
+    small table. Key noise, and an integer power known while tracing (the default 2: a few
+    multiplications, cheaper than XLA:CPU's element-by-element gather; gtao 1.12-1.15x at
+    960x540), evaluate the power per pixel and step."""
     base = np.mod((np.arange(n_slices)[:, None] + np.arange(n_steps)[None, :] * n_steps) * _GOLDEN, 1.0)  # (k, j)
-    if noise_planes.table is None:
+    if noise_planes.table is None or _numerics.static_int(power, 1, 8) is not None:
+        tiled = noise_planes.table is not None
 
         def per_pixel(frame, b):
             def distance(k, j):
                 jitter = b + jnp.asarray(base, dtype)[k, j]
                 jitter = jitter - jnp.floor(jitter)  # frac (jnp.mod is a scalar call on CPU)
-                return _math.safe_pow((j.astype(dtype) + jitter) / n_steps, power)
+                d = _math.safe_pow((j.astype(dtype) + jitter) / n_steps, power)
+                # tiled: rounded on its own as the table's value was (max(d, 0) = d keeps the
+                # product out of a fused multiply-add with the offset added next)
+                return jnp.maximum(d, 0.0) if tiled else d
 
             return distance
 
