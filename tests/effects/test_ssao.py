@@ -457,15 +457,20 @@ def _gather_index_types(hlo: str) -> list[set[str]]:
 
 
 def test_compiled_fetch_index_is_computed_apart_from_its_gather():
-    # the sample's pixel index comes from a buffer of its own (_core.gather_depth): inside the
-    # gather's fusion it is only integer bookkeeping, no float projection (which LLVM would
-    # scalarise with the gather on CPUs without vector gathers); both fetch helpers
+    # the samples' pixel indices come from a buffer of their own (_core.fetch_many and
+    # fetch_projected_many): inside the gather's fusion they are only integer bookkeeping, no
+    # float projection (which LLVM would scalarise with the gather on CPUs without vector
+    # gathers); both fetch helpers. The samples of a chunk of 8 (hemisphere, in the body of
+    # its loop over 2 chunks) or of a march step (gtao: 2 slices x 2 sides) share one gather
     cam, gb = planes_gbuffer(VIEWS[0], [FLOOR, WALL])
-    for est in ("hemisphere", "gtao"):
-        fn = jax.jit(lambda g, c, est=est: S.ssao(g, c, estimator=est, **OPTS[est]))
-        found = _gather_index_types(fn.lower(gb, cam).compile().as_text())
-        assert len(found) >= 2, est
+    pixels = gb.depth.size
+    for est, opts, per_gather in (("hemisphere", {"samples": 16}, 8), ("gtao", OPTS["gtao"], 4)):
+        fn = jax.jit(lambda g, c, est=est, opts=opts: S.ssao(g, c, estimator=est, **opts))
+        hlo = fn.lower(gb, cam).compile().as_text()
+        found = _gather_index_types(hlo)
+        assert len(found) == 1, (est, found)
         assert all(types <= {"s32", "u32", "pred"} for types in found), (est, found)
+        assert re.findall(r"= f32\[(\d+),1\]\S* gather\(", hlo) == [str(per_gather * pixels)], est
 
 
 # ---------------------------------------------------------------------------------------

@@ -226,17 +226,25 @@ class Fetch(NamedTuple):
     dz: jax.Array
 
 
-def gather_depth(fr: Frame, index: Any, *planes: jax.Array) -> jax.Array:
-    """``fr.zflat`` at the flat pixel indices ``index(*planes)`` (int32, in bounds).
+def gather_depths(fr: Frame, index: Any, args: list[tuple[jax.Array, ...]]) -> jax.Array:
+    """``fr.zflat`` at the flat pixel indices ``index(*a)`` (int32, in bounds) for every
+    argument tuple ``a`` of ``args``: ``(len(args), ...)`` depths from one gather.
 
-    The index is computed in a buffer of its own (:func:`jaxfx.effects._fusion.own_buffer`)
-    before the gather reads it. Fused into the gather, its whole chain (projection, clamps,
+    The indices are computed in a buffer of their own (:func:`jaxfx.effects._fusion.own_buffer`)
+    before the gather reads them. Fused into the gather, the whole chain (projection, clamps,
     conversion) was scalarised by LLVM on CPUs where it does not emit vector gathers (AVX2
     without fast gathers: AMD Zen, Intel before Skylake): every sample's arithmetic ran one
     lane at a time. Apart, the index and everything after the gather are vector code and only
     the loads are scalar: hemisphere 16 spp at 960x540 went 69 -> 23 ms on an AVX2 AMD EPYC
-    (docs/performance.md#sample-loops). The values are the same, bit for bit."""
-    idx = own_buffer(lambda *ps: index(*ps).astype(jnp.int32), *planes)
+    (docs/performance.md#sample-loops). Several samples share the buffer and the gather
+    (one kernel launch each, not one per sample): 1.04-1.16x more. Values bit for bit."""
+    sizes = [len(a) for a in args]
+    starts = np.cumsum([0] + sizes)
+
+    def indices(*flat):
+        return jnp.stack([index(*flat[i:j]).astype(jnp.int32) for i, j in zip(starts[:-1], starts[1:], strict=True)])
+
+    idx = own_buffer(indices, *[x for a in args for x in a])
     return fr.zflat.at[idx].get(mode="promise_in_bounds")
 
 
@@ -244,28 +252,33 @@ def _clamped(fr: Frame, row: jax.Array, col: jax.Array) -> tuple[jax.Array, jax.
     return jnp.clip(row, 0.0, fr.height - 1.0), jnp.clip(col, 0.0, fr.width - 1.0)
 
 
-def fetch(fr: Frame, row: jax.Array, col: jax.Array) -> Fetch:
-    """Nearest fetch at integer-valued float pixel indices, clamped to the image (the
-    off-screen policy), the point reconstructed at that pixel's centre."""
+def fetch_many(fr: Frame, pixels: list[tuple[jax.Array, jax.Array]]) -> list[Fetch]:
+    """Nearest fetches at integer-valued float pixel indices ``(row, col)``, clamped to the
+    image (the off-screen policy), each point reconstructed at its pixel's centre; all the
+    depths in one gather (:func:`gather_depths`)."""
     h, w = fr.height, fr.width
 
     def index(r, c):
         r, c = _clamped(fr, r, c)
         return r.astype(jnp.int32) * w + c.astype(jnp.int32)
 
-    zs = gather_depth(fr, index, row, col)
-    row, col = _clamped(fr, row, col)  # again, as vector code: the index fusion keeps only the index
+    zs_all = gather_depths(fr, index, pixels)
     inv_f = 1.0 / fr.f
-    qx = (col * inv_f + (0.5 - 0.5 * w) * inv_f) * zs
-    qy = ((0.5 * h - 0.5) * inv_f - row * inv_f) * zs
-    return Fetch(zs, qx - fr.px, qy - fr.py, fr.z - zs)
+    out = []
+    for zs, (row, col) in zip(zs_all, pixels, strict=True):
+        row, col = _clamped(fr, row, col)  # again, as vector code: the index fusion keeps only the index
+        qx = (col * inv_f + (0.5 - 0.5 * w) * inv_f) * zs
+        qy = ((0.5 * h - 0.5) * inv_f - row * inv_f) * zs
+        out.append(Fetch(zs, qx - fr.px, qy - fr.py, fr.z - zs))
+    return out
 
 
-def fetch_projected(fr: Frame, sx: jax.Array, sy: jax.Array, ds: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """Depth fetched where the point with screen numerators ``(sx, sy)`` (= ``f x``,
-    ``f y``) at depth ``ds`` projects: returns ``(zs, row, col)`` (row/col integer-valued,
-    clamped). Points at or behind the camera are pushed to depth 1e-6 (radius units): they
-    project off-screen and lie in front of every fetched surface, so they never occlude."""
+def fetch_projected_many(fr: Frame, points: list[tuple[jax.Array, jax.Array, jax.Array]]) -> list[tuple]:
+    """Depths fetched where the points with screen numerators ``(sx, sy)`` (= ``f x``,
+    ``f y``) at depths ``ds`` project: ``(zs, row, col)`` per point (row/col integer-valued,
+    clamped), all in one gather (:func:`gather_depths`). Points at or behind the camera are
+    pushed to depth 1e-6 (radius units): they project off-screen and lie in front of every
+    fetched surface, so they never occlude."""
     h, w = fr.height, fr.width
 
     def pixel(sx, sy, ds):
@@ -276,16 +289,53 @@ def fetch_projected(fr: Frame, sx: jax.Array, sy: jax.Array, ds: jax.Array) -> t
         row, col = pixel(sx, sy, ds)
         return row.astype(jnp.int32) * w + col.astype(jnp.int32)
 
-    zs = gather_depth(fr, index, sx, sy, ds)
-    row, col = pixel(sx, sy, ds)  # again, as vector code: the index fusion keeps only the index
-    return zs, jnp.floor(row), jnp.floor(col)
+    zs_all = gather_depths(fr, index, points)
+    out = []
+    for zs, p in zip(zs_all, points, strict=True):
+        row, col = pixel(*p)  # again, as vector code: the index fusion keeps only the index
+        out.append((zs, jnp.floor(row), jnp.floor(col)))
+    return out
 
 
-def offset_fetch(fr: Frame, ox: jax.Array, oy: jax.Array) -> Fetch:
-    """Fetch at the receiving pixel plus the screen offset ``(ox, oy)`` pixels (x right,
-    y down), snapped to the nearest pixel (as XeGTAO, HBAO and SAO do)."""
+def sum_samples(n: int, sample: Any, fetch_many_fn: Any, init: jax.Array, *, batched: bool, chunk: int = 8) -> Any:
+    """``init + sum_k finish_k(fetched_k)`` over samples ``k = 0 .. n-1`` in order, where
+    ``sample(k) -> (request, finish)`` and ``fetch_many_fn(requests) -> fetched`` (:func:`fetch_many`
+    or :func:`fetch_projected_many`).
+
+    ``batched`` (the hard comparisons: a render): samples run ``chunk`` at a time in a
+    ``fori_loop``, each chunk's depths fetched together (one index buffer and one gather,
+    fewer kernels: crytek 1.11-1.16x, hemisphere 1.09x at 960x540), each chunk under
+    :func:`jax.checkpoint`. Otherwise (a smooth form: a fit differentiates it) one fetch per
+    sample, every sample's body checkpointed and the loop unrolled by ``chunk``: reverse mode
+    through the batched fetches measured 0.76-0.87x. The same values either way."""
+    if not batched:
+
+        def body(k, acc):
+            request, finish = sample(k)
+            return acc + finish(fetch_many_fn([request])[0])
+
+        return jax.lax.fori_loop(0, n, jax.checkpoint(body), init, unroll=min(n, chunk))
+    m = min(n, chunk)
+
+    def run(first, count, acc):
+        requests, finishes = zip(*[sample(first + i) for i in range(count)], strict=True)
+        for finish, got in zip(finishes, fetch_many_fn(list(requests)), strict=True):
+            acc = acc + finish(got)
+        return acc
+
+    chunks, rest = divmod(n, m)
+    acc = jax.lax.fori_loop(0, chunks, jax.checkpoint(lambda i, a: run(i * m, m, a)), init)
+    if rest:
+        acc = jax.checkpoint(lambda a: run(jnp.asarray(chunks * m, jnp.int32), rest, a))(acc)
+    return acc
+
+
+def offset_pixels(fr: Frame, ox: jax.Array, oy: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """The pixel at the receiving pixel plus the screen offset ``(ox, oy)`` pixels (x right,
+    y down), snapped to the nearest (as XeGTAO, HBAO and SAO do), as float ``(row, col)`` for
+    :func:`fetch_many`."""
     # floor(x + 0.5), not jnp.round: XLA:CPU lowers round-nearest-even to a scalar call
-    return fetch(fr, jnp.floor(fr.row + 0.5 + oy), jnp.floor(fr.col + 0.5 + ox))
+    return jnp.floor(fr.row + 0.5 + oy), jnp.floor(fr.col + 0.5 + ox)
 
 
 def elevation(fr: Frame, q: Fetch, near2: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:

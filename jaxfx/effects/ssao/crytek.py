@@ -5,6 +5,7 @@ See docs/ssao.md#estimators-and-defaults and docs/references.md#ambient-occlusio
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any
 
@@ -81,17 +82,22 @@ def crytek(
         fc, fs = fr.f * c, fr.f * s
         sx0, sy0 = fr.f * fr.px, fr.f * fr.py
 
-        def body(k, acc):
+        def sample(k):
             kx, ky, kz = _core.scalars(kernel, k, dtype)
-            ds = fr.z - kz
-            zs, _, _ = _core.fetch_projected(fr, sx0 + (kx * fc - ky * fs), sy0 + (kx * fs + ky * fc), ds)
-            # accessible when the scene is behind the sample: zs > z - kz, written as a
-            # difference of depths so it holds where z - kz rounds to z (far in radius units)
-            vis = _math.step((zs - fr.z) + kz, softness)
-            w = p.falloff(jnp.maximum(fr.z - zs, 0.0) / zs)
-            return acc + (0.5 + w * (vis - 0.5))
+            point = (sx0 + (kx * fc - ky * fs), sy0 + (kx * fs + ky * fc), fr.z - kz)
 
-        big_a = jax.lax.fori_loop(0, n, jax.checkpoint(body), jnp.zeros_like(fr.z), unroll=min(n, 8)) / n
+            def finish(fetched):
+                zs = fetched[0]
+                # accessible when the scene is behind the sample: zs > z - kz, written as a
+                # difference of depths so it holds where z - kz rounds to z (far in radius units)
+                vis = _math.step((zs - fr.z) + kz, softness)
+                w = p.falloff(jnp.maximum(fr.z - zs, 0.0) / zs)
+                return 0.5 + w * (vis - 0.5)
+
+            return point, finish
+
+        fetch = functools.partial(_core.fetch_projected_many, fr)
+        big_a = _core.sum_samples(n, sample, fetch, jnp.zeros_like(fr.z), batched=_math.is_hard(softness)) / n
         return big_a + p.contrast * big_a * big_a
 
     return _core.run(fn, setup, p.radius, tile, noise_planes.rotation(1.0))

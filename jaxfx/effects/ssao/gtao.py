@@ -174,14 +174,16 @@ def _march_horizons(
     slice's two sides march together: one loop over steps, ``2 x slices`` maxima."""
 
     def step(j, maxima):
-        out = []
+        pixels = []
         for k, sp in enumerate(slice_planes):
             t = distance(k, j) + min_step
             ox, oy = t * sp.step_x, t * sp.step_y
-            for side, sign in enumerate((-1.0, 1.0)):
-                q = _core.offset_fetch(frame, sign * ox, sign * oy)
-                e, d2, inv = _core.elevation(frame, q, near2)
-                out.append(_math.smax(weight(q, d2, inv) * e, maxima[2 * k + side], softness))
+            for sign in (-1.0, 1.0):
+                pixels.append(_core.offset_pixels(frame, sign * ox, sign * oy))
+        out = []
+        for i, q in enumerate(_core.fetch_many(frame, pixels)):
+            e, d2, inv = _core.elevation(frame, q, near2)
+            out.append(_math.smax(weight(q, d2, inv) * e, maxima[i], softness))
         return tuple(out)
 
     zero = jnp.zeros_like(frame.z)

@@ -18,6 +18,8 @@ from jaxfx.effects.ssao.params import HBAOParams
 
 __all__ = ["hbao"]
 
+_CHUNK = 8  # march steps whose depths are fetched together
+
 
 def hbao(
     inputs: Any,
@@ -75,17 +77,31 @@ def hbao(
             c, s = step_px * (c0 * ck - s0 * sk), -step_px * (s0 * ck + c0 * sk)  # screen y is down
             first = b + 1.0 / step_px  # (jitter + 1 px) in steps
 
-            def march(j, carry):
+            def march(first_step, count, carry):
+                # ``count`` steps from ``first_step``: their depths fetched together (one index
+                # buffer, one gather), then the horizon updated step by step
                 horizon, ao = carry
-                dist = j.astype(dtype) + first
-                e, d2, inv = _core.elevation(fr, _core.offset_fetch(fr, dist * c, dist * s), near2)
-                w = p.falloff(d2 * inv)
-                ao = ao + w * _math.relu(e - horizon, softness)
-                horizon = jnp.where(w > 0, _math.smax(e, horizon, softness), horizon)
+                pixels = []
+                for i in range(count):
+                    dist = (first_step + i).astype(dtype) + first
+                    pixels.append(_core.offset_pixels(fr, dist * c, dist * s))
+                for q in _core.fetch_many(fr, pixels):
+                    e, d2, inv = _core.elevation(fr, q, near2)
+                    w = p.falloff(d2 * inv)
+                    ao = ao + w * _math.relu(e - horizon, softness)
+                    horizon = jnp.where(w > 0, _math.smax(e, horizon, softness), horizon)
                 return horizon, ao
 
-            init = (jnp.broadcast_to(sin_bias, fr.z.shape), jnp.zeros_like(fr.z))
-            return acc + jax.lax.fori_loop(0, ns, march, init, unroll=min(ns, 8))[1]
+            carry = (jnp.broadcast_to(sin_bias, fr.z.shape), jnp.zeros_like(fr.z))
+            if not _math.is_hard(softness):  # a fit: one fetch per step (as _core.sum_samples)
+                step = lambda j, cr: march(j, 1, cr)  # noqa: E731
+                return acc + jax.lax.fori_loop(0, ns, step, carry, unroll=min(ns, _CHUNK))[1]
+            chunks, rest = divmod(ns, _CHUNK)
+            if chunks:
+                carry = jax.lax.fori_loop(0, chunks, lambda i, cr: march(i * _CHUNK, _CHUNK, cr), carry)
+            if rest:
+                carry = march(jnp.asarray(chunks * _CHUNK, jnp.int32), rest, carry)
+            return acc + carry[1]
 
         # checkpointed loop bodies: reverse mode recomputes a body from its carry instead of
         # stacking every sample's residual planes (hbao value_and_grad 1.17 s -> 0.2 s)

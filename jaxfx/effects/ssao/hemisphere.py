@@ -5,6 +5,7 @@ See docs/ssao.md#estimators-and-defaults and docs/references.md#ambient-occlusio
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any
 
@@ -95,21 +96,26 @@ def hemisphere(
         dot_a, dot_b, dot_c, pn = fr.pixel_dot()
         pn = pn + p.bias
 
-        def body(k, acc):
+        def sample(k):
             kx, ky, kz = _core.scalars(kernel, k, dtype)
             (ax, ay, ad), (bx_, by_, bd), (nx_, ny_, nd) = axes
             sx = sx0 + kx * ax + ky * bx_ + kz * nx_
             sy = sy0 + kx * ay + ky * by_ + kz * ny_
             dk = kx * ad + ky * bd + kz * nd  # sample depth minus the pixel's
-            zs, row, col = _core.fetch_projected(fr, sx, sy, fr.z + dk)
-            above = zs * (col * dot_a - row * dot_b + dot_c) - pn  # (q - p).n - bias
-            dz = fr.z - zs
-            # in front of the sample by more than the bias: a difference of depths, so it holds
-            # where z + dk rounds to z (far in radius units)
-            occ = _math.both_positive(dz + (dk - p.bias), above, softness)
-            return acc + occ * p.falloff(jnp.abs(dz))
 
-        acc = jax.lax.fori_loop(0, n, jax.checkpoint(body), jnp.zeros_like(fr.z), unroll=min(n, 8))
+            def finish(fetched):
+                zs, row, col = fetched
+                above = zs * (col * dot_a - row * dot_b + dot_c) - pn  # (q - p).n - bias
+                dz = fr.z - zs
+                # in front of the sample by more than the bias: a difference of depths, so it
+                # holds where z + dk rounds to z (far in radius units)
+                occ = _math.both_positive(dz + (dk - p.bias), above, softness)
+                return occ * p.falloff(jnp.abs(dz))
+
+            return (sx, sy, fr.z + dk), finish
+
+        fetch = functools.partial(_core.fetch_projected_many, fr)
+        acc = _core.sum_samples(n, sample, fetch, jnp.zeros_like(fr.z), batched=_math.is_hard(softness))
         return _math.safe_pow(jnp.maximum(1.0 - acc / n, 0.0), p.power)
 
     return _core.run(fn, setup, p.radius, tile, noise_planes.rotation(1.0))

@@ -5,6 +5,7 @@ See docs/ssao.md#estimators-and-defaults and docs/references.md#ambient-occlusio
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any
 
@@ -75,15 +76,19 @@ def sao(
         c, s = r_px * c, r_px * s
         floor = _numerics.tiny(dtype)
 
-        def body(k, acc):
+        def sample(k):
             ux, uy = _core.scalars(taps, k, dtype)
-            q = _core.offset_fetch(fr, c * ux - s * uy, s * ux + c * uy)
-            vv = q.dx * q.dx + q.dy * q.dy + q.dz * q.dz
-            vn = q.dx * fr.nx + q.dy * fr.ny + q.dz * fr.nz
-            w = p.falloff(_numerics.safe_sqrt(vv, floor=floor))
-            return acc + w * _math.relu((vn - p.bias) / (vv + p.epsilon), softness)
 
-        acc = jax.lax.fori_loop(0, n, jax.checkpoint(body), jnp.zeros_like(fr.z), unroll=min(n, 8))
+            def finish(q):
+                vv = q.dx * q.dx + q.dy * q.dy + q.dz * q.dz
+                vn = q.dx * fr.nx + q.dy * fr.ny + q.dz * fr.nz
+                w = p.falloff(_numerics.safe_sqrt(vv, floor=floor))
+                return w * _math.relu((vn - p.bias) / (vv + p.epsilon), softness)
+
+            return _core.offset_pixels(fr, c * ux - s * uy, s * ux + c * uy), finish
+
+        fetch = functools.partial(_core.fetch_many, fr)
+        acc = _core.sum_samples(n, sample, fetch, jnp.zeros_like(fr.z), batched=_math.is_hard(softness))
         v = jnp.maximum(1.0 - p.intensity * (5.0 / n) * acc, 0.0)
         return _math.safe_pow(v, p.power)
 
