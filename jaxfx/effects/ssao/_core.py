@@ -226,9 +226,13 @@ class Fetch(NamedTuple):
     dz: jax.Array
 
 
-def gather_depths(fr: Frame, index: Any, args: list[tuple[jax.Array, ...]]) -> jax.Array:
+def gather_depths(fr: Frame, index: Any, args: Any) -> jax.Array:
     """``fr.zflat`` at the flat pixel indices ``index(*a)`` (int32, in bounds) for every
-    argument tuple ``a`` of ``args``: ``(len(args), ...)`` depths from one gather.
+    argument tuple ``a`` of ``args``: ``(len(args), ...)`` depths from one gather. ``args``
+    is a list, or a function returning it: then it is evaluated inside the index buffer's
+    ``cond`` (and again by the caller after it), so the per-sample planes are not written to
+    buffers of their own as ``cond`` operands (crytek 1.25x, hemisphere 1.16x, hbao 1.12x at
+    960x540; gtao's steps read 0.5x that way and pass a list).
 
     The indices are computed in a buffer of their own (:func:`jaxfx.effects._fusion.own_buffer`)
     before the gather reads them. Fused into the gather, the whole chain (projection, clamps,
@@ -238,6 +242,9 @@ def gather_depths(fr: Frame, index: Any, args: list[tuple[jax.Array, ...]]) -> j
     the loads are scalar: hemisphere 16 spp at 960x540 went 69 -> 23 ms on an AVX2 AMD EPYC
     (docs/performance.md#sample-loops). Several samples share the buffer and the gather
     (one kernel launch each, not one per sample): 1.04-1.16x more. Values bit for bit."""
+    if callable(args):  # computed inside the index buffer's cond: no buffers of their own
+        idx = own_buffer(lambda _: jnp.stack([index(*a).astype(jnp.int32) for a in args()]), fr.z)
+        return fr.zflat.at[idx].get(mode="promise_in_bounds")
     sizes = [len(a) for a in args]
     starts = np.cumsum([0] + sizes)
 
@@ -265,7 +272,7 @@ def fetch_many(fr: Frame, pixels: list[tuple[jax.Array, jax.Array]]) -> list[Fet
     zs_all = gather_depths(fr, index, pixels)
     inv_f = 1.0 / fr.f
     out = []
-    for zs, (row, col) in zip(zs_all, pixels, strict=True):
+    for zs, (row, col) in zip(zs_all, pixels() if callable(pixels) else pixels, strict=True):
         row, col = _clamped(fr, row, col)  # again, as vector code: the index fusion keeps only the index
         qx = (col * inv_f + (0.5 - 0.5 * w) * inv_f) * zs
         qy = ((0.5 * h - 0.5) * inv_f - row * inv_f) * zs
@@ -291,7 +298,7 @@ def fetch_projected_many(fr: Frame, points: list[tuple[jax.Array, jax.Array, jax
 
     zs_all = gather_depths(fr, index, points)
     out = []
-    for zs, p in zip(zs_all, points, strict=True):
+    for zs, p in zip(zs_all, points() if callable(points) else points, strict=True):
         row, col = pixel(*p)  # again, as vector code: the index fusion keeps only the index
         out.append((zs, jnp.floor(row), jnp.floor(col)))
     return out
@@ -304,7 +311,8 @@ def sum_samples(n: int, sample: Any, fetch_many_fn: Any, init: jax.Array, *, bat
 
     ``batched`` (the hard comparisons: a render): samples run ``chunk`` at a time in a
     ``fori_loop``, each chunk's depths fetched together (one index buffer and one gather,
-    fewer kernels: crytek 1.11-1.16x, hemisphere 1.09x at 960x540), each chunk under
+    fewer kernels: crytek 1.11-1.16x, hemisphere 1.09x at 960x540; the requests passed as a
+    function, :func:`gather_depths`), each chunk under
     :func:`jax.checkpoint`. Otherwise (a smooth form: a fit differentiates it) one fetch per
     sample, every sample's body checkpointed and the loop unrolled by ``chunk``: reverse mode
     through the batched fetches measured 0.76-0.87x. The same values either way."""
@@ -318,8 +326,9 @@ def sum_samples(n: int, sample: Any, fetch_many_fn: Any, init: jax.Array, *, bat
     m = min(n, chunk)
 
     def run(first, count, acc):
-        requests, finishes = zip(*[sample(first + i) for i in range(count)], strict=True)
-        for finish, got in zip(finishes, fetch_many_fn(list(requests)), strict=True):
+        finishes = [sample(first + i)[1] for i in range(count)]
+        requests = lambda: [sample(first + i)[0] for i in range(count)]  # noqa: E731
+        for finish, got in zip(finishes, fetch_many_fn(requests), strict=True):
             acc = acc + finish(got)
         return acc
 

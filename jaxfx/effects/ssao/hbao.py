@@ -81,10 +81,11 @@ def hbao(
                 # ``count`` steps from ``first_step``: their depths fetched together (one index
                 # buffer, one gather), then the horizon updated step by step
                 horizon, ao = carry
-                pixels = []
-                for i in range(count):
-                    dist = (first_step + i).astype(dtype) + first
-                    pixels.append(_core.offset_pixels(fr, dist * c, dist * s))
+
+                def pixels():  # evaluated inside the index buffer's cond and after it
+                    dists = [(first_step + i).astype(dtype) + first for i in range(count)]
+                    return [_core.offset_pixels(fr, d * c, d * s) for d in dists]
+
                 for q in _core.fetch_many(fr, pixels):
                     e, d2, inv = _core.elevation(fr, q, near2)
                     w = p.falloff(d2 * inv)
