@@ -231,8 +231,9 @@ def gather_depths(fr: Frame, index: Any, args: Any) -> jax.Array:
     argument tuple ``a`` of ``args``: ``(len(args), ...)`` depths from one gather. ``args``
     is a list, or a function returning it: then it is evaluated inside the index buffer's
     ``cond`` (and again by the caller after it), so the per-sample planes are not written to
-    buffers of their own as ``cond`` operands (crytek 1.25x, hemisphere 1.16x, hbao 1.12x at
-    960x540; gtao's steps read 0.5x that way and pass a list).
+    buffers of their own as ``cond`` operands (crytek 1.25x, hemisphere 1.16x, hbao 1.12x,
+    gtao 1.13-1.17x at 960x540; gtao's step distances stay buffers: recomputed inside the
+    ``cond`` they made it 0.5x).
 
     The indices are computed in a buffer of their own (:func:`jaxfx.effects._fusion.own_buffer`)
     before the gather reads them. Fused into the gather, the whole chain (projection, clamps,

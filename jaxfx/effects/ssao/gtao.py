@@ -174,12 +174,16 @@ def _march_horizons(
     slice's two sides march together: one loop over steps, ``2 x slices`` maxima."""
 
     def step(j, maxima):
-        pixels = []
-        for k, sp in enumerate(slice_planes):
-            t = distance(k, j) + min_step
-            ox, oy = t * sp.step_x, t * sp.step_y
-            for sign in (-1.0, 1.0):
-                pixels.append(_core.offset_pixels(frame, sign * ox, sign * oy))
+        ts = [distance(k, j) + min_step for k in range(len(slice_planes))]
+
+        def pixels():  # from the step distances: evaluated inside the index buffer's cond and after it
+            out = []
+            for t, sp in zip(ts, slice_planes, strict=True):
+                ox, oy = t * sp.step_x, t * sp.step_y
+                for sign in (-1.0, 1.0):
+                    out.append(_core.offset_pixels(frame, sign * ox, sign * oy))
+            return out
+
         out = []
         for i, q in enumerate(_core.fetch_many(frame, pixels)):
             e, d2, inv = _core.elevation(frame, q, near2)
