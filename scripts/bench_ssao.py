@@ -39,7 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 
-from benchlib import INDEX_SPLIT_BASELINE, Case, baseline  # noqa: E402
+from benchlib import SSAO_BASELINE, Case, baseline  # noqa: E402
 from references.ssao import hemisphere as hemisphere_numpy  # noqa: E402
 
 from jaxfx.camera import look_at, ray_directions, world_to_view_direction  # noqa: E402
@@ -47,7 +47,7 @@ from jaxfx.effects import ssao as S  # noqa: E402
 from jaxfx.gbuffer import GBuffer  # noqa: E402
 from jaxfx.xla import COMPUTE_OPTIONS  # noqa: E402
 
-BASELINE = INDEX_SPLIT_BASELINE  # the ``before`` rows' jaxfx
+BASELINE = SSAO_BASELINE  # the ``before`` rows' jaxfx
 
 # the test scene's camera
 LOOK = {"eye": (3.0, -4.0, 2.5), "target": (0.0, 0.5, 0.6), "fov_y_deg": 55}

@@ -165,9 +165,11 @@ def copy_bandwidth(nbytes: int = 64 << 20, *, repeats: int = 7) -> float:
     return 2.0 * src.nbytes / min(times)
 
 
-INDEX_SPLIT_BASELINE = "5dd3fc5"
-"""The ssao and pipeline sections' ``before`` rows: jaxfx before the SSAO sample index got a
-buffer of its own (docs/performance.md#sample-loops), timed beside today's in one run."""
+SSAO_BASELINE = "2aac47e"
+"""The ssao and pipeline sections' ``before`` rows: jaxfx before the SSAO samples shared their
+index buffers and gathers and the frame's passes lost their slow fusions (docs/ssao.md,
+docs/performance.md#the-whole-frame), timed beside today's in one run. Until 2026-12-24 13:00
+these rows ran 5dd3fc5, before the SSAO sample index got a buffer of its own."""
 
 
 def textured_frame(pkg: Any, w: int, h: int) -> tuple[Any, Any, Any, Any]:
@@ -213,7 +215,7 @@ def pipeline_cases(quick: bool) -> list[Case]:
     + texture, + decals, + gtao, + bilateral denoise = full), whose successive differences
     are each pass's share of the full frame (``bench.py`` writes the shares into the notes).
     The two frame groups hold a ``batch 1 before (<rev>)`` row: the same frame through jaxfx at
-    :data:`INDEX_SPLIT_BASELINE` (skipped outside a git checkout).
+    :data:`SSAO_BASELINE` (skipped outside a git checkout).
     Raises ImportError where this checkout has no pipeline.
     """
     h, w = (270, 480) if quick else (540, 960)
@@ -221,7 +223,7 @@ def pipeline_cases(quick: bool) -> list[Case]:
     pipeline, scene, frame, materials = textured_frame(None, w, h)
     full, pruned = full_and_pruned(pipeline, scene)
     batch = pipeline.stack_frames([frame] * n)
-    old = baseline(INDEX_SPLIT_BASELINE)
+    old = baseline(SSAO_BASELINE)
     if old is not None:
         o_pl, o_scene, o_frame, o_mat = textured_frame(old, w, h)
         o_cfgs = full_and_pruned(o_pl, o_scene)
@@ -243,7 +245,7 @@ def pipeline_cases(quick: bool) -> list[Case]:
             out.append(
                 Case(
                     group,
-                    f"batch 1 before ({INDEX_SPLIT_BASELINE})",
+                    f"batch 1 before ({SSAO_BASELINE})",
                     lambda f=o_f, p=o_pl.default_params(o_cfgs[k]), fr=o_frame: f(fr, p),
                     work=1,
                     unit="frames",
