@@ -260,10 +260,11 @@ def _clamped(fr: Frame, row: jax.Array, col: jax.Array) -> tuple[jax.Array, jax.
     return jnp.clip(row, 0.0, fr.height - 1.0), jnp.clip(col, 0.0, fr.width - 1.0)
 
 
-def fetch_many(fr: Frame, pixels: list[tuple[jax.Array, jax.Array]]) -> list[Fetch]:
+def fetch_many(fr: Frame, pixels: Any) -> list[Fetch]:
     """Nearest fetches at integer-valued float pixel indices ``(row, col)``, clamped to the
     image (the off-screen policy), each point reconstructed at its pixel's centre; all the
-    depths in one gather (:func:`gather_depths`)."""
+    depths in one gather (:func:`gather_depths`). ``pixels``: a list of ``(row, col)`` planes
+    or a function returning one (evaluated inside the index buffer's ``cond``)."""
     h, w = fr.height, fr.width
 
     def index(r, c):
@@ -281,10 +282,11 @@ def fetch_many(fr: Frame, pixels: list[tuple[jax.Array, jax.Array]]) -> list[Fet
     return out
 
 
-def fetch_projected_many(fr: Frame, points: list[tuple[jax.Array, jax.Array, jax.Array]]) -> list[tuple]:
+def fetch_projected_many(fr: Frame, points: Any) -> list[tuple]:
     """Depths fetched where the points with screen numerators ``(sx, sy)`` (= ``f x``,
     ``f y``) at depths ``ds`` project: ``(zs, row, col)`` per point (row/col integer-valued,
-    clamped), all in one gather (:func:`gather_depths`). Points at or behind the camera are
+    clamped), all in one gather (:func:`gather_depths`). ``points``: a list of ``(sx, sy,
+    ds)`` planes or a function returning one, as :func:`fetch_many`. Points at or behind the camera are
     pushed to depth 1e-6 (radius units): they project off-screen and lie in front of every
     fetched surface, so they never occlude."""
     h, w = fr.height, fr.width
