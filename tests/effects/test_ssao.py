@@ -671,3 +671,46 @@ def test_fitted_params_are_the_shipped_files_scaled_by_the_reach():
         np.testing.assert_allclose(float(S.fitted_params(name).radius), raw["ssao"]["radius"], rtol=1e-6)
     with pytest.raises(ValueError, match="estimator"):
         S.fitted_params("nope")
+
+
+@pytest.mark.parametrize("estimator", ["hemisphere", "hbao"])
+def test_hard_estimators_agree_in_forward_and_reverse_mode(estimator):
+    # the hard path's shared depth gathers have a custom batching rule under a custom JVP
+    # (_core._stacked_gather): forward and reverse mode must both run and agree,
+    # <w, J v> = <J^T w, v>, and the batched derivative must equal the single frame's (the
+    # rule itself is checked against plain indexing below)
+    cam, gb = planes_gbuffer(VIEWS[0], [FLOOR, WALL])
+    rng = np.random.default_rng(3)
+    v = jnp.asarray(rng.normal(size=gb.depth.shape).astype(np.float32))
+    w = jnp.asarray(rng.normal(size=gb.depth.shape).astype(np.float32))
+
+    def f(depth):
+        return S.ssao(GBuffer(depth, gb.normal), cam, estimator=estimator, **OPTS[estimator])
+
+    _, jv = jax.jvp(f, (gb.depth,), (v,))
+    (jtw,) = jax.vjp(f, gb.depth)[1](w)
+    lhs, rhs = float(jnp.sum(w * jv)), float(jnp.sum(jtw * v))
+    assert np.isfinite(lhs) and abs(lhs - rhs) <= 1e-3 * max(1.0, abs(lhs))
+    batched = jax.vmap(lambda d, t: jax.jvp(f, (d,), (t,))[1])(jnp.stack([gb.depth] * 2), jnp.stack([v, v]))
+    np.testing.assert_allclose(np.asarray(batched), np.stack([np.asarray(jv)] * 2), atol=1e-5)
+
+
+def test_stacked_gather_equals_plain_indexing_under_every_transform():
+    from jaxfx.effects.ssao import _core
+
+    rng = np.random.default_rng(4)
+    z = jnp.asarray(rng.normal(size=50).astype(np.float32))
+    t = jnp.asarray(rng.normal(size=50).astype(np.float32))
+    idx = jnp.asarray(rng.integers(0, 50, size=(3, 4, 5)), jnp.int32)
+    plain = lambda zz, ii: zz[ii]  # noqa: E731
+    np.testing.assert_array_equal(_core._stacked_gather(z, idx), plain(z, idx))
+    out, tan = jax.jvp(lambda zz: _core._stacked_gather(zz, idx), (z,), (t,))
+    np.testing.assert_array_equal(tan, t[idx])
+    g = jnp.asarray(rng.normal(size=idx.shape).astype(np.float32))
+    (back,) = jax.vjp(lambda zz: _core._stacked_gather(zz, idx), z)[1](g)
+    np.testing.assert_allclose(back, jax.vjp(lambda zz: plain(zz, idx), z)[1](g)[0], rtol=1e-6)
+    zb, ib = jnp.stack([z, -z]), jnp.stack([idx, idx[::-1]])
+    for axes in ((0, 0), (0, None), (None, 0)):
+        args = (zb if axes[0] == 0 else z, ib if axes[1] == 0 else idx)
+        got = jax.vmap(_core._stacked_gather, in_axes=axes)(*args)
+        np.testing.assert_array_equal(got, jax.vmap(plain, in_axes=axes)(*args))

@@ -245,7 +245,7 @@ def gather_depths(fr: Frame, index: Any, args: Any) -> jax.Array:
     (one kernel launch each, not one per sample): 1.04-1.16x more. Values bit for bit."""
     if callable(args):  # computed inside the index buffer's cond: no buffers of their own
         idx = own_buffer(lambda _: jnp.stack([index(*a).astype(jnp.int32) for a in args()]), fr.z)
-        return fr.zflat.at[idx].get(mode="promise_in_bounds")
+        return _gather_each(fr, idx)
     sizes = [len(a) for a in args]
     starts = np.cumsum([0] + sizes)
 
@@ -253,7 +253,46 @@ def gather_depths(fr: Frame, index: Any, args: Any) -> jax.Array:
         return jnp.stack([index(*flat[i:j]).astype(jnp.int32) for i, j in zip(starts[:-1], starts[1:], strict=True)])
 
     idx = own_buffer(indices, *[x for a in args for x in a])
-    return fr.zflat.at[idx].get(mode="promise_in_bounds")
+    return _gather_each(fr, idx)
+
+
+def _gather_each(fr: Frame, idx: jax.Array) -> jax.Array:
+    """``fr.zflat[idx]`` for an ``(n, ...)`` index buffer (:func:`_stacked_gather`)."""
+    return _stacked_gather(fr.zflat, idx)
+
+
+def _plain_gather(zflat: jax.Array, idx: jax.Array) -> jax.Array:
+    return zflat.at[idx].get(mode="promise_in_bounds")
+
+
+@jax.custom_batching.custom_vmap
+def _vmappable_gather(zflat: jax.Array, idx: jax.Array) -> jax.Array:
+    return _plain_gather(zflat, idx)
+
+
+@_vmappable_gather.def_vmap
+def _vmappable_gather_rule(axis_size: int, in_batched: Any, zflat: jax.Array, idx: jax.Array) -> Any:
+    # one gather per sample under vmap: one gather of all the stacked indices became a batched
+    # gather 2.5-3x slower (hbao and hemisphere at batch 16), per sample as fast as before
+    z_b, i_b = in_batched
+    one = jax.vmap(_plain_gather, in_axes=(0 if z_b else None, 0 if i_b else None))
+    n = idx.shape[1] if i_b else idx.shape[0]
+    rows = [one(zflat, idx[:, k] if i_b else idx[k]) for k in range(n)]
+    return jnp.stack(rows, axis=1), True
+
+
+@jax.custom_jvp
+def _stacked_gather(zflat: jax.Array, idx: jax.Array) -> jax.Array:
+    """``zflat[idx]`` for an ``(n, ...)`` index buffer: one gather, but one per sample under
+    ``vmap`` (a custom batching rule). Its derivative is the plain gather of the tangent, so
+    forward and reverse mode work as for ``zflat[idx]``."""
+    return _vmappable_gather(zflat, idx)
+
+
+@_stacked_gather.defjvp
+def _stacked_gather_jvp(primals: Any, tangents: Any) -> Any:
+    zflat, idx = primals
+    return _stacked_gather(zflat, idx), _plain_gather(tangents[0], idx)
 
 
 def _clamped(fr: Frame, row: jax.Array, col: jax.Array) -> tuple[jax.Array, jax.Array]:
