@@ -198,6 +198,7 @@ def _sample_layers(pyramids, scales, filters, wraps, layer, uv, *, dtype):
     lmax = int(levels_n.max())
     sizes = np.array([hs, ws], np.int32)
     pow2 = bool(np.all((sizes & (sizes - 1)) == 0))
+
     def level(l, k):  # per-pixel (h, w, row0) of level l of the pixel's texture k
         i = k * lmax + l
         return _lookup(hs, i), _lookup(ws, i), _lookup(row0, i)
@@ -280,8 +281,9 @@ def _sample_layers(pyramids, scales, filters, wraps, layer, uv, *, dtype):
 
 
 def _lookup(values, i: jax.Array) -> jax.Array:
-    """``values[i]`` (int32) for a short static table: selects over its distinct values, not a
-    gather (XLA:CPU's gathers from small tables fused into the per-pixel index chains)."""
+    """``values[i]`` (int32, ``i`` in range) for a short static table: selects over its distinct
+    values, not a gather. The layers' ~20 gathers from tables of up to 27 entries, fused into
+    the per-pixel index chains, cost the texture pass 1.12-1.26x (docs/performance.md)."""
     values = np.asarray(values, np.int32).reshape(-1)
     if values.size > 64:
         return jnp.asarray(values)[i]
