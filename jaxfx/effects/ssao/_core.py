@@ -245,7 +245,7 @@ def gather_depths(fr: Frame, index: Any, args: Any) -> jax.Array:
     (one kernel launch each, not one per sample): 1.04-1.16x more. Values bit for bit."""
     if callable(args):  # computed inside the index buffer's cond: no buffers of their own
         idx = own_buffer(lambda _: jnp.stack([index(*a).astype(jnp.int32) for a in args()]), fr.z)
-        return _gather_each(fr, idx)
+        return _stacked_gather(fr.zflat, idx)
     sizes = [len(a) for a in args]
     starts = np.cumsum([0] + sizes)
 
@@ -253,11 +253,6 @@ def gather_depths(fr: Frame, index: Any, args: Any) -> jax.Array:
         return jnp.stack([index(*flat[i:j]).astype(jnp.int32) for i, j in zip(starts[:-1], starts[1:], strict=True)])
 
     idx = own_buffer(indices, *[x for a in args for x in a])
-    return _gather_each(fr, idx)
-
-
-def _gather_each(fr: Frame, idx: jax.Array) -> jax.Array:
-    """``fr.zflat[idx]`` for an ``(n, ...)`` index buffer (:func:`_stacked_gather`)."""
     return _stacked_gather(fr.zflat, idx)
 
 
