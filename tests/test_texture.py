@@ -2,6 +2,8 @@
 LINEAR), numpy re-implementations of the GL wrap and filter formulas (docs/references.md#texture-sampling),
 box averages, jax.image.resize, and the published half-texel error of texture2DBilinear."""
 
+import math
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -392,6 +394,32 @@ def test_uv_far_outside_is_reduced_exactly(wrap, rng):
     near = jnp.asarray([[0.25, 0.4], [u1, 0.4], [0.25, 0.4]], jnp.float32)
     f = jax.jit(lambda t, c: T.sample(t, c, wrap=wrap))
     np.testing.assert_allclose(f(tex, far), f(tex, near), atol=1e-6)
+
+
+@pytest.mark.parametrize("wrap", ["repeat", "mirror"])
+def test_nearest_texel_of_huge_uv_is_exact(wrap, rng):
+    # the GL texel floor(u W) of x = u W rounded to float32, wrapped, in Python integers: for
+    # |x| >= 2^24 (every float32 there is an even integer) the sampler's integer remainder
+    # takes its significand-and-exponent path (sizes 5 and 1000 are not powers of two);
+    # |u| >= 2^24 is an even integer, a whole number of periods: texel 0
+    h, w = 5, 1000
+    tex = jnp.asarray(rng.random((h, w)), jnp.float32)
+    u = (np.where(rng.random(400) < 0.5, -1, 1) * 10.0 ** rng.uniform(-2, 8, 400)).astype(np.float32)
+    v = (rng.standard_normal(400) * 10.0 ** rng.uniform(-2, 8, 400)).astype(np.float32)
+    assert np.sum(np.abs(u * np.float32(w)) >= 2**24) > 100
+
+    def texel(s, n):
+        if abs(s) >= 2**24:
+            s = 0.0
+        k = math.floor(float(np.float32(s) * np.float32(n)))  # exact: a float32 is an exact float
+        if wrap == "repeat":
+            return k % n
+        m = k % (2 * n) - n
+        return (n - 1) - (m if m >= 0 else -(1 + m))
+
+    want = [tex[texel(b, h), texel(a, w)] for a, b in zip(u, v, strict=True)]
+    got = jax.jit(lambda t, c: T.sample(t, c, filter="nearest", wrap=wrap))(tex, jnp.asarray(np.stack([u, v], -1)))
+    np.testing.assert_array_equal(got, np.asarray(want))
 
 
 @pytest.mark.parametrize("wrap", T.WRAPS)

@@ -100,12 +100,49 @@ class Plane:
 def _fmod(x, period, pow2):
     """``fmod(x, period)`` exactly. A power-of-two period (``pow2``, static) divides exactly, so
     ``x - period trunc(x / period)`` is exact (the difference is a multiple of ``x``'s ulp below
-    ``|x|``); it vectorises, while ``fmod`` by a per-element (traced) period is one libm call
-    per element on XLA:CPU (~40 ns each, docs/performance.md#texture-sampling)."""
+    ``|x|``); it vectorises, while ``fmod`` is one libm call per element on XLA:CPU (~40 ns
+    each by a per-element period, docs/performance.md#texture-sampling). A Python-int period
+    (one texture) takes :func:`_fmod_int`, the same values in integer arithmetic."""
     p = jnp.asarray(period, x.dtype)
     if pow2 and not isinstance(period, int):
         return x - p * jnp.trunc(x / p)
+    if isinstance(period, int) and x.dtype == jnp.float32 and 1 <= period <= _FMOD_INT_MAX:
+        return _fmod_int(x, period)
     return jnp.fmod(x, p)
+
+
+_FMOD_INT_MAX = 46340  # the largest period whose square minus one fits an int32
+
+
+def _fmod_int(x, p: int):
+    """``fmod(x, p)`` of float32 ``x`` by a Python int ``1 <= p <= 46340``, exactly (the
+    same value and, but for the sign of a zero result, the same bits), in vectorised integer
+    arithmetic (an integer remainder by a constant is a multiply and shifts; 4x faster
+    nearest/repeat sampling at 1080p than the libm call, docs/performance.md#texture-sampling).
+
+    ``|x| < 2^24``: ``x = i + f`` with ``i = trunc(x)`` and ``|f| < 1`` of ``x``'s sign, and
+    ``trunc(x / p) = trunc(i / p)``, so ``fmod(x, p) = rem(i, p) + f``: a representable
+    value, which the addition therefore gives exactly. ``|x| >= 2^24`` is an integer
+    ``m 2^e`` (``m`` its 24-bit significand, ``e >= 1``): ``fmod = sign(x) rem(rem(m, p)
+    rem(2^e, p), p)`` with ``rem(2^e, p)`` by squaring (``e < 2^7``). Non-finite ``x`` gives
+    NaN, as ``fmod`` does. The derivative is 1, as ``fmod``'s."""
+    big = float(2**24)
+    small = jnp.abs(x) < big
+    xs = jnp.where(small, x, 0.0)
+    whole = jnp.trunc(xs)
+    r_small = lax.rem(whole.astype(jnp.int32), jnp.int32(p)).astype(jnp.float32) + (xs - whole)
+    bits = lax.bitcast_convert_type(x, jnp.int32)
+    e = ((bits >> 23) & 0xFF) - 150  # x = +-m 2^e, m = the significand with its leading 1
+    m = (bits & 0x7FFFFF) | 0x800000
+    pw = jnp.ones_like(e)  # rem(2^e, p), by squaring: 2^(2^k) mod p for the bits k of e
+    sq = 2 % p
+    for k in range(7):
+        pw = jnp.where((e >> k) & 1 == 1, lax.rem(pw * jnp.int32(sq), jnp.int32(p)), pw)
+        sq = sq * sq % p
+    r_big = lax.rem(lax.rem(m, jnp.int32(p)) * pw, jnp.int32(p)).astype(jnp.float32)
+    r_big = jnp.where(x < 0, -r_big, r_big) + (x - lax.stop_gradient(x))
+    out = jnp.where(small, r_small, r_big)
+    return jnp.where(jnp.isfinite(x), out, jnp.nan)
 
 
 RING = 2  # texels of wrap-mode ring around every padded level
@@ -270,6 +307,8 @@ def _scaled(s, n, dtype, wrap="clamp", pow2=False):
         whole = jnp.abs(s) >= float(2 ** (jnp.finfo(dtype).nmant + 1))
         period = n if wrap == "repeat" else 2 * n
         x = _fmod(jnp.where(whole, 0.0, x), period, pow2)
+        if isinstance(period, int):
+            x = _numerics.materialize(x)
     return _numerics.clamp(x, -COORD_LIMIT, COORD_LIMIT), finite
 
 

@@ -31,12 +31,17 @@ _PLANE_CHANNELS = 4  # textures of up to this many channels may be sampled by ch
 
 
 def _by_plane(channels: int, filter: str, wrap: str) -> bool:
-    """Whether :func:`sample` reads a multi-channel texture one padded channel plane at a time
-    (block gathers, the wrap in the ring) rather than one (C,) row per texel (the wrap per tap).
-    Measured at 1080p, random uv, RGB, interleaved against the per-texel rows: repeat and mirror
-    1.4-1.9x faster for linear and nearest, bspline 1.15-1.5x, linear clamp 0.8-1.3x (even;
-    1.09-1.51x faster again since the planes share one coordinate buffer); nearest clamp 0.9x
-    and catmull-rom clamp 0.5-1.6x stay on rows."""
+    """Whether :func:`sample` reads a texture one padded channel plane at a time (block
+    gathers, the wrap in the ring) rather than one texel (or (C,) row) per tap (the wrap per
+    tap). Measured at 1080p, random uv, RGB, interleaved against the per-texel rows: repeat and
+    mirror 1.4-1.9x faster for linear and nearest, bspline 1.15-1.5x, linear clamp 0.8-1.3x
+    (even; 1.09-1.51x faster again since the planes share one coordinate buffer); nearest
+    clamp 0.9x and catmull-rom clamp 0.5-1.6x stay on rows. One channel (grey), against
+    taps of the flat texture: the cubic filters' 4 blocks win (padded 1.1-2.3x), and linear
+    repeat (1.1x); linear clamp and border read 1.9x faster by taps, linear mirror 1.6x,
+    nearest 1.0-1.1x."""
+    if channels == 1:
+        return filter in ("bspline", "catmull_rom") or (filter, wrap) == ("linear", "repeat")
     return channels <= _PLANE_CHANNELS and (filter in ("linear", "bspline") or wrap in ("repeat", "mirror"))
 
 
@@ -105,7 +110,7 @@ def sample(
     cd = compute_dtype(texture.dtype)
     bvalue = border_value(fn, border, texture, cd)
     u, v = uv[..., 0], uv[..., 1]
-    if texture.ndim == 2 or _by_plane(texture.shape[2], filter, wrap):
+    if _by_plane(texture.shape[2] if texture.ndim == 3 else 1, filter, wrap):
         # one 2 x 2 block gather per bilinear footprint and channel, each channel a padded plane
         # of its own (docs/performance.md#gathers-convolutions-and-resize)
         chans = [texture] if texture.ndim == 2 else [texture[..., c] for c in range(texture.shape[2])]
