@@ -38,10 +38,13 @@ def _by_plane(channels: int, filter: str, wrap: str) -> bool:
     (even; 1.09-1.51x faster again since the planes share one coordinate buffer); nearest
     clamp 0.9x and catmull-rom clamp 0.5-1.6x stay on rows. One channel (grey), against
     taps of the flat texture: the cubic filters' 4 blocks win (padded 1.1-2.3x), and linear
-    repeat (1.1x); linear clamp and border read 1.9x faster by taps, linear mirror 1.6x,
-    nearest 1.0-1.1x."""
+    repeat (1.1x); linear clamp reads 1.9-2.3x faster by taps (textures of 64^2 to 1080p,
+    random or coherent uv), linear mirror 1.6x, nearest 1.0-1.1x. Linear border (1.9x by taps
+    forward) keeps blocks: it is the decals' wrap, and under :func:`jax.linearize` (SDF
+    anti-aliasing) the taps' tangent loop gathers them again (13.7 ns/element; the pipeline's
+    decal pass 0.93x)."""
     if channels == 1:
-        return filter in ("bspline", "catmull_rom") or (filter, wrap) == ("linear", "repeat")
+        return filter in ("bspline", "catmull_rom") or (filter == "linear" and wrap in ("repeat", "border"))
     return channels <= _PLANE_CHANNELS and (filter in ("linear", "bspline") or wrap in ("repeat", "mirror"))
 
 
