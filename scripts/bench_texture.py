@@ -9,7 +9,7 @@ measured in one run. They are skipped outside a git checkout.
 ``pipeline frame <W>x<H>``: the ``textured`` scene's frame with the passes added one at a time
 (composite only, + texture, + decals, + gtao, + bilateral denoise = the full frame, colour out;
 successive differences are each pass's share), now and before, and the full frame at batch 16
-(quick: 4) through ``render_batch``.
+(quick: 4) through ``render_batch`` called from Python (its host loop).
 ``pipeline texture/decal passes <W>x<H>``: the ``textured`` scene's albedo through the texture
 pass (3 layers: linear/repeat, bspline/repeat, nearest/clamp, 256^2 pyramids) and through its
 2 SDF decals, at 960x540 (quick: 480x270), now and before.
@@ -60,7 +60,7 @@ def pipeline_pass_cases(quick: bool) -> list[Case]:
         if not label:
             n = 4 if quick else 16
             batch = pl.stack_frames([frame] * n)
-            fb = jax.jit(lambda fr, c=full, m=materials, pl=pl: pl.render_batch(fr, c, None, m)["color"])
+            fb = lambda fr, c=full, m=materials, pl=pl: pl.render_batch(fr, c, None, m)["color"]  # noqa: E731
             out.append(
                 Case(
                     f"pipeline frame {w}x{h}",

@@ -235,7 +235,9 @@ def pipeline_cases(quick: bool) -> list[Case]:
     ):
         params = pipeline.default_params(cfg)
         f1 = jax.jit(lambda fr, pr, c=cfg: pipeline.render_frame(fr, c, pr, materials))
-        fb = jax.jit(lambda fr, pr, c=cfg: pipeline.render_batch(fr, c, pr, materials))
+        # called from Python, as a user does: the host loop runs the single-frame program per
+        # frame at this size (inside a jit it would be the device loop, lax.map)
+        fb = lambda fr, pr, c=cfg: pipeline.render_batch(fr, c, pr, materials)  # noqa: E731
         group = f"pipeline {tag} {w}x{h}"
         out.append(
             Case(group, "batch 1", lambda f=f1, p=params: f(frame, p), work=1, unit="frames", bytes=g_in + out_bytes)

@@ -256,6 +256,11 @@ def test_batch_equals_a_loop_chunked_and_over_params():
     # integer normal power by multiplications), with the values of the explicit defaults
     out = pl.render_batch(stacked, config, None, chunk_size=4)
     np.testing.assert_allclose(out["ao"], loop, atol=1e-6)
+    # inside a jit the host loop is the device loop in the same chunks (one traced frame
+    # program in a scan, not one per chunk unrolled), and gives the same frames
+    jitted = jax.jit(lambda fr: pl.render_batch(fr, config, params, chunk_size=4))
+    np.testing.assert_allclose(jitted(stacked)["ao"], loop, atol=1e-6)
+    assert " scan[" in str(jax.make_jaxpr(jitted)(stacked))
     # three parameter sets on one frame
     radii = jnp.asarray([0.3, 0.6, 0.9])
     sets = jax.tree_util.tree_map(lambda x: jnp.stack([jnp.asarray(x)] * 3), params)

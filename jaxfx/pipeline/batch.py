@@ -66,8 +66,11 @@ def render_batch(
     The batch is cut into chunks of ``chunk_size`` items (the last one padded), each chunk
     vmapped (a chunk of 1 is the single-frame program itself), and the chunks run one after
     another: ``loop="host"`` (default) calls the one compiled chunk program from Python per
-    chunk; ``loop="device"`` runs them inside one program with ``lax.map`` (usable inside your
-    own ``jit``). Memory is bounded by one chunk's temporaries either way. The default chunk
+    chunk; ``loop="device"`` runs them inside one program with ``lax.map``. Called inside your
+    own ``jit`` (its inputs traced), the host loop runs as the device loop in the same chunks
+    (a Python loop there would unroll into a program per chunk: 16 frames of 960x540 compiled
+    as 16 copies). A chunk of 1 runs the single-frame program, not a ``vmap`` of one. Memory
+    is bounded by one chunk's temporaries either way. The default chunk
     with the host loop is ``max(1, 16384 // (H W))`` frames: measured on CPU, a vmapped SSAO
     frame of 96 x 96 costs about 3x a single frame (its gathers become batched gathers, and
     ``lax.map`` adds to that), so frames of that size and up run one by one through the
@@ -92,7 +95,8 @@ def render_batch(
       batch_frames: frames carry the batch axis (default). With both, item i pairs frame i with
         parameter set i.
       chunk_size: items per vmapped chunk (default ``max(1, 16384 // (H W))`` with
-        ``loop="host"``; the whole batch with ``loop="device"``, per device with a mesh).
+        ``loop="host"``, also inside a ``jit``; the whole batch with ``loop="device"``, per
+        device with a mesh).
       loop: ``"host"`` or ``"device"`` (a mesh always uses ``"device"``).
       mesh: a ``jax.sharding.Mesh`` to shard the batch over (its first axis name).
 
@@ -128,11 +132,16 @@ def render_batch(
     n = sizes[0]
     _checks.check_choice(fn, "loop", loop, ("host", "device"))
     n_dev = 1 if mesh is None else int(mesh.devices.shape[0])
-    if mesh is not None:
-        loop = "device"
+    # inside a caller's jit a Python loop would be unrolled into one program per chunk (16
+    # frames of 960x540: 16 copies of the frame, compiled for a minute): loop on the device,
+    # in the host loop's chunks
+    traced = any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves((frames, params, materials)))
     if chunk_size is None:
         h, w = frames.shape
-        chunk_size = max(1, 16384 // (h * w)) if loop == "host" else -(-n // n_dev)
+        host_chunk = max(1, 16384 // (h * w))
+        chunk_size = host_chunk if (loop == "host" and mesh is None) else -(-n // n_dev)
+    if mesh is not None or traced:
+        loop = "device"
     chunk = _checks.check_positive_int(fn, "chunk_size", chunk_size)
     if loop == "host":
         return _host_loop(frames, config, params, materials, batch_frames, batch_params, min(chunk, n), n)
@@ -232,6 +241,8 @@ def _batch_program(config, batch_frames, batch_params, chunk, n_dev, total, n, m
             return render_frame(f, config, pb if batch_params else params, materials)
 
         def step(xs):
+            if chunk * n_dev == 1:  # the single-frame program itself, not a vmap of one
+                return jax.tree_util.tree_map(lambda v: v[None], item(*jax.tree_util.tree_map(lambda x: x[0], xs)))
             return jax.vmap(item)(*xs)
 
         xs = (f_batched, p_batched)
