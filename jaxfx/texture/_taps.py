@@ -116,9 +116,11 @@ _FMOD_INT_MAX = 46340  # the largest period whose square minus one fits an int32
 
 def _fmod_int(x, p: int):
     """``fmod(x, p)`` of float32 ``x`` by a Python int ``1 <= p <= 46340``, exactly (the
-    same value and, but for the sign of a zero result, the same bits), in vectorised integer
-    arithmetic (an integer remainder by a constant is a multiply and shifts; 4x faster
-    nearest/repeat sampling at 1080p than the libm call, docs/performance.md#texture-sampling).
+    same value and, but for the sign of a zero result and denormal ``x``, which XLA:CPU's
+    arithmetic flushes to zero, the same bits), in vectorised integer arithmetic (an integer
+    remainder by a constant is a multiply and shifts): the libm call took 5.5 ms per 2 M
+    elements, and grey repeat sampling at 1080p is 1.2-1.4x faster
+    (docs/performance.md#texture-sampling).
 
     ``|x| < 2^24``: ``x = i + f`` with ``i = trunc(x)`` and ``|f| < 1`` of ``x``'s sign, and
     ``trunc(x / p) = trunc(i / p)``, so ``fmod(x, p) = rem(i, p) + f``: a representable
@@ -137,7 +139,7 @@ def _fmod_int(x, p: int):
     pw = jnp.ones_like(e)  # rem(2^e, p), by squaring: 2^(2^k) mod p for the bits k of e
     sq = 2 % p
     for k in range(7):
-        pw = jnp.where((e >> k) & 1 == 1, lax.rem(pw * jnp.int32(sq), jnp.int32(p)), pw)
+        pw = jnp.where(((e >> k) & 1) == 1, lax.rem(pw * jnp.int32(sq), jnp.int32(p)), pw)
         sq = sq * sq % p
     r_big = lax.rem(lax.rem(m, jnp.int32(p)) * pw, jnp.int32(p)).astype(jnp.float32)
     r_big = jnp.where(x < 0, -r_big, r_big) + (x - lax.stop_gradient(x))
