@@ -153,6 +153,15 @@ def render_batch(
     return run(frames, params, materials)
 
 
+def _over_items(item: Any, xs: tuple, size: int) -> Any:
+    """``item`` over the leading axis (of ``size``) of every leaf of ``xs``: ``jax.vmap``, or
+    for a single item the single-item program itself with the axis put back (a ``vmap`` of
+    one would turn its gathers into batched gathers)."""
+    if size == 1:
+        return jax.tree_util.tree_map(lambda v: v[None], item(*jax.tree_util.tree_map(lambda x: x[0], xs)))
+    return jax.vmap(item)(*xs)
+
+
 def _host_loop(frames, config, params, materials, batch_frames, batch_params, chunk, n):
     """The chunks one after another from Python, each through one compiled chunk program."""
     key = ("host", config, batch_frames, batch_params, chunk)
@@ -169,10 +178,7 @@ def _host_loop(frames, config, params, materials, batch_frames, batch_params, ch
                 f = eqx.combine(fb, shared) if batch_frames else frames
                 return render_frame(f, config, pb if batch_params else params, materials)
 
-            if chunk == 1:
-                take = jax.tree_util.tree_map(lambda x: x[0], (batched, p_b))
-                return jax.tree_util.tree_map(lambda v: v[None], item(*take))
-            return jax.vmap(item)(batched, p_b)
+            return _over_items(item, (batched, p_b), chunk)
 
         _PROGRAMS[key] = jax.jit(chunk_fn)
     run = _PROGRAMS[key]
@@ -241,15 +247,10 @@ def _batch_program(config, batch_frames, batch_params, chunk, n_dev, total, n, m
             return render_frame(f, config, pb if batch_params else params, materials)
 
         def step(xs):
-            if chunk * n_dev == 1:  # the single-frame program itself, not a vmap of one
-                return jax.tree_util.tree_map(lambda v: v[None], item(*jax.tree_util.tree_map(lambda x: x[0], xs)))
-            return jax.vmap(item)(*xs)
+            return _over_items(item, xs, per)
 
         xs = (f_batched, p_batched)
-        if steps == 1:
-            out = jax.tree_util.tree_map(lambda v: v[None], step(jax.tree_util.tree_map(lambda x: x[0], xs)))
-        else:
-            out = jax.lax.map(step, xs)
+        out = _over_items(lambda *x: step(x), xs, 1) if steps == 1 else jax.lax.map(step, xs)
         return {k: constrain(v.reshape((total,) + v.shape[2:]), P(axis))[:n] for k, v in out.items()}
 
     prog = jax.jit(body)

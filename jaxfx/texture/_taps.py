@@ -309,7 +309,7 @@ def _scaled(s, n, dtype, wrap="clamp", pow2=False):
         whole = jnp.abs(s) >= float(2 ** (jnp.finfo(dtype).nmant + 1))
         period = n if wrap == "repeat" else 2 * n
         x = _fmod(jnp.where(whole, 0.0, x), period, pow2)
-        if isinstance(period, int):
+        if isinstance(period, int):  # written once: fused, _fmod_int ran again per tap (0.7x)
             x = _numerics.materialize(x)
     return _numerics.clamp(x, -COORD_LIMIT, COORD_LIMIT), finite
 
