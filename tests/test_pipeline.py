@@ -446,6 +446,58 @@ def test_passes_a_scene_does_not_need_are_left_out(surface):
         pl.render_frame(frame, rich.replace(texture=False))
 
 
+def test_decal_layers_and_spread_are_decided_when_the_layer_is_built(surface):
+    """A DecalLayer fixes its style's optional layers and checks its spread at construction, so
+    materials passed traced (an argument of a jit, as render_batch passes them) compile the same
+    program as materials closed over: no glow or shadow lookups of alpha 0, no run-time check."""
+    from jaxfx.effects import sdf
+
+    frame, materials = surface
+    decal = materials.decals[0]
+    assert decal.layers == () and decal.spread_checked  # an outline, no glow, no shadow
+    config = pl.PipelineConfig(estimator=None, texture=False, decals=True, outputs=("albedo",))
+
+    def jaxpr(mats, closed=False):
+        if closed:
+            return str(jax.make_jaxpr(lambda f: pl.render_frame(f, config, None, mats))(frame))
+        return str(jax.make_jaxpr(lambda f, m: pl.render_frame(f, config, None, m))(frame, mats))
+
+    traced = jaxpr(materials)
+    assert traced.count("gather[") == jaxpr(materials, closed=True).count("gather[") > 0
+    assert "callback" not in traced
+    # both layers named: compiled in (more lookups), drawing nothing at alpha 0
+    both = pl.Materials(
+        decals=(pl.DecalLayer(decal.prim, decal.texture, decal.transform, decal.style, 4.0, ("shadow", "glow")),)
+    )
+    assert both.decals[0].layers == ("glow", "shadow")
+    assert jaxpr(both).count("gather[") > traced.count("gather[")
+    params = pl.default_params(config)
+    np.testing.assert_allclose(
+        np.asarray(render(frame, config, params, both)["albedo"]),
+        np.asarray(render(frame, config, params, materials)["albedo"]),
+        atol=1e-6,
+    )
+    assert jax.tree_util.tree_map(lambda x: x, materials).decals[0].layers == ()  # kept through unflattening
+    with pytest.raises(
+        ValueError, match="DecalLayer: the style's effects reach 5 texels from the edge, beyond the spread 4"
+    ):
+        pl.DecalLayer(decal.prim, decal.texture, decal.transform, sdf.SDFStyle(outline_outer=5.0), 4.0)
+    with pytest.raises(ValueError, match="DecalLayer: layers must be a tuple of names"):
+        pl.DecalLayer(decal.prim, decal.texture, decal.transform, decal.style, layers="glow")
+    with pytest.raises(TypeError, match="DecalLayer: style must be an SDFStyle"):
+        pl.DecalLayer(decal.prim, decal.texture, decal.transform, {})
+
+    # a style traced when the layer is built: checked when rendered
+    def wide(w):
+        layer = pl.DecalLayer(decal.prim, decal.texture, decal.transform, sdf.SDFStyle(outline_outer=w), 4.0)
+        assert not layer.spread_checked
+        return pl.render_frame(frame, config, None, pl.Materials(decals=(layer,)))["albedo"]
+
+    jax.block_until_ready(jax.jit(wide)(jnp.float32(1.0)))
+    with pytest.raises(Exception, match="beyond the encoded spread"):
+        jax.block_until_ready(jax.jit(wide)(jnp.float32(5.0)))
+
+
 def test_text_mask_from_a_real_font():
     from jaxfx.text import text_mask
 

@@ -188,7 +188,8 @@ def _decal_layer(albedo: jax.Array, frame: Frame, layer: DecalLayer) -> jax.Arra
     a = jnp.asarray(layer.transform, dtype)
     tex = jnp.asarray(layer.texture, dtype)
     on = frame.prim_id == layer.prim  # the decal takes its uv derivatives from 2 x 2 quads
-    rgba = sdf.decal(tex, suv, a, on, params=layer.style, spread=layer.spread)
+    check = not layer.spread_checked  # a concrete style was checked when the layer was built
+    rgba = sdf.decal(tex, suv, a, on, params=layer.style, spread=layer.spread, layers=layer.layers, check_spread=check)
     return sdf.over(rgba.astype(dtype), albedo)
 
 

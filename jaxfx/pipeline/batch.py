@@ -162,6 +162,16 @@ def _over_items(item: Any, xs: tuple, size: int) -> Any:
     return jax.vmap(item)(*xs)
 
 
+def _sliceable(x: Any) -> Any:
+    """A batched leaf as the host loop slices it: a CPU array as a numpy view of its memory
+    (its slices are views too, and XLA:CPU takes aligned host memory as an argument without a
+    copy), anything else as it is (a slice of a jax.Array is a copy: 25 MB per 960x540 frame)."""
+    if isinstance(x, jax.Array) and x.is_fully_addressable and len(x.devices()) == 1:
+        if next(iter(x.devices())).platform == "cpu":
+            return np.asarray(x)
+    return x
+
+
 def _host_loop(frames, config, params, materials, batch_frames, batch_params, chunk, n):
     """The chunks one after another from Python, each through one compiled chunk program."""
     key = ("host", config, batch_frames, batch_params, chunk)
@@ -184,6 +194,9 @@ def _host_loop(frames, config, params, materials, batch_frames, batch_params, ch
     run = _PROGRAMS[key]
     if batch_frames:
         f_batched, f_shared = eqx.partition(frames, _frame_split(frames)[0])
+        f_batched = jax.tree_util.tree_map(_sliceable, f_batched)
+    if batch_params:
+        params = jax.tree_util.tree_map(_sliceable, params)
     total = -(-n // chunk) * chunk
     outs = []
     for start in range(0, total, chunk):

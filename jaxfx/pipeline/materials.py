@@ -54,6 +54,22 @@ class DecalLayer(eqx.Module):
       transform: ``(2, 3)`` surface uv -> decal uv (:func:`jaxfx.effects.sdf.decal_transform`).
       style: the :class:`~jaxfx.effects.sdf.SDFStyle` (fill, outline, glow, shadow; widths in texels).
       spread: the texture's distance range in texels (static).
+      layers: the style's optional layers (names from :data:`jaxfx.effects.sdf.LAYERS`) the
+        pass computes (static). Default: decided here, at construction, from the style
+        (:func:`jaxfx.effects.sdf.style_layers`: a glow or shadow of alpha 0 is left out), so
+        the program stays the same when the layer's arrays are later traced - an argument of
+        your ``jit``, or :func:`render_batch`'s. Name them to keep a layer that starts at 0
+        (fitting a glow from nothing); a layer left out draws nothing whatever its fields.
+
+    A style given concretely is checked against the spread here (its effects must not reach
+    beyond ``spread`` texels from the edge, :func:`jaxfx.effects.sdf.effect_reach`), and the
+    pass does not check it again; a style traced at construction is checked when rendered
+    (an ``equinox.error_if`` under ``jit``). Values traced later (a fit moving the widths)
+    are not checked: keep them within the spread.
+
+    Raises:
+      TypeError: ``style`` not an SDFStyle.
+      ValueError: unknown ``layers``, a concrete style reaching beyond ``spread``.
     """
 
     prim: int = eqx.field(static=True)
@@ -61,6 +77,27 @@ class DecalLayer(eqx.Module):
     transform: jax.Array
     style: sdf.SDFStyle
     spread: float = eqx.field(static=True, default=4.0)
+    layers: tuple[str, ...] | None = eqx.field(static=True, default=None)
+    spread_checked: bool = eqx.field(static=True, init=False, repr=False)
+
+    def __post_init__(self):
+        if not isinstance(self.style, sdf.SDFStyle):
+            raise TypeError(f"DecalLayer: style must be an SDFStyle, got {type(self.style).__name__}")
+        if self.layers is None:
+            self.layers = sdf.style_layers(self.style)
+        elif isinstance(self.layers, str) or not set(self.layers) <= set(sdf.LAYERS):
+            raise ValueError(f"DecalLayer: layers must be a tuple of names from {sdf.LAYERS}, got {self.layers!r}")
+        else:
+            self.layers = tuple(k for k in sdf.LAYERS if k in self.layers)
+        # checked once here rather than per frame: the pass's run-time check under jit is a
+        # reduction over the frame (measured 1-2% of a whole frame)
+        reach = sdf.effect_reach(self.style, self.layers)
+        self.spread_checked = isinstance(reach, np.ndarray | np.generic | float)
+        if self.spread_checked and float(reach) > self.spread * (1 + 1e-6):
+            raise ValueError(
+                f"DecalLayer: the style's effects reach {float(reach):.4g} texels from the edge, beyond the "
+                f"spread {self.spread:.4g}; encode with a larger spread or narrow the outline/glow/shadow/softness"
+            )
 
 
 class Materials(eqx.Module):

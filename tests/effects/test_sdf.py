@@ -91,6 +91,17 @@ def test_bad_values_and_types_are_named_errors():
         (ValueError, "Circle: radius must be finite and > 0", lambda: sdf.Circle((0.5, 0.5), 0.0)),
         (ValueError, "decal_transform: size must be finite and > 0", lambda: sdf.decal_transform((0, 0), (0, 1))),
         (
+            ValueError,
+            "render: layers must be a tuple",
+            lambda: sdf.render(tex, jnp.zeros((2, 2)), spread=1.0, layers="glow"),
+        ),
+        (
+            ValueError,
+            "decal: layers must be a tuple",
+            lambda: sdf.decal(tex, jnp.zeros((2, 2, 2)), jnp.zeros((2, 3)), spread=1.0, layers=("halo",)),
+        ),
+        (TypeError, "style_layers: params must be an SDFStyle", lambda: sdf.style_layers({})),
+        (
             TypeError,
             "decal: mask must be a bool",
             lambda: sdf.decal(tex, jnp.zeros((2, 2, 2)), jnp.zeros((2, 3)), jnp.ones((2, 2)), spread=1.0),
@@ -419,6 +430,36 @@ def test_effect_wider_than_spread_is_reported(glyph_tex):
     jax.block_until_ready(f(jnp.float32(2.0)))
     with pytest.raises(Exception, match="beyond the encoded spread"):
         jax.block_until_ready(f(jnp.float32(3.5)))
+
+
+def test_layers_left_out_or_kept_whatever_is_traced(glyph_tex):
+    """``layers`` decides which optional layers are computed: the same image as the style
+    without them (their alpha 0, an independent way to draw nothing), a traced style computes
+    both by default, and a named layer is drawn from a traced style as from a concrete one."""
+    uv, dx, dy = plane(24, 2.0)
+    both = sdf.SDFStyle(glow_width=1.0, glow_color=(1, 1, 0, 1), shadow_color=(0, 0, 0, 0.5))
+    no_shadow = eqx.tree_at(lambda s: s.shadow_color, both, (0.0, 0.0, 0.0, 0.0))
+    assert sdf.style_layers(both) == ("glow", "shadow") and sdf.style_layers(no_shadow) == ("glow",)
+    assert sdf.style_layers(sdf.SDFStyle()) == ()  # the default glow and shadow have alpha 0
+    assert sdf.style_layers(sdf.SDFStyle(glow_color=(1, 1, 1, 1))) == ()  # a glow of width 0
+    ref = np.asarray(sdf.render(glyph_tex, uv, dx, dy, no_shadow, spread=3.0))
+    got = np.asarray(sdf.render(glyph_tex, uv, dx, dy, both, spread=3.0, layers=("glow",)))
+    np.testing.assert_array_equal(got, ref)
+    # the reach counts the layers drawn: a shadow softness of 4 reaches 2 texels only when drawn
+    soft = eqx.tree_at(lambda s: s.shadow_softness, both, 4.0)
+    assert float(sdf.effect_reach(soft)) == 2.0 and float(sdf.effect_reach(soft, ("glow",))) == 1.0
+    seen = []
+
+    def traced(style, layers):
+        seen.append(sdf.style_layers(style))
+        return sdf.render(glyph_tex, uv, dx, dy, style, spread=3.0, layers=layers)
+
+    f = jax.jit(traced, static_argnums=1)
+    np.testing.assert_allclose(np.asarray(f(no_shadow, ("glow",))), ref, atol=1e-6)
+    full = np.asarray(sdf.render(glyph_tex, uv, dx, dy, both, spread=3.0))
+    np.testing.assert_allclose(np.asarray(f(both, None)), full, atol=1e-6)
+    assert seen == [("glow", "shadow")] * 2  # traced: both layers count as drawn
+    assert np.abs(full - ref).max() > 0.1  # the shadow shows
 
 
 @pytest.mark.parametrize("dtype", ["float32", "float64"])

@@ -32,7 +32,7 @@ from jaxfx.effects.sdf.art import (
 )
 from jaxfx.effects.sdf.decal import decal, decal_transform
 from jaxfx.effects.sdf.encode import decode, encode, encode_coverage, encode_shapes
-from jaxfx.effects.sdf.render import SDFStyle, effect_reach, over, render
+from jaxfx.effects.sdf.render import LAYERS, SDFStyle, effect_reach, over, render, style_layers
 
 __all__ = [
     "distance_transform",
@@ -51,6 +51,8 @@ __all__ = [
     "encode_shapes",
     "decode",
     "SDFStyle",
+    "LAYERS",
+    "style_layers",
     "effect_reach",
     "render",
     "decal_transform",

@@ -57,3 +57,14 @@ def check_spread(fn: str, spread: Any) -> None:
     if np.ndim(spread) != 0:
         raise ValueError(f"{fn}: spread must be a scalar, got shape {np.shape(spread)}")
     check_finite(fn, "spread", spread, positive=True)
+
+
+LAYERS = ("glow", "shadow")
+
+
+def check_layers(fn: str, layers: Any) -> tuple[str, ...]:
+    """``layers`` (names of a style's optional layers) as a tuple in :data:`LAYERS` order, or a
+    ``ValueError`` naming ``fn``."""
+    if isinstance(layers, str) or not isinstance(layers, (tuple, list)) or not set(layers) <= set(LAYERS):
+        raise ValueError(f"{fn}: layers must be a tuple of names from {LAYERS} (or None), got {layers!r}")
+    return tuple(k for k in LAYERS if k in layers)

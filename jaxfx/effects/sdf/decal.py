@@ -85,6 +85,7 @@ def decal(
     combine: str | None = None,
     units: str = "texels",
     check_spread: bool = True,
+    layers: tuple[str, ...] | None = None,
 ) -> jax.Array:
     """An SDF decal on a surface, per screen pixel, ready to composite (:func:`over`).
 
@@ -105,7 +106,7 @@ def decal(
       transform: (2, 3) surface uv -> decal uv.
       mask: optional (H, W) bool.
       duv_dx, duv_dy: optional (H, W, 2) surface uv derivatives per pixel.
-      params, spread, combine, units, check_spread: as :func:`render`.
+      params, spread, combine, units, check_spread, layers: as :func:`render`.
     Returns:
       (H, W, 4) premultiplied RGBA, the texture's dtype (half precision computed in
       float32).
@@ -137,6 +138,8 @@ def decal(
         _checks.check_shape(fn, "mask", mask, suv.shape[:2])
         if mask.dtype != jnp.bool_:
             raise TypeError(f"{fn}: mask must be a bool array, got {mask.dtype}")
+    if layers is not None:
+        layers = _args.check_layers(fn, layers)
     planes = _decal_uv(suv, a, duv_dx, duv_dy)
 
     def shade(planes):
@@ -152,6 +155,7 @@ def decal(
             units=units,
             wrap="border",
             check_spread=check_spread,
+            layers=layers,
         )
 
     # decal uv in a buffer of its own: XLA:CPU would otherwise recompute the affine map

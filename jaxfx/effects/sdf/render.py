@@ -22,7 +22,7 @@ from jaxfx.effects._fusion import own_buffer
 from jaxfx.effects.sdf import _args
 from jaxfx.effects.sdf import encode as _encode
 
-__all__ = ["SDFStyle", "effect_reach", "render", "over"]
+__all__ = ["SDFStyle", "LAYERS", "style_layers", "effect_reach", "render", "over"]
 
 
 _STYLE_FIELDS = (
@@ -39,6 +39,9 @@ _STYLE_FIELDS = (
     "aa_width",
     "shadow_offset",
 )
+LAYERS = _args.LAYERS
+"""The optional layers of an :class:`SDFStyle` that :func:`render` can leave out of its program,
+``("glow", "shadow")`` (the fill and the outline are always computed)."""
 _WIDTHS = ("dilate", "softness", "outline_inner", "outline_outer", "glow_width", "shadow_softness")
 
 
@@ -116,23 +119,50 @@ def _is_zero(x: Any) -> bool:
     return c is not None and bool(np.all(c == 0))
 
 
-def effect_reach(params: SDFStyle = SDFStyle()) -> Any:
+def style_layers(params: SDFStyle = SDFStyle()) -> tuple[str, ...]:
+    """The optional layers (:data:`LAYERS`) that ``params`` draws: ``"glow"`` unless its
+    alpha or its width is concretely 0, ``"shadow"`` unless its alpha is concretely 0. A
+    traced field counts as drawing (its value is not known while tracing). This is what
+    :func:`render` computes with ``layers=None``.
+
+    Args:
+      params: an :class:`SDFStyle`.
+    Returns:
+      tuple of layer names, in :data:`LAYERS` order.
+    Raises:
+      TypeError: ``params`` not an :class:`SDFStyle`.
+    """
+    if not isinstance(params, SDFStyle):
+        raise TypeError(f"style_layers: params must be an SDFStyle, got {type(params).__name__}")
+    on = {
+        "glow": not _is_zero(params.glow_color[3]) and not _is_zero(params.glow_width),
+        "shadow": not _is_zero(params.shadow_color[3]),
+    }
+    return tuple(k for k in LAYERS if on[k])
+
+
+def effect_reach(params: SDFStyle = SDFStyle(), layers: tuple[str, ...] | None = None) -> Any:
     """How far from the edge, in the style's distance units, the effects of ``params``
     read the distance field: ``max(outline_inner - dilate, dilate + outline_outer +
-    max(glow_width, shadow_softness / 2 if a shadow is drawn)) + softness / 2``.
+    max(glow_width if a glow is drawn, shadow_softness / 2 if a shadow is drawn)) +
+    softness / 2``.
 
     A texture encoded with ``spread`` represents distances up to ``spread`` texels only;
     beyond, the field saturates and the effect is clipped (:func:`render` checks this).
 
     Args:
       params: an :class:`SDFStyle`.
+      layers: the optional layers drawn, as :func:`render`'s ``layers`` (None: those whose
+        alpha is not 0).
     Returns:
       scalar (a numpy value when the fields are concrete, else a JAX array).
     Raises:
       TypeError: ``params`` not an :class:`SDFStyle`.
+      ValueError: ``layers`` not a tuple of names from :data:`LAYERS`.
     """
     if not isinstance(params, SDFStyle):
         raise TypeError(f"effect_reach: params must be an SDFStyle, got {type(params).__name__}")
+    drawn = LAYERS if layers is None else _args.check_layers("effect_reach", layers)
     names = (
         "shadow_color",
         "shadow_softness",
@@ -146,8 +176,8 @@ def effect_reach(params: SDFStyle = SDFStyle()) -> Any:
     vals = [_numerics.concrete(getattr(params, k)) for k in names]
     xp = np if all(v is not None for v in vals) else jnp  # numpy: decided at trace time
     f = dict(zip(names, vals, strict=False)) if xp is np else {k: jnp.asarray(getattr(params, k)) for k in names}
-    shadow = xp.where(f["shadow_color"][3] > 0, 0.5 * f["shadow_softness"], 0.0)
-    glow = xp.where(f["glow_color"][3] > 0, f["glow_width"], 0.0)
+    shadow = xp.where(f["shadow_color"][3] > 0, 0.5 * f["shadow_softness"], 0.0) if "shadow" in drawn else 0.0
+    glow = xp.where(f["glow_color"][3] > 0, f["glow_width"], 0.0) if "glow" in drawn else 0.0
     outer = f["dilate"] + f["outline_outer"] + xp.maximum(glow, shadow)
     inner = f["outline_inner"] - f["dilate"]
     return xp.maximum(xp.maximum(inner, outer), 0.0) + 0.5 * f["softness"]
@@ -233,6 +263,7 @@ def render(
     pixels_per_texel: Any = None,
     wrap: str = "clamp",
     check_spread: bool = True,
+    layers: tuple[str, ...] | None = None,
 ) -> jax.Array:
     """Alpha-tested magnification of an SDF texture with anti-aliasing and effects
     (Green 2007; docs/references.md#signed-distance-fields). Returns premultiplied RGBA (..., 4).
@@ -263,6 +294,13 @@ def render(
     only pixels whose uv lies inside the texture count. :func:`effect_reach` gives the
     reach of a style.
 
+    Layers: the fill and the outline are always computed; the glow and the shadow (the
+    second lookup) only where drawn. By default (``layers=None``) that is decided from the
+    style (:func:`style_layers`): a layer whose alpha is concretely 0 is left out of the
+    program, but a traced style (an argument of your ``jit``) computes both. Pass
+    ``layers`` to fix them: a tuple of names from :data:`LAYERS`, exactly those computed (a
+    layer left out draws nothing and gets no gradient, whatever its fields).
+
     Args:
       texture: (h, w) or (h, w, C) SDF texture in [0, 1] (:func:`encode`, ...).
       uv: (..., 2) texture coordinates of each output pixel.
@@ -275,6 +313,7 @@ def render(
       pixels_per_texel: screen magnification when no derivatives are given.
       wrap: texture wrap mode (``"border"`` for decals: outside is far outside).
       check_spread: report effects wider than the spread (see above).
+      layers: the optional layers to compute (see above); None: :func:`style_layers`.
     Returns:
       (..., 4) premultiplied RGBA, the texture's dtype (half precision computed in
       float32); differentiable in the texture, uv, the derivatives and the style.
@@ -284,7 +323,8 @@ def render(
       ValueError: shapes other than the above, an unknown ``units``, ``wrap`` or
         ``combine`` (or one the channels do not allow), ``spread`` or
         ``pixels_per_texel`` not finite and > 0, conflicting screen-scale arguments, and
-        effects reaching beyond the spread (see above).
+        effects reaching beyond the spread (see above), ``layers`` not a tuple of names
+        from :data:`LAYERS`.
     """
     fn = "render"
     texture = _checks.check_image(fn, _args.as_float_array(fn, "texture", texture), "texture")
@@ -326,12 +366,12 @@ def render(
         raise ValueError(f"{fn}: units='pixels' needs duv_dx/duv_dy or pixels_per_texel")
     if pixels_per_texel is not None:
         _args.check_finite(fn, "pixels_per_texel", pixels_per_texel, positive=True)
-    glow_on = not _is_zero(params.glow_color[3]) and not _is_zero(params.glow_width)
-    shadow_on = not _is_zero(params.shadow_color[3])
+    layers = style_layers(params) if layers is None else _args.check_layers(fn, layers)
+    glow_on, shadow_on = "glow" in layers, "shadow" in layers
     # the spread check, decided at trace time where the numbers are known
     runtime_check = False
     if check_spread:
-        reach, s = _numerics.concrete(effect_reach(params)), _numerics.concrete(spread)
+        reach, s = _numerics.concrete(effect_reach(params, layers)), _numerics.concrete(spread)
         scale = (
             1.0
             if units == "texels"
@@ -445,7 +485,8 @@ def _render_core(tex, uv, duv_dx, duv_dy, ppt, p, spread, *, combine, units, wra
     out = own_buffer(compose, d, aa, to_tex, d_shadow)
     if runtime_check:
         style = SDFStyle(**{k: p[k] for k in _STYLE_FIELDS})
-        reach = jnp.asarray(effect_reach(style), dt) * to_tex
+        drawn = tuple(k for k, on in zip(LAYERS, (glow_on, shadow_on), strict=True) if on)
+        reach = jnp.asarray(effect_reach(style, drawn), dt) * to_tex
         valid = (uv[..., 0] >= 0) & (uv[..., 0] <= 1) & (uv[..., 1] >= 0) & (uv[..., 1] <= 1)  # planes
         bad = jnp.any((reach > spread * (1 + 1e-6)) & valid)
         out = eqx.error_if(
