@@ -179,18 +179,20 @@ def _texture_layer(albedo: jax.Array, frame: Frame, layer: TextureLayer, mip_fil
 def _decal_layer(albedo: jax.Array, frame: Frame, layer: DecalLayer) -> jax.Array:
     """The layer's SDF decal composited ("over") onto ``albedo`` on its primitive's pixels.
 
-    Every pixel is shaded (:func:`jaxfx.effects.sdf.decal` gives exactly 0 off the decal):
-    compacting the few pixels inside the decal's widened rectangle (a ``jnp.nonzero`` gather,
-    then a scatter back) cost more than shading the whole frame
-    (docs/performance.md#the-whole-frame)."""
+    :func:`jaxfx.effects.sdf.decal` with ``onto``: only the tiles of the frame the decal can
+    reach are shaded and composited, the rest of ``albedo`` is not touched (2.8x faster than
+    shading every pixel, for two decals on 2% of a 960x540 frame). Compacting the pixels
+    inside the decal's widened rectangle instead (a ``jnp.nonzero`` gather, then a scatter
+    back) cost more than shading the whole frame (docs/performance.md#the-whole-frame)."""
     dtype = albedo.dtype
     suv = frame.uv.astype(dtype)
     a = jnp.asarray(layer.transform, dtype)
     tex = jnp.asarray(layer.texture, dtype)
     on = frame.prim_id == layer.prim  # the decal takes its uv derivatives from 2 x 2 quads
     check = not layer.spread_checked  # a concrete style was checked when the layer was built
-    rgba = sdf.decal(tex, suv, a, on, params=layer.style, spread=layer.spread, layers=layer.layers, check_spread=check)
-    return sdf.over(rgba.astype(dtype), albedo)
+    return sdf.decal(
+        tex, suv, a, on, params=layer.style, spread=layer.spread, layers=layer.layers, check_spread=check, onto=albedo
+    )
 
 
 def composite_pass(albedo: jax.Array, ao: jax.Array, frame: Frame, params: PipelineParams) -> jax.Array:

@@ -102,6 +102,16 @@ def test_bad_values_and_types_are_named_errors():
         ),
         (TypeError, "style_layers: params must be an SDFStyle", lambda: sdf.style_layers({})),
         (
+            ValueError,
+            "decal: tile must be an even number",
+            lambda: sdf.decal(tex, jnp.zeros((4, 4, 2)), jnp.zeros((2, 3)), spread=1.0, tile=5),
+        ),
+        (
+            ValueError,
+            "decal: onto must be \\(H, W, 3\\) or \\(H, W, 4\\)",
+            lambda: sdf.decal(tex, jnp.zeros((4, 4, 2)), jnp.zeros((2, 3)), spread=1.0, onto=jnp.zeros((4, 5, 3))),
+        ),
+        (
             TypeError,
             "decal: mask must be a bool",
             lambda: sdf.decal(tex, jnp.zeros((2, 2, 2)), jnp.zeros((2, 3)), jnp.ones((2, 2)), spread=1.0),
@@ -552,6 +562,49 @@ def test_decal_outside_and_mask_are_transparent():
         np.asarray(sdf.decal(tex, surface_uv, place, spread=3.0)),
         atol=1e-6,
     )
+
+
+@pytest.mark.parametrize("size", [(40, 56), (41, 57)])
+def test_decal_in_tiles_equals_one_pass(size):
+    """Culled tiles give the one-pass decal: the same premultiplied RGBA, the same image
+    composited with ``onto`` as ``over`` of it, the same gradients, under jit and vmap, for
+    even and odd frames, a shadow reaching out of the decal's rectangle, a mask and a traced
+    style; a style wider than its spread (check_spread=False: its far field is not 0) is
+    not culled."""
+    h, w = size
+    rng = np.random.default_rng(3)
+    tex = sdf.encode_shapes(sdf.glyph("E"), (16, 16), spread=3.0)
+    i, j = np.meshgrid(np.arange(h), np.arange(w), indexing="ij")
+    suv = jnp.asarray(np.stack([j / w * (0.6 + i / h), i / h + 0.1 * j / w], -1), jnp.float32)
+    place = sdf.decal_transform((0.3, 0.6), (0.3, 0.25), rotation=0.4)
+    mask = jnp.asarray(rng.uniform(size=(h, w)) > 0.1)
+    style = sdf.SDFStyle(outline_outer=0.5, shadow_offset=(0.2, 0.15), shadow_color=(0, 0, 0, 0.6))
+    onto = jnp.asarray(rng.uniform(size=(h, w, 3)), jnp.float32)
+
+    def f(place, suv, tile, onto=None, style=style, **kw):
+        return sdf.decal(tex, suv, place, mask, params=style, spread=3.0, tile=tile, onto=onto, **kw)
+
+    ref = np.asarray(f(place, suv, None))
+    assert 0.02 < (ref[..., 3] > 0).mean() < 0.3  # a decal in a corner of the frame
+    tiled = jax.jit(f, static_argnums=2)
+    np.testing.assert_array_equal(np.asarray(tiled(place, suv, 8)), ref)
+    got = np.asarray(tiled(place, suv, 8, onto))
+    np.testing.assert_allclose(got, np.asarray(sdf.over(jnp.asarray(ref), onto)), atol=1e-6)
+    batch = jax.vmap(lambda u: f(place, u, 8))(jnp.stack([suv, suv + 0.05]))
+    np.testing.assert_allclose(np.asarray(batch[1]), np.asarray(f(place, suv + 0.05, None)), atol=1e-6)
+    traced = jax.jit(lambda a: f(place, suv, 8, style=eqx.tree_at(lambda s: s.outline_outer, style, a)))
+    np.testing.assert_array_equal(np.asarray(traced(jnp.float32(0.5))), ref)
+
+    def loss(place, tile):
+        return jnp.sum(f(place, suv, tile, onto) * jnp.asarray([[[0.3, 0.5, 0.2]]]))
+
+    g1, g0 = jax.grad(loss)(place, 8), jax.grad(loss)(place, None)
+    assert np.all(np.isfinite(np.asarray(g1))) and np.abs(np.asarray(g0)).max() > 0
+    np.testing.assert_allclose(np.asarray(g1), np.asarray(g0), rtol=1e-4, atol=1e-4)
+    wide = sdf.SDFStyle(glow_width=6.0, glow_color=(1, 1, 1, 1))  # reaches 6 > 3 texels
+    far = np.asarray(f(place, suv, None, style=wide, check_spread=False))
+    assert far[np.asarray(mask)][:, 3].min() > 0  # it glows everywhere
+    np.testing.assert_array_equal(np.asarray(f(place, suv, 8, style=wide, check_spread=False)), far)
 
 
 @pytest.mark.parametrize("dtype", ["float16", "bfloat16"])

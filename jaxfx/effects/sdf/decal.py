@@ -9,12 +9,13 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax import lax
 
 from jaxfx import _checks, _numerics
 from jaxfx import texture as _texture
 from jaxfx.effects._fusion import own_buffer
 from jaxfx.effects.sdf import _args
-from jaxfx.effects.sdf.render import SDFStyle, render
+from jaxfx.effects.sdf.render import SDFStyle, effect_reach, over, render, style_layers
 
 __all__ = ["decal_transform", "decal"]
 
@@ -86,6 +87,8 @@ def decal(
     units: str = "texels",
     check_spread: bool = True,
     layers: tuple[str, ...] | None = None,
+    onto: jax.Array | None = None,
+    tile: int | None = 128,
 ) -> jax.Array:
     """An SDF decal on a surface, per screen pixel, ready to composite (:func:`over`).
 
@@ -100,6 +103,19 @@ def decal(
     the decal elsewhere. Magnifications from below 1 to 64x and more stay sharp (the
     alpha test on the interpolated distance, Green 2007).
 
+    Culling: a decal usually covers a small part of the frame, and far outside its
+    rectangle it is exactly 0 (every tap reads the border, and the effects reach less than
+    the spread). The frame is cut into ``tile`` x ``tile`` pixel tiles (a ``lax.scan``), and
+    a tile none of whose pixels has its decal uv - or the shadow's lookup - within 2 texels
+    of ``[0, 1]^2`` (where ``mask`` holds) is skipped (a ``lax.cond``; under ``vmap`` both
+    branches run, so a batch costs what one pass does). The result is the one-pass result
+    (the same arithmetic per pixel; odd frames take the quads of the whole frame). Styles
+    that are wider than ``spread`` with ``check_spread=False`` (their far field is not 0)
+    run in one pass. ``onto`` composites the decal onto an image ("over",
+    :func:`~jaxfx.effects.sdf.render.over`) inside the tiles it touches: skipped tiles are
+    not written at all (the pipeline's decal pass; 2.8x faster than the one-pass decal
+    and a separate ``over`` for two decals covering 2% of a 960x540 frame).
+
     Args:
       texture: (h, w) or (h, w, C) SDF texture.
       surface_uv: (H, W, 2) surface uv.
@@ -107,13 +123,17 @@ def decal(
       mask: optional (H, W) bool.
       duv_dx, duv_dy: optional (H, W, 2) surface uv derivatives per pixel.
       params, spread, combine, units, check_spread, layers: as :func:`render`.
+      onto: optional (H, W, 3) RGB or (H, W, 4) premultiplied RGBA image to composite the
+        decal onto.
+      tile: tile size in pixels for culling (even; default 128), or None for one pass over
+        every pixel.
     Returns:
       (H, W, 4) premultiplied RGBA, the texture's dtype (half precision computed in
-      float32).
+      float32); with ``onto``, ``onto`` with the decal composited, ``onto``'s shape and dtype.
     Raises:
-      TypeError: non-float texture, uv, transform or derivatives, a non-bool mask.
-      ValueError: shapes other than the above, one derivative without the other, and as
-        :func:`~jaxfx.effects.sdf.render.render`.
+      TypeError: non-float texture, uv, transform, derivatives or ``onto``, a non-bool mask.
+      ValueError: shapes other than the above, one derivative without the other, an odd or
+        non-positive ``tile``, and as :func:`~jaxfx.effects.sdf.render.render`.
     """
     fn = "decal"
     surface_uv = _args.as_float_array(fn, "surface_uv", surface_uv)
@@ -140,7 +160,16 @@ def decal(
             raise TypeError(f"{fn}: mask must be a bool array, got {mask.dtype}")
     if layers is not None:
         layers = _args.check_layers(fn, layers)
-    planes = _decal_uv(suv, a, duv_dx, duv_dy)
+    if onto is not None:
+        onto = _args.as_float_array(fn, "onto", onto)
+        if onto.shape[:2] != suv.shape[:2] or onto.ndim != 3 or onto.shape[2] not in (3, 4):
+            raise ValueError(
+                f"{fn}: onto must be (H, W, 3) or (H, W, 4) with surface_uv's H, W, got shape {onto.shape}"
+            )
+    if tile is not None:
+        tile = _checks.check_positive_int(fn, "tile", tile)
+        if tile < 2 or tile % 2:
+            raise ValueError(f"{fn}: tile must be an even number of pixels >= 2 (whole 2 x 2 quads), got {tile}")
 
     def shade(planes):
         pair = lambda i: jnp.stack([planes[i], planes[i + 1]], axis=-1)  # noqa: E731
@@ -158,9 +187,75 @@ def decal(
             layers=layers,
         )
 
-    # decal uv in a buffer of its own: XLA:CPU would otherwise recompute the affine map
-    # (and the quad differences) inside every gather tap and tangent (measured 2x)
-    out = own_buffer(shade, planes)
+    def body(suv, mask, duv_dx, duv_dy, below):
+        # decal uv in a buffer of its own: XLA:CPU would otherwise recompute the affine map
+        # (and the quad differences) inside every gather tap and tangent (measured 2x)
+        out = own_buffer(shade, _decal_uv(suv, a, duv_dx, duv_dy))
+        if mask is not None:
+            out = jnp.where(mask[..., None], out, jnp.zeros_like(out))
+        out = out.astype(out_dt)
+        return out if below is None else over(out, below).astype(below.dtype)
+
+    h, w = suv.shape[:2]
+    if tile is None or (h <= tile and w <= tile) or not _zero_far_outside(params, layers, spread, units, check_spread):
+        return body(suv, mask, duv_dx, duv_dy, onto)
+    if duv_dx is None and (h % 2 or w % 2):
+        # an odd frame's last tile would start on an odd row or column: take the quads of
+        # the whole frame (a tile's own quads pair the same pixels only from an even start)
+        duv_dx, duv_dy = _texture.uv_derivatives_quad(suv)
+    return _culled(body, texture.shape[:2], a, suv, mask, duv_dx, duv_dy, onto, params, layers, tile, out_dt)
+
+
+def _zero_far_outside(params: SDFStyle, layers, spread, units: str, check_spread: bool) -> bool:
+    """Whether :func:`decal` gives exactly 0 (leaves ``onto`` as it is) wherever its texture
+    and the shadow's lookup read only the border: the effects reach less than ``spread``
+    (known now, in texels), or they are checked at run time (``check_spread``)."""
+    reach = _numerics.concrete(effect_reach(params, layers if layers is not None else style_layers(params)))
+    s = _numerics.concrete(spread)
+    if units == "texels" and reach is not None and s is not None:
+        return bool(np.all(reach < s))
+    return check_spread
+
+
+def _culled(body, tex_hw, a, suv, mask, duv_dx, duv_dy, onto, params, layers, tile, out_dt):
+    """``body`` on the ``tile`` x ``tile`` tiles of the frame that can see the decal, the
+    others left 0 (or ``onto``): a ``lax.scan`` over the tiles, each a ``lax.cond``. A pixel
+    can see it when its decal uv, or the shadow lookup's, lies within 2 texels of ``[0, 1]^2``
+    (the bilinear footprint; beyond, every tap reads the border) and ``mask`` holds. The last
+    tile of a row or column is moved back to end at the frame's edge (overlapping its
+    neighbour, whose pixels it computes again to the same values: ``onto`` is read, not the
+    running result)."""
+    h, w = suv.shape[:2]
+    th, tw = min(tile, h), min(tile, w)
+    drawn = layers if layers is not None else style_layers(params)
+    dt = suv.dtype
+    margin = [jnp.asarray(2.0 / n, dt) for n in (tex_hw[1], tex_hw[0])]
+    if "shadow" in drawn:
+        off = jnp.abs(jnp.asarray(params.shadow_offset, dt))
+        margin = [margin[0] + off[0], margin[1] + off[1]]
+    x, y = suv[..., 0], suv[..., 1]
+    visible = jnp.isfinite(x) & jnp.isfinite(y)
+    for i in range(2):
+        d = a[i, 0] * x + a[i, 1] * y + a[i, 2]
+        visible = visible & (d >= -margin[i]) & (d <= 1 + margin[i])
     if mask is not None:
-        out = jnp.where(mask[..., None], out, jnp.zeros_like(out))
-    return out.astype(out_dt)
+        visible = visible & mask
+    starts = np.array([(min(r, h - th), min(c, w - tw)) for r in range(0, h, th) for c in range(0, w, tw)], np.int32)
+
+    def cut(x, r, c):
+        return None if x is None else lax.dynamic_slice(x, (r, c) + (0,) * (x.ndim - 2), (th, tw) + x.shape[2:])
+
+    def step(res, rc):
+        r, c = rc[0], rc[1]
+        seen = jnp.any(cut(visible, r, c))
+
+        def draw(res, *full):
+            return lax.dynamic_update_slice(res, body(*(cut(v, r, c) for v in full)), (r, c, 0))
+
+        # the tile's inputs cut and its result written inside the branch: a skipped tile
+        # costs nothing and passes the result on untouched (XLA updates it in place); cut
+        # outside, or written back in every step, cost the pass 1.3x and 1.22x
+        return lax.cond(seen, draw, lambda res, *_: res, res, suv, mask, duv_dx, duv_dy, onto), None
+
+    init = onto if onto is not None else jnp.zeros((h, w, 4), out_dt)
+    return lax.scan(step, init, jnp.asarray(starts))[0]
