@@ -594,6 +594,7 @@ def test_decal_in_tiles_equals_one_pass(size):
     np.testing.assert_allclose(np.asarray(batch[1]), np.asarray(f(place, suv + 0.05, None)), atol=1e-6)
     traced = jax.jit(lambda a: f(place, suv, 8, style=eqx.tree_at(lambda s: s.outline_outer, style, a)))
     np.testing.assert_array_equal(np.asarray(traced(jnp.float32(0.5))), ref)
+    assert "scan" in str(traced.trace(jnp.float32(0.5)).jaxpr)  # a traced style is culled too
 
     def loss(place, tile):
         return jnp.sum(f(place, suv, tile, onto) * jnp.asarray([[[0.3, 0.5, 0.2]]]))
@@ -605,6 +606,8 @@ def test_decal_in_tiles_equals_one_pass(size):
     far = np.asarray(f(place, suv, None, style=wide, check_spread=False))
     assert far[np.asarray(mask)][:, 3].min() > 0  # it glows everywhere
     np.testing.assert_array_equal(np.asarray(f(place, suv, 8, style=wide, check_spread=False)), far)
+    glow = jax.jit(lambda g: f(place, suv, 8, style=eqx.tree_at(lambda s: s.glow_width, wide, g), check_spread=False))
+    np.testing.assert_allclose(np.asarray(glow(jnp.float32(6.0))), far, atol=1e-6)  # traced: every tile
 
 
 @pytest.mark.parametrize("dtype", ["float16", "bfloat16"])

@@ -109,12 +109,13 @@ def decal(
     a tile none of whose pixels has its decal uv - or the shadow's lookup - within 2 texels
     of ``[0, 1]^2`` (where ``mask`` holds) is skipped (a ``lax.cond``; under ``vmap`` both
     branches run, so a batch costs what one pass does). The result is the one-pass result
-    (the same arithmetic per pixel; odd frames take the quads of the whole frame). Styles
-    that are wider than ``spread`` with ``check_spread=False`` (their far field is not 0)
-    run in one pass. ``onto`` composites the decal onto an image ("over",
-    :func:`~jaxfx.effects.sdf.render.over`) inside the tiles it touches: skipped tiles are
-    not written at all (the pipeline's decal pass; 2.8x faster than the one-pass decal
-    and a separate ``over`` for two decals covering 2% of a 960x540 frame).
+    (the same arithmetic per pixel; odd frames take the quads of the whole frame). A style
+    reaching as far as the spread (its far field is not 0: ``check_spread=False``) runs in
+    one pass (traced: every tile is taken), as does ``units="pixels"``. ``onto`` composites
+    the decal onto an image ("over", :func:`~jaxfx.effects.sdf.render.over`) inside the
+    tiles it touches: skipped tiles are not written at all (the pipeline's decal pass; 2.8x
+    faster than the one-pass decal and a separate ``over`` for two decals covering 2% of a
+    960x540 frame).
 
     Args:
       texture: (h, w) or (h, w, C) SDF texture.
@@ -197,34 +198,39 @@ def decal(
         return out if below is None else over(out, below).astype(below.dtype)
 
     h, w = suv.shape[:2]
-    if tile is None or (h <= tile and w <= tile) or not _zero_far_outside(params, layers, spread, units, check_spread):
+    far_zero = _far_field_zero(params, layers, spread, units)
+    if tile is None or (h <= tile and w <= tile) or far_zero is False:
         return body(suv, mask, duv_dx, duv_dy, onto)
     if duv_dx is None and (h % 2 or w % 2):
         # an odd frame's last tile would start on an odd row or column: take the quads of
         # the whole frame (a tile's own quads pair the same pixels only from an even start)
         duv_dx, duv_dy = _texture.uv_derivatives_quad(suv)
-    return _culled(body, texture.shape[:2], a, suv, mask, duv_dx, duv_dy, onto, params, layers, tile, out_dt)
+    return _culled(body, texture.shape[:2], a, suv, mask, duv_dx, duv_dy, onto, params, layers, tile, out_dt, far_zero)
 
 
-def _zero_far_outside(params: SDFStyle, layers, spread, units: str, check_spread: bool) -> bool:
-    """Whether :func:`decal` gives exactly 0 (leaves ``onto`` as it is) wherever its texture
-    and the shadow's lookup read only the border: the effects reach less than ``spread``
-    (known now, in texels), or they are checked at run time (``check_spread``)."""
-    reach = _numerics.concrete(effect_reach(params, layers if layers is not None else style_layers(params)))
-    s = _numerics.concrete(spread)
-    if units == "texels" and reach is not None and s is not None:
-        return bool(np.all(reach < s))
-    return check_spread
+def _far_field_zero(params: SDFStyle, layers, spread, units: str) -> Any:
+    """Whether :func:`decal` is 0 wherever its texture (and the shadow's lookup) reads only
+    the border: its effects reach less than ``spread`` texels (then the decoded distance
+    ``-spread`` is outside every ramp but the AA floor's, ``1e-3 aa_width`` texels per
+    pixel). A bool when known while tracing, else a traced bool (the tiles test it at run
+    time); False with ``units="pixels"``, whose widths grow with each pixel's footprint."""
+    if units == "pixels":  # widths scale with each pixel's footprint: not bounded far away
+        return False
+    reach = effect_reach(params, layers if layers is not None else style_layers(params))
+    c, s = _numerics.concrete(reach), _numerics.concrete(spread)
+    if c is not None and s is not None:
+        return bool(np.all(c < s))
+    return jnp.asarray(reach) < jnp.asarray(spread)
 
 
-def _culled(body, tex_hw, a, suv, mask, duv_dx, duv_dy, onto, params, layers, tile, out_dt):
+def _culled(body, tex_hw, a, suv, mask, duv_dx, duv_dy, onto, params, layers, tile, out_dt, far_zero):
     """``body`` on the ``tile`` x ``tile`` tiles of the frame that can see the decal, the
     others left 0 (or ``onto``): a ``lax.scan`` over the tiles, each a ``lax.cond``. A pixel
     can see it when its decal uv, or the shadow lookup's, lies within 2 texels of ``[0, 1]^2``
-    (the bilinear footprint; beyond, every tap reads the border) and ``mask`` holds. The last
-    tile of a row or column is moved back to end at the frame's edge (overlapping its
-    neighbour, whose pixels it computes again to the same values: ``onto`` is read, not the
-    running result)."""
+    (the bilinear footprint; beyond, every tap reads the border) and ``mask`` holds; every
+    pixel can when ``far_zero`` (traced) is False. The last tile of a row or column is moved
+    back to end at the frame's edge (overlapping its neighbour, whose pixels it computes
+    again to the same values: ``onto`` is read, not the running result)."""
     h, w = suv.shape[:2]
     th, tw = min(tile, h), min(tile, w)
     drawn = layers if layers is not None else style_layers(params)
@@ -248,6 +254,8 @@ def _culled(body, tex_hw, a, suv, mask, duv_dx, duv_dy, onto, params, layers, ti
     def step(res, rc):
         r, c = rc[0], rc[1]
         seen = jnp.any(cut(visible, r, c))
+        if not isinstance(far_zero, bool):  # traced: every tile when the field may not be 0
+            seen = seen | ~far_zero
 
         def draw(res, *full):
             return lax.dynamic_update_slice(res, body(*(cut(v, r, c) for v in full)), (r, c, 0))
