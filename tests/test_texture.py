@@ -552,12 +552,12 @@ def test_pipeline_texture_pass_samples_every_layer_as_sample_mip_and_sample():
     np.testing.assert_allclose(got, ref, atol=2e-5)
 
 
-def _two_layers(dtype=np.float32):
+def _two_layers(dtype=np.float32, shapes=((8, 8), (4, 8))):
     """Two RGB pyramids (repeat/linear, clamp/nearest), a layer map and uv with minified and
     magnified pixels (shared by the sample_layers tests: one compiled program per dtype)."""
     h, w = 8, 12
     rng = np.random.default_rng(5)
-    pyr = [T.mip_pyramid(jnp.asarray(rng.uniform(0, 1, s + (3,)), dtype)) for s in ((8, 8), (4, 8))]
+    pyr = [T.mip_pyramid(jnp.asarray(rng.uniform(0, 1, s + (3,)), dtype)) for s in shapes]
     i, j = np.meshgrid(np.arange(h), np.arange(w), indexing="ij")
     uv = np.stack([j / w * (0.2 + i**2 / 5.0), i / h * (0.2 + i / 3.0)], -1).astype(dtype)
     layer = (j >= w // 2).astype(np.int32)
@@ -565,11 +565,12 @@ def _two_layers(dtype=np.float32):
     return pyr, scales, ["linear", "nearest"], ["repeat", "clamp"], layer, uv
 
 
-def test_sample_layers_equals_each_texture_sampled_alone_under_jit_and_vmap():
+@pytest.mark.parametrize("shapes", [((8, 8), (4, 8)), ((8, 8), (8, 8))])  # the second: tables by level
+def test_sample_layers_equals_each_texture_sampled_alone_under_jit_and_vmap(shapes):
     # reference: each layer's pixels from the public sample_mip (trilinear) where minified and
     # sample (its filter) where magnified, at the scaled uv (both tested above against
     # map_coordinates and the numpy GL formulas)
-    pyr, scales, filters, wraps, layer, uv = _two_layers()
+    pyr, scales, filters, wraps, layer, uv = _two_layers(shapes=shapes)
     f = jax.jit(lambda uv: T.sample_layers(pyr, scales, filters, wraps, layer, uv))
     got = np.asarray(f(jnp.asarray(uv)))
     ref = np.zeros_like(got)

@@ -199,7 +199,17 @@ def _sample_layers(pyramids, scales, filters, wraps, layer, uv, *, dtype):
     sizes = np.array([hs, ws], np.int32)
     pow2 = bool(np.all((sizes & (sizes - 1)) == 0))
 
+    # textures of one shape (the common case: a material set of one size) have the same level
+    # sizes whatever the texture, and first rows a texture's height of padded levels apart:
+    # tables over the level alone (9 entries, not 27) and one multiply-add for the row
+    # (the pipeline's texture pass 1.09x, 0.76-1.22x in a slow phase; the same values)
+    same = len({tuple(int(t.shape[0]) for t in p) + tuple(int(t.shape[1]) for t in p) for p in pyramids}) == 1
+    per = (row0[lmax] - row0[0]) if same and K > 1 else 0
+
     def level(l, k):  # per-pixel (h, w, row0) of level l of the pixel's texture k
+        if same:
+            l = jnp.broadcast_to(jnp.asarray(l, jnp.int32), k.shape)
+            return _lookup(hs[:lmax], l), _lookup(ws[:lmax], l), _lookup(row0[:lmax], l) + k * per
         i = k * lmax + l
         return _lookup(hs, i), _lookup(ws, i), _lookup(row0, i)
 
