@@ -602,6 +602,11 @@ def test_decal_in_tiles_equals_one_pass(size):
     g1, g0 = jax.grad(loss)(place, 8), jax.grad(loss)(place, None)
     assert np.all(np.isfinite(np.asarray(g1))) and np.abs(np.asarray(g0)).max() > 0
     np.testing.assert_allclose(np.asarray(g1), np.asarray(g0), rtol=1e-4, atol=1e-4)
+    # gradients of a batch (the tiles' predicate is one for the batch under vmap)
+    shifted = jnp.stack([place, place.at[0, 2].add(0.4)])  # the second decal elsewhere
+    gb = jax.grad(lambda p: jnp.sum(jax.vmap(lambda q: loss(q, 8))(p)))(shifted)
+    np.testing.assert_allclose(np.asarray(gb[0]), np.asarray(g0), rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(np.asarray(gb[1]), np.asarray(jax.grad(loss)(shifted[1], None)), rtol=1e-4, atol=1e-4)
     wide = sdf.SDFStyle(glow_width=6.0, glow_color=(1, 1, 1, 1))  # reaches 6 > 3 texels
     far = np.asarray(f(place, suv, None, style=wide, check_spread=False))
     assert far[np.asarray(mask)][:, 3].min() > 0  # it glows everywhere

@@ -107,8 +107,8 @@ def decal(
     rectangle it is exactly 0 (every tap reads the border, and the effects reach less than
     the spread). The frame is cut into ``tile`` x ``tile`` pixel tiles (a ``lax.scan``), and
     a tile none of whose pixels has its decal uv - or the shadow's lookup - within 2 texels
-    of ``[0, 1]^2`` (where ``mask`` holds) is skipped (a ``lax.cond``; under ``vmap`` both
-    branches run, so a batch costs what one pass does). The result is the one-pass result
+    of ``[0, 1]^2`` (where ``mask`` holds) is skipped (a ``lax.cond``; under ``vmap``, a tile
+    that one item of the batch sees is computed for all). The result is the one-pass result
     (the same arithmetic per pixel; odd frames take the quads of the whole frame). A style
     reaching as far as the spread (its far field is not 0: ``check_spread=False``) runs in
     one pass (traced: every tile is taken), as does ``units="pixels"``. ``onto`` composites
@@ -223,6 +223,21 @@ def _far_field_zero(params: SDFStyle, layers, spread, units: str) -> Any:
     return jnp.asarray(reach) < jnp.asarray(spread)
 
 
+@jax.custom_batching.custom_vmap
+def _any_item(x: jax.Array) -> jax.Array:
+    """``jnp.any(x)``; under ``vmap``, any over the batch too (one unbatched bool). A tile's
+    ``cond`` then stays a ``cond`` for a batch: it runs for every item when one item sees the
+    tile (the others' decal there is exactly 0, so their image is unchanged), where a batched
+    predicate would make it a select over the whole image per tile (3.7x one pass, measured
+    with 4 frames of 960x540). The input is a bool mask: no gradient passes through it."""
+    return jnp.any(x)
+
+
+@_any_item.def_vmap
+def _any_item_vmap(axis_size, in_batched, x):
+    return jnp.any(x), False
+
+
 def _culled(body, tex_hw, a, suv, mask, duv_dx, duv_dy, onto, params, layers, tile, out_dt, far_zero):
     """``body`` on the ``tile`` x ``tile`` tiles of the frame that can see the decal, the
     others left 0 (or ``onto``): a ``lax.scan`` over the tiles, each a ``lax.cond``. A pixel
@@ -253,9 +268,10 @@ def _culled(body, tex_hw, a, suv, mask, duv_dx, duv_dy, onto, params, layers, ti
 
     def step(res, rc):
         r, c = rc[0], rc[1]
-        seen = jnp.any(cut(visible, r, c))
+        here = cut(visible, r, c)
         if not isinstance(far_zero, bool):  # traced: every tile when the field may not be 0
-            seen = seen | ~far_zero
+            here = here | ~far_zero
+        seen = _any_item(here)
 
         def draw(res, *full):
             return lax.dynamic_update_slice(res, body(*(cut(v, r, c) for v in full)), (r, c, 0))
