@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxfx import _checks, texture
+from jaxfx import _checks, _numerics, texture
 from jaxfx.effects import sdf
 from jaxfx.pipeline._common import f32
 from jaxfx.pipeline.config import PipelineConfig
@@ -89,10 +89,11 @@ class DecalLayer(eqx.Module):
             raise ValueError(f"DecalLayer: layers must be a tuple of names from {sdf.LAYERS}, got {self.layers!r}")
         else:
             self.layers = tuple(k for k in sdf.LAYERS if k in self.layers)
-        # checked once here rather than per frame: the pass's run-time check under jit is a
-        # reduction over the frame (measured 1-2% of a whole frame)
-        reach = sdf.effect_reach(self.style, self.layers)
-        self.spread_checked = isinstance(reach, np.ndarray | np.generic | float)
+        # checked once here rather than per frame: the pass's run-time check under jit is an
+        # error_if over the frame (about 4 % of the texture + decal passes, 1.06x -> 1.02x in
+        # one interleaved run on a slow phase)
+        reach = _numerics.concrete(sdf.effect_reach(self.style, self.layers))
+        self.spread_checked = reach is not None
         if self.spread_checked and float(reach) > self.spread * (1 + 1e-6):
             raise ValueError(
                 f"DecalLayer: the style's effects reach {float(reach):.4g} texels from the edge, beyond the "

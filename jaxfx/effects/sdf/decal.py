@@ -159,8 +159,10 @@ def decal(
         _checks.check_shape(fn, "mask", mask, suv.shape[:2])
         if mask.dtype != jnp.bool_:
             raise TypeError(f"{fn}: mask must be a bool array, got {mask.dtype}")
-    if layers is not None:
-        layers = _args.check_layers(fn, layers)
+    if not isinstance(params, SDFStyle):
+        raise TypeError(f"{fn}: params must be an SDFStyle, got {type(params).__name__}")
+    # the optional layers drawn, decided once for render, the far-field test and the tiles
+    layers = style_layers(params) if layers is None else _args.check_layers(fn, layers)
     if onto is not None:
         onto = _args.as_float_array(fn, "onto", onto)
         if onto.shape[:2] != suv.shape[:2] or onto.ndim != 3 or onto.shape[2] not in (3, 4):
@@ -208,7 +210,7 @@ def decal(
     return _culled(body, texture.shape[:2], a, suv, mask, duv_dx, duv_dy, onto, params, layers, tile, out_dt, far_zero)
 
 
-def _far_field_zero(params: SDFStyle, layers, spread, units: str) -> Any:
+def _far_field_zero(params: SDFStyle, layers: tuple[str, ...], spread, units: str) -> Any:
     """Whether :func:`decal` is 0 wherever its texture (and the shadow's lookup) reads only
     the border: its effects reach less than ``spread`` texels (then the decoded distance
     ``-spread`` is outside every ramp but the AA floor's, ``1e-3 aa_width`` texels per
@@ -216,7 +218,7 @@ def _far_field_zero(params: SDFStyle, layers, spread, units: str) -> Any:
     time); False with ``units="pixels"``, whose widths grow with each pixel's footprint."""
     if units == "pixels":  # widths scale with each pixel's footprint: not bounded far away
         return False
-    reach = effect_reach(params, layers if layers is not None else style_layers(params))
+    reach = effect_reach(params, layers)
     c, s = _numerics.concrete(reach), _numerics.concrete(spread)
     if c is not None and s is not None:
         return bool(np.all(c < s))
@@ -248,10 +250,9 @@ def _culled(body, tex_hw, a, suv, mask, duv_dx, duv_dy, onto, params, layers, ti
     again to the same values: ``onto`` is read, not the running result)."""
     h, w = suv.shape[:2]
     th, tw = min(tile, h), min(tile, w)
-    drawn = layers if layers is not None else style_layers(params)
     dt = suv.dtype
     margin = [jnp.asarray(2.0 / n, dt) for n in (tex_hw[1], tex_hw[0])]
-    if "shadow" in drawn:
+    if "shadow" in layers:
         off = jnp.abs(jnp.asarray(params.shadow_offset, dt))
         margin = [margin[0] + off[0], margin[1] + off[1]]
     x, y = suv[..., 0], suv[..., 1]

@@ -367,7 +367,6 @@ def render(
     if pixels_per_texel is not None:
         _args.check_finite(fn, "pixels_per_texel", pixels_per_texel, positive=True)
     layers = style_layers(params) if layers is None else _args.check_layers(fn, layers)
-    glow_on, shadow_on = "glow" in layers, "shadow" in layers
     # the spread check, decided at trace time where the numbers are known
     runtime_check = False
     if check_spread:
@@ -412,15 +411,14 @@ def render(
         combine=combine,
         units=units,
         wrap=wrap,
-        glow_on=glow_on,
-        shadow_on=shadow_on,
+        layers=layers,
         runtime_check=runtime_check,
     )
     return out.astype(out_dt)
 
 
-@functools.partial(jax.jit, static_argnames=("combine", "units", "wrap", "glow_on", "shadow_on", "runtime_check"))
-def _render_core(tex, uv, duv_dx, duv_dy, ppt, p, spread, *, combine, units, wrap, glow_on, shadow_on, runtime_check):
+@functools.partial(jax.jit, static_argnames=("combine", "units", "wrap", "layers", "runtime_check"))
+def _render_core(tex, uv, duv_dx, duv_dy, ppt, p, spread, *, combine, units, wrap, layers, runtime_check):
     """The arithmetic of :func:`render` (jitted: one compile per shape, also for eager
     callers; inlined into an enclosing jit)."""
     dt = tex.dtype
@@ -450,7 +448,7 @@ def _render_core(tex, uv, duv_dx, duv_dy, ppt, p, spread, *, combine, units, wra
             rho = None
             aa = jnp.zeros((), dt)
     to_tex = rho if units == "pixels" else jnp.ones((), dt)
-    d_shadow = distance(uv - _lead(p["shadow_offset"], uv.ndim)) if shadow_on else None
+    d_shadow = distance(uv - _lead(p["shadow_offset"], uv.ndim)) if "shadow" in layers else None
 
     def compose(d, aa, to_tex, d_shadow):
         w = {k: p[k] * to_tex for k in _WIDTHS}
@@ -467,10 +465,10 @@ def _render_core(tex, uv, duv_dx, duv_dy, ppt, p, spread, *, combine, units, wra
         alpha = (oc[3] + share * (fc[3] - oc[3])) * outer
         rgb = [(oc[c] + share * (fc[c] - oc[c])) * alpha for c in range(3)]
         below = []  # (premultiplied rgb planes, alpha plane), top to bottom
-        if glow_on:
+        if "glow" in layers:
             glow = p["glow_color"][3] * _smoothstep(-(w["outline_outer"] + w["glow_width"]), -w["outline_outer"], de)
             below.append(([p["glow_color"][c] * glow for c in range(3)], glow))
-        if shadow_on:
+        if "shadow" in layers:
             ds = d_shadow + w["dilate"] + w["outline_outer"]
             shadow = p["shadow_color"][3] * _ramp(ds, width + w["shadow_softness"])
             below.append(([p["shadow_color"][c] * shadow for c in range(3)], shadow))
@@ -485,8 +483,7 @@ def _render_core(tex, uv, duv_dx, duv_dy, ppt, p, spread, *, combine, units, wra
     out = own_buffer(compose, d, aa, to_tex, d_shadow)
     if runtime_check:
         style = SDFStyle(**{k: p[k] for k in _STYLE_FIELDS})
-        drawn = tuple(k for k, on in zip(LAYERS, (glow_on, shadow_on), strict=True) if on)
-        reach = jnp.asarray(effect_reach(style, drawn), dt) * to_tex
+        reach = jnp.asarray(effect_reach(style, layers), dt) * to_tex
         valid = (uv[..., 0] >= 0) & (uv[..., 0] <= 1) & (uv[..., 1] >= 0) & (uv[..., 1] <= 1)  # planes
         bad = jnp.any((reach > spread * (1 + 1e-6)) & valid)
         out = eqx.error_if(
