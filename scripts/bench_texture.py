@@ -24,7 +24,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
-from benchlib import PASS_STEPS, Case, full_and_pruned, textured_frame
+from benchlib import PASS_STEPS, Case, frame_jit, full_and_pruned, textured_frame
 from benchlib import baseline as _baseline
 from jax.scipy.ndimage import map_coordinates
 
@@ -53,7 +53,7 @@ def pipeline_pass_cases(quick: bool) -> list[Case]:
         full, _ = full_and_pruned(pl, scene)
         for step, change in PASS_STEPS:
             cfg = full.replace(**change)
-            f = jax.jit(lambda fr, c=cfg, m=materials, pl=pl: pl.render_frame(fr, c, None, m)["color"])
+            f = frame_jit(lambda fr, c=cfg, m=materials, pl=pl: pl.render_frame(fr, c, None, m)["color"])
             out.append(
                 Case(f"pipeline frame {w}x{h}", f"{step}{label}", lambda f=f, fr=frame: f(fr), work=1, unit="frames")
             )
@@ -73,7 +73,7 @@ def pipeline_pass_cases(quick: bool) -> list[Case]:
         albedo_only = pl.config_from_scene(scene, outputs=("albedo",), estimator=None)
         for tag, change in (("texture", dict(decals=False)), ("decals", dict(texture=False))):
             cfg = albedo_only.replace(**change)
-            f = jax.jit(lambda fr, c=cfg, m=materials, pl=pl: pl.render_frame(fr, c, None, m)["albedo"])
+            f = frame_jit(lambda fr, c=cfg, m=materials, pl=pl: pl.render_frame(fr, c, None, m)["albedo"])
             out.append(
                 Case(
                     f"pipeline {tag} pass {w}x{h}", f"jaxfx{label}", lambda f=f, fr=frame: f(fr), work=1, unit="frames"

@@ -34,6 +34,7 @@ import numpy as np
 
 from jaxfx.io import atomic_write
 from jaxfx.report import machine_info, machine_line
+from jaxfx.xla import COMPUTE_OPTIONS
 
 __all__ = [
     "Case",
@@ -187,6 +188,13 @@ def textured_frame(pkg: Any, w: int, h: int) -> tuple[Any, Any, Any, Any]:
     return pipeline, scene, frame, pipeline.materials_from_scene(scene)
 
 
+def frame_jit(fn: Callable) -> Callable:
+    """``jax.jit(fn)`` with :data:`jaxfx.xla.COMPUTE_OPTIONS`, as ``render_batch`` compiles its
+    programs: the whole-frame rows (also of the baseline packages: the same options either
+    side, so a ``before`` ratio is the code's)."""
+    return jax.jit(fn, compiler_options=COMPUTE_OPTIONS)
+
+
 def full_and_pruned(pipeline: Any, scene: Any) -> tuple[Any, Any]:
     """The whole-frame configurations timed: full (texture + decals + gtao + bilateral, colour
     out) and pruned (gtao + bilateral, AO out only)."""
@@ -234,7 +242,10 @@ def pipeline_cases(quick: bool) -> list[Case]:
         (("full", full, 3 * px), ("pruned (gtao + bilateral, AO only)", pruned, px))
     ):
         params = pipeline.default_params(cfg)
-        f1 = jax.jit(lambda fr, pr, c=cfg: pipeline.render_frame(fr, c, pr, materials))
+        # compiled as render_batch compiles its programs (jaxfx.xla's options: 512-bit vectors
+        # on AVX-512), and once at XLA's default beside it
+        f1 = frame_jit(lambda fr, pr, c=cfg: pipeline.render_frame(fr, c, pr, materials))
+        f1_default = jax.jit(lambda fr, pr, c=cfg: pipeline.render_frame(fr, c, pr, materials))
         # called from Python, as a user does: the host loop runs the single-frame program per
         # frame at this size (inside a jit it would be the device loop, lax.map)
         fb = lambda fr, pr, c=cfg: pipeline.render_batch(fr, c, pr, materials)  # noqa: E731
@@ -242,8 +253,19 @@ def pipeline_cases(quick: bool) -> list[Case]:
         out.append(
             Case(group, "batch 1", lambda f=f1, p=params: f(frame, p), work=1, unit="frames", bytes=g_in + out_bytes)
         )
+        if tag == "full":
+            out.append(
+                Case(
+                    group,
+                    "batch 1, XLA default",
+                    lambda f=f1_default, p=params: f(frame, p),
+                    work=1,
+                    unit="frames",
+                    bytes=g_in + out_bytes,
+                )
+            )
         if old is not None:
-            o_f = jax.jit(lambda fr, pr, c=o_cfgs[k]: o_pl.render_frame(fr, c, pr, o_mat))
+            o_f = frame_jit(lambda fr, pr, c=o_cfgs[k]: o_pl.render_frame(fr, c, pr, o_mat))
             out.append(
                 Case(
                     group,
@@ -268,7 +290,7 @@ def pipeline_cases(quick: bool) -> list[Case]:
     for name, change in PASS_STEPS:
         cfg = full.replace(**change)
         params = pipeline.default_params(cfg)
-        f = jax.jit(lambda fr, pr, c=cfg: pipeline.render_frame(fr, c, pr, materials))
+        f = frame_jit(lambda fr, pr, c=cfg: pipeline.render_frame(fr, c, pr, materials))
         out.append(Case(group, name, lambda f=f, p=params: f(frame, p), work=1, unit="frames"))
     return out
 

@@ -17,6 +17,7 @@ from jaxfx.pipeline.config import PipelineConfig
 from jaxfx.pipeline.frame import Frame
 from jaxfx.pipeline.params import PipelineParams, default_params
 from jaxfx.pipeline.render import render_frame
+from jaxfx.xla import compute_jit
 
 __all__ = [
     "render_batch",
@@ -80,7 +81,10 @@ def render_batch(
     run. Under ``jax.distributed`` (several processes, each with its devices) pass a mesh over
     ``jax.devices()`` and the same inputs on every process; the result is a global array, each
     process holding its devices' shards (gather with
-    ``jax.experimental.multihost_utils.process_allgather``).
+    ``jax.experimental.multihost_utils.process_allgather``). Its programs are compiled with
+    :data:`jaxfx.xla.COMPUTE_OPTIONS` (512-bit vectors where the CPU has AVX-512: the whole
+    frame 1.18x faster there, no pass slower; docs/performance.md#cpu-features); jit
+    :func:`render_frame` yourself with :func:`jaxfx.xla.compute_jit` for the same.
 
     Args:
       frames: a :class:`Frame` whose arrays have a leading batch axis (:func:`stack_frames`;
@@ -190,7 +194,7 @@ def _host_loop(frames, config, params, materials, batch_frames, batch_params, ch
 
             return _over_items(item, (batched, p_b), chunk)
 
-        _PROGRAMS[key] = jax.jit(chunk_fn)
+        _PROGRAMS[key] = compute_jit(chunk_fn)
     run = _PROGRAMS[key]
     if batch_frames:
         f_batched, f_shared = eqx.partition(frames, _frame_split(frames)[0])
@@ -266,6 +270,6 @@ def _batch_program(config, batch_frames, batch_params, chunk, n_dev, total, n, m
         out = _over_items(lambda *x: step(x), xs, 1) if steps == 1 else jax.lax.map(step, xs)
         return {k: constrain(v.reshape((total,) + v.shape[2:]), P(axis))[:n] for k, v in out.items()}
 
-    prog = jax.jit(body)
+    prog = compute_jit(body)
     _PROGRAMS[key] = prog
     return prog
