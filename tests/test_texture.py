@@ -559,7 +559,8 @@ def _two_layers(dtype=np.float32, shapes=((8, 8), (4, 8))):
     rng = np.random.default_rng(5)
     pyr = [T.mip_pyramid(jnp.asarray(rng.uniform(0, 1, s + (3,)), dtype)) for s in shapes]
     i, j = np.meshgrid(np.arange(h), np.arange(w), indexing="ij")
-    uv = np.stack([j / w * (0.2 + i**2 / 5.0), i / h * (0.2 + i / 3.0)], -1).astype(dtype)
+    jj = j % (w // 2)  # each half of the columns the same ramps: both layers minified and magnified
+    uv = np.stack([jj / w * (0.2 + i**2 / 5.0), i / h * (0.2 + i / 3.0)], -1).astype(dtype)
     layer = (j >= w // 2).astype(np.int32)
     scales = [np.asarray([1.0, 1.5], dtype), np.asarray([2.0, 1.0], dtype)]
     return pyr, scales, ["linear", "nearest"], ["repeat", "clamp"], layer, uv
@@ -582,7 +583,7 @@ def test_sample_layers_equals_each_texture_sampled_alone_under_jit_and_vmap(shap
         mag = T.sample(pyr[k][0], suv, filter=filters[k], wrap=wraps[k])
         ref = np.where((layer == k)[..., None], np.where(np.asarray(lod)[..., None] > 0, mip, mag), ref)
         lods.append(np.asarray(lod)[layer == k])
-    assert np.max(np.concatenate(lods)) > 1 and np.min(np.concatenate(lods)) < 0  # both kinds of pixel
+    assert all(np.max(d) > 1 and np.min(d) < 0 for d in lods)  # both kinds of pixel in each layer
     np.testing.assert_allclose(got, ref, atol=2e-5)
     assert got.shape == (8, 12, 3) and got.dtype == np.float32
     batch = jnp.stack([jnp.asarray(uv), jnp.asarray(uv) + 0.25])

@@ -246,10 +246,20 @@ def _sample_layers(pyramids, scales, filters, wraps, layer, uv, *, dtype):
         x, y = _numerics.materialize((x - shift, y - shift))
         return pl, x, y, fx & fy
 
-    def bilinear(pl, x, y):
+    def bilinear(pl, x, y, snap=None):  # snap: pixels whose fractions are 0 (nearest)
         ix, ax = _taps.floor_frac(x)
         iy, ay = _taps.floor_frac(y)
+        if snap is not None:
+            ax, ay = jnp.where(snap, 0.0, ax), jnp.where(snap, 0.0, ay)
         return pl.block(iy, ix, (one - ax) * (one - ay), ax * (one - ay), (one - ax) * ay, ax * ay)
+
+    magnified = ~(lod > 0)
+    fcode = _lookup([LAYER_FILTERS.index(f) for f in filters], k)
+    # nearest where magnified is the trilinear path's own first block: level 0 (lambda is 0
+    # there, and so the weight of the second level), the coordinates unshifted, fractions 0:
+    # texel floor(s n) bit for bit, two selects a pixel instead of a pass of its own over the
+    # pixels that need it (docs/performance.md#the-whole-frame)
+    snap = magnified & (fcode == LAYER_FILTERS.index("nearest")) if "nearest" in filters else None
 
     # minified: trilinear between the pixel's levels floor(lambda) and the next
     n_k = _lookup(levels_n, k).astype(dtype)
@@ -258,18 +268,11 @@ def _sample_layers(pyramids, scales, filters, wraps, layer, uv, *, dtype):
     t = (lam - l0)[..., None]
     l0i = l0.astype(jnp.int32)
     l1i = jnp.minimum(l0i + 1, n_k.astype(jnp.int32) - 1)
-    pl, x, y, finite = coords(l0i, 0.5, u, v, k)
-    a = bilinear(pl, x, y)
+    pl, x, y, finite = coords(l0i, 0.5 if snap is None else jnp.where(snap, 0.0, 0.5), u, v, k)
+    a = bilinear(pl, x, y, snap)
     pl1, x1, y1, _ = coords(l1i, 0.5, u, v, k)
     b = bilinear(pl1, x1, y1)
     out = a + t * (b - a)
-    mag_filters = tuple(dict.fromkeys(f for f in filters if f != "linear"))
-    magnified = ~(lod > 0)
-    fcode = _lookup([LAYER_FILTERS.index(f) for f in filters], k)
-
-    def nearest(u, v, k):  # texel floor(s n): a block with zero fractions
-        pl0, x0, y0, _ = coords(jnp.zeros_like(k), 0.0, u, v, k)
-        return bilinear(pl0, jnp.floor(x0), jnp.floor(y0))
 
     def bspline(u, v, k):  # 4 bilinear blocks (GPU Gems 2, ch. 20)
         pl0, x0, y0, _ = coords(jnp.zeros_like(k), 0.0, u, v, k)
@@ -287,10 +290,9 @@ def _sample_layers(pyramids, scales, filters, wraps, layer, uv, *, dtype):
                 acc = term if acc is None else acc + term
         return acc
 
-    for name, fn in (("nearest", nearest), ("bspline", bspline)):
-        if name in mag_filters:
-            on = magnified & (fcode == LAYER_FILTERS.index(name))
-            out = jnp.where(on[..., None], _where_needed(on, fn, (u, v, k)), out)
+    if "bspline" in filters:
+        on = magnified & (fcode == LAYER_FILTERS.index("bspline"))
+        out = jnp.where(on[..., None], _where_needed(on, bspline, (u, v, k)), out)
     return jnp.where(finite[..., None], out, jnp.zeros((), dtype))
 
 
