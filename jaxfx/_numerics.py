@@ -287,3 +287,35 @@ def materialize(x: Any) -> Any:
     taken = lax.optimization_barrier(jnp.ones((), bool))
     zeros = lambda y: jax.tree.map(jnp.zeros_like, y)  # noqa: E731  (identical branches would be folded away)
     return lax.cond(taken, lambda y: y, zeros, x)
+
+
+# ---------------------------------------------------------------------------- tiles
+
+
+@jax.custom_batching.custom_vmap
+def any_of_batch(x: jax.Array) -> jax.Array:
+    """``jnp.any(x)``; under ``vmap``, any over the batch too (one unbatched bool). A tile's
+    ``lax.cond`` on it stays a ``cond`` for a batch: it runs for every item when one item needs
+    the tile (the others must leave their result unchanged there), where a batched predicate
+    makes it a select over the whole image per tile (3.7x one pass, measured with 4 frames of
+    960x540 SDF decals). The input is a bool mask: no gradient passes through it."""
+    return jnp.any(x)
+
+
+@any_of_batch.def_vmap
+def _any_of_batch_vmap(axis_size, in_batched, x):
+    return jnp.any(x), False
+
+
+def tile_starts(h: int, w: int, tile: int) -> tuple[np.ndarray, int, int]:
+    """``(starts (n, 2) int32, th, tw)``: the top-left corners of ``th x tw`` tiles
+    (``min(tile, h) x min(tile, w)``) covering an ``h x w`` frame, row-major; the last tile of a
+    row or column is moved back to end at the frame's edge (overlapping its neighbour)."""
+    th, tw = min(tile, h), min(tile, w)
+    starts = [(min(r, h - th), min(c, w - tw)) for r in range(0, h, th) for c in range(0, w, tw)]
+    return np.array(starts, np.int32), th, tw
+
+
+def cut_tile(x: jax.Array | None, r: Any, c: Any, th: int, tw: int) -> jax.Array | None:
+    """The ``th x tw`` tile of ``x`` ``(H, W, ...)`` at row ``r``, column ``c`` (None stays None)."""
+    return None if x is None else lax.dynamic_slice(x, (r, c) + (0,) * (x.ndim - 2), (th, tw) + x.shape[2:])

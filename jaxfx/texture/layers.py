@@ -291,8 +291,7 @@ def _sample_layers(pyramids, scales, filters, wraps, layer, uv, *, dtype):
         return acc
 
     if "bspline" in filters:
-        on = magnified & (fcode == LAYER_FILTERS.index("bspline"))
-        out = jnp.where(on[..., None], _where_needed(on, bspline, (u, v, k)), out)
+        out = _where_needed(magnified & (fcode == LAYER_FILTERS.index("bspline")), bspline, (u, v, k), out)
     return jnp.where(finite[..., None], out, jnp.zeros((), dtype))
 
 
@@ -312,30 +311,34 @@ def _lookup(values, i: jax.Array) -> jax.Array:
     return out
 
 
-def _where_needed(need: jax.Array, fn, args: tuple, *, fraction: int = 16) -> jax.Array:
-    """``fn(*args)`` (per pixel: each output pixel depends on its own input pixels only) where
-    ``need``; any value elsewhere. ``fn`` takes and returns pixel lists: ``args`` shaped like
-    ``need`` plus trailing axes arrive flattened to ``(N, ...)``. When at most ``1 / fraction``
-    of the pixels need it, only those are computed: their indices (``jnp.nonzero`` with a
-    static size), their inputs gathered into a short list, ``fn`` on the list, the results
-    scattered back into zeros. Else (a ``lax.cond``) ``fn`` runs on every pixel. A filter
-    that a few pixels of one primitive need then costs those pixels, not the frame
-    (docs/performance.md#the-whole-frame). Under ``vmap`` the ``cond`` becomes a select and
-    both branches run. The compaction costs about what a cheap ``fn`` costs on every pixel (the
-    pipeline's decals were faster dense): it pays for expensive, rare filters."""
-    n = need.size
-    cap = max(1, n // fraction)
-    flat = need.reshape(-1)
+def _where_needed(need: jax.Array, fn, args: tuple, out: jax.Array, *, tile: int = 128) -> jax.Array:
+    """``where(need, fn(*args), out)`` with ``fn`` run only on the ``tile`` x ``tile`` tiles of
+    the frame that hold a pixel in ``need`` ``(H, W)``: a ``lax.scan`` over the tiles, each a
+    ``lax.cond`` whose taken branch cuts the tile's inputs, runs ``fn`` on them and writes
+    the tile back (XLA updates ``out`` in place; a skipped tile costs its mask reduction).
+    ``fn`` is per pixel (each output pixel depends on its own input pixels only) and takes and
+    returns ``(th, tw, ...)`` tiles of ``args`` (each ``(H, W)`` plus trailing axes); ``out``
+    is ``(H, W, C)``. A filter that a few pixels of one primitive need then costs about those
+    pixels' tiles, not the frame. Under ``vmap`` the tile predicate is one for the batch
+    (:func:`jaxfx._numerics.any_of_batch`), so the ``cond`` stays a ``cond``.
 
-    def sparse(args):
-        (idx,) = jnp.nonzero(flat, size=cap, fill_value=n)
-        sub = [a.reshape((n,) + a.shape[need.ndim :])[jnp.minimum(idx, n - 1)] for a in args]
-        val = fn(*sub)
-        full = jnp.zeros((n,) + val.shape[1:], val.dtype).at[idx].set(val, mode="drop")
-        return full.reshape(need.shape + val.shape[1:])
+    This replaced a compaction of the needed pixels (``jnp.nonzero`` with a static size, a
+    gather, ``fn``, a scatter back), whose prefix sum over the frame alone cost more than
+    the B-spline on the pixels it found (docs/performance.md#the-whole-frame)."""
+    h, w = need.shape
+    starts, th, tw = _numerics.tile_starts(h, w, tile)
 
-    def dense(args):
-        val = fn(*[a.reshape((n,) + a.shape[need.ndim :]) for a in args])
-        return val.reshape(need.shape + val.shape[1:])
+    def step(res, rc):
+        r, c = rc[0], rc[1]
 
-    return lax.cond(jnp.sum(flat, dtype=jnp.int32) <= cap, sparse, dense, args)
+        def draw(res, need, *args):
+            n = _numerics.cut_tile(need, r, c, th, tw)
+            val = fn(*(_numerics.cut_tile(a, r, c, th, tw) for a in args))
+            # overlapping last tiles: a pixel already drawn is drawn again to the same value
+            kept = jnp.where(n[..., None], val, _numerics.cut_tile(res, r, c, th, tw))
+            return lax.dynamic_update_slice(res, kept, (r, c, 0))
+
+        seen = _numerics.any_of_batch(_numerics.cut_tile(need, r, c, th, tw))
+        return lax.cond(seen, draw, lambda res, *_: res, res, need, *args), None
+
+    return lax.scan(step, out, jnp.asarray(starts))[0]

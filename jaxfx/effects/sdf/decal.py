@@ -225,21 +225,6 @@ def _far_field_zero(params: SDFStyle, layers: tuple[str, ...], spread, units: st
     return jnp.asarray(reach) < jnp.asarray(spread)
 
 
-@jax.custom_batching.custom_vmap
-def _any_item(x: jax.Array) -> jax.Array:
-    """``jnp.any(x)``; under ``vmap``, any over the batch too (one unbatched bool). A tile's
-    ``cond`` then stays a ``cond`` for a batch: it runs for every item when one item sees the
-    tile (the others' decal there is exactly 0, so their image is unchanged), where a batched
-    predicate would make it a select over the whole image per tile (3.7x one pass, measured
-    with 4 frames of 960x540). The input is a bool mask: no gradient passes through it."""
-    return jnp.any(x)
-
-
-@_any_item.def_vmap
-def _any_item_vmap(axis_size, in_batched, x):
-    return jnp.any(x), False
-
-
 def _culled(body, tex_hw, a, suv, mask, duv_dx, duv_dy, onto, params, layers, tile, out_dt, far_zero):
     """``body`` on the ``tile`` x ``tile`` tiles of the frame that can see the decal, the
     others left 0 (or ``onto``): a ``lax.scan`` over the tiles, each a ``lax.cond``. A pixel
@@ -249,7 +234,6 @@ def _culled(body, tex_hw, a, suv, mask, duv_dx, duv_dy, onto, params, layers, ti
     back to end at the frame's edge (overlapping its neighbour, whose pixels it computes
     again to the same values: ``onto`` is read, not the running result)."""
     h, w = suv.shape[:2]
-    th, tw = min(tile, h), min(tile, w)
     dt = suv.dtype
     margin = [jnp.asarray(2.0 / n, dt) for n in (tex_hw[1], tex_hw[0])]
     if "shadow" in layers:
@@ -262,17 +246,17 @@ def _culled(body, tex_hw, a, suv, mask, duv_dx, duv_dy, onto, params, layers, ti
         visible = visible & (d >= -margin[i]) & (d <= 1 + margin[i])
     if mask is not None:
         visible = visible & mask
-    starts = np.array([(min(r, h - th), min(c, w - tw)) for r in range(0, h, th) for c in range(0, w, tw)], np.int32)
+    starts, th, tw = _numerics.tile_starts(h, w, tile)
 
     def cut(x, r, c):
-        return None if x is None else lax.dynamic_slice(x, (r, c) + (0,) * (x.ndim - 2), (th, tw) + x.shape[2:])
+        return _numerics.cut_tile(x, r, c, th, tw)
 
     def step(res, rc):
         r, c = rc[0], rc[1]
         here = cut(visible, r, c)
         if not isinstance(far_zero, bool):  # traced: every tile when the field may not be 0
             here = here | ~far_zero
-        seen = _any_item(here)
+        seen = _numerics.any_of_batch(here)  # one predicate for a batch: the cond stays a cond
 
         def draw(res, *full):
             return lax.dynamic_update_slice(res, body(*(cut(v, r, c) for v in full)), (r, c, 0))
