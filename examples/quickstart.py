@@ -36,7 +36,8 @@ print(
 # the same passes composed by jaxfx.pipeline: one pure, jit-able, differentiable frame
 config = pipeline.PipelineConfig(estimator="gtao", outputs=("color", "ao"))
 frame = pipeline.frame_from_gbuffer(gb, scene.camera)
-out = jax.jit(pipeline.render_frame, static_argnums=1)(frame, config, pipeline.default_params(config, radius=0.5))
+render = jax.jit(pipeline.render_frame, static_argnums=1, compiler_options=fast)
+out = render(frame, config, pipeline.default_params(config, radius=0.5))
 print("pipeline:", {k: v.shape for k, v in out.items()})
 
 soft = blur.gaussian(jnp.ones((64, 64, 3)), 2.7)  # scipy's "reflect" border by default

@@ -10,9 +10,11 @@ measurements and the script that takes them are in docs/performance.md#cpu-featu
 So :func:`compute_options` reads the CPU's features (:func:`cpu_info`, from ``/proc/cpuinfo``
 on Linux) and asks for 512-bit vectors only where ``avx512f`` is present; elsewhere it asks for
 nothing. :data:`COMPUTE_OPTIONS` holds its result for this machine. jaxfx compiles its own
-jitted compute-bound entry points (the ray tracer, the distance transform) with these options
-and leaves everything else at XLA's default. The effects are plain traceable functions: when you
-``jit`` an SSAO-heavy program of your own, pass the options yourself
+jitted compute-bound entry points (the ray tracer, the distance transform) and the pipeline's
+programs (``pipeline.render_batch``, ``pipeline.evaluate_scene``; the whole frame, texture and
+decal passes included, measured 1.18x faster with them) with these options and leaves
+everything else at XLA's default. The effects are plain traceable functions: when you
+``jit`` an SSAO-heavy program of your own (or ``pipeline.render_frame``), pass the options yourself
 (``jax.jit(f, compiler_options=compute_options())``) or use :func:`compute_jit`. Accelerator
 backends ignore them. JAX takes options only on the outermost ``jit``: a :func:`compute_jit`
 function called inside another ``jit`` or under ``grad`` is compiled as part of that program,
