@@ -114,11 +114,22 @@ def unit3(v: Vec3) -> tuple[Vec3, jax.Array]:
 
 def unit3_or_up(v: Vec3, bad: jax.Array | None = None) -> Vec3:
     """:func:`unit3` of ``v`` with ``(0, 0, 1)`` where ``v`` is zero, has a non-finite
-    component, or ``bad`` holds: the sanitised normals of the bilateral's guides and of SSAO."""
+    component, or ``bad`` holds: the sanitised normals of the bilateral's guides and of SSAO,
+    whole planes written once (the callers stack them).
+
+    The per-pixel reciprocal length and the keep test go to buffers of their own first
+    (:func:`materialize`): each output plane of a stack is its own loop, and fused into the
+    three the length (the largest component, six divisions, a root) ran three times; the
+    same values (docs/performance.md#the-whole-frame)."""
     finite = jnp.isfinite(v[0]) & jnp.isfinite(v[1]) & jnp.isfinite(v[2])
-    u, ok = unit3(tuple(jnp.where(finite, c, 0.0) for c in v))  # a non-finite component zeroes v
-    keep = ok if bad is None else ok & ~bad
-    return tuple(jnp.where(keep, c, e) for c, e in zip(u, (0.0, 0.0, 1.0), strict=True))
+    w = tuple(jnp.where(finite, c, 0.0) for c in v)  # a non-finite component zeroes v
+    m = jnp.maximum(jnp.maximum(jnp.abs(w[0]), jnp.abs(w[1])), jnp.abs(w[2]))
+
+    s = tuple(safe_divide_wide(c, m) for c in w)  # unit3's scaling: |s|^2 in [1, 3] where m > 0
+    inv, _ = safe_rsqrt(dot3(s, s))
+    keep = m > 0 if bad is None else (m > 0) & ~bad
+    inv, keep = materialize((inv, keep))
+    return tuple(jnp.where(keep, c * inv, e) for c, e in zip(s, (0.0, 0.0, 1.0), strict=True))
 
 
 def orthonormal_basis(n: Vec3) -> tuple[Vec3, Vec3]:

@@ -301,7 +301,11 @@ def _separable_bilateral(v, z, n, wts, radius, slope):
     rows, cols = h + 2 * r, w + 2 * r  # the X pass output: image plus padding
 
     def pad(a, fill):  # one spare row above and below for the flat taps
-        return None if a is None else jnp.pad(a, ((0, 0), (r + 1, r + 1), (r, r)), constant_values=fill)
+        if a is None:
+            return None
+        # the guides' arithmetic in a buffer of its own first: fused into the pad's loop over
+        # every output element it ran at 1.6 ns an element, a plain pad at 0.3
+        return jnp.pad(_numerics.materialize(a), ((0, 0), (r + 1, r + 1), (r, r)), constant_values=fill)
 
     g_x = _slope(z, -1) if slope else None
     g_y = _slope(z, -2) if slope else None

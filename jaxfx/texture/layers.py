@@ -7,8 +7,9 @@ magnification filter and a wrap mode. Sampling each texture over the whole frame
 its primitive's pixels costs one full pass per texture, and a minified and a magnified sample
 per pixel of each. :func:`sample_layers` instead puts every level of every texture, padded
 with its own wrap-mode ring, into one atlas and gives each pixel the few 2 x 2 block gathers
-its own texture needs: trilinear (2 blocks) where minified, the magnification filter (1 block
-for nearest or linear, 4 for the B-spline) where magnified. The taps, weights and their sums
+its own texture needs: trilinear (2 blocks) where minified, the magnification filter where
+magnified (linear and nearest: the trilinear path's own first block at level 0; the B-spline:
+4 blocks, computed only on the 128-pixel tiles that have such pixels). The taps, weights and their sums
 are those of :func:`jaxfx.texture.sample_mip` and :func:`jaxfx.texture.sample`, so the result
 is theirs to rounding (the level of detail is taken from the unscaled uv differences times
 the scale, not from the differences of scaled uv).
