@@ -9,7 +9,7 @@ per pixel of each. :func:`sample_layers` instead puts every level of every textu
 with its own wrap-mode ring, into one atlas and gives each pixel the few 2 x 2 block gathers
 its own texture needs: trilinear (2 blocks) where minified, the magnification filter where
 magnified (linear and nearest: the trilinear path's own first block at level 0; the B-spline:
-4 blocks, computed only on the 128-pixel tiles that have such pixels). The taps, weights and their sums
+4 blocks, computed only on the 32-pixel tiles that have such pixels). The taps, weights and their sums
 are those of :func:`jaxfx.texture.sample_mip` and :func:`jaxfx.texture.sample`, so the result
 is theirs to rounding (the level of detail is taken from the unscaled uv differences times
 the scale, not from the differences of scaled uv).
@@ -312,7 +312,7 @@ def _lookup(values, i: jax.Array) -> jax.Array:
     return out
 
 
-def _where_needed(need: jax.Array, fn, args: tuple, out: jax.Array, *, tile: int = 128) -> jax.Array:
+def _where_needed(need: jax.Array, fn, args: tuple, out: jax.Array, *, tile: int = 32) -> jax.Array:
     """``where(need, fn(*args), out)`` with ``fn`` run only on the ``tile`` x ``tile`` tiles of
     the frame that hold a pixel in ``need`` ``(H, W)``: a ``lax.scan`` over the tiles, each a
     ``lax.cond`` whose taken branch cuts the tile's inputs, runs ``fn`` on them and writes

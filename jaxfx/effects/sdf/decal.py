@@ -88,7 +88,7 @@ def decal(
     check_spread: bool = True,
     layers: tuple[str, ...] | None = None,
     onto: jax.Array | None = None,
-    tile: int | None = 128,
+    tile: int | None = 32,
 ) -> jax.Array:
     """An SDF decal on a surface, per screen pixel, ready to composite (:func:`over`).
 
@@ -126,7 +126,7 @@ def decal(
       params, spread, combine, units, check_spread, layers: as :func:`render`.
       onto: optional (H, W, 3) RGB or (H, W, 4) premultiplied RGBA image to composite the
         decal onto.
-      tile: tile size in pixels for culling (even; default 128), or None for one pass over
+      tile: tile size in pixels for culling (even; default 32), or None for one pass over
         every pixel.
     Returns:
       (H, W, 4) premultiplied RGBA, the texture's dtype (half precision computed in
