@@ -330,3 +330,18 @@ def tile_starts(h: int, w: int, tile: int) -> tuple[np.ndarray, int, int]:
 def cut_tile(x: jax.Array | None, r: Any, c: Any, th: int, tw: int) -> jax.Array | None:
     """The ``th x tw`` tile of ``x`` ``(H, W, ...)`` at row ``r``, column ``c`` (None stays None)."""
     return None if x is None else lax.dynamic_slice(x, (r, c) + (0,) * (x.ndim - 2), (th, tw) + x.shape[2:])
+
+
+def tile_flags(mask: jax.Array, starts: np.ndarray, th: int, tw: int) -> jax.Array:
+    """``(n,)`` bool: whether each tile of :func:`tile_starts` may hold a ``True`` of ``mask``
+    ``(..., H, W)`` (leading axes, e.g. a batch, kept: ``(..., n)``), from one reduction over a
+    grid of ``th x tw`` cells instead of one per tile inside the loop. A tile moved back to end
+    at the frame's edge overlaps at most two cells a side and takes their union: it may be
+    flagged with no ``True`` of its own, never missed."""
+    h, w = mask.shape[-2:]
+    ny, nx = -(-h // th), -(-w // tw)
+    pad = [(0, 0)] * (mask.ndim - 2) + [(0, ny * th - h), (0, nx * tw - w)]
+    cells = jnp.pad(mask, pad).reshape(mask.shape[:-2] + (ny, th, nx, tw)).any(axis=(-3, -1))
+    r, c = starts[:, 0], starts[:, 1]
+    ra, rb, ca, cb = r // th, (r + th - 1) // th, c // tw, (c + tw - 1) // tw
+    return cells[..., ra, ca] | cells[..., ra, cb] | cells[..., rb, ca] | cells[..., rb, cb]

@@ -328,9 +328,10 @@ def _where_needed(need: jax.Array, fn, args: tuple, out: jax.Array, *, tile: int
     the B-spline on the pixels it found (docs/performance.md#the-whole-frame)."""
     h, w = need.shape
     starts, th, tw = _numerics.tile_starts(h, w, tile)
+    flags = _numerics.tile_flags(need, starts, th, tw)
 
-    def step(res, rc):
-        r, c = rc[0], rc[1]
+    def step(res, xs):
+        (r, c), flag = xs
 
         def draw(res, need, *args):
             n = _numerics.cut_tile(need, r, c, th, tw)
@@ -339,7 +340,7 @@ def _where_needed(need: jax.Array, fn, args: tuple, out: jax.Array, *, tile: int
             kept = jnp.where(n[..., None], val, _numerics.cut_tile(res, r, c, th, tw))
             return lax.dynamic_update_slice(res, kept, (r, c, 0))
 
-        seen = _numerics.any_of_batch(_numerics.cut_tile(need, r, c, th, tw))
+        seen = _numerics.any_of_batch(flag)
         return lax.cond(seen, draw, lambda res, *_: res, res, need, *args), None
 
-    return lax.scan(step, out, jnp.asarray(starts))[0]
+    return lax.scan(step, out, ((jnp.asarray(starts[:, 0]), jnp.asarray(starts[:, 1])), flags))[0]

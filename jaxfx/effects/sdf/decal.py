@@ -251,12 +251,13 @@ def _culled(body, tex_hw, a, suv, mask, duv_dx, duv_dy, onto, params, layers, ti
     def cut(x, r, c):
         return _numerics.cut_tile(x, r, c, th, tw)
 
-    def step(res, rc):
-        r, c = rc[0], rc[1]
-        here = cut(visible, r, c)
-        if not isinstance(far_zero, bool):  # traced: every tile when the field may not be 0
-            here = here | ~far_zero
-        seen = _numerics.any_of_batch(here)  # one predicate for a batch: the cond stays a cond
+    flags = _numerics.tile_flags(visible, starts, th, tw)  # one reduction, not one per step
+    if not isinstance(far_zero, bool):  # traced: every tile when the field may not be 0
+        flags = flags | ~far_zero
+
+    def step(res, xs):
+        (r, c), flag = xs
+        seen = _numerics.any_of_batch(flag)  # one predicate for a batch: the cond stays a cond
 
         def draw(res, *full):
             return lax.dynamic_update_slice(res, body(*(cut(v, r, c) for v in full)), (r, c, 0))
@@ -267,4 +268,4 @@ def _culled(body, tex_hw, a, suv, mask, duv_dx, duv_dy, onto, params, layers, ti
         return lax.cond(seen, draw, lambda res, *_: res, res, suv, mask, duv_dx, duv_dy, onto), None
 
     init = onto if onto is not None else jnp.zeros((h, w, 4), out_dt)
-    return lax.scan(step, init, jnp.asarray(starts))[0]
+    return lax.scan(step, init, ((jnp.asarray(starts[:, 0]), jnp.asarray(starts[:, 1])), flags))[0]
