@@ -592,6 +592,31 @@ def test_sample_layers_equals_each_texture_sampled_alone_under_jit_and_vmap(shap
     np.testing.assert_allclose(vm[1], np.asarray(f(batch[1])), atol=1e-6)
 
 
+def test_sample_layers_b_spline_only_in_the_tiles_that_need_it():
+    # a frame of several culling tiles (32 px; the last row and column of tiles moved back to
+    # end at the frame's edge, overlapping): the B-spline layer's pixels sit in one corner,
+    # inside the moved tiles only, magnified; reference: each layer sampled alone (public
+    # sample / sample_mip, tested above against map_coordinates and closed forms)
+    h, w = 40, 70
+    rng = np.random.default_rng(11)
+    pyr = [T.mip_pyramid(jnp.asarray(rng.uniform(0, 1, (16, 16, 3)), np.float32)) for _ in range(2)]
+    i, j = np.meshgrid(np.arange(h), np.arange(w), indexing="ij")
+    uv = np.stack([j / (4.0 * w), i / (4.0 * h)], -1).astype(np.float32)  # magnified: 0.06 texel a pixel
+    layer = ((i >= 32) & (j >= 64)).astype(np.int32)  # rows 32-39, columns 64-69: in the moved tiles only
+    scales = [np.ones(2, np.float32), np.ones(2, np.float32)]
+    filters, wraps = ["linear", "bspline"], ["repeat", "mirror"]
+    got = np.asarray(jax.jit(lambda uv: T.sample_layers(pyr, scales, filters, wraps, layer, uv))(jnp.asarray(uv)))
+    ref = np.zeros_like(got)
+    for k in range(2):
+        lod = T.lod_from_derivatives(*T.uv_derivatives_quad(jnp.asarray(uv)), pyr[k][0].shape)
+        assert float(jnp.max(lod)) < 0  # magnified everywhere: each layer's own filter
+        ref = np.where(
+            (layer == k)[..., None], np.asarray(T.sample(pyr[k][0], uv, filter=filters[k], wrap=wraps[k])), ref
+        )
+    np.testing.assert_allclose(got, ref, atol=2e-5)
+    assert np.abs(got - np.asarray(T.sample(pyr[1][0], uv, filter="linear", wrap="mirror")))[layer == 1].max() > 1e-3
+
+
 def test_sample_layers_keeps_half_precision_and_rejects_bad_input():
     pyr, scales, filters, wraps, layer, uv = _two_layers()
     half = [[t.astype(jnp.float16) for t in p] for p in pyr]
