@@ -124,7 +124,6 @@ def unit3_or_up(v: Vec3, bad: jax.Array | None = None) -> Vec3:
     finite = jnp.isfinite(v[0]) & jnp.isfinite(v[1]) & jnp.isfinite(v[2])
     w = tuple(jnp.where(finite, c, 0.0) for c in v)  # a non-finite component zeroes v
     m = jnp.maximum(jnp.maximum(jnp.abs(w[0]), jnp.abs(w[1])), jnp.abs(w[2]))
-
     s = tuple(safe_divide_wide(c, m) for c in w)  # unit3's scaling: |s|^2 in [1, 3] where m > 0
     inv, _ = safe_rsqrt(dot3(s, s))
     keep = m > 0 if bad is None else (m > 0) & ~bad

@@ -8,11 +8,12 @@ its primitive's pixels costs one full pass per texture, and a minified and a mag
 per pixel of each. :func:`sample_layers` instead puts every level of every texture, padded
 with its own wrap-mode ring, into one atlas and gives each pixel the few 2 x 2 block gathers
 its own texture needs: trilinear (2 blocks) where minified, the magnification filter where
-magnified (linear and nearest: the trilinear path's own first block at level 0; the B-spline:
-4 blocks, computed only on the 32-pixel tiles that have such pixels). The taps, weights and their sums
-are those of :func:`jaxfx.texture.sample_mip` and :func:`jaxfx.texture.sample`, so the result
-is theirs to rounding (the level of detail is taken from the unscaled uv differences times
-the scale, not from the differences of scaled uv).
+magnified (linear and nearest: the trilinear path's own first block at level 0; the
+B-spline: 4 blocks, computed only on the 32-pixel tiles that have such pixels). The taps,
+weights and their sums are those of :func:`jaxfx.texture.sample_mip` and
+:func:`jaxfx.texture.sample`, so the result is theirs to rounding (the level of detail is
+taken from the unscaled uv differences times the scale, not from the differences of scaled
+uv).
 """
 
 from __future__ import annotations
@@ -316,7 +317,9 @@ def _where_needed(need: jax.Array, fn, args: tuple, out: jax.Array, *, tile: int
     """``where(need, fn(*args), out)`` with ``fn`` run only on the ``tile`` x ``tile`` tiles of
     the frame that hold a pixel in ``need`` ``(H, W)``: a ``lax.scan`` over the tiles, each a
     ``lax.cond`` whose taken branch cuts the tile's inputs, runs ``fn`` on them and writes
-    the tile back (XLA updates ``out`` in place; a skipped tile costs its mask reduction).
+    the tile back (XLA updates ``out`` in place). Which tiles to take comes from one
+    reduction of ``need`` over the grid before the loop (:func:`jaxfx._numerics.tile_flags`):
+    a skipped tile costs a loop step.
     ``fn`` is per pixel (each output pixel depends on its own input pixels only) and takes and
     returns ``(th, tw, ...)`` tiles of ``args`` (each ``(H, W)`` plus trailing axes); ``out``
     is ``(H, W, C)``. A filter that a few pixels of one primitive need then costs about those
