@@ -566,7 +566,9 @@ def _two_layers(dtype=np.float32, shapes=((8, 8), (4, 8))):
     return pyr, scales, ["linear", "nearest"], ["repeat", "clamp"], layer, uv
 
 
-@pytest.mark.parametrize("shapes", [((8, 8), (4, 8)), ((8, 8), (8, 8))])  # the second: tables by level
+# tables per texture and level; by level, sizes halving from a power of two (shifts); by level,
+# sizes that do not halve (6 -> 3 -> 1 -> 1: selects over the level tables)
+@pytest.mark.parametrize("shapes", [((8, 8), (4, 8)), ((8, 8), (8, 8)), ((6, 10), (6, 10))])
 def test_sample_layers_equals_each_texture_sampled_alone_under_jit_and_vmap(shapes):
     # reference: each layer's pixels from the public sample_mip (trilinear) where minified and
     # sample (its filter) where magnified, at the scaled uv (both tested above against

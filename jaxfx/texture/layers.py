@@ -208,7 +208,26 @@ def _sample_layers(pyramids, scales, filters, wraps, layer, uv, *, dtype):
     same = len({tuple(int(t.shape[0]) for t in p) + tuple(int(t.shape[1]) for t in p) for p in pyramids}) == 1
     per = (row0[lmax] - row0[0]) if same and K > 1 else 0
 
+    # and where those sizes halve from a power of two (a full mip chain of a 2^n texture), a
+    # level's size and first row are shifts of level 0's, not chains of selects over the table
+    # (checked against the table, level by level, while tracing)
+    halving = None
+    if same:
+        lv = np.arange(lmax)
+        h0, w0 = hs[0], ws[0]
+        h_of, w_of = np.maximum(h0 >> lv, 1), np.maximum(w0 >> lv, 1)
+        r_of = 2 * h0 - ((2 * h0) >> lv) + 2 * _taps.RING * lv
+        if (h_of == hs[:lmax]).all() and (w_of == ws[:lmax]).all() and (r_of == np.asarray(row0[:lmax])).all():
+            halving = (h0, w0)
+
     def level(l, k):  # per-pixel (h, w, row0) of level l of the pixel's texture k
+        if halving is not None:
+            l = jnp.broadcast_to(jnp.asarray(l, jnp.int32), k.shape)
+            h0, w0 = (jnp.int32(n) for n in halving)
+            h = jnp.maximum(jnp.right_shift(h0, l), 1)
+            w = jnp.maximum(jnp.right_shift(w0, l), 1)
+            r0 = 2 * h0 - jnp.right_shift(2 * h0, l) + jnp.int32(2 * _taps.RING) * l
+            return h, w, r0 + k * per
         if same:
             l = jnp.broadcast_to(jnp.asarray(l, jnp.int32), k.shape)
             return _lookup(hs[:lmax], l), _lookup(ws[:lmax], l), _lookup(row0[:lmax], l) + k * per
