@@ -107,9 +107,16 @@ def unit3(v: Vec3) -> tuple[Vec3, jax.Array]:
     not ``ok``. Each component is divided by the largest ``|component|`` first
     (:func:`safe_divide_wide`), so every square stays in range (1e-30 and 1e38 give the same
     direction; subnormal components read as 0 on XLA:CPU)."""
+    s, ok = _scaled3(v)
+    u, _ = normalize3(s)
+    return u, ok
+
+
+def _scaled3(v: Vec3) -> tuple[Vec3, jax.Array]:
+    """``(v / max_i |v_i|, ok)`` with ``ok = max_i |v_i| > 0``: :func:`unit3`'s first step,
+    ``|scaled|^2`` in [1, 3] where ``ok`` (0 elsewhere)."""
     m = jnp.maximum(jnp.maximum(jnp.abs(v[0]), jnp.abs(v[1])), jnp.abs(v[2]))
-    u, _ = normalize3(tuple(safe_divide_wide(c, m) for c in v))  # |scaled|^2 in [1, 3] where m > 0
-    return u, m > 0
+    return tuple(safe_divide_wide(c, m) for c in v), m > 0
 
 
 def unit3_or_up(v: Vec3, bad: jax.Array | None = None) -> Vec3:
@@ -122,11 +129,9 @@ def unit3_or_up(v: Vec3, bad: jax.Array | None = None) -> Vec3:
     three the length (the largest component, six divisions, a root) ran three times; the
     same values (docs/performance.md#the-whole-frame)."""
     finite = jnp.isfinite(v[0]) & jnp.isfinite(v[1]) & jnp.isfinite(v[2])
-    w = tuple(jnp.where(finite, c, 0.0) for c in v)  # a non-finite component zeroes v
-    m = jnp.maximum(jnp.maximum(jnp.abs(w[0]), jnp.abs(w[1])), jnp.abs(w[2]))
-    s = tuple(safe_divide_wide(c, m) for c in w)  # unit3's scaling: |s|^2 in [1, 3] where m > 0
-    inv, _ = safe_rsqrt(dot3(s, s))
-    keep = m > 0 if bad is None else (m > 0) & ~bad
+    s, ok = _scaled3(tuple(jnp.where(finite, c, 0.0) for c in v))  # a non-finite component zeroes v
+    inv, _ = safe_rsqrt(dot3(s, s))  # normalize3's factor, kept apart
+    keep = ok if bad is None else ok & ~bad
     inv, keep = materialize((inv, keep))
     return tuple(jnp.where(keep, c * inv, e) for c, e in zip(s, (0.0, 0.0, 1.0), strict=True))
 
@@ -344,3 +349,27 @@ def tile_flags(mask: jax.Array, starts: np.ndarray, th: int, tw: int) -> jax.Arr
     r, c = starts[:, 0], starts[:, 1]
     ra, rb, ca, cb = r // th, (r + th - 1) // th, c // tw, (c + tw - 1) // tw
     return cells[..., ra, ca] | cells[..., ra, cb] | cells[..., rb, ca] | cells[..., rb, cb]
+
+
+def culled_tiles(draw: Any, init: Any, mask: jax.Array, tile: int, *, everywhere: Any = None) -> Any:
+    """``draw(res, r, c) -> res`` for each ``tile x tile`` tile (:func:`tile_starts`, corner
+    ``(r, c)``) of the ``(H, W)`` frame that may hold a ``True`` of ``mask`` (every tile where
+    the traced bool ``everywhere`` holds), the others skipped; ``init`` is the first ``res``.
+
+    A ``lax.scan`` over the tiles, each step a ``lax.cond`` whose taken branch is ``draw``
+    (cut the tile's inputs and write its result there: a skipped tile then costs a loop step
+    and passes ``res`` on untouched, updated in place). The flags come from one reduction
+    before the loop (:func:`tile_flags`); under ``vmap`` each predicate is one for the batch
+    (:func:`any_of_batch`), so ``draw`` must leave an item's ``res`` unchanged where its own
+    mask does not need the tile, and give the same values where an edge tile overlapping its
+    neighbour draws a pixel twice. The SDF decals' and the texture layers' culling."""
+    starts, th, tw = tile_starts(*mask.shape, tile)
+    flags = tile_flags(mask, starts, th, tw)
+    if everywhere is not None:
+        flags = flags | everywhere
+
+    def step(res, xs):
+        (r, c), flag = xs
+        return lax.cond(any_of_batch(flag), lambda res: draw(res, r, c), lambda res: res, res), None
+
+    return lax.scan(step, init, ((jnp.asarray(starts[:, 0]), jnp.asarray(starts[:, 1])), flags))[0]

@@ -567,7 +567,7 @@ def _two_layers(dtype=np.float32, shapes=((8, 8), (4, 8))):
 
 
 # tables per texture and level; by level, sizes halving from a power of two (shifts); by level,
-# sizes that do not halve (6 -> 3 -> 1 -> 1: selects over the level tables)
+# a chain not from a power of two (6 -> 3 -> 1 -> 1: selects over the level tables)
 @pytest.mark.parametrize("shapes", [((8, 8), (4, 8)), ((8, 8), (8, 8)), ((6, 10), (6, 10))])
 def test_sample_layers_equals_each_texture_sampled_alone_under_jit_and_vmap(shapes):
     # reference: each layer's pixels from the public sample_mip (trilinear) where minified and

@@ -348,21 +348,13 @@ def _where_needed(need: jax.Array, fn, args: tuple, out: jax.Array, *, tile: int
     This replaced a compaction of the needed pixels (``jnp.nonzero`` with a static size, a
     gather, ``fn``, a scatter back), whose prefix sum over the frame alone cost more than
     the B-spline on the pixels it found (docs/performance.md#the-whole-frame)."""
-    h, w = need.shape
-    starts, th, tw = _numerics.tile_starts(h, w, tile)
-    flags = _numerics.tile_flags(need, starts, th, tw)
+    th, tw = min(tile, need.shape[0]), min(tile, need.shape[1])
 
-    def step(res, xs):
-        (r, c), flag = xs
+    def draw(res, r, c):
+        n = _numerics.cut_tile(need, r, c, th, tw)
+        val = fn(*(_numerics.cut_tile(a, r, c, th, tw) for a in args))
+        # overlapping edge tiles: a pixel already drawn is drawn again to the same value
+        kept = jnp.where(n[..., None], val, _numerics.cut_tile(res, r, c, th, tw))
+        return lax.dynamic_update_slice(res, kept, (r, c, 0))
 
-        def draw(res, need, *args):
-            n = _numerics.cut_tile(need, r, c, th, tw)
-            val = fn(*(_numerics.cut_tile(a, r, c, th, tw) for a in args))
-            # overlapping last tiles: a pixel already drawn is drawn again to the same value
-            kept = jnp.where(n[..., None], val, _numerics.cut_tile(res, r, c, th, tw))
-            return lax.dynamic_update_slice(res, kept, (r, c, 0))
-
-        seen = _numerics.any_of_batch(flag)
-        return lax.cond(seen, draw, lambda res, *_: res, res, need, *args), None
-
-    return lax.scan(step, out, ((jnp.asarray(starts[:, 0]), jnp.asarray(starts[:, 1])), flags))[0]
+    return _numerics.culled_tiles(draw, out, need, tile)

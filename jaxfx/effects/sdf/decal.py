@@ -230,9 +230,10 @@ def _culled(body, tex_hw, a, suv, mask, duv_dx, duv_dy, onto, params, layers, ti
     others left 0 (or ``onto``): a ``lax.scan`` over the tiles, each a ``lax.cond``. A pixel
     can see it when its decal uv, or the shadow lookup's, lies within 2 texels of ``[0, 1]^2``
     (the bilinear footprint; beyond, every tap reads the border) and ``mask`` holds; every
-    pixel can when ``far_zero`` (traced) is False. The last tile of a row or column is moved
-    back to end at the frame's edge (overlapping its neighbour, whose pixels it computes
-    again to the same values: ``onto`` is read, not the running result)."""
+    pixel can when ``far_zero`` (traced) is False (:func:`jaxfx._numerics.culled_tiles`). The
+    last tile of a row or column is moved back to end at the frame's edge (overlapping its
+    neighbour, whose pixels it computes again to the same values: ``onto`` is read, not the
+    running result)."""
     h, w = suv.shape[:2]
     dt = suv.dtype
     margin = [jnp.asarray(2.0 / n, dt) for n in (tex_hw[1], tex_hw[0])]
@@ -246,26 +247,15 @@ def _culled(body, tex_hw, a, suv, mask, duv_dx, duv_dy, onto, params, layers, ti
         visible = visible & (d >= -margin[i]) & (d <= 1 + margin[i])
     if mask is not None:
         visible = visible & mask
-    starts, th, tw = _numerics.tile_starts(h, w, tile)
+    th, tw = min(tile, h), min(tile, w)
 
-    def cut(x, r, c):
-        return _numerics.cut_tile(x, r, c, th, tw)
-
-    flags = _numerics.tile_flags(visible, starts, th, tw)  # one reduction, not one per step
-    if not isinstance(far_zero, bool):  # traced: every tile when the field may not be 0
-        flags = flags | ~far_zero
-
-    def step(res, xs):
-        (r, c), flag = xs
-        seen = _numerics.any_of_batch(flag)  # one predicate for a batch: the cond stays a cond
-
-        def draw(res, *full):
-            return lax.dynamic_update_slice(res, body(*(cut(v, r, c) for v in full)), (r, c, 0))
-
-        # the tile's inputs cut and its result written inside the branch: a skipped tile
+    def draw(res, r, c):
+        # the tile's inputs cut and its result written inside the taken branch: a skipped tile
         # costs nothing and passes the result on untouched (XLA updates it in place); cut
         # outside, or written back in every step, cost the pass 1.3x and 1.22x
-        return lax.cond(seen, draw, lambda res, *_: res, res, suv, mask, duv_dx, duv_dy, onto), None
+        cut = (_numerics.cut_tile(v, r, c, th, tw) for v in (suv, mask, duv_dx, duv_dy, onto))
+        return lax.dynamic_update_slice(res, body(*cut), (r, c, 0))
 
     init = onto if onto is not None else jnp.zeros((h, w, 4), out_dt)
-    return lax.scan(step, init, ((jnp.asarray(starts[:, 0]), jnp.asarray(starts[:, 1])), flags))[0]
+    everywhere = None if isinstance(far_zero, bool) else ~far_zero  # traced: the field may not be 0
+    return _numerics.culled_tiles(draw, init, visible, tile, everywhere=everywhere)
