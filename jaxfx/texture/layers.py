@@ -334,16 +334,14 @@ def _lookup(values, i: jax.Array) -> jax.Array:
 
 def _where_needed(need: jax.Array, fn, args: tuple, out: jax.Array, *, tile: int = 32) -> jax.Array:
     """``where(need, fn(*args), out)`` with ``fn`` run only on the ``tile`` x ``tile`` tiles of
-    the frame that hold a pixel in ``need`` ``(H, W)``: a ``lax.scan`` over the tiles, each a
-    ``lax.cond`` whose taken branch cuts the tile's inputs, runs ``fn`` on them and writes
-    the tile back (XLA updates ``out`` in place). Which tiles to take comes from one
-    reduction of ``need`` over the grid before the loop (:func:`jaxfx._numerics.tile_flags`):
-    a skipped tile costs a loop step.
+    the frame that hold a pixel in ``need`` ``(H, W)`` (:func:`jaxfx._numerics.culled_tiles`,
+    the decals' loop): each taken tile's inputs cut, ``fn`` run on them and the tile written
+    back (XLA updates ``out`` in place); a skipped tile costs a loop step.
     ``fn`` is per pixel (each output pixel depends on its own input pixels only) and takes and
     returns ``(th, tw, ...)`` tiles of ``args`` (each ``(H, W)`` plus trailing axes); ``out``
     is ``(H, W, C)``. A filter that a few pixels of one primitive need then costs about those
-    pixels' tiles, not the frame. Under ``vmap`` the tile predicate is one for the batch
-    (:func:`jaxfx._numerics.any_of_batch`), so the ``cond`` stays a ``cond``.
+    pixels' tiles, not the frame. Under ``vmap`` the tile predicate is one for the batch, so
+    the ``cond`` stays a ``cond``.
 
     This replaced a compaction of the needed pixels (``jnp.nonzero`` with a static size, a
     gather, ``fn``, a scatter back), whose prefix sum over the frame alone cost more than
