@@ -304,6 +304,22 @@ def materialize(x: Any) -> Any:
     return lax.cond(taken, lambda y: y, zeros, x)
 
 
+def transpose2d(x: jax.Array) -> jax.Array:
+    """``x.T`` of an (H, W) array, written to its own buffer. XLA:CPU moves a transpose into
+    its consumer's loop, where each element is a strided read: fused into an elementwise
+    consumer, a 1024^2 int32 transpose took 3 ms; alone, 0.9 ms; as a transpose of 32 x 32
+    tiles (a 4-d transpose XLA runs block by block), 0.3 ms (docs/performance.md#edt).
+    Tiles of the largest power of two up to 32 that divides both sides (below 4, the plain
+    transpose)."""
+    h, w = x.shape
+    b = 32
+    while b >= 4 and (h % b or w % b):
+        b //= 2
+    x = materialize(x)  # a producer fused into the transpose makes it a strided loop again
+    y = x.reshape(h // b, b, w // b, b).transpose(2, 3, 0, 1).reshape(w, h) if b >= 4 else x.T
+    return materialize(y)
+
+
 # ---------------------------------------------------------------------------- tiles
 
 

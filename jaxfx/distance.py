@@ -95,7 +95,7 @@ def _envelope_rows(heights: jax.Array, kx: Any, exact_int: bool):
     """
     lanes, w = heights.shape
     lane = jnp.arange(lanes, dtype=jnp.int32)
-    hcols = heights.T  # (W, L): column u for every lane
+    hcols = _numerics.transpose2d(heights)  # (W, L): column u for every lane
     kx = jnp.asarray(kx, heights.dtype)
     kx2 = kx * kx
     low = (1 << _PACK) - 1
@@ -204,8 +204,8 @@ def _envelope_rows(heights: jax.Array, kx: Any, exact_int: bool):
         return carry, (value, site)
 
     top = jnp.maximum(top, 0)
-    _, (value, site) = lax.scan(walk, (top, start, height, top, height), jnp.arange(w - 1, -1, -1, dtype=jnp.int32))
-    return value[::-1].T, site[::-1].T
+    _, (value, site) = lax.scan(walk, (top, start, height, top, height), jnp.arange(w, dtype=jnp.int32), reverse=True)
+    return _numerics.transpose2d(value), _numerics.transpose2d(site)
 
 
 def _row_pass(heights: jax.Array, kx: Any, exact_int: bool):
