@@ -28,6 +28,7 @@ from jaxfx.xla import compute_jit
 __all__ = ["distance_transform", "signed_distance", "feature_transform"]
 
 _CHUNK_ELEMS = 1 << 21
+_POPS = 2  # envelope pops per loop step (docs/performance.md#edt)
 _PACK = 16  # envelope record: (prev + 1) << _PACK | start, so widths up to 2^15
 
 
@@ -62,7 +63,10 @@ def _column_pass(bg: jax.Array, cap: int) -> tuple[jax.Array, jax.Array]:
     h = bg.shape[1]
     rows = jnp.arange(h, dtype=jnp.int32)
     far = jnp.int32(-4 * cap)
-    bgt = jnp.moveaxis(bg, 1, 0)  # (H, B, W): scan over rows, lanes = columns
+    # (H, B, W): scan over rows, lanes = columns (one mask: a reshape, which XLA keeps a
+    # bitcast; its moveaxis became a copy in another layout)
+    swap = (lambda x: x.reshape(x.shape[1], x.shape[0], -1)) if bg.shape[0] == 1 else (lambda x: jnp.moveaxis(x, 1, 0))
+    bgt = swap(bg)
 
     def down(last, x):
         i, b = x
@@ -79,7 +83,7 @@ def _column_pass(bg: jax.Array, cap: int) -> tuple[jax.Array, jax.Array]:
     init = jnp.full(bgt.shape[1:], far, jnp.int32)
     _, last = lax.scan(down, init, (rows, bgt))
     _, (g, near) = lax.scan(up, -init, (rows, bgt, last), reverse=True)
-    return jnp.moveaxis(g, 0, 1), jnp.moveaxis(near, 0, 1)
+    return swap(g), swap(near)  # (H, B, W) -> (B, H, W)
 
 
 def _envelope_rows(heights: jax.Array, kx: Any, exact_int: bool):
@@ -90,18 +94,37 @@ def _envelope_rows(heights: jax.Array, kx: Any, exact_int: bool):
 
     Lanes run in lock step: the forward scan pushes column ``u`` onto every lane's
     envelope (popping while it hides the top), the backward scan walks the envelopes.
-    Each pushed column leaves one record, ``(prev + 1) << 16 | start`` and ``prev``'s
-    height, so a pop is one gather (int32 heights share the record's gather).
+    A lane's state is one ``(2, L)`` integer block, ``(top + 1) << 16 | start`` of the top
+    parabola and its height (float heights by their bits), and pushing column ``u`` leaves
+    the state as it was after the pops as ``u``'s record, so a pop or a walk step is one
+    gather of a record. One block rather than three arrays: XLA:CPU runs each array a loop
+    step updates as a kernel of its own, and the loops are bound by the kernels launched
+    (a microsecond each), not by their arithmetic (docs/performance.md#edt).
     """
     lanes, w = heights.shape
-    lane = jnp.arange(lanes, dtype=jnp.int32)
+    dt = heights.dtype
+    it = jnp.int64 if dt.itemsize == 8 else jnp.int32  # the state's integer type
+    lane = jnp.arange(lanes, dtype=it)
     hcols = _numerics.transpose2d(heights)  # (W, L): column u for every lane
-    kx = jnp.asarray(kx, heights.dtype)
+    kx = jnp.asarray(kx, dt)
     kx2 = kx * kx
     low = (1 << _PACK) - 1
 
+    def bits(h):
+        return h if exact_int else lax.bitcast_convert_type(h, it)
+
+    def unpack(state):
+        packed, hb = state[0], state[1]
+        height = hb if exact_int else lax.bitcast_convert_type(hb, dt)
+        return ((packed >> _PACK) - 1).astype(jnp.int32), (packed & low).astype(jnp.int32), height
+
+    row0 = jnp.arange(2)[:, None] == 0
+
+    def pack(top, start, height):  # a select, not a stack: XLA:CPU's concatenations are slow loops
+        return jnp.where(row0, (((top.astype(it) + 1) << _PACK) | start.astype(it))[None], bits(height)[None])
+
     def f(x, site, height):  # the order of scipy's float64 sum: (dy sy)^2 + (dx sx)^2
-        return height + _square((x - site).astype(heights.dtype) * kx)
+        return height + _square((x - site).astype(dt) * kx)
 
     def sep_start(site, height, u, hu):
         """First integer x at which parabola ``u`` lies strictly below ``site``'s, i.e.
@@ -123,70 +146,53 @@ def _envelope_rows(heights: jax.Array, kx: Any, exact_int: bool):
                 return dh + kx2 * (site - u) * (2 * x - u - site) < 0
 
             return jnp.where(below(w0 - 1), w0 - 1, jnp.where(below(w0), w0, w0 + 1))
-        su, ss = u.astype(heights.dtype), site.astype(heights.dtype)
+        su, ss = u.astype(dt), site.astype(dt)
         num = kx2 * (su * su - ss * ss) + (hu - height)
         den = 2 * kx2 * (su - ss)
         safe = jnp.where(den > 0, den, jnp.ones_like(den))
         return jnp.clip(jnp.floor(num / safe), -1.0, float(w)).astype(jnp.int32) + 1
 
     def load(rec, top):
-        """(prev, start of prev, height of prev) from the records of ``top``."""
-        i = jnp.maximum(top, 0) * lanes + lane
-        if exact_int:
-            r = rec.at[i].get(mode="promise_in_bounds")
-            packed, height = r[:, 0], r[:, 1]
-        else:
-            packed = rec[0].at[i].get(mode="promise_in_bounds")
-            height = rec[1].at[i].get(mode="promise_in_bounds")
-        return (packed >> _PACK) - 1, packed & low, height
-
-    def store(rec, u, top, start, height):
-        packed = ((top + 1) << _PACK) | start
-        if exact_int:
-            return lax.dynamic_update_slice(rec, jnp.stack([packed, height], axis=1), (u * lanes, jnp.int32(0)))
-        return (
-            lax.dynamic_update_slice(rec[0], packed, (u * lanes,)),
-            lax.dynamic_update_slice(rec[1], height, (u * lanes,)),
-        )
+        """The record of column ``top`` in every lane: the state below it, (2, L)."""
+        rows = jnp.arange(2, dtype=it)[:, None]
+        i = (jnp.maximum(top, 0).astype(it)[None, :] * 2 + rows) * lanes + lane[None, :]
+        return rec.reshape(-1).at[i].get(mode="promise_in_bounds")
 
     def push(carry, x):
         u, hu = x
-        top, start, height, rec = carry
+        state, rec = carry
 
-        def hidden(top, start, height):
+        def hidden(state):
+            top, start, height = unpack(state)
             return (top >= 0) & (f(start, top, height) > f(start, u, hu))
 
-        def pop(s):
-            top, start, height, act = s
-            ptop, pstart, pheight = load(rec, top)
-            top = jnp.where(act, ptop, top)
-            start = jnp.where(act, pstart, start)
-            height = jnp.where(act, pheight, height)
-            return top, start, height, hidden(top, start, height)
+        def pop(state):  # up to _POPS parabolas a step (a push pops 0-2 in most lanes)
+            chain = [state]  # the state and the _POPS records below it, gathered by their tops
+            for _ in range(_POPS):
+                chain.append(load(rec, unpack(chain[-1])[0]))
+            out = chain.pop()
+            while chain:  # from the deepest up: pop to `out` where the parabola above is hidden
+                above = chain.pop()
+                out = jnp.where(hidden(above)[None], out, above)
+            return out
 
-        state = (top, start, height, hidden(top, start, height))
-        top, start, height, _ = lax.while_loop(lambda s: jnp.any(s[3]), pop, state)
-        empty = top < 0
+        state = lax.while_loop(lambda s: jnp.any(hidden(s)), pop, state)
+        rec = lax.dynamic_update_slice(rec, state[None], (u, u * 0, u * 0))
+        top, start, height = unpack(state)
         wu = sep_start(jnp.maximum(top, 0), height, u, hu)
-        wu = jnp.where(empty, 0, jnp.maximum(wu, start + 1))  # starts strictly increase
-        rec = store(rec, u, top, start, height)
-        keep = wu < w
-        top = jnp.where(keep, u, top)
-        start = jnp.where(keep, wu, start)
-        height = jnp.where(keep, hu, height)
-        return (top, start, height, rec), None
+        wu = jnp.where(top < 0, 0, jnp.maximum(wu, start + 1))  # starts strictly increase
+        state = jnp.where((wu < w)[None], pack(jnp.broadcast_to(u, wu.shape), wu, hu), state)
+        return (state, rec), None
 
     zero = jnp.zeros((lanes,), jnp.int32)
-    if exact_int:
-        rec0 = jnp.zeros((w * lanes, 2), jnp.int32)
-    else:
-        rec0 = (jnp.zeros((w * lanes,), jnp.int32), jnp.zeros((w * lanes,), heights.dtype))
-    init = (zero - 1, zero, jnp.zeros((lanes,), heights.dtype), rec0)
-    (top, start, height, rec), _ = lax.scan(push, init, (jnp.arange(w, dtype=jnp.int32), hcols))
+    init = (pack(zero - 1, zero, jnp.zeros((lanes,), dt)), jnp.zeros((w, 2, lanes), it))
+    (state, rec), _ = lax.scan(push, init, (jnp.arange(w, dtype=jnp.int32), hcols))
 
     def walk(carry, x):
-        top, start, height, nxt, nheight = carry
-        ptop, pstart, pheight = load(rec, top)
+        state, nxt, nheight = carry
+        top, start, height = unpack(state)
+        prev = load(rec, top)
+        ptop, _, pheight = unpack(prev)
         value, site = f(x, top, height), top
         if not exact_int:  # rounding in the breakpoints: also try both neighbours
             for cand, ch, ok in ((nxt, nheight, True), (jnp.maximum(ptop, 0), pheight, ptop >= 0)):
@@ -194,17 +200,12 @@ def _envelope_rows(heights: jax.Array, kx: Any, exact_int: bool):
                 better = (cv < value) & ok
                 value, site = jnp.where(better, cv, value), jnp.where(better, cand, site)
         popped = (x == start) & (ptop >= 0)
-        carry = (
-            jnp.where(popped, ptop, top),
-            jnp.where(popped, pstart, start),
-            jnp.where(popped, pheight, height),
-            jnp.where(popped, top, nxt),
-            jnp.where(popped, height, nheight),
-        )
-        return carry, (value, site)
+        if not exact_int:
+            nxt, nheight = jnp.where(popped, top, nxt), jnp.where(popped, height, nheight)
+        return (jnp.where(popped[None], prev, state), nxt, nheight), (value, site)
 
-    top = jnp.maximum(top, 0)
-    _, (value, site) = lax.scan(walk, (top, start, height, top, height), jnp.arange(w, dtype=jnp.int32), reverse=True)
+    top, _, height = unpack(state)
+    _, (value, site) = lax.scan(walk, (state, top, height), jnp.arange(w, dtype=jnp.int32), reverse=True)
     return _numerics.transpose2d(value), _numerics.transpose2d(site)
 
 
@@ -224,7 +225,13 @@ def _row_pass(heights: jax.Array, kx: Any, exact_int: bool):
 def _sqrt_int_f32(d: jax.Array) -> jax.Array:
     """Correctly rounded float32 ``sqrt`` of a non-negative int32 ``d`` (below 2^24 the
     plain float32 sqrt already is; above, the float32 conversion of ``d`` rounds, so the
-    result is fixed with an exact integer test at the rounding midpoints)."""
+    result is fixed with an exact integer test at the rounding midpoints, computed only
+    where some ``d`` needs it: 40 integer operations an element)."""
+    return lax.cond(jnp.any(d >= (1 << 24)), _sqrt_int_f32_fixed, lambda d: jnp.sqrt(d.astype(jnp.float32)), d)
+
+
+def _sqrt_int_f32_fixed(d: jax.Array) -> jax.Array:
+    """:func:`_sqrt_int_f32` with the midpoint test everywhere."""
     plain = jnp.sqrt(d.astype(jnp.float32))
     n = jnp.floor(plain).astype(jnp.int32)
     n = jnp.where(n * n > d, n - 1, n)
