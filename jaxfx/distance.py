@@ -63,10 +63,10 @@ def _column_pass(bg: jax.Array, cap: int) -> tuple[jax.Array, jax.Array]:
     h = bg.shape[1]
     rows = jnp.arange(h, dtype=jnp.int32)
     far = jnp.int32(-4 * cap)
-    # (H, B, W): scan over rows, lanes = columns (one mask: a reshape, which XLA keeps a
-    # bitcast; its moveaxis became a copy in another layout)
-    swap = (lambda x: x.reshape(x.shape[1], x.shape[0], -1)) if bg.shape[0] == 1 else (lambda x: jnp.moveaxis(x, 1, 0))
-    bgt = swap(bg)
+    # (H, B, W): scan over rows, lanes = columns; one mask scans (H, W) (its (H, 1, W) view
+    # took a layout of its own, and XLA copied it into the loop's)
+    one = bg.shape[0] == 1
+    bgt = bg[0] if one else jnp.moveaxis(bg, 1, 0)
 
     def down(last, x):
         i, b = x
@@ -83,7 +83,7 @@ def _column_pass(bg: jax.Array, cap: int) -> tuple[jax.Array, jax.Array]:
     init = jnp.full(bgt.shape[1:], far, jnp.int32)
     _, last = lax.scan(down, init, (rows, bgt))
     _, (g, near) = lax.scan(up, -init, (rows, bgt, last), reverse=True)
-    return swap(g), swap(near)  # (H, B, W) -> (B, H, W)
+    return (g[None], near[None]) if one else (jnp.moveaxis(g, 0, 1), jnp.moveaxis(near, 0, 1))
 
 
 def _envelope_rows(heights: jax.Array, kx: Any, exact_int: bool):
