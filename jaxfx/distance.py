@@ -98,8 +98,8 @@ def _envelope_rows(heights: jax.Array, kx: Any, exact_int: bool):
     parabola and its height (float heights by their bits), and pushing column ``u`` leaves
     the state as it was after the pops as ``u``'s record, so a pop or a walk step is one
     gather of a record. One block rather than three arrays: XLA:CPU runs each array a loop
-    step updates as a kernel of its own, and the loops are bound by the kernels launched
-    (a microsecond each), not by their arithmetic (docs/performance.md#edt).
+    step updates as a kernel of its own, and the loops are bound by the kernels they launch
+    and the records they gather (docs/performance.md#edt).
     """
     lanes, w = heights.shape
     dt = heights.dtype
