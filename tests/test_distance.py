@@ -62,6 +62,20 @@ def test_edt_general_sampling(rng):
         np.testing.assert_array_equal(np.asarray(f32(jnp.asarray(m))), scipy_edt(m, sampling).astype(np.float32))
 
 
+def test_edt_through_tiled_transposes(rng):
+    # 64 x 96: the row pass's transposes run over 32 x 32 tiles (the other tests' shapes take
+    # 16-pixel tiles or the plain transpose); distances and features against scipy
+    f = jax.jit(distance.feature_transform)
+    ii, jj = np.mgrid[:64, :96]
+    for p in (0.5, 0.97, 0.999):
+        m = rng.random((64, 96)) < p
+        d, (r, c) = f(jnp.asarray(m))
+        d, r, c = np.asarray(d), np.asarray(r), np.asarray(c)
+        np.testing.assert_array_equal(d, scipy_edt(m).astype(np.float32))
+        assert not m[r, c].any()
+        np.testing.assert_allclose(np.hypot(ii - r, jj - c), d, rtol=1e-6)
+
+
 @pytest.mark.parametrize("shape", [(1, 1), (1, 9), (9, 1), (2, 33000)])
 def test_edt_degenerate_shapes(shape, rng):
     # (2, 33000): wider than the row pass's 15-bit columns, so it runs transposed
