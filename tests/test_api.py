@@ -100,6 +100,7 @@ DOC_ANCHORS = {
         "planes-not-channels",
         "gathers-convolutions-and-resize",
         "sample-loops",
+        "edt",
         "batches",
         "bounds",
         "compile-time",
