@@ -368,9 +368,11 @@ def tile_flags(mask: jax.Array, starts: np.ndarray, th: int, tw: int) -> jax.Arr
 
 
 def culled_tiles(draw: Any, init: Any, mask: jax.Array, tile: int, *, everywhere: Any = None) -> Any:
-    """``draw(res, r, c) -> res`` for each ``tile x tile`` tile (:func:`tile_starts`, corner
-    ``(r, c)``) of the ``(H, W)`` frame that may hold a ``True`` of ``mask`` (every tile where
-    the traced bool ``everywhere`` holds), the others skipped; ``init`` is the first ``res``.
+    """``draw(res, cut, put) -> res`` for each ``tile x tile`` tile (:func:`tile_starts`) of the
+    ``(H, W)`` frame that may hold a ``True`` of ``mask`` (every tile where the traced bool
+    ``everywhere`` holds), the others skipped; ``init`` is the first ``res``. ``cut(x)`` is the
+    tile of an ``(H, W, ...)`` array (None stays None), ``put(res, v)`` writes a tile ``v``
+    into ``res`` ``(H, W, C)``.
 
     A ``lax.scan`` over the tiles, each step a ``lax.cond`` whose taken branch is ``draw``
     (cut the tile's inputs and write its result there: a skipped tile then costs a loop step
@@ -386,6 +388,8 @@ def culled_tiles(draw: Any, init: Any, mask: jax.Array, tile: int, *, everywhere
 
     def step(res, xs):
         (r, c), flag = xs
-        return lax.cond(any_of_batch(flag), lambda res: draw(res, r, c), lambda res: res, res), None
+        cut = lambda x: cut_tile(x, r, c, th, tw)  # noqa: E731
+        put = lambda res, v: lax.dynamic_update_slice(res, v, (r, c, 0))  # noqa: E731
+        return lax.cond(any_of_batch(flag), lambda res: draw(res, cut, put), lambda res: res, res), None
 
     return lax.scan(step, init, ((jnp.asarray(starts[:, 0]), jnp.asarray(starts[:, 1])), flags))[0]

@@ -25,7 +25,6 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax import lax
 
 from jaxfx import _checks, _numerics
 from jaxfx.texture import _taps
@@ -346,13 +345,9 @@ def _where_needed(need: jax.Array, fn, args: tuple, out: jax.Array, *, tile: int
     This replaced a compaction of the needed pixels (``jnp.nonzero`` with a static size, a
     gather, ``fn``, a scatter back), whose prefix sum over the frame alone cost more than
     the B-spline on the pixels it found (docs/performance.md#the-whole-frame)."""
-    th, tw = min(tile, need.shape[0]), min(tile, need.shape[1])
 
-    def draw(res, r, c):
-        n = _numerics.cut_tile(need, r, c, th, tw)
-        val = fn(*(_numerics.cut_tile(a, r, c, th, tw) for a in args))
+    def draw(res, cut, put):
         # overlapping edge tiles: a pixel already drawn is drawn again to the same value
-        kept = jnp.where(n[..., None], val, _numerics.cut_tile(res, r, c, th, tw))
-        return lax.dynamic_update_slice(res, kept, (r, c, 0))
+        return put(res, jnp.where(cut(need)[..., None], fn(*(cut(a) for a in args)), cut(res)))
 
     return _numerics.culled_tiles(draw, out, need, tile)

@@ -9,7 +9,6 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax import lax
 
 from jaxfx import _checks, _numerics
 from jaxfx import texture as _texture
@@ -247,14 +246,12 @@ def _culled(body, tex_hw, a, suv, mask, duv_dx, duv_dy, onto, params, layers, ti
         visible = visible & (d >= -margin[i]) & (d <= 1 + margin[i])
     if mask is not None:
         visible = visible & mask
-    th, tw = min(tile, h), min(tile, w)
 
-    def draw(res, r, c):
+    def draw(res, cut, put):
         # the tile's inputs cut and its result written inside the taken branch: a skipped tile
         # costs nothing and passes the result on untouched (XLA updates it in place); cut
         # outside, or written back in every step, cost the pass 1.3x and 1.22x
-        cut = (_numerics.cut_tile(v, r, c, th, tw) for v in (suv, mask, duv_dx, duv_dy, onto))
-        return lax.dynamic_update_slice(res, body(*cut), (r, c, 0))
+        return put(res, body(*(cut(v) for v in (suv, mask, duv_dx, duv_dy, onto))))
 
     init = onto if onto is not None else jnp.zeros((h, w, 4), out_dt)
     everywhere = None if isinstance(far_zero, bool) else ~far_zero  # traced: the field may not be 0
