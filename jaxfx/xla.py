@@ -39,8 +39,8 @@ _SUMMARY_FLAGS = ("sse4_2", "avx", "avx2", "fma", "avx512f", "avx512bw", "avx512
 
 
 def _parse_cpuinfo(text: str) -> dict[str, Any]:
-    """Model, logical core count and the flag set from the text of ``/proc/cpuinfo``."""
-    model, flags, cores = "", set(), 0
+    """Model, identity, logical core count and the flag set from the text of ``/proc/cpuinfo``."""
+    model, flags, cores, ident = "", set(), 0, {}
     for line in text.splitlines():
         key, _, value = line.partition(":")
         key, value = key.strip().lower(), value.strip()
@@ -50,7 +50,22 @@ def _parse_cpuinfo(text: str) -> dict[str, Any]:
             model = value
         elif key in ("flags", "features") and not flags:
             flags = set(value.split())
-    return {"model": model, "cores": cores, "flags": flags}
+        elif key in ("vendor_id", "cpu family", "model") and key not in ident:
+            ident[key] = value
+    return {"model": model, "cores": cores, "flags": flags, "cpu_id": _cpu_id(ident)}
+
+
+def _cpu_id(ident: dict[str, str]) -> str:
+    """``"AuthenticAMD family 26 model 2"`` from x86 ``/proc/cpuinfo`` fields, or ``""``: the
+    model name alone ("AMD EPYC") does not say which core generation a VM runs on, and the
+    generation decides how XLA's code runs (e.g. LLVM scalarises gathers on every AMD Zen,
+    docs/performance.md#sample-loops)."""
+    if "cpu family" not in ident:
+        return ""
+    parts = [ident.get("vendor_id", ""), f"family {ident['cpu family']}"]
+    if "model" in ident:
+        parts.append(f"model {ident['model']}")
+    return " ".join(p for p in parts if p)
 
 
 def _width(flags: set[str]) -> int:
@@ -66,11 +81,12 @@ def _machine() -> dict[str, Any]:
         with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as f:
             info = _parse_cpuinfo(f.read())
     except OSError:
-        info = {"model": "", "cores": 0, "flags": set()}
+        info = {"model": "", "cores": 0, "flags": set(), "cpu_id": ""}
     return {
         "model": info["model"] or platform.processor() or platform.machine() or "unknown",
         "cores": info["cores"] or os.cpu_count() or 1,
         "flags": frozenset(info["flags"]),
+        "cpu_id": info["cpu_id"],
     }
 
 
@@ -80,8 +96,10 @@ def cpu_info(cpuinfo: str | None = None) -> dict[str, Any]:
     Args:
       cpuinfo: the text of a ``/proc/cpuinfo`` to describe instead of this machine's.
     Returns:
-      A dict with ``model`` (str), ``cores`` (logical cores, int), ``flags`` (a sorted list of
-      the vector-extension flags present, from ``sse4_2``, ``avx``, ``avx2``, ``fma``,
+      A dict with ``model`` (str), ``cpu_id`` (x86 vendor, family and model number, e.g.
+      ``"AuthenticAMD family 26 model 2"``, a Zen 5; ``""`` where ``/proc/cpuinfo`` has no
+      ``cpu family``), ``cores`` (logical cores, int), ``flags`` (a sorted list of the
+      vector-extension flags present, from ``sse4_2``, ``avx``, ``avx2``, ``fma``,
       ``avx512f``, ``avx512bw``, ``avx512vl``, ``avx512_vnni``, ``asimd``, ``sve``) and
       ``vector_width`` (bits, :func:`vector_width`). Benchmarks and reports print it.
     Raises:
@@ -96,6 +114,7 @@ def cpu_info(cpuinfo: str | None = None) -> dict[str, Any]:
         m = _parse_cpuinfo(cpuinfo)
     return {
         "model": m["model"],
+        "cpu_id": m["cpu_id"],
         "cores": m["cores"],
         "flags": sorted(f for f in _SUMMARY_FLAGS if f in m["flags"]),
         "vector_width": _width(set(m["flags"])),

@@ -14,7 +14,7 @@ import jax
 import numpy as np
 import pytest
 
-from jaxfx import pipeline
+from jaxfx import pipeline, xla
 from jaxfx import report as R
 from jaxfx.camera import camera_from_dict
 from jaxfx.effects import paramfile
@@ -289,6 +289,15 @@ def test_load_note_tells_an_idle_run_from_a_shared_one():
     assert R.load_note(idle, 2) == want
     assert R.load_note(shared, 2).endswith("a shared machine, so the times are ratios between configurations")
     assert R.load_note(None, 2) == ""
+
+
+def test_machine_line_names_the_cpu_generation_where_known():
+    m = {"cpu_model": "AMD EPYC", "cores": 2, "jax": "0", "jaxlib": "0", "backend": "cpu", "allocator": "tcmalloc"}
+    m["xla_flags"] = ""
+    assert R.machine_line(m).startswith("AMD EPYC, 2 logical cores (2 usable), AVX-512 no (flags: none found)")
+    with_id = R.machine_line({**m, "cpu_id": "AuthenticAMD family 26 model 2", "avx512": True})
+    assert with_id.startswith("AMD EPYC (AuthenticAMD family 26 model 2), 2 logical cores") and "AVX-512 yes" in with_id
+    assert R.machine_info()["cpu_id"] == xla.cpu_info()["cpu_id"]
 
 
 def test_chunked_sweep_gives_the_same_rows(monkeypatch):

@@ -48,13 +48,21 @@ def test_compute_jit_rejects_a_non_callable():
 
 # /proc/cpuinfo excerpts (the flag lines abridged) of the two CPU kinds the project measured on
 _AVX512 = "processor\t: 0\nmodel name\t: Intel(R) Xeon(R) 8375C\nflags\t\t: fpu sse2 avx avx2 fma avx512f\n"
-_ZEN3 = "processor\t: 0\nmodel name\t: AMD EPYC 7R13\nflags\t\t: fpu sse2 avx avx2 fma\nprocessor\t: 1\n"
+_ZEN3 = (
+    "processor\t: 0\nvendor_id\t: AuthenticAMD\ncpu family\t: 25\nmodel\t\t: 1\n"
+    "model name\t: AMD EPYC 7R13\nflags\t\t: fpu sse2 avx avx2 fma\nprocessor\t: 1\n"
+    "vendor_id\t: AuthenticAMD\ncpu family\t: 25\nmodel\t\t: 1\n"
+)
 
 
 def test_vector_width_and_options_follow_the_cpu_flags():
     avx512 = xla.cpu_info(_AVX512)
     zen3 = xla.cpu_info(_ZEN3)
     assert avx512["model"].startswith("Intel") and zen3["cores"] == 2
+    # the vendor, family and model number name the core generation ("AMD EPYC" does not);
+    # "model" the number is not "model name"
+    assert zen3["model"] == "AMD EPYC 7R13" and zen3["cpu_id"] == "AuthenticAMD family 25 model 1"
+    assert avx512["cpu_id"] == ""
     assert avx512["vector_width"] == 512 and zen3["vector_width"] == 256 and zen3["flags"] == ["avx", "avx2", "fma"]
     assert xla.vector_width(avx512["flags"]) == 512 and xla.vector_width(zen3["flags"]) == 256
     assert xla.vector_width([]) == 128
@@ -62,7 +70,7 @@ def test_vector_width_and_options_follow_the_cpu_flags():
     assert xla.compute_options(avx512["flags"]) == {"xla_cpu_prefer_vector_width": 512}
     assert xla.compute_options(zen3["flags"]) == {}
     info = xla.cpu_info()
-    assert set(info) == {"model", "cores", "flags", "vector_width"}
+    assert set(info) == {"model", "cpu_id", "cores", "flags", "vector_width"}
     assert info["cores"] >= 1 and info["vector_width"] in (128, 256, 512)
     assert xla.COMPUTE_OPTIONS == xla.compute_options()
     with pytest.raises(TypeError, match="vector_width: flags must be an iterable"):

@@ -37,7 +37,8 @@ def machine_info() -> dict[str, Any]:
     """The machine a measurement ran on.
 
     Returns:
-      dict: ``cpu_model``, ``cores`` (logical), ``cores_usable`` (this process's affinity),
+      dict: ``cpu_model``, ``cpu_id`` (vendor, family and model number, :func:`jaxfx.xla.cpu_info`),
+      ``cores`` (logical), ``cores_usable`` (this process's affinity),
       ``vector_flags`` (the SIMD extensions found, :func:`jaxfx.xla.cpu_info`'s ``flags``),
       ``vector_width`` (bits), ``avx512`` (bool); ``jax``, ``jaxlib``, ``backend``,
       ``devices``, ``allocator`` (the one loaded: tcmalloc, jemalloc or glibc malloc),
@@ -53,6 +54,7 @@ def machine_info() -> dict[str, Any]:
     alloc = _allocator()
     return {
         "cpu_model": cpu["model"],
+        "cpu_id": cpu["cpu_id"],
         "cores": cpu["cores"],
         "cores_usable": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else cpu["cores"],
         "vector_flags": list(cpu["flags"]),
@@ -74,18 +76,21 @@ def machine_line(m: dict[str, Any]) -> str:
 
     Args:
       m: a dict from :func:`machine_info` (or one read back from a ``report.json`` /
-        ``bench.json``; ``cores_usable``, ``vector_flags``, ``avx512`` may be missing).
+        ``bench.json``; ``cpu_id``, ``cores_usable``, ``vector_flags``, ``avx512`` may be
+        missing).
 
     Returns:
-      str: CPU model, cores, AVX-512 and SIMD flags, jax / jaxlib, backend, allocator, XLA_FLAGS.
+      str: CPU model (and its vendor, family and model number where known), cores, AVX-512
+      and SIMD flags, jax / jaxlib, backend, allocator, XLA_FLAGS.
 
     Raises:
       KeyError: ``m`` lacks ``cpu_model``, ``cores``, ``jax``, ``jaxlib``, ``backend``,
         ``allocator`` or ``xla_flags``.
     """
     flags = ",".join(m.get("vector_flags", [])) or "none found"
+    cpu = f"{m['cpu_model']} ({m['cpu_id']})" if m.get("cpu_id") else m["cpu_model"]
     return (
-        f"{m['cpu_model']}, {m['cores']} logical cores ({m.get('cores_usable', m['cores'])} usable), "
+        f"{cpu}, {m['cores']} logical cores ({m.get('cores_usable', m['cores'])} usable), "
         f"AVX-512 {'yes' if m.get('avx512') else 'no'} (flags: {flags}); jax {m['jax']} / jaxlib {m['jaxlib']}, "
         f"backend {m['backend']}; allocator {m['allocator']}; XLA_FLAGS={m['xla_flags'] or '(none)'}"
     )
