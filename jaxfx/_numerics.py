@@ -415,10 +415,12 @@ def culled_tiles(
     the ``(H, W)`` frame that may hold a ``True`` of ``mask`` (every tile where the traced
     bool ``everywhere`` holds), ``group`` of them at a time (default :data:`GROUP`); the other
     tiles are skipped, ``init`` is the first ``res``. ``cut(x)`` is the group's tiles of an
-    ``(H, W, ...)`` array one below the other, ``(group th, tw, ...)`` (None stays None), and
-    ``put(res, v)`` writes such a column of tiles into ``res`` ``(H, W, C)``. A per-pixel
-    ``draw`` sees an image of ``tw`` columns; with ``th`` even its 2 x 2 quads are those of
-    each tile.
+    ``(H, W, ...)`` array side by side, ``(th, group tw, ...)`` (None stays None), and
+    ``put(res, v)`` writes such a row of tiles into ``res`` ``(H, W, C)``. A per-pixel
+    ``draw`` sees an image of ``th`` rows; with ``th`` and ``tw`` even its 2 x 2 quads are
+    those of each tile. Side by side rather than one below the other, the draw's loops run
+    along rows of ``group tw`` elements (the 1080p decal 1.02-1.06x, bit for bit,
+    docs/performance.md#culled-tiles).
 
     The flags come from one reduction before the loop (:func:`tile_flags`) and the flagged
     tiles' indices from one compaction of them (``jnp.nonzero``; the last group is filled up
@@ -449,11 +451,11 @@ def culled_tiles(
         r, c = lax.dynamic_slice(rows, (s * k,), (k,)), lax.dynamic_slice(cols, (s * k,), (k,))
 
         def cut(x):
-            return None if x is None else jnp.concatenate([cut_tile(x, r[j], c[j], th, tw) for j in range(k)])
+            return None if x is None else jnp.concatenate([cut_tile(x, r[j], c[j], th, tw) for j in range(k)], axis=1)
 
         def put(res, v):
             for j in range(k):
-                res = lax.dynamic_update_slice(res, v[j * th : (j + 1) * th], (r[j], c[j], 0))
+                res = lax.dynamic_update_slice(res, v[:, j * tw : (j + 1) * tw], (r[j], c[j], 0))
             return res
 
         return lax.cond(s * k < count, lambda res: draw(res, cut, put), lambda res: res, res), None

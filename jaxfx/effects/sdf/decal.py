@@ -248,8 +248,8 @@ def _far_field_zero(params: SDFStyle, layers: tuple[str, ...], spread, units: st
 
 def _culled(body, tex_hw, a, suv, mask, duv_dx, duv_dy, onto, params, layers, tile, out_dt, far_zero):
     """``body`` on the ``tile`` x ``tile`` tiles of the frame that can see the decal, the
-    others left 0 (or ``onto``), in groups of tiles stacked one below the other (each tile's
-    rows even, so its quads are its own). A pixel can see it when its decal uv, or the
+    others left 0 (or ``onto``), in groups of tiles side by side (each tile's rows and
+    columns even, so its quads are its own). A pixel can see it when its decal uv, or the
     shadow lookup's, lies within 2 texels of ``[0, 1]^2`` (the bilinear footprint; beyond,
     every tap reads the border) and ``mask`` holds; every pixel can when ``far_zero``
     (traced) is False (:func:`jaxfx._numerics.culled_tiles`). The
