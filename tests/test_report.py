@@ -14,7 +14,7 @@ import jax
 import numpy as np
 import pytest
 
-from jaxfx import pipeline, xla
+from jaxfx import pipeline
 from jaxfx import report as R
 from jaxfx.camera import camera_from_dict
 from jaxfx.effects import paramfile
@@ -297,7 +297,18 @@ def test_machine_line_names_the_cpu_generation_where_known():
     assert R.machine_line(m).startswith("AMD EPYC, 2 logical cores (2 usable), AVX-512 no (flags: none found)")
     with_id = R.machine_line({**m, "cpu_id": "AuthenticAMD family 26 model 2", "avx512": True})
     assert with_id.startswith("AMD EPYC (AuthenticAMD family 26 model 2), 2 logical cores") and "AVX-512 yes" in with_id
-    assert R.machine_info()["cpu_id"] == xla.cpu_info()["cpu_id"]
+    # this machine's record against /proc/cpuinfo read here
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            fields = dict(line.split(":", 1) for line in fh.read().split("\n\n")[0].splitlines() if ":" in line)
+    except OSError:
+        fields = {}
+    fields = {k.strip(): v.strip() for k, v in fields.items()}
+    cpu_id = R.machine_info()["cpu_id"]
+    if "cpu family" in fields:
+        assert f"family {fields['cpu family']}" in cpu_id and cpu_id.startswith(fields.get("vendor_id", ""))
+    else:
+        assert cpu_id == ""
 
 
 def test_chunked_sweep_gives_the_same_rows(monkeypatch):

@@ -227,6 +227,23 @@ def test_quad_derivatives_follow_gpu_quads():
     np.testing.assert_allclose(dy[1, 3], uv[1, 2] - uv[0, 2])
 
 
+@pytest.mark.parametrize("shape", [(4, 6), (5, 7), (2, 3)])
+def test_quad_derivatives_every_pixel_against_a_loop(shape):
+    # every pixel, odd last rows and columns included (they take the quad before theirs),
+    # against a plain loop over the GPU's quads
+    h, w = shape
+    uv = np.random.default_rng(4).random((h, w, 2)).astype(np.float32)
+    dx, dy = (np.asarray(d) for d in T.uv_derivatives_quad(jnp.asarray(uv)))
+    want_x, want_y = np.empty_like(uv), np.empty_like(uv)
+    for i in range(h):
+        for j in range(w):
+            a, b = 2 * min(i // 2, h // 2 - 1), 2 * min(j // 2, w // 2 - 1)  # the quad's corner
+            want_x[i, j] = uv[a, b + 1] - uv[a, b]
+            want_y[i, j] = uv[a + 1, b] - uv[a, b]
+    np.testing.assert_array_equal(dx, want_x)
+    np.testing.assert_array_equal(dy, want_y)
+
+
 @pytest.mark.parametrize(
     "shape_in,shape_out", [((6, 10), (12, 20)), ((12, 20), (6, 10)), ((7, 9), (10, 25)), ((5, 6), (13, 17))]
 )

@@ -334,8 +334,7 @@ def _bilinear(plane: Plane, x, y):
         return plane.block(iy, ix, (one - ax) * (one - ay), ax * (one - ay), (one - ax) * ay, ax * ay)
     if plane.traced:
         return _weighed(*_texels(plane, x, y), plane.channels)
-    static = (plane.h, plane.w, plane.offset, plane.wrap, plane.pow2)
-    return _bilinear_taps(static, plane.flat, plane.border, x, y)
+    return _bilinear_taps((plane.h, plane.w, plane.offset, plane.wrap, plane.pow2), plane.flat, plane.border, x, y)
 
 
 def _texels(plane: Plane, x, y):
@@ -355,11 +354,17 @@ def _weighed(t, ax, ay, channels):
     return acc + e(ax * ay) * t[3]
 
 
+def _static_plane(static, flat, border):
+    """The :class:`Plane` of ``flat`` with ``static`` ``(h, w, offset, wrap, pow2)``."""
+    h, w, offset, wrap, pow2 = static
+    return Plane(flat, h, w, offset, wrap, border, pow2)
+
+
 @functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
 def _bilinear_taps(static, flat, border, x, y):
-    """Bilinear taps of one texture (``static``: its Python-int size, offset, wrap); the same
-    values as the taps of a :class:`Plane`, with a JVP that gathers the taps once."""
-    plane = Plane(flat, *static[:4], border, static[4])
+    """Bilinear taps of one texture (``static``: its Python-int size, offset, wrap, pow2);
+    the same values as the taps of a :class:`Plane`, with a JVP that gathers the taps once."""
+    plane = _static_plane(static, flat, border)
     return _weighed(*_texels(plane, x, y), plane.channels)
 
 
@@ -373,7 +378,7 @@ def _bilinear_taps_jvp(static, primals, tangents):
     flat, border, x, y = primals
     dflat, dborder, dx, dy = tangents
     zero = lambda v: isinstance(v, SymbolicZero)  # noqa: E731
-    plane = Plane(flat, *static[:4], border, static[4])
+    plane = _static_plane(static, flat, border)
     t, ax, ay = _texels(plane, x, y)
     t = _numerics.materialize(t)
     if zero(dx) and zero(dy):
@@ -386,7 +391,7 @@ def _bilinear_taps_jvp(static, primals, tangents):
     if not (zero(dflat) and zero(dborder)):
         dflat = jnp.zeros_like(flat) if zero(dflat) else dflat
         dborder = jnp.zeros_like(border) if zero(dborder) else dborder
-        dt, _, _ = _texels(Plane(dflat, *static[:4], dborder, static[4]), x, y)
+        dt, _, _ = _texels(_static_plane(static, dflat, dborder), x, y)
         dout = dout + _weighed(dt, ax, ay, plane.channels)
     return out, dout
 

@@ -467,8 +467,9 @@ def _render_core(tex, uv, duv_dx, duv_dy, ppt, p, spread, *, combine, units, wra
         # rgb (oc + share (fc - oc)) alpha, then each layer below ("over": top + (1 - top
         # alpha) bottom) its colour times its visible alpha
         one, zero = jnp.ones((), dt), jnp.zeros((), dt)
+        row = lambda rgb, a: jnp.stack([rgb[0], rgb[1], rgb[2], a])  # noqa: E731  (an RGBA row)
         planes = [alpha, share * alpha]
-        rows = [jnp.stack([oc[0], oc[1], oc[2], one]), jnp.stack([fc[0] - oc[0], fc[1] - oc[1], fc[2] - oc[2], zero])]
+        rows = [row(oc, one), row(fc - oc, zero)]
         below = []  # (colour, alpha plane), top to bottom
         if "glow" in layers:
             glow = p["glow_color"][3] * _smoothstep(-(w["outline_outer"] + w["glow_width"]), -w["outline_outer"], de)
@@ -481,7 +482,7 @@ def _render_core(tex, uv, duv_dx, duv_dy, ppt, p, spread, *, combine, units, wra
         for col, la in below:
             seen = (1 - total) * la
             planes.append(seen)
-            rows.append(jnp.stack([col[0], col[1], col[2], one]))
+            rows.append(row(col, one))
             total = total + seen
         # the planes written once, stacked in one buffer, then one loop over the (..., 4)
         # output, which had computed every ramp and division once per channel (the 1080p
