@@ -385,6 +385,14 @@ def test_non_finite_params_are_errors():
         p = eqx.tree_at(where, S.default_params(estimator), jnp.float32(jnp.inf))
         with pytest.raises(jax.errors.JaxRuntimeError, match="every params field and softness must be finite"):
             jax.block_until_ready(run(estimator, gb, cam, p))
+    # traced fields out of their ranges: hbao's strength / (1 - sin(angle_bias)) was NaN at pi/2
+    for estimator, where, bad, message in (
+        ("hbao", lambda q: q.angle_bias, 0.5 * np.pi, r"HBAOParams: angle_bias must be in \[0, pi/2\)"),
+        ("sao", lambda q: q.epsilon, 0.0, "SAOParams: epsilon must be > 0"),
+    ):
+        p = eqx.tree_at(where, S.default_params(estimator), jnp.float32(bad))
+        with pytest.raises(jax.errors.JaxRuntimeError, match=message):
+            jax.block_until_ready(run(estimator, gb, cam, p))
 
 
 # ---------------------------------------------------------------------------------------
@@ -714,3 +722,80 @@ def test_stacked_gather_equals_plain_indexing_under_every_transform():
         args = (zb if axes[0] == 0 else z, ib if axes[1] == 0 else idx)
         got = jax.vmap(_core._stacked_gather, in_axes=axes)(*args)
         np.testing.assert_array_equal(got, jax.vmap(plain, in_axes=axes)(*args))
+
+
+def _scan_lengths(jaxpr):
+    """The lengths of every ``scan`` in a jaxpr, nested ones included."""
+    out = []
+    for eqn in jaxpr.eqns:
+        if eqn.primitive.name == "scan":
+            out.append(eqn.params["length"])
+        for p in eqn.params.values():
+            for sub in p if isinstance(p, (list, tuple)) else [p]:
+                inner = getattr(sub, "jaxpr", None)
+                if inner is not None:
+                    out += _scan_lengths(getattr(inner, "jaxpr", inner))
+    return out
+
+
+def test_one_at_a_time_maps_the_batch_and_keeps_values_and_derivatives():
+    from jaxfx.effects.ssao import _core
+
+    rng = np.random.default_rng(5)
+    xs = jnp.asarray(rng.normal(size=(3, 7)).astype(np.float32))
+    scales = jnp.asarray([0.5, 1.0, 2.0], jnp.float32)
+
+    def f(x, s):  # closes over a traced float (the scale): hoisted and batched with the args
+        return _core.one_at_a_time(lambda y: jnp.sin(s * y) * y, x)
+
+    def plain(x, s):
+        return jnp.sin(s * x) * x
+
+    for axes in ((0, None), (None, 0), (0, 0)):
+        args = (xs if axes[0] == 0 else xs[0], scales if axes[1] == 0 else scales[1])
+        np.testing.assert_allclose(jax.vmap(f, in_axes=axes)(*args), jax.vmap(plain, in_axes=axes)(*args), rtol=1e-6)
+        # the batch runs as a lax.map over its 3 items, not as one batched program
+        assert 3 in _scan_lengths(jax.make_jaxpr(jax.vmap(f, in_axes=axes))(*args).jaxpr)
+    # derivatives are the plain function's, in both modes and under vmap of grad
+    g = jax.grad(lambda x, s: jnp.sum(f(x, s)), argnums=(0, 1))(xs[0], scales[1])
+    want = jax.grad(lambda x, s: jnp.sum(plain(x, s)), argnums=(0, 1))(xs[0], scales[1])
+    for a, b in zip(g, want, strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-6)
+    gv = jax.vmap(jax.grad(lambda x, s: jnp.sum(f(x, s)), argnums=1))(xs, scales)
+    gv_want = jax.vmap(jax.grad(lambda x, s: jnp.sum(plain(x, s)), argnums=1))(xs, scales)
+    np.testing.assert_allclose(gv, gv_want, rtol=1e-6)
+    _, t = jax.jvp(lambda s: jax.vmap(f, in_axes=(0, None))(xs, s), (scales[1],), (jnp.float32(1.0),))
+    _, t_want = jax.jvp(lambda s: jax.vmap(plain, in_axes=(0, None))(xs, s), (scales[1],), (jnp.float32(1.0),))
+    np.testing.assert_allclose(t, t_want, rtol=1e-6)
+
+
+def test_multi_tile_frames_under_vmap_equal_single_frames(monkeypatch):
+    # tiles of 300 pixels: the 40 x 30 test frames have four, so vmap takes the frames one at
+    # a time (_core.one_at_a_time, shared by every estimator's tiles); a single frame's
+    # derivatives then go through its custom_jvp, vmap of grad through the batched tiles
+    from jaxfx.effects.ssao import _core
+
+    monkeypatch.setattr(_core, "TILE_PIXELS", 300)
+    frames = [planes_gbuffer(v, [FLOOR, WALL]) for v in VIEWS[:2]]
+    cams, gbs = stack([c for c, _ in frames]), stack([g for _, g in frames])
+
+    def one(g, c, r):
+        return S.ssao(g, c, S.HemisphereParams(radius=r), estimator="hemisphere", softness=0.05, samples=4)
+
+    single = np.stack([np.asarray(jax.jit(one)(g, c, 0.4)) for c, g in frames])
+    batch = jax.jit(jax.vmap(one, in_axes=(0, 0, None)))(gbs, cams, 0.4)
+    np.testing.assert_allclose(np.asarray(batch), single, atol=1e-5)
+    assert single.min() < 0.9  # the crease is occluded
+
+    def slope(g, c):  # d visibility / d radius per pixel (forward mode)
+        return jax.jvp(lambda r: one(g, c, r), (jnp.float32(0.4),), (jnp.float32(1.0),))[1]
+
+    t_single = np.stack([np.asarray(jax.jit(slope)(g, c)) for c, g in frames])
+    t_batch = jax.jit(jax.vmap(slope))(gbs, cams)
+    assert np.all(np.isfinite(t_single)) and np.abs(t_single).max() > 0.1
+    np.testing.assert_allclose(np.asarray(t_batch), t_single, atol=1e-4)
+    # reverse mode through the single frame's custom_jvp: the sum of the per-pixel slopes (the
+    # two programs round differently: 2e-5 of the absolute sum with one tile, no wrapper)
+    c0, g0 = frames[0]
+    grad = float(jax.jit(jax.grad(lambda r: jnp.sum(one(g0, c0, r))))(jnp.float32(0.4)))
+    assert abs(grad - t_single[0].sum()) <= 1e-4 * np.abs(t_single[0]).sum()

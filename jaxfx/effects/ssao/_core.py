@@ -26,6 +26,7 @@ from typing import Any, NamedTuple
 
 import equinox as eqx
 import jax
+import jax.extend.core
 import jax.numpy as jnp
 import numpy as np
 
@@ -143,6 +144,8 @@ def tiled(
     sky: jax.Array,
     tan_half_fov: jax.Array,
     planes: tuple[jax.Array, ...],
+    *,
+    sequential_batch: bool = True,
 ) -> jax.Array:
     """Run ``kernel(frame_tile, *plane_tiles) -> (th, W)`` over row tiles of the frame and
     return the (H, W) result. ``z`` (H, W): depth in radius units, 1 at sky pixels;
@@ -150,8 +153,64 @@ def tiled(
 
     Tiles of ``TILE_PIXELS`` pixels are processed one after the other (``lax.map``) so the
     sample loop inside a tile reads and writes cache-resident planes instead of streaming
-    every per-pixel plane from memory once per sample.
+    every per-pixel plane from memory once per sample. Under ``vmap``, with
+    ``sequential_batch``, a frame of more than one tile keeps its tiles: the frames (or
+    parameter sets) of the batch go one after the other (:func:`one_at_a_time`), where
+    batching every tile made each tile's planes the batch's size (at 480x270, batch 16:
+    hemisphere 1.40x, hbao 1.30x, gtao 1.24x faster so, about 16 single frames' time;
+    crytek and sao, light per sample, read 0.83x and 0.95x and stay batched,
+    docs/performance.md#batches).
     """
+    h, w = z.shape
+    if h * w <= TILE_PIXELS or not sequential_batch:  # batched: the batch's tiles share each launch
+        return _tiled(kernel, z, normal, sky, tan_half_fov, planes)
+    return one_at_a_time(lambda *a: _tiled(kernel, *a[:4], a[4:]), z, normal, sky, tan_half_fov, *planes)
+
+
+def one_at_a_time(fn: Any, *args: jax.Array) -> Any:
+    """``fn(*args)``, but under ``vmap`` a ``lax.map`` over the batch (one item at a time,
+    each as the unbatched program) rather than ``fn`` batched. ``args`` are arrays; ``fn``
+    may close over traced values (parameters): it is traced once to a jaxpr, whose closed-over
+    values become explicit operands, batched where they are (:func:`jax.closure_convert`
+    hoists only float values of ``jit`` and ``grad`` traces, not an eager ``vmap``'s).
+    Derivatives are those of ``fn`` (a ``custom_jvp`` through the plain function, so reverse
+    mode and ``vmap`` of ``grad`` take the batched form)."""
+    closed, shape = jax.make_jaxpr(fn, return_shape=True)(*args)
+    out_tree = jax.tree_util.tree_structure(shape)
+    consts, n = list(closed.consts), len(args)
+
+    def conv(*xs):  # fn(*xs[:n]) with its closed-over values xs[n:]
+        flat = jax.extend.core.jaxpr_as_fun(jax.extend.core.ClosedJaxpr(closed.jaxpr, list(xs[n:])))(*xs[:n])
+        return jax.tree_util.tree_unflatten(out_tree, flat)
+
+    @jax.custom_batching.custom_vmap
+    def seq(*xs):
+        return conv(*xs)
+
+    @seq.def_vmap
+    def _rule(axis_size, in_batched, *xs):
+        del axis_size
+
+        def one(items):
+            it = iter(items)
+            return seq(*[next(it) if b else x for x, b in zip(xs, in_batched, strict=True)])
+
+        out = jax.lax.map(one, [x for x, b in zip(xs, in_batched, strict=True) if b])
+        return out, jax.tree_util.tree_map(lambda _: True, out)
+
+    @jax.custom_jvp
+    def plain(*xs):
+        return seq(*xs)
+
+    @plain.defjvp
+    def _jvp(primals, tangents):
+        return jax.jvp(conv, primals, tangents)
+
+    return plain(*args, *consts)
+
+
+def _tiled(kernel, z, normal, sky, tan_half_fov, planes):
+    """:func:`tiled` of one frame."""
     dtype = z.dtype
     h, w = z.shape
     zfar = jnp.max(jnp.where(sky, 0.0, z))
@@ -544,9 +603,18 @@ def setup(fn, inputs, camera, params, cls, noise, key, softness, *, normals=True
     )
 
 
-def run(fn: str, setup: Setup, radius: jax.Array, kernel: Any, planes: tuple[jax.Array, ...]) -> jax.Array:
+def run(
+    fn: str,
+    setup: Setup,
+    radius: jax.Array,
+    kernel: Any,
+    planes: tuple[jax.Array, ...],
+    *,
+    sequential_batch: bool = True,
+) -> jax.Array:
     """Run ``kernel(frame_tile, *planes) -> visibility tile`` in radius units over tiles;
-    sky pixels get 1, everything is clipped to [0, 1], returned in the input's dtype."""
+    sky pixels get 1, everything is clipped to [0, 1], returned in the input's dtype.
+    ``sequential_batch``: as :func:`tiled`."""
     depth, normal, sky, out_dtype = setup.geometry
     r = _numerics.concrete(radius)
     if r is not None and not np.all(r > 0):
@@ -557,6 +625,9 @@ def run(fn: str, setup: Setup, radius: jax.Array, kernel: Any, planes: tuple[jax
     if setup.traced:
         finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in setup.traced]))
         radius = eqx.error_if(radius, ~finite, f"{fn}: every params field and softness must be finite")
+        ranged = setup.params.range_check()
+        if ranged is not None:  # e.g. hbao's 1 - sin(angle_bias) divides: NaN at pi/2
+            radius = eqx.error_if(radius, ~ranged[0], f"{fn}: {ranged[1]}")
     z = jnp.clip(jnp.where(sky, 1.0, depth) / radius, Z_MIN, Z_MAX)
     if normal is None:  # from depth in radius units: the normals of a scaled scene are the same
         normal = normals_from_depth(setup.camera, jnp.where(sky, jnp.inf, z))
@@ -565,4 +636,5 @@ def run(fn: str, setup: Setup, radius: jax.Array, kernel: Any, planes: tuple[jax
     def finished(fr, *rest):
         return jnp.where(fr.sky, 1.0, jnp.clip(kernel(fr, *rest), 0.0, 1.0))
 
-    return tiled(finished, z, normal, sky, setup.tan_half_fov, planes).astype(out_dtype)
+    out = tiled(finished, z, normal, sky, setup.tan_half_fov, planes, sequential_batch=sequential_batch)
+    return out.astype(out_dtype)

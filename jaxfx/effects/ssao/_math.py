@@ -83,7 +83,7 @@ def is_hard(softness: Any) -> bool:
 
 def check_softness(fn: str, softness: Any) -> None:
     """Raise unless ``softness`` is a finite number >= 0 or a scalar array (checked if concrete)."""
-    if isinstance(softness, bool):
+    if isinstance(softness, (bool, str, bytes)) or softness is None:
         raise TypeError(f"{fn}: softness must be a number >= 0 or a scalar array, got {softness!r}")
     if isinstance(softness, (int, float)):
         if not (softness >= 0 and math.isfinite(softness)):
@@ -91,6 +91,9 @@ def check_softness(fn: str, softness: Any) -> None:
         return
     if np.ndim(softness) != 0:
         raise ValueError(f"{fn}: softness must be a scalar, got shape {np.shape(softness)}")
+    dt = jnp.result_type(softness)
+    if not (jnp.issubdtype(dt, jnp.integer) or jnp.issubdtype(dt, jnp.floating)):
+        raise TypeError(f"{fn}: softness must be a real number >= 0 or a scalar array, got {softness!r}")
     value = _numerics.concrete(softness)
     if value is not None and not (np.isfinite(value) and value >= 0):
         raise ValueError(f"{fn}: softness must be a finite number >= 0, got {value}")

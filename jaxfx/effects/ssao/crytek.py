@@ -100,4 +100,5 @@ def crytek(
         big_a = _core.sum_samples(n, sample, fetch, jnp.zeros_like(fr.z), batched=_math.is_hard(softness)) / n
         return big_a + p.contrast * big_a * big_a
 
-    return _core.run(fn, setup, p.radius, tile, noise_planes.rotation(1.0))
+    # batched tiles under vmap: its light samples gain more from sharing launches (_core.tiled)
+    return _core.run(fn, setup, p.radius, tile, noise_planes.rotation(1.0), sequential_batch=False)

@@ -8,9 +8,11 @@ units and every other length is relative to it.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import equinox as eqx
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from jaxfx import _checks
@@ -28,6 +30,12 @@ class _Params(eqx.Module):
     def __check_init__(self):
         check_finite_fields(self)
         _checks.check_positive(type(self).__name__, "radius", self.radius)
+
+    def range_check(self) -> tuple[Any, str] | None:
+        """``(ok, message)``: a bool array, True where the fields other than the radius are in
+        their ranges (the traced values' run-time check, ``eqx.error_if``; concrete ones are
+        checked at construction), or None where there is nothing to check."""
+        return None
 
 
 class CrytekParams(_Params):
@@ -82,6 +90,9 @@ class SAOParams(_Params):
         # epsilon 0 makes the receiving pixel's own tap 0/0
         _checks.check_positive("SAOParams", "epsilon", self.epsilon)
 
+    def range_check(self) -> tuple[Any, str] | None:  # noqa: D102 (see _Params)
+        return jnp.all(self.epsilon > 0), "SAOParams: epsilon must be > 0"
+
 
 class HBAOParams(_Params):
     """Parameters of :func:`~jaxfx.effects.ssao.hbao` (defaults: NVIDIA SDK 10 HBAO sample).
@@ -102,6 +113,10 @@ class HBAOParams(_Params):
         bias = concrete(self.angle_bias)
         if bias is not None and not np.all((bias >= 0) & (bias < 0.5 * math.pi)):
             raise ValueError(f"HBAOParams: angle_bias must be in [0, pi/2) radians, got {bias}")
+
+    def range_check(self) -> tuple[Any, str] | None:  # noqa: D102 (see _Params)
+        ok = (self.angle_bias >= 0) & (self.angle_bias < 0.5 * math.pi)
+        return jnp.all(ok), "HBAOParams: angle_bias must be in [0, pi/2) radians"
 
 
 class GTAOParams(_Params):
@@ -126,3 +141,6 @@ class GTAOParams(_Params):
 
     def __check_init__(self):
         _checks.check_positive("GTAOParams", "radius_multiplier", self.radius_multiplier)
+
+    def range_check(self) -> tuple[Any, str] | None:  # noqa: D102 (see _Params)
+        return jnp.all(self.radius_multiplier > 0), "GTAOParams: radius_multiplier must be > 0"

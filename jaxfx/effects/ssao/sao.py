@@ -92,4 +92,5 @@ def sao(
         v = jnp.maximum(1.0 - p.intensity * (5.0 / n) * acc, 0.0)
         return _math.safe_pow(v, p.power)
 
-    return _core.run(fn, setup, p.radius, tile, noise_planes.rotation(1.0))
+    # batched tiles under vmap: its light samples gain more from sharing launches (_core.tiled)
+    return _core.run(fn, setup, p.radius, tile, noise_planes.rotation(1.0), sequential_batch=False)
