@@ -50,6 +50,14 @@ def test_bad_input_names_the_argument():
         sdf.encode_shapes(sdf.glyph("disc"), (16, 8), spread=2.0)
     with pytest.raises(ValueError, match="glyph: name must be one of"):
         sdf.glyph("Q")
+    with pytest.raises(ValueError, match=r"render: pixels_per_texel must be a scalar or broadcast to uv's pixels"):
+        sdf.render(jnp.zeros((8, 8)), jnp.zeros((4, 4, 2)), spread=2.0, pixels_per_texel=jnp.ones(3))
+    with pytest.raises(TypeError, match="shape_distance: points"):
+        sdf.shape_distance(sdf.glyph("disc"), "ab")
+    place = sdf.decal_transform((0.5, 0.5), (0.5, 0.5))
+    for hw in ((1, 8), (8, 1)):  # no 2 x 2 quads for the derivatives: a decal error, not render's
+        with pytest.raises(ValueError, match="decal: surface_uv must be at least 2 x 2 pixels"):
+            sdf.decal(jnp.zeros((8, 8)), jnp.zeros(hw + (2,)), place, spread=2.0)
 
 
 def test_bad_values_and_types_are_named_errors():
@@ -653,6 +661,35 @@ def test_decal_in_tiles_equals_one_pass(size):
     np.testing.assert_array_equal(np.asarray(f(place, suv, t, style=wide, check_spread=False)), far)
     glow = jax.jit(lambda g: f(place, suv, t, style=eqx.tree_at(lambda s: s.glow_width, wide, g), check_spread=False))
     np.testing.assert_allclose(np.asarray(glow(jnp.float32(6.0))), far, atol=1e-6)  # traced: every tile
+
+
+def test_decal_is_zero_where_every_tap_reads_the_border_even_at_a_horizon():
+    """A plane receding to its horizon: near the top rows a pixel's footprint spans thousands
+    of texels. The anti-aliasing ramp's floor had been 1e-3 of the footprint there, wider
+    than the spread, so the saturated far-field distance -spread gave alpha ~0.5 in one pass
+    where the culled tiles left 0 (and a batch depended on what its other items saw: the
+    tiles' flags are the batch's union). The floor is at most 1e-3 texels now: the decal is 0
+    wherever every tap reads the border, in one pass as in the tiles."""
+    h, w = 48, 64
+    y = np.arange(h)[:, None] + 0.5
+    x = (np.arange(w)[None, :] + 0.5) / w - 0.5
+    depth = np.exp(-y / 4.0)
+    suv = np.stack(np.broadcast_arrays(0.5 + 0.2 * x / depth, 0.2 + 0.05 / depth), -1).astype(np.float32)
+    m = np.zeros((64, 64), bool)
+    m[16:50, 20:44] = True
+    tex = sdf.encode(jnp.asarray(m), (32, 32), spread=4.0)
+    place = sdf.decal_transform((0.5, 0.5), (0.6, 0.6))
+    one = np.asarray(sdf.decal(tex, jnp.asarray(suv), place, spread=4.0, tile=None))
+    duv = suv @ np.asarray(place)[:, :2].T + np.asarray(place)[:, 2]
+    far = ((duv < -2 / 32) | (duv > 1 + 2 / 32)).any(-1)
+    footprint = np.abs(np.diff(duv[:, :, 1], axis=0)).max() * 32  # texels per pixel down a column
+    assert far.sum() > 1000 and footprint > 1e4 and (one[..., 3] > 0.5).sum() > 20  # the decal is drawn
+    np.testing.assert_array_equal(one[far], 0.0)
+    tiled = np.asarray(sdf.decal(tex, jnp.asarray(suv), place, spread=4.0, tile=16))
+    np.testing.assert_array_equal(tiled, one)
+    other = suv[::-1].copy()  # a batch item whose horizon is where the first item's decal is
+    batch = jax.vmap(lambda u: sdf.decal(tex, u, place, spread=4.0, tile=16))(jnp.asarray(np.stack([suv, other])))
+    np.testing.assert_array_equal(np.asarray(batch[0]), one)
 
 
 @pytest.mark.parametrize("dtype", ["float16", "bfloat16"])

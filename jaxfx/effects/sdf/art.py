@@ -163,7 +163,7 @@ def corners(shape: Any) -> np.ndarray:
 
 
 def _check_points(fn: str, points: Any) -> jax.Array:
-    points = jnp.asarray(points)
+    points = jnp.asarray(_checks.as_array(fn, "points", points))
     _checks.check_floating(fn, "points", points)
     _checks.check_trailing(fn, "points", points, 2)
     return points

@@ -118,10 +118,11 @@ def decal(
     alpha test on the interpolated distance, Green 2007).
 
     Culling: a decal usually covers a small part of the frame, and far outside its
-    rectangle it is exactly 0 (every tap reads the border, and the effects reach less than
-    the spread). The frame is cut into ``tile`` x ``tile`` pixel tiles, and a tile none of
-    whose pixels has its decal uv - or the shadow's lookup - within 2 texels of ``[0, 1]^2``
-    (where ``mask`` holds) is skipped; the others are shaded 8 at a time (a ``lax.scan`` of
+    rectangle it is exactly 0 (every tap reads the border, the distance is the saturated
+    ``-spread``, and the effects and the anti-aliasing ramp's floor reach less than the
+    spread). The frame is cut into ``tile`` x ``tile`` pixel tiles, and a tile none of whose pixels
+    has its decal uv - or the shadow's lookup - within 2 texels of ``[0, 1]^2`` (where
+    ``mask`` holds) is skipped; the others are shaded 8 at a time (a ``lax.scan`` of
     ``lax.cond`` steps over the flagged tiles; under ``vmap``, a tile that one item of the
     batch sees is computed for all). The result is the one-pass result
     (the same arithmetic per pixel; odd frames take the quads of the whole frame). A style
@@ -148,8 +149,9 @@ def decal(
       float32); with ``onto``, ``onto`` with the decal composited, ``onto``'s shape and dtype.
     Raises:
       TypeError: non-float texture, uv, transform, derivatives or ``onto``, a non-bool mask.
-      ValueError: shapes other than the above, one derivative without the other, an odd or
-        non-positive ``tile``, and as :func:`~jaxfx.effects.sdf.render.render`.
+      ValueError: shapes other than the above, one derivative without the other, a frame
+        under 2 x 2 pixels without derivatives (its quads give them), an odd or non-positive
+        ``tile``, and as :func:`~jaxfx.effects.sdf.render.render`.
     """
     fn = "decal"
     surface_uv = _args.as_float_array(fn, "surface_uv", surface_uv)
@@ -165,6 +167,11 @@ def decal(
     a = transform.astype(dt)
     if (duv_dx is None) != (duv_dy is None):
         raise ValueError(f"{fn}: give both duv_dx and duv_dy or neither")
+    if duv_dx is None and min(suv.shape[:2]) < 2:
+        raise ValueError(
+            f"{fn}: surface_uv must be at least 2 x 2 pixels for its quad derivatives, got (H, W) = "
+            f"{suv.shape[:2]} (give duv_dx and duv_dy)"
+        )
     if duv_dx is not None:
         for name, dv in (("duv_dx", duv_dx), ("duv_dy", duv_dy)):
             _checks.check_shape(fn, name, _args.as_float_array(fn, name, dv), suv.shape)
@@ -228,47 +235,66 @@ def decal(
 
     if one_pass:
         return body(suv, mask, duv_dx, duv_dy, onto)
-    return _culled(body, texture.shape[:2], a, suv, mask, duv_dx, duv_dy, onto, params, layers, tile, out_dt, far_zero)
+    visible = _sees_decal(suv, a, _margin(texture.shape[:2], params, layers, dt), mask)
+    return _culled(body, suv, mask, duv_dx, duv_dy, onto, tile, out_dt, far_zero, visible)
+
+
+def _margin(tex_hw: tuple[int, int], params: SDFStyle, layers: tuple[str, ...], dt: Any) -> list[jax.Array]:
+    """How far outside ``[0, 1]^2`` (in decal uv, along u and v) a pixel's taps, or the
+    shadow lookup's, still read the texture: the bilinear footprint's 2 texels (plus the
+    shadow's offset)."""
+    margin = [jnp.asarray(2.0 / n, dt) for n in (tex_hw[1], tex_hw[0])]
+    if "shadow" in layers:
+        off = jnp.abs(jnp.asarray(params.shadow_offset, dt))
+        margin = [margin[0] + off[0], margin[1] + off[1]]
+    return margin
+
+
+def _within(u: jax.Array, v: jax.Array, margin: list[jax.Array]) -> jax.Array:
+    """Bool: the decal uv ``(u, v)`` is finite and within ``margin`` of ``[0, 1]^2``."""
+    ok = jnp.isfinite(u) & jnp.isfinite(v)
+    for d, m in ((u, margin[0]), (v, margin[1])):
+        ok = ok & (d >= -m) & (d <= 1 + m)
+    return ok
+
+
+def _sees_decal(suv: jax.Array, a: jax.Array, margin: list[jax.Array], mask: jax.Array | None) -> jax.Array:
+    """(H, W) bool: the pixel's decal uv lies within ``margin`` of ``[0, 1]^2`` (some tap reads
+    the texture) and ``mask`` holds: the tiles' flags, from the surface uv."""
+    x, y = suv[..., 0], suv[..., 1]
+    u, v = (a[i, 0] * x + a[i, 1] * y + a[i, 2] for i in range(2))
+    visible = _within(u, v, margin)
+    return visible if mask is None else visible & mask
 
 
 def _far_field_zero(params: SDFStyle, layers: tuple[str, ...], spread, units: str) -> Any:
     """Whether :func:`decal` is 0 wherever its texture (and the shadow's lookup) reads only
-    the border: its effects reach less than ``spread`` texels (then the decoded distance
-    ``-spread`` is outside every ramp but the AA floor's, ``1e-3 aa_width`` texels per
-    pixel). A bool when known while tracing, else a traced bool (the tiles test it at run
-    time); False with ``units="pixels"``, whose widths grow with each pixel's footprint."""
+    the border: its effects, and half the anti-aliasing ramp's floor, reach less than
+    ``spread`` texels. There the decoded distance is the constant ``-spread``, its slope 0,
+    and the ramp its floor, at most ``1e-3 aa_width`` texels wide
+    (:func:`~jaxfx.effects.sdf.render.render`); a ramp of width ``w`` covers distances above
+    ``-w / 2``. A bool when known while tracing, else a traced bool (the tiles test it at
+    run time); False with ``units="pixels"``, whose widths grow with each pixel's footprint."""
     if units == "pixels":  # widths scale with each pixel's footprint: not bounded far away
         return False
-    reach = effect_reach(params, layers)
+    reach = effect_reach(params, layers) + 0.5e-3 * jnp.asarray(params.aa_width)
     c, s = _numerics.concrete(reach), _numerics.concrete(spread)
     if c is not None and s is not None:
         return bool(np.all(c < s))
     return jnp.asarray(reach) < jnp.asarray(spread)
 
 
-def _culled(body, tex_hw, a, suv, mask, duv_dx, duv_dy, onto, params, layers, tile, out_dt, far_zero):
+def _culled(body, suv, mask, duv_dx, duv_dy, onto, tile, out_dt, far_zero, visible):
     """``body`` on the ``tile`` x ``tile`` tiles of the frame that can see the decal, the
     others left 0 (or ``onto``), in groups of tiles side by side (each tile's rows and
-    columns even, so its quads are its own). A pixel can see it when its decal uv, or the
-    shadow lookup's, lies within 2 texels of ``[0, 1]^2`` (the bilinear footprint; beyond,
-    every tap reads the border) and ``mask`` holds; every pixel can when ``far_zero``
-    (traced) is False (:func:`jaxfx._numerics.culled_tiles`). The
-    last tile of a row or column is moved back to end at the frame's edge (overlapping its
-    neighbour, whose pixels it computes again to the same values: ``onto`` is read, not the
-    running result)."""
+    columns even, so its quads are its own). A pixel can see it where ``visible``
+    (:func:`_sees_decal`: its decal uv, or the shadow lookup's, lies within 2 texels of
+    ``[0, 1]^2``, beyond which every tap reads the border and ``body`` gives 0, and ``mask``
+    holds); every pixel can when ``far_zero`` (traced) is False
+    (:func:`jaxfx._numerics.culled_tiles`). The last tile of a row or column is moved back to
+    end at the frame's edge (overlapping its neighbour, whose pixels it computes again to the
+    same values: ``onto`` is read, not the running result)."""
     h, w = suv.shape[:2]
-    dt = suv.dtype
-    margin = [jnp.asarray(2.0 / n, dt) for n in (tex_hw[1], tex_hw[0])]
-    if "shadow" in layers:
-        off = jnp.abs(jnp.asarray(params.shadow_offset, dt))
-        margin = [margin[0] + off[0], margin[1] + off[1]]
-    x, y = suv[..., 0], suv[..., 1]
-    visible = jnp.isfinite(x) & jnp.isfinite(y)
-    for i in range(2):
-        d = a[i, 0] * x + a[i, 1] * y + a[i, 2]
-        visible = visible & (d >= -margin[i]) & (d <= 1 + margin[i])
-    if mask is not None:
-        visible = visible & mask
 
     def draw(res, cut, put):
         # the tile's inputs cut and its result written inside the taken branch: a skipped tile

@@ -366,6 +366,16 @@ def render(
         raise ValueError(f"{fn}: units='pixels' needs duv_dx/duv_dy or pixels_per_texel")
     if pixels_per_texel is not None:
         _args.check_finite(fn, "pixels_per_texel", pixels_per_texel, positive=True)
+        want = tuple(uv.shape[:-1])
+        try:
+            fits = np.broadcast_shapes(np.shape(pixels_per_texel), want) == want
+        except ValueError:
+            fits = False
+        if not fits:
+            raise ValueError(
+                f"{fn}: pixels_per_texel must be a scalar or broadcast to uv's pixels {want}, "
+                f"got shape {np.shape(pixels_per_texel)}"
+            )
     layers = style_layers(params) if layers is None else _args.check_layers(fn, layers)
     # the spread check, decided at trace time where the numbers are known
     runtime_check = False
@@ -434,9 +444,12 @@ def _render_core(tex, uv, duv_dx, duv_dy, ppt, p, spread, *, combine, units, wra
         dd_dx, dd_dy = along(duv_dx), along(duv_dy)
         rho = _texel_scale(duv_dx, duv_dy, tex.shape[:2])  # texels per pixel
         # |grad d| in texels per pixel; it vanishes on ridges of the field (the middle of
-        # a stroke) and where it saturates: a floor of 1e-3 rho keeps it smooth (no switch
-        # to another width, so alpha stays continuous in the texture) and non-zero
-        g2 = dd_dx * dd_dx + dd_dy * dd_dy + (1e-3 * rho) ** 2
+        # a stroke) and where it saturates: a floor of 1e-3 min(rho, 1) keeps it smooth (no
+        # switch to another width, so alpha stays continuous in the texture) and non-zero.
+        # At most 1e-3 texels: where every tap reads the border (a decal's far field, slope
+        # 0) the ramp stays inside the spread however large the footprint; 1e-3 rho had made
+        # it thousands of texels wide at a plane's horizon, a smear of alpha ~0.5 there
+        g2 = dd_dx * dd_dx + dd_dy * dd_dy + (1e-3 * jnp.minimum(rho, 1.0)) ** 2
         ok = g2 > 0
         aa = p["aa_width"] * jnp.where(ok, jnp.sqrt(jnp.where(ok, g2, jnp.ones_like(g2))), jnp.zeros_like(g2))
     else:
