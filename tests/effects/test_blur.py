@@ -122,6 +122,17 @@ def test_gl_aliases_and_the_mirror_name(rng):
 
 
 @pytest.mark.parametrize("mode", SCIPY_MODES)
+def test_one_pixel_axes_equal_correlate1d(mode, rng):
+    # an axis of one pixel folds the kernel onto that pixel (nearest had left two taps, both
+    # holding the centre: a constant image came out 0.70 times itself)
+    kx = rng.random(9)  # asymmetric, not normalised: each tap's weight counts
+    for shape in ((1, 8), (8, 1), (1, 1)):
+        x = rng.random(shape)
+        got = blur.separable(jnp.asarray(x, jnp.float32), jnp.asarray(kx, jnp.float32), border=mode, cval=0.3)
+        np.testing.assert_allclose(np.asarray(got), _ref_separable(x, kx, kx, mode, 0.3), rtol=2e-6, atol=2e-6)
+
+
+@pytest.mark.parametrize("mode", SCIPY_MODES)
 def test_separable_random_weights_equals_correlate1d_twice(mode, rng, x64):
     x = rng.random((17, 30, 2))
     kx, ky = rng.normal(size=7), rng.normal(size=5)  # asymmetric, not normalised
@@ -284,6 +295,8 @@ def test_bad_input_messages():
         ),
         (lambda: blur.gaussian_kernel(1.0, radius=2.0), TypeError, "gaussian_kernel: radius must be an integer"),
         (lambda: blur.gaussian_kernel(1.0, method="box"), ValueError, "gaussian_kernel: method must be one of"),
+        (lambda: blur.gaussian_kernel(1.0, dtype=jnp.int32), TypeError, "gaussian_kernel: dtype must be float16"),
+        (lambda: blur.gaussian_kernel(1.0, dtype="foo"), TypeError, "gaussian_kernel: dtype must be a float dtype"),
         (
             lambda: blur.separable(x, jnp.ones(4)),
             ValueError,

@@ -90,6 +90,8 @@ def fold(w: jax.Array, n: int, mode: str) -> jax.Array:
     big_r = _fold_radius(n, mode)
     if r <= big_r:
         return w
+    if big_r == 0:  # one pixel (nearest): every tap reads it (the two tails below would overlap)
+        return jnp.sum(w, keepdims=True)
     if mode in ("nearest", "constant"):
         lo = jnp.sum(w[: r - big_r + 1], keepdims=True)
         hi = jnp.sum(w[r + big_r :], keepdims=True)

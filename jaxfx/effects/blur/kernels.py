@@ -8,7 +8,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxfx import _checks
-from jaxfx._numerics import compute_dtype
+from jaxfx._numerics import compute_dtype, output_dtype
 from jaxfx.effects.blur._kernels import GAUSSIAN_METHODS, check_sigma, gaussian_taps, sigma_array
 
 __all__ = ["default_radius", "gaussian_kernel"]
@@ -71,7 +71,7 @@ def gaussian_kernel(sigma: Any, *, radius: int | None = None, method: str = "sam
     Raises:
       ValueError: sigma not a finite number > 0 (concrete), radius < 1, unknown method, or
         a traced sigma without ``radius``.
-      TypeError: sigma not a real number, radius not an integer.
+      TypeError: sigma not a real number, radius not an integer, dtype not a float dtype.
     """
     fn = "gaussian_kernel"
     _checks.check_choice(fn, "method", method, GAUSSIAN_METHODS)
@@ -81,7 +81,7 @@ def gaussian_kernel(sigma: Any, *, radius: int | None = None, method: str = "sam
             raise ValueError(f"{fn}: radius must be given when sigma is traced, got radius=None")
         radius = default_radius(s_val)
     r = _checks.check_positive_int(fn, "radius", radius)
-    dtype = _checks.float_dtype(sigma) if dtype is None else jnp.dtype(dtype)
+    dtype = _checks.float_dtype(sigma) if dtype is None else output_dtype(fn, dtype)
     cd = compute_dtype(dtype)
     if s_val is not None:  # a constant of the program (evaluated now, not by XLA)
         with jax.ensure_compile_time_eval():
