@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["atomic_write", "write_png", "read_image", "write_npz", "read_npz", "to_uint8"]
+__all__ = ["atomic_write", "write_png", "read_image", "write_npz", "read_npz", "to_uint8", "output_folder_problem"]
 
 
 def atomic_write(path: str | os.PathLike, write: Callable[[Any], None], *, suffix: str = "") -> Path:
@@ -94,9 +94,18 @@ def read_image(path: str | os.PathLike) -> np.ndarray:
     Raises:
       OSError: the file cannot be read.
     """
+    import warnings
+
     import imageio.v3 as iio
 
-    arr = np.asarray(iio.imread(Path(path)))
+    p = Path(path)
+    data = p.read_bytes()  # imageio, trying its plugins in turn on a file none reads, leaves files open
+    with warnings.catch_warnings():  # and some of those plugins are deprecated
+        warnings.simplefilter("ignore", DeprecationWarning)
+        try:
+            arr = np.asarray(iio.imread(data, extension=p.suffix or None))
+        except Exception as e:  # imageio's plugins raise many kinds of errors on a bad file
+            raise OSError(f"read_image: {p} is not an image imageio can read ({e})") from e
     if arr.dtype == np.uint8:
         return arr.astype(np.float32) / 255.0
     if arr.dtype == np.uint16:
@@ -129,4 +138,30 @@ def read_npz(path: str | os.PathLike) -> dict[str, np.ndarray]:
       OSError: the file cannot be read.
     """
     with np.load(Path(path)) as data:
-        return {k: data[k] for k in data.files}
+        out = {k: data[k] for k in data.files}
+    for k, v in out.items():
+        if not isinstance(v, np.ndarray):  # numpy hands back the raw bytes of a non-.npy member
+            raise OSError(f"read_npz: {path}: member {k!r} is not a .npy array")
+    return out
+
+
+def output_folder_problem(out: str | os.PathLike) -> str | None:
+    """Why ``out`` cannot be (or become) a writable folder, or None when it can: checked
+    before a long run, so that a command does not fail at the end over its output folder.
+
+    Args:
+      out: the folder (it may not exist yet; its parents are created on writing).
+    Returns:
+      None, or a phrase such as ``"--out x is a file, not a folder"``'s ``"is a file, not a folder"``.
+    """
+    path = Path(out).absolute()
+    if path.exists() and not path.is_dir():
+        return "is a file, not a folder"
+    probe = path
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir():
+        return f"is under {probe}, which is a file"
+    if not os.access(probe, os.W_OK | os.X_OK):
+        return f"{probe} is not writable"
+    return None

@@ -26,6 +26,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax import lax
 
 from jaxfx import _numerics, distance
 
@@ -75,7 +76,25 @@ def _mean(x: jax.Array, w: jax.Array | None) -> jax.Array:
         return jnp.mean(x) if x.size else jnp.zeros((), x.dtype)  # nothing compared: 0 error
     total = jnp.sum(w)
     ok = total > 0
-    return jnp.where(ok, jnp.sum(x * w) / jnp.where(ok, total, jnp.ones_like(total)), jnp.zeros_like(total))
+    xw = jnp.where(w > 0, x * w, jnp.zeros_like(x))  # weight 0: left out, whatever x is (inf, NaN)
+    return jnp.where(ok, jnp.sum(xw) / jnp.where(ok, total, jnp.ones_like(total)), jnp.zeros_like(total))
+
+
+def _scaled_errors(e: jax.Array, w: jax.Array | None) -> tuple[jax.Array, jax.Array]:
+    """``(e / m, m)`` with ``m`` the power of two at or below the largest ``|e|`` where the
+    weights are > 0 (1 where there is none or it is 0), so that ``mean((e / m)^2) m^2``
+    neither overflows (errors of 1e20 in float32) nor underflows (1e-25) in the squares. ``m``
+    is a constant of the derivative: the scaled forms are homogeneous, so their gradients are
+    the unscaled ones."""
+    a = jnp.abs(e) if w is None else jnp.where(w > 0, jnp.abs(e), jnp.zeros_like(e))
+    m = lax.stop_gradient(jnp.max(a)) if a.size else jnp.zeros((), e.dtype)
+    m = jnp.where((m > 0) & jnp.isfinite(m), m, jnp.ones_like(m))
+    # a power of two with a normal reciprocal: XLA:CPU divides by a scalar as a multiplication
+    # by its reciprocal, which flushes to 0 past 2^126 (float32)
+    fi = jnp.finfo(e.dtype)
+    k = jnp.clip(jnp.frexp(m)[1] - 1, fi.minexp, fi.maxexp - 2)
+    m = jnp.ldexp(jnp.ones_like(m), k)
+    return e / m, m
 
 
 def _check_positive_scalar(fn: str, name: str, value: Any) -> None:
@@ -104,8 +123,8 @@ def rmse(pred: jax.Array, target: jax.Array, mask: jax.Array | None = None) -> j
       ValueError: ``target`` or ``mask`` of the wrong shape.
     """
     pred, target, w, out = _prepare("rmse", pred, target, mask)
-    e = pred - target
-    return _numerics.safe_sqrt(_mean(e * e, w)).astype(out)
+    u, m = _scaled_errors(pred - target, w)
+    return (m * _numerics.safe_sqrt(_mean(u * u, w))).astype(out)
 
 
 def mae(pred: jax.Array, target: jax.Array, mask: jax.Array | None = None) -> jax.Array:
@@ -139,12 +158,13 @@ def psnr(pred: jax.Array, target: jax.Array, mask: jax.Array | None = None, *, d
     fn = "psnr"
     pred, target, w, out = _prepare(fn, pred, target, mask)
     _check_positive_scalar(fn, "data_range", data_range)
-    e = pred - target
-    mse = _mean(e * e, w)
+    u, m = _scaled_errors(pred - target, w)
+    ms = _mean(u * u, w)  # the MSE over m^2
     r = jnp.asarray(data_range, pred.dtype)
-    ok = mse > 0
-    # 20 log10(r) - 10 log10(mse): no r^2 to overflow (data_range 1e20 in float32)
-    val = 20 * jnp.log10(jnp.where(r > 0, r, jnp.ones_like(r))) - 10 * jnp.log10(jnp.where(ok, mse, jnp.ones_like(mse)))
+    ok = ms > 0
+    # 20 log10(r / m) - 10 log10(ms): no r^2 or e^2 to overflow (data_range or errors of 1e20 in float32)
+    val = 20 * (jnp.log10(jnp.where(r > 0, r, jnp.ones_like(r))) - jnp.log10(m))
+    val = val - 10 * jnp.log10(jnp.where(ok, ms, jnp.ones_like(ms)))
     val = jnp.where(r > 0, val, jnp.asarray(jnp.nan, pred.dtype))  # a traced data_range <= 0
     return jnp.where(ok, val, jnp.asarray(jnp.inf, pred.dtype)).astype(out)
 

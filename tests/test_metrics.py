@@ -135,3 +135,20 @@ def test_bad_data_range_half_precision_lists_and_empty_inputs():
         metrics.edge_displacement(jnp.ones((4, 4), bool), jnp.ones((4, 4), bool), scale=0.0)
     with pytest.raises(ValueError, match="inner_boundary: mask must be \\(H, W\\)"):
         metrics.inner_boundary(jnp.ones((2, 4, 4), bool))
+
+
+def test_errors_of_any_finite_size_and_masked_out_non_finite_values():
+    # the squares are scaled by the largest error: 1e20 squared overflows float32, 1e-25 underflows
+    zero = jnp.zeros(4, jnp.float32)
+    for v in (1e20, 1e-25, 3e38):
+        e = jnp.full(4, v, jnp.float32)
+        np.testing.assert_allclose(float(metrics.rmse(e, zero)), v, rtol=1e-6)
+        np.testing.assert_allclose(float(metrics.psnr(e, zero)), -20 * np.log10(v), rtol=1e-6)
+        g = jax.grad(lambda p: metrics.rmse(p, zero))(e)
+        np.testing.assert_allclose(np.asarray(g), 0.25, rtol=1e-6)  # d sqrt(mean e^2) / d e_i = e_i / (n rmse)
+    # weight 0 leaves a value out, even inf or NaN (inf * 0 had made the sum NaN)
+    mask = jnp.asarray([True, True, False])
+    for bad in (1e30, np.inf, np.nan):
+        p = jnp.asarray([1.0, 2.0, bad], jnp.float32)
+        np.testing.assert_allclose(float(metrics.rmse(p, jnp.zeros(3), mask)), np.sqrt(2.5), rtol=1e-6)
+        np.testing.assert_allclose(float(metrics.mae(p, jnp.zeros(3), mask)), 1.5, rtol=1e-6)

@@ -132,6 +132,15 @@ def test_fetch_matches_numpy_indexing(wrap, rng):
     np.testing.assert_array_equal(got, np_tap(tex, ij[:, 0], ij[:, 1], wrap, -1.0))
 
 
+def test_fetch_wraps_64_bit_indices_as_they_are(rng, x64):
+    # an int32 cast first would read 2^32 + 1 as row 1
+    tex = rng.random((5, 6))
+    ij = np.array([[2**32 + 1, 3], [-(2**40), 2**33 + 2], [3, 2**35]], np.int64)
+    for wrap in T.WRAPS:
+        got = T.fetch(jnp.asarray(tex), jnp.asarray(ij), wrap=wrap, border=-1.0)
+        np.testing.assert_array_equal(got, np_tap(tex, ij[:, 0], ij[:, 1], wrap, -1.0))
+
+
 def test_non_finite_uv_gives_border_value_and_zero_gradient():
     tex = jnp.ones((4, 4, 2), jnp.float32)
     uv = jnp.asarray([[jnp.nan, 0.5], [0.5, jnp.inf], [-jnp.inf, -jnp.inf], [0.5, 0.5]], jnp.float32)
@@ -674,6 +683,7 @@ def test_sample_layers_keeps_half_precision_and_rejects_bad_input():
         r"wraps\[0\] must be one of": dict(wraps=["tile", "clamp"]),
         "layer must be an integer array": dict(layer=layer.astype(np.float32)),
         r"uv must have shape layer.shape \+ \(2,\)": dict(uv=uv[:4]),
+        "layer and uv must be at least 2 x 2 pixels": dict(layer=layer[:1], uv=uv[:1]),
     }
     args = dict(pyramids=pyr, scales=scales, filters=filters, wraps=wraps, layer=layer, uv=uv)
     for message, change in bad.items():

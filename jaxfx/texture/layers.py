@@ -124,7 +124,7 @@ def sample_layers(
         non-float ``uv``, a bad ``dtype``.
       ValueError: sequences of different lengths, levels that are not ``(h, w, C)`` with one
         C, a scale that is not ``(2,)``, an unknown filter or wrap mode, ``uv`` not
-        ``layer.shape + (2,)``.
+        ``layer.shape + (2,)``, a frame under 2 x 2 pixels (its quads give the level of detail).
     """
     fn = "sample_layers"
     if not isinstance(pyramids, (list, tuple)) or not pyramids:
@@ -165,6 +165,8 @@ def sample_layers(
     uv = _checks.check_uv(fn, uv)
     want = tuple(layer.shape) + (2,)
     _checks.check_shape(fn, "uv", uv, want, what=f"layer.shape + (2,) = {want}")
+    if min(layer.shape) < 2:  # the level of detail comes from 2 x 2 quads
+        raise ValueError(f"{fn}: layer and uv must be at least 2 x 2 pixels (the level of detail's quads), got {want}")
     out_dt = jnp.result_type(*[p[0] for p in levels]) if dtype is None else _numerics.output_dtype(fn, dtype)
     dt = _numerics.compute_dtype(out_dt)
     out = _sample_layers(

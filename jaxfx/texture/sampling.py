@@ -72,7 +72,8 @@ def fetch(texture: jax.Array, ij: jax.Array, *, wrap: str = "clamp", border: Any
     check_wrap(fn, wrap)
     h, w = texture.shape[:2]
     plane = Plane(flat_texels(texture), h, w, 0, wrap, border_value(fn, border, texture, texture.dtype))
-    ij = ij.astype(jnp.int32)
+    # 64-bit indices (x64) are wrapped as they are: cast to int32 first, 2^32 + 1 would read row 1
+    ij = ij.astype(jnp.int64 if ij.dtype.itemsize == 8 else jnp.int32)
     return plane.tap(ij[..., 0], ij[..., 1], jnp.ones(ij.shape[:-1], texture.dtype))
 
 
