@@ -349,6 +349,17 @@ def test_float32_float64_agree(synthetic, recovered, x64):
 # command
 
 
+def test_scenes_of_another_aspect_render_at_the_fit_size():
+    # a 4:3 camera at the fit's square size: the vertical field of view kept (jaxfx demo's rule)
+    from jaxfx.scene import load_scene, scene_from_dict, scene_to_dict
+
+    d = scene_to_dict(load_scene("corner"))
+    d["camera"].update(width=40, height=30)
+    fs = prepare_scene(scene_from_dict(d), size=(32, 32), gt_samples=4)
+    assert fs.frame.depth.shape == (32, 32) and fs.frame.camera.shape == (32, 32)
+    assert float(fs.frame.camera.tan_half_fov) == pytest.approx(float(load_scene("corner").camera.tan_half_fov))
+
+
 def test_fit_command_arguments(capsys, tmp_path):
     parser = argparse.ArgumentParser(prog="jaxfx")
     add_fit_parser(parser.add_subparsers())

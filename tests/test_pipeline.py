@@ -8,6 +8,7 @@ each configuration is compiled once (module-scoped fixtures).
 import dataclasses
 import re
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -223,6 +224,19 @@ def test_bad_config_and_inputs_are_named():
         pl.render_frame(f, pl.PipelineConfig(), pl.default_params(pl.PipelineConfig(estimator="sao")))
     with pytest.raises(TypeError, match="render_frame: frame"):
         pl.render_frame({"depth": 1}, pl.PipelineConfig())
+    # params the passes would turn into NaN or a silently wrong colour
+    kc = pl.PipelineConfig(
+        estimator="crytek", ssao_options=CRYTEK, denoise="kernel", denoise_radius=2, outputs=("color",)
+    )
+    kp = pl.default_params(kc)
+    for k in ([0.0, 0.0, 0.0], [1.0, -0.25, -0.25]):  # kernels summing to 0: normalised, all NaN
+        with pytest.raises(ValueError, match="ao_kernel's symmetric kernel must sum to > 0"):
+            pl.render_frame(f, kc, eqx.tree_at(lambda q: q.ao_kernel, kp, jnp.asarray(k)))
+    traced = jax.jit(lambda k: pl.render_frame(f, kc, eqx.tree_at(lambda q: q.ao_kernel, kp, k))["color"])
+    with pytest.raises(jax.errors.JaxRuntimeError, match="ao_kernel's symmetric kernel must sum to > 0"):
+        jax.block_until_ready(traced(jnp.zeros(3)))
+    with pytest.raises(ValueError, match=r"params.light_dir must be \(3,\), got shape \(2,\)"):
+        pl.render_frame(f, kc, eqx.tree_at(lambda q: q.light_dir, kp, jnp.asarray([0.0, 1.0])))
 
 
 def test_default_params_are_constants_while_tracing():

@@ -177,6 +177,15 @@ def _make_scene(name, camera, depth, normal, gt, stderr, reach, border, weightin
     return FitScene(name, frame, np.where(valid, stderr, 0.0), valid, int(bad.sum()))
 
 
+def _at_size(camera: Camera, size: tuple[int, int]) -> Camera:
+    """``camera`` rendering ``size = (width, height)`` pixels, the same pose and vertical field of
+    view (:func:`~jaxfx.camera.with_resolution` where the aspect stays, which it checks)."""
+    w, h = int(size[0]), int(size[1])
+    if w < 1 or h < 1 or abs(w / h - camera.aspect) <= 1e-9 * camera.aspect:
+        return with_resolution(camera, w, h)  # its checks of the sizes
+    return dataclasses.replace(camera, width=w, height=h)
+
+
 def prepare_scene(
     scene: Any,
     *,
@@ -195,7 +204,9 @@ def prepare_scene(
     Args:
       scene: a built-in scene name, a procedural ``random:N``, a JSON path or a
         :class:`jaxfx.scene.Scene`.
-      size: ``(width, height)`` to render at (None: the scene's own).
+      size: ``(width, height)`` to render at (None: the scene's own). Another aspect than the
+        camera's keeps its vertical field of view (the horizontal one follows, as
+        ``jaxfx demo --width/--height``), so scenes of any aspect fit together at one size.
       reach: ``D`` in world units; default the scene's ``ao.max_distance``, else 0.15 x the
         median hit depth.
       gt_samples: rays per pixel of the ground truth.
@@ -220,7 +231,7 @@ def prepare_scene(
     else:
         sc, label = load_scene(scene, dtype=dtype), name or str(scene).rsplit("/", 1)[-1].removesuffix(".json")
     if size is not None:
-        sc = eqx.tree_at(lambda s: s.camera, sc, with_resolution(sc.camera, int(size[0]), int(size[1])))
+        sc = eqx.tree_at(lambda s: s.camera, sc, _at_size(sc.camera, size))
     gb = gbuffer(sc)
     d = np.asarray(gb.depth)
     hit = np.isfinite(d) & (d > 0)

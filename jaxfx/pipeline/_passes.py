@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -64,10 +65,20 @@ def ssao_pass(frame: Frame, config: PipelineConfig, params: PipelineParams) -> j
 
 
 def _kernel(half: jax.Array, dtype: Any) -> jax.Array:
-    """The symmetric kernel ``(2r + 1,)`` of half weights ``(r + 1,)`` (centre first), summing to 1."""
+    """The symmetric kernel ``(2r + 1,)`` of half weights ``(r + 1,)`` (centre first), summing to 1.
+
+    Raises:
+      ValueError: weights whose kernel sums to 0 or less (concrete; traced: ``eqx.error_if`` when
+        the program runs), which normalised would be all NaN.
+    """
     half = jnp.asarray(half).astype(dtype)
     full = jnp.concatenate([half[:0:-1], half])
-    return full / jnp.sum(full)
+    total = jnp.sum(full)
+    message = "render_frame: params.ao_kernel's symmetric kernel must sum to > 0"
+    value = _numerics.concrete(total)
+    if value is not None and not value > 0:
+        raise ValueError(f"{message}, got weights {np.asarray(half).tolist()}")
+    return full / eqx.error_if(total, ~(total > 0), message)
 
 
 def denoise_pass(ao_raw: jax.Array, frame: Frame, config: PipelineConfig, params: PipelineParams) -> jax.Array:
@@ -75,7 +86,8 @@ def denoise_pass(ao_raw: jax.Array, frame: Frame, config: PipelineConfig, params
     ``config.denoise_radius`` pixels (sky pixels exactly 1).
 
     Raises:
-      ValueError: a ``"kernel"`` denoiser whose ``params.ao_kernel`` is not ``(denoise_radius + 1,)``.
+      ValueError: a ``"kernel"`` denoiser whose ``params.ao_kernel`` is not ``(denoise_radius + 1,)``
+        or whose kernel does not sum to > 0.
     """
     with jax.named_scope("jaxfx/denoise"):
         r = config.denoise_radius
@@ -100,6 +112,15 @@ def denoise_pass(ao_raw: jax.Array, frame: Frame, config: PipelineConfig, params
         return jnp.where(frame.mask, out, jnp.ones((), out.dtype))
 
 
+def _vec3(params: PipelineParams, name: str, dtype: Any) -> jax.Array:
+    """``params.<name>`` as a ``(3,)`` array of ``dtype``; a ValueError naming it for another shape
+    (indexing a shorter one would repeat its last entry)."""
+    v = jnp.asarray(getattr(params, name), dtype)
+    if v.shape != (3,):
+        raise ValueError(f"render_frame: params.{name} must be (3,), got shape {v.shape}")
+    return v
+
+
 def albedo_pass(frame: Frame, config: PipelineConfig, params: PipelineParams, materials: Any, need: set[str]):
     """The albedo ``(H, W, 3)`` (compute dtype): the frame's, else ``params.albedo``, through the
     ``jaxfx/texture`` and ``jaxfx/sdf`` passes where ``need`` (:func:`needs`) holds them."""
@@ -107,7 +128,7 @@ def albedo_pass(frame: Frame, config: PipelineConfig, params: PipelineParams, ma
     if frame.albedo is not None:
         albedo = frame.albedo.astype(dtype)
     else:
-        albedo = jnp.broadcast_to(jnp.asarray(params.albedo, dtype), frame.shape + (3,))
+        albedo = jnp.broadcast_to(_vec3(params, "albedo", dtype), frame.shape + (3,))
     if "texture" in need and materials.textures:
         with jax.named_scope("jaxfx/texture"):
             if _one_pass(materials.textures, config.mip_filter):
@@ -204,11 +225,11 @@ def composite_pass(albedo: jax.Array, ao: jax.Array, frame: Frame, params: Pipel
         # denoiser's last pass and the albedo's gathers ran once per colour channel.
         albedo, ao = _numerics.materialize((albedo, ao))
         n = frame.normal.astype(dtype)
-        light, _ = _numerics.normalize3(tuple(jnp.asarray(params.light_dir, dtype)[i] for i in range(3)))
+        light, _ = _numerics.normalize3(tuple(_vec3(params, "light_dir", dtype)[i] for i in range(3)))
         lambert = jnp.clip(_numerics.dot3(tuple(n[..., i] for i in range(3)), light), 0.0, 1.0)
         shade = jnp.asarray(params.ambient, dtype) * ao.astype(dtype) + jnp.asarray(params.direct, dtype) * lambert
         lit = albedo.astype(dtype) * shade[..., None]
-        sky = jnp.broadcast_to(jnp.asarray(params.sky, dtype), lit.shape)
+        sky = jnp.broadcast_to(_vec3(params, "sky", dtype), lit.shape)
         return jnp.where(frame.mask[..., None], lit, sky)
 
 

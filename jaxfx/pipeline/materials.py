@@ -237,7 +237,10 @@ def materials_from_scene(
     for prim, spec in enumerate(scene.textures):
         if spec is None:
             continue
-        img = _rgb(texture_image(spec, size=texture_size))
+        try:
+            img = _rgb(texture_image(spec, size=texture_size))
+        except OSError as e:  # a path that exists but is not an image imageio can read
+            raise ValueError(f"{fn}: primitive {prim}'s texture image {spec.image}: {e}") from e
         textures.append(
             TextureLayer(
                 prim=prim,
@@ -249,5 +252,8 @@ def materials_from_scene(
         )
     for prim, spec in enumerate(scene.decals):
         if spec is not None:
-            decals.append(_decal_layer_of(prim, spec, texels, font))
+            try:
+                decals.append(_decal_layer_of(prim, spec, texels, font))
+            except OSError as e:
+                raise ValueError(f"{fn}: primitive {prim}'s decal: {e}") from e
     return Materials(textures=tuple(textures), decals=tuple(decals))
