@@ -242,22 +242,12 @@ def _add_demo(subparsers: argparse._SubParsersAction) -> None:
 
 def _check_out(cmd: str, out: str) -> bool:
     """True when ``out`` can be (or is) a writable folder; else print one line and return False."""
-    import os
+    from jaxfx.io import output_folder_problem
 
-    path = Path(out).absolute()
-    if path.exists() and not path.is_dir():
-        print(f"jaxfx {cmd}: --out {out} is a file, not a folder", file=sys.stderr)
-        return False
-    probe = path
-    while not probe.exists():
-        probe = probe.parent
-    if not probe.is_dir():
-        print(f"jaxfx {cmd}: --out {out} is under {probe}, which is a file", file=sys.stderr)
-        return False
-    if not os.access(probe, os.W_OK | os.X_OK):
-        print(f"jaxfx {cmd}: --out {out}: {probe} is not writable", file=sys.stderr)
-        return False
-    return True
+    problem = output_folder_problem(out)
+    if problem is not None:
+        print(f"jaxfx {cmd}: --out {out} {problem}", file=sys.stderr)
+    return problem is None
 
 
 def _write_set(out: Path, write) -> None:
@@ -445,9 +435,17 @@ def _check_seed(cmd: str, seed) -> bool:
     return True
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse's parser with its usage errors on one line (the command's contract for bad
+    input: one line on stderr and exit status 2), pointing at ``--help``."""
+
+    def error(self, message: str):  # noqa: D102 (argparse's hook)
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``jaxfx`` argument parser with every subcommand registered."""
-    parser = argparse.ArgumentParser(prog="jaxfx", description="Screen-space rendering effects in JAX.")
+    parser = _Parser(prog="jaxfx", description="Screen-space rendering effects in JAX.")
     parser.add_argument("--version", action="version", version=f"jaxfx {jaxfx.__version__}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     _add_demo(subparsers)

@@ -207,3 +207,47 @@ def test_demo_rejects_bad_options(capsys):
     with pytest.raises(SystemExit):
         main(["demo", "--help"])
     assert "Reach rule" in capsys.readouterr().out
+
+
+def test_usage_errors_and_late_failures_are_one_line_before_any_work(tmp_path, capsys):
+    """argparse's own errors, an --out that is a file (fit and report check it before their
+    long runs), report sizes and sample counts the sweep cannot run, a scene image that is not
+    an image, and a ground-truth .npz member that is not an array: exit 2, one line."""
+    for argv in (["demo", "--gt-samples", "abc"], ["fit", "--estimator", "gtao"], ["nope"]):
+        with pytest.raises(SystemExit) as e:
+            main(argv)
+        err = capsys.readouterr().err
+        assert e.value.code == 2 and err.count("\n") == 1 and "--help" in err, err
+    a_file = tmp_path / "file.txt"
+    a_file.write_text("x")
+    fit = ["fit", "--estimator", "crytek", "--scenes", "sphere_on_plane", "--holdout", "--size", "16x16"]
+    bad = [
+        ([*fit, "--out", str(a_file)], "is a file"),
+        (["report", "--quick", "--out", str(a_file)], "is a file"),
+        (["report", "--quick", "--size", "33", "--out", str(tmp_path / "r")], "--size must be an even"),
+        (["report", "--quick", "--size", "0", "--out", str(tmp_path / "r")], "--size must be an even"),
+        (["report", "--quick", "--samples", "100000", "--out", str(tmp_path / "r")], "--samples must be in"),
+    ]
+    for argv, message in bad:
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1, err
+    (tmp_path / "notimg.png").write_text("not an image")
+    cam = {"eye": [0, -4, 2], "target": [0, 0, 0.5], "fov_y_deg": 45, "width": 16, "height": 12}
+    for extra in ({"texture": {"image": "notimg.png"}}, {"decal": {"mask": "notimg.png"}}):
+        scene = tmp_path / "scene.json"
+        plane = {"type": "plane", "point": [0, 0, 0], "normal": [0, 0, 1], **extra}
+        scene.write_text(json.dumps({"camera": cam, "primitives": [plane]}))
+        assert main(["demo", str(scene), "--gt-samples", "4", "--out", str(tmp_path / "d")]) == 2
+        err = capsys.readouterr().err
+        assert "notimg.png" in err and err.count("\n") == 1, err
+    gt = tmp_path / "gt.npz"
+    np.savez(gt, ao=np.ones((12, 16), np.float32))
+    import zipfile
+
+    with zipfile.ZipFile(tmp_path / "raw.npz", "w") as z:  # an "ao" member that is not a .npy array
+        z.writestr("ao", b"\x00\x01")
+    assert main(["demo", "corner", "--ground-truth", str(tmp_path / "raw.npz"), "--out", str(tmp_path / "d")]) == 2
+    err = capsys.readouterr().err
+    assert "not a .npy array" in err and err.count("\n") == 1, err
+    assert not (tmp_path / "d").exists() and not (tmp_path / "r").exists()

@@ -38,6 +38,7 @@ import numpy as np
 
 from jaxfx.effects import ssao
 from jaxfx.effects.bilateral import BilateralParams
+from jaxfx.io import atomic_write
 
 __all__ = [
     "FORMAT",
@@ -278,12 +279,8 @@ def save_params(
       ValueError, TypeError: as :func:`params_to_dict`.
     """
     d = params_to_dict(estimator, ssao_params, bilateral=bilateral, ao_kernel=ao_kernel, fit=fit)
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_name(p.name + ".tmp")
-    tmp.write_text(json.dumps(d, indent=1) + "\n")
-    os.replace(tmp, p)
-    return p
+    text = (json.dumps(d, indent=1) + "\n").encode()
+    return atomic_write(path, lambda f: f.write(text))  # a temporary file renamed: never half written
 
 
 def load_params(path: str | os.PathLike, *, estimator: str | None = None) -> dict[str, Any]:

@@ -18,7 +18,7 @@ from jaxfx._checks import usage_error
 from jaxfx.fit.core import FitScene, prepare_scenes, render
 from jaxfx.fit.fitting import fit_ssao
 from jaxfx.fit.result import FitResult
-from jaxfx.io import atomic_write, write_png
+from jaxfx.io import atomic_write, output_folder_problem, write_png
 
 __all__ = ["FIT_SCENES", "HOLDOUT_SCENES", "add_fit_parser", "cmd_fit", "write_images", "write_report", "loss_curve"]
 
@@ -280,13 +280,17 @@ def cmd_fit(args: argparse.Namespace) -> int:
       bad arguments (the message on stderr).
 
     Raises:
-      OSError: the output directory cannot be written.
+      OSError: the output directory cannot be written (checked first: a file in its place, or a
+        folder without write access, is a bad argument).
     """
     from jaxfx.effects import ssao
 
     if args.estimator not in ssao.ESTIMATORS:
         bad = ValueError(f"--estimator must be one of {ssao.ESTIMATORS}, got {args.estimator!r}")
         return usage_error("jaxfx fit", bad)
+    problem = output_folder_problem(args.out)
+    if problem is not None:  # before the fit, not after it
+        return usage_error("jaxfx fit", ValueError(f"--out {args.out} {problem}"))
     try:
         size = _size(args.size)
         if args.gt_samples < 1 or args.max_steps < 1:

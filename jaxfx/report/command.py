@@ -28,6 +28,7 @@ import numpy as np
 
 from jaxfx import pipeline
 from jaxfx._checks import usage_error
+from jaxfx.io import output_folder_problem
 from jaxfx.report.machine import machine_info
 from jaxfx.report.pareto import pareto_mask
 from jaxfx.report.sweep import (
@@ -67,6 +68,16 @@ class _Progress:
         if self.done >= self.total:
             sys.stderr.write("\n")
         sys.stderr.flush()
+
+
+MAX_SAMPLES = 4096  # the estimators' largest sample count (crytek, hemisphere, sao)
+
+
+def _check_size(size: int) -> None:
+    """Raise ValueError unless ``size`` (the frames' width) is an even number of pixels >= 8: the
+    half-resolution points need even frames (the height keeps the aspect, rounded to even)."""
+    if isinstance(size, bool) or not isinstance(size, int) or size < 8 or size % 2:
+        raise ValueError(f"jaxfx report: --size must be an even number of pixels >= 8, got {size!r}")
 
 
 def _scene_at(name: str, width: int | None = None, height: int | None = None):
@@ -212,9 +223,11 @@ def run_report(
       and its load average at the start and the end of the run among them).
 
     Raises:
-      ValueError: an unknown scene name (:class:`jaxfx.scene.SceneError`, from ``load_scene``).
+      ValueError: an unknown scene name (:class:`jaxfx.scene.SceneError`, from ``load_scene``), a
+        ``size`` that is not an even number >= 8, or a scene whose own width or height is odd
+        where the sweep has half-resolution points (a ``SceneError``).
     """
-    from jaxfx.scene import BUILTIN_SCENES, ambient_occlusion, expand_scene_names, gbuffer
+    from jaxfx.scene import BUILTIN_SCENES, SceneError, ambient_occlusion, expand_scene_names, gbuffer
 
     load_start = list(os.getloadavg())  # the machine's load, recorded beside its timings
     names = expand_scene_names(scenes or (("sphere_on_plane", "corner") if quick else BUILTIN_SCENES))
@@ -230,7 +243,16 @@ def run_report(
     frames = {}
     truths = {}
     first_call: dict[str, float] = {}
+    if size is not None:
+        _check_size(size)
     loaded = {name: _scene_at(name, size) for name in names}  # every scene checked before any work
+    if any(p.half_resolution for p in pts):
+        for name, sc in loaded.items():
+            if sc.camera.width % 2 or sc.camera.height % 2:
+                raise SceneError(
+                    f"{name}: the sweep's half-resolution points need an even width and height, got "
+                    f"{sc.camera.width}x{sc.camera.height} (render it at an even --size)"
+                )
     for name in names:
         scene = loaded[name]
         gb = gbuffer(scene)
@@ -381,10 +403,15 @@ def cmd_report(args: argparse.Namespace) -> int:
     from jaxfx.scene import SceneError, expand_scene_names
 
     try:
+        problem = output_folder_problem(args.out)
+        if problem is not None:  # before the sweep, not after it
+            raise ValueError(f"--out {args.out} {problem}")
         if rounds is not None and rounds < 1:
             raise ValueError(f"jaxfx report: --rounds must be >= 1, got {rounds}")
-        if samples is not None and min(samples) < 1:
-            raise ValueError(f"jaxfx report: --samples must be >= 1, got {samples}")
+        if samples is not None and not all(1 <= n <= MAX_SAMPLES for n in samples):
+            raise ValueError(f"jaxfx report: --samples must be in [1, {MAX_SAMPLES}], got {samples}")
+        if args.size is not None:
+            _check_size(args.size)
         scenes = expand_scene_names(args.scenes) if args.scenes else None
         points = sweep(quick=args.quick, samples=samples) if samples else None
     except ValueError as e:
@@ -393,7 +420,7 @@ def cmd_report(args: argparse.Namespace) -> int:
         report = run_report(
             scenes, quick=args.quick, points=points, size=args.size, rounds=rounds, progress=not args.quiet
         )
-    except SceneError as e:
+    except SceneError as e:  # also a scene whose own size is odd where half-resolution points run
         return usage_error("jaxfx report", e)
     written = write_report(report, args.out)
     for name, path in written.items():
