@@ -389,6 +389,7 @@ def test_non_finite_params_are_errors():
     for estimator, where, bad, message in (
         ("hbao", lambda q: q.angle_bias, 0.5 * np.pi, r"HBAOParams: angle_bias must be in \[0, pi/2\)"),
         ("sao", lambda q: q.epsilon, 0.0, "SAOParams: epsilon must be > 0"),
+        ("sao", lambda q: q.falloff.power, -1.0, "PolynomialFalloff: power and exponent must be > 0"),
     ):
         p = eqx.tree_at(where, S.default_params(estimator), jnp.float32(bad))
         with pytest.raises(jax.errors.JaxRuntimeError, match=message):

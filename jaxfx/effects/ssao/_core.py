@@ -625,9 +625,10 @@ def run(
     if setup.traced:
         finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in setup.traced]))
         radius = eqx.error_if(radius, ~finite, f"{fn}: every params field and softness must be finite")
-        ranged = setup.params.range_check()
-        if ranged is not None:  # e.g. hbao's 1 - sin(angle_bias) divides: NaN at pi/2
-            radius = eqx.error_if(radius, ~ranged[0], f"{fn}: {ranged[1]}")
+        falloff = getattr(setup.params, "falloff", None)
+        for ranged in (setup.params.range_check(), None if falloff is None else falloff.range_check()):
+            if ranged is not None:  # e.g. hbao's 1 - sin(angle_bias) divides: NaN at pi/2
+                radius = eqx.error_if(radius, ~ranged[0], f"{fn}: {ranged[1]}")
     z = jnp.clip(jnp.where(sky, 1.0, depth) / radius, Z_MIN, Z_MAX)
     if normal is None:  # from depth in radius units: the normals of a scaled scene are the same
         normal = normals_from_depth(setup.camera, jnp.where(sky, jnp.inf, z))

@@ -7,6 +7,7 @@ every field is differentiable (fit them with optimistix). See docs/ssao.md#estim
 from __future__ import annotations
 
 import abc
+from typing import Any
 
 import equinox as eqx
 import jax
@@ -27,6 +28,11 @@ class AbstractFalloff(eqx.Module):
     def __check_init__(self):
         check_finite_fields(self)
 
+    def range_check(self) -> tuple[Any, str] | None:
+        """``(ok, message)`` for the fields' ranges beyond finiteness (checked at construction
+        when concrete, by the estimators with ``eqx.error_if`` when traced), or None."""
+        return None
+
     @abc.abstractmethod
     def __call__(self, t: jax.Array) -> jax.Array:
         """Weights for distances ``t`` (any shape), same shape and dtype."""
@@ -45,6 +51,10 @@ class PolynomialFalloff(AbstractFalloff):
     def __check_init__(self):
         _checks.check_positive("PolynomialFalloff", "power", self.power)
         _checks.check_positive("PolynomialFalloff", "exponent", self.exponent)
+
+    def range_check(self) -> tuple[Any, str] | None:  # noqa: D102 (see AbstractFalloff)
+        ok = jnp.all(self.power > 0) & jnp.all(self.exponent > 0)
+        return ok, "PolynomialFalloff: power and exponent must be > 0"
 
     def __call__(self, t: jax.Array) -> jax.Array:
         base = 1.0 - safe_pow(t, self.power)
