@@ -22,7 +22,7 @@ if "JAXFX_EXAMPLE_SIZE" in os.environ:
     scene = dataclasses.replace(scene, camera=with_resolution(scene.camera, size, size))
 gb = gbuffer(scene)  # GBuffer: depth (+inf = sky), view-space normals, uv, prim_id, ...
 params = ssao.GTAOParams(radius=0.5, final_power=1.0)  # final power 1: the ground-truth quantity
-fast = xla.COMPUTE_OPTIONS  # 512-bit vectors: faster SSAO on CPU (jaxfx.xla)
+fast = xla.COMPUTE_OPTIONS  # chosen for this CPU: 512-bit vectors where it has AVX-512 (jaxfx.xla)
 raw = jax.jit(lambda g, p: ssao.ssao(g, scene.camera, p), compiler_options=fast)(gb, params)  # (H, W)
 ao = bilateral.cross_bilateral(raw, gb.depth, gb.normal, radius=4)  # depth/normal-aware X then Y
 reach = 0.5 * 1.457  # gtao's effective radius (radius x radius_multiplier)

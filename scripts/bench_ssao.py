@@ -12,9 +12,10 @@ Rows (float32, a G-buffer of a floor, a sphere and a wall traced analytically in
   steps per side), and ``<estimator> before (5dd3fc5)``: the same call with jaxfx as of
   :data:`BASELINE` (:func:`benchlib.baseline`; skipped outside a git checkout), interleaved.
 
-Every jaxfx row is compiled with :data:`jaxfx.xla.COMPUTE_OPTIONS` (512-bit vectors), as
-jaxfx's compute-bound entry points are; the ``XLA default`` rows show the same programs with
-XLA's default 256-bit vectorisation.
+Every jaxfx row is compiled with :data:`jaxfx.xla.COMPUTE_OPTIONS` (512-bit vectors on a CPU
+with AVX-512, XLA's defaults elsewhere), as jaxfx's compute-bound entry points are; the ``XLA
+default`` rows show the same programs with XLA's default 256-bit vectorisation (the same program
+twice on an AVX2-only CPU).
 * ``ssao scaling``: hemisphere at 4/8/16/32 spp (960x540) and at 16 spp on 240x135 /
   480x270 / 960x540: cost linear in samples and pixels (the driver fits the slopes).
 * ``ssao batch``: every estimator on 480x270 frames at batch 1 and 16 (``jax.vmap``).
@@ -95,7 +96,7 @@ def _jit(estimator: str, camera, batched: bool = False, compute: bool = True, pk
     def one(gb):
         return ssao.ssao(gb, camera, estimator=estimator, **options)
 
-    # compute=True: jaxfx.xla's options (512-bit vectors), as jaxfx's own entry points use
+    # compute=True: jaxfx.xla's options (512-bit vectors where the CPU has AVX-512), as jaxfx's own entry points use
     return jax.jit(jax.vmap(one) if batched else one, compiler_options=COMPUTE_OPTIONS if compute else None)
 
 

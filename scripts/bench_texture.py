@@ -1,8 +1,8 @@
 """Benchmark section: jaxfx.texture against cv2.remap / cv2.resize and map_coordinates, and
 the pipeline's texture and decal passes.
 
-``before (8f58cef)`` rows run the same call with jaxfx as of commit 8f58cef (before the #15
-texture rewrite; :func:`benchlib.baseline` exports that tree with ``git archive`` and imports it as the
+``before (8f58cef)`` rows run the same call with jaxfx as of commit 8f58cef (before the texture
+rewrite of 2026-12-23; :func:`benchlib.baseline` exports that tree with ``git archive`` and imports it as the
 package ``jaxfx_8f58cef``), interleaved with today's rows, so "N x faster than before" is
 measured in one run. They are skipped outside a git checkout.
 

@@ -35,7 +35,7 @@ STABILITY = ROOT / "docs" / "bench" / "stability.json"
 FITTED = ROOT / "jaxfx" / "data" / "fitted"
 START, END = "<!-- perf-accuracy:start -->", "<!-- perf-accuracy:end -->"
 FIT_TARGETS = {"crytek": None, "hemisphere": 25.0, "sao": 25.0, "hbao": 25.0, "gtao": 40.0}
-"""Held-out RMSE cut targets in % (the fitting issue's; crytek: improved at all)."""
+"""Held-out RMSE cut targets in % (the targets set for the shipped fits; crytek: improved at all)."""
 
 
 def _rel(p: Path) -> str:
