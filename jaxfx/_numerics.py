@@ -63,9 +63,24 @@ def safe_divide_wide(num: jax.Array, den: jax.Array, *, fallback: Any = 0.0) -> 
     return jnp.where(ok, out, jnp.asarray(fallback, out.dtype))
 
 
+def pow2_scale(m: jax.Array) -> jax.Array:
+    """The power of two at or below ``m > 0`` (1 where ``m`` is 0 or not finite), kept where its
+    reciprocal is a normal number: dividing by it is exact, and XLA:CPU, which divides by a
+    broadcast scalar as a multiplication by its reciprocal, does not flush that to 0 (past
+    2^126 in float32). A constant of the derivative (stopped)."""
+    m = lax.stop_gradient(m)
+    m = jnp.where((m > 0) & jnp.isfinite(m), m, jnp.ones_like(m))
+    fi = jnp.finfo(m.dtype)
+    return jnp.ldexp(jnp.ones_like(m), jnp.clip(jnp.frexp(m)[1] - 1, fi.minexp, fi.maxexp - 2))
+
+
 def safe_norm(v: jax.Array, *, axis: int = -1, keepdims: bool = False) -> jax.Array:
-    """Euclidean length over ``axis``; 0 (with gradient 0) for the zero vector."""
-    return safe_sqrt(jnp.sum(v * v, axis=axis, keepdims=keepdims))
+    """Euclidean length over ``axis``; 0 (with gradient 0) for the zero vector. The components
+    are scaled by a power of two near the largest first (:func:`pow2_scale`), so lengths of
+    1e20 or 1e-25 in float32 neither overflow nor underflow in the squares."""
+    m = pow2_scale(jnp.max(jnp.abs(v), axis=axis, keepdims=True))
+    u = v / m
+    return safe_sqrt(jnp.sum(u * u, axis=axis, keepdims=keepdims)) * (m if keepdims else jnp.squeeze(m, axis))
 
 
 def safe_atan2(y: jax.Array, x: jax.Array) -> jax.Array:

@@ -26,7 +26,6 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax import lax
 
 from jaxfx import _numerics, distance
 
@@ -87,13 +86,7 @@ def _scaled_errors(e: jax.Array, w: jax.Array | None) -> tuple[jax.Array, jax.Ar
     is a constant of the derivative: the scaled forms are homogeneous, so their gradients are
     the unscaled ones."""
     a = jnp.abs(e) if w is None else jnp.where(w > 0, jnp.abs(e), jnp.zeros_like(e))
-    m = lax.stop_gradient(jnp.max(a)) if a.size else jnp.zeros((), e.dtype)
-    m = jnp.where((m > 0) & jnp.isfinite(m), m, jnp.ones_like(m))
-    # a power of two with a normal reciprocal: XLA:CPU divides by a scalar as a multiplication
-    # by its reciprocal, which flushes to 0 past 2^126 (float32)
-    fi = jnp.finfo(e.dtype)
-    k = jnp.clip(jnp.frexp(m)[1] - 1, fi.minexp, fi.maxexp - 2)
-    m = jnp.ldexp(jnp.ones_like(m), k)
+    m = _numerics.pow2_scale(jnp.max(a) if a.size else jnp.zeros((), e.dtype))
     return e / m, m
 
 

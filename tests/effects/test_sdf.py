@@ -239,6 +239,19 @@ def test_extreme_spreads_and_shapes_give_finite_values_and_gradients(spread):
         assert finite(_render_vg(t, uv, spread))
 
 
+def test_shape_distances_of_far_and_tiny_points_are_finite():
+    # the lengths are scaled before squaring (_numerics.safe_norm): 1e20 squared had overflowed
+    # float32 to -inf with a zero gradient
+    far = jnp.asarray([[1e20, 0.5], [0.5, -3e30]], jnp.float32)
+    for shape in (sdf.glyph("disc"), sdf.glyph("E")):
+        d = np.asarray(sdf.shape_distance(shape, far))
+        np.testing.assert_allclose(d, [-1e20, -3e30], rtol=1e-5)
+        g = np.asarray(jax.grad(lambda p, s=shape: jnp.sum(sdf.shape_distance(s, p)))(far))
+        np.testing.assert_allclose(np.abs(g).max(axis=-1), 1.0, rtol=1e-4)  # a unit gradient
+    c = sdf.Circle((0.0, 0.0), 1e-25)  # a disc of radius 1e-25 seen from 3e-25: its square underflowed
+    np.testing.assert_allclose(np.asarray(sdf.shape_distance(c, jnp.asarray([[3e-25, 0.0]]))), -2e-25, rtol=1e-5)
+
+
 # ------------------------------------------------------------------ encoding
 
 
