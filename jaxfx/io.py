@@ -152,7 +152,10 @@ def output_folder_problem(out: str | os.PathLike) -> str | None:
     Args:
       out: the folder (it may not exist yet; its parents are created on writing).
     Returns:
-      None, or a phrase such as ``"--out x is a file, not a folder"``'s ``"is a file, not a folder"``.
+      None, or what is wrong as a phrase to follow the path in a message (``"is a file, not a
+      folder"``, ``"is under /x/y, which is a file"``, ``"/x is not writable"``).
+    Raises:
+      Nothing of its own: a problem is the returned phrase (``os.access`` decides writability).
     """
     path = Path(out).absolute()
     if path.exists() and not path.is_dir():

@@ -43,6 +43,7 @@ import os
 import sys
 from typing import Any
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 
@@ -530,6 +531,8 @@ def ambient_occlusion(
         _checks.check_positive(fn, "max_distance", max_distance)
         _checks.check_ndim(fn, "max_distance", max_distance, (0,), what="a scalar")
         tmax = jnp.asarray(max_distance, dtype)
+        # traced (concrete values were checked above): <= 0 would silently give AO 1 everywhere
+        tmax = eqx.error_if(tmax, ~(tmax > 0), f"{fn}: max_distance must be > 0")
     chunk = _chunk_size(fn, chunk_size, scene.camera.width * scene.camera.height)
     position = jnp.asarray(gbuffer.position, dtype)
     normal = jnp.asarray(gbuffer.world_normal, dtype)

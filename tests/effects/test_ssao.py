@@ -385,6 +385,9 @@ def test_non_finite_params_are_errors():
         p = eqx.tree_at(where, S.default_params(estimator), jnp.float32(jnp.inf))
         with pytest.raises(jax.errors.JaxRuntimeError, match="every params field and softness must be finite"):
             jax.block_until_ready(run(estimator, gb, cam, p))
+    for bad in (1.0, None):  # a falloff that is not a falloff Module: named at construction
+        with pytest.raises(TypeError, match="GTAOParams: falloff must be a falloff Module"):
+            S.GTAOParams(falloff=bad)
     # traced fields out of their ranges: hbao's strength / (1 - sin(angle_bias)) was NaN at pi/2
     for estimator, where, bad, message in (
         ("hbao", lambda q: q.angle_bias, 0.5 * np.pi, r"HBAOParams: angle_bias must be in \[0, pi/2\)"),

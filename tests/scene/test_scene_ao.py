@@ -270,5 +270,8 @@ def test_rejects_bad_arguments():
         ambient_occlusion(KEY, s, samples=4, sampler="sobol")
     with pytest.raises(ValueError, match="max_distance"):
         ambient_occlusion(KEY, s, samples=4, max_distance=-1.0)
+    traced = jax.jit(lambda d: ambient_occlusion(KEY, s, samples=4, max_distance=d)[0])
+    with pytest.raises(jax.errors.JaxRuntimeError, match="max_distance must be > 0"):
+        jax.block_until_ready(traced(jnp.float32(0.0)))  # traced: it had given AO 1 everywhere
     with pytest.raises(TypeError, match="samples"):
         ambient_occlusion(KEY, s)  # samples is required  # noqa

@@ -28,6 +28,12 @@ class _Params(eqx.Module):
     when the estimator runs (``eqx.error_if``, docs/ssao.md#conventions)."""
 
     def __check_init__(self):
+        falloff = getattr(self, "falloff", None)
+        if not isinstance(falloff, AbstractFalloff):  # it is called per sample: fail here, by name
+            raise TypeError(
+                f"{type(self).__name__}: falloff must be a falloff Module (e.g. LinearFalloff()), "
+                f"got {type(falloff).__name__}"
+            )
         check_finite_fields(self)
         _checks.check_positive(type(self).__name__, "radius", self.radius)
 
