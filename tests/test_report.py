@@ -17,7 +17,7 @@ import pytest
 from jaxfx import pipeline
 from jaxfx import report as R
 from jaxfx.camera import camera_from_dict
-from jaxfx.effects import paramfile
+from jaxfx.effects import paramfile, ssao
 from jaxfx.scene import ambient_occlusion, builtin_scene, gbuffer, scene_from_dict, scene_to_dict
 
 SIZE = 16
@@ -68,8 +68,14 @@ def test_rows_equal_direct_pipeline_evaluations(rep):
         )
         params = pipeline.default_params(config)
         if point.params == "fitted":  # the shipped fit, radius scaled by the reach (0.15 x median hit depth)
-            fitted = paramfile.fitted_params(point.estimator)
-            params = eqx.tree_at(lambda p: p.ssao, params, paramfile.to_world(fitted["ssao"], d_reach))
+            ssao_params = paramfile.fitted_params(point.estimator)["ssao"]
+        else:  # the published defaults with an effective radius of the reach (gtao's final power 1)
+            ssao_params = ssao.default_params(point.estimator)
+            mult = float(getattr(ssao_params, "radius_multiplier", 1.0))
+            ssao_params = eqx.tree_at(lambda p: p.radius, ssao_params, np.float32(1.0 / mult))
+            if point.estimator == "gtao":
+                ssao_params = eqx.tree_at(lambda p: p.final_power, ssao_params, np.float32(1.0))
+        params = eqx.tree_at(lambda p: p.ssao, params, paramfile.to_world(ssao_params, d_reach))
         ao = jax.jit(pipeline.render_frame, static_argnums=1)(frame, config, params)["ao"]
         d = np.asarray(ao, np.float64)[m] - truth[m]
         # errors written from their definitions over the hit pixels (numpy, float64)
@@ -219,6 +225,20 @@ def test_fitted_denoiser_is_the_shipped_denoiser_fit():
     want = paramfile.to_world(paramfile.fitted_params("hemisphere")["ssao"], d_reach)
     for got, ref in zip(jax.tree.leaves(params.ssao), jax.tree.leaves(want), strict=True):
         np.testing.assert_array_equal(np.asarray(got), np.asarray(ref))
+
+
+def test_default_rows_are_the_published_defaults_at_the_scene_reach():
+    # the default rows compare like for like with the fitted ones and the ground truth: an
+    # effective radius of the reach D (gtao's final power 1, the ground truth's quantity), so a
+    # scene's scale does not decide them (at 0.5 world units the Cornell box read 1 everywhere)
+    frame, _, d_reach = _frame_and_truth()
+    for est in ("hemisphere", "gtao"):
+        point = R.SweepPoint(est, 4, False, "none", "default")
+        p = R.point_params(point, point.config(), frame, None).ssao
+        mult = float(getattr(p, "radius_multiplier", 1.0))
+        np.testing.assert_allclose(float(p.radius) * mult, d_reach, rtol=1e-6)
+        if est == "gtao":
+            assert float(p.final_power) == 1.0
 
 
 def test_readme_section_is_what_update_readme_writes():

@@ -337,7 +337,9 @@ def run_report(
         ),
         "fitted_note": (
             "fitted params: jaxfx/data/fitted/<estimator>.json (reach units) scaled by each scene's reach D "
-            "(ao.max_distance, else 0.15 x median hit depth), as the fit defines it"
+            "(ao.max_distance, else 0.15 x median hit depth), as the fit defines it; default params: the "
+            "estimator's published defaults at the same reach (effective radius D; gtao's final power 1), "
+            "the fits' baseline"
         ),
         "truth_note": (
             "ground truth: ray-traced AO (jaxfx.scene.ambient_occlusion) with rays bounded at each scene's reach D "

@@ -280,7 +280,12 @@ def point_params(
       max_distance: the scene's AO ray length, or None (unbounded).
 
     Returns:
-      :class:`jaxfx.pipeline.PipelineParams`: the defaults; for ``params="fitted"`` the
+      :class:`jaxfx.pipeline.PipelineParams`: the estimator's published defaults at the frame's
+      reach (:func:`jaxfx.fit.space.default_reach_params`: radius times ``radius_multiplier``
+      equal to the reach, gtao's final power 1, the ground truth's quantity: the fits'
+      baseline), so that a scene's scale does not decide the default rows (at the published
+      0.5 world units every estimator read 1 everywhere on the 555-unit Cornell box); for
+      ``params="fitted"`` the
       fitted SSAO (and bilateral) params of the estimator scaled to the frame's reach; for
       the ``"fitted"`` denoiser the ``ao_kernel`` or ``bilateral`` params of the shipped fit
       :func:`fitted_denoiser_source` names.
@@ -290,11 +295,14 @@ def point_params(
     """
     import equinox as eqx
 
-    params = pipeline.default_params(config)
-    if point.params == "fitted" and (fitted := _fitted_file(point.estimator)) is not None:
-        from jaxfx.effects import paramfile
+    from jaxfx.effects import paramfile
+    from jaxfx.fit.space import default_reach_params
 
-        params = eqx.tree_at(lambda p: p.ssao, params, paramfile.to_world(fitted["ssao"], reach(frame, max_distance)))
+    d = reach(frame, max_distance)
+    params = pipeline.default_params(config)
+    params = eqx.tree_at(lambda p: p.ssao, params, paramfile.to_world(default_reach_params(point.estimator), d))
+    if point.params == "fitted" and (fitted := _fitted_file(point.estimator)) is not None:
+        params = eqx.tree_at(lambda p: p.ssao, params, paramfile.to_world(fitted["ssao"], d))
         if fitted.get("bilateral") is not None:
             params = eqx.tree_at(lambda p: p.bilateral, params, fitted["bilateral"])
     if point.denoise == "fitted" and (found := _denoiser_file(point.estimator)) is not None:
