@@ -70,6 +70,27 @@ def test_integrated_kernel_is_normal_cdf_mass(x64):
         np.testing.assert_allclose(got, mass / mass.sum(), rtol=1e-10, atol=1e-300)
 
 
+def test_integrated_kernel_of_huge_sigma_is_accurate_then_uniform_with_finite_gradients():
+    # float32: erfc(lo) - erfc(hi) of two numbers near 1 had left the kernel 0.6 % off at sigma
+    # 1e5, wrong at 1e7, a delta at 1e20 and NaN at 3e38 (sigma * sqrt 2 overflows)
+    r = 4
+    a = np.abs(np.arange(-r, r + 1))
+    for s in (1e2, 1e5, 1e7, 1e20, 3e38):
+        got = np.asarray(blur.gaussian_kernel(s, radius=r, method="integrated"), np.float64)
+        if s < 1e10:  # float64 upper-tail differences: 2e-9 relative at 1e7
+            mass = np.where(a == 0, ndtr(0.5 / s) - ndtr(-0.5 / s), ndtr(-(a - 0.5) / s) - ndtr(-(a + 0.5) / s))
+            want = mass / mass.sum()
+        else:  # within (r / sigma)^2 of uniform
+            want = np.full(2 * r + 1, 1.0 / (2 * r + 1))
+        np.testing.assert_allclose(got, want, rtol=2e-6)
+        g = jax.grad(lambda t: jnp.sum(blur.gaussian_kernel(t, radius=r, method="integrated") * jnp.arange(9.0)))
+        assert np.isfinite(float(g(jnp.float32(s))))
+    img = jnp.arange(16.0).reshape(4, 4)
+    for border in ("nearest", "constant"):
+        out = blur.gaussian(img, 3e38, method="integrated", border=border)
+        assert np.all(np.isfinite(np.asarray(out)))
+
+
 def test_kernel_tiny_sigma_is_a_delta_with_finite_gradient(x64):
     for method in blur.GAUSSIAN_METHODS:
         k = blur.gaussian_kernel(1e-30, radius=3, method=method)

@@ -14,7 +14,7 @@ import numpy as np
 from jax import lax
 from jax.scipy.special import erf, erfc
 
-from jaxfx import _checks
+from jaxfx import _checks, _numerics
 
 __all__ = [
     "GAUSSIAN_METHODS",
@@ -125,11 +125,34 @@ def gaussian_taps(s: jax.Array, r: int, method: str, start: int | None = None, c
     k = (lax.iota(jnp.int32, count) + start).astype(s.dtype)
     if method == "sampled":
         return jnp.exp(-0.5 * jnp.square(k / s))
-    scale = s * math.sqrt(2.0)
     a = jnp.abs(k)
-    hi = (a + 0.5) / scale
-    lo = (a - 0.5) / scale
-    return jnp.where(a == 0, erf(hi), 0.5 * (erfc(lo) - erfc(hi)))
+    return _mass((a - 0.5) / s * _RSQRT2, (a + 0.5) / s * _RSQRT2)
+
+
+_RSQRT2 = 1.0 / math.sqrt(2.0)
+
+
+def _mass(lo: jax.Array, hi: jax.Array) -> jax.Array:
+    """``0.5 (erf(hi) - erf(lo))`` for ``lo <= hi``, ``hi >= 0``, without cancellation
+    (``erfc(lo) - erfc(hi)`` near 0 is a difference of two numbers near 1: a sigma of 1e5 had
+    made the kernel 0.6 % off uniform, 1e7 wrong). A narrow interval (``h = hi - lo < 1e-2``,
+    a wide Gaussian) by the midpoint rule with its second-order term, ``e^{-m^2} (h + (2 m^2 -
+    1) h^3 / 12) / sqrt(pi)`` (relative error about ``h^4``); wider ones from ``erfc`` in the
+    tail and ``erf`` nearer 0."""
+    h, m = hi - lo, 0.5 * (hi + lo)
+    mid = jnp.exp(-m * m) * (h + (2 * m * m - 1) * (h * h * h) / 12) * (1.0 / math.sqrt(math.pi))
+    tail = lo >= 0.5
+    wide = jnp.where(tail, erfc(jnp.where(tail, lo, 0.5)) - erfc(hi), erf(hi) - erf(jnp.minimum(lo, 0.5)))
+    return jnp.where(h < 1e-2, mid, 0.5 * wide)
+
+
+def normalised(w: jax.Array) -> jax.Array:
+    """``w / sum(w)``; uniform where every weight is 0 (a sigma so large that each tap's
+    share underflows: its limit)."""
+    w = w / _numerics.pow2_scale(jnp.max(w))  # exact: tiny weights' 1 / total^2 overflowed in the gradient
+    total = jnp.sum(w)
+    ok = total > 0
+    return jnp.where(ok, w / jnp.where(ok, total, jnp.ones_like(total)), jnp.full_like(w, 1.0 / w.shape[0]))
 
 
 def folded_gaussian(s: jax.Array, s_val: float | None, r: int, n: int, mode: str, method: str) -> jax.Array:
@@ -146,7 +169,7 @@ def folded_gaussian(s: jax.Array, s_val: float | None, r: int, n: int, mode: str
     big_r = _fold_radius(n, mode)
     if r <= big_r:
         w = gaussian_taps(s, r, method)
-        return w / jnp.sum(w)
+        return normalised(w)
     period = {"reflect": 2 * n, "mirror": 2 * n - 2, "wrap": n}.get(mode)
     if big_r == 0:
         return jnp.ones((1,), s.dtype)
@@ -157,13 +180,13 @@ def folded_gaussian(s: jax.Array, s_val: float | None, r: int, n: int, mode: str
         return w
     if r <= _DIRECT_RADIUS or period is not None:
         w = fold(gaussian_taps(s, r, method), n, mode)
-        return w / jnp.sum(w)
+        return normalised(w)
     inner = gaussian_taps(s, r, method, start=-(big_r - 1), count=2 * big_r - 1)
     scale = s * math.sqrt(2.0)
     if method == "sampled":  # sum_{j=R}^{r} exp(-j^2 / 2 s^2) by the trapezoid rule
         g = jnp.exp(-0.5 * jnp.square(float(big_r) / s)) + jnp.exp(-0.5 * jnp.square(float(r) / s))
         tail = s * math.sqrt(math.pi / 2) * (erf(float(r) / scale) - erf(float(big_r) / scale)) + 0.5 * g
     else:  # the masses of pixels R..r telescope
-        tail = 0.5 * (erfc((big_r - 0.5) / scale) - erfc((float(r) + 0.5) / scale))
+        tail = _mass((big_r - 0.5) / scale, (float(r) + 0.5) / scale)
     w = jnp.concatenate([tail[None], inner, tail[None]])
-    return w / jnp.sum(w)
+    return normalised(w)

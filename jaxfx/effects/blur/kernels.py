@@ -5,11 +5,10 @@ from __future__ import annotations
 from typing import Any
 
 import jax
-import jax.numpy as jnp
 
 from jaxfx import _checks
 from jaxfx._numerics import compute_dtype, output_dtype
-from jaxfx.effects.blur._kernels import GAUSSIAN_METHODS, check_sigma, gaussian_taps, sigma_array
+from jaxfx.effects.blur._kernels import GAUSSIAN_METHODS, check_sigma, gaussian_taps, normalised, sigma_array
 
 __all__ = ["default_radius", "gaussian_kernel"]
 
@@ -86,6 +85,6 @@ def gaussian_kernel(sigma: Any, *, radius: int | None = None, method: str = "sam
     if s_val is not None:  # a constant of the program (evaluated now, not by XLA)
         with jax.ensure_compile_time_eval():
             w = gaussian_taps(sigma_array(fn, s_val, s_val, cd), r, method)
-            return (w / jnp.sum(w)).astype(dtype)
+            return normalised(w).astype(dtype)
     w = gaussian_taps(sigma_array(fn, sigma, s_val, cd), r, method)
-    return (w / jnp.sum(w)).astype(dtype)
+    return normalised(w).astype(dtype)
