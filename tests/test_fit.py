@@ -135,6 +135,12 @@ def test_params_file_errors(tmp_path):
         paramfile.load_params(tmp_path / "absent.json")
     with pytest.raises(ValueError, match="ssao_params must be a GTAOParams"):
         paramfile.params_to_dict("gtao", ssao.HBAOParams())
+    one = json.loads(json.dumps(good))  # a kernel of the centre alone: no denoise radius
+    one["ao_kernel"] = [1.0]
+    with pytest.raises(ValueError, match="field 'ao_kernel' needs the centre and at least one side weight"):
+        paramfile.load_params(_write(tmp_path, one))
+    with pytest.raises(ValueError, match="ao_kernel needs the centre and at least one side weight"):
+        paramfile.params_to_dict("hbao", ssao.HBAOParams(), ao_kernel=[1.0])
 
 
 @pytest.mark.parametrize("estimator", ssao.ESTIMATORS)

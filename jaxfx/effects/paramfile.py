@@ -104,7 +104,7 @@ def params_to_dict(
       estimator: one of :data:`jaxfx.effects.ssao.ESTIMATORS`.
       ssao_params: that estimator's params Module, ``radius`` in units of the reach.
       bilateral: optional :class:`~jaxfx.effects.bilateral.BilateralParams`.
-      ao_kernel: optional half-kernel weights ``(K,)`` (centre first), positive.
+      ao_kernel: optional half-kernel weights ``(K,)``, ``K >= 2`` (centre first), positive.
       fit: optional JSON-serialisable notes stored under ``"fit"``.
 
     Returns:
@@ -147,6 +147,8 @@ def params_to_dict(
         k = np.asarray(ao_kernel, np.float64)
         if k.ndim != 1 or k.size < 1 or not np.all(np.isfinite(k)) or np.any(k < 0) or k.sum() <= 0:
             raise ValueError(f"{fn}: ao_kernel must be 1D finite weights >= 0 with a positive sum, got {ao_kernel!r}")
+        if k.size < 2:
+            raise ValueError(f"{fn}: ao_kernel needs the centre and at least one side weight, got {ao_kernel!r}")
         out["ao_kernel"] = [float(x) for x in k]
     if fit is not None:
         out["fit"] = fit
@@ -244,6 +246,8 @@ def params_from_dict(d: Any, *, source: str = "params", estimator: str | None = 
         arr = np.asarray([_scalar(f"{where}: field 'ao_kernel[{i}]'", x) for i, x in enumerate(k)])
         if np.any(arr < 0) or arr.sum() <= 0:
             raise ValueError(f"{where}: field 'ao_kernel' must be weights >= 0 with a positive sum, got {k!r}")
+        if arr.size < 2:  # the kernel denoiser's radius is len - 1, and must be >= 1
+            raise ValueError(f"{where}: field 'ao_kernel' needs the centre and at least one side weight, got {k!r}")
         out["ao_kernel"] = arr
     if "fit" in d:
         out["fit"] = d["fit"]
