@@ -96,9 +96,7 @@ def fold(w: jax.Array, n: int, mode: str) -> jax.Array:
         lo = jnp.sum(w[: r - big_r + 1], keepdims=True)
         hi = jnp.sum(w[r + big_r :], keepdims=True)
         return jnp.concatenate([lo, w[r - big_r + 1 : r + big_r], hi])
-    period = {"reflect": 2 * n, "mirror": 2 * n - 2, "wrap": n}[mode]
-    if period <= 1:  # one pixel: every tap reads it
-        return jnp.sum(w, keepdims=True)
+    period = {"reflect": 2 * n, "mirror": 2 * n - 2, "wrap": n}[mode]  # >= 2 here (R > 0)
     left = (-r) % period  # zeros in front so that position 0 is an offset = 0 mod period
     total = -(-(left + 2 * r + 1) // period) * period
     f = jnp.pad(w, (left, total - left - 2 * r - 1)).reshape(-1, period).sum(axis=0)  # f[q]: offsets = q
@@ -182,11 +180,11 @@ def folded_gaussian(s: jax.Array, s_val: float | None, r: int, n: int, mode: str
         w = fold(gaussian_taps(s, r, method), n, mode)
         return normalised(w)
     inner = gaussian_taps(s, r, method, start=-(big_r - 1), count=2 * big_r - 1)
-    scale = s * math.sqrt(2.0)
     if method == "sampled":  # sum_{j=R}^{r} exp(-j^2 / 2 s^2) by the trapezoid rule
+        scale = s * math.sqrt(2.0)
         g = jnp.exp(-0.5 * jnp.square(float(big_r) / s)) + jnp.exp(-0.5 * jnp.square(float(r) / s))
         tail = s * math.sqrt(math.pi / 2) * (erf(float(r) / scale) - erf(float(big_r) / scale)) + 0.5 * g
     else:  # the masses of pixels R..r telescope
-        tail = _mass((big_r - 0.5) / scale, (float(r) + 0.5) / scale)
+        tail = _mass((big_r - 0.5) / s * _RSQRT2, (float(r) + 0.5) / s * _RSQRT2)  # as gaussian_taps
     w = jnp.concatenate([tail[None], inner, tail[None]])
     return normalised(w)

@@ -55,6 +55,13 @@ def decal_transform(center: Any, size: Any, *, rotation: Any = 0.0, dtype: Any =
     return jnp.concatenate([lin, (0.5 - lin @ c)[:, None]], axis=1).astype(out_dt)
 
 
+def _affine(suv: jax.Array, a: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """The decal uv planes ``(u, v)`` of the surface uv ``suv`` (..., 2) under ``a`` (2, 3), for
+    the shading (:func:`_decal_uv`) and the tiles' flags (:func:`_sees_decal`)."""
+    x, y = suv[..., 0], suv[..., 1]
+    return tuple(a[i, 0] * x + a[i, 1] * y + a[i, 2] for i in range(2))
+
+
 @functools.partial(jax.jit, static_argnames="decal_space")
 def _decal_uv(suv, a, duv_dx, duv_dy, *, decal_space=False):
     """Decal uv and its screen derivatives, ``(uv, ddx, ddy)``, each a (2, ...) stack of its u
@@ -65,9 +72,7 @@ def _decal_uv(suv, a, duv_dx, duv_dy, *, decal_space=False):
     decal 1.05-1.08x; against the surface uv's quads through the affine map 1.05-1.09x
     before that). With ``decal_space``, ``duv_dx``/``duv_dy`` themselves; else the surface
     uv's derivatives through ``transform[:, :2]``."""
-    x, y = suv[..., 0], suv[..., 1]
-    u = a[0, 0] * x + a[0, 1] * y + a[0, 2]
-    v = a[1, 0] * x + a[1, 1] * y + a[1, 2]
+    u, v = _affine(suv, a)
     if duv_dx is None:
         uv = _numerics.materialize(jnp.stack([u, v]))
         return (uv, *_numerics.quad_differences(uv, 1, per_quad=True))
@@ -261,9 +266,7 @@ def _within(u: jax.Array, v: jax.Array, margin: list[jax.Array]) -> jax.Array:
 def _sees_decal(suv: jax.Array, a: jax.Array, margin: list[jax.Array], mask: jax.Array | None) -> jax.Array:
     """(H, W) bool: the pixel's decal uv lies within ``margin`` of ``[0, 1]^2`` (some tap reads
     the texture) and ``mask`` holds: the tiles' flags, from the surface uv."""
-    x, y = suv[..., 0], suv[..., 1]
-    u, v = (a[i, 0] * x + a[i, 1] * y + a[i, 2] for i in range(2))
-    visible = _within(u, v, margin)
+    visible = _within(*_affine(suv, a), margin)
     return visible if mask is None else visible & mask
 
 
