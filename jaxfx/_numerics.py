@@ -48,19 +48,39 @@ def safe_divide(num: jax.Array, den: jax.Array, *, fallback: Any = 0.0) -> jax.A
     return jnp.where(ok, out, jnp.asarray(fallback, out.dtype))
 
 
-def safe_divide_wide(num: jax.Array, den: jax.Array, *, fallback: Any = 0.0) -> jax.Array:
-    """``num / den`` for every finite ``den``, up to the dtype's largest number; ``fallback``
-    where ``den == 0``.
+def _wide_root(den: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """``(sqrt|den|, sign(den) sqrt|den|, den != 0)``, the root 1 where ``den == 0``."""
+    ok = den != 0
+    root = jnp.sqrt(jnp.abs(jnp.where(ok, den, jnp.ones_like(den))))
+    return root, jnp.where(den < 0, -root, root), ok
+
+
+@jax.custom_jvp
+def safe_divide_wide(num: jax.Array, den: jax.Array) -> jax.Array:
+    """``num / den`` for every finite ``den``, up to the dtype's largest number; 0 where
+    ``den == 0``.
 
     XLA:CPU computes a quotient as ``num * (1 / den)`` and flushes subnormals to zero, so
     for ``|den| > 1 / tiny`` (8.5e37 in float32) a plain division gives 0 even for
     ``num == den``. Dividing twice by ``sqrt(|den|)`` keeps both reciprocals normal.
+
+    The derivative is ``(d num - q d den) / den`` with the quotient ``q``, divided the same
+    way. JAX's own rule for a quotient squares the divisor (``num / den^2``), which overflows
+    for ``|den| < 1e-19`` where the derivative is finite: ``c / m`` with ``|c| <= m``, the
+    normalisations here, has a derivative of at most ``2 / m`` (1e26 at ``m = 1e-26``).
     """
-    ok = den != 0
-    root = jnp.sqrt(jnp.abs(jnp.where(ok, den, jnp.ones_like(den))))
-    signed = jnp.where(den < 0, -root, root)
+    root, signed, ok = _wide_root(den)
     out = (num / root) / signed
-    return jnp.where(ok, out, jnp.asarray(fallback, out.dtype))
+    return jnp.where(ok, out, jnp.zeros_like(out))
+
+
+@safe_divide_wide.defjvp
+def _safe_divide_wide_jvp(primals, tangents):
+    (num, den), (d_num, d_den) = primals, tangents
+    q = safe_divide_wide(num, den)
+    root, signed, ok = _wide_root(den)
+    dq = ((d_num - q * d_den) / root) / signed  # linear in the tangents, so reverse mode works
+    return q, jnp.where(ok, dq, jnp.zeros_like(dq))
 
 
 def pow2_scale(m: jax.Array) -> jax.Array:

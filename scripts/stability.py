@@ -493,6 +493,63 @@ def _bilateral_depth_step(size: int) -> Outcome:
     return Outcome(outs, grads, dev, 1e-4, "no bleeding across a 1e6 depth step")
 
 
+def _bilateral_depth_span(size: int) -> Outcome:
+    """Depth 1 beside 1e-19 in one frame (a 1e19:1 span; JAX's 1/z derivative, -1/z^2,
+    overflows below 1e-19 in float32 and had made the depth gradient NaN)."""
+    yy, xx = np.mgrid[:size, :size]
+    near = xx >= size // 2
+    d = jnp.asarray(np.where(near, 1e-19, 1.0), jnp.float32)
+    v = jnp.asarray(np.where(near, 1.0, 0.0), jnp.float32)
+    nrm = jnp.broadcast_to(jnp.asarray([0.0, 0.0, 1.0]), (size, size, 3))
+    outs, grads, dev = [], [], 0.0
+    for sep in (True, False):
+        for slope in (False, True):
+            f = lambda dd, sep=sep, slope=slope: bilateral.cross_bilateral(  # noqa: E731
+                v, dd, nrm, separable=sep, slope_compensation=slope
+            )
+            y = f(d)
+            outs.append(y)
+            grads.append(jax.grad(lambda dd, f=f: jnp.sum(f(dd) * v))(d))
+            dev = max(dev, _maxabs(y, v))
+    up = lambda dd: bilateral.joint_upsample(v[::2, ::2], dd[::2, ::2], dd, nrm)  # noqa: E731
+    outs.append(up(d))
+    grads.append(jax.grad(lambda dd: jnp.sum(up(dd)))(d))
+    dev = max(dev, _maxabs(outs[-1], v))
+    return Outcome(outs, grads, dev, 1e-4, "no bleeding across depth 1e-19 beside 1")
+
+
+def _bilateral_huge(size: int) -> Outcome:
+    """Values near the largest float32 (their 81-tap sums had overflowed to inf) and sigmas of
+    3e38 (sigma^2 had overflowed, a NaN gradient). The values are scaled by powers of two, so
+    the expected result is the unit-scale one bit for bit."""
+    rng = np.random.default_rng(5)
+    v = jnp.asarray(0.5 + rng.random((size, size)), jnp.float32)
+    d = jnp.asarray(1.0 + 0.01 * rng.random((size, size)), jnp.float32)
+    nrm = jnp.broadcast_to(jnp.asarray([0.0, 0.0, 1.0]), (size, size, 3))
+    outs, grads, dev = [], [], 0.0
+    for sep in (True, False):
+        f = lambda x, sep=sep: bilateral.cross_bilateral(x, d, nrm, separable=sep)  # noqa: E731
+        unit = np.asarray(f(v), np.float64)
+        for scale in (2.0**123, 2.0**127):  # 1.1e37, 1.7e38
+            y = f(v * scale)
+            outs.append(y)
+            grads.append(jax.grad(lambda x, f=f: jnp.sum(f(x)))(v * scale))
+            dev = max(dev, float(np.max(np.abs(np.asarray(y, np.float64) / scale - unit))))
+        for name in ("sigma_space", "depth_sigma"):
+            g = lambda s, name=name, sep=sep: jnp.sum(  # noqa: E731
+                bilateral.cross_bilateral(v, d + 0.1 * v, nrm, bilateral.BilateralParams(**{name: s}), separable=sep)
+            )
+            outs.append(g(jnp.float32(3e38)))
+            grads.append(jax.grad(g)(jnp.float32(3e38)))
+    up = lambda x: bilateral.joint_upsample(x, d[::2, ::2], d, nrm)  # noqa: E731
+    unit = np.asarray(up(v[::2, ::2]), np.float64)
+    y = up(v[::2, ::2] * 2.0**127)
+    outs.append(y)
+    grads.append(jax.grad(lambda x: jnp.sum(up(x)))(v[::2, ::2] * 2.0**127))
+    dev = max(dev, float(np.max(np.abs(np.asarray(y, np.float64) / 2.0**127 - unit))))
+    return Outcome(outs, grads, dev, 0.0, "values x2^123, x2^127 = the unit-scale result x the scale, bit for bit")
+
+
 # ----------------------------------------------------------------------------- normals
 
 
@@ -571,6 +628,24 @@ def _uv_nan(size: int) -> Outcome:
     return Outcome(outs, grads, dev, 0.0, "NaN/inf uv gives the border value, zero gradient (every wrap, filter)")
 
 
+def _lod_tiny(size: int) -> Outcome:
+    """uv derivatives of 1e-20 .. 1e-37 (the quotient rule's 1/m^2 had overflowed in the gradient:
+    -inf at 1e-26); the closed form ``log2(s size)`` for derivatives ``(s, 0)`` and ``(0, s)``."""
+    outs, grads, dev = [], [], 0.0
+
+    def lod(a, b):
+        return texture.lod_from_derivatives(a, b, (64, 64))
+
+    for s in (1e-20, 1e-26, 1e-30, 1e-37):
+        dx = jnp.zeros((size, size, 2), jnp.float32).at[..., 0].set(s)
+        dy = jnp.zeros((size, size, 2), jnp.float32).at[..., 1].set(s)
+        y = lod(dx, dy)
+        outs.append(y)
+        grads += list(jax.grad(lambda a, b: jnp.sum(lod(a, b)), argnums=(0, 1))(dx, dy))
+        dev = max(dev, _maxabs(y, math.log2(s * 64)))
+    return Outcome(outs, grads, dev, 1e-4, "lod = log2(s 64), closed form")
+
+
 # ----------------------------------------------------------------------------- sdf
 
 
@@ -596,6 +671,26 @@ def _sdf_spread(spread: float) -> Callable[[int], Outcome]:
         )
 
     return run
+
+
+def _sdf_huge_derivatives(size: int) -> Outcome:
+    """uv derivatives up to 1e37 a pixel: a footprint of the whole texture many times over,
+    whose ramp is as wide as it gets (alpha 0.5 at every pixel). The tangents had overflowed:
+    alpha 0.25 and NaN gradients at 1e37."""
+    rng = np.random.default_rng(6)
+    tex = jnp.asarray(rng.random((64, 64)), jnp.float32)
+    uv = jnp.asarray(rng.random((size, size, 2)), jnp.float32)
+    outs, grads, dev = [], [], 0.0
+    for s in (1e20, 1e30, 1e37):
+        dx = jnp.zeros((size, size, 2), jnp.float32).at[..., 0].set(s)
+        dy = jnp.zeros((size, size, 2), jnp.float32).at[..., 1].set(0.7 * s)
+        for units in ("texels", "pixels"):
+            f = lambda u, a, b, units=units: sdf.render(tex, u, a, b, spread=4.0, units=units)  # noqa: E731
+            y = f(uv, dx, dy)
+            outs.append(y)
+            grads += list(jax.grad(lambda u, a, b, f=f: jnp.sum(f(u, a, b)), argnums=(0, 1, 2))(uv, dx, dy))
+            dev = max(dev, _maxabs(np.asarray(y)[..., 3], 0.5))
+    return Outcome(outs, grads, dev, 1e-6, "alpha 0.5 (the middle of an unbounded ramp)")
 
 
 def _sdf_one_texel(size: int) -> Outcome:
@@ -933,13 +1028,17 @@ def cases() -> list[Case]:
         Case("blur", "sigma 1e6, default radius", blur_sigma_huge_default, "sigma 1e6"),
         Case("bilateral", "all weights underflow", _bilateral_underflow, "depth_sigma 1e-20, sigma_space 1e-3"),
         Case("bilateral", "depth step 1e6", _bilateral_depth_step, "depth 1 next to 1e6"),
+        Case("bilateral", "depth span 1e19:1", _bilateral_depth_span, "depth 1e-19 next to 1"),
+        Case("bilateral", "values and sigmas near float max", _bilateral_huge, "values 1.1e37..2.6e38, sigmas 3e38"),
         Case("normals", "zero-length normals", _normals("zero"), "|n| = 0"),
         Case("normals", "denormal normals", _normals("denormal"), "|n| = 1e-40"),
         Case("normals", "non-unit normals", _normals("scaled"), "|n| = 1e3"),
         Case("texture", "uv far outside [0, 1]", _uv_far, "uv +-1e3..1e30, every wrap and filter"),
         Case("texture", "NaN / inf uv", _uv_nan, "NaN, inf; every wrap and filter"),
+        Case("texture", "LOD of tiny derivatives", _lod_tiny, "uv derivatives 1e-20..1e-37"),
         Case("sdf", "spread 1", _sdf_spread(1.0), "spread 1"),
         Case("sdf", "spread 64", _sdf_spread(64.0), "spread 64"),
+        Case("sdf", "huge uv derivatives", _sdf_huge_derivatives, "uv derivatives 1e20..1e37"),
         Case("sdf", "1-texel shape", _sdf_one_texel, "one texel"),
         Case("sdf", "empty mask", _sdf_empty_full("empty"), "no inside texel"),
         Case("sdf", "full mask", _sdf_empty_full("full"), "no outside texel"),

@@ -495,6 +495,16 @@ def test_lod_is_finite_for_huge_derivatives():
     assert np.all(np.isfinite(g))
 
 
+def test_lod_gradient_for_tiny_derivatives():
+    # lod = log2(8 s) for dx = (s, 0), dy = 0: d lod / ds = 1 / (s ln 2), finite down to 1e-37
+    # (the quotient rule's 1 / m^2 had overflowed: -inf at s = 1e-26)
+    for s in (1e-20, 1e-26, 1e-30, 1e-37):
+        dx = jnp.asarray([[s, 0.0]], jnp.float32)
+        g = jax.grad(lambda a: T.lod_from_derivatives(a, jnp.zeros_like(a), (4, 8)).sum())(dx)
+        want = 1 / (np.float64(np.float32(s)) * np.log(2))
+        np.testing.assert_allclose(np.asarray(g, np.float64), [[want, 0.0]], rtol=1e-5)
+
+
 @pytest.mark.parametrize("dtype", [jnp.float16, jnp.bfloat16])
 def test_half_precision_texture_functions(dtype, rng):
     tex = jnp.asarray(rng.random((8, 16, 2)), jnp.float32)

@@ -20,12 +20,13 @@ The SSAO denoiser of the frame pipeline. Conventions, stated once:
   (even a NaN there stays put): they never bleed into their neighbours. A sky pixel keeps
   its own value. The centre always weighs 1 (it is its own
   neighbour), so a pixel whose neighbours' weights all underflow keeps its value too.
-  Outputs and gradients are finite for every finite input, including ``depth_sigma`` and
-  ``sigma_space`` -> 0 and huge depth differences (``rel`` is clipped to ``+-1e6``, sigmas
-  are floored at tiny values that change no weight, and a weight sum below ``sqrt(tiny)``
-  (1e-18 in float32) counts as underflowed). Depth is divided by its largest surface value
-  first (``rel`` does not change), so every finite depth works, from the smallest normal
-  number to the largest (XLA:CPU reads subnormal numbers as 0, i.e. as sky).
+  Outputs and gradients are finite for every finite input, including sigmas -> 0 or up
+  to the largest float and huge depth differences (``rel`` is clipped to ``+-1e6``;
+  ``sigma_space`` is clipped to [0.02, 1e18] pixels and ``depth_sigma`` to [1e-6, 1e18],
+  bounds that change no weight; a weight sum below ``sqrt(tiny)`` (1e-18 in float32) counts
+  as underflowed). Depth is divided by its largest surface value first (``rel`` does not
+  change), so every finite depth works, from the smallest normal number to the largest,
+  also within one frame (XLA:CPU reads subnormal numbers as 0, i.e. as sky).
 * Normals are renormalised (after dividing by their largest component, so tiny and huge
   ones too); zero-length (subnormal ones included: XLA:CPU reads them as 0) or non-finite
   normals count as ``(0, 0, 1)``, facing the camera.
@@ -63,6 +64,8 @@ _FAR = 1e30  # the depth that stands for sky and off-image taps in the tap loops
 _REL_CLIP = 1e6  # |rel| is clipped here: (1e6 / sigma)^2 / 2 underflows exp for sigma < 2.6e4
 _SPACE_FLOOR = 0.02  # pixels: exp(-1 / (2 * 0.02^2)) = 0 already
 _DEPTH_FLOOR = 1e-6  # keeps (rel / sigma)^2 <= 1e18 and its sigma-derivative finite
+_SIGMA_CEIL = 1e18  # both sigmas: 1 / (2 sigma^2) <= 5e-37 leaves every weight's factor exactly 1
+# (|rel| <= 1e6, |d|^2 < 1e11), and sigma^2 stays finite (sigma 3e38 had a NaN gradient)
 
 
 class BilateralParams(eqx.Module):
@@ -106,7 +109,10 @@ class _Weights(eqx.Module):
                 raise ValueError(f"BilateralParams: {name} must be a scalar, got shape {np.shape(v)}")
             xp = jnp if _numerics.static_scalar(v) is None else np
             v = xp.asarray(v).astype(dtype)
-            return v if floor is None else xp.maximum(v, xp.asarray(floor, dtype))
+            if floor is None:
+                return v
+            lo, hi = xp.asarray(floor, dtype), xp.asarray(_SIGMA_CEIL, dtype)
+            return np.clip(v, lo, hi) if xp is np else _numerics.clamp(v, lo, hi)
 
         s = scalar("sigma_space", _SPACE_FLOOR)
         d = scalar("depth_sigma", _DEPTH_FLOOR)
@@ -127,11 +133,26 @@ def _dot3(a: jax.Array, b: jax.Array) -> jax.Array:
     )
 
 
+@jax.custom_jvp
+def _inverse(z: jax.Array) -> jax.Array:
+    """``1 / z`` for ``z > 0``, with the derivative ``-(dz / z) / z``: JAX's rule
+    ``-dz / z^2`` overflows for ``z < 1e-19`` (float32), and times a clipped tap's zero
+    slope that was NaN for depths that span 1e19:1 in one frame."""
+    return 1 / z
+
+
+@_inverse.defjvp
+def _inverse_jvp(primals, tangents):
+    (z,), (dz,) = primals, tangents
+    inv = _inverse(z)
+    return inv, -(dz * inv) * inv
+
+
 def _centre(z_p: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Whether the centre is a surface pixel, and ``1 / z_p`` (0 on sky)."""
     valid = z_p < _FAR
     one = jnp.ones((), z_p.dtype)
-    return valid, jnp.where(valid, one / jnp.where(valid, z_p, one), jnp.zeros((), z_p.dtype))
+    return valid, jnp.where(valid, _inverse(jnp.where(valid, z_p, one)), jnp.zeros((), z_p.dtype))
 
 
 def _weight(wts: _Weights, dist2: Any, z_q, inv_p, offset, n_p, n_q, *, two_sided: bool) -> jax.Array:
@@ -170,14 +191,16 @@ def _normal_factor(wts: _Weights, n_p, n_q, log_w) -> jax.Array:
     return jnp.where(keep, jnp.exp(log_w + wts.power * log_c), jnp.zeros((), c.dtype))
 
 
-def _finish(num, den, v_p, valid_p):
-    """``num / den`` on surface pixels whose weights sum above ``sqrt(tiny)``; otherwise
-    the fallback ``v_p`` (the pixel's own value, or the nearest low-res sample). Below that
-    sum every weight has underflowed in all but name, and cutting there keeps the quotient's
-    derivative ``num / den^2`` finite."""
+def _finish(num, den, v_p, valid_p, scale=None):
+    """``num / den`` (times ``scale``, the values' :func:`_scaled_values` factor, if given) on
+    surface pixels whose weights sum above ``sqrt(tiny)``; otherwise the fallback ``v_p``
+    (the pixel's own value, or the nearest low-res sample). Below that sum every weight has
+    underflowed in all but name, and cutting there keeps the quotient's derivative
+    ``num / den^2`` finite."""
     floor = float(np.sqrt(np.finfo(den.dtype).tiny)) * 10
     ok = valid_p & (den > floor)
-    return jnp.where(ok, num / jnp.where(ok, den, jnp.ones((), den.dtype)), v_p)
+    q = num / jnp.where(ok, den, jnp.ones((), den.dtype))
+    return jnp.where(ok, q if scale is None else q * scale, v_p)
 
 
 # ---------------------------------------------------------------------------- guides
@@ -424,10 +447,20 @@ def cross_bilateral(
     sky = z >= _FAR
     zero = jnp.zeros((), v.dtype)
     # sky values never reach a neighbour, not even as 0 * NaN; the sky keeps its own
-    out = (_separable_bilateral if separable else _full_bilateral)(
-        jnp.where(sky, zero, v), z, n, wts, r, slope_compensation
-    )
-    return _unplanes(jnp.where(sky, v, out), values.ndim).astype(out_dtype)
+    v_in, scale = _scaled_values(jnp.where(sky, zero, v))
+    out = (_separable_bilateral if separable else _full_bilateral)(v_in, z, n, wts, r, slope_compensation)
+    return _unplanes(jnp.where(sky, v, out * scale), values.ndim).astype(out_dtype)
+
+
+def _scaled_values(v: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """``(v / s, s)`` with ``s`` a power of two, 1 unless the largest ``|v|`` exceeds 256, else
+    that largest's power of two (:func:`jaxfx._numerics.pow2_scale`) over 256. Exact, so the
+    filtered values are bit for bit those of ``v``: the weighted sums of values near the
+    largest float (1e37 and up in float32, 81 taps) no longer overflow to inf, and the
+    gradients' sums, which carry ``s`` times the output's cotangent, have 256 to spare."""
+    scale = jnp.maximum(_numerics.pow2_scale(jnp.max(jnp.abs(v))) * (2.0**-8), jnp.ones((), v.dtype))
+    scale = _numerics.materialize(scale)  # as _scaled_depth's factors: not recomputed per pixel
+    return v / scale, scale
 
 
 # ---------------------------------------------------------------------------- upsampling
@@ -528,6 +561,7 @@ def joint_upsample(
         _pad_to(_guide_depth(jnp.asarray(low_depth).astype(dtype))[None], hc, wc, _FAR), pad, constant_values=_FAR
     )
     v_sky_zero = jnp.where(_guide_depth(jnp.asarray(low_depth).astype(dtype))[None] < _FAR, v, jnp.zeros((), dtype))
+    v_sky_zero, scale = _scaled_values(v_sky_zero)
     v_l = jnp.pad(_pad_to(v_sky_zero, hc, wc, 0.0), pad)  # low-res sky values reach no one
     z_h = _pad_to(_guide_depth(jnp.asarray(high_depth).astype(dtype))[None], 2 * hc, 2 * wc, _FAR)
     n_h = n_l = None
@@ -559,7 +593,7 @@ def joint_upsample(
                         v_q = low_tap(v_l, oy, ox)
                         num = wgt * v_q if num is None else num + wgt * v_q
                         den = wgt if den is None else den + wgt
-                out.append(_finish(num, den, near, valid_p))
+                out.append(_finish(num, den, near, valid_p, scale))
         return jnp.stack(out)
 
     # computed into a buffer of their own (fused into the interleave, each output element

@@ -42,6 +42,7 @@ _STYLE_FIELDS = (
 LAYERS = _args.LAYERS
 """The optional layers of an :class:`SDFStyle` that :func:`render` can leave out of its program,
 ``("glow", "shadow")`` (the fill and the outline are always computed)."""
+_DUV_MAX = 1e14  # uv per pixel; see _render_core
 _WIDTHS = ("dilate", "softness", "outline_inner", "outline_outer", "glow_width", "shadow_softness")
 
 
@@ -195,6 +196,12 @@ def _smoothstep(e0: jax.Array, e1: jax.Array, x: jax.Array) -> jax.Array:
     ok = span > 0
     t = _numerics.clamp((x - e0) / jnp.where(ok, span, jnp.ones_like(span)), 0.0, 1.0)
     return jnp.where(ok, t * t * (3 - 2 * t), (x >= e1).astype(x.dtype))
+
+
+def _clipped_pair(v: jax.Array, bound: float) -> jax.Array:
+    """``(..., 2)`` ``v`` clipped to ``[-bound, bound]``, each component a plane of its own
+    (see :func:`_render_core`)."""
+    return jnp.stack([_numerics.clamp(v[..., i], -bound, bound) for i in (0, 1)], axis=-1)
 
 
 def _lead(v: jax.Array, ndim: int) -> jax.Array:
@@ -438,6 +445,12 @@ def _render_core(tex, uv, duv_dx, duv_dy, ppt, p, spread, *, combine, units, wra
         return _encode.decode(v, spread=spread, combine=combine)
 
     if duv_dx is not None:
+        # uv derivatives beyond 1e14 a pixel (footprints of 1e14 texture repeats) leave every
+        # ramp within 1e-9 of 0.5; clipped there, no square or tangent overflows (1e37 had NaN
+        # gradients, and alpha 0.25 with a 1024^2 texture; 1e14 squared times a 16k texture's
+        # size squared is 3e36). Clipped per component and stacked again: one clip of the
+        # (..., 2) array made the 1080p decal 1.6x slower, this form reads even
+        duv_dx, duv_dy = (_clipped_pair(v, _DUV_MAX) for v in (duv_dx, duv_dy))
         # one fetch, two exact directional derivatives: jax.linearize shares the primal
         # (measured faster than two jax.jvp calls and than a vmap over the tangents)
         d, along = jax.linearize(distance, uv)
