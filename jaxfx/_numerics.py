@@ -67,7 +67,7 @@ def safe_divide_wide(num: jax.Array, den: jax.Array) -> jax.Array:
     The derivative is ``(d num - q d den) / den`` with the quotient ``q``, divided the same
     way. JAX's own rule for a quotient squares the divisor (``num / den^2``), which overflows
     for ``|den| < 1e-19`` where the derivative is finite: ``c / m`` with ``|c| <= m``, the
-    normalisations here, has a derivative of at most ``2 / m`` (1e26 at ``m = 1e-26``).
+    normalisations here, has derivatives of at most ``1 / m`` (1e26 at ``m = 1e-26``).
     """
     root, signed, ok = _wide_root(den)
     out = (num / root) / signed
