@@ -189,7 +189,9 @@ def _file(ctx: Context, v: Any, path: str) -> str:
         full = Path(name) if Path(name).is_absolute() or ctx.base_dir is None else ctx.base_dir / name
         if not full.is_file():
             raise ctx.fail(path, f"names a file that does not exist: {str(full)!r}")
-        return str(full) if ctx.base_dir is not None and not Path(name).is_absolute() else name
+        # absolute: a scene loaded by a relative path must not depend on the working folder
+        # (save_scene writes the path relative to the new file's folder again)
+        return str(full.resolve())
     return name
 
 

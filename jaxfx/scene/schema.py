@@ -341,8 +341,27 @@ def _load_file(path: Path, *, dtype: Any, fn: str, source: str | None = None) ->
 
 def save_scene(scene: Scene, path: str | os.PathLike) -> Path:
     """Write ``scene`` as a JSON scene file (atomic: temporary file, then rename).
-    Returns the path written."""
+
+    Image paths (texture ``image``, decal ``mask``) are written relative to the new file's
+    folder, as :func:`load_scene` resolves them, so the file loads from any working folder
+    (a scene loaded from a file holds them as absolute paths). Returns the path written."""
     from jaxfx.io import atomic_write
 
-    text = json.dumps(scene_to_dict(scene), indent=1) + "\n"
+    doc = scene_to_dict(scene)
+    folder = Path(path).absolute().parent
+    for prim in doc["primitives"]:
+        for spec, key in ((prim.get("texture"), "image"), (prim.get("decal"), "mask")):
+            if spec is not None and key in spec:
+                spec[key] = _relative_to(spec[key], folder)
+    text = json.dumps(doc, indent=1) + "\n"
     return atomic_write(path, lambda f: f.write(text.encode("utf-8")), suffix=".json")
+
+
+def _relative_to(name: str, folder: Path) -> str:
+    """``name`` (a path, absolute or relative to the working folder) relative to ``folder``,
+    or absolute where there is no relative path (another drive)."""
+    full = Path(name).resolve()
+    try:
+        return os.path.relpath(full, folder.resolve())
+    except ValueError:
+        return str(full)

@@ -3,6 +3,7 @@ with its JSON path in the message (and nothing half-loaded)."""
 
 import copy
 import json
+from pathlib import Path
 
 import jax.numpy as jnp
 import numpy as np
@@ -246,7 +247,7 @@ def test_bad_files(tmp_path):
 
     write_png(tmp_path / "tex.png", np.zeros((4, 4)))
     s = load_scene(f)
-    assert s.textures[0].image == str(tmp_path / "tex.png")
+    assert s.textures[0].image == str((tmp_path / "tex.png").resolve())
     assert texture_image(s.textures[0]).shape == (4, 4, 1)
 
 
@@ -259,3 +260,30 @@ def test_save_is_atomic(tmp_path):
     assert target.read_text() == "old"  # a failed save leaves the old file untouched
     save_scene(s, target)
     assert json.loads(target.read_text())["ao"]["samples"] == 64
+
+
+def test_saved_image_paths_load_from_any_folder(tmp_path, monkeypatch):
+    # a scene loaded by a relative path, saved beside itself and into another folder, loads
+    # again (its image paths had been written relative to the working folder: 'A/A/tex.png')
+    from jaxfx.io import write_png
+
+    (tmp_path / "A").mkdir()
+    write_png(tmp_path / "A" / "tex.png", np.zeros((4, 4)))
+    write_png(tmp_path / "A" / "mask.png", np.ones((8, 8)))
+    d = doc()
+    d["primitives"][0]["texture"] = {"image": "tex.png"}
+    d["primitives"][0]["decal"] = {"mask": "mask.png"}
+    (tmp_path / "A" / "scene.json").write_text(json.dumps(d))
+    monkeypatch.chdir(tmp_path)
+    s = load_scene("A/scene.json")
+    assert Path(s.textures[0].image) == (tmp_path / "A" / "tex.png").resolve()
+    for target in ("A/saved.json", "B/x.json"):
+        (tmp_path / Path(target).parent).mkdir(exist_ok=True)
+        save_scene(s, target)
+        saved = json.loads((tmp_path / target).read_text())["primitives"][0]
+        assert not Path(saved["texture"]["image"]).is_absolute()
+        monkeypatch.chdir(tmp_path / "A")  # another working folder
+        again = load_scene(tmp_path / target)
+        assert Path(again.textures[0].image) == (tmp_path / "A" / "tex.png").resolve()
+        assert Path(again.decals[0].mask) == (tmp_path / "A" / "mask.png").resolve()
+        monkeypatch.chdir(tmp_path)
