@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxfx import _numerics
-from jaxfx._numerics import cross3, dot3, normalize3, safe_atan2, safe_sqrt
+from jaxfx._numerics import cross3, dot3, normalize3, safe_atan2, safe_divide, safe_sqrt, unit3
 from jaxfx.scene.primitives import Scene
 
 __all__ = [
@@ -121,17 +121,24 @@ def hit_box(g, o, d, tmin):
     return t, (t_in <= t_out) & (t > tmin), (entered, tn, tf)
 
 
-def hit_tri(g, o, d, tmin):
+def hit_tri(g, o, d, tmin, *, wide: bool = False):
+    """Moller-Trumbore. The determinant scales with the triangle's area, so only a zero (or
+    subnormal: XLA:CPU flushes it) one is degenerate: a triangle of edges 1e-15 still hits.
+    ``wide``: the barycentrics and ``t`` by :func:`jaxfx._numerics.safe_divide_wide`, whose
+    derivative stays finite for determinants below 1e-19 (the reciprocal's ``1 / det^2``
+    overflows there); the winner's shading uses it, the search the one reciprocal."""
     v0, e1, e2 = g[0:3], g[3:6], g[6:9]
     pv = cross3(d, e2)
     det = dot3(e1, pv)
-    ok = jnp.abs(det) > tiny_sqrt(det.dtype)
-    inv = 1.0 / jnp.where(ok, det, 1.0)
+    ok = jnp.abs(det) >= _numerics.tiny(det.dtype)
     s = (o[0] - v0[0], o[1] - v0[1], o[2] - v0[2])
-    u = dot3(s, pv) * inv
     qv = cross3(s, e1)
-    v = dot3(d, qv) * inv
-    t = dot3(e2, qv) * inv
+    if wide:
+        den = jnp.where(ok, det, 1.0)
+        u, v, t = (_numerics.safe_divide_wide(x, den) for x in (dot3(s, pv), dot3(d, qv), dot3(e2, qv)))
+    else:
+        inv = 1.0 / jnp.where(ok, det, 1.0)
+        u, v, t = dot3(s, pv) * inv, dot3(d, qv) * inv, dot3(e2, qv) * inv
     tol = 64.0 * float(np.finfo(det.dtype).eps)
     inside = (u >= -tol) & (v >= -tol) & (u + v <= 1.0 + tol)
     return t, ok & inside & (t > tmin), (u, v)
@@ -229,7 +236,7 @@ def occ_tri(g, ray):
     t = dot3(e2, qv) * sgn
     tol = (64.0 * float(np.finfo(det.dtype).eps)) * adet
     inside = (u >= -tol) & (v >= -tol) & (u + v <= adet + tol)
-    return (adet > tiny_sqrt(det.dtype)) & inside & (t > 0) & (t < ray["tmax"] * adet)
+    return (adet >= _numerics.tiny(det.dtype)) & inside & (t > 0) & (t < ray["tmax"] * adet)
 
 
 OCC = {"sphere": occ_sphere, "plane": occ_plane, "box": occ_box, "tri": occ_tri}
@@ -261,10 +268,12 @@ def any_hit_flat(geom: Geom, o, d, tmax, *, skip: tuple[str, ...] = (), accel=No
 def shade(kind, g, o, d, tmin, dtype):
     """Hit of the winning primitive of ``kind`` (params gathered per pixel, shape (C,)):
     returns t, unit outward world normal (3,) and uv (2,)."""
-    t, _, aux = HIT[kind](g, o, d, tmin)
+    t, _, aux = hit_tri(g, o, d, tmin, wide=True) if kind == "tri" else HIT[kind](g, o, d, tmin)
     p = tuple(o[i] + t * d[i] for i in range(3))
+    # normals by unit3 (divided by the largest component first): normalize3's squares
+    # underflow for a scene at 1e-10 and its rsqrt's derivative overflows well before
     if kind == "sphere":
-        n = normalize3((p[0] - g[0], p[1] - g[1], p[2] - g[2]))[0]
+        n = unit3((p[0] - g[0], p[1] - g[1], p[2] - g[2]))[0]
         u = 0.5 + safe_atan2(n[1], n[0]) * (0.5 / math.pi)
         v = safe_atan2(safe_sqrt(n[0] * n[0] + n[1] * n[1]), n[2]) * (1.0 / math.pi)
         uv = (u, v)
@@ -286,14 +295,16 @@ def shade(kind, g, o, d, tmin, dtype):
         ax2 = ~ax0 & ~ax1
         axes = (ax0, ax1, ax2)
         n = tuple(jnp.where(a, 1.0, 0.0).astype(dtype) for a in axes)
-        rel = [(p[k] - lo[k]) / (hi[k] - lo[k]) for k in range(3)]
+        # a box thin enough to be flat in the scene's dtype (valid in float64) has a span 0:
+        # its uv reads 0 there, with a finite derivative (a plain division gave NaN everywhere)
+        rel = [safe_divide(p[k] - lo[k], hi[k] - lo[k]) for k in range(3)]
         uv = (
             jnp.where(ax0, rel[1], jnp.where(ax1, rel[2], rel[0])),
             jnp.where(ax0, rel[2], jnp.where(ax1, rel[0], rel[1])),
         )
     else:
         bu, bv = aux
-        n = normalize3(cross3(g[3:6], g[6:9]))[0]
+        n = unit3(cross3(g[3:6], g[6:9]))[0]
         w = 1.0 - bu - bv
         uv = (w * g[9] + bu * g[11] + bv * g[13], w * g[10] + bu * g[12] + bv * g[14])
     return t, n, uv

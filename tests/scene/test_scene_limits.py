@@ -64,3 +64,45 @@ def test_deep_json_binary_file_and_dtype(tmp_path):
             load_scene(good, dtype=bad)
     with pytest.raises(TypeError, match=r"make_scene: dtype must be one of"):
         make_scene(CAM, [], dtype="int32")
+
+
+def _depth_grads(scene):
+    import equinox as eqx
+    import jax.numpy as jnp
+
+    def total(q):
+        gb = trace_gbuffer(q)
+        return jnp.sum(jnp.where(gb.mask, gb.depth, 0.0)) + jnp.sum(jnp.where(gb.mask, gb.uv[..., 0], 0.0))
+
+    return jax.tree.leaves(eqx.filter(eqx.filter_grad(total)(scene), eqx.is_inexact_array))
+
+
+def test_a_box_flat_in_float32_has_finite_gradients():
+    # valid in float64 (max > min), a span of 0 in float32: its uv's division had made every
+    # gradient NaN, the camera's included
+    from jaxfx.scene import box
+
+    cam = {"eye": [1003, -3, 2], "target": [1000, 0, 0.5], "fov_y_deg": 45, "width": 8, "height": 8}
+    s = make_scene(cam, [plane([0, 0, 0], [0, 0, 1]), box([1000, -1, 0], [1000.00003, 1, 1])])
+    assert int(np.sum(np.asarray(trace_gbuffer(s).prim_id) == 1)) > 0  # the flat box is seen
+    assert all(np.all(np.isfinite(g)) for g in _depth_grads(s))
+
+
+@pytest.mark.parametrize("scale", [1e-12, 1e-9, 1e12])
+def test_triangles_at_any_scale_of_the_supported_range(scale):
+    # a triangle and its camera scaled by `scale`: the same pixels hit, depth x scale, finite
+    # gradients (the determinant's absolute threshold lost every hit below 1e-10, and the
+    # normal's and barycentrics' derivatives overflowed from 1e-8)
+    from jaxfx.scene import mesh
+
+    def scene(s):
+        cam = {"eye": [0.3 * s, -4 * s, s], "target": [0, 0, 0.5 * s], "fov_y_deg": 45, "width": 8, "height": 8,
+               "near": 0.1 * s, "far": 100 * s}  # fmt: skip
+        return make_scene(cam, [mesh(np.array([[-2, 0, 0], [2, 0, 0], [0, 0, 2.0]]) * s, [[0, 1, 2]])])
+
+    ref, gb = trace_gbuffer(scene(1.0)), trace_gbuffer(scene(scale))
+    np.testing.assert_array_equal(gb.mask, ref.mask)
+    assert int(np.sum(ref.mask)) == 20
+    np.testing.assert_allclose(np.asarray(gb.depth)[ref.mask] / scale, np.asarray(ref.depth)[ref.mask], rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(gb.normal)[ref.mask], np.asarray(ref.normal)[ref.mask], atol=1e-5)
+    assert all(np.all(np.isfinite(g)) for g in _depth_grads(scene(scale)))
