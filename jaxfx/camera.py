@@ -256,8 +256,9 @@ def view_ray_directions(camera: Camera, *, dtype: Any = None) -> jax.Array:
     Returns:
       (H, W, 3) unit vectors.
     Raises:
-      TypeError: a non-floating dtype.
+      TypeError: camera not a Camera, a non-floating dtype.
     """
+    _check_camera("view_ray_directions", camera)
     out = _checks.check_dtype("view_ray_directions", dtype or camera.eye.dtype)
     dtype = compute_dtype(out)
     cam = _cast(camera, dtype)
@@ -278,8 +279,9 @@ def ray_directions(camera: Camera, *, dtype: Any = None) -> jax.Array:
     Returns:
       (H, W, 3) unit vectors.
     Raises:
-      TypeError: a non-floating dtype.
+      TypeError: camera not a Camera, a non-floating dtype.
     """
+    _check_camera("ray_directions", camera)
     out = _checks.check_dtype("ray_directions", dtype or camera.eye.dtype)
     d = view_ray_directions(camera, dtype=compute_dtype(out))
     return view_to_world_direction(camera, d).astype(out)
@@ -296,7 +298,21 @@ def _rows(v: jax.Array, like: jax.Array) -> jax.Array:
     return jnp.asarray(v, like.dtype).reshape((1,) * (like.ndim - 1) + v.shape)
 
 
-def _check_points(fn: str, name: str, p: Any) -> jax.Array:
+def _check_camera(fn: str, camera: Any) -> None:
+    if not isinstance(camera, Camera):
+        raise TypeError(f"{fn}: camera must be a Camera (jaxfx.camera.look_at), got {type(camera).__name__}")
+
+
+def _half_in(x: Any) -> tuple[Any, Any]:
+    """``(x in the compute dtype, the dtype to return)`` for an array or a tuple of arrays of
+    one dtype: half precision is computed in float32 and rounded back (docs/design.md#conventions)."""
+    dt = jax.tree.leaves(x)[0].dtype
+    cd = compute_dtype(dt)
+    return jax.tree.map(lambda a: a.astype(cd), x), dt
+
+
+def _check_points(fn: str, name: str, p: Any, camera: Any) -> jax.Array:
+    _check_camera(fn, camera)
     _checks.check_floating(fn, name, p)
     _checks.check_trailing(fn, name, p, 3)
     return jnp.asarray(p)
@@ -310,10 +326,10 @@ def world_to_view_direction(camera: Camera, v: jax.Array) -> jax.Array:
     Returns:
       (..., 3) in v's dtype.
     Raises:
-      ValueError: no trailing axis of size 3; TypeError: non-floating v.
+      ValueError: no trailing axis of size 3; TypeError: camera not a Camera, non-floating v.
     """
-    v = _check_points("world_to_view_direction", "v", v)
-    return v @ _basis(camera, v.dtype).T
+    v, dt = _half_in(_check_points("world_to_view_direction", "v", v, camera))
+    return (v @ _basis(camera, v.dtype).T).astype(dt)
 
 
 def view_to_world_direction(camera: Camera, v: jax.Array) -> jax.Array:
@@ -324,10 +340,10 @@ def view_to_world_direction(camera: Camera, v: jax.Array) -> jax.Array:
     Returns:
       (..., 3) in v's dtype.
     Raises:
-      ValueError: no trailing axis of size 3; TypeError: non-floating v.
+      ValueError: no trailing axis of size 3; TypeError: camera not a Camera, non-floating v.
     """
-    v = _check_points("view_to_world_direction", "v", v)
-    return v @ _basis(camera, v.dtype)
+    v, dt = _half_in(_check_points("view_to_world_direction", "v", v, camera))
+    return (v @ _basis(camera, v.dtype)).astype(dt)
 
 
 def world_to_view(camera: Camera, points: jax.Array) -> jax.Array:
@@ -338,10 +354,10 @@ def world_to_view(camera: Camera, points: jax.Array) -> jax.Array:
     Returns:
       (..., 3) in the points' dtype.
     Raises:
-      ValueError: no trailing axis of size 3; TypeError: non-floating points.
+      ValueError: no trailing axis of size 3; TypeError: camera not a Camera, non-floating points.
     """
-    p = _check_points("world_to_view", "points", points)
-    return (p - _rows(camera.eye, p)) @ _basis(camera, p.dtype).T
+    p, dt = _half_in(_check_points("world_to_view", "points", points, camera))
+    return ((p - _rows(camera.eye, p)) @ _basis(camera, p.dtype).T).astype(dt)
 
 
 def view_to_world(camera: Camera, points: jax.Array) -> jax.Array:
@@ -352,10 +368,10 @@ def view_to_world(camera: Camera, points: jax.Array) -> jax.Array:
     Returns:
       (..., 3) in the points' dtype.
     Raises:
-      ValueError: no trailing axis of size 3; TypeError: non-floating points.
+      ValueError: no trailing axis of size 3; TypeError: camera not a Camera, non-floating points.
     """
-    p = _check_points("view_to_world", "points", points)
-    return p @ _basis(camera, p.dtype) + _rows(camera.eye, p)
+    p, dt = _half_in(_check_points("view_to_world", "points", points, camera))
+    return (p @ _basis(camera, p.dtype) + _rows(camera.eye, p)).astype(dt)
 
 
 def project(camera: Camera, points: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -370,9 +386,9 @@ def project(camera: Camera, points: jax.Array) -> tuple[jax.Array, jax.Array]:
     Returns:
       ``(uv (..., 2), depth (...))`` in the points' dtype.
     Raises:
-      ValueError: no trailing axis of size 3; TypeError: non-floating points.
+      ValueError: no trailing axis of size 3; TypeError: camera not a Camera, non-floating points.
     """
-    p = _check_points("project", "points", points)
+    p, dt = _half_in(_check_points("project", "points", points, camera))
     cam = _cast(camera, p.dtype)
     depth = -p[..., 2]
     ok = depth > 0
@@ -381,7 +397,7 @@ def project(camera: Camera, points: jax.Array) -> tuple[jax.Array, jax.Array]:
     x_ndc = p[..., 0] * inv / (t * camera.aspect)
     y_ndc = p[..., 1] * inv / t
     uv = jnp.stack([0.5 * (x_ndc + 1.0), 0.5 * (1.0 - y_ndc)], axis=-1)
-    return uv, depth
+    return uv.astype(dt), depth.astype(dt)
 
 
 def unproject(camera: Camera, uv: jax.Array, depth: jax.Array) -> jax.Array:
@@ -394,9 +410,10 @@ def unproject(camera: Camera, uv: jax.Array, depth: jax.Array) -> jax.Array:
     Returns:
       (..., 3) view-space points in uv's dtype.
     Raises:
-      ValueError: shapes that do not match; TypeError: non-floating inputs.
+      ValueError: shapes that do not match; TypeError: camera not a Camera, non-floating inputs.
     """
     fn = "unproject"
+    _check_camera(fn, camera)
     _checks.check_floating(fn, "uv", uv)
     _checks.check_trailing(fn, "uv", uv, 2)
     _checks.check_floating(fn, "depth", depth)
@@ -404,11 +421,12 @@ def unproject(camera: Camera, uv: jax.Array, depth: jax.Array) -> jax.Array:
     depth = jnp.asarray(depth, uv.dtype)
     if np.shape(depth) != np.shape(uv)[:-1]:
         raise ValueError(f"{fn}: depth must have shape uv.shape[:-1] = {np.shape(uv)[:-1]}, got {np.shape(depth)}")
+    (uv, depth), dt = _half_in((uv, depth))
     cam = _cast(camera, uv.dtype)
     t = cam.tan_half_fov
     x = (2.0 * uv[..., 0] - 1.0) * (t * camera.aspect) * depth
     y = (1.0 - 2.0 * uv[..., 1]) * t * depth
-    return jnp.stack([x, y, -depth], axis=-1)
+    return jnp.stack([x, y, -depth], axis=-1).astype(dt)
 
 
 def uv_to_pixel(camera: Camera, uv: jax.Array) -> jax.Array:
@@ -421,11 +439,13 @@ def uv_to_pixel(camera: Camera, uv: jax.Array) -> jax.Array:
     Returns:
       (..., 2) in uv's dtype.
     Raises:
-      ValueError: no trailing axis of size 2.
+      ValueError: no trailing axis of size 2; TypeError: camera not a Camera, non-floating uv.
     """
+    _check_camera("uv_to_pixel", camera)
+    _checks.check_floating("uv_to_pixel", "uv", uv)
     _checks.check_trailing("uv_to_pixel", "uv", uv, 2)
-    uv = jnp.asarray(uv)
-    return uv * jnp.asarray([camera.width, camera.height], uv.dtype).reshape((1,) * (uv.ndim - 1) + (2,))
+    uv, dt = _half_in(jnp.asarray(uv))
+    return (uv * jnp.asarray([camera.width, camera.height], uv.dtype).reshape((1,) * (uv.ndim - 1) + (2,))).astype(dt)
 
 
 def pixel_to_uv(camera: Camera, xy: jax.Array) -> jax.Array:
@@ -436,11 +456,13 @@ def pixel_to_uv(camera: Camera, xy: jax.Array) -> jax.Array:
     Returns:
       (..., 2) in xy's dtype.
     Raises:
-      ValueError: no trailing axis of size 2.
+      ValueError: no trailing axis of size 2; TypeError: camera not a Camera, non-floating xy.
     """
+    _check_camera("pixel_to_uv", camera)
+    _checks.check_floating("pixel_to_uv", "xy", xy)
     _checks.check_trailing("pixel_to_uv", "xy", xy, 2)
-    xy = jnp.asarray(xy)
-    return xy / jnp.asarray([camera.width, camera.height], xy.dtype).reshape((1,) * (xy.ndim - 1) + (2,))
+    xy, dt = _half_in(jnp.asarray(xy))
+    return (xy / jnp.asarray([camera.width, camera.height], xy.dtype).reshape((1,) * (xy.ndim - 1) + (2,))).astype(dt)
 
 
 def pixels_per_unit(camera: Camera, depth: jax.Array) -> jax.Array:
@@ -454,17 +476,19 @@ def pixels_per_unit(camera: Camera, depth: jax.Array) -> jax.Array:
     Returns:
       (...) pixels per world unit, depth's dtype.
     Raises:
-      TypeError: non-floating depth.
+      TypeError: camera not a Camera, non-floating depth.
     """
+    _check_camera("pixels_per_unit", camera)
     _checks.check_floating("pixels_per_unit", "depth", depth)
-    depth = jnp.asarray(depth)
+    depth, dt = _half_in(jnp.asarray(depth))
     ok = jnp.isfinite(depth) & (depth > 0)
     safe = jnp.where(ok, depth, 1.0)
     scale = camera.height / (2.0 * jnp.asarray(camera.tan_half_fov, depth.dtype) * safe)
-    return jnp.where(ok, scale, 0.0)
+    return jnp.where(ok, scale, 0.0).astype(dt)
 
 
 def _check_depth(fn: str, camera: Camera, depth: Any) -> jax.Array:
+    _check_camera(fn, camera)
     depth = _checks.as_array(fn, "depth", depth)
     _checks.check_floating(fn, "depth", depth)
     _checks.check_shape(fn, "depth", depth, camera.shape, what=f"(H, W) = {camera.shape}")
@@ -482,7 +506,7 @@ def view_position(camera: Camera, depth: jax.Array) -> jax.Array:
     Returns:
       (H, W, 3) view-space positions in depth's dtype (half precision computed in float32).
     Raises:
-      ValueError: depth not of shape ``camera.shape``; TypeError: non-floating depth.
+      ValueError: depth not of shape ``camera.shape``; TypeError: camera not a Camera, non-floating depth.
     """
     fn = "view_position"
     depth = _check_depth(fn, camera, depth)
@@ -545,7 +569,7 @@ def normals_from_depth(camera: Camera, depth: jax.Array) -> jax.Array:
     Returns:
       (H, W, 3) unit view-space normals in depth's dtype.
     Raises:
-      ValueError: depth not of shape ``camera.shape``; TypeError: non-floating depth.
+      ValueError: depth not of shape ``camera.shape``; TypeError: camera not a Camera, non-floating depth.
     """
     fn = "normals_from_depth"
     depth = _check_depth(fn, camera, depth)

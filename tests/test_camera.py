@@ -256,3 +256,50 @@ def test_dtype_must_be_floating_and_lists_are_accepted():
     np.testing.assert_allclose(C.normals_from_depth(cam, depth), C.normals_from_depth(cam, jnp.full((3, 4), 2.0)))
     with pytest.raises(TypeError, match="normals_from_depth: depth must be an array"):
         C.normals_from_depth(cam, None)
+
+
+@pytest.mark.parametrize("dtype", [jnp.float16, jnp.bfloat16])
+def test_half_precision_transforms_are_float32_rounded(dtype):
+    # every point transform computes half precision in float32 and rounds the result (it had
+    # computed in half: project of x = 55200 overflowed to inf, pixels_per_unit of a 65536-row
+    # camera too, and 4-34 % of random points differed from float32-then-round)
+    cam = C.look_at((0, -3, 2), (0, 0, 0), width=8, height=6)
+    rng = np.random.default_rng(0)
+    p = jnp.asarray(rng.normal(size=(64, 3)) * 30, dtype)
+    f32 = p.astype(jnp.float32)
+    for f in (C.world_to_view, C.view_to_world, C.world_to_view_direction, C.view_to_world_direction):
+        out = f(cam, p)
+        assert out.dtype == dtype
+        np.testing.assert_array_equal(np.asarray(out, np.float32), np.asarray(f(cam, f32).astype(dtype), np.float32))
+    uv, depth = C.project(cam, p)
+    uv32, depth32 = C.project(cam, f32)
+    assert uv.dtype == depth.dtype == dtype
+    np.testing.assert_array_equal(np.asarray(uv, np.float32), np.asarray(uv32.astype(dtype), np.float32))
+    back = C.unproject(cam, uv, depth)
+    np.testing.assert_array_equal(
+        np.asarray(back, np.float32),
+        np.asarray(C.unproject(cam, uv.astype(jnp.float32), depth.astype(jnp.float32)).astype(dtype), np.float32),
+    )
+    if dtype == jnp.float16:
+        assert np.isclose(float(C.project(cam, jnp.asarray([[55200.0, 0, -1]], dtype))[0][0, 0]), 5e4, rtol=1e-3)
+        big = C.look_at((0, -3, 2), (0, 0, 0), width=65536, height=65536)
+        np.testing.assert_allclose(np.asarray(C.pixels_per_unit(big, jnp.asarray([1e4], dtype)), np.float32),
+                                   [65536 / (2 * float(big.tan_half_fov) * 1e4)], rtol=1e-3)  # fmt: skip
+
+
+def test_camera_argument_is_checked():
+    p = jnp.zeros((2, 3))
+    calls = {
+        "ray_directions": lambda c: C.ray_directions(c),
+        "project": lambda c: C.project(c, p),
+        "world_to_view": lambda c: C.world_to_view(c, p),
+        "uv_to_pixel": lambda c: C.uv_to_pixel(c, p[:, :2]),
+        "view_position": lambda c: C.view_position(c, jnp.ones((4, 4))),
+        "pixels_per_unit": lambda c: C.pixels_per_unit(c, jnp.ones(3)),
+    }
+    for name, call in calls.items():
+        with pytest.raises(TypeError, match=f"{name}: camera must be a Camera .* got str"):
+            call("cam")
+    cam = C.look_at((0, -3, 2), (0, 0, 0), width=8, height=6)
+    with pytest.raises(TypeError, match="uv_to_pixel: uv must have a floating dtype, got int32"):
+        C.uv_to_pixel(cam, jnp.asarray([[1, 1]]))
