@@ -230,9 +230,12 @@ def ao_ray_offset(position: jax.Array, eye: jax.Array, *, axis: int = -1) -> jax
     See docs/references.md#ambient-occlusion.
     """
     p = jnp.moveaxis(jnp.asarray(position), axis, -1)
+    dt = p.dtype
+    p = p.astype(compute_dtype(dt))  # half precision: in float32, the result rounded
     e = jnp.reshape(jnp.asarray(eye, p.dtype), (1,) * (p.ndim - 1) + (3,))
-    dist = safe_norm(p - e, axis=-1)
-    return jnp.maximum(2e-6 * jnp.max(jnp.abs(p), axis=-1), 2e-5 * dist)
+    # scaled before the difference and the length: finite for every finite p and eye
+    dist = safe_norm(2e-5 * p - 2e-5 * e, axis=-1)
+    return jnp.maximum(2e-6 * jnp.max(jnp.abs(p), axis=-1), dist).astype(dt)
 
 
 HALF_DTYPES = (jnp.float16, jnp.bfloat16)

@@ -88,10 +88,20 @@ class Camera(eqx.Module):
 
 
 def _vec3(fn: str, name: str, v: Any) -> np.ndarray:
-    arr = np.asarray(v, dtype=np.float64)
+    try:
+        arr = np.asarray(v, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise TypeError(f"{fn}: {name} must be 3 finite numbers, got {v!r}") from None
     if arr.shape != (3,) or not np.all(np.isfinite(arr)):
         raise ValueError(f"{fn}: {name} must be 3 finite numbers, got {v!r}")
     return arr
+
+
+def _scalar(fn: str, name: str, v: Any) -> float:
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        raise TypeError(f"{fn}: {name} must be a number, got {v!r}") from None
 
 
 def look_at(
@@ -109,8 +119,8 @@ def look_at(
     """Camera at ``eye`` looking at ``target`` with ``up`` as the up hint (docs/design.md#conventions).
 
     ``fov_y_deg`` is the full vertical field of view in degrees (0 < fov < 180);
-    ``width``/``height`` in pixels; ``near`` < ``far`` are clip distances on linear depth.
-    The basis is built in float64 and stored in ``dtype`` (a floating dtype).
+    ``width``/``height`` in pixels; ``0 <= near < far`` (finite) are clip distances on linear
+    depth. The basis is built in float64 and stored in ``dtype`` (a floating dtype).
 
     Args:
       eye, target, up: 3 finite numbers each (world units); up must not be parallel to
@@ -120,7 +130,7 @@ def look_at(
       A :class:`Camera`.
     Raises:
       ValueError: non-finite or degenerate vectors, fov outside (0, 180), bad near/far or sizes.
-      TypeError: sizes not integers, a non-floating dtype.
+      TypeError: sizes not integers, vectors, fov, near or far not numbers, a non-floating dtype.
 
     Example: ``cam = look_at((0, -3, 2), (0, 0, 0), fov_y_deg=45, width=64, height=48)``.
     """
@@ -129,10 +139,13 @@ def look_at(
     eye_, target_, up_ = _vec3(fn, "eye", eye), _vec3(fn, "target", target), _vec3(fn, "up", up)
     width = _checks.check_positive_int(fn, "width", width)
     height = _checks.check_positive_int(fn, "height", height)
-    if not (0.0 < float(fov_y_deg) < 180.0):
+    fov, near_f, far_f = (_scalar(fn, k, x) for k, x in (("fov_y_deg", fov_y_deg), ("near", near), ("far", far)))
+    if not (0.0 < fov < 180.0):
         raise ValueError(f"{fn}: fov_y_deg must be in (0, 180), got {fov_y_deg!r}")
-    if not (0.0 <= float(near) < float(far)):
-        raise ValueError(f"{fn}: near and far must satisfy 0 <= near < far, got near={near!r}, far={far!r}")
+    # finite, as the scene format requires (an infinite far plane had been accepted here and
+    # then written as a non-standard JSON Infinity that load_scene rejects)
+    if not (0.0 <= near_f < far_f < math.inf):
+        raise ValueError(f"{fn}: near and far must satisfy 0 <= near < far < inf, got near={near!r}, far={far!r}")
     f = target_ - eye_
     if np.linalg.norm(f) == 0.0:
         raise ValueError(f"{fn}: target must differ from eye, got both {eye!r}")
@@ -148,9 +161,9 @@ def look_at(
         right=a(r),
         up=a(u),
         forward=a(f),
-        tan_half_fov=a(math.tan(math.radians(float(fov_y_deg)) / 2.0)),
-        near=a(float(near)),
-        far=a(float(far)),
+        tan_half_fov=a(math.tan(math.radians(fov) / 2.0)),
+        near=a(near_f),
+        far=a(far_f),
         width=width,
         height=height,
     )

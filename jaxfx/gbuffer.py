@@ -48,10 +48,12 @@ class GBuffer(eqx.Module):
       uv:           (H, W, 2) float or None, per-primitive surface uv (texturing), sky: 0.
       prim_id:      (H, W) int32 or None, index of the primitive hit, -1 on sky.
       albedo:       (H, W, 3) float or None, surface albedo in [0, 1], sky: 0.
-      mask:         (H, W) bool, True where something was hit (= isfinite(depth) by default).
+      mask:         (H, W) bool, True where something was hit (by default where depth is
+                    finite and > 0).
 
     Build with ``GBuffer(depth, normal, mask=None, ...)``; the mask is derived from depth
-    when not given. A batch of G-buffers (leading frame axis on every array) is what
+    when not given. Raises ``TypeError`` for non-floating arrays (``prim_id``: non-integer)
+    and ``ValueError`` for shapes other than the above. A batch of G-buffers (leading frame axis on every array) is what
     ``jax.vmap`` maps over.
     """
 
@@ -97,7 +99,14 @@ class GBuffer(eqx.Module):
             ("albedo", albedo, (3,)),
             ("prim_id", prim_id, ()),
         ):
-            if arr is not None and tuple(jnp.shape(arr)) != depth.shape + trail:
+            if arr is None:
+                continue
+            if name == "prim_id":
+                if not jnp.issubdtype(jnp.result_type(arr), jnp.integer):
+                    raise TypeError(f"{fn}: prim_id must be an integer array, got {jnp.result_type(arr)}")
+            else:
+                _checks.check_floating(fn, name, arr)  # integer positions had been used as they came
+            if tuple(jnp.shape(arr)) != depth.shape + trail:
                 raise ValueError(f"{fn}: {name} must have shape {depth.shape + trail}, got {jnp.shape(arr)}")
         self.depth = depth
         self.normal = normal

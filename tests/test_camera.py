@@ -303,3 +303,13 @@ def test_camera_argument_is_checked():
     cam = C.look_at((0, -3, 2), (0, 0, 0), width=8, height=6)
     with pytest.raises(TypeError, match="uv_to_pixel: uv must have a floating dtype, got int32"):
         C.uv_to_pixel(cam, jnp.asarray([[1, 1]]))
+
+
+def test_look_at_rejects_an_infinite_far_plane_and_non_numbers():
+    # far = inf had been accepted, then saved as a non-standard JSON Infinity that load_scene rejects
+    with pytest.raises(ValueError, match=r"look_at: near and far must satisfy 0 <= near < far < inf"):
+        C.look_at((0, -4, 2), (0, 0, 0), far=float("inf"))
+    with pytest.raises(TypeError, match="look_at: near must be a number, got None"):
+        C.look_at((0, -4, 2), (0, 0, 0), near=None)
+    with pytest.raises(TypeError, match="look_at: eye must be 3 finite numbers, got 'abc'"):
+        C.look_at("abc", (0, 0, 0))

@@ -204,3 +204,12 @@ def test_huge_and_subnormal_vectors_encode_like_unit_ones(rng):
     # so a subnormal vector is the zero vector, which encodes as (0, 0))
     for s in (1e38, 1e-30):
         np.testing.assert_allclose(G.octahedral_encode(jnp.asarray(v * np.float32(s))), unit, atol=2e-6)
+
+
+def test_gbuffer_field_dtypes_are_checked():
+    d, n = jnp.ones((4, 6)), jnp.zeros((4, 6, 3))
+    with pytest.raises(TypeError, match="GBuffer: position must have a floating dtype, got int32"):
+        G.GBuffer(d, n, position=jnp.zeros((4, 6, 3), jnp.int32))
+    with pytest.raises(TypeError, match="GBuffer: prim_id must be an integer array, got float32"):
+        G.GBuffer(d, n, prim_id=jnp.full((4, 6), 1.7))
+    assert G.GBuffer(d, n, prim_id=np.zeros((4, 6), np.int64)).prim_id.dtype == jnp.int32

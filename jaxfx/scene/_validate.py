@@ -338,6 +338,7 @@ def validate_primitive(ctx: Context, v: Any, path: str) -> dict[str, Any]:
             if "transform" in d:
                 raise ctx.fail(p("transform"), "is only allowed with 'file'")
             out["vertices"], out["faces"], out["uv"] = _mesh_arrays(ctx, d, path)
+        _check_edges(ctx, out["vertices"], out["faces"], p("file" if "file" in d else "vertices"))
     out["albedo"] = _color(ctx, d["albedo"], p("albedo")) if "albedo" in d else DEFAULT_ALBEDO
     out["texture"] = _texture(ctx, d["texture"], p("texture")) if d.get("texture") is not None else None
     out["decal"] = _decal(ctx, d["decal"], p("decal")) if d.get("decal") is not None else None
@@ -367,6 +368,19 @@ def _degenerate(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
     e1, e2 = b - a, c - a
     area2 = np.linalg.norm(np.cross(e1, e2), axis=1)
     return ~(area2 > 1e-12 * np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1)) | (area2 == 0)
+
+
+def _check_edges(ctx: Context, verts: np.ndarray, faces: np.ndarray, path: str) -> None:
+    """Every triangle's edges finite in the scene's dtype: the intersection tests and the BVH
+    work on edge vectors, and vertices near the largest float (each finite) can be an edge
+    apart that is not (the BVH builder had failed with its own error)."""
+    big = float(np.finfo(ctx.dtype).max)
+    v = np.asarray(verts, np.float64)[np.asarray(faces)]
+    span = max(float(np.max(np.abs(v[:, 1] - v[:, 0]))), float(np.max(np.abs(v[:, 2] - v[:, 0]))))
+    if not span <= big:
+        raise ctx.fail(
+            path, f"has a triangle whose edges are not finite in the scene's dtype {ctx.dtype.name} (|edge| {span:.3g})"
+        )
 
 
 def _mesh_arrays(ctx: Context, d: Mapping[str, Any], path: str):

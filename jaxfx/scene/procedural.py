@@ -86,8 +86,8 @@ def random_scene_dict(seed: int, *, size: int = 256) -> dict[str, Any]:
     (azimuth 9°-81° about a target in ``[0.8, 2]² x [0.2, 0.8]``, 3.5-7 away, 0.8-4 high,
     fov 40-60°), redrawn until it is at least 0.3 from every solid (with these ranges over
     half the draws pass; after 1000 failures it raises). Albedos are random; the ``"ao"``
-    block is 256 samples with ``seed`` as its seed and no ``max_distance`` (the reach is then
-    0.15 x the median depth).
+    block is 256 samples with ``seed`` (mod 2^32, the format's range) as its seed and no
+    ``max_distance`` (the reach is then 0.15 x the median depth).
 
     Args:
         seed: the scene's number (a non-negative int).
@@ -155,4 +155,5 @@ def random_scene_dict(seed: int, *, size: int = 256) -> dict[str, Any]:
         "width": int(size),
         "height": int(size),
     }
-    return {"camera": camera, "primitives": prims, "ao": {"samples": 256, "seed": int(seed)}}
+    # the AO seed is a scene file's 32-bit field: N mod 2^32 (N itself for every N < 2^32)
+    return {"camera": camera, "primitives": prims, "ao": {"samples": 256, "seed": int(seed) % 2**32}}

@@ -49,7 +49,7 @@ import jax.numpy as jnp
 
 from jaxfx import _checks
 from jaxfx._numerics import ao_ray_offset as _offset
-from jaxfx._numerics import dot3, normalize3, orthonormal_basis, safe_sqrt
+from jaxfx._numerics import dot3, normalize3, orthonormal_basis, safe_sqrt, unit3_or_up
 from jaxfx.camera import Camera, ray_directions, world_to_view_direction
 from jaxfx.gbuffer import GBuffer
 from jaxfx.scene._intersect import Geom, any_hit_flat, closest_flat, geometry
@@ -538,7 +538,10 @@ def ambient_occlusion(
     normal = jnp.asarray(gbuffer.world_normal, dtype)
     mask = gbuffer.mask & jnp.all(jnp.isfinite(position), axis=-1) & jnp.all(jnp.isfinite(normal), axis=-1)
     position = jnp.where(mask[..., None], position, 0.0)
-    normal = jnp.where(mask[..., None], normal, jnp.asarray([0.0, 0.0, 1.0], dtype))
+    # renormalised (any length; zero ones face +z), as the SSAO estimators do: the sample
+    # frame assumes unit normals, and a user's G-buffer normals of length 0.5 had read AO 0.44
+    # for 0.5 at a crease
+    normal = jnp.stack(unit3_or_up((normal[..., 0], normal[..., 1], normal[..., 2]), ~mask), axis=-1)
     return _ao_impl(
         key,
         geometry(scene, dtype),
@@ -618,7 +621,12 @@ def occluded(
         tmax = jnp.asarray(max_distance, dtype)
         if tmax.shape not in ((), (o.shape[0],)):
             raise ValueError(f"{fn}: max_distance must be a scalar or (N,) = ({o.shape[0]},), got {tmax.shape}")
+        # traced (concrete values were checked above), as in ambient_occlusion
+        tmax = eqx.error_if(tmax, jnp.any(~(tmax > 0)), f"{fn}: max_distance must be > 0")
     if o.shape[0] == 0:
         return jnp.zeros((0,), bool)
     chunk = _chunk_size(fn, chunk_size, o.shape[0])
-    return _occluded_impl(geometry(scene, dtype), _pick_bvh(fn, scene, bvh), o, d, tmax, chunk=chunk)
+    hit = _occluded_impl(geometry(scene, dtype), _pick_bvh(fn, scene, bvh), o, d, tmax, chunk=chunk)
+    # a zero direction hits nothing, as documented (the sphere and box tests count an origin
+    # inside them as a hit whatever the direction)
+    return hit & jnp.any(d != 0, axis=-1)

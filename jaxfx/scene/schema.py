@@ -47,6 +47,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -150,7 +151,9 @@ def _build_scene(
         dtype = dtype or camera.eye.dtype
         if np.dtype(dtype).name not in SCENE_DTYPES:
             raise TypeError(f"{fn}: the camera's dtype must be one of {list(SCENE_DTYPES)}, got {np.dtype(dtype).name}")
-        cam = camera
+        # in the scene's dtype, like every other field (a float32 camera had traced a float64
+        # scene in float32)
+        cam = jax.tree.map(lambda x: jnp.asarray(x, dtype), camera)
     else:
         ctx.dtype = np.dtype(dtype or jnp.float32)
         cam = validate_camera(ctx, camera, dtype or jnp.float32)

@@ -275,3 +275,44 @@ def test_rejects_bad_arguments():
         jax.block_until_ready(traced(jnp.float32(0.0)))  # traced: it had given AO 1 everywhere
     with pytest.raises(TypeError, match="samples"):
         ambient_occlusion(KEY, s)  # samples is required  # noqa
+
+
+def test_occluded_zero_direction_and_traced_reach():
+    from jaxfx.scene import occluded
+
+    s = make_scene(cam([0, -4, 2], [0, 0, 0]), [sphere([0, 0, 0], 1), box([5, 5, 5], [6, 6, 6])])
+    inside = jnp.asarray([[0.0, 0, 0], [5.5, 5.5, 5.5]])  # origins inside the sphere and the box
+    np.testing.assert_array_equal(occluded(s, inside, jnp.ones((2, 3))), [True, True])
+    # a zero direction hits nothing, as documented (inside a solid it had counted as a hit)
+    np.testing.assert_array_equal(occluded(s, inside, jnp.zeros((2, 3))), [False, False])
+    f = eqx.filter_jit(lambda m: occluded(s, inside, jnp.ones((2, 3)), max_distance=m))
+    assert bool(jnp.all(f(jnp.float32(2.0))))
+    with pytest.raises(Exception, match="occluded: max_distance must be > 0"):
+        jax.block_until_ready(f(jnp.float32(-1.0)))
+
+
+def test_ground_truth_renormalises_gbuffer_normals():
+    # a user's G-buffer with normals of length 2, 0.5, 1e-3 gives the unit normals' AO (the
+    # sample frame assumed unit normals: length 0.5 had read 0.44 where a crease reads 0.5)
+    from jaxfx.gbuffer import GBuffer
+    from jaxfx.scene import trace_gbuffer
+
+    s = make_scene(cam([3, -3, 2], [1, 0, 0], fov=40.0), [plane([0, 0, 0], [0, 0, 1]), plane([0, 0, 0], [1, 0, 0])])
+    gb = trace_gbuffer(s)
+    key = jax.random.key(0)
+    ref = np.asarray(ambient_occlusion(key, s, gb, samples=32)[0])
+    for scale in (2.0, 0.5, 1e-3):
+        g2 = GBuffer(gb.depth, gb.normal, gb.mask, world_normal=gb.world_normal * scale, position=gb.position)
+        np.testing.assert_allclose(np.asarray(ambient_occlusion(key, s, g2, samples=32)[0]), ref, atol=1e-6)
+
+
+def test_make_scene_casts_the_camera_to_the_scene_dtype(x64):
+    from jaxfx.camera import look_at
+    from jaxfx.scene import trace_gbuffer
+
+    c32 = look_at((0, -4, 2), (0, 0, 0), width=4, height=4, dtype=jnp.float32)
+    s = make_scene(c32, [sphere([0, 0, 0], 1)], dtype=jnp.float64)
+    assert s.camera.eye.dtype == s.sphere_center.dtype == trace_gbuffer(s).depth.dtype == jnp.float64
+    c64 = look_at((0, -4, 2), (0, 0, 0), width=4, height=4, dtype=jnp.float64)
+    s = make_scene(c64, [sphere([0, 0, 0], 1)], dtype=jnp.float32)
+    assert s.camera.eye.dtype == trace_gbuffer(s).depth.dtype == jnp.float32

@@ -106,3 +106,29 @@ def test_triangles_at_any_scale_of_the_supported_range(scale):
     np.testing.assert_allclose(np.asarray(gb.depth)[ref.mask] / scale, np.asarray(ref.depth)[ref.mask], rtol=1e-5)
     np.testing.assert_allclose(np.asarray(gb.normal)[ref.mask], np.asarray(ref.normal)[ref.mask], atol=1e-5)
     assert all(np.all(np.isfinite(g)) for g in _depth_grads(scene(scale)))
+
+
+def test_mesh_edges_beyond_float32_are_a_scene_error():
+    # each vertex finite in float32, an edge 4e38 long is not: a SceneError naming the field
+    # (the BVH builder had failed with "build_bvh: lo and hi must be finite")
+    from jaxfx.scene import mesh
+
+    with pytest.raises(SceneError, match=r"primitives\[0\].vertices has a triangle whose edges are not finite"):
+        make_scene(CAM, [mesh([[-2e38, 5, -2e38], [2e38, 5, -2e38], [0, 5, 2e38]], [[0, 1, 2]])])
+
+
+def test_ao_ray_offset_is_finite_and_float32_rounded():
+    import jax.numpy as jnp
+
+    from jaxfx.scene import ao_ray_offset
+
+    # max(2e-6 max|p|, 2e-5 |p - eye|): 2e-5 sqrt(3) 6e4 = 2.078 (float16 had overflowed), and
+    # 2e-5 sqrt(3) 3e38 = 1.04e34 (the length had overflowed before the factor)
+    half = ao_ray_offset(jnp.full((1, 3), 6e4, jnp.float16), jnp.zeros(3))
+    assert half.dtype == jnp.float16
+    np.testing.assert_allclose(np.asarray(half, np.float32), [2e-5 * np.sqrt(3) * 6e4], rtol=1e-3)
+    big = jnp.full((1, 3), 3e38)
+    np.testing.assert_allclose(ao_ray_offset(big, jnp.zeros(3)), [2e-5 * np.sqrt(3) * 3e38], rtol=1e-5)
+    np.testing.assert_allclose(
+        ao_ray_offset(jnp.full((1, 3), 3e38), jnp.full(3, -3e38)), [2e-5 * np.sqrt(3) * 6e38], rtol=1e-5
+    )

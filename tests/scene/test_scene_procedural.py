@@ -134,3 +134,13 @@ def test_expand_scene_names_and_errors():
         load_scene("random:x")
     with pytest.raises(SceneError, match=r"random:N"):
         load_scene("random:007")  # one name per scene: no leading zeros
+
+
+def test_seeds_past_32_bits_load():
+    # random:N for N >= 2^32 loads (its AO seed had been N, past the format's 32-bit field)
+    from jaxfx.scene import load_scene
+
+    n = 2**32 + 5
+    s = load_scene(f"random:{n}", dtype=None)
+    assert s.ao.seed == 5
+    assert random_scene_dict(n)["primitives"] != random_scene_dict(5)["primitives"]
