@@ -31,7 +31,9 @@ config = pipeline.PipelineConfig(
     estimator="hbao", ssao_options=(("directions", 4), ("steps", 4), ("softness", 0.05)), outputs=("ao",)
 )
 reach = 1.0  # world units: ground truth counts occluders within this distance
-params = pipeline.default_params(config, radius=0.3)  # too small: the gradient pulls it up
+# too small: the gradient pulls it up (below about 0.5 every pixel reads AO 1 here and the
+# loss is flat in the radius, so a start there would not move)
+params = pipeline.default_params(config, radius=1.0)
 truth, _ = ambient_occlusion(jax.random.key(0), scene, gb, samples=64, max_distance=reach)
 mask = gb.mask
 
@@ -45,7 +47,7 @@ def loss_and_grad(p):
     return jax.value_and_grad(loss)(p)
 
 
-lr = 5.0
+lr = 20.0
 for step in range(steps):
     value, g = loss_and_grad(params)
     print(

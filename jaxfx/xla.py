@@ -156,13 +156,24 @@ def compute_options(flags: Any = None) -> dict[str, Any]:
 COMPUTE_OPTIONS: dict[str, Any] = compute_options()
 
 
+def _staged(x: Any) -> bool:
+    """Whether ``x`` is a tracer of a transformation that stages the call into an outer program:
+    ``vmap``'s batch tracers alone do not (the batched call compiles on its own, options
+    included), so they are looked through to the value they batch."""
+    # by name: JAX does not export its batch tracer's class (jax.interpreters.batching no longer
+    # has it); an unknown tracer counts as staged, the safe side (options then dropped)
+    while type(x).__name__ == "BatchTracer" and isinstance(getattr(x, "val", None), (jax.Array, jax.core.Tracer)):
+        x = x.val
+    return isinstance(x, jax.core.Tracer)
+
+
 def _tracing(args: Any, kwargs: Any) -> bool:
     """Whether this call happens while JAX traces an outer transformation: any tracer among
     the arguments (the outer ``jit``/``grad``/``vmap`` passes its tracers in), or, for a call
     with only closed-over values, a probe operation that comes out as a tracer (as it does
     under an outer ``jit``)."""
     leaves = jax.tree_util.tree_leaves((args, kwargs))
-    if any(isinstance(x, jax.core.Tracer) for x in leaves):
+    if any(_staged(x) for x in leaves):
         return True
     probe = jax.lax.add(jax.numpy.int32(0), jax.numpy.int32(0))
     return isinstance(probe, jax.core.Tracer)

@@ -64,3 +64,13 @@ def test_example_runs(name, expect, ran):
     result = ran[str(ROOT / "examples" / name.split()[0])]
     assert result["error"] is None, result["error"][-2000:]
     assert expect in result["stdout"]
+
+
+@pytest.mark.slow
+def test_pipeline_gradient_steps_lower_the_loss(ran):
+    # the example's docstring: "a few plain gradient steps lower it" (its start had been on a
+    # flat part of the loss, where 5 steps moved the radius by 1e-4 and the loss not at all)
+    out = ran[str(ROOT / "examples" / "pipeline_gradients.py")]["stdout"]
+    first = float(out.split("step 0: loss ")[1].split()[0])
+    final = float(out.split("final loss ")[1].split()[0])
+    assert final < 0.9 * first, out

@@ -83,3 +83,13 @@ def test_compute_jit_nested_with_closed_over_values_only():
     g = xla.compute_jit(lambda: c * 2, compiler_options={"xla_cpu_prefer_vector_width": 256})
     out = jax.jit(lambda v: g() + v)(jnp.ones(4))
     np.testing.assert_array_equal(np.asarray(out), np.arange(4.0) * 2 + 1)
+
+
+def test_compute_jit_keeps_its_options_under_vmap_alone():
+    # under vmap alone the batched call compiles on its own, so the options apply (a bogus one
+    # fails); vmap's tracers had been taken for an outer jit's and the options dropped
+    f = xla.compute_jit(lambda x: x * 2, compiler_options={"xla_cpu_prefer_vector_width": "bogus"})
+    with pytest.raises(Exception, match="(?i)prefer_vector_width|invalid"):
+        jax.block_until_ready(jax.vmap(f)(jnp.ones((2, 3))))
+    g = xla.compute_jit(lambda x: x * 2)
+    np.testing.assert_array_equal(jax.jit(lambda x: jax.vmap(g)(x))(jnp.ones((2, 3))), 2 * np.ones((2, 3)))

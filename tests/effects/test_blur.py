@@ -91,6 +91,16 @@ def test_integrated_kernel_of_huge_sigma_is_accurate_then_uniform_with_finite_gr
         assert np.all(np.isfinite(np.asarray(out)))
 
 
+def test_integrated_kernel_tails_keep_float32_accuracy():
+    # every tap of the default radius (4 sigma), not only the centre's: the midpoint rule took
+    # its width as hi - lo of the rounded ends, 7e-4 relative off in the tails at sigma 2000
+    for s in (200.0, 2000.0):
+        got = np.asarray(blur.gaussian_kernel(s, method="integrated"), np.float64)
+        a = np.abs(np.arange(got.size) - got.size // 2)
+        mass = np.where(a == 0, ndtr(0.5 / s) - ndtr(-0.5 / s), ndtr(-(a - 0.5) / s) - ndtr(-(a + 0.5) / s))
+        np.testing.assert_allclose(got, mass / mass.sum(), rtol=1e-5)
+
+
 def test_kernel_tiny_sigma_is_a_delta_with_finite_gradient(x64):
     for method in blur.GAUSSIAN_METHODS:
         k = blur.gaussian_kernel(1e-30, radius=3, method=method)
@@ -492,3 +502,11 @@ def test_traced_sigma_below_the_downsampled_floor_is_an_error():
     np.testing.assert_allclose(f(3.0), 1.0, rtol=1e-6)
     with pytest.raises(Exception, match="gaussian_downsampled: sigma must be > 1"):
         jax.block_until_ready(f(0.5))
+
+
+def test_downsampled_gradient_at_huge_sigma_is_finite():
+    # sigma^2 overflowed at 3e38: the value was finite, the gradient NaN (gaussian's was -0)
+    x = jnp.asarray(np.random.default_rng(0).random((32, 32)), jnp.float32)
+    for s in (1e20, 3e38):
+        g = jax.grad(lambda t: jnp.sum(blur.gaussian_downsampled(x, t, radius=3) ** 2))(jnp.float32(s))
+        assert np.isfinite(float(g))

@@ -774,3 +774,27 @@ def test_pipeline_decal_pass_equals_the_decal_composited_over_the_albedo():
     visible = np.asarray(rgba[..., 3]) > 1e-3
     assert 0 < visible.mean() < 0.2  # a small decal
     np.testing.assert_allclose(np.asarray(got), np.asarray(ref), atol=1e-6)
+
+
+def test_glow_of_width_zero_is_no_glow_when_traced():
+    # style_layers leaves a concrete width-0 glow out; traced, the glow's smoothstep of span 0
+    # had been a step at the edge, drawn under the fill's ramp (0.16 in a decal, 0.44 in render)
+    tex = sdf.encode_shapes(sdf.glyph("disc"), (16, 16), spread=4.0, bits=None)
+    uv, a = T.uv_grid(32, 32), sdf.decal_transform((0.5, 0.5), (0.8, 0.8))
+
+    def f(g):
+        return sdf.decal(tex, uv, a, params=sdf.SDFStyle(glow_width=g, glow_color=(1, 0, 0, 1)), spread=4.0)
+
+    np.testing.assert_allclose(jax.jit(f)(0.0), f(0.0), atol=1e-6)
+    np.testing.assert_allclose(jax.jit(f)(0.0), sdf.decal(tex, uv, a, spread=4.0), atol=1e-6)
+
+
+def test_decal_transform_of_tiny_sizes():
+    # 1e-38 passed the float64 check and flushed to 0 in float32 (a NaN map); below sqrt(tiny)
+    # the derivative of 1 / size overflowed (NaN Jacobian at 1e-19)
+    with pytest.raises(ValueError, match=r"decal_transform: size must be >= 1.08e-19 in float32"):
+        sdf.decal_transform((0.5, 0.5), (1e-38, 1e-38))
+    jac = jax.jacobian(lambda s: sdf.decal_transform((0.5, 0.5), s))(jnp.asarray([2e-19, 2e-19]))
+    assert np.all(np.isfinite(np.asarray(jac)))
+    jac = jax.jacobian(lambda s: sdf.decal_transform((0.5, 0.5), s))(jnp.asarray([1e-30, 1e-30]))
+    assert np.all(np.isfinite(np.asarray(jac)))  # traced: clipped at sqrt(tiny)

@@ -124,20 +124,21 @@ def gaussian_taps(s: jax.Array, r: int, method: str, start: int | None = None, c
     if method == "sampled":
         return jnp.exp(-0.5 * jnp.square(k / s))
     a = jnp.abs(k)
-    return _mass((a - 0.5) / s * _RSQRT2, (a + 0.5) / s * _RSQRT2)
+    return _mass((a - 0.5) / s * _RSQRT2, (a + 0.5) / s * _RSQRT2, _RSQRT2 / s)
 
 
 _RSQRT2 = 1.0 / math.sqrt(2.0)
 
 
-def _mass(lo: jax.Array, hi: jax.Array) -> jax.Array:
+def _mass(lo: jax.Array, hi: jax.Array, h: jax.Array) -> jax.Array:
     """``0.5 (erf(hi) - erf(lo))`` for ``lo <= hi``, ``hi >= 0``, without cancellation
     (``erfc(lo) - erfc(hi)`` near 0 is a difference of two numbers near 1: a sigma of 1e5 had
-    made the kernel 0.6 % off uniform, 1e7 wrong). A narrow interval (``h = hi - lo < 1e-2``,
-    a wide Gaussian) by the midpoint rule with its second-order term, ``e^{-m^2} (h + (2 m^2 -
-    1) h^3 / 12) / sqrt(pi)`` (relative error about ``h^4``); wider ones from ``erfc`` in the
-    tail and ``erf`` nearer 0."""
-    h, m = hi - lo, 0.5 * (hi + lo)
+    made the kernel 0.6 % off uniform, 1e7 wrong). ``h`` is the width ``hi - lo`` formed
+    exactly by the caller (the difference of the rounded ends cancels: 7e-4 relative in the
+    tails at sigma 2000). A narrow interval (``h < 1e-2``, a wide Gaussian) by the midpoint
+    rule with its second-order term, ``e^{-m^2} (h + (2 m^2 - 1) h^3 / 12) / sqrt(pi)``
+    (relative error about ``h^4``); wider ones from ``erfc`` in the tail and ``erf`` nearer 0."""
+    m = 0.5 * (hi + lo)
     mid = jnp.exp(-m * m) * (h + (2 * m * m - 1) * (h * h * h) / 12) * (1.0 / math.sqrt(math.pi))
     tail = lo >= 0.5
     wide = jnp.where(tail, erfc(jnp.where(tail, lo, 0.5)) - erfc(hi), erf(hi) - erf(jnp.minimum(lo, 0.5)))
@@ -185,6 +186,7 @@ def folded_gaussian(s: jax.Array, s_val: float | None, r: int, n: int, mode: str
         g = jnp.exp(-0.5 * jnp.square(float(big_r) / s)) + jnp.exp(-0.5 * jnp.square(float(r) / s))
         tail = s * math.sqrt(math.pi / 2) * (erf(float(r) / scale) - erf(float(big_r) / scale)) + 0.5 * g
     else:  # the masses of pixels R..r telescope
-        tail = _mass((big_r - 0.5) / s * _RSQRT2, (float(r) + 0.5) / s * _RSQRT2)  # as gaussian_taps
+        lo, hi = (big_r - 0.5) / s * _RSQRT2, (float(r) + 0.5) / s * _RSQRT2  # as gaussian_taps
+        tail = _mass(lo, hi, float(r - big_r + 1) / s * _RSQRT2)
     w = jnp.concatenate([tail[None], inner, tail[None]])
     return normalised(w)

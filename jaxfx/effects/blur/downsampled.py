@@ -102,6 +102,8 @@ def gaussian_downsampled(
     s = jnp.asarray(sigma).astype(dtype)
     if s_val is None:
         s = eqx.error_if(s, ~(s > floor), f"{fn}: sigma must be > {floor:.4g} for factor {f}")
+    # sigma^2 finite: beyond 1e18 the low-res kernel is uniform already (3e38 had a NaN gradient)
+    s = jnp.minimum(s, jnp.asarray(1e18, dtype))
     extra = jnp.asarray(floor**2, dtype)
     s_low = jnp.sqrt(jnp.maximum(jnp.square(s) - extra, jnp.asarray(SIGMA_FLOOR**2, dtype))) / f
     if radius is None:

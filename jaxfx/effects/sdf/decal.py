@@ -34,7 +34,8 @@ def decal_transform(center: Any, size: Any, *, rotation: Any = 0.0, dtype: Any =
       (2, 3) affine map, ``dtype``.
     Raises:
       TypeError: inputs that are not numbers, a bad ``dtype``.
-      ValueError: shapes other than (2,) / scalar, non-finite values, ``size`` <= 0.
+      ValueError: shapes other than (2,) / scalar, non-finite values, ``size`` <= 0 or below
+        ``sqrt(tiny)`` of the compute dtype (1.1e-19 in float32).
     """
     fn = "decal_transform"
     out_dt = _numerics.output_dtype(fn, dtype)
@@ -48,6 +49,15 @@ def decal_transform(center: Any, size: Any, *, rotation: Any = 0.0, dtype: Any =
     _args.check_finite(fn, "center", center)
     _args.check_finite(fn, "size", size, positive=True)
     _args.check_finite(fn, "rotation", rotation)
+    # 1 / size must stay a finite number with a finite derivative in the compute dtype: a
+    # size of 1e-38 flushed to 0 in float32 (a NaN map), 1e-19 had NaN derivatives
+    smallest = float(np.sqrt(np.finfo(dt).tiny))
+    known = _numerics.concrete(size, np.float64)
+    if known is not None and np.min(known) < smallest:
+        raise ValueError(
+            f"{fn}: size must be >= {smallest:.3g} in {np.dtype(dt).name} (sqrt of the smallest normal), got {size!r}"
+        )
+    s = jnp.maximum(s, jnp.asarray(smallest, dt))  # a traced size: clipped there
     th = jnp.asarray(rotation, dt)
     cos, sin = jnp.cos(th), jnp.sin(th)
     rot = jnp.stack([jnp.stack([cos, sin]), jnp.stack([-sin, cos])])  # R(-theta)

@@ -499,6 +499,9 @@ def _render_core(tex, uv, duv_dx, duv_dy, ppt, p, spread, *, combine, units, wra
         below = []  # (colour, alpha plane), top to bottom
         if "glow" in layers:
             glow = p["glow_color"][3] * _smoothstep(-(w["outline_outer"] + w["glow_width"]), -w["outline_outer"], de)
+            # a width of 0 is no glow, as style_layers leaves it out when the width is known (the
+            # smoothstep's limit, a step at the edge, had shown under the fill's ramp when traced)
+            glow = jnp.where(w["glow_width"] > 0, glow, jnp.zeros((), dt))
             below.append((p["glow_color"], glow))
         if "shadow" in layers:
             ds = d_shadow + w["dilate"] + w["outline_outer"]
