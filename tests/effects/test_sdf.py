@@ -325,6 +325,18 @@ def test_encode_mask_and_coverage_of_disc_match_analytic():
     assert np.all(np.asarray(mask_tex)[exact < -spread - 0.1] == 0.0)
 
 
+def test_coverage_seeds_keep_a_straight_edge_exact_on_both_sides():
+    # a vertical edge at x = e through a partial column: decoded distance e - (x + 0.5) on both
+    # sides (the full column beside a partial one had been a seed too: 0.3-0.5 texels off)
+    x = np.arange(16)
+    for e in (8.1, 8.3, 8.49, 8.7, 8.9):
+        cov = np.tile(np.clip(e - x, 0, 1), (8, 1)).astype(np.float32)
+        d = np.asarray(sdf.decode(sdf.encode_coverage(cov, (8, 16), spread=4.0, bits=None), spread=4.0))[4]
+        exact = e - (x + 0.5)
+        near = np.abs(exact) < 3
+        np.testing.assert_allclose(d[near], exact[near], atol=1e-5)
+
+
 def test_msdf_keeps_corners_that_one_channel_rounds():
     # a square of 8 x 8 texels magnified 16x: corner deviation in texels
     n, hi = 16, 128

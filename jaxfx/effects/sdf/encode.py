@@ -127,9 +127,9 @@ def encode_coverage(coverage: jax.Array, out_shape: Sequence[int], *, spread: An
     """SDF texture of a high-resolution anti-aliased (coverage) image, with sub-pixel
     edge seeds (Gustavson & Strand 2011).
 
-    Edge pixels (partial coverage, or a side of a hard 0/1 step) are the seeds. Each
-    pixel takes its nearest seed ``s`` (exact Euclidean feature transform) and the
-    distance ``|p - s| + edgedf(p - s, c_s)``: the seed's coverage places the edge inside
+    Edge pixels (partial coverage, or a side of a hard 0/1 step between 4-neighbours) are the
+    seeds. Each pixel takes its nearest seed ``s`` (exact Euclidean feature transform) and
+    the distance ``|p - s| + edgedf(p - s, c_s)``: the seed's coverage places the edge inside
     the seed pixel along the direction from the seed (the local 3x3 gradient at the seed
     itself). The sign is ``coverage >= 0.5``. Then as :func:`encode`.
 
@@ -157,13 +157,17 @@ def encode_coverage(coverage: jax.Array, out_shape: Sequence[int], *, spread: An
 def _encode_coverage(c, spread, out, bits):
     dt = c.dtype
     inside = c >= 0.5
-    pad = jnp.pad(inside, 1, mode="edge")
     h, w = c.shape
-    differs = jnp.zeros_like(inside)
-    for di, dj in ((0, 1), (2, 1), (1, 0), (1, 2)):
-        differs = differs | (pad[di : di + h, dj : dj + w] != inside)
-    seeds = ((c > 0) & (c < 1)) | differs
     cp = jnp.pad(c, 1, mode="edge")
+    # seeds: partial pixels, and the sides of hard 0 / 1 steps between 4-neighbours. Not every
+    # pixel whose thresholded neighbour differs: a full pixel beside one of coverage 0.3 had
+    # become a seed too, its edge placed at its own border instead of the partial pixel's
+    # sub-pixel edge (0.3-0.5 texels off on one side of every anti-aliased edge)
+    step = jnp.zeros_like(inside)
+    for di, dj in ((0, 1), (2, 1), (1, 0), (1, 2)):
+        nb = cp[di : di + h, dj : dj + w]
+        step = step | ((c == 0) & (nb == 1)) | ((c == 1) & (nb == 0))
+    seeds = ((c > 0) & (c < 1)) | step
     r2 = jnp.asarray(math.sqrt(2.0), dt)
 
     def at(di, dj):
