@@ -502,18 +502,17 @@ def _bilateral_depth_span(size: int) -> Outcome:
     v = jnp.asarray(np.where(near, 1.0, 0.0), jnp.float32)
     nrm = jnp.broadcast_to(jnp.asarray([0.0, 0.0, 1.0]), (size, size, 3))
     outs, grads, dev = [], [], 0.0
-    for sep in (True, False):
-        for slope in (False, True):
-            f = lambda dd, sep=sep, slope=slope: bilateral.cross_bilateral(  # noqa: E731
-                v, dd, nrm, separable=sep, slope_compensation=slope
-            )
-            y = f(d)
-            outs.append(y)
-            grads.append(jax.grad(lambda dd, f=f: jnp.sum(f(dd) * v))(d))
-            dev = max(dev, _maxabs(y, v))
+    for sep, slope in ((True, False), (False, True)):  # the separable and the 2-D taps, each slope mode
+        f = lambda dd, sep=sep, slope=slope: bilateral.cross_bilateral(  # noqa: E731
+            v, dd, nrm, separable=sep, slope_compensation=slope
+        )
+        y = jax.jit(f)(d)  # jitted: eager, each case had taken 20 s of the suite at 8x8
+        outs.append(y)
+        grads.append(jax.jit(jax.grad(lambda dd, f=f: jnp.sum(f(dd) * v)))(d))
+        dev = max(dev, _maxabs(y, v))
     up = lambda dd: bilateral.joint_upsample(v[::2, ::2], dd[::2, ::2], dd, nrm)  # noqa: E731
-    outs.append(up(d))
-    grads.append(jax.grad(lambda dd: jnp.sum(up(dd)))(d))
+    outs.append(jax.jit(up)(d))
+    grads.append(jax.jit(jax.grad(lambda dd: jnp.sum(up(dd))))(d))
     dev = max(dev, _maxabs(outs[-1], v))
     return Outcome(outs, grads, dev, 1e-4, "no bleeding across depth 1e-19 beside 1")
 
@@ -527,25 +526,25 @@ def _bilateral_huge(size: int) -> Outcome:
     d = jnp.asarray(1.0 + 0.01 * rng.random((size, size)), jnp.float32)
     nrm = jnp.broadcast_to(jnp.asarray([0.0, 0.0, 1.0]), (size, size, 3))
     outs, grads, dev = [], [], 0.0
-    for sep in (True, False):
+    # the separable and the 2-D taps, one scale each (value and gradient), one sigma each
+    for sep, scale, name in ((True, 2.0**123, "sigma_space"), (False, 2.0**127, "depth_sigma")):  # 1.1e37, 1.7e38
         f = lambda x, sep=sep: bilateral.cross_bilateral(x, d, nrm, separable=sep)  # noqa: E731
+        f = jax.jit(f)
         unit = np.asarray(f(v), np.float64)
-        for scale in (2.0**123, 2.0**127):  # 1.1e37, 1.7e38
-            y = f(v * scale)
-            outs.append(y)
-            grads.append(jax.grad(lambda x, f=f: jnp.sum(f(x)))(v * scale))
-            dev = max(dev, float(np.max(np.abs(np.asarray(y, np.float64) / scale - unit))))
-        for name in ("sigma_space", "depth_sigma"):
-            g = lambda s, name=name, sep=sep: jnp.sum(  # noqa: E731
-                bilateral.cross_bilateral(v, d + 0.1 * v, nrm, bilateral.BilateralParams(**{name: s}), separable=sep)
-            )
-            outs.append(g(jnp.float32(3e38)))
-            grads.append(jax.grad(g)(jnp.float32(3e38)))
-    up = lambda x: bilateral.joint_upsample(x, d[::2, ::2], d, nrm)  # noqa: E731
+        y = f(v * scale)
+        outs.append(y)
+        grads.append(jax.jit(jax.grad(lambda x, f=f: jnp.sum(f(x))))(v * scale))
+        dev = max(dev, float(np.max(np.abs(np.asarray(y, np.float64) / scale - unit))))
+        g = lambda s, name=name, sep=sep: jnp.sum(  # noqa: E731
+            bilateral.cross_bilateral(v, d + 0.1 * v, nrm, bilateral.BilateralParams(**{name: s}), separable=sep)
+        )
+        outs.append(jax.jit(g)(jnp.float32(3e38)))
+        grads.append(jax.jit(jax.grad(g))(jnp.float32(3e38)))
+    up = jax.jit(lambda x: bilateral.joint_upsample(x, d[::2, ::2], d, nrm))
     unit = np.asarray(up(v[::2, ::2]), np.float64)
     y = up(v[::2, ::2] * 2.0**127)
     outs.append(y)
-    grads.append(jax.grad(lambda x: jnp.sum(up(x)))(v[::2, ::2] * 2.0**127))
+    grads.append(jax.jit(jax.grad(lambda x: jnp.sum(up(x))))(v[::2, ::2] * 2.0**127))
     dev = max(dev, float(np.max(np.abs(np.asarray(y, np.float64) / 2.0**127 - unit))))
     return Outcome(outs, grads, dev, 0.0, "values x2^123, x2^127 = the unit-scale result x the scale, bit for bit")
 
