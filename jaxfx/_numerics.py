@@ -77,8 +77,8 @@ def safe_divide_wide(num: jax.Array, den: jax.Array) -> jax.Array:
 @safe_divide_wide.defjvp
 def _safe_divide_wide_jvp(primals, tangents):
     (num, den), (d_num, d_den) = primals, tangents
-    q = safe_divide_wide(num, den)
-    root, signed, ok = _wide_root(den)
+    root, signed, ok = _wide_root(den)  # once, for the quotient and its tangent
+    q = jnp.where(ok, (num / root) / signed, 0.0)
     dq = ((d_num - q * d_den) / root) / signed  # linear in the tangents, so reverse mode works
     return q, jnp.where(ok, dq, jnp.zeros_like(dq))
 
