@@ -565,12 +565,16 @@ def feature_transform(mask: jax.Array, *, sampling: Any = None, dtype: Any = Non
 def signed_distance(mask: jax.Array, *, sampling: Any = None, dtype: Any = None) -> jax.Array:
     """Signed distance to the edge of ``mask``, positive inside, with the half-pixel
     correction of docs/references.md#signed-distance-fields:
-    ``where(mask, edt(mask) - h, -(edt(~mask) - h))``, ``h = 0.5 sqrt(sy sx)``.
+    ``where(mask, edt(mask) - h, -(edt(~mask) - h))``.
 
     The edge lies halfway between a ``True`` and a ``False`` pixel, so each side's
-    distance to the nearest pixel of the other side overestimates by about half a pixel.
-    Both transforms run in one lock-step pass. No ``False`` pixel gives ``+inf`` inside;
-    no ``True`` pixel gives ``-inf``.
+    distance to the nearest pixel of the other side overestimates by about half a pixel:
+    ``h`` is half a pixel step along the way to that nearest pixel, ``h = 0.5 |S v| / |v|``
+    for its offset ``v`` in pixels and ``S = diag(sy, sx)``. That is ``0.5 s`` for square
+    pixels, and ``0.5 sx`` / ``0.5 sy`` across a vertical / horizontal edge for unequal
+    spacings (where the pixel offsets come from a feature transform). Both transforms run in
+    one lock-step pass. No ``False`` pixel gives ``+inf`` inside; no ``True`` pixel gives
+    ``-inf``.
 
     Args:
       mask: (H, W) bool array or array-like, ``True`` inside.
@@ -588,7 +592,23 @@ def signed_distance(mask: jax.Array, *, sampling: Any = None, dtype: Any = None)
     sampling = _check_sampling(fn, sampling)
     dt = _numerics.output_dtype(fn, dtype)
     ct = _numerics.compute_dtype(dt)
-    d = _edt_batch(jnp.stack([~mask, mask]), sampling, ct)
     sy, sx = sampling or (1.0, 1.0)
-    half = jnp.asarray(0.5 * math.sqrt(sy) * math.sqrt(sx), ct)
-    return jnp.where(mask, d[0] - half, half - d[1]).astype(dt)
+    if sy == sx:
+        d = _edt_batch(jnp.stack([~mask, mask]), sampling, ct)
+        half = jnp.asarray(0.5 * sy, ct)
+        return jnp.where(mask, d[0] - half, half - d[1]).astype(dt)
+    return _signed_anisotropic(mask, sampling, ct).astype(dt)
+
+
+@functools.partial(jax.jit, static_argnums=(1, 2))
+def _signed_anisotropic(mask: jax.Array, sampling: tuple[float, float], ct: Any) -> jax.Array:
+    """:func:`signed_distance` for unequal spacings: each side's correction is half a pixel
+    step along its offset ``v`` to the nearest pixel of the other side, ``0.5 |S v| / |v|``."""
+    d, (rows, cols) = _edt_batch(jnp.stack([~mask, mask]), sampling, ct, feature=True)
+    h, w = mask.shape
+    vy = (jnp.arange(h, dtype=jnp.int32)[None, :, None] - rows).astype(ct)
+    vx = (jnp.arange(w, dtype=jnp.int32)[None, None, :] - cols).astype(ct)
+    # |v| >= 1 where the other side exists (a pixel is never its own nearest); elsewhere d is inf
+    n = jnp.sqrt(jnp.maximum(vy * vy + vx * vx, jnp.ones((), ct)))
+    half = jnp.where(jnp.isfinite(d), 0.5 * d / n, jnp.zeros_like(d))
+    return jnp.where(mask, d[0] - half[0], half[1] - d[1])

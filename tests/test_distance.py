@@ -149,6 +149,27 @@ def test_signed_distance_of_disc_matches_analytic():
     assert np.all(np.sign(sd) == np.where(m, 1, -1))
 
 
+def test_signed_distance_unequal_spacings_correct_by_half_a_pixel_along_the_way():
+    # a vertical edge between columns 29 and 30 with spacings (sy, sx): the exact distance of
+    # column j's centre is (30 - (j + 0.5)) sx, and a horizontal edge's (30 - (i + 0.5)) sy
+    # (the geometric-mean correction 0.5 sqrt(sy sx) had been 0.125 off at 4:1); a disc
+    # against r - |p - c| in the spacing's metric; under jit and vmap
+    x = np.arange(64)
+    vert = np.tile(x < 30, (16, 1))
+    f = jax.jit(lambda m: distance.signed_distance(m, sampling=(1.0, 0.25)))
+    sd = np.asarray(jax.vmap(f)(jnp.asarray(np.stack([vert, vert]))))
+    np.testing.assert_allclose(sd[:, 8], np.broadcast_to((30 - (x + 0.5)) * 0.25, (2, 64)), atol=1e-6)
+    sd = np.asarray(distance.signed_distance(jnp.asarray(vert.T), sampling=(0.25, 3.0)))
+    np.testing.assert_allclose(sd[:, 8], (30 - (x + 0.5)) * 0.25, atol=1e-6)
+    sy, sx, c, r = 0.5, 2.0, (31.7, 7.6), 5.1
+    yy, xx = np.mgrid[:64, :16] + 0.5
+    rr = np.hypot((yy - c[0] / sy) * sy, (xx - c[1] / sx) * sx)
+    sd = np.asarray(distance.signed_distance(jnp.asarray(rr < r), sampling=(sy, sx)))
+    near = np.abs(r - rr) < 3
+    err = np.abs(sd - (r - rr))[near]
+    assert err.max() < 0.71 * sx and err.mean() < 0.25 * sx
+
+
 def test_soft_distance_transform_bounds_and_gradients(rng):
     m = rng.random((9, 10)) < 0.85
     exact = scipy_edt(m)

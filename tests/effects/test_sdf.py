@@ -337,6 +337,50 @@ def test_coverage_seeds_keep_a_straight_edge_exact_on_both_sides():
         np.testing.assert_allclose(d[near], exact[near], atol=1e-5)
 
 
+def test_unequal_reductions_measure_in_output_texels():
+    # (64, 64) -> (64, 16) and (16, 64): a texel is 4 source pixels along one axis and 1 along
+    # the other. Straight edges across the reduced axis decode to their exact texel distance in
+    # all three encoders (the coverage encoder's geometric-mean scale had read them 2x off,
+    # and encode's half-pixel term 0.125 texels off)
+    e, spread = 30.3, 4.0
+    x = np.arange(64)
+    j = np.arange(16)
+    exact = e / 4 - (j + 0.5)
+    near = np.abs(exact) < spread - 0.5
+    cov = np.tile(np.clip(e - x, 0, 1), (64, 1)).astype(np.float32)
+    mask = np.tile(x < 30, (64, 1))
+    for transpose in (False, True):
+        c, m = (cov.T, mask.T) if transpose else (cov, mask)
+        out = (16, 64) if transpose else (64, 16)
+
+        def line(tex, transpose=transpose):
+            d = np.asarray(sdf.decode(tex, spread=spread))
+            return d[:, 20] if transpose else d[20]
+
+        d_cov = line(sdf.encode_coverage(c, out, spread=spread, bits=None))
+        np.testing.assert_allclose(d_cov[near], exact[near], atol=1e-5)
+        d_mask = line(sdf.encode(m, out, spread=spread, bits=None))
+        np.testing.assert_allclose(d_mask[near], (30 / 4 - (j + 0.5))[near], atol=1e-5)
+    # a slanted polygon: encode_shapes is exact in texel space (numpy point-to-segment
+    # distances of the polygon stretched onto the texel grid); coverage of 256^2 within the
+    # square texture's error (its corners), where the old scale had been 1.9 texels off
+    ring = [(0.1, 0.1), (0.55, 0.1), (0.75, 0.9), (0.1, 0.9)]
+    poly = sdf.Polygon([ring])
+    hi = sdf.rasterize(poly, (256, 256), supersample=4)
+    for h, w in ((64, 16), (16, 64)):
+        q = np.stack(np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5), axis=-1)
+        exact = np_polygon_sd([np.asarray(ring) * [w, h]], q)
+        band = np.abs(exact) < spread - 0.5
+        d = np.asarray(sdf.decode(sdf.encode_shapes(poly, (h, w), spread=spread, bits=None), spread=spread))
+        np.testing.assert_allclose(d[band], exact[band], atol=2e-5)
+        tex = sdf.encode_coverage(hi, (h, w), spread=spread, bits=None)
+        err = np.abs(np.asarray(sdf.decode(tex, spread=spread)) - exact)[band]
+        assert err.max() < 0.25 and err.mean() < 0.05
+    # differentiable in the vertices on a non-square texture too
+    g = jax.grad(lambda p: jnp.sum(sdf.encode_shapes(p, (16, 8), spread=spread, bits=None)))(poly)
+    assert np.all(np.isfinite(np.asarray(g.edges))) and np.any(np.asarray(g.edges) != 0)
+
+
 def test_msdf_keeps_corners_that_one_channel_rounds():
     # a square of 8 x 8 texels magnified 16x: corner deviation in texels
     n, hi = 16, 128

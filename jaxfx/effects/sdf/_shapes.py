@@ -157,6 +157,12 @@ class Polygon(eqx.Module):
         self.colors = tuple(colors)
 
 
+def stretched(poly: Polygon, k: jax.Array) -> Polygon:
+    """``poly`` with its vertices scaled per axis by ``k = (kx, ky)`` (differentiable in the
+    vertices; the edge colours are kept)."""
+    return eqx.tree_at(lambda p: p.edges, poly, poly.edges * k.astype(poly.edges.dtype).reshape(1, 1, 2))
+
+
 def _segment_terms(edges: jax.Array, p: jax.Array):
     """Per edge: true distance, signed pseudo-distance (+ inside) and the crossing flag
     of a ray towards +x, for points p (..., 2); outputs (..., E)."""

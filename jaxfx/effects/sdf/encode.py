@@ -123,15 +123,32 @@ def _edge_offset(gx: jax.Array, gy: jax.Array, a: jax.Array) -> jax.Array:
     return jnp.where(diag, df, 0.5 - a)
 
 
+def _texel_scale(gx: jax.Array, gy: jax.Array, sy: float, sx: float) -> jax.Array:
+    """Output texels per source pixel across an edge of source-pixel normal ``(gx, gy)``:
+    ``|g| / |S^-1 g|``, ``S = diag(sy, sx)`` (a line ``n.x = c`` keeps its offsets scaled by
+    that factor under ``x -> S x``). A zero normal is along x, as :func:`_edge_offset` takes it."""
+    if sy == sx:
+        return jnp.asarray(sy, gx.dtype)
+    ax, ay = jnp.abs(gx), jnp.abs(gy)
+    m = jnp.maximum(ax, ay)
+    ok = m > 0
+    ms = jnp.where(ok, m, jnp.ones_like(m))
+    ux, uy = jnp.where(ok, ax / ms, jnp.ones_like(ax)), jnp.where(ok, ay / ms, jnp.zeros_like(ay))
+    return jnp.sqrt((ux * ux + uy * uy) / ((ux / sx) ** 2 + (uy / sy) ** 2))
+
+
 def encode_coverage(coverage: jax.Array, out_shape: Sequence[int], *, spread: Any, bits: int | None = 8) -> jax.Array:
     """SDF texture of a high-resolution anti-aliased (coverage) image, with sub-pixel
     edge seeds (Gustavson & Strand 2011).
 
     Edge pixels (partial coverage, or a side of a hard 0/1 step between 4-neighbours) are the
-    seeds. Each pixel takes its nearest seed ``s`` (exact Euclidean feature transform) and
-    the distance ``|p - s| + edgedf(p - s, c_s)``: the seed's coverage places the edge inside
-    the seed pixel along the direction from the seed (the local 3x3 gradient at the seed
-    itself). The sign is ``coverage >= 0.5``. Then as :func:`encode`.
+    seeds. Each pixel takes its nearest seed ``s`` (exact Euclidean feature transform in the
+    output texel metric ``|S v|``, ``S = diag(h/H, w/W)``) and the distance
+    ``|S (p - s)| + edgedf(g, c_s) |g| / |S^-1 g|``: the seed's coverage places the edge inside
+    the (square) seed pixel across the normal ``g``, the direction from the seed mapped back to
+    source pixels (``S^T S (p - s)``; the local 3x3 gradient at the seed itself). Unequal
+    reductions of the two axes are measured exactly this way. The sign is
+    ``coverage >= 0.5``. Then as :func:`encode`.
 
     Args:
       coverage: (H, W) float in [0, 1] (values outside are clipped).
@@ -175,7 +192,9 @@ def _encode_coverage(c, spread, out, bits):
 
     gx = (at(-1, 1) + r2 * at(0, 1) + at(1, 1)) - (at(-1, -1) + r2 * at(0, -1) + at(1, -1))
     gy = (at(1, -1) + r2 * at(1, 0) + at(1, 1)) - (at(-1, -1) + r2 * at(-1, 0) + at(-1, 1))
-    dist, (rows, cols) = distance.feature_transform(~seeds, dtype=dt)
+    # distances in output texels: the nearest seed under the texel metric S = diag(sy, sx)
+    sy, sx = out[0] / h, out[1] / w
+    dist, (rows, cols) = distance.feature_transform(~seeds, sampling=(sy, sx), dtype=dt)
     any_seed = jnp.any(seeds)
     ii = jnp.arange(h, dtype=jnp.int32)[:, None]
     jj = jnp.arange(w, dtype=jnp.int32)[None, :]
@@ -184,14 +203,14 @@ def _encode_coverage(c, spread, out, bits):
     vy, vx = (ii - rows).astype(dt), (jj - cols).astype(dt)
     at_seed = (vy == 0) & (vx == 0)
     cs = c[rows, cols]
-    ex = jnp.where(at_seed, gx[rows, cols], vx)
-    ey = jnp.where(at_seed, gy[rows, cols], vy)
-    df = _edge_offset(ex, ey, cs)
-    far = jnp.asarray(4 * max(h, w), dt)
+    # the edge's normal in source pixels: the seed's gradient at the seed, elsewhere the
+    # texel-space direction S v mapped back, S^T S v (normals transform by S^T)
+    ex = jnp.where(at_seed, gx[rows, cols], (sx * sx) * vx)
+    ey = jnp.where(at_seed, gy[rows, cols], (sy * sy) * vy)
+    df = _edge_offset(ex, ey, cs) * _texel_scale(ex, ey, sy, sx)
+    far = jnp.asarray(4 * max(out), dt)
     base = jnp.where(any_seed, jnp.minimum(dist, far), far)
     sd = jnp.where(inside, base - df, -base - df)
-    sy, sx = out[0] / h, out[1] / w
-    sd = sd * jnp.asarray(math.sqrt(sy * sx), dt)
     limit = 2 * spread + 1
     d = _sample_centres(jnp.clip(sd, -limit, limit), out)
     return _to_texture(d, spread, bits)
@@ -213,8 +232,9 @@ def encode_shapes(
     channels (adjacent edges share one), each channel stores the signed distance to the
     *line* of its nearest edge, and :func:`render` takes the median, which keeps corners
     sharp where one channel rounds them (docs/references.md#signed-distance-fields). Circles give the same value in
-    all channels. Distances are in output texels (a square texture keeps art space
-    isotropic; circles need one). Then clamped to ``+-spread`` and quantised as
+    all channels. Distances are in output texels along every direction: on a non-square
+    texture the art is stretched onto the texel grid before measuring (polygons stay
+    polygons; circles need a square texture). Then clamped to ``+-spread`` and quantised as
     :func:`encode`.
 
     Args:
@@ -249,9 +269,16 @@ def encode_shapes(
 def _encode_shapes(shapes, spread, out, bits, channels, dt):
     h, w = out
     pts = _shapes.pixel_points(out, 1, dt)[:, :, 0]
-    scale = jnp.asarray(math.sqrt(h * w), dt)
+    # art space stretched to the texel grid's proportions (x by w / m, y by h / m), so that a
+    # distance there times m is in output texels along every direction; polygons stay
+    # polygons under the stretch (circles need a square texture, where it is the identity)
+    m = max(h, w)
+    if h != w:
+        k = jnp.asarray([[[w / m, h / m]]], dt)  # (1, 1, 2)
+        shapes = tuple(_shapes.stretched(s, k[0, 0]) for s in shapes)
+        pts = pts * k
     d = art.shape_distance(shapes, pts) if channels == 1 else art.msdf_distance(shapes, pts)
-    return _to_texture(d * scale, spread, bits)
+    return _to_texture(d * jnp.asarray(m, dt), spread, bits)
 
 
 def decode(values: jax.Array, *, spread: Any, combine: str | None = None) -> jax.Array:
