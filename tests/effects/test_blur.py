@@ -239,6 +239,26 @@ def test_downsampled_error_within_documented_bounds(rng, x64):
     assert np.abs(np.asarray(out) - np.asarray(ref)).max() < 0.035
 
 
+def test_downsampled_nearest_and_constant_borders_converge(rng, x64):
+    # the low-resolution image has one block more on each side, the block means of the border
+    # extension, so nearest replicates the edge pixel (it had replicated the edge block's mean:
+    # about 0.12 off at every sigma) and the outer half-blocks interpolate (constant: 0.0066)
+    noise = jnp.asarray(rng.random((128, 130, 2)))
+    odd = jnp.asarray(rng.random((37, 51)))
+    for mode in ("nearest", "constant"):
+        f = jax.jit(
+            lambda a, mode=mode: jnp.max(
+                jnp.abs(
+                    blur.gaussian_downsampled(a, 16.0, border=mode, cval=0.3)
+                    - blur.gaussian(a, 16.0, border=mode, cval=0.3)
+                )
+            )
+        )
+        assert float(f(noise)) < 0.004 and float(f(odd)) < 0.01, (mode, float(f(noise)), float(f(odd)))
+    g = jax.grad(lambda s: jnp.sum(blur.gaussian_downsampled(odd, s, border="nearest", radius=4) ** 2))(6.0)
+    assert np.isfinite(float(g)) and float(g) != 0
+
+
 # ---------------------------------------------------------------------------- transforms
 
 

@@ -12,7 +12,7 @@ import numpy as np
 from jax import lax
 
 from jaxfx import _checks, texture
-from jaxfx._numerics import compute_dtype
+from jaxfx._numerics import compute_dtype, materialize
 from jaxfx.effects.blur._kernels import GAUSSIAN_METHODS, SIGMA_FLOOR, check_sigma
 from jaxfx.effects.blur._passes import gaussian_passes
 from jaxfx.effects.blur._stencil import border_index, border_mode, check_cval, pixel_mask
@@ -71,6 +71,15 @@ def gaussian_downsampled(
     ``2 sigma`` of the bottom/right border (37 x 51 noise, ``sigma=8``): the extension there
     reflects about the padded edge, not the image's.
 
+    Borders: ``reflect`` and ``wrap`` extend the block averages exactly (the edge is a block
+    edge) when ``f`` divides the size. ``nearest`` and ``constant`` blur one block more on each
+    side, the block means of the full-resolution extension (the edge rows' and columns' means,
+    or ``cval``), so that the low-resolution mode continues it exactly and the outer half-blocks
+    upsample against a computed neighbour. ``mirror`` mirrors the block averages, one pixel
+    off the pixel-level mirror for ``f = 2``, and converges more slowly. Max error at the
+    borders of 256 x 262 noise (``factor=2``, ``sigma`` 8 / 32): ``reflect`` 0.0034 / 0.0001,
+    ``nearest`` 0.0047 / 0.0004, ``constant`` 0.0026 / 0.0001, ``mirror`` 0.0072 / 0.0007.
+
     Args:
       image: ``(H, W)`` or ``(H, W, C)`` floating image.
       sigma: real scalar > the floor above; traced is allowed with ``radius`` (a traced sigma
@@ -122,13 +131,48 @@ def gaussian_downsampled(
                 keep = jnp.asarray(pixel_mask(inside, 1, axis, x.ndim))
                 ext = jnp.where(keep, ext, jnp.asarray(cval).astype(dtype))
             x = jnp.concatenate([x, ext], axis=axis)
-    # box average: strided slices (no reduction over a small inner axis)
-    tail = x.shape[2:]
-    x = sum(lax.slice_in_dim(x, p, hl * f, stride=f, axis=0) for p in range(f))
-    x = x.reshape((hl, wl, f) + tail)
-    x = sum(lax.index_in_dim(x, p, axis=2, keepdims=False) for p in range(f))
-    low = x * jnp.asarray(1.0 / f**2, dtype)
+    # in a buffer of its own: fused into the blur, the box was recomputed for every tap (the
+    # reflect path at 1080p RGB, sigma 16, had taken 2x as long as with it)
+    low = materialize(_box(x, f, 0, 1) * jnp.asarray(1.0 / f**2, dtype))
     s_low_val = None if s_val is None else math.sqrt(s_val**2 - floor**2) / f
-    low = gaussian_passes(fn, low, s_low, s_low_val, radius, mode, method, cval, positive=True)
-    up = texture.resize(low, (hl * f, wl * f), filter="linear", wrap=_RESIZE_WRAP.get(mode, "clamp"))
+
+    def blur(a):
+        return gaussian_passes(fn, a, s_low, s_low_val, radius, mode, method, cval, positive=True)
+
+    if mode in ("nearest", "constant"):
+        # one block more on each side, the block means of the full-resolution extension: every
+        # block beyond it is the same (the edge pixel's line, or cval), so the low-resolution
+        # mode extends it exactly, and the upsampling of the outer half-blocks interpolates
+        # towards a computed block where it had clamped
+        up = texture.resize(blur(_edge_blocks(x, low, f, mode, cval)), ((hl + 2) * f, (wl + 2) * f))
+        return up[f : f + h, f : f + w].astype(out_dtype)
+    up = texture.resize(blur(low), (hl * f, wl * f), filter="linear", wrap=_RESIZE_WRAP.get(mode, "clamp"))
     return up[:h, :w].astype(out_dtype)
+
+
+def _box(x: jax.Array, f: int, *axes: int) -> jax.Array:
+    """Sums of ``f`` consecutive pixels along ``axes`` (0 and/or 1; sizes multiples of ``f``):
+    strided slices along rows, a reshape along columns (no reduction over a small inner axis)."""
+    for axis in axes:
+        n = x.shape[axis] // f
+        if axis == 0:
+            x = sum(lax.slice_in_dim(x, p, n * f, stride=f, axis=0) for p in range(f))
+        else:
+            x = x.reshape(x.shape[:1] + (n, f) + x.shape[2:])
+            x = sum(lax.index_in_dim(x, p, axis=2, keepdims=False) for p in range(f))
+    return x
+
+
+def _edge_blocks(x: jax.Array, low: jax.Array, f: int, mode: str, cval: Any) -> jax.Array:
+    """``low`` (block means of ``x``) with one block more on each side: the block means of
+    ``x`` extended by ``mode`` (``nearest``: the edge rows' and columns' block means and the
+    corner pixels; ``constant``: ``cval``)."""
+    pad = [(1, 1), (1, 1)] + [(0, 0)] * (low.ndim - 2)
+    if mode == "constant":
+        return jnp.pad(low, pad, constant_values=jnp.asarray(cval).astype(low.dtype))
+    inv = jnp.asarray(1.0 / f, low.dtype)
+    top, bottom = _box(x[:1], f, 1) * inv, _box(x[-1:], f, 1) * inv
+    left = jnp.concatenate([x[:1, :1], _box(x[:, :1], f, 0) * inv, x[-1:, :1]], axis=0)
+    right = jnp.concatenate([x[:1, -1:], _box(x[:, -1:], f, 0) * inv, x[-1:, -1:]], axis=0)
+    mid = jnp.concatenate([top, low, bottom], axis=0)
+    return jnp.concatenate([left, mid, right], axis=1)
