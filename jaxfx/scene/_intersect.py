@@ -77,9 +77,27 @@ def tiny_sqrt(dtype: Any) -> float:
 # --- intersection kernels: scalar (or per-ray) params, rays (C,); return t (finite), valid, aux ---
 
 
-def hit_sphere(g, o, d, tmin):
+def _sphere_scaled(g, o):
+    """The origin's offset from the centre and the radius divided by ``s``, a power of two near
+    the largest of them, and ``s``: the squares below then neither overflow nor underflow
+    (exact; the hit distances are scaled back by ``s``)."""
     cx, cy, cz, r = g[:4]
     f = (o[0] - cx, o[1] - cy, o[2] - cz)
+    m = jnp.maximum(jnp.maximum(jnp.abs(f[0]), jnp.abs(f[1])), jnp.maximum(jnp.abs(f[2]), jnp.abs(r)))
+    s = _numerics.pow2_scale(m)
+    inv = 1.0 / s
+    return (f[0] * inv, f[1] * inv, f[2] * inv), r * inv, s
+
+
+def hit_sphere(g, o, d, tmin, *, wide=False):
+    """``wide``: the offsets scaled first (:func:`_sphere_scaled`), for the winner's shading
+    (its derivatives overflowed for spheres of 1e-15); the search keeps the plain squares,
+    which cost nothing extra (the scaling in every ray-sphere test made AO 1.5-1.9x slower)."""
+    if wide:
+        f, r, s = _sphere_scaled(g, o)
+    else:
+        cx, cy, cz, r = g[:4]
+        f, s = (o[0] - cx, o[1] - cy, o[2] - cz), None
     b = dot3(f, d)
     h = (f[0] - b * d[0], f[1] - b * d[1], f[2] - b * d[2])
     disc = r * r - dot3(h, h)
@@ -90,6 +108,8 @@ def hit_sphere(g, o, d, tmin):
     qnz = q != 0
     tb = jnp.where(qnz, c / jnp.where(qnz, q, 1.0), 0.0)
     t0, t1 = jnp.minimum(q, tb), jnp.maximum(q, tb)
+    if s is not None:
+        t0, t1 = t0 * s, t1 * s
     t = jnp.where(t0 > tmin, t0, t1)
     return t, (disc >= 0) & (t > tmin), None
 
@@ -268,7 +288,8 @@ def any_hit_flat(geom: Geom, o, d, tmax, *, skip: tuple[str, ...] = (), accel=No
 def shade(kind, g, o, d, tmin, dtype):
     """Hit of the winning primitive of ``kind`` (params gathered per pixel, shape (C,)):
     returns t, unit outward world normal (3,) and uv (2,)."""
-    t, _, aux = hit_tri(g, o, d, tmin, wide=True) if kind == "tri" else HIT[kind](g, o, d, tmin)
+    wide = {"wide": True} if kind in ("tri", "sphere") else {}
+    t, _, aux = HIT[kind](g, o, d, tmin, **wide)
     p = tuple(o[i] + t * d[i] for i in range(3))
     # normals by unit3 (divided by the largest component first): normalize3's squares
     # underflow for a scene at 1e-10 and its rsqrt's derivative overflows well before

@@ -108,6 +108,35 @@ def test_triangles_at_any_scale_of_the_supported_range(scale):
     assert all(np.all(np.isfinite(g)) for g in _depth_grads(scene(scale)))
 
 
+@pytest.mark.parametrize("scale", [1e-15, 1e18])
+def test_spheres_at_the_ends_of_the_supported_range(scale):
+    # a sphere over a plane and its camera scaled: the same hits, depth x scale, and finite
+    # gradients of depth and normal (the winner's shading squares its offsets scaled by a power
+    # of two; the normal's derivatives had been NaN at 1e-15)
+    import equinox as eqx
+    import jax.numpy as jnp
+
+    from jaxfx.scene import sphere
+
+    def scene(s):
+        cam = {"eye": [0.3 * s, -4 * s, s], "target": [0, 0, 0.5 * s], "fov_y_deg": 45, "width": 8, "height": 8,
+               "near": 0.1 * s, "far": 100 * s}  # fmt: skip
+        return make_scene(cam, [sphere([0, 0, 0.5 * s], 1.2 * s), plane([0, 0, -0.5 * s], [0, 0, 1])])
+
+    def total(q):
+        gb = trace_gbuffer(q)
+        return jnp.sum(jnp.where(gb.mask, gb.depth, 0.0)) + jnp.sum(jnp.where(gb.mask, gb.normal[..., 0], 0.0))
+
+    ref, gb = trace_gbuffer(scene(1.0)), trace_gbuffer(scene(scale))
+    np.testing.assert_array_equal(gb.prim_id, ref.prim_id)
+    assert int(np.sum(np.asarray(ref.prim_id) == 0)) == 32
+    m = np.asarray(ref.mask)
+    np.testing.assert_allclose(np.asarray(gb.depth)[m] / scale, np.asarray(ref.depth)[m], rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(gb.normal)[m], np.asarray(ref.normal)[m], atol=1e-5)
+    grads = jax.tree.leaves(eqx.filter(eqx.filter_grad(total)(scene(scale)), eqx.is_inexact_array))
+    assert all(np.all(np.isfinite(g)) for g in grads)
+
+
 def test_mesh_edges_beyond_float32_are_a_scene_error():
     # each vertex finite in float32, an edge 4e38 long is not: a SceneError naming the field
     # (the BVH builder had failed with "build_bvh: lo and hi must be finite")
