@@ -131,6 +131,19 @@ def test_gaussian_equals_scipy_gaussian_filter(mode, shape, rng, x64):
             np.testing.assert_allclose(got, ref, atol=TOL[np.dtype(dtype)], rtol=0)
 
 
+def test_periodic_borders_equal_scipy_past_two_periods(rng, x64):
+    # sigma of 2 periods and more: scipy folds its 4-sigma-truncated kernel, whose cut leaves
+    # the weights up to 1e-5 off uniform (a 1 x 2 image at sigma 4.1: 0.49999426 / 0.50000574);
+    # the kernel is folded the same way (it had been taken as uniform)
+    x = rng.random((3, 7))
+    cases = [("reflect", 30.0), ("wrap", 1000.0), ("mirror", 1000.0)]
+    outs = jax.jit(lambda a: [blur.gaussian(a, s, border=m) for m, s in cases])(jnp.asarray(x))
+    for (m, s), got in zip(cases, outs, strict=True):
+        np.testing.assert_allclose(got, ndi.gaussian_filter(x, s, mode=m), atol=1e-12, rtol=0)
+    pair = np.array([[0.0, 1.0]])
+    np.testing.assert_allclose(blur.gaussian(jnp.asarray(pair), 4.1), ndi.gaussian_filter(pair, 4.1), atol=1e-12)
+
+
 def test_gl_aliases_and_the_mirror_name(rng):
     x = jnp.asarray(rng.random((9, 12)), jnp.float32)
     k, one = jnp.asarray([0.2, 0.5, 0.3]), jnp.ones(1)  # a cheap X-only filter reaches every border
@@ -427,7 +440,8 @@ def test_program_size_does_not_grow_with_the_radius():
     # the kernel is folded onto what a 6 x 5 image can tell apart: sigma 40 (r = 160) and
     # sigma 4000 (r = 16000) lower to programs of the same size (before: 4e4 unrolled taps)
     x = jnp.ones((6, 5))
-    sizes = [len(jax.jit(lambda a, s=s: blur.gaussian(a, s)).lower(x).as_text()) for s in (40.0, 4000.0)]
+    # (lines of the lowered program: the folded weights' printed digits may differ)
+    sizes = [jax.jit(lambda a, s=s: blur.gaussian(a, s)).lower(x).as_text().count("\n") for s in (40.0, 4000.0)]
     assert sizes[0] == sizes[1]
 
 

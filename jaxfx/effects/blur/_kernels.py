@@ -35,6 +35,9 @@ GAUSSIAN_METHODS = ("sampled", "integrated")
 SIGMA_FLOOR = 0.01
 # Above this radius a folded Gaussian's tails are summed in closed form, not tap by tap.
 _DIRECT_RADIUS = 2**22
+# a concrete sigma's periodic kernel folded tap by tap up to this radius (as scipy folds it;
+# about 0.1 s at trace time), uniform beyond
+_EXACT_FOLD_RADIUS = 2**16
 
 
 def check_kernel(fn: str, name: str, kernel: Any, dtype: Any) -> jax.Array:
@@ -159,11 +162,14 @@ def folded_gaussian(s: jax.Array, s_val: float | None, r: int, n: int, mode: str
     (:func:`fold`): equal in effect to :func:`gaussian_kernel`, with at most
     ``2 _fold_radius(n, mode) + 1`` taps.
 
-    Sums over the folded tails take O(r) time in one vectorised op up to ``_DIRECT_RADIUS``;
-    beyond it the periodic modes are uniform once ``sigma >= 2 P`` (by Poisson summation the
-    folded weights differ from ``1 / P`` by ``exp(-2 pi^2 sigma^2 / P^2) < 1e-34``: a huge
-    sigma gives the mean), and the ``nearest``/``constant`` tails are summed in closed form
-    (the normal CDF; the trapezoid rule for ``sampled``, exact to ``O(1 / sigma^2)``).
+    Sums over the folded tails take O(r) time in one vectorised op up to ``_DIRECT_RADIUS``.
+    A concrete sigma's periodic kernel is folded tap by tap, as scipy folds its truncated
+    kernel, up to ``_EXACT_FOLD_RADIUS``; beyond it it is uniform once ``sigma >= 2 P``: by
+    Poisson summation the untruncated folded weights differ from ``1 / P`` by
+    ``exp(-2 pi^2 sigma^2 / P^2) < 1e-34``, and the 4-sigma cut moves them by about one tail
+    tap, ``exp(-8) / (sigma sqrt(2 pi))``, under 1e-8 there; a huge sigma gives the mean.
+    The ``nearest``/``constant`` tails are summed in closed form (the normal CDF; the
+    trapezoid rule for ``sampled``, exact to ``O(1 / sigma^2)``).
     """
     big_r = _fold_radius(n, mode)
     if r <= big_r:
@@ -172,7 +178,7 @@ def folded_gaussian(s: jax.Array, s_val: float | None, r: int, n: int, mode: str
     period = {"reflect": 2 * n, "mirror": 2 * n - 2, "wrap": n}.get(mode)
     if big_r == 0:
         return jnp.ones((1,), s.dtype)
-    if period is not None and s_val is not None and s_val >= 2 * period:
+    if period is not None and s_val is not None and s_val >= 2 * period and r > _EXACT_FOLD_RADIUS:
         w = jnp.full((2 * big_r + 1,), 1.0 / period, s.dtype)
         if period % 2 == 0:
             w = w.at[0].set(0.5 / period).at[-1].set(0.5 / period)
