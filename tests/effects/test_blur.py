@@ -272,6 +272,21 @@ def test_downsampled_nearest_and_constant_borders_converge(rng, x64):
     assert np.isfinite(float(g)) and float(g) != 0
 
 
+def test_downsampled_mirror_and_odd_sizes_converge(rng, x64):
+    # mirror, and reflect / wrap on sizes the factor does not divide, extend their edge strips
+    # at full resolution (mirror had been one pixel off at the block level, odd sizes
+    # reflected about the padded edge): old errors 0.0032 / 0.0058 / 0.0098
+    img = jnp.asarray(rng.random((128, 130, 2)))
+    odd = jnp.asarray(rng.random((97, 99)))
+    for a, mode, f, s, bound in ((img, "mirror", 2, 16.0, 0.001), (odd, "reflect", 4, 16.0, 0.002),
+                                 (odd, "mirror", 2, 8.0, 0.004)):  # fmt: skip
+        e = jax.jit(lambda a, s=s, f=f, m=mode: jnp.max(jnp.abs(blur.gaussian_downsampled(a, s, factor=f, border=m)
+                                                               - blur.gaussian(a, s, border=m))))  # fmt: skip
+        assert float(e(a)) < bound, (mode, f, float(e(a)))
+    g = jax.jit(jax.grad(lambda t: jnp.sum(blur.gaussian_downsampled(odd, t, border="mirror", radius=4) ** 2)))(6.0)
+    assert np.isfinite(float(g)) and float(g) != 0
+
+
 # ---------------------------------------------------------------------------- transforms
 
 

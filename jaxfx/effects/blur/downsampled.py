@@ -67,18 +67,20 @@ def gaussian_downsampled(
     ``sigma=2``: max 0.044, RMS 0.011; ``sigma=4``: max 0.010, RMS 0.0028; ``sigma=8``: max
     0.0020, RMS 0.0006. A unit step edge: max 0.015 / 0.0037 / 0.0009 for ``sigma`` 2 / 4 / 8.
     Smooth content (wavelength 8 sigma): max 0.0071 / 0.0009 / 0.0001. So it pays from
-    ``sigma`` about 4 on. Sizes that ``factor`` does not divide are off by up to 0.03 within
-    ``2 sigma`` of the bottom/right border (37 x 51 noise, ``sigma=8``): the extension there
-    reflects about the padded edge, not the image's.
+    ``sigma`` about 4 on.
 
-    Borders: ``reflect`` and ``wrap`` extend the block averages exactly (the edge is a block
-    edge) when ``f`` divides the size. ``nearest`` and ``constant`` blur one block more on each
-    side, the block means of the full-resolution extension (the edge rows' and columns' means,
-    or ``cval``), so that the low-resolution mode continues it exactly and the outer half-blocks
-    upsample against a computed neighbour. ``mirror`` mirrors the block averages, one pixel
-    off the pixel-level mirror for ``f = 2``, and converges more slowly. Max error at the
-    borders of 256 x 262 noise (``factor=2``, ``sigma`` 8 / 32): ``reflect`` 0.0034 / 0.0001,
-    ``nearest`` 0.0047 / 0.0004, ``constant`` 0.0026 / 0.0001, ``mirror`` 0.0072 / 0.0007.
+    Borders, so that every mode converges like the interior: ``reflect`` and ``wrap`` extend
+    the block averages exactly (the edge is a block edge) when ``f`` divides the size.
+    ``nearest`` and ``constant`` blur one block more on each side, the block means of the
+    full-resolution extension (the edge rows' and columns' means, or ``cval``): the
+    low-resolution mode continues it exactly and the outer half-blocks upsample against a
+    computed neighbour. ``mirror``, and ``reflect`` / ``wrap`` on a size ``f`` does not divide,
+    have no block-level equivalent: their edge strips are extended at full resolution as far
+    as the low-resolution taps and the upsampling reach, ``(radius + 1) f`` pixels (when that
+    is at most the image's smaller side; beyond it the block averages are extended by the
+    mode). Max error of 256 x 262 noise (``factor=2``, ``sigma`` 8 / 32): 0.0026-0.0047 /
+    0.0001-0.0004 for every mode; 37 x 51 noise at ``sigma=8``: 0.0018-0.0029 (the odd size's
+    reflection about a padded edge had read 0.03).
 
     Args:
       image: ``(H, W)`` or ``(H, W, C)`` floating image.
@@ -122,6 +124,19 @@ def gaussian_downsampled(
     radius = _checks.check_positive_int(fn, "radius", radius)
     h, w = image.shape[:2]
     hl, wl = -(-h // f), -(-w // f)
+    s_low_val = None if s_val is None else math.sqrt(s_val**2 - floor**2) / f
+
+    def blur(a, m=mode):
+        return gaussian_passes(fn, a, s_low, s_low_val, radius, m, method, cval, positive=True)
+
+    margin = (radius + 1) * f  # full-res pixels the low-res taps and the upsampling reach
+    if (mode == "mirror" or (mode in ("reflect", "wrap") and (h % f or w % f))) and margin <= min(h, w):
+        # no block-level mode continues these extensions (mirror's is one pixel off the blocks,
+        # an edge inside a block has none): the image extended at full resolution as far as the
+        # low-res kernel and the upsampling reach, blurred there, cropped
+        low = materialize(_extended_blocks(image, f, margin, mode, cval))
+        up = texture.resize(blur(low, "nearest"), (low.shape[0] * f, low.shape[1] * f))
+        return up[margin : margin + h, margin : margin + w].astype(out_dtype)
     x = image
     for axis, n, n_pad in ((0, h, hl * f), (1, w, wl * f)):
         if n_pad > n:  # extend with the border mode up to a multiple of f
@@ -134,10 +149,6 @@ def gaussian_downsampled(
     # in a buffer of its own: fused into the blur, the box was recomputed for every tap (the
     # reflect path at 1080p RGB, sigma 16, had taken 2x as long as with it)
     low = materialize(_box(x, f, 0, 1) * jnp.asarray(1.0 / f**2, dtype))
-    s_low_val = None if s_val is None else math.sqrt(s_val**2 - floor**2) / f
-
-    def blur(a):
-        return gaussian_passes(fn, a, s_low, s_low_val, radius, mode, method, cval, positive=True)
 
     if mode in ("nearest", "constant"):
         # one block more on each side, the block means of the full-resolution extension: every
@@ -148,6 +159,39 @@ def gaussian_downsampled(
         return up[f : f + h, f : f + w].astype(out_dtype)
     up = texture.resize(blur(low), (hl * f, wl * f), filter="linear", wrap=_RESIZE_WRAP.get(mode, "clamp"))
     return up[:h, :w].astype(out_dtype)
+
+
+def _extended_blocks(x: jax.Array, f: int, margin: int, mode: str, cval: Any) -> jax.Array:
+    """Block means of ``x`` extended by ``mode`` (scipy's semantics) by ``margin`` pixels (a
+    multiple of ``f``) before each axis and, after it, up to a multiple of ``f`` and
+    ``margin`` more. Only the edge strips are extended at full resolution; the whole blocks
+    inside are averaged where they lie (an extension of the whole image, a copy fused into the
+    box, had made the blur 1.6x slower)."""
+    h, w = x.shape[:2]
+
+    def pieces(n: int) -> list[tuple[int, int]]:
+        inner = n - n % f
+        return [(-margin, 0), (0, inner), (inner, -(-n // f) * f + margin)]
+
+    def take(a, lo, hi, axis, n):
+        if 0 <= lo and hi <= n:
+            return lax.slice_in_dim(a, lo, hi, axis=axis)
+        idx, inside = border_index(np.arange(lo, hi), n, mode)
+        out = jnp.take(a, jnp.asarray(idx, jnp.int32), axis=axis, mode="clip")
+        if not inside.all():
+            keep = jnp.asarray(pixel_mask(inside, 1, axis, a.ndim))
+            out = jnp.where(keep, out, jnp.asarray(cval).astype(a.dtype))
+        return out
+
+    rows = []
+    for r0, r1 in pieces(h):
+        if r1 <= r0:
+            continue
+        band = take(x, r0, r1, 0, h)
+        cols = [_box(take(band, c0, c1, 1, w), f, 0, 1) for c0, c1 in pieces(w) if c1 > c0]
+        rows.append(jnp.concatenate(cols, axis=1) if len(cols) > 1 else cols[0])
+    low = jnp.concatenate(rows, axis=0) if len(rows) > 1 else rows[0]
+    return low * jnp.asarray(1.0 / f**2, x.dtype)
 
 
 def _box(x: jax.Array, f: int, *axes: int) -> jax.Array:
