@@ -148,8 +148,11 @@ def octahedral_encode(n: jax.Array) -> jax.Array:
     n = jnp.asarray(n)
     out_dtype = n.dtype
     n = n.astype(compute_dtype(out_dtype))
-    n = safe_divide_wide(n, jnp.max(jnp.abs(n), axis=-1, keepdims=True))  # no overflow in the L1 sum
-    l1 = jnp.sum(jnp.abs(n), axis=-1)
+    a = jnp.abs(n)  # on planes, not reductions over the trailing axis of 3 (as octahedral_decode)
+    big = jnp.maximum(jnp.maximum(a[..., 0], a[..., 1]), a[..., 2])
+    n = safe_divide_wide(n, big[..., None])  # no overflow in the L1 sum
+    a = jnp.abs(n)
+    l1 = a[..., 0] + a[..., 1] + a[..., 2]
     x = safe_divide(n[..., 0], l1)
     y = safe_divide(n[..., 1], l1)
     fold = n[..., 2] < 0
@@ -185,8 +188,10 @@ def octahedral_decode(e: jax.Array) -> jax.Array:
         jnp.where(fold, (1.0 - jnp.abs(y)) * _sign(x), x),
         jnp.where(fold, (1.0 - jnp.abs(x)) * _sign(y), y),
     )
-    v = jnp.stack([x, y, z], axis=-1)
-    return (v * jax.lax.rsqrt(jnp.sum(v * v, axis=-1, keepdims=True))).astype(out_dtype)  # |v|^2 >= 1/3
+    # on planes: a sum over a trailing axis of 3 compiles to a slow library fusion on XLA:CPU
+    # (docs/performance.md#planes-not-channels)
+    inv = jax.lax.rsqrt(x * x + y * y + z * z)  # |v|^2 >= 1/3
+    return jnp.stack([x * inv, y * inv, z * inv], axis=-1).astype(out_dtype)
 
 
 def pack_normal_depth(normal: jax.Array, depth: jax.Array, *, bits: int | None = None) -> jax.Array:

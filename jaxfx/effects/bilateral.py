@@ -482,7 +482,9 @@ def _pad_to(x: jax.Array, rows: int, cols: int, fill: float) -> jax.Array:
 def _box_normals(n: jax.Array, valid: jax.Array) -> jax.Array:
     """Unit mean of the valid normals of each 2x2 block (planar, even sizes); 0 if none."""
     m = jnp.where(valid, n, jnp.zeros((), n.dtype))
-    s = m[:, 0::2, 0::2] + m[:, 0::2, 1::2] + m[:, 1::2, 0::2] + m[:, 1::2, 1::2]
+    # the block sums in a buffer of their own: fused into their consumers, the masked normals
+    # were written out at full resolution and the sums recomputed for every output channel
+    s = _numerics.materialize(m[:, 0::2, 0::2] + m[:, 0::2, 1::2] + m[:, 1::2, 0::2] + m[:, 1::2, 1::2])
     norm2 = _dot3(s, s)
     ok = norm2 > 0
     return jnp.where(ok, s * lax.rsqrt(jnp.where(ok, norm2, jnp.ones((), s.dtype))), jnp.zeros((), s.dtype))
@@ -557,13 +559,19 @@ def joint_upsample(
     v = _planes(low_values)
     near = jnp.pad(v, ((0, 0), (0, hc - hl), (0, wc - wl)), mode="edge")  # the fallback sample
     pad = ((0, 0), (big_r, big_r), (big_r, big_r))
+    # the guide depth in a buffer of its own before the padding (as _separable_bilateral's
+    # guides): fused into the pad's loop over every output element it ran at 3 ns an element
     z_l = jnp.pad(
-        _pad_to(_guide_depth(jnp.asarray(low_depth).astype(dtype))[None], hc, wc, _FAR), pad, constant_values=_FAR
+        _pad_to(_numerics.materialize(_guide_depth(jnp.asarray(low_depth).astype(dtype)))[None], hc, wc, _FAR),
+        pad,
+        constant_values=_FAR,
     )
     v_sky_zero = jnp.where(_guide_depth(jnp.asarray(low_depth).astype(dtype))[None] < _FAR, v, jnp.zeros((), dtype))
     v_sky_zero, scale = _scaled_values(v_sky_zero)
     v_l = jnp.pad(_pad_to(v_sky_zero, hc, wc, 0.0), pad)  # low-res sky values reach no one
     z_h = _pad_to(_guide_depth(jnp.asarray(high_depth).astype(dtype))[None], 2 * hc, 2 * wc, _FAR)
+    if high_normals is not None:  # read by the phase split and, 12 times a block, by the box normals
+        z_h = _numerics.materialize(z_h)
     n_h = n_l = None
     if high_normals is not None:
         n_h = _pad_to(high_normals, 2 * hc, 2 * wc, 0.0)

@@ -10,6 +10,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax import lax
 
 from jaxfx import _checks
 from jaxfx._numerics import compute_dtype, quad_differences
@@ -64,8 +65,12 @@ def _box_axis(x: jax.Array, axis: int, n_out: int) -> jax.Array:
     if n_in == n_out:
         return x
     if n_in == 2 * n_out:
-        shape = x.shape[:axis] + (n_out, 2) + x.shape[axis + 1 :]
-        return jnp.mean(x.reshape(shape), axis=axis + 1)
+        # two strided slices, not a mean over a reshaped axis of 2: that reduction compiled to
+        # a library ("ynn") fusion at 4-8 ns an element (docs/performance.md#texture-sampling);
+        # (a + b) * 0.5 is (a + b) / 2 bit for bit
+        even = lax.slice_in_dim(x, 0, n_in, stride=2, axis=axis)
+        odd = lax.slice_in_dim(x, 1, n_in, stride=2, axis=axis)
+        return (even + odd) * jnp.asarray(0.5, x.dtype)
     k = np.arange(n_out)
     start, end = k * n_in / n_out, (k + 1) * n_in / n_out
     acc = None
