@@ -268,7 +268,7 @@ def test_downsampled_nearest_and_constant_borders_converge(rng, x64):
             )
         )
         assert float(f(noise)) < 0.004 and float(f(odd)) < 0.01, (mode, float(f(noise)), float(f(odd)))
-    g = jax.grad(lambda s: jnp.sum(blur.gaussian_downsampled(odd, s, border="nearest", radius=4) ** 2))(6.0)
+    g = jax.jit(jax.grad(lambda s: jnp.sum(blur.gaussian_downsampled(odd, s, border="nearest", radius=4) ** 2)))(6.0)
     assert np.isfinite(float(g)) and float(g) != 0
 
 
