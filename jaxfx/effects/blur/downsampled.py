@@ -140,12 +140,7 @@ def gaussian_downsampled(
     x = image
     for axis, n, n_pad in ((0, h, hl * f), (1, w, wl * f)):
         if n_pad > n:  # extend with the border mode up to a multiple of f
-            idx, inside = border_index(np.arange(n, n_pad), n, mode)
-            ext = jnp.take(x, jnp.asarray(idx, jnp.int32), axis=axis, mode="clip")
-            if not inside.all():
-                keep = jnp.asarray(pixel_mask(inside, 1, axis, x.ndim))
-                ext = jnp.where(keep, ext, jnp.asarray(cval).astype(dtype))
-            x = jnp.concatenate([x, ext], axis=axis)
+            x = jnp.concatenate([x, _border_pixels(x, n, n_pad, axis, mode, cval)], axis=axis)
     # in a buffer of its own: fused into the blur, the box was recomputed for every tap (the
     # reflect path at 1080p RGB, sigma 16, had taken 2x as long as with it)
     low = materialize(_box(x, f, 0, 1) * jnp.asarray(1.0 / f**2, dtype))
@@ -173,25 +168,28 @@ def _extended_blocks(x: jax.Array, f: int, margin: int, mode: str, cval: Any) ->
         inner = n - n % f
         return [(-margin, 0), (0, inner), (inner, -(-n // f) * f + margin)]
 
-    def take(a, lo, hi, axis, n):
-        if 0 <= lo and hi <= n:
-            return lax.slice_in_dim(a, lo, hi, axis=axis)
-        idx, inside = border_index(np.arange(lo, hi), n, mode)
-        out = jnp.take(a, jnp.asarray(idx, jnp.int32), axis=axis, mode="clip")
-        if not inside.all():
-            keep = jnp.asarray(pixel_mask(inside, 1, axis, a.ndim))
-            out = jnp.where(keep, out, jnp.asarray(cval).astype(a.dtype))
-        return out
-
     rows = []
     for r0, r1 in pieces(h):
         if r1 <= r0:
             continue
-        band = take(x, r0, r1, 0, h)
-        cols = [_box(take(band, c0, c1, 1, w), f, 0, 1) for c0, c1 in pieces(w) if c1 > c0]
+        band = _border_pixels(x, r0, r1, 0, mode, cval)
+        cols = [_box(_border_pixels(band, c0, c1, 1, mode, cval), f, 0, 1) for c0, c1 in pieces(w) if c1 > c0]
         rows.append(jnp.concatenate(cols, axis=1) if len(cols) > 1 else cols[0])
     low = jnp.concatenate(rows, axis=0) if len(rows) > 1 else rows[0]
     return low * jnp.asarray(1.0 / f**2, x.dtype)
+
+
+def _border_pixels(a: jax.Array, lo: int, hi: int, axis: int, mode: str, cval: Any) -> jax.Array:
+    """Pixels ``lo .. hi - 1`` of ``a`` along ``axis``, those outside extended by ``mode``."""
+    n = a.shape[axis]
+    if 0 <= lo and hi <= n:
+        return lax.slice_in_dim(a, lo, hi, axis=axis)
+    idx, inside = border_index(np.arange(lo, hi), n, mode)
+    out = jnp.take(a, jnp.asarray(idx, jnp.int32), axis=axis, mode="clip")
+    if not inside.all():
+        keep = jnp.asarray(pixel_mask(inside, 1, axis, a.ndim))
+        out = jnp.where(keep, out, jnp.asarray(cval).astype(a.dtype))
+    return out
 
 
 def _box(x: jax.Array, f: int, *axes: int) -> jax.Array:
