@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxfx import _checks
-from jaxfx._numerics import compute_dtype, cross3, dot3, normalize3, safe_divide_wide, unit3
+from jaxfx._numerics import compute_dtype, cross3, dot3, materialize, normalize3, safe_divide_wide, unit3
 from jaxfx.texture import uv_grid
 
 __all__ = [
@@ -306,6 +306,13 @@ def _basis(camera: Camera, dtype: Any) -> jax.Array:
     return jnp.stack([cam.right, cam.up, -cam.forward])
 
 
+def _times(v: jax.Array, m: jax.Array) -> jax.Array:
+    """``v @ m`` for vectors ``v`` (..., 3) and a 3 x 3 ``m``, as sums of planes: XLA:CPU's dot
+    with an inner size of 3 ran 7-10x slower at 1080p (docs/performance.md#planes-not-channels)."""
+    x, y, z = v[..., 0], v[..., 1], v[..., 2]
+    return jnp.stack([x * m[0, k] + y * m[1, k] + z * m[2, k] for k in range(3)], axis=-1)
+
+
 def _rows(v: jax.Array, like: jax.Array) -> jax.Array:
     """``v`` (k,) reshaped to broadcast against ``like`` (..., k) (explicit rank, no promotion)."""
     return jnp.asarray(v, like.dtype).reshape((1,) * (like.ndim - 1) + v.shape)
@@ -342,7 +349,7 @@ def world_to_view_direction(camera: Camera, v: jax.Array) -> jax.Array:
       ValueError: no trailing axis of size 3; TypeError: camera not a Camera, non-floating v.
     """
     v, dt = _half_in(_check_points("world_to_view_direction", "v", v, camera))
-    return (v @ _basis(camera, v.dtype).T).astype(dt)
+    return _times(v, _basis(camera, v.dtype).T).astype(dt)
 
 
 def view_to_world_direction(camera: Camera, v: jax.Array) -> jax.Array:
@@ -356,7 +363,7 @@ def view_to_world_direction(camera: Camera, v: jax.Array) -> jax.Array:
       ValueError: no trailing axis of size 3; TypeError: camera not a Camera, non-floating v.
     """
     v, dt = _half_in(_check_points("view_to_world_direction", "v", v, camera))
-    return (v @ _basis(camera, v.dtype)).astype(dt)
+    return _times(v, _basis(camera, v.dtype)).astype(dt)
 
 
 def world_to_view(camera: Camera, points: jax.Array) -> jax.Array:
@@ -370,7 +377,7 @@ def world_to_view(camera: Camera, points: jax.Array) -> jax.Array:
       ValueError: no trailing axis of size 3; TypeError: camera not a Camera, non-floating points.
     """
     p, dt = _half_in(_check_points("world_to_view", "points", points, camera))
-    return ((p - _rows(camera.eye, p)) @ _basis(camera, p.dtype).T).astype(dt)
+    return _times(p - _rows(camera.eye, p), _basis(camera, p.dtype).T).astype(dt)
 
 
 def view_to_world(camera: Camera, points: jax.Array) -> jax.Array:
@@ -384,7 +391,7 @@ def view_to_world(camera: Camera, points: jax.Array) -> jax.Array:
       ValueError: no trailing axis of size 3; TypeError: camera not a Camera, non-floating points.
     """
     p, dt = _half_in(_check_points("view_to_world", "points", points, camera))
-    return (p @ _basis(camera, p.dtype) + _rows(camera.eye, p)).astype(dt)
+    return (_times(p, _basis(camera, p.dtype)) + _rows(camera.eye, p)).astype(dt)
 
 
 def project(camera: Camera, points: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -589,13 +596,14 @@ def normals_from_depth(camera: Camera, depth: jax.Array) -> jax.Array:
     out_dtype = depth.dtype
     depth = depth.astype(compute_dtype(out_dtype))
     valid = jnp.isfinite(depth) & (depth > 0)
-    p = jnp.moveaxis(_view_position(camera, depth), -1, 0)  # (3, H, W) planes
+    # (3, H, W) planes, in a buffer of their own: read by both one-sided differences' shifts
+    p = materialize(jnp.moveaxis(_view_position(camera, depth), -1, 0))
     ux, ok_x = _direction(_one_sided(p, valid, axis=1))  # along columns
     uy, ok_y = _direction(_one_sided(p, valid, axis=0))  # along rows (downwards on screen)
     n, ok_n = normalize3(cross3(uy, ux), floor=jnp.finfo(depth.dtype).tiny)
     ok = valid & ok_x & ok_y & ok_n
     # camera at the origin: faces it when n . p <= 0; p / |p|_inf keeps the dot finite
-    scale = jnp.max(jnp.abs(p), axis=0)
+    scale = jnp.maximum(jnp.maximum(jnp.abs(p[0]), jnp.abs(p[1])), jnp.abs(p[2]))  # planes, not a max over 3
     q = tuple(safe_divide_wide(p[i], scale) for i in range(3))
     facing = dot3(n, q) <= 0
     sign = jnp.where(facing, jnp.ones((), depth.dtype), -jnp.ones((), depth.dtype))
