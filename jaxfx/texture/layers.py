@@ -235,8 +235,18 @@ def _sample_layers(pyramids, scales, filters, wraps, layer, uv, *, dtype):
         i = k * lmax + l
         return _lookup(hs, i), _lookup(ws, i), _lookup(row0, i)
 
-    scale = jnp.stack([jnp.asarray(s, dtype).reshape(2) for s in scales])[k]  # (H, W, 2)
-    uv_s = uv.astype(dtype) * scale
+    # each pixel's scale as two planes of selects over the K textures, not a gather of a
+    # stacked (K, 2) table into an (H, W, 2) array (the same values)
+    sc = [jnp.asarray(s, dtype).reshape(2) for s in scales]
+
+    def scale_plane(c):
+        out = jnp.broadcast_to(sc[0][c], k.shape)
+        for i in range(1, K):
+            out = jnp.where(k == i, sc[i][c], out)
+        return out
+
+    su, sv = scale_plane(0), scale_plane(1)
+    uvd = uv.astype(dtype)
     # level of detail: quad differences of uv times the pixel's scale (a quad may straddle
     # two primitives; each pixel takes its own texture's scale, as the per-texture pass does)
     # the quad differences in buffers of their own: fused with the per-pixel scale and sizes,
@@ -245,15 +255,14 @@ def _sample_layers(pyramids, scales, filters, wraps, layer, uv, *, dtype):
     ddx, ddy = _numerics.materialize(uv_derivatives_quad(uv.astype(dtype)))
     h0, w0, _ = level(0, k)
     lod = _taps.lod_planes(
-        ddx[..., 0] * scale[..., 0],
-        ddx[..., 1] * scale[..., 1],
-        ddy[..., 0] * scale[..., 0],
-        ddy[..., 1] * scale[..., 1],
+        ddx[..., 0] * su,
+        ddx[..., 1] * sv,
+        ddy[..., 0] * su,
+        ddy[..., 1] * sv,
         w0.astype(dtype),
         h0.astype(dtype),
     )
-    uv_s, lod = _numerics.materialize((uv_s, lod))
-    u, v = uv_s[..., 0], uv_s[..., 1]
+    u, v, lod = _numerics.materialize((uvd[..., 0] * su, uvd[..., 1] * sv, lod))
     one = jnp.asarray(1.0, dtype)
 
     def coords(l, shift, u, v, k):
