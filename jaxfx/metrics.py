@@ -26,6 +26,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax import lax
 
 from jaxfx import _numerics, distance
 
@@ -79,15 +80,32 @@ def _mean(x: jax.Array, w: jax.Array | None) -> jax.Array:
     return jnp.where(ok, jnp.sum(xw) / jnp.where(ok, total, jnp.ones_like(total)), jnp.zeros_like(total))
 
 
-def _scaled_errors(e: jax.Array, w: jax.Array | None) -> tuple[jax.Array, jax.Array]:
-    """``(e / m, m)`` with ``m`` the power of two at or below the largest ``|e|`` where the
-    weights are > 0 (1 where there is none or it is 0), so that ``mean((e / m)^2) m^2``
-    neither overflows (errors of 1e20 in float32) nor underflows (1e-25) in the squares. ``m``
-    is a constant of the derivative: the scaled forms are homogeneous, so their gradients are
-    the unscaled ones."""
+def _scaled_mse(pred: jax.Array, target: jax.Array, w: jax.Array | None) -> tuple[jax.Array, jax.Array]:
+    """``(ms, m)`` with the mean square error ``ms m^2``: ``m`` the power of two at or below
+    the largest ``|pred - target|`` where the weights are > 0 (1 where there is none or it is
+    0), so that ``ms`` neither overflows (errors of 1e20 in float32) nor underflows (1e-25).
+    ``m`` is a constant of the derivative: the scaled forms are homogeneous, so their gradients
+    are the unscaled ones.
+
+    Where ``m`` lies in ``[2^-40, 2^40]`` the plain squares are safe and ``ms`` is their mean
+    over ``m^2`` (the same value: ``e / m`` is exact). A ``lax.cond`` picks that branch, whose
+    reduction reads ``pred`` and ``target`` themselves: the squares of ``e / m`` with a traced
+    ``m`` compiled to a loop that wrote them out before XLA's reduction, 10x the time of the
+    plain sum at 1080p RGB."""
+    e = pred - target
     a = jnp.abs(e) if w is None else jnp.where(w > 0, jnp.abs(e), jnp.zeros_like(e))
     m = _numerics.pow2_scale(jnp.max(a) if a.size else jnp.zeros((), e.dtype))
-    return e / m, m
+
+    def plain(p, t, w):
+        d = p - t
+        return _mean(d * d, w) / (m * m)
+
+    def scaled(p, t, w):
+        u = (p - t) / m
+        return _mean(u * u, w)
+
+    fast = (m >= 2.0**-40) & (m <= 2.0**40)
+    return lax.cond(fast, plain, scaled, pred, target, w), m
 
 
 def _check_positive_scalar(fn: str, name: str, value: Any) -> None:
@@ -116,8 +134,8 @@ def rmse(pred: jax.Array, target: jax.Array, mask: jax.Array | None = None) -> j
       ValueError: ``target`` or ``mask`` of the wrong shape.
     """
     pred, target, w, out = _prepare("rmse", pred, target, mask)
-    u, m = _scaled_errors(pred - target, w)
-    return (m * _numerics.safe_sqrt(_mean(u * u, w))).astype(out)
+    ms, m = _scaled_mse(pred, target, w)
+    return (m * _numerics.safe_sqrt(ms)).astype(out)
 
 
 def mae(pred: jax.Array, target: jax.Array, mask: jax.Array | None = None) -> jax.Array:
@@ -151,8 +169,7 @@ def psnr(pred: jax.Array, target: jax.Array, mask: jax.Array | None = None, *, d
     fn = "psnr"
     pred, target, w, out = _prepare(fn, pred, target, mask)
     _check_positive_scalar(fn, "data_range", data_range)
-    u, m = _scaled_errors(pred - target, w)
-    ms = _mean(u * u, w)  # the MSE over m^2
+    ms, m = _scaled_mse(pred, target, w)  # the MSE over m^2
     r = jnp.asarray(data_range, pred.dtype)
     ok = ms > 0
     # 20 log10(r / m) - 10 log10(ms): no r^2 or e^2 to overflow (data_range or errors of 1e20 in float32)
