@@ -142,14 +142,15 @@ def unit3(v: Vec3) -> tuple[Vec3, jax.Array]:
     not ``ok``. Each component is divided by the largest ``|component|`` first
     (:func:`safe_divide_wide`), so every square stays in range (1e-30 and 1e38 give the same
     direction; subnormal components read as 0 on XLA:CPU)."""
-    s, ok = _scaled3(v)
+    s, ok = scaled3(v)
     u, _ = normalize3(s)
     return u, ok
 
 
-def _scaled3(v: Vec3) -> tuple[Vec3, jax.Array]:
+def scaled3(v: Vec3) -> tuple[Vec3, jax.Array]:
     """``(v / max_i |v_i|, ok)`` with ``ok = max_i |v_i| > 0``: :func:`unit3`'s first step,
-    ``|scaled|^2`` in [1, 3] where ``ok`` (0 elsewhere)."""
+    ``|scaled|^2`` in [1, 3] where ``ok`` (0 elsewhere); for sums and dots of components that
+    must stay finite at any scale."""
     m = jnp.maximum(jnp.maximum(jnp.abs(v[0]), jnp.abs(v[1])), jnp.abs(v[2]))
     return tuple(safe_divide_wide(c, m) for c in v), m > 0
 
@@ -164,7 +165,7 @@ def unit3_or_up(v: Vec3, bad: jax.Array | None = None) -> Vec3:
     three the length (the largest component, six divisions, a root) ran three times; the
     same values (docs/performance.md#the-whole-frame)."""
     finite = jnp.isfinite(v[0]) & jnp.isfinite(v[1]) & jnp.isfinite(v[2])
-    s, ok = _scaled3(tuple(jnp.where(finite, c, 0.0) for c in v))  # a non-finite component zeroes v
+    s, ok = scaled3(tuple(jnp.where(finite, c, 0.0) for c in v))  # a non-finite component zeroes v
     inv, _ = safe_rsqrt(dot3(s, s))  # normalize3's factor, kept apart
     keep = ok if bad is None else ok & ~bad
     inv, keep = materialize((inv, keep))

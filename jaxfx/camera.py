@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxfx import _checks
-from jaxfx._numerics import compute_dtype, cross3, dot3, materialize, normalize3, safe_divide_wide, unit3
+from jaxfx._numerics import compute_dtype, cross3, dot3, materialize, normalize3, scaled3, unit3
 from jaxfx.texture import uv_grid
 
 __all__ = [
@@ -309,8 +309,8 @@ def _basis(camera: Camera, dtype: Any) -> jax.Array:
 def _times(v: jax.Array, m: jax.Array) -> jax.Array:
     """``v @ m`` for vectors ``v`` (..., 3) and a 3 x 3 ``m``, as sums of planes: XLA:CPU's dot
     with an inner size of 3 ran 7-10x slower at 1080p (docs/performance.md#planes-not-channels)."""
-    x, y, z = v[..., 0], v[..., 1], v[..., 2]
-    return jnp.stack([x * m[0, k] + y * m[1, k] + z * m[2, k] for k in range(3)], axis=-1)
+    planes = (v[..., 0], v[..., 1], v[..., 2])
+    return jnp.stack([dot3(planes, (m[0, k], m[1, k], m[2, k])) for k in range(3)], axis=-1)
 
 
 def _rows(v: jax.Array, like: jax.Array) -> jax.Array:
@@ -603,8 +603,7 @@ def normals_from_depth(camera: Camera, depth: jax.Array) -> jax.Array:
     n, ok_n = normalize3(cross3(uy, ux), floor=jnp.finfo(depth.dtype).tiny)
     ok = valid & ok_x & ok_y & ok_n
     # camera at the origin: faces it when n . p <= 0; p / |p|_inf keeps the dot finite
-    scale = jnp.maximum(jnp.maximum(jnp.abs(p[0]), jnp.abs(p[1])), jnp.abs(p[2]))  # planes, not a max over 3
-    q = tuple(safe_divide_wide(p[i], scale) for i in range(3))
+    q, _ = scaled3(tuple(p))
     facing = dot3(n, q) <= 0
     sign = jnp.where(facing, jnp.ones((), depth.dtype), -jnp.ones((), depth.dtype))
     back = (0.0, 0.0, 1.0)

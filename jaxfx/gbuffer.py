@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxfx import _checks
-from jaxfx._numerics import compute_dtype, safe_divide, safe_divide_wide
+from jaxfx._numerics import compute_dtype, safe_divide, scaled3
 
 __all__ = [
     "GBuffer",
@@ -148,14 +148,13 @@ def octahedral_encode(n: jax.Array) -> jax.Array:
     n = jnp.asarray(n)
     out_dtype = n.dtype
     n = n.astype(compute_dtype(out_dtype))
-    a = jnp.abs(n)  # on planes, not reductions over the trailing axis of 3 (as octahedral_decode)
-    big = jnp.maximum(jnp.maximum(a[..., 0], a[..., 1]), a[..., 2])
-    n = safe_divide_wide(n, big[..., None])  # no overflow in the L1 sum
-    a = jnp.abs(n)
-    l1 = a[..., 0] + a[..., 1] + a[..., 2]
-    x = safe_divide(n[..., 0], l1)
-    y = safe_divide(n[..., 1], l1)
-    fold = n[..., 2] < 0
+    # on planes, not reductions over the trailing axis of 3 (as octahedral_decode); divided by
+    # the largest |component| first: no overflow in the L1 sum
+    (sx, sy, sz), _ = scaled3((n[..., 0], n[..., 1], n[..., 2]))
+    l1 = jnp.abs(sx) + jnp.abs(sy) + jnp.abs(sz)
+    x = safe_divide(sx, l1)
+    y = safe_divide(sy, l1)
+    fold = sz < 0
     fx = (1.0 - jnp.abs(y)) * _sign(x)
     fy = (1.0 - jnp.abs(x)) * _sign(y)
     return jnp.stack([jnp.where(fold, fx, x), jnp.where(fold, fy, y)], axis=-1).astype(out_dtype)

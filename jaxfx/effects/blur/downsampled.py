@@ -129,13 +129,23 @@ def gaussian_downsampled(
     def blur(a, m=mode):
         return gaussian_passes(fn, a, s_low, s_low_val, radius, m, method, cval, positive=True)
 
-    margin = (radius + 1) * f  # full-res pixels the low-res taps and the upsampling reach
-    if (mode == "mirror" or (mode in ("reflect", "wrap") and (h % f or w % f))) and margin <= min(h, w):
-        # no block-level mode continues these extensions (mirror's is one pixel off the blocks,
-        # an edge inside a block has none): the image extended at full resolution as far as the
-        # low-res kernel and the upsampling reach, blurred there, cropped
+    # the image extended at full resolution, its edge strips' block means blurred with the
+    # interior's and cropped, where no mode of the block averages continues the extension:
+    if mode in ("nearest", "constant"):
+        # one block more on each side: every block beyond it is the same (the edge pixel's
+        # line, or cval), so the low-resolution mode continues it exactly, and the outer
+        # half-blocks upsample towards a computed block where they had clamped
+        margin, low_mode = f, mode
+    elif mode == "mirror" or h % f or w % f:
+        # mirror's extension is one pixel off the blocks, and an edge inside a block has none:
+        # extended as far as the low-res taps and the upsampling reach (if the image is that big)
+        margin, low_mode = (radius + 1) * f, "nearest"
+        margin = margin if margin <= min(h, w) else 0
+    else:
+        margin = 0
+    if margin:
         low = materialize(_extended_blocks(image, f, margin, mode, cval))
-        up = texture.resize(blur(low, "nearest"), (low.shape[0] * f, low.shape[1] * f))
+        up = texture.resize(blur(low, low_mode), (low.shape[0] * f, low.shape[1] * f))
         return up[margin : margin + h, margin : margin + w].astype(out_dtype)
     x = image
     for axis, n, n_pad in ((0, h, hl * f), (1, w, wl * f)):
@@ -144,14 +154,6 @@ def gaussian_downsampled(
     # in a buffer of its own: fused into the blur, the box was recomputed for every tap (the
     # reflect path at 1080p RGB, sigma 16, had taken 2x as long as with it)
     low = materialize(_box(x, f, 0, 1) * jnp.asarray(1.0 / f**2, dtype))
-
-    if mode in ("nearest", "constant"):
-        # one block more on each side, the block means of the full-resolution extension: every
-        # block beyond it is the same (the edge pixel's line, or cval), so the low-resolution
-        # mode extends it exactly, and the upsampling of the outer half-blocks interpolates
-        # towards a computed block where it had clamped
-        up = texture.resize(blur(_edge_blocks(x, low, f, mode, cval)), ((hl + 2) * f, (wl + 2) * f))
-        return up[f : f + h, f : f + w].astype(out_dtype)
     up = texture.resize(blur(low), (hl * f, wl * f), filter="linear", wrap=_RESIZE_WRAP.get(mode, "clamp"))
     return up[:h, :w].astype(out_dtype)
 
@@ -203,18 +205,3 @@ def _box(x: jax.Array, f: int, *axes: int) -> jax.Array:
             x = x.reshape(x.shape[:1] + (n, f) + x.shape[2:])
             x = sum(lax.index_in_dim(x, p, axis=2, keepdims=False) for p in range(f))
     return x
-
-
-def _edge_blocks(x: jax.Array, low: jax.Array, f: int, mode: str, cval: Any) -> jax.Array:
-    """``low`` (block means of ``x``) with one block more on each side: the block means of
-    ``x`` extended by ``mode`` (``nearest``: the edge rows' and columns' block means and the
-    corner pixels; ``constant``: ``cval``)."""
-    pad = [(1, 1), (1, 1)] + [(0, 0)] * (low.ndim - 2)
-    if mode == "constant":
-        return jnp.pad(low, pad, constant_values=jnp.asarray(cval).astype(low.dtype))
-    inv = jnp.asarray(1.0 / f, low.dtype)
-    top, bottom = _box(x[:1], f, 1) * inv, _box(x[-1:], f, 1) * inv
-    left = jnp.concatenate([x[:1, :1], _box(x[:, :1], f, 0) * inv, x[-1:, :1]], axis=0)
-    right = jnp.concatenate([x[:1, -1:], _box(x[:, -1:], f, 0) * inv, x[-1:, -1:]], axis=0)
-    mid = jnp.concatenate([top, low, bottom], axis=0)
-    return jnp.concatenate([left, mid, right], axis=1)

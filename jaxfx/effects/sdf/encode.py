@@ -274,9 +274,9 @@ def _encode_shapes(shapes, spread, out, bits, channels, dt):
     # polygons under the stretch (circles need a square texture, where it is the identity)
     m = max(h, w)
     if h != w:
-        k = jnp.asarray([[[w / m, h / m]]], dt)  # (1, 1, 2)
-        shapes = tuple(_shapes.stretched(s, k[0, 0]) for s in shapes)
-        pts = pts * k
+        k = jnp.asarray([w / m, h / m], dt)
+        shapes = tuple(_shapes.stretched(s, k) for s in shapes)
+        pts = pts * k.reshape(1, 1, 2)
     d = art.shape_distance(shapes, pts) if channels == 1 else art.msdf_distance(shapes, pts)
     return _to_texture(d * jnp.asarray(m, dt), spread, bits)
 
